@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 
 from checks import check_array
@@ -154,11 +153,12 @@ class Camera:
             Undistorted normalised coordinates (iterative inverse of the distortion model).
         """
         uv = check_array(uv, "uv", shape=(None, 2))
-        if uv.shape[0] == 0:
-            return np.zeros((0, 2))
-        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
-        out = cv2.undistortPointsIter(uv.reshape(-1, 1, 2), self.K, self.dist, None, None, crit)
-        return out.reshape(-1, 2).astype(np.float64)
+        K = self.K
+        yd = (uv[:, 1] - K[1, 2]) / K[1, 1]
+        xd = (uv[:, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
+        if not self.has_distortion:
+            return np.stack([xd, yd], axis=1)
+        return _undistort_normalized(np.stack([xd, yd], axis=1), self.dist)
 
     def pixel_rays(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World rays through pixels.
@@ -197,6 +197,35 @@ class Camera:
     def __repr__(self) -> str:
         return (f"Camera({self.name!r}, {self.width}x{self.height}, f=({self.K[0, 0]:.1f}, "
                 f"{self.K[1, 1]:.1f}), center={np.round(self.center, 3).tolist()})")
+
+
+def _distort(xy: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distorted normalised coordinates and their (N, 2, 2) Jacobian."""
+    k1, k2, p1, p2, k3 = dist
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    d_radial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
+    out = np.stack([x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                    y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y], axis=1)
+    J = np.empty((xy.shape[0], 2, 2))
+    J[:, 0, 0] = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x
+    J[:, 0, 1] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
+    J[:, 1, 0] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y
+    J[:, 1, 1] = radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x
+    return out, J
+
+
+def _undistort_normalized(xy_d: np.ndarray, dist: np.ndarray, iters: int = 20) -> np.ndarray:
+    """Invert the distortion by Newton's method (converges in a few steps inside the image)."""
+    xy = xy_d.copy()
+    for _ in range(iters):
+        f, J = _distort(xy, dist)
+        r = f - xy_d
+        if np.abs(r).max(initial=0.0) < 1e-15:
+            break
+        xy -= np.linalg.solve(J, r[:, :, None])[:, :, 0]
+    return xy
 
 
 def look_at_rotation(eye: np.ndarray, target: np.ndarray, up: np.ndarray = (0.0, 0.0, 1.0)) -> np.ndarray:

@@ -1,0 +1,74 @@
+import numpy as np
+import pytest
+
+from checks import InputError
+from recon.fileio import atomic_path, load_npz, read_json, read_mask, read_png, save_npz, write_json, write_png
+from recon.meshio import read_mesh, read_points, write_mesh, write_points
+from tests.conftest import sphere
+
+
+def test_atomic_path_leaves_target_untouched_on_error(tmp_path):
+    target = tmp_path / "out.json"
+    write_json(target, {"a": 1})
+    with pytest.raises(RuntimeError):
+        with atomic_path(target) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("killed")
+    assert read_json(target) == {"a": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.json"]  # no temp file left
+
+
+def test_png_and_mask_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (12, 17, 3), dtype=np.uint8)
+    write_png(tmp_path / "a.png", img)
+    assert np.array_equal(read_png(tmp_path / "a.png"), img)
+    mask = rng.random((12, 17)) > 0.5
+    write_png(tmp_path / "m.png", mask)
+    assert np.array_equal(read_mask(tmp_path / "m.png", shape=(12, 17)), mask)
+    with pytest.raises(InputError, match=r"m.png: mask has size 17x12, expected 10x12"):
+        read_mask(tmp_path / "m.png", shape=(12, 10))
+
+
+def test_truncated_image_is_an_input_error(tmp_path):
+    write_png(tmp_path / "a.png", np.zeros((8, 8), np.uint8))
+    data = (tmp_path / "a.png").read_bytes()
+    (tmp_path / "a.png").write_bytes(data[:20])
+    with pytest.raises(InputError, match="a.png"):
+        read_png(tmp_path / "a.png")
+
+
+def test_npz_round_trip_and_no_pickles(tmp_path):
+    save_npz(tmp_path / "s.npz", a=np.arange(5), b=np.eye(2))
+    d = load_npz(tmp_path / "s.npz")
+    assert np.array_equal(d["a"], np.arange(5)) and np.array_equal(d["b"], np.eye(2))
+    with pytest.raises(ValueError, match="dtype object"):
+        save_npz(tmp_path / "o.npz", a=np.array([{}], dtype=object))
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(InputError, match="bad.npz"):
+        load_npz(tmp_path / "bad.npz")
+
+
+def test_mesh_round_trip_keeps_vertex_order(tmp_path):
+    v, f = sphere(subdivisions=2)
+    perm = np.random.default_rng(1).permutation(len(v))  # an order trimesh's processing would change
+    inv = np.argsort(perm)
+    v2, f2 = v[perm], inv[f]
+    write_mesh(tmp_path / "m.ply", v2, f2)
+    rv, rf = read_mesh(tmp_path / "m.ply")
+    # PLY stores float32: 1e-6 m is well below any tolerance we use
+    assert np.abs(rv - v2).max() < 1e-6 and np.array_equal(rf, f2)
+
+
+def test_points_round_trip(tmp_path):
+    rng = np.random.default_rng(2)
+    p, n = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    write_points(tmp_path / "p.ply", p, n)
+    rp, rn = read_points(tmp_path / "p.ply")
+    assert np.array_equal(rp, p) and np.array_equal(rn, n)
+
+
+def test_unreadable_mesh_names_file(tmp_path):
+    (tmp_path / "x.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\n")
+    with pytest.raises(InputError, match="x.ply"):
+        read_mesh(tmp_path / "x.ply")

@@ -1,0 +1,161 @@
+"""E-step (Eqs. 6-8): soft assignments of observations to patches, with an outlier component.
+
+For observation i and patch k the candidate vertex v_ik is the nearest, among the vertices of
+P_k as predicted by k and by each of its neighbours, whose predicted normal is compatible with
+the observed normal (dot product above a threshold). One KD-tree over all candidates answers
+every observation at once: its ``max_candidates`` nearest candidates within ``search_sigmas``
+sigma; the first compatible candidate of each patch in that distance-sorted list is v_ik.
+Posteriors are kept sparse: one row per (observation, patch) pair that found a candidate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["Candidates", "Posteriors", "find_candidates", "hard_assign", "posteriors"]
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """For each observation, its nearest compatible candidate of each nearby patch.
+
+    Attributes
+    ----------
+    obs, patch, vertex : (n,) int64
+        Pair e: observation ``obs[e]``, patch ``patch[e]``, matched vertex v_ik ``vertex[e]``.
+    n_obs : int
+        M, the number of observations.
+    """
+
+    obs: np.ndarray
+    patch: np.ndarray
+    vertex: np.ndarray
+    n_obs: int
+
+
+@dataclass(frozen=True)
+class Posteriors:
+    """Sparse posteriors P(z_i = k | y_i) (Eq. 8).
+
+    Attributes
+    ----------
+    obs, patch, vertex : (n,) int64
+        As in ``Candidates``.
+    weight : (n,) float64
+        The posterior of each (observation, patch) pair.
+    outlier : (M,) float64
+        Posterior of the uniform outlier component; each observation's row sums to 1.
+    """
+
+    obs: np.ndarray
+    patch: np.ndarray
+    vertex: np.ndarray
+    weight: np.ndarray
+    outlier: np.ndarray
+
+
+def find_candidates(
+    points: np.ndarray,
+    normals: np.ndarray,
+    cand_positions: np.ndarray,
+    cand_normals: np.ndarray,
+    cand_vertex: np.ndarray,
+    cand_patch: np.ndarray,
+    n_patches: int,
+    *,
+    radius: float,
+    max_candidates: int,
+    normal_threshold: float,
+    nearest_only: bool = False,
+) -> Candidates:
+    """Nearest compatible candidate per (observation, patch), within ``radius``.
+
+    Parameters
+    ----------
+    points, normals : (M, 3) float64
+        Observations y_i and their unit normals, world frame.
+    cand_positions, cand_normals : (n_c, 3) float64
+        Predicted positions x_l(v) and normals R_l n0(v) of every candidate.
+    cand_vertex, cand_patch : (n_c,) int64
+        The candidate's vertex v and the patch k it stands for (v's own patch).
+    n_patches : int
+    radius : float
+        Search radius, metres.
+    max_candidates : int
+        KD-tree k.
+    normal_threshold : float
+    nearest_only : bool
+        Keep only each observation's nearest compatible candidate (deterministic mode).
+    """
+    tree = cKDTree(cand_positions, balanced_tree=False, compact_nodes=False)
+    k = min(max_candidates, len(cand_positions))
+    dist, idx = tree.query(points, k=k, distance_upper_bound=radius, workers=-1)
+    idx = idx.reshape(len(points), k)
+    valid = idx < len(cand_positions)
+    idx = np.where(valid, idx, 0)
+    valid &= np.einsum("mkj,mj->mk", cand_normals[idx], normals) > normal_threshold
+    if nearest_only:
+        col = np.argmax(valid, axis=1)
+        rows = np.flatnonzero(valid[np.arange(len(points)), col])
+        c = idx[rows, col[rows]]
+        return Candidates(rows.astype(np.int64), cand_patch[c], cand_vertex[c], len(points))
+    patch = np.where(valid, cand_patch[idx], n_patches)  # n_patches = "no candidate"
+    # Columns are sorted by distance: a stable sort by patch keeps, for each patch, its nearest
+    # candidate first.
+    order = np.argsort(patch, axis=1, kind="stable")
+    sorted_patch = np.take_along_axis(patch, order, axis=1)
+    keep = sorted_patch < n_patches
+    keep[:, 1:] &= sorted_patch[:, 1:] != sorted_patch[:, :-1]
+    rows, cols = np.nonzero(keep)
+    c = idx[rows, order[rows, cols]]
+    return Candidates(rows.astype(np.int64), sorted_patch[rows, cols], cand_vertex[c], len(points))
+
+
+def posteriors(
+    cands: Candidates,
+    points: np.ndarray,
+    match_positions: np.ndarray,
+    sigma: float,
+    *,
+    priors: str,
+    log_patch_priors: np.ndarray | None = None,
+    outlier_density: float = 0.0,
+    outlier_weight: float = 0.0,
+) -> Posteriors:
+    """Posteriors of the (observation, patch) pairs and of the outlier component (Eq. 8).
+
+    Parameters
+    ----------
+    cands : Candidates
+    points : (M, 3) float64
+    match_positions : (V, 3) float64
+        Where the Gaussian of Eq. 7 is centred for each vertex: the blended x(v) or the own
+        patch's prediction x_k(v).
+    sigma : float
+        Metres.
+    priors : {"paper", "uniform"}
+        ``paper``: Pi_k N(y | x, sigma) against ``outlier_density`` (Pi_out / box volume), with
+        ``log_patch_priors`` (P,) the log Pi_k. ``uniform``: exp(-d^2 / 2 sigma^2) against the
+        constant ``outlier_weight``.
+    """
+    d2 = np.sum((points[cands.obs] - match_positions[cands.vertex]) ** 2, axis=1)
+    if priors == "paper":
+        log_norm = -1.5 * np.log(2.0 * np.pi * sigma**2)
+        g = np.exp(log_patch_priors[cands.patch] + log_norm - d2 / (2.0 * sigma**2))
+        floor = outlier_density
+    else:
+        g = np.exp(-d2 / (2.0 * sigma**2))
+        floor = outlier_weight
+    denom = np.bincount(cands.obs, weights=g, minlength=cands.n_obs) + floor
+    weight = g / denom[cands.obs]
+    return Posteriors(cands.obs, cands.patch, cands.vertex, weight, floor / denom)
+
+
+def hard_assign(cands: Candidates) -> Posteriors:
+    """Deterministic assignments: weight 1 on each observation's nearest compatible candidate."""
+    outlier = np.ones(cands.n_obs)
+    outlier[cands.obs] = 0.0
+    return Posteriors(cands.obs, cands.patch, cands.vertex, np.ones(len(cands.obs)), outlier)
