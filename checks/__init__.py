@@ -155,5 +155,6 @@ def config_from_dict(cls: type[C], data: dict[str, Any] | None, *, where: str | 
         kwargs[key] = value
     try:
         return cls(**kwargs)
-    except TypeError as exc:
-        raise ValueError(f"{where}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        msg = str(exc)
+        raise ValueError(msg if msg.startswith(where) else f"{where}: {msg}") from None

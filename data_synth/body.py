@@ -21,7 +21,7 @@ __all__ = ["BodyMesh", "body_mesh", "skin"]
 
 _BLEND = 0.025  # metres: smooth-union radius between parts
 _GRID = 0.012  # metres: marching-cubes spacing before remeshing
-_TARGET_VERTICES = 5000
+_TARGET_VERTICES = 5300
 
 # (joint a, joint b, radius at a, radius at b): tapered capsules; the bone is a -> b
 _CAPSULES = (
@@ -97,27 +97,47 @@ def _smin(a: np.ndarray, b: np.ndarray, k: float) -> np.ndarray:
     return b * (1 - h) + a * h - k * h * (1 - h)
 
 
-def _field(points: np.ndarray) -> np.ndarray:
-    """Approximate signed distance of the body (negative inside), metres."""
-    d = np.full(points.shape[0], np.inf)
+def _capsule(points, ja, jb, ra, rb):
+    dist, s = _segment_distance(points, REST_JOINTS[JOINT_INDEX[ja]], REST_JOINTS[JOINT_INDEX[jb]])
+    return dist - (ra + (rb - ra) * s)
+
+
+def _ellipsoid(points, c, r):
+    q = (points - np.asarray(c)) / np.asarray(r)
+    return (np.linalg.norm(q, axis=1) - 1.0) * min(r)
+
+
+def _primitives():
+    """(bounding box lo, hi, signed-distance function) of every body part."""
+    out = []
     for ja, jb, ra, rb in _CAPSULES:
-        dist, s = _segment_distance(points, REST_JOINTS[JOINT_INDEX[ja]], REST_JOINTS[JOINT_INDEX[jb]])
-        d = _smin(d, dist - (ra + (rb - ra) * s), _BLEND) if np.isfinite(d).any() else dist - (ra + (rb - ra) * s)
+        a, b = REST_JOINTS[JOINT_INDEX[ja]], REST_JOINTS[JOINT_INDEX[jb]]
+        r = max(ra, rb)
+        out.append((np.minimum(a, b) - r, np.maximum(a, b) + r,
+                    functools.partial(_capsule, ja=ja, jb=jb, ra=ra, rb=rb)))
     for _, c, r in _ELLIPSOIDS:
-        q = (points - np.asarray(c)) / np.asarray(r)
-        e = (np.linalg.norm(q, axis=1) - 1.0) * min(r)
-        d = _smin(d, e, _BLEND)
-    return d
+        out.append((np.asarray(c) - r, np.asarray(c) + r, functools.partial(_ellipsoid, c=c, r=r)))
+    return out
 
 
 def _marching_cubes() -> tuple[np.ndarray, np.ndarray]:
+    """Closed rest-pose surface from the smooth union of the parts, on a grid."""
     lo = np.array([-0.72, -0.22, -0.02])
     hi = np.array([0.72, 0.16, 1.78])
     n = np.ceil((hi - lo) / _GRID).astype(int) + 1
-    axes = [lo[i] + _GRID * np.arange(n[i]) for i in range(3)]
-    X, Y, Z = np.meshgrid(*axes, indexing="ij")
-    sdf = _field(np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)).reshape(X.shape)
-    # sdf is negative inside: 'descent' winds faces outward for a decreasing-inward field
+    # Far from every part the field only needs its sign: cap it, and evaluate each part in its
+    # own box (grown by the blend radius), which is ~10x cheaper than the whole grid.
+    cap = 4 * _GRID + _BLEND
+    sdf = np.full(tuple(n), cap)
+    for plo, phi, fn in _primitives():
+        i0 = np.maximum(np.floor((plo - cap - lo) / _GRID).astype(int), 0)
+        i1 = np.minimum(np.ceil((phi + cap - lo) / _GRID).astype(int) + 1, n)
+        axes = [lo[k] + _GRID * np.arange(i0[k], i1[k]) for k in range(3)]
+        X, Y, Z = np.meshgrid(*axes, indexing="ij")
+        d = fn(np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)).reshape(X.shape)
+        box = tuple(slice(i0[k], i1[k]) for k in range(3))
+        sdf[box] = _smin(sdf[box], np.minimum(d, cap), _BLEND)
+    # sdf is negative inside: 'descent' winds the faces outward
     verts, faces, _, _ = marching_cubes(sdf, level=0.0, spacing=(_GRID,) * 3, gradient_direction="descent")
     return verts.astype(np.float64) + lo, faces.astype(np.int64)
 

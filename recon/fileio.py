@@ -108,13 +108,22 @@ def read_mask(path: str | Path, *, shape: tuple[int, int] | None = None) -> np.n
 
 
 def save_npz(path: str | Path, **arrays: np.ndarray) -> None:
-    """``np.savez_compressed`` atomically (object arrays refused: we never pickle)."""
+    """Write arrays as a compressed ``.npz``, atomically and byte-for-byte reproducibly.
+
+    ``np.savez_compressed`` stamps the current time into the zip; we write fixed timestamps so
+    that a resumed run produces files identical to an uninterrupted one. Object arrays are
+    refused: we never pickle.
+    """
     for k, v in arrays.items():
         if np.asarray(v).dtype == object:
             raise ValueError(f"save_npz {path}: array {k!r} has dtype object")
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+            for key, value in arrays.items():
+                info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                with zf.open(info, "w", force_zip64=True) as fh:
+                    np.lib.format.write_array(fh, np.ascontiguousarray(value), allow_pickle=False)
 
 
 def load_npz(path: str | Path) -> dict[str, np.ndarray]:

@@ -72,3 +72,13 @@ def test_unreadable_mesh_names_file(tmp_path):
     (tmp_path / "x.ply").write_text("ply\nformat ascii 1.0\nelement vertex 3\n")
     with pytest.raises(InputError, match="x.ply"):
         read_mesh(tmp_path / "x.ply")
+
+
+def test_npz_is_byte_reproducible(tmp_path):
+    # resumed runs must write the same bytes as uninterrupted ones (no timestamps inside)
+    save_npz(tmp_path / "a.npz", x=np.arange(10.0))
+    import time
+
+    time.sleep(2.1)  # zip timestamps have 2 s resolution
+    save_npz(tmp_path / "b.npz", x=np.arange(10.0))
+    assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()

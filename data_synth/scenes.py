@@ -1,0 +1,188 @@
+"""Ground-truth scenes: animated meshes of fixed topology, as pure functions of (frames, seed).
+
+``make_scene(name, n_frames=60, seed=0, fps=25.0)`` returns a :class:`SceneTruth`. World frame:
+metres, +z up, floor at z = 0; every object rests on or above the floor.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from checks import check_array, check_positive
+from data_synth import motions, shapes
+from data_synth.body import body_mesh, skin
+from data_synth.skeleton import JOINT_INDEX, REST_JOINTS, forward_kinematics, interpolate_poses, rotation_xyz
+
+__all__ = ["SceneTruth", "make_scene", "SCENES"]
+
+_VOLUME_MARGIN = 0.10  # metres around the union of every frame's bounding box
+
+
+@dataclass(frozen=True, eq=False)
+class SceneTruth:
+    """The ground truth of a synthetic scene.
+
+    Attributes
+    ----------
+    name : str
+    vertices : (T, V, 3) float64
+        Vertex positions per frame, metres, world frame (z up, floor z = 0).
+    faces : (F, 3) int64
+        Fixed over frames, counter-clockwise seen from outside.
+    object_id : (V,) int64
+        Object label of each vertex (0, 1, ...); each object is one connected component.
+    fps : float
+        Frames per second.
+    height : float
+        Vertical extent of frame 0 in metres (the subject's height, for relative errors).
+    volume : ((3,), (3,)) float64
+        ``(min, max)`` corners of an axis-aligned box containing every frame, with a margin.
+    seed : int
+    """
+
+    name: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    object_id: np.ndarray
+    fps: float
+    height: float
+    volume: tuple[np.ndarray, np.ndarray]
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        v = check_array(self.vertices, "vertices", shape=(None, None, 3))
+        f = check_array(self.faces, "faces", shape=(None, 3), dtype=np.int64)
+        o = check_array(self.object_id, "object_id", shape=(v.shape[1],), dtype=np.int64)
+        if f.size and (f.min() < 0 or f.max() >= v.shape[1]):
+            raise ValueError(f"faces: indices must lie in [0, {v.shape[1]})")
+        for a in (v, f, o):
+            a.setflags(write=False)
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "faces", f)
+        object.__setattr__(self, "object_id", o)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_objects(self) -> int:
+        return int(self.object_id.max()) + 1
+
+
+def _finish(name: str, vertices: np.ndarray, faces: np.ndarray, object_id: np.ndarray,
+            fps: float, seed: int) -> SceneTruth:
+    lo = vertices.reshape(-1, 3).min(axis=0) - _VOLUME_MARGIN
+    hi = vertices.reshape(-1, 3).max(axis=0) + _VOLUME_MARGIN
+    height = float(np.ptp(vertices[0, :, 2]))
+    return SceneTruth(name, vertices, faces, object_id, float(fps), height, (lo, hi), int(seed))
+
+
+def _times(n_frames: int, fps: float) -> np.ndarray:
+    if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
+        raise ValueError(f"n_frames: expected an integer >= 1, got {n_frames!r}")
+    check_positive(fps, "fps")
+    return np.arange(n_frames) / fps
+
+
+def _animate_body(cycle, times: np.ndarray, seed: int, step: float):
+    """Posed body vertices (T, V, 3) on the floor, and joint transforms (rot, trans)."""
+    body = body_mesh()
+    keys = motions.motion_keys(cycle, float(times[-1]), step=step, seed=seed)
+    rot, trans = forward_kinematics(interpolate_poses(keys, times))
+    verts = skin(body, rot, trans)
+    lift = -verts[:, :, 2].min(axis=1)  # per-frame shift: the lowest point touches the floor
+    verts[:, :, 2] += lift[:, None]
+    trans[:, :, 2] += lift[:, None]
+    return verts, rot, trans
+
+
+def _joint_positions(rot: np.ndarray, trans: np.ndarray, name: str) -> np.ndarray:
+    """(T, 3) posed position of joint ``name``."""
+    j = JOINT_INDEX[name]
+    return rot[:, j] @ REST_JOINTS[j] + trans[:, j]
+
+
+# ---------------------------------------------------------------------------------- scenes
+def dancer(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth:
+    """One watertight body (~5k vertices) dancing fast; arms cross in front of the torso."""
+    times = _times(n_frames, fps)
+    verts, _, _ = _animate_body(motions.DANCE, times, seed, step=0.36)
+    body = body_mesh()
+    return _finish("dancer", verts, body.faces.copy(), np.zeros(verts.shape[1], np.int64), fps, seed)
+
+
+def balls(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth:
+    """A bouncing ball, a deforming blob and a tumbling rounded box, apart in frame 0."""
+    t = _times(n_frames, fps)[:, None]
+    rng = np.random.default_rng(seed)
+    ph = rng.uniform(-0.05, 0.05, size=4)
+
+    # bouncing ball: |sin| bounce of 0.6 m every 0.8 s, squashed vertically near the floor
+    r = 0.15
+    sv, sf = shapes.icosphere(r, subdivisions=3)
+    bounce = np.abs(np.cos(np.pi * (t + 0.4 + ph[0]) / 0.8))  # 1 at the top, 0 at contact
+    squash = 1.0 - 0.2 * np.exp(-bounce / 0.08)  # vertical scale, 0.8 at contact
+    scale = np.stack([1 / np.sqrt(squash), 1 / np.sqrt(squash), squash], axis=-1)  # (T, 1, 3)
+    ball = sv[None] * scale
+    ball[..., 2] += r * squash + 0.6 * bounce  # bottom touches the floor at contact
+    ball[..., 0] += -0.6 + 0.25 * np.sin(1.3 * t + ph[1])
+    ball[..., 1] += 0.15
+
+    # deforming blob: star-shaped radial waves on a sphere
+    bv, bf = shapes.icosphere(1.0, subdivisions=3)
+    d = bv / np.linalg.norm(bv, axis=1, keepdims=True)
+    wave = (0.18 * np.sin(3 * d[:, 0] + 5.0 * t + ph[2]) * np.cos(2 * d[:, 2] - 3.0 * t)
+            + 0.12 * np.sin(4 * d[:, 1] + 7.0 * t))
+    blob = d[None] * (0.2 * (1.0 + wave))[..., None] + np.array([0.55, 0.35, 0.55])
+    blob[..., 2] += 0.1 * np.sin(2.0 * t + ph[3])
+
+    # tumbling rounded box: constant angular velocity about a tilted axis
+    xv, xf = shapes.superellipsoid((0.16, 0.11, 0.07), subdivisions=3)
+    angles = np.concatenate([170.0 * t, 110.0 * t, 60.0 * t], axis=1)
+    R = rotation_xyz(angles)
+    centre = np.concatenate([0.05 + 0.2 * np.sin(0.9 * t), -0.55 + 0.1 * np.cos(0.9 * t),
+                             0.75 + 0.1 * np.sin(1.7 * t)], axis=1)
+    box = np.einsum("tab,vb->tva", R, xv) + centre[:, None]
+
+    parts = [(ball, sf), (blob, bf), (box, xf)]
+    verts, faces, oid, off = [], [], [], 0
+    for k, (v, f) in enumerate(parts):
+        verts.append(v)
+        faces.append(f + off)
+        oid.append(np.full(v.shape[1], k, np.int64))
+        off += v.shape[1]
+    return _finish("balls", np.concatenate(verts, axis=1), np.concatenate(faces), np.concatenate(oid), fps, seed)
+
+
+SCENES: dict[str, tuple[Callable[..., SceneTruth], str]] = {
+    "dancer": (dancer, dancer.__doc__.splitlines()[0]),
+    "balls": (balls, balls.__doc__.splitlines()[0]),
+}
+
+
+def make_scene(name: str, *, n_frames: int = 60, seed: int = 0, fps: float = 25.0) -> SceneTruth:
+    """The ground truth of scene ``name`` (see ``SCENES``).
+
+    Parameters
+    ----------
+    name : str
+        One of ``SCENES``.
+    n_frames : int
+        Number of frames T.
+    seed : int
+        Varies the motion slightly (phases, tempo); same seed, same output.
+    fps : float
+        Frames per second (motion speeds are defined in seconds).
+
+    Raises
+    ------
+    ValueError
+        Unknown scene name (the message lists the known ones) or bad parameter.
+    """
+    if name not in SCENES:
+        raise ValueError(f"scene: unknown scene {name!r}; known: {sorted(SCENES)}")
+    return SCENES[name][0](n_frames, seed=seed, fps=fps)

@@ -1,0 +1,359 @@
+"""Ground-truth metrics: per-vertex error, symmetric surface distance, temporal jitter.
+
+All distances are metres in the world frame; callers divide by ``subject_height`` for the
+fraction-of-height figures. Correspondence between tracked and truth vertices is decided once,
+at the first frame (``vertex_correspondence``), and kept for the whole sequence.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from checks import check_array
+from eval.config import CORRESPONDENCES
+
+__all__ = [
+    "subject_height",
+    "vertex_correspondence",
+    "vertex_errors",
+    "sample_surface",
+    "point_mesh_distance",
+    "SurfaceDistance",
+    "surface_distance",
+    "acceleration",
+    "Jitter",
+    "jitter",
+]
+
+_BATCH = 400_000  # (point, candidate triangle) pairs per batch: bounds the temporaries to ~30 MB each
+
+
+def _mesh(vertices, faces, name: str) -> tuple[np.ndarray, np.ndarray]:
+    v = check_array(vertices, f"{name} vertices", shape=(None, 3))
+    f = check_array(faces, f"{name} faces", shape=(None, 3), dtype=np.int64)
+    if f.shape[0] == 0:
+        raise ValueError(f"{name} faces: the mesh has no triangles")
+    if f.min() < 0 or f.max() >= v.shape[0]:
+        raise ValueError(f"{name} faces: indices must lie in [0, {v.shape[0]}), got [{f.min()}, {f.max()}]")
+    return v, f
+
+
+def subject_height(truth_vertices: np.ndarray) -> float:
+    """The subject's height: the z extent (metres, +z up) of the truth at its first frame.
+
+    Parameters
+    ----------
+    truth_vertices : (V, 3) float64
+        Truth vertices of frame 0 in world metres.
+    """
+    v = check_array(truth_vertices, "truth_vertices", shape=(None, 3))
+    if v.shape[0] == 0:
+        raise ValueError("truth_vertices: empty")
+    h = float(v[:, 2].max() - v[:, 2].min())
+    if h <= 0:
+        raise ValueError("truth_vertices: zero z extent, the subject height is undefined")
+    return h
+
+
+def vertex_correspondence(tracked_vertices: np.ndarray, tracked_faces: np.ndarray,
+                          truth_vertices: np.ndarray, truth_faces: np.ndarray, *,
+                          method: str = "auto") -> tuple[np.ndarray, str]:
+    """Which truth vertex each tracked vertex stands for.
+
+    Parameters
+    ----------
+    tracked_vertices : (V, 3) float64
+        The tracked mesh at the first evaluated frame (metres).
+    tracked_faces : (F, 3) int64
+    truth_vertices : (Vt, 3) float64
+        The truth at the same frame (metres).
+    truth_faces : (Ft, 3) int64
+    method : {"auto", "identity", "nearest"}
+        ``identity``: tracked vertex ``i`` is truth vertex ``i`` (needs ``V == Vt``).
+        ``nearest``: the nearest truth vertex at this frame. ``auto``: identity when the vertex
+        count and the faces are the truth's (the tracker's reference was the truth), else nearest.
+
+    Returns
+    -------
+    index : (V,) int64
+        ``truth_vertices[index[i]]`` corresponds to ``tracked_vertices[i]``.
+    used : str
+        ``"identity"`` or ``"nearest"``.
+    """
+    v, f = _mesh(tracked_vertices, tracked_faces, "tracked")
+    vt, ft = _mesh(truth_vertices, truth_faces, "truth")
+    if method not in CORRESPONDENCES:
+        raise ValueError(f"method: expected one of {CORRESPONDENCES}, got {method!r}")
+    same_topology = v.shape[0] == vt.shape[0] and f.shape == ft.shape and np.array_equal(f, ft)
+    if method == "identity" or (method == "auto" and same_topology):
+        if v.shape[0] != vt.shape[0]:
+            raise ValueError(f"correspondence 'identity' needs the truth's vertex count: tracked has "
+                             f"{v.shape[0]} vertices, truth {vt.shape[0]}")
+        return np.arange(v.shape[0], dtype=np.int64), "identity"
+    _, index = cKDTree(vt).query(v)
+    return index.astype(np.int64), "nearest"
+
+
+def vertex_errors(tracked: np.ndarray, truth: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Distance of every tracked vertex to its truth vertex, per frame.
+
+    Parameters
+    ----------
+    tracked : (T, V, 3) float64
+        Tracked vertices (metres).
+    truth : (T, Vt, 3) float64
+        Truth vertices of the same frames (metres).
+    index : (V,) int64
+        From ``vertex_correspondence``.
+
+    Returns
+    -------
+    (T, V) float64
+        ``|tracked[t, i] - truth[t, index[i]]|`` in metres.
+    """
+    x = check_array(tracked, "tracked", shape=(None, None, 3))
+    y = check_array(truth, "truth", shape=(x.shape[0], None, 3))
+    idx = check_array(index, "index", shape=(x.shape[1],), dtype=np.int64)
+    if idx.size and (idx.min() < 0 or idx.max() >= y.shape[1]):
+        raise ValueError(f"index: must lie in [0, {y.shape[1]}), got [{idx.min()}, {idx.max()}]")
+    return np.linalg.norm(x - y[:, idx], axis=2)
+
+
+def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, *,
+                   rng: np.random.Generator) -> np.ndarray:
+    """Points uniformly distributed over a mesh's area.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+    n : int
+        Number of points.
+    rng : numpy Generator
+
+    Returns
+    -------
+    (n, 3) float64
+        Points on the surface (metres).
+    """
+    v, f = _mesh(vertices, faces, "mesh")
+    tri = v[f]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    total = area.sum()
+    if not total > 0:
+        raise ValueError("mesh: zero surface area, cannot sample")
+    pick = rng.choice(f.shape[0], size=n, p=area / total)
+    r1 = np.sqrt(rng.random(n))
+    r2 = rng.random(n)
+    t = tri[pick]
+    return ((1 - r1)[:, None] * t[:, 0] + (r1 * (1 - r2))[:, None] * t[:, 1]
+            + (r1 * r2)[:, None] * t[:, 2])
+
+
+def _closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Closest points of triangles (a, b, c) to points p, all (..., 3) (Voronoi-region test)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1 = np.einsum("...i,...i", ab, ap)
+    d2 = np.einsum("...i,...i", ac, ap)
+    bp = p - b
+    d3 = np.einsum("...i,...i", ab, bp)
+    d4 = np.einsum("...i,...i", ac, bp)
+    cp = p - c
+    d5 = np.einsum("...i,...i", ab, cp)
+    d6 = np.einsum("...i,...i", ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        face = a + ab * (vb / denom)[..., None] + ac * (vc / denom)[..., None]
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        t_ac = d2 / (d2 - d6)
+        t_ab = d1 / (d1 - d3)
+    out = face
+    # regions in reverse priority, so the first matching test of the classic order wins
+    cases = [
+        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), lambda: b + (c - b) * t_bc[..., None]),
+        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), lambda: a + ac * t_ac[..., None]),
+        ((d6 >= 0) & (d5 <= d6), lambda: c),
+        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), lambda: a + ab * t_ab[..., None]),
+        ((d3 >= 0) & (d4 <= d3), lambda: b),
+        ((d1 <= 0) & (d2 <= 0), lambda: a),
+    ]
+    for cond, value in cases:
+        out = np.where(cond[..., None], value(), out)
+    # degenerate (zero-area) triangles that fell through every test: use the nearest vertex
+    bad = ~np.all(np.isfinite(out), axis=-1)
+    if np.any(bad):
+        cand = np.stack([a, b, c], axis=-2)
+        d = np.linalg.norm(cand - p[..., None, :], axis=-1)
+        nearest = np.take_along_axis(cand, d.argmin(axis=-1)[..., None, None], axis=-2)[..., 0, :]
+        out = np.where(bad[..., None], nearest, out)
+    return out
+
+
+def point_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Exact distance from points to a triangle mesh's surface.
+
+    Candidate triangles are the ``k`` nearest by centroid; a point whose best distance is not
+    below ``d_k - R`` (``d_k`` the k-th centroid distance, ``R`` the largest centroid-to-corner
+    radius) could be closer to a non-candidate, so it is redone with 4k candidates, up to all
+    triangles. The result is therefore exact, not a sampling estimate.
+
+    Parameters
+    ----------
+    points : (N, 3) float64
+        Query points (metres).
+    vertices : (V, 3) float64
+    faces : (F, 3) int64
+
+    Returns
+    -------
+    (N,) float64
+        Unsigned distances in metres.
+    """
+    p = check_array(points, "points", shape=(None, 3))
+    v, f = _mesh(vertices, faces, "mesh")
+    tri = v[f]
+    centroid = tri.mean(axis=1)
+    radius = float(np.linalg.norm(tri - centroid[:, None], axis=2).max())
+    tree = cKDTree(centroid)
+    n_faces = f.shape[0]
+    out = np.full(p.shape[0], np.inf)
+    todo = np.arange(p.shape[0])
+    k = min(16, n_faces)
+    while todo.size:
+        unresolved = []
+        step = max(1, _BATCH // k)
+        for start in range(0, todo.size, step):
+            idx = todo[start:start + step]
+            dk, cand = tree.query(p[idx], k=k)
+            dk = dk.reshape(idx.size, -1)
+            cand = cand.reshape(idx.size, -1)
+            t = tri[cand]  # (n, k, 3, 3)
+            q = p[idx][:, None, :]
+            closest = _closest_on_triangles(np.broadcast_to(q, t[:, :, 0].shape), t[:, :, 0], t[:, :, 1], t[:, :, 2])
+            best = np.linalg.norm(closest - q, axis=2).min(axis=1)
+            out[idx] = best
+            if k < n_faces:
+                unresolved.append(idx[best > dk[:, -1] - radius])
+        todo = np.concatenate(unresolved) if unresolved else np.zeros(0, dtype=np.int64)
+        k = min(4 * k, n_faces)
+    return out
+
+
+@dataclass(frozen=True)
+class SurfaceDistance:
+    """Distances between two surfaces, each direction from area-uniform samples.
+
+    Attributes
+    ----------
+    a_to_b : (N,) float64
+        Distance of samples of surface A to surface B (metres).
+    b_to_a : (N,) float64
+        Distance of samples of surface B to surface A (metres).
+    """
+
+    a_to_b: np.ndarray
+    b_to_a: np.ndarray
+
+    @property
+    def symmetric_mean(self) -> float:
+        """Mean of the two directional means (metres)."""
+        return 0.5 * (float(self.a_to_b.mean()) + float(self.b_to_a.mean()))
+
+    @property
+    def hausdorff(self) -> float:
+        """Largest sampled distance in either direction (metres)."""
+        return max(float(self.a_to_b.max()), float(self.b_to_a.max()))
+
+
+def surface_distance(vertices_a: np.ndarray, faces_a: np.ndarray, vertices_b: np.ndarray,
+                     faces_b: np.ndarray, *, n_samples: int, rng: np.random.Generator) -> SurfaceDistance:
+    """Symmetric surface distance: samples of each surface to the other surface (exactly).
+
+    Parameters
+    ----------
+    vertices_a, vertices_b : (Va, 3), (Vb, 3) float64
+        The two meshes (metres), e.g. tracked and truth of one frame.
+    faces_a, faces_b : (Fa, 3), (Fb, 3) int64
+    n_samples : int
+        Samples per surface.
+    rng : numpy Generator
+
+    Returns
+    -------
+    SurfaceDistance
+    """
+    va, fa = _mesh(vertices_a, faces_a, "mesh A")
+    vb, fb = _mesh(vertices_b, faces_b, "mesh B")
+    sa = sample_surface(va, fa, n_samples, rng=rng)
+    sb = sample_surface(vb, fb, n_samples, rng=rng)
+    return SurfaceDistance(point_mesh_distance(sa, vb, fb), point_mesh_distance(sb, va, fa))
+
+
+def acceleration(vertices: np.ndarray) -> np.ndarray:
+    """Second differences over frames: ``x[t+1] - 2 x[t] + x[t-1]``.
+
+    Parameters
+    ----------
+    vertices : (T, V, 3) float64
+        A fixed-topology sequence (metres), consecutive frames.
+
+    Returns
+    -------
+    (T-2, V, 3) float64
+        Acceleration in metres per frame squared (multiply by fps² for m/s²), for frames 1..T-2.
+    """
+    x = check_array(vertices, "vertices", shape=(None, None, 3))
+    if x.shape[0] < 3:
+        raise ValueError(f"vertices: acceleration needs at least 3 frames, got {x.shape[0]}")
+    return x[2:] - 2.0 * x[1:-1] + x[:-2]
+
+
+@dataclass(frozen=True)
+class Jitter:
+    """Frame-to-frame acceleration of the tracked vertices compared with the truth's.
+
+    Attributes
+    ----------
+    tracked : (T-2,) float64
+        Mean over vertices of the tracked acceleration magnitude, per inner frame (m/frame²).
+    truth : (T-2,) float64
+        Same for the truth vertices the tracked ones correspond to.
+    excess : (T-2,) float64
+        Mean over vertices of ``|a_tracked - a_truth|`` (m/frame²): 0 for a perfect track,
+        and what a tracker's jitter adds on top of the true motion.
+    """
+
+    tracked: np.ndarray
+    truth: np.ndarray
+    excess: np.ndarray
+
+
+def jitter(tracked: np.ndarray, truth: np.ndarray, index: np.ndarray) -> Jitter:
+    """Temporal jitter of a tracked sequence against the truth.
+
+    Parameters
+    ----------
+    tracked : (T, V, 3) float64
+        Tracked vertices of consecutive frames (metres), T >= 3.
+    truth : (T, Vt, 3) float64
+        Truth vertices of the same frames (metres).
+    index : (V,) int64
+        From ``vertex_correspondence``.
+
+    Returns
+    -------
+    Jitter
+    """
+    x = check_array(tracked, "tracked", shape=(None, None, 3))
+    y = check_array(truth, "truth", shape=(x.shape[0], None, 3))
+    idx = check_array(index, "index", shape=(x.shape[1],), dtype=np.int64)
+    ax = acceleration(x)
+    ay = acceleration(y[:, idx])
+    return Jitter(np.linalg.norm(ax, axis=2).mean(axis=1), np.linalg.norm(ay, axis=2).mean(axis=1),
+                  np.linalg.norm(ax - ay, axis=2).mean(axis=1))

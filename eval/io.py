@@ -1,0 +1,227 @@
+"""Where eval finds its inputs in the run and scene directories, and how it writes its tables.
+
+Meshes: ``run/track/NNNNNN.ply`` (``what="track"``), ``run/recon/NNNNNN.ply`` (``"recon"``) or
+``scene/gt/meshes/NNNNNN.ply`` (``"gt"``). Input silhouettes, the first source that has a
+directory for every camera: ``run/silhouettes/<cam>/``, ``scene/masks/<cam>/``,
+``scene/gt/masks/<cam>/``. Colour frames for the overlays: ``scene/images/<cam>/`` or
+``scene/videos/<cam>.mp4`` (optional).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from checks import InputError
+from eval.silhouette import SilhouetteTable
+from recon.camera import Camera
+from recon.fileio import atomic_path, read_json, read_mask, read_png
+from recon.layout import RunLayout, SceneLayout, frame_name
+
+__all__ = ["WHATS", "resolve_scene", "mesh_dir", "mesh_frames", "MaskSource", "find_mask_source",
+           "FrameImages", "write_silhouette_csv", "read_silhouette_csv", "scene_fps"]
+
+WHATS = ("track", "recon", "gt")
+_MESH_NAME = re.compile(r"^(\d{6})\.ply$")  # excludes recon's NNNNNN.points.ply
+
+
+def resolve_scene(run_root: str | Path, scene: str | Path | None) -> Path:
+    """The scene directory of a run: ``scene`` if given, else run.json's ``"scene"``.
+
+    A relative path from run.json is tried against the current directory, then against the run
+    directory.
+
+    Raises
+    ------
+    InputError
+        No scene given or recorded, or the directory has no calibration.json.
+    """
+    run_root = Path(run_root)
+    if scene is None:
+        run_json = RunLayout(run_root).run_json
+        recorded = read_json(run_json).get("scene") if run_json.is_file() else None
+        if not recorded:
+            raise InputError(f"{run_root}: no scene recorded in run.json; pass --scene SCENE")
+        scene = Path(recorded)
+        if not scene.is_absolute() and not scene.is_dir() and (run_root / scene).is_dir():
+            scene = run_root / scene
+    scene = Path(scene)
+    if not SceneLayout(scene).calibration.is_file():
+        raise InputError(f"{scene}: not a scene directory (no calibration.json)")
+    return scene
+
+
+def mesh_dir(run_root: str | Path, scene_root: str | Path, what: str) -> Path:
+    """Directory holding the ``NNNNNN.ply`` meshes of ``what`` (one of ``WHATS``)."""
+    if what not in WHATS:
+        raise ValueError(f"what: expected one of {WHATS}, got {what!r}")
+    if what == "gt":
+        return SceneLayout(scene_root).gt_mesh(0).parent
+    run = RunLayout(run_root)
+    return run.track_dir if what == "track" else run.recon_mesh(0).parent
+
+
+def mesh_frames(directory: str | Path) -> list[int]:
+    """Sorted frame numbers of the ``NNNNNN.ply`` files in ``directory``.
+
+    Raises
+    ------
+    InputError
+        The directory is missing or holds no mesh.
+    """
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise InputError(f"{directory}: no such directory (has that stage been run?)")
+    frames = sorted(int(m.group(1)) for p in directory.iterdir() if (m := _MESH_NAME.match(p.name)))
+    if not frames:
+        raise InputError(f"{directory}: no NNNNNN.ply meshes")
+    return frames
+
+
+@dataclass(frozen=True)
+class MaskSource:
+    """Input silhouettes: ``root/<camera>/NNNNNN.png``.
+
+    Attributes
+    ----------
+    root : Path
+    kind : str
+        ``"run silhouettes"``, ``"scene masks"`` or ``"ground-truth masks"``.
+    """
+
+    root: Path
+    kind: str
+
+    def read(self, camera: Camera, frame: int) -> np.ndarray:
+        """(H, W) bool silhouette of ``camera`` at ``frame`` (size checked against the camera)."""
+        path = self.root / camera.name / frame_name(frame)
+        if not path.is_file():
+            raise InputError(f"{path}: {self.kind} missing for camera {camera.name!r}, frame {frame}")
+        return read_mask(path, shape=(camera.height, camera.width))
+
+
+def find_mask_source(run_root: str | Path, scene_root: str | Path, cameras: Sequence[Camera]) -> MaskSource:
+    """The first silhouette source with a directory for every camera (see the module docstring).
+
+    Raises
+    ------
+    InputError
+        No source covers all cameras.
+    """
+    candidates = [(Path(run_root) / "silhouettes", "run silhouettes"),
+                  (Path(scene_root) / "masks", "scene masks"),
+                  (Path(scene_root) / "gt" / "masks", "ground-truth masks")]
+    for root, kind in candidates:
+        if all((root / c.name).is_dir() for c in cameras):
+            return MaskSource(root, kind)
+    tried = ", ".join(str(r) for r, _ in candidates)
+    raise InputError(f"no input silhouettes for every camera; looked for <camera>/ folders in {tried}")
+
+
+def scene_fps(scene_root: str | Path) -> float | None:
+    """scene.json's ``fps`` (None when absent)."""
+    path = SceneLayout(scene_root).scene_json
+    if not path.is_file():
+        return None
+    fps = read_json(path).get("fps")
+    if fps is None:
+        return None
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or fps <= 0:
+        raise InputError(f"{path}: 'fps' must be a positive number, got {fps!r}")
+    return float(fps)
+
+
+class FrameImages:
+    """The input colour frames of one camera, read in increasing frame order.
+
+    From ``scene/images/<cam>/NNNNNN.png`` if that folder exists, else ``scene/videos/<cam>.mp4``
+    (decoded forward, so frames must be requested in increasing order). ``available`` is False
+    when the scene has neither; overlays then draw on the silhouettes.
+    """
+
+    def __init__(self, scene_root: str | Path, camera: Camera):
+        layout = SceneLayout(scene_root)
+        self.camera = camera
+        self._dir = layout.image_dir(camera.name)
+        self._video_path = layout.video(camera.name)
+        self._cap = None
+        self._next = 0
+        if not self._dir.is_dir():
+            self._dir = None
+            if self._video_path.is_file():
+                self._cap = cv2.VideoCapture(str(self._video_path))
+                if not self._cap.isOpened():
+                    raise InputError(f"{self._video_path}: cannot open video")
+
+    @property
+    def available(self) -> bool:
+        return self._dir is not None or self._cap is not None
+
+    def read(self, frame: int) -> np.ndarray | None:
+        """(H, W, 3) uint8 RGB frame, or None when no colour frames exist."""
+        cam = self.camera
+        if self._dir is not None:
+            img = read_png(self._dir / frame_name(frame))
+            where = self._dir / frame_name(frame)
+        elif self._cap is not None:
+            if frame < self._next:
+                raise ValueError(f"{self._video_path}: frames must be read in increasing order")
+            img = None
+            while self._next <= frame:
+                ok, bgr = self._cap.read()
+                if not ok:
+                    raise InputError(f"{self._video_path}: video ends before frame {frame}")
+                self._next += 1
+                img = bgr
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+            where = f"{self._video_path} frame {frame}"
+        else:
+            return None
+        if img.shape[:2] != (cam.height, cam.width):
+            raise InputError(f"{where}: image is {img.shape[1]}x{img.shape[0]}, camera {cam.name!r} "
+                             f"is {cam.width}x{cam.height}")
+        return img
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+_CSV_HEADER = ("frame", "camera", "error", "fp_px", "fn_px", "iou")
+
+
+def write_silhouette_csv(path: str | Path, table: SilhouetteTable) -> None:
+    """``frame,camera,error,fp_px,fn_px,iou``, one row per (frame, camera), atomically.
+
+    ``error`` and ``iou`` are fractions with 8 decimals; an undefined error (empty input
+    silhouette) is written as ``nan``.
+    """
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(_CSV_HEADER)
+    for frame, cam, err, fp, fn, iou in table.rows():
+        w.writerow([frame, cam, "nan" if not np.isfinite(err) else f"{err:.8f}", fp, fn, f"{iou:.8f}"])
+    with atomic_path(path) as tmp:
+        tmp.write_text(buf.getvalue(), encoding="utf-8")
+
+
+def read_silhouette_csv(path: str | Path) -> list[dict]:
+    """Rows of a ``silhouette_error.csv`` as dicts with typed values (frame, camera, error, ...)."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    with open(path, newline="", encoding="utf-8") as fh:
+        reader = csv.DictReader(fh)
+        if tuple(reader.fieldnames or ()) != _CSV_HEADER:
+            raise InputError(f"{path}: expected columns {_CSV_HEADER}, got {reader.fieldnames}")
+        return [{"frame": int(r["frame"]), "camera": r["camera"], "error": float(r["error"]),
+                 "fp_px": int(r["fp_px"]), "fn_px": int(r["fn_px"]), "iou": float(r["iou"])}
+                for r in reader]

@@ -1,0 +1,196 @@
+"""Overlay images and videos: the evaluated mesh drawn over the input frames.
+
+Each overlay shows the input frame, pixels where the rendered silhouette and the input disagree
+tinted (false positive: rendered but not seen, red; false negative: seen but not rendered,
+blue), the rendered silhouette's outline (yellow) and, optionally, the edges of the mesh's
+visible triangles (the wireframe, green). A contact sheet tiles thumbnails of a few frames of
+every camera.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from checks import check_array
+from eval.silhouette import MaskScore, compare_masks
+from recon.camera import Camera
+from recon.fileio import atomic_path
+from recon.raster import rasterize
+
+__all__ = ["FP_RGB", "FN_RGB", "OUTLINE_RGB", "WIRE_RGB", "overlay_frame", "OverlayVideo",
+           "contact_sheet"]
+
+FP_RGB = (235, 50, 50)     # rendered, not in the input
+FN_RGB = (40, 110, 255)    # in the input, not rendered
+OUTLINE_RGB = (255, 220, 0)
+WIRE_RGB = (60, 230, 90)
+_TINT = 0.6
+_WIRE_ALPHA = 0.45
+_SHIFT = 4  # sub-pixel bits for cv2 line drawing
+
+_FOURCC = {"mp4": "mp4v", "webm": "VP80"}
+
+
+def _edges_of(faces: np.ndarray) -> np.ndarray:
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    return np.unique(np.sort(e, axis=1), axis=0)
+
+
+def _label(img: np.ndarray, text: str, org: tuple[int, int], scale: float) -> None:
+    thick = max(1, int(round(2 * scale)))
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick + 2, cv2.LINE_AA)
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick, cv2.LINE_AA)
+
+
+def overlay_frame(camera: Camera, vertices: np.ndarray, faces: np.ndarray, observed: np.ndarray, *,
+                  image: np.ndarray | None = None, wireframe: bool = True,
+                  label: str | None = None) -> tuple[np.ndarray, MaskScore]:
+    """Draw one frame's overlay for one camera and score its silhouette.
+
+    Parameters
+    ----------
+    camera : Camera
+    vertices : (V, 3) float64
+        The evaluated mesh (world metres).
+    faces : (F, 3) int64
+    observed : (H, W) bool
+        The input silhouette.
+    image : (H, W, 3) uint8, optional
+        The input colour frame (RGB); without it the input silhouette is drawn in grey.
+    wireframe : bool
+        Draw the edges of the visible triangles.
+    label : str, optional
+        Text in the top-left corner (the silhouette error is appended).
+
+    Returns
+    -------
+    overlay : (H, W, 3) uint8
+        RGB.
+    score : MaskScore
+        The same numbers ``eval.silhouette.compare_masks`` gives.
+    """
+    H, W = camera.height, camera.width
+    obs = check_array(observed, f"camera {camera.name!r}: input mask", shape=(H, W), dtype=bool)
+    if image is None:
+        out = np.where(obs[..., None], 110, 35).astype(np.uint8).repeat(3, axis=2)
+    else:
+        out = check_array(image, f"camera {camera.name!r}: image", shape=(H, W, 3), dtype=np.uint8, copy=True)
+    frags = rasterize(camera, vertices, faces)
+    rendered = frags.mask
+    score = compare_masks(rendered, obs, where=f"camera {camera.name!r}")
+    for sel, rgb in ((rendered & ~obs, FP_RGB), (obs & ~rendered, FN_RGB)):
+        out[sel] = (_TINT * np.array(rgb) + (1 - _TINT) * out[sel]).astype(np.uint8)
+    if wireframe:
+        visible = np.unique(frags.face[frags.face >= 0])
+        if visible.size:
+            f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+            edges = _edges_of(f[visible])
+            uv = camera.project(check_array(vertices, "vertices", shape=(None, 3)))
+            pts = np.rint(uv[edges] * (1 << _SHIFT)).astype(np.int32)  # (E, 2, 2)
+            ok = np.all(np.abs(pts) < (1 << 30 - _SHIFT), axis=(1, 2))
+            layer = out.copy()
+            cv2.polylines(layer, list(pts[ok].reshape(-1, 2, 1, 2)), False, WIRE_RGB, 1, cv2.LINE_AA, _SHIFT)
+            cv2.addWeighted(layer, _WIRE_ALPHA, out, 1 - _WIRE_ALPHA, 0, dst=out)
+    contours, _ = cv2.findContours(rendered.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(out, contours, -1, OUTLINE_RGB, max(1, W // 480), cv2.LINE_AA)
+    scale = max(0.4, W / 1280)
+    err = "undefined (empty input)" if not np.isfinite(score.error) else f"{100 * score.error:.2f}%"
+    text = f"{label}  error {err}" if label else f"error {err}"
+    _label(out, text, (8, int(24 * scale / 0.5)), scale)
+    return out, score
+
+
+class OverlayVideo:
+    """Writes RGB frames to a video file atomically (temporary file, renamed on ``close``).
+
+    Parameters
+    ----------
+    path : str or Path
+        Target; the container is given by ``fmt``.
+    fps : float
+    size : (int, int)
+        ``(width, height)`` of every frame.
+    fmt : {"mp4", "webm"}
+
+    Use as a context manager; an exception inside leaves no file behind.
+    """
+
+    def __init__(self, path: str | Path, *, fps: float, size: tuple[int, int], fmt: str):
+        if fmt not in _FOURCC:
+            raise ValueError(f"fmt: expected one of {sorted(_FOURCC)}, got {fmt!r}")
+        self.path = Path(path)
+        self.size = (int(size[0]), int(size[1]))
+        self._ctx = atomic_path(self.path)
+        tmp = self._ctx.__enter__()
+        self._writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*_FOURCC[fmt]), float(fps), self.size)
+        if not self._writer.isOpened():
+            self._ctx.__exit__(RuntimeError, RuntimeError(), None)
+            raise RuntimeError(f"{self.path}: OpenCV cannot open a {fmt} video writer")
+
+    def write(self, rgb: np.ndarray) -> None:
+        """Append one ``(H, W, 3) uint8`` RGB frame."""
+        if rgb.shape != (self.size[1], self.size[0], 3):
+            raise ValueError(f"{self.path}: frame is {rgb.shape}, video is {self.size[0]}x{self.size[1]}")
+        self._writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+
+    def close(self, exc: BaseException | None = None) -> None:
+        self._writer.release()
+        if exc is None:
+            self._ctx.__exit__(None, None, None)
+        else:
+            self._ctx.__exit__(type(exc), exc, exc.__traceback__)
+
+    def __enter__(self) -> OverlayVideo:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(exc)
+
+
+def contact_sheet(tiles: dict[tuple[str, int], np.ndarray], cameras: Sequence[str], frames: Sequence[int], *,
+                  width: int = 240, notes: dict[tuple[str, int], str] | None = None) -> np.ndarray:
+    """Tile thumbnails: one row per camera, one column per frame.
+
+    Parameters
+    ----------
+    tiles : dict
+        ``(camera, frame) -> (H, W, 3) uint8`` RGB overlays; missing pairs stay dark.
+    cameras : sequence of str
+        Row order.
+    frames : sequence of int
+        Column order.
+    width : int
+        Thumbnail width in pixels (height keeps each image's aspect ratio; rows use the tallest).
+    notes : dict, optional
+        ``(camera, frame) -> text`` written under each thumbnail's top-left label.
+
+    Returns
+    -------
+    (H', W', 3) uint8
+        RGB sheet with camera names on the left and frame numbers on top.
+    """
+    if not tiles:
+        raise ValueError("tiles: no overlay images for the contact sheet")
+    thumbs = {k: cv2.resize(v, (width, max(1, round(v.shape[0] * width / v.shape[1]))),
+                            interpolation=cv2.INTER_AREA) for k, v in tiles.items()}
+    th = max(t.shape[0] for t in thumbs.values())
+    left, top, gap = 90, 28, 4
+    sheet = np.full((top + len(cameras) * (th + gap), left + len(frames) * (width + gap), 3), 24, np.uint8)
+    for j, frame in enumerate(frames):
+        _label(sheet, f"frame {frame}", (left + j * (width + gap) + 6, 20), 0.5)
+    for i, cam in enumerate(cameras):
+        y = top + i * (th + gap)
+        _label(sheet, cam, (6, y + th // 2), 0.5)
+        for j, frame in enumerate(frames):
+            t = thumbs.get((cam, frame))
+            if t is None:
+                continue
+            x = left + j * (width + gap)
+            sheet[y:y + t.shape[0], x:x + width] = t
+            if notes and (cam, frame) in notes:
+                _label(sheet, notes[(cam, frame)], (x + 4, y + t.shape[0] - 8), 0.45)
+    return sheet

@@ -1,0 +1,96 @@
+"""The pipeline's configuration: one section per stage, loaded from TOML or JSON presets.
+
+A config file has one table per stage (``[segmentation]``, ``[carving]``, ``[meshing]``,
+``[track]``, ``[eval]``); every key is an option of that stage's frozen config dataclass, and
+missing keys take the dataclass defaults. Presets (``fast``, ``default``, ``quality``) are such
+files shipped in ``mvtrack/presets/``. The resolved config is saved in ``run.json`` with every run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from checks import InputError, config_from_dict, config_to_dict
+from eval.config import EvalConfig
+from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from track.config import TrackConfig
+
+__all__ = ["PipelineConfig", "PRESETS", "load_config", "preset_text"]
+
+PRESETS = ("fast", "default", "quality")
+
+
+@dataclasses.dataclass(frozen=True)
+class PipelineConfig:
+    """Every stage's config. Build with ``load_config``; saved as ``config_to_dict(cfg)``."""
+
+    segmentation: SegmentationConfig = dataclasses.field(default_factory=SegmentationConfig)
+    carving: CarvingConfig = dataclasses.field(default_factory=CarvingConfig)
+    meshing: MeshingConfig = dataclasses.field(default_factory=MeshingConfig)
+    track: TrackConfig = dataclasses.field(default_factory=TrackConfig)
+    eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return config_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, where: str = "config") -> PipelineConfig:
+        return config_from_dict(cls, data, where=where)
+
+    def replace(self, section: str, **changes: Any) -> PipelineConfig:
+        """A copy with options of one section changed (validated again)."""
+        return dataclasses.replace(self, **{section: dataclasses.replace(getattr(self, section), **changes)})
+
+
+def preset_text(name: str) -> str:
+    """The TOML text of a shipped preset."""
+    if name not in PRESETS:
+        raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    return resources.files("mvtrack.presets").joinpath(f"{name}.toml").read_text(encoding="utf-8")
+
+
+def _parse(text: str, where: str, suffix: str) -> dict[str, Any]:
+    try:
+        return json.loads(text) if suffix == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"{where}: cannot parse ({exc})") from None
+
+
+def load_config(path: str | Path | None = None, *, preset: str | None = None) -> PipelineConfig:
+    """Resolve the pipeline config: a preset (default ``"default"``) overlaid by a file.
+
+    Parameters
+    ----------
+    path : path, optional
+        A ``.toml`` or ``.json`` file with per-stage tables; keys override the preset's.
+    preset : {"fast", "default", "quality"}, optional
+
+    Raises
+    ------
+    InputError
+        Unparsable file, unknown section or option, invalid value (the message names the file,
+        section and option).
+    """
+    name = preset or "default"
+    data = _parse(preset_text(name), f"preset {name}", ".toml")
+    where = f"preset {name}"
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"{path}: config file not found")
+        user = _parse(path.read_text(encoding="utf-8"), str(path), path.suffix.lower())
+        for section, values in user.items():
+            if isinstance(values, dict) and isinstance(data.get(section), dict):
+                data[section] = {**data[section], **values}
+            else:
+                data[section] = values
+        where = str(path)
+    try:
+        return PipelineConfig.from_dict(data, where=where)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None

@@ -1,0 +1,1 @@
+"""Shipped pipeline presets (TOML), read with ``mvtrack.config.preset_text``."""

@@ -1,0 +1,180 @@
+"""Configs of the recon stages: segmentation, carving, meshing (frozen, validated, JSON-ready).
+
+Every run saves them in ``run.json`` under ``"recon"`` (``checks.config_to_dict``) and reads them
+back with ``checks.config_from_dict``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from checks import check_positive
+
+__all__ = ["SegmentationConfig", "CarvingConfig", "MeshingConfig"]
+
+SEGMENTATION_METHODS = ("auto", "plate", "mog2", "given")
+
+
+def _check_int(value, name: str, *, minimum: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SegmentationConfig:
+    """How colour frames become silhouettes.
+
+    Parameters
+    ----------
+    method : {"auto", "plate", "mog2", "given"}
+        ``plate``: per-pixel background model from the clean plate(s); ``mog2``: OpenCV MOG2
+        trained on the plate frames then frozen; ``given``: the scene's ``masks/`` pass through;
+        ``auto``: ``given`` when the scene has masks, else ``plate``.
+    color_threshold : float
+        A pixel is a foreground candidate when its RMS colour distance to the background mean,
+        in units of the per-pixel standard deviation, exceeds this.
+    min_std : float
+        Floor on the per-pixel standard deviation (grey levels): a single plate image has no
+        spread, and video noise is never zero.
+    shadow_ratio : (float, float)
+        Brightness ratio range ``[lo, hi]`` (pixel brightness / background brightness, along the
+        background colour) of cast shadows.
+    shadow_chroma : float
+        Largest chromaticity change (colour distance orthogonal to the background colour, as a
+        fraction of the background brightness) for a pixel to count as shadow.
+    open_radius, close_radius : int
+        Radii (pixels) of the opening (removes speckle) and closing (bridges gaps); 0 disables.
+    max_hole_area : int
+        Background holes inside the silhouette smaller than this (pixels) are filled.
+    min_blob_area : int
+        Foreground components smaller than this (pixels) are removed.
+    mog2_var_threshold : float
+        MOG2 ``varThreshold`` (squared Mahalanobis distance).
+    mog2_train_repeats : int
+        Times the plate frames are fed to MOG2 during training (a single plate image needs
+        several passes for the mixture to settle).
+    """
+
+    method: str = "auto"
+    color_threshold: float = 4.0
+    min_std: float = 3.0
+    shadow_ratio: tuple[float, float] = (0.35, 0.95)
+    shadow_chroma: float = 0.08
+    open_radius: int = 1
+    close_radius: int = 2
+    max_hole_area: int = 400
+    min_blob_area: int = 150
+    mog2_var_threshold: float = 25.0
+    mog2_train_repeats: int = 20
+
+    def __post_init__(self) -> None:
+        if self.method not in SEGMENTATION_METHODS:
+            raise ValueError(f"method: expected one of {SEGMENTATION_METHODS}, got {self.method!r}")
+        check_positive(self.color_threshold, "color_threshold")
+        check_positive(self.min_std, "min_std")
+        check_positive(self.shadow_chroma, "shadow_chroma", allow_zero=True)
+        check_positive(self.mog2_var_threshold, "mog2_var_threshold")
+        lo_hi = tuple(self.shadow_ratio)
+        if len(lo_hi) != 2 or not 0 <= lo_hi[0] < lo_hi[1] <= 1:
+            raise ValueError(f"shadow_ratio: expected (lo, hi) with 0 <= lo < hi <= 1, got {self.shadow_ratio!r}")
+        object.__setattr__(self, "shadow_ratio", (float(lo_hi[0]), float(lo_hi[1])))
+        for name in ("open_radius", "close_radius", "max_hole_area", "min_blob_area"):
+            _check_int(getattr(self, name), name, minimum=0)
+        _check_int(self.mog2_train_repeats, "mog2_train_repeats", minimum=1)
+
+
+@dataclass(frozen=True)
+class CarvingConfig:
+    """Voxel carving of the visual hull.
+
+    Parameters
+    ----------
+    resolution : int
+        Voxels along the longest side of the volume of interest (cubic voxels).
+    octree : bool
+        Coarse-to-fine carving (same voxels as the full grid, fewer projections).
+    octree_levels : int
+        Coarsest cells are ``2**octree_levels`` voxels wide.
+    max_outside : int
+        k-of-n voting: a voxel is carved when it projects outside the silhouette in more than
+        this many of the cameras that see it (0 = classic visual hull).
+    min_views : int
+        A voxel seen (in front of the camera and inside the image) by fewer cameras is carved.
+    lookup_table : bool
+        Cache, per rig and grid, the pixel of every voxel centre in every camera (full grid);
+        each frame is then gathers only. Pays off for long sequences; memory C x N^3 x 4 bytes.
+    margin : float
+        Metres added on every side of the volume of interest.
+    floor_z : float or None
+        Height of the floor (metres, world z); the volume derived from the cameras starts here.
+        ``None``: no floor clipping.
+    max_memory_gb : float
+        Budget for the grids this stage allocates; a larger estimate raises ``MvtrackError``
+        with the numbers before anything is allocated.
+    """
+
+    resolution: int = 128
+    octree: bool = True
+    octree_levels: int = 3
+    max_outside: int = 0
+    min_views: int = 2
+    lookup_table: bool = False
+    margin: float = 0.02
+    floor_z: float | None = 0.0
+    max_memory_gb: float = 4.0
+
+    def __post_init__(self) -> None:
+        _check_int(self.resolution, "resolution", minimum=4)
+        _check_int(self.octree_levels, "octree_levels", minimum=1)
+        _check_int(self.max_outside, "max_outside", minimum=0)
+        _check_int(self.min_views, "min_views", minimum=1)
+        if not isinstance(self.octree, bool):
+            raise ValueError(f"octree: expected a bool, got {self.octree!r}")
+        if not isinstance(self.lookup_table, bool):
+            raise ValueError(f"lookup_table: expected a bool, got {self.lookup_table!r}")
+        check_positive(self.margin, "margin", allow_zero=True)
+        if self.floor_z is not None and (isinstance(self.floor_z, bool)
+                                         or not isinstance(self.floor_z, (int, float))
+                                         or not math.isfinite(self.floor_z)):
+            raise ValueError(f"floor_z: expected a finite number or None, got {self.floor_z!r}")
+        check_positive(self.max_memory_gb, "max_memory_gb")
+
+
+@dataclass(frozen=True)
+class MeshingConfig:
+    """Visual hull surface extraction and the tracker's observations.
+
+    Parameters
+    ----------
+    band : int
+        The fused signed distance is evaluated on voxels within this many voxels of the carved
+        boundary; farther voxels take ``+-(band + 1)`` voxels (only their sign matters there).
+    min_component_faces : int
+        Connected components with fewer faces are removed (floaters).
+    decimate_faces : int or None
+        Target face count of a quadric edge-collapse decimation (pymeshlab); None = off.
+    remesh_edge : float or None
+        Target edge length (metres) of an isotropic remeshing (pymeshlab); None = off.
+    n_points : int
+        Oriented points sampled on the mesh for the tracker (area-uniform).
+    seed : int
+        Seed of the point sampling (combined with the frame index).
+    """
+
+    band: int = 2
+    min_component_faces: int = 100
+    decimate_faces: int | None = None
+    remesh_edge: float | None = None
+    n_points: int = 10_000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check_int(self.band, "band", minimum=1)
+        _check_int(self.min_component_faces, "min_component_faces", minimum=0)
+        _check_int(self.n_points, "n_points", minimum=1)
+        _check_int(self.seed, "seed", minimum=0)
+        if self.decimate_faces is not None:
+            _check_int(self.decimate_faces, "decimate_faces", minimum=4)
+        if self.remesh_edge is not None:
+            check_positive(self.remesh_edge, "remesh_edge")

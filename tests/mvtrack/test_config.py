@@ -1,0 +1,48 @@
+import json
+
+import pytest
+
+from checks import InputError
+from mvtrack.cli import main
+from mvtrack.config import PRESETS, PipelineConfig, load_config
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_presets_load_and_round_trip(name):
+    cfg = load_config(preset=name)
+    assert PipelineConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+
+
+def test_file_overrides_preset(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[carving]\nresolution = 96\n")
+    cfg = load_config(p, preset="fast")
+    assert cfg.carving.resolution == 96 and cfg.meshing.n_points == load_config(preset="fast").meshing.n_points
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[carving]\nresolutio = 96\n", r"c.toml.carving: unknown option\(s\) \['resolutio'\]"),
+    ("[carving]\nresolution = 2\n", r"c.toml.carving: resolution"),
+    ("[nope]\nx = 1\n", r"unknown option\(s\) \['nope'\]"),
+    ("[carving\n", "c.toml: cannot parse"),
+])
+def test_bad_config_names_file_section_option(tmp_path, text, match):
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    with pytest.raises(InputError, match=match):
+        load_config(p)
+
+
+def test_cli_config_show(capsys):
+    assert main(["config", "show", "fast"]) == 0
+    assert "[carving]" in capsys.readouterr().out
+    assert main(["config", "show", "default", "--resolved"]) == 0
+    assert json.loads(capsys.readouterr().out)["track"]["patch_size"] == 4
+
+
+def test_cli_user_error_is_one_line_exit_2(tmp_path, capsys):
+    p = tmp_path / "c.toml"
+    p.write_text("[carving]\nresolution = -1\n")
+    assert main(["config", "check", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("mvtrack config: error:") and "Traceback" not in err

@@ -1,0 +1,262 @@
+"""The EM tracker: a ``Tracker`` that precomputes once per sequence and fits one frame at a
+time, and the ``track_sequence`` generator (frame t starts from frame t-1's motions).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from checks import EmptyResultError, check_array
+from track.config import TrackConfig
+from track.deform import (
+    Motions,
+    blend_vertices,
+    blending_weights,
+    predict,
+    rigidity_terms,
+)
+from track.estep import find_candidates, hard_assign, posteriors
+from track.mesh import Reference, mean_edge_length, vertex_normals
+from track.mstep import GaussNewton
+from track.patches import grow_patches
+
+__all__ = ["FrameResult", "Tracker", "track_sequence"]
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """The tracked mesh of one frame.
+
+    Attributes
+    ----------
+    vertices : (V, 3) float64
+        Blended vertices x(v) (Eq. 2), world frame, metres; faces are the reference's.
+    normals : (V, 3) float64
+        Unit area-weighted vertex normals of ``vertices``.
+    motions : Motions
+        Patch motions (R_k (P, 3, 3), c_k (P, 3)); the next frame starts from them.
+    sigma : float
+        Sigma of the last E-step, metres.
+    iterations : int
+        EM iterations run.
+    converged : bool
+        True if the last step moved no patch centre more than ``convergence * meanEdge``.
+    outlier_fraction : float
+        Mean posterior of the outlier component over the observations (last E-step).
+    energy_data : float
+        Posterior-weighted sum of squared data residuals, square metres (last iteration).
+    energy_rigidity : float
+        E_r (Eq. 4), square metres (last iteration).
+    """
+
+    vertices: np.ndarray
+    normals: np.ndarray
+    motions: Motions
+    sigma: float
+    iterations: int
+    converged: bool
+    outlier_fraction: float
+    energy_data: float
+    energy_rigidity: float
+
+
+def _orthonormalise(r: np.ndarray) -> np.ndarray:
+    u, _, vt = np.linalg.svd(r)
+    fix = np.linalg.det(u @ vt) < 0
+    u[fix, :, -1] *= -1
+    return u @ vt
+
+
+class Tracker:
+    """Tracks a reference mesh through observed point clouds (the paper's EM, DESIGN.md §4).
+
+    Parameters
+    ----------
+    reference : Reference
+        The mesh to deform (its pose is the rest pose of the rigidity prior).
+    config : TrackConfig, optional
+
+    Attributes
+    ----------
+    patches : Patches
+    blending : Blending
+    mean_edge : float
+        Mean edge length of the reference, metres; every config length is in this unit.
+    """
+
+    def __init__(self, reference: Reference, config: TrackConfig | None = None) -> None:
+        self.reference = reference
+        self.config = cfg = config or TrackConfig()
+        x0, faces = reference.vertices, reference.faces
+        self.mean_edge = mean_edge_length(x0, faces)
+        self.normals0 = vertex_normals(x0, faces)
+        self.patches = grow_patches(x0, faces, size=cfg.patch_size)
+        self.blending = blending_weights(
+            x0, self.patches, width=cfg.blend_width * cfg.patch_size * self.mean_edge)
+        self.terms = rigidity_terms(self.patches, self.blending)
+        self.solver = GaussNewton(x0, self.patches, self.terms, damping=cfg.damping)
+        b = self.blending
+        self._own = np.flatnonzero(b.own)  # entries predicting a vertex by its own patch
+        if not np.array_equal(b.vertex[self._own], np.arange(len(x0))):
+            raise RuntimeError("Tracker: blending entries are not one own patch per vertex")
+        cand = slice(None) if cfg.neighbor_predictions else self._own
+        self._cand_vertex = b.vertex[cand]
+        self._cand_pred = b.patch[cand]  # the patch l making the prediction
+        self._cand_patch = self.patches.labels[self._cand_vertex]  # the patch k it stands for
+        # Pi_k of the paper: patch areas (a third of each incident face) times (1 - Pi_out).
+        v0, v1, v2 = (x0[faces[:, j]] for j in range(3))
+        farea = 0.5 * np.linalg.norm(np.cross(v1 - v0, v2 - v0), axis=1)
+        varea = sum(np.bincount(faces[:, j], weights=farea / 3.0, minlength=len(x0))
+                    for j in range(3))
+        parea = np.bincount(self.patches.labels, weights=varea, minlength=self.patches.n_patches)
+        parea = np.maximum(parea, 1e-12 * max(parea.sum(), 1e-300))
+        self._log_priors = np.log((1.0 - cfg.outlier_proportion) * parea / parea.sum())
+
+    @property
+    def n_patches(self) -> int:
+        """P, the number of patches."""
+        return self.patches.n_patches
+
+    def rest_motions(self) -> Motions:
+        """Motions of the reference pose (identity rotations, reference centres)."""
+        return Motions.identity(self.patches.centres)
+
+    def vertices_of(self, motions: Motions) -> np.ndarray:
+        """(V, 3) float64 blended vertices x(v) (Eq. 2) of ``motions``."""
+        return blend_vertices(self.reference.vertices, self.patches.centres, motions,
+                              self.blending)
+
+    def track_frame(
+        self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None
+    ) -> FrameResult:
+        """Fit the mesh to one frame's observations by EM.
+
+        Parameters
+        ----------
+        points : (M, 3) float64
+            Observed points y_i, world frame, metres.
+        normals : (M, 3) float64
+            Their outward normals (normalised here).
+        init_motions : Motions, optional
+            Starting motions (the previous frame's); the rest pose by default.
+
+        Returns
+        -------
+        FrameResult
+        """
+        points = check_array(points, "points", shape=(None, 3))
+        normals = check_array(normals, "normals", shape=(len(points), 3))
+        if len(points) == 0:
+            raise EmptyResultError("track_frame: no observed points")
+        nlen = np.linalg.norm(normals, axis=1)
+        if np.any(nlen < 1e-12):
+            raise ValueError(f"normals: {int(np.sum(nlen < 1e-12))} zero-length normal(s)")
+        normals = normals / nlen[:, None]
+        motions = init_motions if init_motions is not None else self.rest_motions()
+        if motions.rotations.shape[0] != self.n_patches:
+            raise ValueError(f"init_motions: expected {self.n_patches} patches, "
+                             f"got {motions.rotations.shape[0]}")
+        return self._em(points, normals, motions)
+
+    def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions) -> FrameResult:
+        cfg, me = self.config, self.mean_edge
+        x0, c0, b = self.reference.vertices, self.patches.centres, self.blending
+        deterministic = cfg.mode == "deterministic"
+        sigma0 = cfg.sigma0 * me
+        sigma = sigma0
+        lo = points.min(axis=0) - cfg.bbox_margin * me
+        hi = points.max(axis=0) + cfg.bbox_margin * me
+        outlier_density = cfg.outlier_proportion / float(np.prod(hi - lo))
+        post = None
+        converged = False
+        step = None
+        it = 0
+        for it in range(1, cfg.max_iters + 1):
+            pos, _ = predict(x0, c0, motions, b.vertex, b.patch)
+            own_pos = pos[self._own]
+            if cfg.match_on == "blended":
+                match = np.stack([np.bincount(b.vertex, weights=pos[:, a] * b.weight,
+                                              minlength=len(x0)) for a in range(3)], axis=1)
+            else:
+                match = own_pos
+            if post is not None and not deterministic:  # sigma after the previous M-step
+                d2 = np.sum((points[post.obs] - match[post.vertex]) ** 2, axis=1)
+                sw = post.weight.sum()
+                if sw > 0:
+                    sigma = float(np.sqrt(np.sum(post.weight * d2) / (3.0 * sw)))
+                sigma = min(max(sigma, cfg.sigma_min * me), sigma0)
+            cpos = pos if cfg.neighbor_predictions else own_pos
+            cnrm = np.einsum("nij,nj->ni", motions.rotations[self._cand_pred],
+                             self.normals0[self._cand_vertex])
+            cands = find_candidates(
+                points, normals, cpos, cnrm, self._cand_vertex, self._cand_patch,
+                self.n_patches, radius=cfg.search_sigmas * sigma,
+                max_candidates=cfg.max_candidates, normal_threshold=cfg.normal_threshold,
+                nearest_only=deterministic)
+            if deterministic:
+                post = hard_assign(cands)
+            else:
+                post = posteriors(
+                    cands, points, match, sigma, priors=cfg.priors,
+                    log_patch_priors=self._log_priors, outlier_density=outlier_density,
+                    outlier_weight=cfg.outlier_weight)
+            scale = cfg.data_weight
+            if cfg.data_scaling == "inv_sigma2" and not deterministic:
+                scale *= (sigma0 / sigma) ** 2
+            step = self.solver.step(
+                motions, points[post.obs], post.patch, post.vertex, post.weight,
+                data_scale=scale, rigidity_scale=cfg.rigidity_weight)
+            motions = step.motions
+            if step.max_move < cfg.convergence * me:
+                converged = True
+                break
+        motions = Motions(_orthonormalise(motions.rotations), motions.centres)
+        vertices = self.vertices_of(motions)
+        return FrameResult(
+            vertices=vertices,
+            normals=vertex_normals(vertices, self.reference.faces),
+            motions=motions,
+            sigma=sigma,
+            iterations=it,
+            converged=converged,
+            outlier_fraction=float(post.outlier.mean()),
+            energy_data=step.energy_data,
+            energy_rigidity=step.energy_rigidity,
+        )
+
+
+def track_sequence(
+    reference: Reference,
+    observations: Iterable[tuple[np.ndarray, np.ndarray]],
+    config: TrackConfig | None = None,
+    *,
+    init_motions: Motions | None = None,
+) -> Iterator[FrameResult]:
+    """Track ``reference`` through a sequence of observed point clouds.
+
+    Parameters
+    ----------
+    reference : Reference
+    observations : iterable of ((M_t, 3) float64, (M_t, 3) float64)
+        Points and normals of each frame, world frame, metres.
+    config : TrackConfig, optional
+    init_motions : Motions, optional
+        Start of the first frame (the rest pose by default).
+
+    Yields
+    ------
+    FrameResult
+        One per frame; frame t starts from frame t-1's motions, sigma reset every frame.
+    """
+    tracker = Tracker(reference, config)
+    motions = init_motions
+    for t, (points, normals) in enumerate(observations):
+        try:
+            result = tracker.track_frame(points, normals, motions)
+        except (ValueError, EmptyResultError) as exc:
+            raise type(exc)(f"frame {t}: {exc}") from None
+        motions = result.motions
+        yield result
