@@ -140,6 +140,13 @@ def write_scene(parsed: ParsedSource, scene_dir: str | Path, *, units: str | Non
     if masks_root is not None and not masks_root.is_dir():
         raise InputError(f"{masks_root}: --masks is not a directory")
     mask_files = {rec.name: find_masks(masks_root, rec) for rec in parsed.cameras} if masks_root else {}
+    for rec in parsed.cameras if masks_root else ():  # refuse before writing anything
+        files = mask_files[rec.name]
+        n = count_frames(rec.media) if rec.media is not None else len(files)
+        if len(files) != n:
+            where = files[0].parent if len(files) > 1 else files[0]
+            raise InputError(f"{where}: {len(files)} mask(s) for camera {rec.name!r}, which has "
+                             f"{n} frame(s)")
 
     warnings: list[str] = []
     per_camera: dict[str, Any] = {}
