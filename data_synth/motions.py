@@ -17,25 +17,31 @@ __all__ = ["DANCE", "DRIBBLE", "TWIRL", "motion_keys"]
 
 REST = Pose({})
 
-# about 0.36 s between keys: hands travel ~0.7 m between some keys, ~0.1 m per frame at 25 fps
+# 0.8 s between keys (scenes.dancer): hand tips peak at ~0.15 m per frame at 25 fps; the arms are
+# crossed from 1.6 s to 3.2 s
 DANCE = (
-    Pose({"l_shoulder": (0, -140, 0), "r_shoulder": (0, 140, 0), "l_elbow": (0, -20, 0),
+    Pose({"l_shoulder": (0, -120, 0), "r_shoulder": (0, 120, 0), "l_elbow": (0, -20, 0),
           "r_elbow": (0, 20, 0), "l_knee": (25, 0, 0), "r_knee": (25, 0, 0),
           "l_hip": (-15, 0, 0), "r_hip": (-15, 0, 0)}, root=(0.0, 0.0, -0.06)),
-    Pose({"l_shoulder": (0, -45, -60), "r_shoulder": (0, 45, 60), "r_hip": (-70, 0, 0),
-          "r_knee": (35, 0, 0), "spine": (0, 0, -10)}, root=(0.05, 0.0, 0.0)),
-    # arms crossed in front of the chest: left arm a little higher and further forward
-    Pose({"l_shoulder": (0, 15, -80), "r_shoulder": (0, -40, 80), "l_elbow": (0, 0, -75),
-          "r_elbow": (0, 0, 75), "chest": (0, 0, 15), "l_hip": (0, -12, 0), "r_hip": (0, 12, 0)}),
-    Pose({"l_shoulder": (0, 10, -85), "r_shoulder": (0, -45, 85), "l_elbow": (0, 0, -70),
-          "r_elbow": (0, 0, 70), "chest": (0, 0, -15), "l_hip": (0, -25, 0),
+    # arms crossed in front of the chest: upper arms forward, forearms across, ~0.25 m in front
+    # of the chest; the left arm is higher so the forearms pass ~0.1 m apart (angles solved
+    # for those limb directions)
+    Pose({"l_shoulder": (-49, -27, -49), "r_shoulder": (-46, 1, 46), "l_elbow": (-73, 24, -73),
+          "r_elbow": (-81, -38, 81), "chest": (0, 0, 12), "l_hip": (0, -12, 0), "r_hip": (0, 12, 0)}),
+    Pose({"l_shoulder": (-49, -27, -49), "r_shoulder": (-46, 1, 46), "l_elbow": (-73, 24, -73),
+          "r_elbow": (-81, -38, 81), "chest": (0, 0, -12), "l_hip": (0, -20, 0),
           "l_knee": (10, 0, 0)}, root=(-0.05, 0.0, 0.0)),
-    Pose({"l_shoulder": (0, -45, 0), "r_shoulder": (0, 135, 0), "spine": (0, 10, 0),
-          "l_hip": (0, -20, 0), "r_hip": (0, 20, 0)}, root=(0.0, 0.05, -0.04)),
-    Pose({"l_shoulder": (-80, -30, 0), "r_shoulder": (0, 45, -20), "l_hip": (-75, 0, 0),
-          "l_knee": (30, 0, 0), "spine": (0, 0, 12), "r_elbow": (0, 60, 0)}, root=(0.0, 0.0, 0.0)),
-    Pose({"l_shoulder": (0, 20, -85), "r_shoulder": (0, -35, 85), "l_elbow": (0, 0, -70),
-          "r_elbow": (0, 0, 70), "r_knee": (20, 0, 0), "l_knee": (20, 0, 0),
+    # uncross: the (higher) left arm goes up, the right one down, so they never pass through
+    Pose({"l_shoulder": (-34, -81, -34), "r_shoulder": (-28, -2, 28), "l_elbow": (1, -17, 1),
+          "chest": (0, 0, -5)}),
+    Pose({"l_shoulder": (0, -50, -40), "r_shoulder": (0, 50, 40), "r_hip": (-55, 0, 0),
+          "r_knee": (35, 0, 0), "spine": (0, 0, -10)}, root=(0.05, 0.0, 0.0)),
+    Pose({"l_shoulder": (0, -45, 0), "r_shoulder": (0, 110, 0), "spine": (0, 10, 0),
+          "l_hip": (0, -15, 0), "r_hip": (0, 15, 0)}, root=(0.0, 0.05, -0.04)),
+    Pose({"l_shoulder": (-60, -20, 0), "r_shoulder": (0, 40, -20), "l_hip": (-55, 0, 0),
+          "l_knee": (30, 0, 0), "spine": (0, 0, 12), "r_elbow": (0, 50, 0)}),
+    Pose({"l_shoulder": (-49, -27, -49), "r_shoulder": (-46, 1, 46), "l_elbow": (-73, 24, -73),
+          "r_elbow": (-81, -38, 81), "r_knee": (20, 0, 0), "l_knee": (20, 0, 0),
           "l_hip": (-10, 0, 0), "r_hip": (-10, 0, 0)}, root=(0.0, -0.05, -0.05)),
     REST,
 )

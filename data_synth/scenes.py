@@ -110,7 +110,7 @@ def _joint_positions(rot: np.ndarray, trans: np.ndarray, name: str) -> np.ndarra
 def dancer(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth:
     """One watertight body (~5k vertices) dancing fast; arms cross in front of the torso."""
     times = _times(n_frames, fps)
-    verts, _, _ = _animate_body(motions.DANCE, times, seed, step=0.36)
+    verts, _, _ = _animate_body(motions.DANCE, times, seed, step=0.8)
     body = body_mesh()
     return _finish("dancer", verts, body.faces.copy(), np.zeros(verts.shape[1], np.int64), fps, seed)
 

@@ -137,7 +137,8 @@ def interpolate_poses(keys: list[tuple[float, Pose]], times: np.ndarray) -> np.n
     Returns
     -------
     (T, J + 1, 3) float64
-        Catmull-Rom interpolation of the key arrays (C1 continuous, passes through every key).
+        Eased interpolation between consecutive keys (smoothstep: zero velocity at each key,
+        C1 continuous, never overshoots a key, so limbs posed apart stay apart in between).
     """
     kt = np.array([k[0] for k in keys], dtype=np.float64)
     if np.any(np.diff(kt) <= 0):
@@ -146,13 +147,5 @@ def interpolate_poses(keys: list[tuple[float, Pose]], times: np.ndarray) -> np.n
     t = np.clip(np.asarray(times, dtype=np.float64), kt[0], kt[-1])
     i = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, len(kt) - 2)
     s = ((t - kt[i]) / (kt[i + 1] - kt[i]))[:, None, None]
-    p0 = kv[np.maximum(i - 1, 0)]
-    p1 = kv[i]
-    p2 = kv[i + 1]
-    p3 = kv[np.minimum(i + 2, len(kt) - 1)]
-    # uniform Catmull-Rom; tangents at the ends are one-sided
-    m1 = 0.5 * (p2 - p0)
-    m2 = 0.5 * (p3 - p1)
-    s2, s3 = s * s, s * s * s
-    return ((2 * s3 - 3 * s2 + 1) * p1 + (s3 - 2 * s2 + s) * m1
-            + (-2 * s3 + 3 * s2) * p2 + (s3 - s2) * m2)
+    w = s * s * (3.0 - 2.0 * s)
+    return (1.0 - w) * kv[i] + w * kv[i + 1]

@@ -198,10 +198,12 @@ def _closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.nda
 def point_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Exact distance from points to a triangle mesh's surface.
 
-    Candidate triangles are the ``k`` nearest by centroid; a point whose best distance is not
-    below ``d_k - R`` (``d_k`` the k-th centroid distance, ``R`` the largest centroid-to-corner
-    radius) could be closer to a non-candidate, so it is redone with 4k candidates, up to all
-    triangles. The result is therefore exact, not a sampling estimate.
+    Triangles are grouped by size (centroid-to-corner radius within a factor 2 of each other,
+    the bulk of a regular mesh in one group). Within a group, the first candidates of a point
+    are the ``k = 8`` triangles with the nearest centroids; if the best distance ``b`` found so
+    far is not below ``d_k - R`` (``d_k`` the k-th centroid distance, ``R`` the group's largest
+    radius), a non-candidate could be closer, and every triangle whose centroid lies within
+    ``b + R`` is tested. The result is therefore exact, not a sampling estimate.
 
     Parameters
     ----------
@@ -219,30 +221,50 @@ def point_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndar
     v, f = _mesh(vertices, faces, "mesh")
     tri = v[f]
     centroid = tri.mean(axis=1)
-    radius = float(np.linalg.norm(tri - centroid[:, None], axis=2).max())
-    tree = cKDTree(centroid)
-    n_faces = f.shape[0]
+    radius = np.linalg.norm(tri - centroid[:, None], axis=2).max(axis=1)
+    r_ref = max(float(np.median(radius)), 1e-12)
+    group = np.searchsorted(r_ref * 2.0 ** np.arange(1, 64), radius)
     out = np.full(p.shape[0], np.inf)
-    todo = np.arange(p.shape[0])
-    k = min(16, n_faces)
-    while todo.size:
-        unresolved = []
-        step = max(1, _BATCH // k)
-        for start in range(0, todo.size, step):
-            idx = todo[start:start + step]
-            dk, cand = tree.query(p[idx], k=k)
-            dk = dk.reshape(idx.size, -1)
-            cand = cand.reshape(idx.size, -1)
-            t = tri[cand]  # (n, k, 3, 3)
-            q = p[idx][:, None, :]
-            closest = _closest_on_triangles(np.broadcast_to(q, t[:, :, 0].shape), t[:, :, 0], t[:, :, 1], t[:, :, 2])
-            best = np.linalg.norm(closest - q, axis=2).min(axis=1)
-            out[idx] = best
-            if k < n_faces:
-                unresolved.append(idx[best > dk[:, -1] - radius])
-        todo = np.concatenate(unresolved) if unresolved else np.zeros(0, dtype=np.int64)
-        k = min(4 * k, n_faces)
+    for g in np.unique(group):
+        sel = np.nonzero(group == g)[0]
+        _group_distance(p, tri[sel], centroid[sel], float(radius[sel].max()), out)
     return out
+
+
+def _pair_distances(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(N,) distances of points p (N, 3) to triangles tri (N, 3, 3), pairwise."""
+    closest = _closest_on_triangles(p, tri[:, 0], tri[:, 1], tri[:, 2])
+    return np.linalg.norm(closest - p, axis=1)
+
+
+def _group_distance(p: np.ndarray, tri: np.ndarray, centroid: np.ndarray, radius: float,
+                    out: np.ndarray) -> None:
+    """Lower ``out`` (N,) to the exact distance of each point to the triangles ``tri`` (G, 3, 3)."""
+    tree = cKDTree(centroid)
+    n = tri.shape[0]
+    k = min(8, n)
+    unresolved = []
+    step = max(1, _BATCH // k)
+    for start in range(0, p.shape[0], step):
+        idx = np.arange(start, min(start + step, p.shape[0]))
+        dk, cand = tree.query(p[idx], k=k)
+        dk = dk.reshape(idx.size, -1)
+        cand = cand.reshape(idx.size, -1)
+        d = _pair_distances(np.repeat(p[idx], k, axis=0), tri[cand.ravel()]).reshape(idx.size, k)
+        out[idx] = np.minimum(out[idx], d.min(axis=1))
+        if k < n:
+            unresolved.append(idx[out[idx] > dk[:, -1] - radius])
+    todo = np.concatenate(unresolved) if unresolved else np.zeros(0, dtype=np.int64)
+    # a closer triangle has its centroid within (best so far + radius): test exactly those
+    for start in range(0, todo.size, 256):
+        idx = todo[start:start + 256]
+        balls = tree.query_ball_point(p[idx], r=out[idx] + radius)
+        counts = np.array([len(b) for b in balls])
+        if counts.sum() == 0:
+            continue
+        owner = np.repeat(idx, counts)
+        d = _pair_distances(p[owner], tri[np.concatenate(balls).astype(np.int64)])
+        np.minimum.at(out, owner, d)
 
 
 @dataclass(frozen=True)

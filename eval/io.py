@@ -3,8 +3,7 @@
 Meshes: ``run/track/NNNNNN.ply`` (``what="track"``), ``run/recon/NNNNNN.ply`` (``"recon"``) or
 ``scene/gt/meshes/NNNNNN.ply`` (``"gt"``). Input silhouettes, the first source that has a
 directory for every camera: ``run/silhouettes/<cam>/``, ``scene/masks/<cam>/``,
-``scene/gt/masks/<cam>/``. Colour frames for the overlays: ``scene/images/<cam>/`` or
-``scene/videos/<cam>.mp4`` (optional).
+``scene/gt/masks/<cam>/``. Cameras and colour frames come from ``recon.scene.Scene``.
 """
 
 from __future__ import annotations
@@ -16,17 +15,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from checks import InputError
 from eval.silhouette import SilhouetteTable
 from recon.camera import Camera
-from recon.fileio import atomic_path, read_json, read_mask, read_png
+from recon.fileio import atomic_path, read_json, read_mask
 from recon.layout import RunLayout, SceneLayout, frame_name
 
 __all__ = ["WHATS", "resolve_scene", "mesh_dir", "mesh_frames", "MaskSource", "find_mask_source",
-           "FrameImages", "write_silhouette_csv", "read_silhouette_csv", "scene_fps"]
+           "write_silhouette_csv", "read_silhouette_csv"]
 
 WHATS = ("track", "recon", "gt")
 _MESH_NAME = re.compile(r"^(\d{6})\.ply$")  # excludes recon's NNNNNN.points.ply
@@ -123,76 +121,6 @@ def find_mask_source(run_root: str | Path, scene_root: str | Path, cameras: Sequ
             return MaskSource(root, kind)
     tried = ", ".join(str(r) for r, _ in candidates)
     raise InputError(f"no input silhouettes for every camera; looked for <camera>/ folders in {tried}")
-
-
-def scene_fps(scene_root: str | Path) -> float | None:
-    """scene.json's ``fps`` (None when absent)."""
-    path = SceneLayout(scene_root).scene_json
-    if not path.is_file():
-        return None
-    fps = read_json(path).get("fps")
-    if fps is None:
-        return None
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or fps <= 0:
-        raise InputError(f"{path}: 'fps' must be a positive number, got {fps!r}")
-    return float(fps)
-
-
-class FrameImages:
-    """The input colour frames of one camera, read in increasing frame order.
-
-    From ``scene/images/<cam>/NNNNNN.png`` if that folder exists, else ``scene/videos/<cam>.mp4``
-    (decoded forward, so frames must be requested in increasing order). ``available`` is False
-    when the scene has neither; overlays then draw on the silhouettes.
-    """
-
-    def __init__(self, scene_root: str | Path, camera: Camera):
-        layout = SceneLayout(scene_root)
-        self.camera = camera
-        self._dir = layout.image_dir(camera.name)
-        self._video_path = layout.video(camera.name)
-        self._cap = None
-        self._next = 0
-        if not self._dir.is_dir():
-            self._dir = None
-            if self._video_path.is_file():
-                self._cap = cv2.VideoCapture(str(self._video_path))
-                if not self._cap.isOpened():
-                    raise InputError(f"{self._video_path}: cannot open video")
-
-    @property
-    def available(self) -> bool:
-        return self._dir is not None or self._cap is not None
-
-    def read(self, frame: int) -> np.ndarray | None:
-        """(H, W, 3) uint8 RGB frame, or None when no colour frames exist."""
-        cam = self.camera
-        if self._dir is not None:
-            img = read_png(self._dir / frame_name(frame))
-            where = self._dir / frame_name(frame)
-        elif self._cap is not None:
-            if frame < self._next:
-                raise ValueError(f"{self._video_path}: frames must be read in increasing order")
-            img = None
-            while self._next <= frame:
-                ok, bgr = self._cap.read()
-                if not ok:
-                    raise InputError(f"{self._video_path}: video ends before frame {frame}")
-                self._next += 1
-                img = bgr
-            img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-            where = f"{self._video_path} frame {frame}"
-        else:
-            return None
-        if img.shape[:2] != (cam.height, cam.width):
-            raise InputError(f"{where}: image is {img.shape[1]}x{img.shape[0]}, camera {cam.name!r} "
-                             f"is {cam.width}x{cam.height}")
-        return img
-
-    def close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
 
 
 _CSV_HEADER = ("frame", "camera", "error", "fp_px", "fn_px", "iou")

@@ -9,6 +9,9 @@ every camera.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -21,14 +24,14 @@ from recon.camera import Camera
 from recon.fileio import atomic_path
 from recon.raster import rasterize
 
-__all__ = ["FP_RGB", "FN_RGB", "OUTLINE_RGB", "WIRE_RGB", "overlay_frame", "OverlayVideo",
-           "contact_sheet"]
+__all__ = ["FP_RGB", "FN_RGB", "OUTLINE_RGB", "WIRE_RGB", "overlay_frame", "draw_caption",
+           "OverlayVideo", "contact_sheet"]
 
 FP_RGB = (235, 50, 50)     # rendered, not in the input
 FN_RGB = (40, 110, 255)    # in the input, not rendered
 OUTLINE_RGB = (255, 220, 0)
 WIRE_RGB = (60, 230, 90)
-_TINT = 0.6
+_TINT = 0.8
 _WIRE_ALPHA = 0.45
 _SHIFT = 4  # sub-pixel bits for cv2 line drawing
 
@@ -47,8 +50,7 @@ def _label(img: np.ndarray, text: str, org: tuple[int, int], scale: float) -> No
 
 
 def overlay_frame(camera: Camera, vertices: np.ndarray, faces: np.ndarray, observed: np.ndarray, *,
-                  image: np.ndarray | None = None, wireframe: bool = True,
-                  label: str | None = None) -> tuple[np.ndarray, MaskScore]:
+                  image: np.ndarray | None = None, wireframe: bool = True) -> tuple[np.ndarray, MaskScore]:
     """Draw one frame's overlay for one camera and score its silhouette.
 
     Parameters
@@ -63,8 +65,6 @@ def overlay_frame(camera: Camera, vertices: np.ndarray, faces: np.ndarray, obser
         The input colour frame (RGB); without it the input silhouette is drawn in grey.
     wireframe : bool
         Draw the edges of the visible triangles.
-    label : str, optional
-        Text in the top-left corner (the silhouette error is appended).
 
     Returns
     -------
@@ -82,8 +82,6 @@ def overlay_frame(camera: Camera, vertices: np.ndarray, faces: np.ndarray, obser
     frags = rasterize(camera, vertices, faces)
     rendered = frags.mask
     score = compare_masks(rendered, obs, where=f"camera {camera.name!r}")
-    for sel, rgb in ((rendered & ~obs, FP_RGB), (obs & ~rendered, FN_RGB)):
-        out[sel] = (_TINT * np.array(rgb) + (1 - _TINT) * out[sel]).astype(np.uint8)
     if wireframe:
         visible = np.unique(frags.face[frags.face >= 0])
         if visible.size:
@@ -96,12 +94,34 @@ def overlay_frame(camera: Camera, vertices: np.ndarray, faces: np.ndarray, obser
             cv2.polylines(layer, list(pts[ok].reshape(-1, 2, 1, 2)), False, WIRE_RGB, 1, cv2.LINE_AA, _SHIFT)
             cv2.addWeighted(layer, _WIRE_ALPHA, out, 1 - _WIRE_ALPHA, 0, dst=out)
     contours, _ = cv2.findContours(rendered.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    cv2.drawContours(out, contours, -1, OUTLINE_RGB, max(1, W // 480), cv2.LINE_AA)
-    scale = max(0.4, W / 1280)
-    err = "undefined (empty input)" if not np.isfinite(score.error) else f"{100 * score.error:.2f}%"
-    text = f"{label}  error {err}" if label else f"error {err}"
-    _label(out, text, (8, int(24 * scale / 0.5)), scale)
+    cv2.drawContours(out, contours, -1, OUTLINE_RGB, max(1, W // 640), cv2.LINE_AA)
+    # disagreements last: they are thin bands along the outline and must stay visible
+    for sel, rgb in ((rendered & ~obs, FP_RGB), (obs & ~rendered, FN_RGB)):
+        out[sel] = (_TINT * np.array(rgb) + (1 - _TINT) * out[sel]).astype(np.uint8)
     return out, score
+
+
+def draw_caption(image: np.ndarray, text: str) -> np.ndarray:
+    """A copy of ``image`` ((H, W, 3) uint8) with ``text`` in its top-left corner, sized to the image."""
+    out = image.copy()
+    scale = float(np.clip(out.shape[1] / 1280, 0.3, 1.5))
+    _label(out, text, (6, int(6 + 22 * scale / 0.5)), scale)
+    return out
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence the C-level stderr (file descriptor 2) for a moment."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
 
 
 class OverlayVideo:
@@ -126,7 +146,8 @@ class OverlayVideo:
         self.size = (int(size[0]), int(size[1]))
         self._ctx = atomic_path(self.path)
         tmp = self._ctx.__enter__()
-        self._writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*_FOURCC[fmt]), float(fps), self.size)
+        with _quiet_stderr():  # FFmpeg complains about the VP80 tag in webm, then uses it fine
+            self._writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*_FOURCC[fmt]), float(fps), self.size)
         if not self._writer.isOpened():
             self._ctx.__exit__(RuntimeError, RuntimeError(), None)
             raise RuntimeError(f"{self.path}: OpenCV cannot open a {fmt} video writer")
@@ -152,7 +173,8 @@ class OverlayVideo:
 
 
 def contact_sheet(tiles: dict[tuple[str, int], np.ndarray], cameras: Sequence[str], frames: Sequence[int], *,
-                  width: int = 240, notes: dict[tuple[str, int], str] | None = None) -> np.ndarray:
+                  width: int = 240, notes: dict[tuple[str, int], str] | None = None,
+                  headers: dict[int, str] | None = None) -> np.ndarray:
     """Tile thumbnails: one row per camera, one column per frame.
 
     Parameters
@@ -166,7 +188,9 @@ def contact_sheet(tiles: dict[tuple[str, int], np.ndarray], cameras: Sequence[st
     width : int
         Thumbnail width in pixels (height keeps each image's aspect ratio; rows use the tallest).
     notes : dict, optional
-        ``(camera, frame) -> text`` written under each thumbnail's top-left label.
+        ``(camera, frame) -> text`` written in each thumbnail's bottom-left corner.
+    headers : dict, optional
+        ``frame -> text`` column titles (default ``"frame N"``).
 
     Returns
     -------
@@ -181,7 +205,7 @@ def contact_sheet(tiles: dict[tuple[str, int], np.ndarray], cameras: Sequence[st
     left, top, gap = 90, 28, 4
     sheet = np.full((top + len(cameras) * (th + gap), left + len(frames) * (width + gap), 3), 24, np.uint8)
     for j, frame in enumerate(frames):
-        _label(sheet, f"frame {frame}", (left + j * (width + gap) + 6, 20), 0.5)
+        _label(sheet, (headers or {}).get(frame, f"frame {frame}"), (left + j * (width + gap) + 6, 20), 0.5)
     for i, cam in enumerate(cameras):
         y = top + i * (th + gap)
         _label(sheet, cam, (6, y + th // 2), 0.5)

@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from eval.silhouette import SilhouetteTable  # noqa: E402
 from recon.fileio import atomic_path  # noqa: E402
@@ -22,6 +23,15 @@ def _save(fig, path: str | Path) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=_DPI, format="png")
     plt.close(fig)
+
+
+def _frame_axis(ax) -> None:
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+
+def _top(ax, floor: float) -> None:
+    """y from 0 to the data (at least ``floor``), so float noise never fills the axes."""
+    ax.set_ylim(0, max(floor, ax.get_ylim()[1]))
 
 
 def _markers(n_frames: int) -> str | None:
@@ -52,7 +62,8 @@ def plot_silhouette_error(table: SilhouetteTable, path: str | Path, *, title: st
     ax.set_xlabel("frame")
     ax.set_ylabel("error  |rendered XOR input| / |input|  (%)")
     ax.set_title("Silhouette reprojection error per camera" + (f" — {title}" if title else ""))
-    ax.set_ylim(bottom=0)
+    _top(ax, 1.0)
+    _frame_axis(ax)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     fig.tight_layout()
@@ -97,7 +108,7 @@ def plot_vertex_error(frames: np.ndarray, errors_m: np.ndarray, height_m: float,
         ax.plot(frames, cm * surface_m, color="tab:orange", lw=2, marker=marker, ms=3,
                 label="surface distance (symmetric mean)")
     ax.set_ylabel("error (cm)")
-    ax.set_ylim(bottom=0)
+    _top(ax, 0.1)
     ax.grid(alpha=0.3)
     sec = ax.secondary_yaxis("right", functions=(lambda y: y / (cm * height_m) * 100.0,
                                                  lambda p: p * cm * height_m / 100.0))
@@ -107,14 +118,15 @@ def plot_vertex_error(frames: np.ndarray, errors_m: np.ndarray, height_m: float,
     if with_jitter:
         ax2 = axes[1, 0]
         mm = 1000.0
-        ax2.plot(jitter_frames, mm * jitter_truth, color="tab:green", lw=2, label="truth")
-        ax2.plot(jitter_frames, mm * jitter_tracked, color="tab:red", lw=1.2, label="evaluated")
+        ax2.plot(jitter_frames, mm * jitter_truth, color="tab:green", lw=3, alpha=0.7, label="truth")
+        ax2.plot(jitter_frames, mm * jitter_tracked, color="tab:red", lw=1.2, ls="--", label="evaluated")
         ax2.set_ylabel("mean |acceleration| (mm / frame²)")
-        ax2.set_ylim(bottom=0)
+        _top(ax2, 0.1)
         ax2.grid(alpha=0.3)
         ax2.set_title("Temporal jitter: frame-to-frame vertex acceleration")
         ax2.legend(fontsize=8, loc="upper left")
     axes[-1, 0].set_xlabel("frame")
+    _frame_axis(axes[-1, 0])
     fig.tight_layout()
     _save(fig, path)
 

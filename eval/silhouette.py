@@ -162,6 +162,12 @@ class SilhouetteTable:
                 yield (int(frame), name, float(self.error[t, c]), int(self.fp_px[t, c]),
                        int(self.fn_px[t, c]), float(self.iou[t, c]))
 
+    def _camera_summary(self, c: int, percentile: float) -> dict:
+        col = self.error[:, c]
+        out = summary(col, percentile=percentile)
+        out["worst_frame"] = int(self.frames[np.nanargmax(col)]) if np.any(np.isfinite(col)) else None
+        return out
+
     def summary(self, *, percentile: float = 95.0) -> dict:
         """Statistics over all (frame, camera) pairs, per camera, and the worst pair.
 
@@ -169,7 +175,7 @@ class SilhouetteTable:
         -------
         dict
             ``error`` and ``iou``: ``eval.stats.summary`` over every pair; ``per_camera``:
-            the error summary of each camera; ``per_frame_mean``: the mean error over cameras
+            the error summary of each camera with its ``worst_frame``; ``per_frame_mean``: the mean error over cameras
             of each frame (a list, T); ``worst``: ``{"frame", "camera", "error"}`` of the largest
             error; ``undefined``: (frame, camera) pairs whose input silhouette is empty.
         """
@@ -177,8 +183,7 @@ class SilhouetteTable:
         out = {
             "error": summary(err, percentile=percentile),
             "iou": summary(self.iou, percentile=percentile),
-            "per_camera": {name: summary(err[:, c], percentile=percentile)
-                           for c, name in enumerate(self.cameras)},
+            "per_camera": {name: self._camera_summary(c, percentile) for c, name in enumerate(self.cameras)},
             "undefined": [{"frame": int(self.frames[t]), "camera": self.cameras[c]}
                           for t, c in zip(*np.nonzero(~np.isfinite(err)))],
         }

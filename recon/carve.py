@@ -17,6 +17,7 @@ per-voxel test above.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from checks import check_array
@@ -188,72 +189,73 @@ _IN_ALL, _OUT_ALL, _NOCARVE, _UNSEEN, _MIXED = range(5)
 _CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.int64)
 
 
-def _cell_rects(camera: Camera, lo_xyz: np.ndarray, hi_xyz: np.ndarray):
+def _cell_rects(camera: Camera, lo_xyz: np.ndarray, extent: float):
     """Pixel rectangles containing the rounded projections of every point of each box.
 
     Parameters
     ----------
-    lo_xyz, hi_xyz : (K, 3) float64
-        Box corners (metres, world).
+    lo_xyz : (K, 3) float64
+        Lower corners of the boxes (metres, world).
+    extent : float
+        Edge length of every box (metres).
 
     Returns
     -------
-    rect : (K, 4) int64
+    rect : (4, K) int64
         ``u0, u1, v0, v1`` inclusive, valid where ``front``.
     front : (K,) bool
         Every corner in front of the camera (so the whole box is).
     behind : (K,) bool
         No corner in front (so no point of the box is seen).
     """
-    corners = np.where(_CORNERS[None, :, :] == 1, hi_xyz[:, None, :], lo_xyz[:, None, :])  # (K, 8, 3)
-    R, t = camera.R, camera.t
-    pc = corners @ R.T + t
-    zc = pc[..., 2]
-    front = np.all(zc > NEAR, axis=1)
-    behind = np.all(zc <= NEAR, axis=1)
+    R, t, K = camera.R, camera.t, camera.K
+    base = lo_xyz @ R.T + t  # (K, 3) camera coordinates of the lower corners
+    offsets = (_CORNERS * extent) @ R.T  # (8, 3): the other corners, by linearity
+    xc = base[None, :, 0] + offsets[:, 0, None]  # (8, K)
+    yc = base[None, :, 1] + offsets[:, 1, None]
+    zc = base[None, :, 2] + offsets[:, 2, None]
+    front = np.all(zc > NEAR, axis=0)
+    behind = np.all(zc <= NEAR, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        a = pc[..., 0] / zc
-        b = pc[..., 1] / zc
-    K = camera.K
+        a = xc / zc
+        b = yc / zc
     if not camera.has_distortion:
         u = K[0, 0] * a + K[0, 1] * b + K[0, 2]
         v = K[1, 1] * b + K[1, 2]
-        umin, umax, vmin, vmax = u.min(1), u.max(1), v.min(1), v.max(1)
+        bounds = [np.minimum.reduce(u), np.maximum.reduce(u), np.minimum.reduce(v), np.maximum.reduce(v)]
         pad = 1e-6  # covers last-bit differences from the per-voxel projection
     else:
         # the normalised projection of the box lies in this rectangle; distort its boundary
-        amin, amax, bmin, bmax = a.min(1), a.max(1), b.min(1), b.max(1)
+        amin, amax = np.minimum.reduce(a), np.maximum.reduce(a)
+        bmin, bmax = np.minimum.reduce(b), np.maximum.reduce(b)
         s = np.linspace(0.0, 1.0, 9)
-        sa = np.concatenate([s, s, np.zeros(9), np.ones(9)])
-        sb = np.concatenate([np.zeros(9), np.ones(9), s, s])
-        aa = amin[:, None] + (amax - amin)[:, None] * sa[None]
-        bb = bmin[:, None] + (bmax - bmin)[:, None] * sb[None]
-        da, db = _distort(camera, aa, bb)
+        sa = np.concatenate([s, s, np.zeros(9), np.ones(9)])[:, None]
+        sb = np.concatenate([np.zeros(9), np.ones(9), s, s])[:, None]
+        da, db = _distort(camera, amin + (amax - amin) * sa, bmin + (bmax - bmin) * sb)
         u = K[0, 0] * da + K[0, 1] * db + K[0, 2]
         v = K[1, 1] * db + K[1, 2]
-        umin, umax, vmin, vmax = u.min(1), u.max(1), v.min(1), v.max(1)
+        bounds = [np.minimum.reduce(u), np.maximum.reduce(u), np.minimum.reduce(v), np.maximum.reduce(v)]
         pad = 1.0
+    lim = (camera.width + 10.0, camera.width + 10.0, camera.height + 10.0, camera.height + 10.0)
+    rect = np.empty((4, len(lo_xyz)), dtype=np.int64)
     with np.errstate(invalid="ignore"):
-        lim = np.array([camera.width, camera.height]) + 10.0
-        rect = np.stack([np.rint(np.clip(umin - pad, -10, lim[0])), np.rint(np.clip(umax + pad, -10, lim[0])),
-                         np.rint(np.clip(vmin - pad, -10, lim[1])), np.rint(np.clip(vmax + pad, -10, lim[1]))],
-                        axis=1)
-    rect = np.nan_to_num(rect, nan=0.0).astype(np.int64)
+        for i, (x, sign) in enumerate(zip(bounds, (-pad, pad, -pad, pad))):
+            rect[i] = np.rint(np.nan_to_num(np.clip(x + sign, -10.0, lim[i]), nan=0.0))
     return rect, front, behind
 
 
-def _classify(camera: Camera, sat: np.ndarray, lo_xyz, hi_xyz) -> np.ndarray:
+def _classify(camera: Camera, sat: np.ndarray, lo_xyz, extent) -> np.ndarray:
     """(K,) int codes (_IN_ALL ...) of cells for one camera, from the summed-area table."""
-    rect, front, behind = _cell_rects(camera, lo_xyz, hi_xyz)
+    rect, front, behind = _cell_rects(camera, lo_xyz, extent)
     W, H = camera.width, camera.height
-    u0, u1, v0, v1 = rect.T
+    u0, u1, v0, v1 = rect
     full_in_image = front & (u0 >= 0) & (u1 < W) & (v0 >= 0) & (v1 < H)
     cu0, cu1 = np.clip(u0, 0, W), np.clip(u1 + 1, 0, W)
     cv0, cv1 = np.clip(v0, 0, H), np.clip(v1 + 1, 0, H)
     area = np.maximum(cu1 - cu0, 0) * np.maximum(cv1 - cv0, 0)
     count = sat[cv1, cu1] - sat[cv0, cu1] - sat[cv1, cu0] + sat[cv0, cu0]
     count = np.where(area > 0, count, 0)
-    code = np.full(len(rect), _MIXED, dtype=np.int8)
+    code = np.full(rect.shape[1], _MIXED, dtype=np.int8)
     code[front & ~full_in_image & (count == area)] = _NOCARVE
     code[front & (area == 0)] = _UNSEEN
     code[behind] = _UNSEEN
@@ -266,11 +268,7 @@ def carve_octree(cameras: list[Camera], masks, grid: VoxelGrid, *, max_outside: 
                  min_views: int = 1, levels: int = 3) -> np.ndarray:
     """Coarse-to-fine carving; returns exactly the occupancy of ``carve_full`` (see module doc)."""
     padded = _padded_masks(cameras, masks)
-    sats = []
-    for cam, m in zip(cameras, masks):
-        sat = np.zeros((cam.height + 1, cam.width + 1), dtype=np.int64)
-        sat[1:, 1:] = np.asarray(m, dtype=np.int64).cumsum(0).cumsum(1)
-        sats.append(sat)
+    sats = [cv2.integral(np.asarray(m, dtype=np.uint8)) for m in masks]  # (H+1, W+1) int32
     shape = np.asarray(grid.shape, dtype=np.int64)
     n_cams = len(cameras)
     size = 1 << levels
@@ -286,11 +284,11 @@ def carve_octree(cameras: list[Camera], masks, grid: VoxelGrid, *, max_outside: 
             keep = _voxel_test(cameras, padded, grid, cells, max_outside, min_views)
             occ_leaf = cells[keep]
             break
-        lo_idx = cells * size
-        hi_idx = np.minimum(lo_idx + size, shape) - 1
-        lo_xyz = grid.origin + grid.spacing * lo_idx
-        hi_xyz = grid.origin + grid.spacing * hi_idx
-        codes = np.stack([_classify(c, s, lo_xyz, hi_xyz) for c, s in zip(cameras, sats)], axis=1)
+        # the box spanning the cell's voxel centres (cells at the far edges of the grid reach
+        # past it: a larger box only makes the test more conservative)
+        lo_xyz = grid.origin + grid.spacing * (cells * size)
+        extent = grid.spacing * (size - 1)
+        codes = np.stack([_classify(c, s, lo_xyz, extent) for c, s in zip(cameras, sats)], axis=1)
         n_in = np.count_nonzero(codes == _IN_ALL, axis=1)
         n_out = np.count_nonzero(codes == _OUT_ALL, axis=1)
         n_nocarve = np.count_nonzero((codes == _NOCARVE) | (codes == _UNSEEN), axis=1)

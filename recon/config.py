@@ -57,7 +57,7 @@ class SegmentationConfig:
     """
 
     method: str = "auto"
-    color_threshold: float = 4.0
+    color_threshold: float = 5.0
     min_std: float = 3.0
     shadow_ratio: tuple[float, float] = (0.35, 0.95)
     shadow_chroma: float = 0.08

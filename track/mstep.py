@@ -2,10 +2,14 @@
 
 Unknowns: per patch an axis-angle increment w_k about the moved centre and a translation t_k
 (6P in all): R_k <- exp([w_k]x) R_k, c_k <- c_k + t_k. A prediction linearises as
-x_k(v) + J [w_k; t_k] with J = [-[q]x, I], q = R_k (x0(v) - c0_k). Every term is a squared
-3-vector residual, so each 6x6 block of the normal equations is a closed form in a few weighted
-moments of q (sum w, sum w a, sum w b, sum w a b^T), summed with precomputed sparse matrices;
-the blocks fill a sparse matrix whose pattern (own patch + neighbour pairs) is fixed per sequence.
+x_k(v) + J [w_k; t_k] with J = [-[q]x, I], q = R_k d, d = x0(v) - c0_k.
+
+Every term is a squared 3-vector residual linear in the rotated offsets q, so each 6x6 block of
+the normal equations, the gradient and the energy are closed forms in weighted moments of d
+(sum w, sum w d, sum w d d^T, ...) rotated by the current R_k. The rigidity moments (Eq. 4) are
+constant per neighbour pair and computed once per sequence, so the rigidity term costs O(pairs)
+per iteration; the data moments are summed per patch from the posteriors. The blocks fill a
+sparse matrix whose pattern (own patch + neighbour pairs) is fixed per sequence.
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import splu
 
 from track.deform import Motions, RigidityTerms, rotations_from_axis_angle
 from track.patches import Patches
@@ -51,10 +55,16 @@ def _skew(a: np.ndarray) -> np.ndarray:
     return k
 
 
-def _blocks(mom: np.ndarray) -> np.ndarray:
-    """6x6 blocks sum w J_a^T J_b from moments [sum w, sum w a, sum w b, sum w a b^T] (n, 16)."""
-    w, a, b, m = mom[:, 0], mom[:, 1:4], mom[:, 4:7], mom[:, 7:16].reshape(-1, 3, 3)
-    out = np.zeros((len(mom), 6, 6))
+def _cross_of(n: np.ndarray) -> np.ndarray:
+    """sum w a x b from N = sum w a b^T, for (n, 3, 3) N."""
+    return np.stack([n[:, 1, 2] - n[:, 2, 1], n[:, 2, 0] - n[:, 0, 2], n[:, 0, 1] - n[:, 1, 0]],
+                    axis=1)
+
+
+def _blocks(w: np.ndarray, a: np.ndarray, b: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """6x6 blocks sum w J_a^T J_b, J_x = [-[x]x, I], from sum w (n,), sum w a, sum w b (n, 3)
+    and M = sum w a b^T (n, 3, 3)."""
+    out = np.zeros((len(w), 6, 6))
     eye = np.eye(3)
     out[:, :3, :3] = np.trace(m, axis1=1, axis2=2)[:, None, None] * eye - m.transpose(0, 2, 1)
     out[:, :3, 3:] = _skew(a)
@@ -63,15 +73,9 @@ def _blocks(mom: np.ndarray) -> np.ndarray:
     return out
 
 
-def _moments(w: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.concatenate(
-        [w[:, None], w[:, None] * a, w[:, None] * b,
-         (w[:, None, None] * a[:, :, None] * b[:, None, :]).reshape(-1, 9)], axis=1)
-
-
-def _grad(w: np.ndarray, a: np.ndarray, r: np.ndarray) -> np.ndarray:
-    wr = w[:, None] * r
-    return np.concatenate([np.cross(a, wr), wr], axis=1)
+def _rot(r: np.ndarray, m: np.ndarray, r2: np.ndarray) -> np.ndarray:
+    """R m R2^T for stacks of 3x3 matrices."""
+    return r @ m @ r2.transpose(0, 2, 1)
 
 
 class GaussNewton:
@@ -90,25 +94,39 @@ class GaussNewton:
 
     def __init__(self, vertices0: np.ndarray, patches: Patches, terms: RigidityTerms,
                  *, damping: float) -> None:
-        self.x0 = vertices0
-        self.c0 = patches.centres
-        self.terms = terms
         p = patches.n_patches
         pairs = patches.neighbours
         n_pairs = len(pairs)
-        self.n_patches, self.n_pairs = p, n_pairs
-        n = len(terms.vertex)
-        # Rigidity contributions: diag k (+), diag l (+), off-diagonal pair (k, l) (-).
-        rows = np.concatenate([terms.patch_k, terms.patch_l, p + terms.pair])
-        signs = np.concatenate([np.ones(2 * n), -np.ones(n)])
-        self._sum_blocks = sp.csr_matrix((signs, (rows, np.arange(3 * n))), shape=(p + n_pairs, 3 * n))
-        self._sum_grad = sp.csr_matrix(
-            (np.concatenate([np.ones(n), -np.ones(n)]),
-             (np.concatenate([terms.patch_k, terms.patch_l]), np.arange(2 * n))), shape=(p, 2 * n))
+        self.n_patches, self.pairs = p, pairs
+        self.offsets0 = vertices0 - patches.centres[patches.labels]  # d of each vertex, own patch
+        # Constant rigidity moments per pair.
+        c0 = patches.centres
+        dk = vertices0[terms.vertex] - c0[terms.patch_k]
+        dl = vertices0[terms.vertex] - c0[terms.patch_l]
+        w = terms.weight
+
+        def per_pair(x: np.ndarray) -> np.ndarray:
+            flat = x.reshape(len(x), -1)
+            return np.stack([np.bincount(terms.pair, weights=flat[:, j], minlength=n_pairs)
+                             for j in range(flat.shape[1])], axis=1).reshape((n_pairs,) + x.shape[1:])
+
+        self._rw = per_pair(w[:, None])[:, 0]
+        self._rsk = per_pair(w[:, None] * dk)
+        self._rsl = per_pair(w[:, None] * dl)
+        outer = lambda a, b: w[:, None, None] * a[:, :, None] * b[:, None, :]  # noqa: E731
+        self._rmkk = per_pair(outer(dk, dk))
+        self._rmll = per_pair(outer(dl, dl))
+        self._rmkl = per_pair(outer(dk, dl))
+        self._rek = np.trace(self._rmkk, axis1=1, axis2=2)
+        self._rel = np.trace(self._rmll, axis1=1, axis2=2)
+        # Sums of pair contributions onto patches: [k side; l side] -> patch.
+        self._to_patch = sp.csr_matrix(
+            (np.ones(2 * n_pairs), (np.concatenate([pairs[:, 0], pairs[:, 1]]),
+                                    np.arange(2 * n_pairs))), shape=(p, 2 * n_pairs))
         # Damping diagonal (P, 6): n_k * [rms_k^2 (rotation), 1 (translation)].
         sizes = patches.sizes.astype(np.float64)
-        d2 = np.sum((vertices0 - self.c0[patches.labels]) ** 2, axis=1)
-        rms2 = np.bincount(patches.labels, weights=d2, minlength=p) / sizes
+        rms2 = np.bincount(patches.labels, weights=np.sum(self.offsets0**2, axis=1),
+                           minlength=p) / sizes
         self._damp = damping * sizes[:, None] * np.concatenate(
             [np.repeat(np.maximum(rms2, 1e-12)[:, None], 3, axis=1), np.ones((p, 3))], axis=1)
         # Sparse pattern: diag blocks, upper (k, l) blocks, lower (l, k) blocks, each 6x6.
@@ -143,41 +161,66 @@ class GaussNewton:
         points : (n, 3) float64
             y_i of each data pair, metres.
         data_patch, data_vertex : (n,) int64
-            Patch k and matched vertex v_ik of each data pair.
+            Patch k and matched vertex v_ik (a vertex of P_k) of each data pair.
         data_weight : (n,) float64
             Posterior of each pair.
         data_scale, rigidity_scale : float
             Weights of the data and rigidity terms.
         """
-        p, t = self.n_patches, self.terms
+        p = self.n_patches
         rot, cen = motions.rotations, motions.centres
-        # Rigidity residuals r = x_k(v) - x_l(v).
-        qk = np.einsum("nij,nj->ni", rot[t.patch_k], self.x0[t.vertex] - self.c0[t.patch_k])
-        ql = np.einsum("nij,nj->ni", rot[t.patch_l], self.x0[t.vertex] - self.c0[t.patch_l])
-        r = qk + cen[t.patch_k] - ql - cen[t.patch_l]
-        w = rigidity_scale * t.weight
-        mom = self._sum_blocks @ np.concatenate(
-            [_moments(w, qk, qk), _moments(w, ql, ql), _moments(w, qk, ql)])
-        grad = self._sum_grad @ np.concatenate([_grad(w, qk, r), _grad(w, ql, r)])
-        e_rig = float(np.sum(t.weight * np.sum(r * r, axis=1)))
-        # Data residuals r = x_k(v_ik) - y_i (patch k's own prediction).
-        q = np.einsum("nij,nj->ni", rot[data_patch], self.x0[data_vertex] - self.c0[data_patch])
-        rd = q + cen[data_patch] - points
-        e_data = float(np.sum(data_weight * np.sum(rd * rd, axis=1)))
-        wd = data_scale * data_weight
-        dm = _moments(wd, q, q)
-        dg = _grad(wd, q, rd)
-        mom[:p] += np.stack([np.bincount(data_patch, weights=dm[:, j], minlength=p)
-                             for j in range(16)], axis=1)
-        grad += np.stack([np.bincount(data_patch, weights=dg[:, j], minlength=p)
-                          for j in range(6)], axis=1)
-        blocks = _blocks(mom)
-        diag = blocks[:p]
+        # Rigidity, per pair (k, l): residual x_k(v) - x_l(v) = q_k - q_l + (c_k - c_l).
+        k, l = self.pairs[:, 0], self.pairs[:, 1]
+        rk, rl = rot[k], rot[l]
+        ak = np.einsum("nij,nj->ni", rk, self._rsk)
+        al = np.einsum("nij,nj->ni", rl, self._rsl)
+        qkk, qll, qkl = _rot(rk, self._rmkk, rk), _rot(rl, self._rmll, rl), _rot(rk, self._rmkl, rl)
+        dc = cen[k] - cen[l]
+        rsum = ak - al + self._rw[:, None] * dc
+        e_rig = float(np.sum(self._rek + self._rel - 2 * np.trace(qkl, axis1=1, axis2=2)
+                             + 2 * np.sum(dc * (ak - al), axis=1) + self._rw * np.sum(dc**2, axis=1)))
+        s = rigidity_scale
+        diag_mom = self._to_patch @ np.concatenate([
+            np.concatenate([self._rw[:, None], ak, qkk.reshape(-1, 9)], axis=1),
+            np.concatenate([self._rw[:, None], al, qll.reshape(-1, 9)], axis=1)]) * s
+        grad_k = np.concatenate([-_cross_of(qkl) + np.cross(ak, dc), rsum], axis=1)
+        grad_l = -np.concatenate([-_cross_of(qkl) + np.cross(al, dc), rsum], axis=1)
+        grad = self._to_patch @ np.concatenate([grad_k, grad_l]) * s
+        upper = -s * _blocks(self._rw, ak, al, qkl)
+
+        # Data, per pair (i, k): residual x_k(v_ik) - y_i = q + c_k - y_i.
+        d = self.offsets0[data_vertex]
+        pw = data_weight
+        feats = np.concatenate([
+            pw[:, None], pw[:, None] * d,
+            (pw[:, None, None] * d[:, :, None] * d[:, None, :]).reshape(-1, 9),
+            pw[:, None] * points,
+            (pw[:, None, None] * d[:, :, None] * points[:, None, :]).reshape(-1, 9),
+            (pw * np.sum(points**2, axis=1))[:, None]], axis=1)
+        mom = np.stack([np.bincount(data_patch, weights=feats[:, j], minlength=p)
+                        for j in range(feats.shape[1])], axis=1)
+        dw, ds, dmdd = mom[:, 0], mom[:, 1:4], mom[:, 4:13].reshape(-1, 3, 3)
+        dy, dmdy, dyy = mom[:, 13:16], mom[:, 16:25].reshape(-1, 3, 3), mom[:, 25]
+        a = np.einsum("nij,nj->ni", rot, ds)
+        q = _rot(rot, dmdd, rot)
+        n_qy = rot @ dmdy
+        e_data = float(np.sum(np.trace(q, axis1=1, axis2=2) + dw * np.sum(cen**2, axis=1) + dyy
+                              + 2 * np.sum(cen * a, axis=1) - 2 * np.trace(n_qy, axis1=1, axis2=2)
+                              - 2 * np.sum(cen * dy, axis=1)))
+        sd = data_scale
+        grad += sd * np.concatenate([np.cross(a, cen) - _cross_of(n_qy),
+                                     a + dw[:, None] * cen - dy], axis=1)
+        diag_w = diag_mom[:, 0] + sd * dw
+        diag_a = diag_mom[:, 1:4] + sd * a
+        diag_m = diag_mom[:, 4:13].reshape(-1, 3, 3) + sd * q
+        diag = _blocks(diag_w, diag_a, diag_a, diag_m)
         diag[:, np.arange(6), np.arange(6)] += self._damp
-        upper = blocks[p:]
+
         flat = np.concatenate([diag.ravel(), upper.ravel(), upper.transpose(0, 2, 1).ravel()])
         h = sp.csc_matrix((flat[self._perm], self._indices, self._indptr), shape=(6 * p, 6 * p))
-        delta = spsolve(h, -grad.ravel()).reshape(p, 6)
+        lu = splu(h, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})
+        delta = lu.solve(-grad.ravel()).reshape(p, 6)
         new_rot = rotations_from_axis_angle(delta[:, :3]) @ rot
         new_cen = cen + delta[:, 3:]
         return StepResult(

@@ -30,6 +30,7 @@ __all__ = [
     "trailing_number",
     "as_rotation",
     "parse_floats",
+    "is_float",
     "list_images",
 ]
 
@@ -167,8 +168,9 @@ def as_rotation(R: np.ndarray, where: str) -> np.ndarray:
         raise InputError(f"{where}: rotation must be a finite 3x3 matrix, got shape {R.shape}")
     err = float(np.abs(R @ R.T - np.eye(3)).max())
     if err > _ROTATION_SNAP_TOL or np.linalg.det(R) <= 0:
+        det = np.linalg.det(R)
         raise InputError(
-            f"{where}: not a rotation matrix (|R R^T - I| = {err:.2e}, det = {np.linalg.det(R):.4f})"
+            f"{where}: not a rotation matrix (|R R^T - I| = {err:.2e}, det = {det:.4f})"
         )
     if err > 1e-12:
         u, _, vt = np.linalg.svd(R)
@@ -181,14 +183,14 @@ def parse_floats(tokens: list[str], where: str) -> np.ndarray:
     try:
         out = np.array([float(tok) for tok in tokens], dtype=np.float64)
     except ValueError:
-        bad = next(tok for tok in tokens if not _is_float(tok))
+        bad = next(tok for tok in tokens if not is_float(tok))
         raise InputError(f"{where}: expected a number, got {bad!r}") from None
     if not np.all(np.isfinite(out)):
         raise InputError(f"{where}: contains NaN or inf")
     return out
 
 
-def _is_float(tok: str) -> bool:
+def is_float(tok: str) -> bool:
     try:
         float(tok)
     except ValueError:
@@ -200,6 +202,9 @@ def list_images(folder: Path) -> list[Path]:
     """Image files directly in ``folder`` in natural order (hidden files skipped)."""
     if not folder.is_dir():
         return []
-    files = [p for p in folder.iterdir()
-             if p.is_file() and p.suffix.lower() in IMAGE_EXTS and not p.name.startswith(".")]
+    files = [
+        p
+        for p in folder.iterdir()
+        if p.is_file() and p.suffix.lower() in IMAGE_EXTS and not p.name.startswith(".")
+    ]
     return sorted(files, key=lambda p: natural_key(p.name))

@@ -70,14 +70,19 @@ def _by_number(folder: Path, number: int | None, *, dirs: bool) -> Path | None:
     """The one entry of ``folder`` whose name ends with ``number`` (``Image3`` for ``Camera3``)."""
     if number is None or not folder.is_dir():
         return None
-    hits = [p for p in folder.iterdir()
-            if p.is_dir() == dirs and trailing_number(p.stem if not dirs else p.name) == number]
+    hits = [
+        p
+        for p in folder.iterdir()
+        if p.is_dir() == dirs and trailing_number(p.stem if not dirs else p.name) == number
+    ]
     if not dirs:
         hits = [p for p in hits if p.suffix.lower() in VIDEO_EXTS]
     return hits[0] if len(hits) == 1 else None
 
 
-def find_rig_media(root: Path, names: tuple[str, ...]) -> tuple[MediaSource | None, MediaSource | None]:
+def find_rig_media(
+    root: Path, names: tuple[str, ...]
+) -> tuple[MediaSource | None, MediaSource | None]:
     """Look for a rig camera's video or image sequence and clean plate under ``root``.
 
     Tried in order, for each name ``n`` in ``names``: ``videos/<n>/video.*``,
@@ -218,6 +223,23 @@ def count_frames(media: MediaSource) -> int:
     return n
 
 
+def _honest_header(path: Path) -> tuple[bool, str | None]:
+    """Whether a video's header frame count is the number of frames that decode.
+
+    Readers of a scene trust the header (``recon.scene``); a file whose header promises frames
+    that do not decode (the studio set: 428 announced, 426 decode) is therefore decoded or
+    re-encoded instead of linked or copied. Returns (honest, the warning when not).
+    """
+    cap = _open_video(path)
+    header = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    cap.release()
+    n = count_frames(MediaSource("video", (path,)))
+    if header == n:
+        return True, None
+    return False, (f"{path}: the header announces {header} frames but {n} decode; written "
+                   "frame by frame instead of linked/copied")
+
+
 def video_fps(path: Path) -> float | None:
     cap = _open_video(path)
     fps = cap.get(cv2.CAP_PROP_FPS)
@@ -261,8 +283,9 @@ def _imwrite_bgr(path: Path, image: np.ndarray) -> None:
 
 def _check_size(path: Path, size: tuple[int, int], want: tuple[int, int], what: str) -> None:
     if tuple(size) != tuple(want):
-        raise InputError(f"{path}: {what} is {size[0]}x{size[1]}, the calibration says "
-                         f"{want[0]}x{want[1]}")
+        raise InputError(
+            f"{path}: {what} is {size[0]}x{size[1]}, the calibration says {want[0]}x{want[1]}"
+        )
 
 
 def _bring_image(src: Path, dst: Path, want: tuple[int, int], *, link: bool) -> str:
@@ -303,8 +326,15 @@ def _transcode(src: Path, dst: Path, want: tuple[int, int], progress: Progress, 
     return n
 
 
-def bring_frames(record: CameraRecord, layout: SceneLayout, size: tuple[int, int], *,
-                 link: bool, video: str, progress: Progress | None = None) -> dict[str, Any]:
+def bring_frames(
+    record: CameraRecord,
+    layout: SceneLayout,
+    size: tuple[int, int],
+    *,
+    link: bool,
+    video: str,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
     """Bring one camera's frames into the scene; returns its provenance entry.
 
     Parameters
@@ -333,18 +363,35 @@ def bring_frames(record: CameraRecord, layout: SceneLayout, size: tuple[int, int
         hows = set()
         for i, src in enumerate(progress(media.paths, desc=f"{cam} images")):
             hows.add(_bring_image(src, layout.image(cam, i), size, link=link))
-        return {"source": _rel_list(media.paths), "how": ", ".join(sorted(hows)),
-                "frames": len(media.paths), "written": f"images/{cam}/"}
+        return {
+            "source": _rel_list(media.paths),
+            "how": ", ".join(sorted(hows)),
+            "frames": len(media.paths),
+            "written": f"images/{cam}/",
+        }
     src = media.paths[0]
+    note = None
     if link or src.suffix.lower() == ".mp4":
-        _check_size(src, media_size(media), size, "video")
-        (_link if link else _copy)(src, layout.video(cam))
-        return {"source": str(src), "how": "linked" if link else "copied",
-                "frames": count_frames(media), "written": f"videos/{cam}.mp4"}
+        honest, note = _honest_header(src)
+        if honest:
+            _check_size(src, media_size(media), size, "video")
+            (_link if link else _copy)(src, layout.video(cam))
+            return {
+                "source": str(src),
+                "how": "linked" if link else "copied",
+                "frames": count_frames(media),
+                "written": f"videos/{cam}.mp4",
+            }
+    extra = {"warning": note} if note else {}
     if video == "mp4":
         n = _transcode(src, layout.video(cam), size, progress, f"{cam} transcode")
-        return {"source": str(src), "how": "transcoded to mp4v (lossy)", "frames": n,
-                "written": f"videos/{cam}.mp4"}
+        return {
+            "source": str(src),
+            "how": "transcoded to mp4v (lossy)",
+            "frames": n,
+            "written": f"videos/{cam}.mp4",
+            **extra,
+        }
     n = 0
     for frame in progress(_video_frames(src), desc=f"{cam} decode"):
         _check_size(src, (frame.shape[1], frame.shape[0]), size, "video frame")
@@ -352,12 +399,24 @@ def bring_frames(record: CameraRecord, layout: SceneLayout, size: tuple[int, int
         n += 1
     if n == 0:
         raise InputError(f"{src}: video has no decodable frame")
-    return {"source": str(src), "how": "decoded to PNG (lossless)", "frames": n,
-            "written": f"images/{cam}/"}
+    return {
+        "source": str(src),
+        "how": "decoded to PNG (lossless)",
+        "frames": n,
+        "written": f"images/{cam}/",
+        **extra,
+    }
 
 
-def bring_background(record: CameraRecord, layout: SceneLayout, size: tuple[int, int], *,
-                     link: bool, video: str, progress: Progress | None = None) -> dict[str, Any]:
+def bring_background(
+    record: CameraRecord,
+    layout: SceneLayout,
+    size: tuple[int, int],
+    *,
+    link: bool,
+    video: str,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
     """Bring one camera's clean plate; returns its provenance entry (see ``bring_frames``)."""
     progress = progress or _identity
     plate = record.background
@@ -366,15 +425,26 @@ def bring_background(record: CameraRecord, layout: SceneLayout, size: tuple[int,
     if plate.kind == "images":
         how = _bring_image(src, layout.background_image(cam), size, link=link)
         return {"source": str(src), "how": how, "written": f"background/{cam}.png"}
+    note = None
     if link or src.suffix.lower() == ".mp4":
-        _check_size(src, media_size(plate), size, "background video")
-        (_link if link else _copy)(src, layout.background_video(cam))
-        return {"source": str(src), "how": "linked" if link else "copied",
-                "written": f"background/{cam}.mp4"}
+        honest, note = _honest_header(src)
+        if honest:
+            _check_size(src, media_size(plate), size, "background video")
+            (_link if link else _copy)(src, layout.background_video(cam))
+            return {
+                "source": str(src),
+                "how": "linked" if link else "copied",
+                "written": f"background/{cam}.mp4",
+            }
+    extra = {"warning": note} if note else {}
     if video == "mp4":
         _transcode(src, layout.background_video(cam), size, progress, f"{cam} background")
-        return {"source": str(src), "how": "transcoded to mp4v (lossy)",
-                "written": f"background/{cam}.mp4"}
+        return {
+            "source": str(src),
+            "how": "transcoded to mp4v (lossy)",
+            "written": f"background/{cam}.mp4",
+            **extra,
+        }
     n_total = count_frames(plate)
     if n_total == 0:
         raise InputError(f"{src}: background video has no decodable frame")
@@ -384,13 +454,24 @@ def bring_background(record: CameraRecord, layout: SceneLayout, size: tuple[int,
         _check_size(src, (f.shape[1], f.shape[0]), size, "background video frame")
     median = np.median(np.stack(frames), axis=0).round().astype(np.uint8)
     _imwrite_bgr(layout.background_image(cam), median)
-    return {"source": str(src), "how": f"per-pixel median of {len(frames)} of {n_total} frames",
-            "written": f"background/{cam}.png"}
+    return {
+        "source": str(src),
+        "how": f"per-pixel median of {len(frames)} of {n_total} frames",
+        "written": f"background/{cam}.png",
+        **extra,
+    }
 
 
-def bring_masks(record: CameraRecord, files: list[Path], layout: SceneLayout,
-                size: tuple[int, int], n_frames: int, *, link: bool,
-                progress: Progress | None = None) -> dict[str, Any]:
+def bring_masks(
+    record: CameraRecord,
+    files: list[Path],
+    layout: SceneLayout,
+    size: tuple[int, int],
+    n_frames: int,
+    *,
+    link: bool,
+    progress: Progress | None = None,
+) -> dict[str, Any]:
     """Bring one camera's masks as ``masks/<cam>/NNNNNN.png``; mask ``i`` is frame ``i``.
 
     Raises
@@ -402,8 +483,10 @@ def bring_masks(record: CameraRecord, files: list[Path], layout: SceneLayout,
     progress = progress or _identity
     if len(files) != n_frames:
         where = files[0].parent if len(files) > 1 else files[0]
-        raise InputError(f"{where}: {len(files)} mask(s) for camera {record.name!r}, which has "
-                         f"{n_frames} frame(s)")
+        raise InputError(
+            f"{where}: {len(files)} mask(s) for camera {record.name!r}, which has "
+            f"{n_frames} frame(s)"
+        )
     w, h = size
     for i, src in enumerate(progress(files, desc=f"{record.name} masks")):
         dst = layout.mask(record.name, i)
@@ -412,8 +495,12 @@ def bring_masks(record: CameraRecord, files: list[Path], layout: SceneLayout,
             _link(src, dst)
         else:
             write_png(dst, read_mask(src, shape=(h, w)))
-    return {"source": _rel_list(files), "how": "linked" if link else "copied as 0/255 PNG",
-            "frames": len(files), "written": f"masks/{record.name}/"}
+    return {
+        "source": _rel_list(files),
+        "how": "linked" if link else "copied as 0/255 PNG",
+        "frames": len(files),
+        "written": f"masks/{record.name}/",
+    }
 
 
 def _rel_list(paths: tuple[Path, ...] | list[Path]) -> list[str] | str:

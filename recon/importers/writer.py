@@ -52,12 +52,15 @@ def _size_of(rec: CameraRecord, size: tuple[int, int] | None) -> tuple[int, int]
         return media_size(rec.media)
     if size is not None:
         return size
-    raise InputError(f"{rec.source}: camera {rec.name!r}: the calibration gives no image size and "
-                     "no frames were found; pass --size WIDTHxHEIGHT")
+    raise InputError(
+        f"{rec.source}: camera {rec.name!r}: the calibration gives no image size and "
+        "no frames were found; pass --size WIDTHxHEIGHT"
+    )
 
 
-def build_cameras(parsed: ParsedSource, *, scale: float,
-                  size: tuple[int, int] | None = None) -> list[Camera]:
+def build_cameras(
+    parsed: ParsedSource, *, scale: float, size: tuple[int, int] | None = None
+) -> list[Camera]:
     """Cameras in metres from the parsed records.
 
     Parameters
@@ -78,21 +81,40 @@ def build_cameras(parsed: ParsedSource, *, scale: float,
     cameras, seen = [], {}
     for rec in parsed.cameras:
         if rec.name in seen:
-            raise InputError(f"{rec.source}: camera name {rec.name!r} also used by {seen[rec.name]}")
+            raise InputError(
+                f"{rec.source}: camera name {rec.name!r} also used by {seen[rec.name]}"
+            )
         seen[rec.name] = rec.source
         w, h = _size_of(rec, size)
         try:
-            cameras.append(Camera(name=rec.name, width=int(w), height=int(h), K=rec.K,
-                                  dist=rec.dist, R=rec.R, t=np.asarray(rec.t) * scale))
+            cameras.append(
+                Camera(
+                    name=rec.name,
+                    width=int(w),
+                    height=int(h),
+                    K=rec.K,
+                    dist=rec.dist,
+                    R=rec.R,
+                    t=np.asarray(rec.t) * scale,
+                )
+            )
         except ValueError as exc:
             raise InputError(f"{rec.source}: {exc}") from None
     return cameras
 
 
-def write_scene(parsed: ParsedSource, scene_dir: str | Path, *, units: str | None = None,
-                masks_dir: str | Path | None = None, link: bool = False, video: str = "frames",
-                size: tuple[int, int] | None = None, force: bool = False,
-                progress: Callable[..., Iterable] | None = None) -> dict[str, Any]:
+def write_scene(
+    parsed: ParsedSource,
+    scene_dir: str | Path,
+    *,
+    units: str | None = None,
+    masks_dir: str | Path | None = None,
+    link: bool = False,
+    video: str = "frames",
+    size: tuple[int, int] | None = None,
+    force: bool = False,
+    progress: Callable[..., Iterable] | None = None,
+) -> dict[str, Any]:
     """Write the scene directory of a parsed data set.
 
     Parameters
@@ -139,50 +161,61 @@ def write_scene(parsed: ParsedSource, scene_dir: str | Path, *, units: str | Non
     masks_root = Path(masks_dir) if masks_dir is not None else None
     if masks_root is not None and not masks_root.is_dir():
         raise InputError(f"{masks_root}: --masks is not a directory")
-    mask_files = {rec.name: find_masks(masks_root, rec) for rec in parsed.cameras} if masks_root else {}
+    mask_files = (
+        {rec.name: find_masks(masks_root, rec) for rec in parsed.cameras} if masks_root else {}
+    )
     for rec in parsed.cameras if masks_root else ():  # refuse before writing anything
         files = mask_files[rec.name]
         n = count_frames(rec.media) if rec.media is not None else len(files)
         if len(files) != n:
             where = files[0].parent if len(files) > 1 else files[0]
-            raise InputError(f"{where}: {len(files)} mask(s) for camera {rec.name!r}, which has "
-                             f"{n} frame(s)")
+            raise InputError(
+                f"{where}: {len(files)} mask(s) for camera {rec.name!r}, which has {n} frame(s)"
+            )
 
     warnings: list[str] = []
     per_camera: dict[str, Any] = {}
     frame_counts: dict[str, int] = {}
     fps = parsed.fps
-    for rec, cam in zip(parsed.cameras, cameras):
+    for rec, cam in zip(parsed.cameras, cameras, strict=True):
         wh = (cam.width, cam.height)
         entry: dict[str, Any] = {"calibration": rec.source}
         if rec.aliases:
             entry["source_names"] = list(rec.aliases)
         if rec.media is not None:
-            entry["frames"] = bring_frames(rec, layout, wh, link=link, video=video, progress=progress)
+            entry["frames"] = bring_frames(
+                rec, layout, wh, link=link, video=video, progress=progress
+            )
             frame_counts[cam.name] = entry["frames"]["frames"]
             if fps is None and rec.media.kind == "video":
                 fps = video_fps(rec.media.paths[0])
         else:
             warnings.append(f"camera {cam.name!r}: no frames found in {parsed.root}")
         if rec.background is not None:
-            entry["background"] = bring_background(rec, layout, wh, link=link, video=video,
-                                                   progress=progress)
+            entry["background"] = bring_background(
+                rec, layout, wh, link=link, video=video, progress=progress
+            )
         if masks_root is not None:
             n = frame_counts.get(cam.name)
             files = mask_files[cam.name]
-            entry["masks"] = bring_masks(rec, files, layout, wh, len(files) if n is None else n,
-                                         link=link, progress=progress)
+            entry["masks"] = bring_masks(
+                rec, files, layout, wh, len(files) if n is None else n, link=link, progress=progress
+            )
             frame_counts.setdefault(cam.name, len(files))
+        warnings += [e["warning"] for e in entry.values() if isinstance(e, dict) and "warning" in e]
         per_camera[cam.name] = entry
     write_calibration(layout.calibration, cameras)
 
     if len(set(frame_counts.values())) > 1:
-        warnings.append(f"cameras have different frame counts {frame_counts}; n_frames is the "
-                        "smallest")
+        warnings.append(
+            f"cameras have different frame counts {frame_counts}; n_frames is the smallest"
+        )
     far = max(float(np.linalg.norm(c.center)) for c in cameras)
     if far > _FAR_CAMERA_M:
-        warnings.append(f"a camera centre is {far:.0f} m from the world origin: is the source in "
-                        f"millimetres or centimetres? (units: {unit}, {unit_origin}; use --units)")
+        warnings.append(
+            f"a camera centre is {far:.0f} m from the world origin: is the source in "
+            f"millimetres or centimetres? (units: {unit}, {unit_origin}; use --units)"
+        )
 
     scene: dict[str, Any] = {}
     if fps is not None:
@@ -194,8 +227,12 @@ def write_scene(parsed: ParsedSource, scene_dir: str | Path, *, units: str | Non
         "format": parsed.format,
         "source": str(Path(parsed.root).resolve()),
         "imported_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "units": {"source": unit, "origin": unit_origin, "metres_per_unit": scale,
-                  "converted_to": "m"},
+        "units": {
+            "source": unit,
+            "origin": unit_origin,
+            "metres_per_unit": scale,
+            "converted_to": "m",
+        },
         "mode": "link" if link else ("copy" if video == "frames" else "copy, mp4"),
         "conventions": list(parsed.notes),
         "cameras": per_camera,

@@ -1,0 +1,257 @@
+"""Evaluate a run directory: read meshes, masks and frames, compute every measure, write every
+output (CSV, metrics.json, plots, overlay videos, contact sheet, report.html).
+
+Outputs go to ``run/eval/`` for ``what="track"`` and to ``run/eval/<what>/`` otherwise, so
+evaluating the reconstruction or the truth never overwrites the tracking's report.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import numpy as np
+
+from checks import InputError, config_to_dict
+from eval import geometry, io, overlay, plots, report
+from eval.config import EvalConfig
+from eval.silhouette import SilhouetteTable, compare_masks
+from eval.stats import summary
+from recon.fileio import write_json, write_png
+from recon.layout import RunLayout, SceneLayout
+from recon.meshio import read_mesh
+from recon.raster import silhouette
+from recon.scene import Scene
+
+__all__ = ["output_dir", "evaluate_run"]
+
+_DEFAULT_FPS = 25.0
+
+
+def output_dir(run_root: str | Path, what: str) -> Path:
+    """``run/eval`` for ``track``, ``run/eval/<what>`` for ``recon`` and ``gt``."""
+    base = RunLayout(run_root).eval_dir
+    return base if what == "track" else base / what
+
+
+def _identity(it: Iterable, **_kw) -> Iterable:
+    return it
+
+
+def _contact_frames(frames: list[int], n: int) -> list[int]:
+    idx = np.unique(np.rint(np.linspace(0, len(frames) - 1, min(n, len(frames)))).astype(int))
+    return [frames[i] for i in idx]
+
+
+def _load_meshes(directory: Path, frames: list[int], progress) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [read_mesh(directory / f"{f:06d}.ply") for f in progress(frames, desc="reading meshes", unit="frame")]
+
+
+def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalConfig, progress) -> dict | None:
+    """Vertex, surface and jitter metrics against scene/gt/meshes (None without ground truth)."""
+    layout = SceneLayout(scene)
+    gt_dir = layout.gt_mesh(0).parent
+    if not gt_dir.is_dir():
+        return None
+    missing = [f for f in frames if not layout.gt_mesh(f).is_file()]
+    if missing:
+        raise InputError(f"{gt_dir}: ground truth missing for frame(s) {missing[:5]}"
+                         f"{' ...' if len(missing) > 5 else ''}")
+    truth = _load_meshes(gt_dir, frames, progress) if what != "gt" else meshes
+    height = geometry.subject_height(truth[0][0])
+    pct = cfg.percentile
+    out: dict = {"subject_height_m": height, "correspondence": None}
+    fixed = all(m[1].shape == meshes[0][1].shape and np.array_equal(m[1], meshes[0][1]) for m in meshes)
+    per_frame_vertex = None
+    if fixed:
+        index, used = geometry.vertex_correspondence(meshes[0][0], meshes[0][1], truth[0][0], truth[0][1],
+                                                     method=cfg.correspondence)
+        tracked = np.stack([m[0] for m in meshes])
+        true_v = np.stack([t[0] for t in truth])
+        errors = geometry.vertex_errors(tracked, true_v, index)
+        per_frame_vertex = errors
+        out["correspondence"] = used
+        out["vertex_error_m"] = summary(errors, percentile=pct)
+        out["vertex_error_frac_height"] = summary(errors / height, percentile=pct)
+        per_frame = errors.mean(axis=1)
+        out["per_frame_mean_vertex_error_m"] = per_frame.tolist()
+        worst = int(np.argmax(per_frame))
+        out["worst_vertex_frame"] = {"frame": frames[worst], "mean_m": float(per_frame[worst])}
+        consecutive = len(frames) >= 3 and np.all(np.diff(frames) == 1)
+        if consecutive:
+            j = geometry.jitter(tracked, true_v, index)
+            out["jitter"] = {"unit": "m per frame^2", "tracked_mean": float(j.tracked.mean()),
+                             "truth_mean": float(j.truth.mean()), "excess_mean": float(j.excess.mean()),
+                             "per_frame_tracked": j.tracked.tolist(), "per_frame_truth": j.truth.tolist(),
+                             "per_frame_excess": j.excess.tolist()}
+        else:
+            out["jitter"] = None  # acceleration needs three consecutive frames
+    else:
+        out["correspondence"] = "none (topology changes between frames)"
+    sym, haus = [], []
+    for t, frame in enumerate(progress(frames, desc="surface distance", unit="frame")):
+        rng = np.random.default_rng([cfg.seed, frame])
+        sd = geometry.surface_distance(meshes[t][0], meshes[t][1], truth[t][0], truth[t][1],
+                                       n_samples=cfg.surface_samples, rng=rng)
+        sym.append(sd.symmetric_mean)
+        haus.append(sd.hausdorff)
+    sym, haus = np.array(sym), np.array(haus)
+    out["surface_distance_m"] = summary(sym, percentile=pct)
+    out["surface_distance_frac_height"] = summary(sym / height, percentile=pct)
+    out["hausdorff_m"] = summary(haus, percentile=pct)
+    out["per_frame_surface_distance_m"] = sym.tolist()
+    out["_arrays"] = {"vertex_errors": per_frame_vertex, "surface": sym}
+    return out
+
+
+def evaluate_run(run_root: str | Path, *, scene: str | Path | None = None, what: str = "track",
+                 config: EvalConfig | None = None,
+                 progress: Callable[..., Iterable] | None = None) -> dict:
+    """Evaluate one mesh sequence of a run and write every output.
+
+    Parameters
+    ----------
+    run_root : str or Path
+        The run directory.
+    scene : str or Path, optional
+        The scene directory; default: run.json's ``"scene"``.
+    what : {"track", "recon", "gt"}
+        Which meshes to evaluate.
+    config : EvalConfig, optional
+    progress : callable, optional
+        ``progress(iterable, desc=..., unit=..., total=...)`` wrapper (a tqdm bar in the CLI).
+
+    Returns
+    -------
+    dict
+        The content of ``metrics.json`` (also written), with ``outputs`` naming every file.
+
+    Raises
+    ------
+    InputError
+        Missing scene, meshes, masks or ground-truth frames (the message names the path).
+    """
+    cfg = config or EvalConfig()
+    progress = progress or _identity
+    t_start = time.perf_counter()
+    run_root = Path(run_root)
+    scene = io.resolve_scene(run_root, scene)
+    scene_data = Scene.open(scene)
+    cameras = scene_data.cameras
+    src_dir = io.mesh_dir(run_root, scene, what)
+    frames = io.mesh_frames(src_dir)
+    masks = io.find_mask_source(run_root, scene, cameras)
+    meshes = _load_meshes(src_dir, frames, progress)
+    out_dir = output_dir(run_root, what)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fps = cfg.fps or scene_data.fps or _DEFAULT_FPS
+
+    def image(cam, frame):
+        return scene_data.frame(cam.name, frame) if scene_data.has_frames else None
+
+    sheet_frames = _contact_frames(frames, cfg.contact_frames)
+    tiles: dict[tuple[str, int], np.ndarray] = {}
+    videos: dict[str, dict[str, str]] = {}
+    writers = []
+    if cfg.overlay_videos:
+        for cam in cameras:
+            for fmt in cfg.video_formats:
+                rel = f"overlay/{cam.name}.{fmt}"
+                writers.append((cam.name, overlay.OverlayVideo(out_dir / rel, fps=fps,
+                                                               size=(cam.width, cam.height), fmt=fmt)))
+                videos.setdefault(cam.name, {})[fmt] = rel
+    scores = []
+    try:
+        for t, frame in enumerate(progress(frames, desc=f"eval {what}", unit="frame")):
+            vertices, faces = meshes[t]
+            row = []
+            for cam in cameras:
+                observed = masks.read(cam, frame)
+                if cfg.overlay_videos or frame in sheet_frames:
+                    img, score = overlay.overlay_frame(cam, vertices, faces, observed, image=image(cam, frame),
+                                                       wireframe=cfg.wireframe)
+                    if writers:
+                        err = "undefined" if not np.isfinite(score.error) else f"{100 * score.error:.2f}%"
+                        captioned = overlay.draw_caption(img, f"{cam.name} frame {frame} error {err}")
+                        for name, w in writers:
+                            if name == cam.name:
+                                w.write(captioned)
+                    if frame in sheet_frames:
+                        tiles[(cam.name, frame)] = img
+                else:
+                    score = compare_masks(silhouette(cam, vertices, faces), observed,
+                                          where=f"frame {frame}, camera {cam.name!r}")
+                row.append(score)
+            scores.append(row)
+    except BaseException as exc:
+        for _, w in writers:
+            w.close(exc)
+        raise
+    else:
+        for _, w in writers:
+            w.close()
+    finally:
+        scene_data.close()
+
+    table = SilhouetteTable.from_scores(frames, [c.name for c in cameras], scores)
+    sil = table.summary(percentile=cfg.percentile)
+    sil["fp_px"] = summary(table.fp_px, percentile=cfg.percentile)
+    sil["fn_px"] = summary(table.fn_px, percentile=cfg.percentile)
+    if sil["error"]["n"] == 0:
+        raise InputError(f"{masks.root}: every input silhouette is empty; the error is undefined")
+    # the worst frame joins the contact sheet, so the sheet always shows the biggest failure
+    worst = sil["worst"]
+    if worst["frame"] not in sheet_frames:
+        t = frames.index(worst["frame"])
+        for cam in cameras:
+            tiles[(cam.name, worst["frame"])] = overlay.overlay_frame(
+                cam, *meshes[t], masks.read(cam, worst["frame"]), image=image(cam, worst["frame"]),
+                wireframe=cfg.wireframe)[0]
+        scene_data.close()
+        sheet_frames = sorted(sheet_frames + [worst["frame"]])
+
+    gt = _ground_truth(frames, meshes, scene, what, cfg, progress)
+    gt_arrays = gt.pop("_arrays") if gt else None
+
+    io.write_silhouette_csv(out_dir / "silhouette_error.csv", table)
+    figures = {"Silhouette error per camera over time": "silhouette_error.png"}
+    plots.plot_silhouette_error(table, out_dir / "silhouette_error.png", title=what)
+    if gt:
+        figures["Error against the ground truth over time"] = "vertex_error.png"
+        j = gt.get("jitter")
+        plots.plot_vertex_error(
+            np.asarray(frames), gt_arrays["vertex_errors"], gt["subject_height_m"], out_dir / "vertex_error.png",
+            surface_m=gt_arrays["surface"], percentile=cfg.percentile,
+            jitter_frames=np.asarray(frames[1:-1]) if j else None,
+            jitter_tracked=np.asarray(j["per_frame_tracked"]) if j else None,
+            jitter_truth=np.asarray(j["per_frame_truth"]) if j else None)
+    figures["Error distributions"] = "histogram.png"
+    plots.plot_histograms(table.error, out_dir / "histogram.png",
+                          vertex_errors_m=gt_arrays["vertex_errors"] if gt else None,
+                          height_m=gt["subject_height_m"] if gt else None)
+    notes = {(c, f): ("empty input" if not np.isfinite(table.error[frames.index(f), k])
+                      else f"{100 * table.error[frames.index(f), k]:.2f}%")
+             for k, c in enumerate(table.cameras) for f in sheet_frames}
+    write_png(out_dir / "contact_sheet.png",
+              overlay.contact_sheet(tiles, table.cameras, sheet_frames, width=cfg.contact_width, notes=notes,
+                                    headers={worst["frame"]: f"frame {worst['frame']} (worst)"}))
+
+    files = {"silhouette_error.csv (frame, camera, error, fp_px, fn_px, iou)": "silhouette_error.csv",
+             "metrics.json": "metrics.json"}
+    metrics = {
+        "what": what, "run": str(run_root), "scene": str(scene), "mesh_dir": str(src_dir),
+        "mask_source": f"{masks.kind} ({masks.root})", "n_frames": len(frames),
+        "frames": [frames[0], frames[-1]], "cameras": list(table.cameras),
+        "config": config_to_dict(cfg), "silhouette": sil, "ground_truth": gt,
+        "outputs": {"csv": "silhouette_error.csv", "figures": list(figures.values()),
+                    "contact_sheet": "contact_sheet.png", "videos": videos, "report": "report.html"},
+    }
+    report.write_report(out_dir / "report.html", metrics, figures=figures, contact_sheet="contact_sheet.png",
+                        videos=videos, files=files,
+                        colours={"false_positive": overlay.FP_RGB, "false_negative": overlay.FN_RGB,
+                                 "outline": overlay.OUTLINE_RGB, "wireframe": overlay.WIRE_RGB})
+    metrics["seconds"] = time.perf_counter() - t_start
+    write_json(out_dir / "metrics.json", metrics)
+    metrics["output_dir"] = str(out_dir)
+    return metrics

@@ -1,0 +1,120 @@
+"""``mvtrack recon``: scene directory -> silhouettes -> visual hull meshes and oriented points."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from checks import InputError, MvtrackError, config_to_dict
+from mvtrack.config import PRESETS, load_config
+from mvtrack.progress import progress
+from mvtrack.rundir import RunDir, versions
+from recon.config import SEGMENTATION_METHODS
+from recon.frames import ReconJob, make_grid, run_frames
+from recon.scene import Scene
+
+EPILOG = """examples:
+  mvtrack recon scenes/dancer runs/dancer                      all frames, 128^3, local processes
+  mvtrack recon scenes/dancer runs/dancer --resolution 192 --frames 0-49
+  mvtrack recon scenes/studio runs/studio --segmentation mog2  footage + background/ plates
+  mvtrack recon scenes/dancer runs/dancer --scheduler tcp://10.0.0.5:8786   on a Dask cluster
+
+A rerun skips frames whose outputs exist (writes are atomic); delete RUN/recon/NNNNNN.* to redo
+a frame and RUN/silhouettes/ to segment again. Outputs: RUN/silhouettes/<camera>/NNNNNN.png,
+RUN/recon/NNNNNN.ply (mesh, vertex normals), RUN/recon/NNNNNN.points.ply (the tracker's
+observations); run.json gets the configs, the voxel grid and per-frame timings under "recon".
+See docs/recon.md.
+"""
+
+
+def add_parser(subparsers, parents):
+    p = subparsers.add_parser(
+        "recon", parents=parents, help="silhouettes and per-frame visual hull meshes + oriented points",
+        description="Segment every camera's frames (background plate, frozen MOG2, or given masks), "
+        "carve the visual hull of each frame on a voxel grid, and mesh the fused signed distance to "
+        "the silhouettes with marching cubes. Frames run in parallel (local processes or Dask).",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scene", metavar="SCENE", help="scene directory (calibration.json, videos/ or images/, ...)")
+    p.add_argument("run", metavar="RUN", help="run directory (created if missing)")
+    p.add_argument("--preset", choices=PRESETS, default="default", help="config preset (default: default)")
+    p.add_argument("--config", metavar="FILE", help="TOML/JSON config overriding the preset")
+    p.add_argument("--resolution", type=int, metavar="N", help="voxels along the longest side of the volume")
+    p.add_argument("--segmentation", choices=SEGMENTATION_METHODS,
+                   help="auto (given masks if present, else plate), plate, mog2, given")
+    p.add_argument("--frames", metavar="A-B", help="frame range, inclusive (default: all)")
+    p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: CPU count)")
+    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address, e.g. tcp://host:8786")
+    p.add_argument("--n-points", type=int, metavar="M", help="oriented points per frame for the tracker")
+    p.add_argument("--max-outside", type=int, metavar="K",
+                   help="k-of-n voting: carve a voxel only when outside in more than K cameras")
+    p.add_argument("--lookup-table", action="store_true", help="cache voxel->pixel tables (long sequences)")
+    p.add_argument("--decimate", type=int, metavar="F", help="decimate each mesh to about F faces")
+    p.set_defaults(func=run)
+    return p
+
+
+def _frame_range(text: str | None, n_frames: int) -> list[int]:
+    if text is None:
+        return list(range(n_frames))
+    try:
+        a, _, b = text.partition("-")
+        lo, hi = int(a), int(b) if b else int(a)
+    except ValueError:
+        raise InputError(f"--frames: expected A-B or A, got {text!r}") from None
+    if not 0 <= lo <= hi < n_frames:
+        raise InputError(f"--frames {text}: outside the scene's frames 0-{n_frames - 1}")
+    return list(range(lo, hi + 1))
+
+
+def _configs(args):
+    cfg = load_config(args.config, preset=args.preset)
+    changes = {"segmentation": {"method": args.segmentation},
+               "carving": {"resolution": args.resolution, "max_outside": args.max_outside,
+                           "lookup_table": True if args.lookup_table else None},
+               "meshing": {"n_points": args.n_points, "decimate_faces": args.decimate}}
+    try:
+        for section, opts in changes.items():
+            opts = {k: v for k, v in opts.items() if v is not None}
+            if opts:
+                cfg = cfg.replace(section, **opts)
+    except ValueError as exc:
+        raise InputError(f"recon options: {exc}") from None
+    return cfg.segmentation, cfg.carving, cfg.meshing
+
+
+def run(args) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
+    seg, carving, meshing = _configs(args)
+    scene = Scene.open(args.scene)
+    frames = _frame_range(args.frames, scene.n_frames)
+    grid = make_grid(scene, carving)
+    job = ReconJob(str(Path(args.scene).resolve()), str(Path(args.run).resolve()), grid, seg, carving, meshing)
+    t0 = time.perf_counter()
+    with RunDir(args.run) as rd:
+        previous = rd.state().get("recon", {})
+        results = run_frames(job, frames, workers=args.workers, scheduler=args.scheduler,
+                             progress=lambda it, total: progress(it, total=total, desc="recon", unit="frame"))
+        per_frame = dict(previous.get("frames", {}))
+        for r in results:  # a skipped frame keeps the record of the run that made it
+            key = f"{r['frame']:06d}"
+            if r["status"] != "skipped" or key not in per_frame:
+                per_frame[key] = r
+        rd.update(scene=job.scene_dir, versions=versions(),
+                  recon={"config": {"segmentation": config_to_dict(seg), "carving": config_to_dict(carving),
+                                    "meshing": config_to_dict(meshing)},
+                         "grid": grid.to_dict(), "scheduler": args.scheduler,
+                         "seconds": round(time.perf_counter() - t0, 3), "frames": per_frame})
+    done = [r for r in results if r["status"] == "done"]
+    empty = [r for r in results if r["status"] == "empty"]
+    if not args.quiet:
+        skipped = len(results) - len(done) - len(empty)
+        mean = sum(sum(r["seconds"].values()) for r in done) / max(len(done), 1)
+        print(f"recon: {len(done)} frames reconstructed ({mean:.2f} s/frame in the workers), "
+              f"{skipped} already done, grid {grid.shape} at {1000 * grid.spacing:.1f} mm -> {args.run}/recon/")
+    if empty:
+        raise MvtrackError(f"empty visual hull in {len(empty)} frame(s) {[r['frame'] for r in empty]}: "
+                           f"{empty[0]['message']}; check the silhouettes in {args.run}/silhouettes/")
+    return 0
+

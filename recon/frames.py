@@ -1,0 +1,199 @@
+"""Per-frame reconstruction jobs on a ``concurrent.futures`` executor (local processes or Dask).
+
+A job reads frame ``t`` of a scene, segments (or passes through) the silhouettes and writes
+``run/silhouettes/<camera>/NNNNNN.png``, carves and meshes, and writes ``run/recon/NNNNNN.ply``
+and ``run/recon/NNNNNN.points.ply``. Frames are independent and deterministic (the point
+sampling is seeded by ``(meshing.seed, t)``), so a local pool and a Dask cluster give identical
+files. Every write is atomic, so an existing output is a complete one and a rerun skips it.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from checks import EmptyResultError, InputError
+from recon.carve import VoxelLUT
+from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from recon.fileio import read_mask, write_png
+from recon.grid import VoxelGrid, volume_from_cameras
+from recon.hull import reconstruct
+from recon.layout import RunLayout
+from recon.meshio import write_mesh, write_points
+from recon.scene import Scene
+from recon.segment import Segmenter
+
+__all__ = ["ReconJob", "make_grid", "reconstruct_frame", "frame_done", "run_frames"]
+
+
+@dataclass(frozen=True, eq=False)
+class ReconJob:
+    """Everything a worker needs for any frame of one scene (picklable, small).
+
+    Attributes
+    ----------
+    scene_dir, run_dir : str
+    grid : VoxelGrid
+        Shared by every frame (volume of interest at the configured resolution).
+    segmentation, carving, meshing : configs
+    """
+
+    scene_dir: str
+    run_dir: str
+    grid: VoxelGrid
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    carving: CarvingConfig = field(default_factory=CarvingConfig)
+    meshing: MeshingConfig = field(default_factory=MeshingConfig)
+
+
+def make_grid(scene: Scene, carving: CarvingConfig) -> VoxelGrid:
+    """The scene's voxel grid: scene.json's volume, else the cameras' common view above the floor,
+    grown by ``carving.margin`` and divided into ``carving.resolution`` voxels along its longest side."""
+    if scene.volume is not None:
+        lo, hi = scene.volume
+    else:
+        lo, hi = volume_from_cameras(scene.cameras, floor_z=carving.floor_z)
+    lo = np.array(lo, dtype=float) - carving.margin
+    hi = np.array(hi, dtype=float) + carving.margin
+    if carving.floor_z is not None:
+        lo[2] = max(lo[2], carving.floor_z)
+    return VoxelGrid.from_volume(lo, hi, carving.resolution)
+
+
+def frame_done(run_dir: str, frame: int) -> bool:
+    """True when both outputs of ``frame`` exist (atomic writes: existing means complete)."""
+    lay = RunLayout(run_dir)
+    return lay.recon_mesh(frame).is_file() and lay.recon_points(frame).is_file()
+
+
+# Per-process state: workers keep the scene (open videos), the background models and the lookup
+# table between the frames they are given.
+_STATE: dict = {}
+
+
+def _worker_state(job: ReconJob):
+    key = (job.scene_dir, repr(job.segmentation))
+    if _STATE.get("key") != key:
+        scene = Scene.open(job.scene_dir)
+        _STATE.clear()
+        _STATE.update(key=key, scene=scene, segmenter=Segmenter(scene, job.segmentation))
+    lut = None
+    if job.carving.lookup_table:
+        lut_key = (job.scene_dir, tuple(job.grid.origin), job.grid.spacing, job.grid.shape)
+        if _STATE.get("lut_key") != lut_key:
+            _STATE.update(lut_key=lut_key, lut=VoxelLUT(_STATE["scene"].cameras, job.grid))
+        lut = _STATE["lut"]
+    return _STATE["scene"], _STATE["segmenter"], lut
+
+
+def _silhouettes(job: ReconJob, scene: Scene, segmenter: Segmenter, frame: int) -> list[np.ndarray]:
+    lay = RunLayout(job.run_dir)
+    masks = []
+    for cam in scene.cameras:
+        path = lay.silhouette(cam.name, frame)
+        if path.is_file():
+            masks.append(read_mask(path, shape=(cam.height, cam.width)))
+            continue
+        m = segmenter.mask(cam.name, frame)
+        write_png(path, m)
+        masks.append(m)
+    return masks
+
+
+def reconstruct_frame(job: ReconJob, frame: int) -> dict:
+    """Reconstruct one frame and write its outputs (skipped when they already exist).
+
+    Returns
+    -------
+    dict
+        ``frame``, ``status`` (``"done"``, ``"skipped"`` or ``"empty"``), ``seconds`` per step,
+        ``vertices``, ``faces``, ``voxels``, and ``message`` for an empty hull.
+    """
+    if frame_done(job.run_dir, frame):
+        return {"frame": frame, "status": "skipped"}
+    t0 = time.perf_counter()
+    scene, segmenter, lut = _worker_state(job)
+    masks = _silhouettes(job, scene, segmenter, frame)
+    t1 = time.perf_counter()
+    try:
+        hull = reconstruct(scene.cameras, masks, job.grid, carving=job.carving, meshing=job.meshing,
+                           frame=frame, lut=lut)
+    except EmptyResultError as exc:
+        return {"frame": frame, "status": "empty", "message": str(exc)}
+    t2 = time.perf_counter()
+    lay = RunLayout(job.run_dir)
+    write_points(lay.recon_points(frame), hull.points, hull.point_normals)
+    write_mesh(lay.recon_mesh(frame), hull.vertices, hull.faces, normals=hull.normals)  # last: marks done
+    t3 = time.perf_counter()
+    seconds = {"segment": t1 - t0, **hull.seconds, "write": t3 - t2}
+    return {"frame": frame, "status": "done", "seconds": {k: round(v, 4) for k, v in seconds.items()},
+            "vertices": int(len(hull.vertices)), "faces": int(len(hull.faces)),
+            "voxels": int(hull.occupancy.sum())}
+
+
+def _init_worker() -> None:
+    import cv2
+
+    cv2.setNumThreads(1)  # one frame per process: no nested thread pools
+
+
+def run_frames(job: ReconJob, frames: Sequence[int], *, workers: int | None = None,
+               scheduler: str | None = None, progress: Callable | None = None) -> list[dict]:
+    """Reconstruct ``frames`` in parallel; results sorted by frame.
+
+    Parameters
+    ----------
+    job : ReconJob
+    frames : sequence of int
+    workers : int, optional
+        Local processes (default: CPU count); 1 runs in this process.
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:port``); overrides ``workers``.
+        Workers must see ``scene_dir`` and ``run_dir`` at the same paths.
+    progress : callable, optional
+        Wraps an iterable: ``progress(iterable, total=n)`` (e.g. a tqdm bar).
+
+    Returns
+    -------
+    list of dict
+        One ``reconstruct_frame`` result per frame.
+    """
+    frames = [int(t) for t in frames]
+    wrap = progress or (lambda it, total=None: it)
+    todo = [t for t in frames if not frame_done(job.run_dir, t)]
+    results = [{"frame": t, "status": "skipped"} for t in frames if t not in set(todo)]
+    if not todo:
+        return results
+    if scheduler is None and (workers == 1 or len(todo) == 1):
+        results += [reconstruct_frame(job, t) for t in wrap(todo, total=len(todo))]
+        return sorted(results, key=lambda r: r["frame"])
+    client = None
+    if scheduler is not None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise InputError("--scheduler needs dask distributed: pip install 'mvtrack[distributed]'") from None
+        try:
+            client = Client(scheduler, timeout=30)
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
+        executor = client.get_executor()
+    else:
+        executor = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                          initializer=_init_worker)
+    try:
+        futures = [executor.submit(reconstruct_frame, job, t) for t in todo]
+        for fut in wrap(cf.as_completed(futures), total=len(futures)):
+            results.append(fut.result())
+    finally:
+        if client is None:
+            executor.shutdown(wait=True, cancel_futures=True)
+        else:
+            executor.shutdown(wait=False)
+            client.close()
+    return sorted(results, key=lambda r: r["frame"])

@@ -1,0 +1,186 @@
+"""Silhouettes from colour frames: background-plate model with shadow rejection, or frozen MOG2.
+
+Plate model (per pixel, per channel mean and standard deviation over the plate frames, the
+deviation floored at ``min_std``): a pixel is a foreground candidate when the RMS of its
+per-channel differences to the mean, in deviations, exceeds ``color_threshold``. A candidate is
+a cast **shadow**, not foreground, when it is the background colour dimmed: its brightness ratio
+``r = <I, B> / <B, B>`` lies in ``shadow_ratio`` and its chromaticity change
+``|I - r B| / |B|`` is at most ``shadow_chroma``. Then: opening and closing, filling holes
+smaller than ``max_hole_area``, removing blobs smaller than ``min_blob_area``.
+
+MOG2 (``method="mog2"``) learns a Gaussian mixture per pixel from the plate frames and is then
+frozen (``learningRate=0``): a subtractor that keeps learning absorbs a subject who stands still.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from checks import InputError, check_array
+from recon.config import SegmentationConfig
+
+__all__ = ["PlateModel", "plate_foreground", "clean_mask", "Mog2Model", "Segmenter", "resolve_method"]
+
+
+@dataclass(frozen=True, eq=False)
+class PlateModel:
+    """Per-pixel background colour statistics.
+
+    Attributes
+    ----------
+    mean, std : (H, W, 3) float32
+        RGB mean and standard deviation (grey levels) over the plate frames.
+    """
+
+    mean: np.ndarray
+    std: np.ndarray
+
+    @classmethod
+    def from_frames(cls, frames: np.ndarray, *, min_std: float = 3.0) -> PlateModel:
+        """Build from (N, H, W, 3) uint8 RGB frames of the empty scene (N >= 1)."""
+        f = check_array(frames, "plate frames", shape=(None, None, None, 3), dtype=np.float32)
+        if f.shape[0] == 0:
+            raise ValueError("plate frames: need at least one frame")
+        std = f.std(axis=0) if f.shape[0] > 1 else np.zeros(f.shape[1:], np.float32)
+        return cls(f.mean(axis=0), np.maximum(std, np.float32(min_std)))
+
+
+def plate_foreground(image: np.ndarray, model: PlateModel, config: SegmentationConfig):
+    """Raw per-pixel classification against a plate model (no morphology).
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        RGB frame.
+    model : PlateModel
+    config : SegmentationConfig
+
+    Returns
+    -------
+    foreground : (H, W) bool
+    shadow : (H, W) bool
+        Pixels that differ from the background but were rejected as cast shadow.
+    """
+    img = check_array(image, "image", shape=model.mean.shape, dtype=np.float32)
+    B = model.mean
+    diff = img - B
+    dist = np.sqrt(np.mean((diff / model.std) ** 2, axis=2))
+    cand = dist > config.color_threshold
+    bb = np.einsum("hwc,hwc->hw", B, B) + 1e-6
+    ratio = np.einsum("hwc,hwc->hw", img, B) / bb
+    chroma = np.linalg.norm(img - ratio[..., None] * B, axis=2) / np.sqrt(bb)
+    lo, hi = config.shadow_ratio
+    shadow = cand & (ratio >= lo) & (ratio <= hi) & (chroma <= config.shadow_chroma)
+    return cand & ~shadow, shadow
+
+
+def _disk(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def clean_mask(mask: np.ndarray, config: SegmentationConfig) -> np.ndarray:
+    """Opening, closing, small-hole filling and small-blob removal of a (H, W) bool mask."""
+    m = check_array(mask, "mask", shape=(None, None), dtype=bool).astype(np.uint8)
+    if config.open_radius:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disk(config.open_radius))
+    if config.close_radius:
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disk(config.close_radius))
+    if config.max_hole_area:
+        _, lab, stats, _ = cv2.connectedComponentsWithStats(1 - m, connectivity=4)
+        x, y, w, h, area = stats.T
+        H, W = m.shape
+        inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H)  # holes do not touch the border
+        fill = inner & (area < config.max_hole_area)
+        fill[0] = False  # label 0 is the foreground itself
+        holes = np.nonzero(fill)[0]
+        if holes.size:
+            m[np.isin(lab, holes)] = 1
+    if config.min_blob_area:
+        _, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        small = np.nonzero(stats[:, cv2.CC_STAT_AREA] < config.min_blob_area)[0]
+        small = small[small > 0]  # label 0 is the background
+        if small.size:
+            m[np.isin(lab, small)] = 0
+    return m > 0
+
+
+class Mog2Model:
+    """OpenCV MOG2 trained on plate frames, then frozen.
+
+    Parameters
+    ----------
+    frames : (N, H, W, 3) uint8
+        RGB frames of the empty scene.
+    config : SegmentationConfig
+    """
+
+    def __init__(self, frames: np.ndarray, config: SegmentationConfig):
+        f = check_array(frames, "plate frames", shape=(None, None, None, 3), dtype=np.uint8)
+        n_train = f.shape[0] * config.mog2_train_repeats
+        self.sub = cv2.createBackgroundSubtractorMOG2(history=n_train, varThreshold=config.mog2_var_threshold,
+                                                      detectShadows=True)
+        self.sub.setVarMin(config.min_std ** 2)
+        self.sub.setVarInit(max(config.min_std ** 2, 15.0))
+        self.sub.setShadowThreshold(config.shadow_ratio[0])
+        for _ in range(config.mog2_train_repeats):
+            for img in f:
+                self.sub.apply(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+
+    def foreground(self, image: np.ndarray) -> np.ndarray:
+        """(H, W) bool raw foreground of an RGB frame (shadow pixels, labelled 127, excluded)."""
+        out = self.sub.apply(cv2.cvtColor(image, cv2.COLOR_RGB2BGR), learningRate=0)
+        return out == 255
+
+
+def resolve_method(config: SegmentationConfig, scene) -> str:
+    """The concrete method for ``scene`` (``auto`` -> given masks if present, else plate)."""
+    method = config.method
+    if method == "auto":
+        method = "given" if scene.has_masks else "plate"
+    if method == "given" and not scene.has_masks:
+        raise InputError(f"{scene.root}: segmentation 'given' needs masks/<camera>/NNNNNN.png")
+    if method in ("plate", "mog2"):
+        if not scene.has_background:
+            raise InputError(f"{scene.root}: segmentation {method!r} needs background plates "
+                             "(background/<camera>.png or .mp4); or give masks/ and use 'given'")
+        if not scene.has_frames:
+            raise InputError(f"{scene.root}: segmentation {method!r} needs colour frames (videos/ or images/)")
+    return method
+
+
+class Segmenter:
+    """Silhouettes of a scene's frames, background models built once per camera.
+
+    Parameters
+    ----------
+    scene : recon.scene.Scene
+    config : SegmentationConfig
+    """
+
+    def __init__(self, scene, config: SegmentationConfig):
+        self.scene = scene
+        self.config = config
+        self.method = resolve_method(config, scene)
+        self._models: dict[str, object] = {}
+
+    def _model(self, camera: str):
+        if camera not in self._models:
+            plate = self.scene.background(camera)
+            self._models[camera] = (PlateModel.from_frames(plate, min_std=self.config.min_std)
+                                    if self.method == "plate" else Mog2Model(plate, self.config))
+        return self._models[camera]
+
+    def mask(self, camera: str, t: int) -> np.ndarray:
+        """(H, W) bool silhouette of ``camera`` at frame ``t``."""
+        if self.method == "given":
+            return self.scene.given_mask(camera, t)
+        image = self.scene.frame(camera, t)
+        model = self._model(camera)
+        if self.method == "plate":
+            raw = plate_foreground(image, model, self.config)[0]
+        else:
+            raw = model.foreground(image)
+        return clean_mask(raw, self.config)

@@ -1,0 +1,85 @@
+import cv2
+import numpy as np
+import pytest
+
+from eval.overlay import FN_RGB, FP_RGB, OUTLINE_RGB, OverlayVideo, contact_sheet, draw_caption, overlay_frame
+from eval.silhouette import compare_masks
+from recon.raster import silhouette
+from tests.conftest import make_camera, sphere
+
+
+@pytest.fixture(scope="module")
+def shifted():
+    cam = make_camera((3.0, 0.0, 1.0), name="cam00", width=160, height=120, f=150.0,
+                      dist=(-0.2, 0.04, 0, 0, 0))
+    v, f = sphere(0.4, center=(0.0, 0.0, 1.0), subdivisions=3)
+    observed = silhouette(cam, v + [0.0, 0.08, 0.0], f)  # 8 cm sideways: ~4 px at this zoom
+    image = np.full((120, 160, 3), 50, np.uint8)
+    return cam, v, f, observed, image
+
+
+def test_overlay_colours_false_positives_and_negatives(shifted):
+    cam, v, f, observed, image = shifted
+    out, score = overlay_frame(cam, v, f, observed, image=image, wireframe=False)
+    rendered = silhouette(cam, v, f)
+    assert score == compare_masks(rendered, observed)  # same numbers as the metric
+    fp, fn = rendered & ~observed, observed & ~rendered
+    assert fp.sum() > 100 and fn.sum() > 100
+    # disagreements are painted last with an 80% tint over whatever lies below (frame or outline)
+    for sel, rgb in ((fp, FP_RGB), (fn, FN_RGB)):
+        px = out[sel].astype(float)
+        assert np.all(px >= 0.8 * np.array(rgb) - 1) and np.all(px <= 0.8 * np.array(rgb) + 0.2 * 255 + 1)
+        # away from the outline the frame below is the 50 grey
+        assert np.mean(np.all(np.abs(px - (0.8 * np.array(rgb) + 10)) <= 1, axis=1)) > 0.3
+    # pixels far from the silhouettes keep the input frame
+    far = cv2.dilate((rendered | observed).astype(np.uint8), np.ones((7, 7), np.uint8)) == 0
+    assert np.all(out[far] == 50)
+    # the rendered outline is drawn
+    assert np.count_nonzero(np.all(np.abs(out.astype(int) - OUTLINE_RGB) < 40, axis=2)) > 50
+
+
+def test_wireframe_marks_the_inside_only(shifted):
+    cam, v, f, observed, image = shifted
+    plain, _ = overlay_frame(cam, v, f, observed, image=image, wireframe=False)
+    wired, _ = overlay_frame(cam, v, f, observed, image=image, wireframe=True)
+    rendered = silhouette(cam, v, f)
+    inner = cv2.erode(rendered.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    changed = np.any(plain != wired, axis=2)
+    assert changed[inner].mean() > 0.2  # the edges of an icosphere seen at ~45 px radius
+    outside = cv2.dilate(rendered.astype(np.uint8), np.ones((5, 5), np.uint8)) == 0
+    assert not changed[outside].any()
+
+
+def test_overlay_without_image_draws_on_the_mask(shifted):
+    cam, v, f, observed, _ = shifted
+    out, _ = overlay_frame(cam, v, f, observed, wireframe=False)
+    assert out.shape == (120, 160, 3) and out.dtype == np.uint8
+
+
+def test_video_round_trip_and_atomicity(tmp_path, shifted):
+    cam, v, f, observed, image = shifted
+    frame, _ = overlay_frame(cam, v, f, observed, image=image)
+    frame = draw_caption(frame, "cam00 frame 0")
+    for fmt in ("mp4", "webm"):
+        path = tmp_path / f"a.{fmt}"
+        with OverlayVideo(path, fps=10, size=(160, 120), fmt=fmt) as w:
+            for _ in range(4):
+                w.write(frame)
+        cap = cv2.VideoCapture(str(path))
+        n = 0
+        while cap.read()[0]:
+            n += 1
+        assert n == 4
+    with pytest.raises(RuntimeError):
+        with OverlayVideo(tmp_path / "b.mp4", fps=10, size=(160, 120), fmt="mp4") as w:
+            w.write(frame)
+            raise RuntimeError("killed")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.mp4", "a.webm"]  # no temp left
+
+
+def test_contact_sheet_layout():
+    tiles = {(c, t): np.full((60, 80, 3), 10 * t, np.uint8) for c in ("a", "b") for t in (0, 5)}
+    sheet = contact_sheet(tiles, ["a", "b"], [0, 5], width=120, notes={("a", 0): "1.0%"})
+    assert sheet.shape[2] == 3 and sheet.shape[0] >= 2 * 90 and sheet.shape[1] >= 2 * 120
+    with pytest.raises(ValueError, match="no overlay"):
+        contact_sheet({}, ["a"], [0])

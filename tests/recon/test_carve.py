@@ -1,0 +1,113 @@
+import cv2
+import numpy as np
+import pytest
+
+from checks import MvtrackError
+from recon.carve import VoxelLUT, carve, carve_full, carve_octree, project_points
+from recon.config import CarvingConfig
+from recon.grid import VoxelGrid, volume_from_cameras
+from tests.recon.rigs import masks_of, ring, sphere
+
+
+def _random_scene(seed):
+    """Jittered ring (lens distortion on odd seeds) and random blob masks; a volume larger than
+    what every camera sees, so the 'unseen voxels are not carved' rule is exercised."""
+    rng = np.random.default_rng(seed)
+    dist = np.array([-0.25, 0.06, 0.002, -0.001, 0.01]) if seed % 2 else None
+    cams = ring(6, 120, 90, jitter=0.25, seed=seed, dist=dist, fov_deg=40)
+    masks = []
+    for c in cams:
+        m = np.zeros((c.height, c.width), np.uint8)
+        for _ in range(int(rng.integers(3, 9))):
+            centre = (int(rng.integers(0, c.width)), int(rng.integers(0, c.height)))
+            cv2.circle(m, centre, int(rng.integers(4, 40)), 255, -1)
+        masks.append(m > 0)
+    grid = VoxelGrid.from_volume([-1.5, -1.2, -0.3], [1.4, 1.3, 2.0], 37 + 3 * seed)
+    return cams, masks, grid
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@pytest.mark.parametrize("max_outside,min_views", [(0, 1), (1, 2), (2, 4)])
+def test_octree_and_lookup_table_equal_full_grid_voxel_for_voxel(seed, max_outside, min_views):
+    cams, masks, grid = _random_scene(seed)
+    full = carve_full(cams, masks, grid, max_outside=max_outside, min_views=min_views)
+    assert 0 < full.sum() < full.size  # a non-trivial hull, or the comparison proves nothing
+    for levels in (2, 3):
+        octree = carve_octree(cams, masks, grid, max_outside=max_outside, min_views=min_views,
+                              levels=levels)
+        assert np.array_equal(octree, full)
+    lut = VoxelLUT(cams, grid).carve(masks, max_outside=max_outside, min_views=min_views)
+    assert np.array_equal(lut, full)
+
+
+def test_projection_matches_camera_model():
+    cams, _, grid = _random_scene(1)
+    pts = np.random.default_rng(0).uniform(-1, 2, size=(500, 3))
+    for cam in cams:
+        u, v, z = project_points(cam, *pts.T)
+        uv, depth = cam.project_with_depth(pts)
+        front = depth > 0
+        # same formula evaluated elementwise instead of by matrix product: rounding-level agreement
+        assert np.allclose(np.stack([u, v], 1)[front], uv[front], atol=1e-9)
+        assert np.allclose(z, depth, atol=1e-12)
+
+
+def test_voxels_outside_an_image_are_not_carved_by_it():
+    cams = ring(4, 160, 120)
+    v, f = sphere(radius=0.3)
+    masks = masks_of(cams, v, f)
+    grid = VoxelGrid.from_volume([-0.5, -0.5, 0.3], [0.5, 0.5, 1.3], 32)
+    base = carve_full(cams, masks, grid, min_views=1)
+    # a fifth camera that sees only a corner of the volume and whose mask is all background
+    narrow = cams[0].replace(name="narrow", K=np.array([[2000.0, 0, -300], [0, 2000.0, 60], [0, 0, 1]]))
+    empty = np.zeros((narrow.height, narrow.width), bool)
+    with_narrow = carve_full(cams + [narrow], masks + [empty], grid, min_views=1)
+    ijk = np.argwhere(np.ones(grid.shape, bool))
+    uv, z = narrow.project_with_depth(grid.world_from_voxel(ijk))
+    seen = (z > 0) & narrow.in_image(uv)
+    seen = seen.reshape(grid.shape)
+    assert 0 < seen.sum() < seen.size
+    assert np.array_equal(with_narrow, base & ~seen)  # carves exactly what it sees, nothing else
+
+
+def test_hull_contains_the_object_and_is_close_to_it():
+    cams = ring(8, 160, 120)
+    v, f = sphere(radius=0.4)
+    masks = masks_of(cams, v, f)
+    grid = VoxelGrid.from_volume([-0.6, -0.6, 0.2], [0.6, 0.6, 1.4], 40)
+    occ = carve(cams, masks, grid, CarvingConfig(resolution=40))
+    centres = grid.world_from_voxel(np.argwhere(np.ones(grid.shape, bool))).reshape(*grid.shape, 3)
+    r = np.linalg.norm(centres - [0, 0, 0.8], axis=-1)
+    # every voxel centre well inside the sphere projects inside every silhouette; half a voxel
+    # diagonal plus one pixel's footprint (about 5 mm at 3 m with f = 129 px) covers rounding
+    margin = 0.5 * np.sqrt(3) * grid.spacing + 3.0 / 129
+    assert occ[r < 0.4 - margin].all()
+    # 8 ring cameras: the hull exceeds the sphere by the gaps between the cones, but not by 25%
+    assert 0.0 < occ.sum() * grid.spacing**3 / (4 / 3 * np.pi * 0.4**3) - 1 < 0.25
+
+
+def test_memory_estimate_refuses_before_allocating():
+    cams = ring(8, 64, 48)
+    masks = [np.ones((48, 64), bool)] * 8
+    grid = VoxelGrid.from_volume([0, 0, 0], [1, 1, 1], 4096)  # 6.9e10 voxels
+    with pytest.raises(MvtrackError, match=r"GiB.*budget of 4\.00 GiB"):
+        carve(cams, masks, grid, CarvingConfig(resolution=4096))
+    with pytest.raises(MvtrackError, match="GiB"):
+        carve(cams, masks, VoxelGrid.from_volume([0, 0, 0], [1, 1, 1], 256),
+              CarvingConfig(lookup_table=True, max_memory_gb=0.25))
+
+
+def test_volume_from_cameras_is_the_common_view_above_the_floor():
+    cams = ring(8, 160, 120, radius=3.0, z=1.5, target=(0, 0, 0.8), fov_deg=50)
+    lo, hi = volume_from_cameras(cams, floor_z=0.0)
+    assert lo[2] == 0.0
+    # the ring's centre column is seen by all; points outside the ring are not
+    assert np.all(lo[:2] < -0.3) and np.all(hi[:2] > 0.3) and hi[2] > 1.6
+    assert np.all(hi[:2] < 3.0) and np.all(lo[:2] > -3.0)
+
+
+def test_grid_convention_voxel_centres():
+    grid = VoxelGrid.from_volume([0.0, -1.0, 0.0], [2.0, 1.0, 1.0], 20)
+    assert grid.shape == (20, 20, 10) and grid.spacing == pytest.approx(0.1)
+    assert np.allclose(grid.world_from_voxel(np.array([[0, 0, 0]])), [[0.05, -0.95, 0.05]])
+    assert np.allclose(grid.volume_min, [0, -1, 0]) and np.allclose(grid.volume_max, [2, 1, 1])

@@ -1,0 +1,120 @@
+import json
+
+import numpy as np
+import pytest
+
+from mvtrack.cli import main
+from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from recon.frames import ReconJob, make_grid, run_frames
+from recon.grid import VoxelGrid
+from recon.hull import reconstruct
+from recon.meshio import read_mesh, read_points
+from recon.scene import Scene
+from tests.recon.rigs import masks_of, ring, sphere, write_scene
+
+N_FRAMES = 3
+
+
+@pytest.fixture(scope="module")
+def scene_dir(tmp_path_factory):
+    """Four cameras, a sphere moving along x, given masks, a volume in scene.json."""
+    cams = ring(4, 96, 72)
+    masks = [masks_of(cams, *sphere(center=(0.1 * t, 0.0, 0.8), radius=0.35)) for t in range(N_FRAMES)]
+    return write_scene(tmp_path_factory.mktemp("scene"), cams, masks, given_masks=True,
+                       volume=([-0.6, -0.6, 0.3], [0.8, 0.6, 1.3]))
+
+
+def _job(scene_dir, run_dir):
+    carving = CarvingConfig(resolution=32)
+    return ReconJob(str(scene_dir), str(run_dir), make_grid(Scene.open(scene_dir), carving),
+                    SegmentationConfig(), carving, MeshingConfig(n_points=500))
+
+
+def _outputs(run_dir):
+    out = []
+    for t in range(N_FRAMES):
+        v, f, n = read_mesh(run_dir / "recon" / f"{t:06d}.ply", with_normals=True)
+        p, pn = read_points(run_dir / "recon" / f"{t:06d}.points.ply")
+        out.append((v, f, n, p, pn))
+    return out
+
+
+def _same(a, b):
+    return all(np.array_equal(x, y) for fa, fb in zip(a, b) for x, y in zip(fa, fb))
+
+
+@pytest.fixture(scope="module")
+def local_run(scene_dir, tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("run_local")
+    results = run_frames(_job(scene_dir, run_dir), range(N_FRAMES), workers=1)
+    return run_dir, results
+
+
+def test_frames_match_the_array_pipeline_and_reruns_skip(scene_dir, local_run):
+    run_dir, results = local_run
+    assert [r["status"] for r in results] == ["done"] * N_FRAMES
+    job = _job(scene_dir, run_dir)
+    scene = Scene.open(scene_dir)
+    masks = [scene.given_mask(c.name, 1) for c in scene.cameras]
+    hull = reconstruct(scene.cameras, masks, job.grid, carving=job.carving, meshing=job.meshing, frame=1)
+    v, f, n, p, pn = _outputs(run_dir)[1]
+    # PLY meshes store float32 positions: equal to the array pipeline to float32 rounding
+    assert np.array_equal(f, hull.faces) and np.allclose(v, hull.vertices, atol=1e-6)
+    assert np.array_equal(p, hull.points) and np.array_equal(pn, hull.point_normals)  # float64 PLY
+    assert (run_dir / "silhouettes" / "cam03" / "000002.png").is_file()
+    again = run_frames(job, range(N_FRAMES), workers=1)
+    assert [r["status"] for r in again] == ["skipped"] * N_FRAMES
+
+
+def test_process_pool_gives_identical_files(scene_dir, local_run, tmp_path):
+    results = run_frames(_job(scene_dir, tmp_path), range(N_FRAMES), workers=2)
+    assert [r["status"] for r in results] == ["done"] * N_FRAMES
+    assert _same(_outputs(tmp_path), _outputs(local_run[0]))
+
+
+def test_dask_cluster_on_localhost_gives_identical_files(scene_dir, local_run, tmp_path):
+    import distributed  # the distributed extra, installed by make test
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        results = run_frames(_job(scene_dir, tmp_path), range(N_FRAMES),
+                             scheduler=cluster.scheduler_address)
+    assert [r["status"] for r in results] == ["done"] * N_FRAMES
+    assert _same(_outputs(tmp_path), _outputs(local_run[0]))
+
+
+def test_cli_recon_writes_outputs_and_keeps_run_json(scene_dir, tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "run.json").write_text(json.dumps({"track": {"note": "kept"}}))
+    args = ["recon", str(scene_dir), str(run_dir), "--resolution", "32", "--workers", "1",
+            "--n-points", "400", "--frames", "0-1"]
+    assert main(args) == 0
+    state = json.loads((run_dir / "run.json").read_text())
+    assert state["track"] == {"note": "kept"}
+    rec = state["recon"]
+    assert rec["config"]["carving"]["resolution"] == 32 and rec["config"]["meshing"]["n_points"] == 400
+    assert sorted(rec["frames"]) == ["000000", "000001"] and rec["frames"]["000001"]["status"] == "done"
+    assert rec["frames"]["000000"]["seconds"]["carve"] > 0
+    assert read_points(run_dir / "recon" / "000001.points.ply")[0].shape == (400, 3)
+    assert main(args) == 0  # rerun: nothing to do, records kept
+    assert json.loads((run_dir / "run.json").read_text())["recon"]["frames"]["000001"]["status"] == "done"
+    assert main(["recon", str(scene_dir), str(run_dir), "--frames", "5-9"]) == 2
+    assert "outside the scene's frames 0-2" in capsys.readouterr().err
+
+
+def test_empty_hull_is_reported_by_the_cli(tmp_path, capsys):
+    cams = ring(3, 64, 48)
+    root = write_scene(tmp_path / "s", cams, [[np.zeros((48, 64), bool)] * 3], given_masks=True,
+                       volume=([-0.5, -0.5, 0.3], [0.5, 0.5, 1.3]))
+    assert main(["recon", str(root), str(tmp_path / "run"), "--resolution", "16", "--workers", "1"]) == 2
+    assert "empty visual hull in 1 frame(s) [0]" in capsys.readouterr().err
+
+
+def test_default_volume_comes_from_the_cameras(tmp_path):
+    cams = ring(4, 96, 72)
+    root = write_scene(tmp_path / "s", cams, [masks_of(cams, *sphere())], given_masks=True)
+    (root / "scene.json").unlink()
+    grid = make_grid(Scene.open(root), CarvingConfig(resolution=40))
+    assert isinstance(grid, VoxelGrid) and grid.volume_min[2] == 0.0
+    assert np.all(grid.volume_min < [-0.4, -0.4, 0.4]) and np.all(grid.volume_max > [0.4, 0.4, 1.2])

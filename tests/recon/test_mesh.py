@@ -1,0 +1,145 @@
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from checks import EmptyResultError
+from recon.config import CarvingConfig, MeshingConfig
+from recon.grid import VoxelGrid
+from recon.hull import reconstruct
+from recon.mesh import clean_mesh, sample_points, signed_distance_image, vertex_normals
+from recon.raster import silhouette
+from tests.recon.rigs import box, masks_of, ring, sphere
+
+CENTRE = np.array([0.0, 0.0, 0.8])
+
+
+@pytest.fixture(scope="module")
+def sphere_hull():
+    cams = ring(8, 320, 240)
+    v, f = sphere(radius=0.4)
+    masks = masks_of(cams, v, f)
+    grid = VoxelGrid.from_volume([-0.6, -0.6, 0.2], [0.6, 0.6, 1.4], 48)
+    return cams, masks, grid, reconstruct(cams, masks, grid, meshing=MeshingConfig(n_points=3000))
+
+
+def test_signed_distance_image_crosses_zero_on_pixel_edges():
+    mask = np.zeros((20, 30), bool)
+    mask[5:15, 10:20] = True
+    d = signed_distance_image(mask)
+    assert d[10, 10] == pytest.approx(0.5) and d[10, 9] == pytest.approx(-0.5)
+    assert d[10, 14] == pytest.approx(4.5) and d[10, 3] == pytest.approx(-6.5)
+    assert np.array_equal(d > 0, mask)
+
+
+def test_sphere_hull_is_closed_outward_and_sub_voxel_accurate(sphere_hull):
+    cams, masks, grid, hull = sphere_hull
+    mesh = trimesh.Trimesh(hull.vertices, hull.faces, process=False)
+    assert mesh.is_watertight and mesh.volume > 0  # positive signed volume: outward faces
+    r = np.linalg.norm(hull.vertices - CENTRE, axis=1)
+    radial = (hull.vertices - CENTRE) / r[:, None]
+    assert np.mean(np.sum(hull.normals * radial, axis=1) > 0.9) > 0.99
+    # a visual hull contains the object; the fused distance places the surface to a fraction of
+    # a voxel (25 mm here): pixel footprint at 3 m with f = 343 px is 9 mm, and the bilinear
+    # distance images are exact to a fraction of that
+    assert r.min() > 0.4 - 0.25 * grid.spacing
+    # 8 cameras leave gaps between their tangent cones: the bulge stays under 7% of the radius
+    assert r.max() < 0.4 * 1.07
+
+
+def test_reprojected_hull_matches_the_masks(sphere_hull):
+    cams, masks, grid, hull = sphere_hull
+    for cam, mask in zip(cams, masks):
+        err = np.count_nonzero(silhouette(cam, hull.vertices, hull.faces) ^ mask) / mask.sum()
+        # the hull is tangent to every viewing cone; boundary pixels flip at most along the
+        # contour (~1.3% of the area of a 60-px-radius disc): 2% of the silhouette area
+        assert err < 0.02, cam.name
+
+
+def test_smooth_field_beats_the_binary_grid():
+    """At a coarse grid, the fused signed distance reprojects onto the masks several times better
+    than marching cubes on the carved occupancy."""
+    from skimage.measure import marching_cubes
+
+    cams = ring(8, 320, 240)
+    v, f = box(extents=(0.5, 0.37, 0.83))
+    masks = masks_of(cams, v, f)
+    grid = VoxelGrid.from_volume([-0.6, -0.6, 0.2], [0.6, 0.6, 1.4], 48)  # 25 mm voxels
+    hull = reconstruct(cams, masks, grid)
+    occ = np.pad(hull.occupancy, 1).astype(np.float32)
+    bv, bf, _, _ = marching_cubes(occ, 0.5, gradient_direction="ascent")
+    bv = grid.world_from_voxel(bv.astype(np.float64) - 1)
+
+    def error(vertices, faces):
+        return np.mean([np.count_nonzero(silhouette(c, vertices, faces) ^ m) / m.sum()
+                        for c, m in zip(cams, masks)])
+
+    smooth, binary = error(hull.vertices, hull.faces), error(bv, bf.astype(np.int64))
+    # one voxel is ~9 px here: the binary surface is off by up to half of it (4.7% measured);
+    # the field's error is what marching cubes cuts off the box's sharp edges (1.8% measured)
+    assert smooth < 0.02 and smooth * 2 < binary
+
+
+def test_points_deterministic_on_surface_with_unit_normals(sphere_hull):
+    *_, hull = sphere_hull
+    assert hull.points.shape == (3000, 3)
+    assert np.allclose(np.linalg.norm(hull.point_normals, axis=1), 1.0)
+    rng = np.random.default_rng([0, 0])
+    p2, n2 = sample_points(hull.vertices, hull.faces, hull.normals, 3000, rng)
+    assert np.array_equal(p2, hull.points) and np.array_equal(n2, hull.point_normals)
+    p3, _ = sample_points(hull.vertices, hull.faces, hull.normals, 3000, np.random.default_rng([0, 1]))
+    assert not np.array_equal(p3, hull.points)
+    # on the surface: within one edge length of a vertex, and on the hull's radius band
+    edge = np.linalg.norm(hull.vertices[hull.faces[:, 0]] - hull.vertices[hull.faces[:, 1]], axis=1).max()
+    assert cKDTree(hull.vertices).query(hull.points)[0].max() < edge
+    r = np.linalg.norm(hull.points - CENTRE, axis=1)
+    assert r.min() > 0.39 and r.max() < 0.43
+
+
+def test_clean_mesh_drops_small_components_and_degenerate_faces():
+    v1, f1 = sphere(radius=0.3, subdivisions=3)  # 1280 faces
+    v2, f2 = sphere(center=(1, 0, 0), radius=0.05, subdivisions=1)  # 80 faces: a floater
+    mid = (v1[0] + v1[1]) / 2  # a zero-area face attached to the big component
+    v = np.vstack([v1, v2, [[5, 5, 5]], [mid]])
+    n = len(v1) + len(v2)
+    f = np.vstack([f1, f2 + len(v1), [[0, 0, 1]], [[0, 1, n + 1]]])
+    cv, cf = clean_mesh(v, f, min_component_faces=100)
+    assert len(cf) == len(f1) and len(cv) == len(v1)
+    assert np.allclose(cv, v1)
+
+
+def test_vertex_normals_point_outward():
+    v, f = sphere(radius=1.0, center=(0, 0, 0), subdivisions=3)
+    n = vertex_normals(v, f)
+    assert np.allclose(np.sum(n * v, axis=1), 1.0, atol=1e-2)
+
+
+def test_k_of_n_voting_restores_a_part_missing_in_one_view():
+    cams = ring(8, 160, 120)
+    v, f = sphere(radius=0.4)
+    masks = masks_of(cams, v, f)
+    broken = [m.copy() for m in masks]
+    broken[2][:, : cams[2].width // 2] = False  # an occluder hides half the subject in one view
+    grid = VoxelGrid.from_volume([-0.6, -0.6, 0.2], [0.6, 0.6, 1.4], 32)
+    vol = {}
+    for k in (0, 1):
+        h = reconstruct(cams, broken, grid, carving=CarvingConfig(max_outside=k))
+        vol[k] = trimesh.Trimesh(h.vertices, h.faces, process=False).volume
+    true = 4 / 3 * np.pi * 0.4**3
+    assert vol[0] < 0.8 * true  # the plain hull loses the hidden half
+    assert vol[1] > 0.97 * true  # one vote out of eight ignored: the sphere is back
+
+
+def test_decimation_reaches_the_target(sphere_hull):
+    cams, masks, grid, _ = sphere_hull
+    h = reconstruct(cams, masks, grid, meshing=MeshingConfig(decimate_faces=2000, n_points=100))
+    assert 1900 <= len(h.faces) <= 2000
+    assert trimesh.Trimesh(h.vertices, h.faces, process=False).volume > 0
+
+
+def test_empty_hull_raises():
+    cams = ring(4, 64, 48)
+    masks = [np.zeros((48, 64), bool)] * 4
+    grid = VoxelGrid.from_volume([-0.5, -0.5, 0.3], [0.5, 0.5, 1.3], 16)
+    with pytest.raises(EmptyResultError, match="empty"):
+        reconstruct(cams, masks, grid)

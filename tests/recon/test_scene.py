@@ -1,0 +1,129 @@
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from checks import InputError
+from recon.calibration import write_calibration
+from recon.fileio import write_png
+from recon.scene import Scene
+from tests.recon.rigs import masks_of, plate_texture, ring, sphere, write_scene
+
+
+def _colour(cams, n_frames, seed=0):
+    rng = np.random.default_rng(seed)
+    return [[rng.integers(0, 256, size=(c.height, c.width, 3), dtype=np.uint8) for c in cams]
+            for _ in range(n_frames)]
+
+
+def _masks(cams, n_frames):
+    v, f = sphere()
+    return [masks_of(cams, v, f)] * n_frames
+
+
+@pytest.fixture
+def cams():
+    return ring(2, 64, 48)
+
+
+def test_image_sequence_scene_reads_rgb_frames_and_metadata(tmp_path, cams):
+    colour = _colour(cams, 3)
+    root = write_scene(tmp_path / "s", cams, _masks(cams, 3), colour=colour, given_masks=True,
+                       volume=([-1, -1, 0], [1, 1, 2]))
+    scene = Scene.open(root)
+    assert scene.n_frames == 3 and [c.name for c in scene.cameras] == ["cam00", "cam01"]
+    assert scene.fps == 25.0 and np.allclose(scene.volume[0], [-1, -1, 0])
+    assert np.array_equal(scene.frame("cam01", 2), colour[2][1])  # RGB order, lossless png
+    assert scene.given_mask("cam00", 1).dtype == bool
+    with pytest.raises(InputError, match="frame 3 out of range"):
+        scene.frame("cam00", 3)
+
+
+def test_video_scene_seeks_and_reads_sequentially_alike(tmp_path, cams):
+    plate = plate_texture(48, 64)
+    colour = [[np.roll(plate, 3 * t, axis=1) for _ in cams] for t in range(6)]
+    root = write_scene(tmp_path / "s", cams, _masks(cams, 6), colour=colour, videos=True)
+    scene = Scene.open(root)
+    assert scene.n_frames == 6
+    sequential = [scene.frame("cam00", t) for t in range(6)]
+    again = Scene.open(root)
+    for t in (4, 1, 5, 0):
+        assert np.array_equal(again.frame("cam00", t), sequential[t])
+    # lossy codec: close to what was written (mean absolute error in grey levels)
+    assert np.abs(sequential[3].astype(int) - colour[3][0]).mean() < 8
+
+
+def test_frame_count_mismatch_names_the_camera(tmp_path, cams):
+    root = write_scene(tmp_path / "s", cams, _masks(cams, 3), colour=_colour(cams, 3))
+    (root / "images" / "cam01" / "000002.png").unlink()
+    (root / "scene.json").unlink()
+    with pytest.raises(InputError, match="camera 'cam01' has 2 frames but camera 'cam00' has 3"):
+        Scene.open(root)
+
+
+def test_size_mismatch_names_the_file_and_camera(tmp_path, cams):
+    root = write_scene(tmp_path / "s", cams, _masks(cams, 1), colour=_colour(cams, 1))
+    write_png(root / "images" / "cam01" / "000000.png", np.zeros((50, 64, 3), np.uint8))
+    with pytest.raises(InputError, match=r"cam01/000000.png: camera 'cam01' frames are 64x50 .* 64x48"):
+        Scene.open(root)
+
+
+def test_camera_without_frames_and_frames_without_camera(tmp_path, cams):
+    root = write_scene(tmp_path / "s", cams, _masks(cams, 1), colour=_colour(cams, 1))
+    shutil.copytree(root / "images" / "cam01", root / "images" / "cam07")
+    with pytest.raises(InputError, match="no camera named 'cam07'"):
+        Scene.open(root)
+    shutil.rmtree(root / "images" / "cam07")
+    shutil.rmtree(root / "images" / "cam01")
+    with pytest.raises(InputError, match="camera 'cam01': no frames"):
+        Scene.open(root)
+
+
+def test_gaps_masks_plates_and_scene_json_are_checked(tmp_path, cams):
+    root = write_scene(tmp_path / "s", cams, _masks(cams, 3), colour=_colour(cams, 3), given_masks=True,
+                       background=[plate_texture(48, 64)] * 2)
+    (root / "images" / "cam00" / "000001.png").rename(root / "images" / "cam00" / "000005.png")
+    with pytest.raises(InputError, match="frame 1 is missing"):
+        Scene.open(root)
+    (root / "images" / "cam00" / "000005.png").rename(root / "images" / "cam00" / "000001.png")
+    (root / "masks" / "cam01" / "000002.png").unlink()
+    with pytest.raises(InputError, match="camera 'cam01' has 2 masks for 3 frames"):
+        Scene.open(root)
+    write_png(root / "masks" / "cam01" / "000002.png", np.zeros((48, 64), bool))
+    (root / "background" / "cam00.png").unlink()
+    with pytest.raises(InputError, match=r"no plate for camera\(s\) \['cam00'\]"):
+        Scene.open(root)
+    write_png(root / "background" / "cam00.png", plate_texture(48, 64))
+    (root / "scene.json").write_text(json.dumps({"volume": {"min": [0, 0, 0], "max": [1, 1]}}))
+    with pytest.raises(InputError, match="scene.json: 'volume'"):
+        Scene.open(root)
+    (root / "scene.json").write_text(json.dumps({"n_frames": 4}))
+    with pytest.raises(InputError, match="n_frames is 4 but the cameras have 3"):
+        Scene.open(root)
+    (root / "scene.json").unlink()
+    assert Scene.open(root).background("cam01").shape == (1, 48, 64, 3)
+
+
+def test_masks_only_scene(tmp_path, cams):
+    root = tmp_path / "m"
+    write_calibration(root / "calibration.json", cams)
+    for c in cams:
+        for t in range(2):
+            write_png(root / "masks" / c.name / f"{t:06d}.png", np.ones((48, 64), bool))
+    scene = Scene.open(root)
+    assert scene.n_frames == 2 and scene.has_masks and not scene.has_frames
+    with pytest.raises(InputError, match="no colour frames"):
+        scene.frame("cam00", 0)
+
+
+def test_missing_directory_and_unreadable_video(tmp_path, cams):
+    with pytest.raises(InputError, match="scene directory not found"):
+        Scene.open(tmp_path / "nope")
+    root = tmp_path / "v"
+    write_calibration(root / "calibration.json", cams)
+    (root / "videos").mkdir()
+    for c in cams:
+        (root / "videos" / f"{c.name}.mp4").write_bytes(b"not a video")
+    with pytest.raises(InputError, match="cam00.mp4: cannot open video"):
+        Scene.open(root)

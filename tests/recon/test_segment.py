@@ -1,0 +1,122 @@
+import numpy as np
+import pytest
+
+from checks import InputError
+from recon.config import SegmentationConfig
+from recon.scene import Scene
+from recon.segment import PlateModel, Segmenter, clean_mask, plate_foreground
+from tests.recon.rigs import masks_of, plate_texture, ring, sphere, write_scene
+
+LIGHT = np.array([0.5, 0.3, -1.0])  # direction of the light: shadows fall along it onto z = 0
+
+
+def _shadow_mesh(v, f):
+    """The object's shadow on the floor: vertices pushed along LIGHT down to z = 0."""
+    s = v - LIGHT * (v[:, 2:3] / LIGHT[2])
+    s[:, 2] = 0.001
+    return s, f
+
+
+def _render(cams, v, f, plates, rng):
+    """Colour frames: textured subject over the plate, floor shadow darkened to 55%, noise."""
+    subj = masks_of(cams, v, f)
+    shadow = [m & ~s for m, s in zip(masks_of(cams, *_shadow_mesh(v, f)), subj)]
+    frames = []
+    for c, cam in enumerate(cams):
+        img = plates[c].astype(np.float64)
+        img[shadow[c]] *= 0.55
+        tex = plate_texture(cam.height, cam.width, seed=100 + c)[..., :1] / 255.0
+        subject = np.array([170.0, 60.0, 90.0]) * (0.6 + 0.6 * tex)
+        img[subj[c]] = subject[subj[c]]
+        img += rng.normal(0, 2.0, img.shape)
+        frames.append(np.clip(img, 0, 255).astype(np.uint8))
+    return frames, subj, shadow
+
+
+@pytest.fixture(scope="module")
+def shadowed(tmp_path_factory):
+    """Three cameras, two frames of a moving sphere with a floor shadow, clean plates as videos."""
+    rng = np.random.default_rng(0)
+    cams = ring(3, 320, 240, z=1.2, target=(0, 0, 0.4))
+    plates = [plate_texture(240, 320, seed=c) for c in range(3)]
+    colour, gt, shadows = [], [], []
+    for t in range(2):
+        v, f = sphere(center=(0.1 * t, 0.0, 0.55), radius=0.3)
+        frames, subj, shadow = _render(cams, v, f, plates, rng)
+        colour.append(frames)
+        gt.append(subj)
+        shadows.append(shadow)
+    noisy_plates = [np.stack([np.clip(p + rng.normal(0, 2.0, p.shape), 0, 255).astype(np.uint8)
+                              for _ in range(6)]) for p in plates]
+    root = write_scene(tmp_path_factory.mktemp("shadowed"), cams, gt, colour=colour, videos=True,
+                       background=noisy_plates, gt_masks=True)
+    return root, gt, shadows
+
+
+def _f1(pred, truth):
+    tp = np.count_nonzero(pred & truth)
+    return 2 * tp / (np.count_nonzero(pred) + np.count_nonzero(truth))
+
+
+@pytest.mark.parametrize("method,min_f1", [("plate", 0.97), ("mog2", 0.96)])
+def test_segmentation_of_shadowed_subject_from_videos_and_plates(shadowed, method, min_f1):
+    root, gt, shadows = shadowed
+    scene = Scene.open(root)
+    seg = Segmenter(scene, SegmentationConfig(method=method))
+    for t in range(2):
+        for c, cam in enumerate(scene.cameras):
+            mask = seg.mask(cam.name, t)
+            assert np.array_equal(scene.gt_mask(cam.name, t), gt[t][c])
+            # mp4v compression bleeds the subject's colour about a pixel past its contour: on a
+            # 34-px-radius disc that ring is ~6% of the area, about a third of it crosses the
+            # threshold (plate F1 0.984-0.991 measured; MOG2's frozen mixture 0.974-0.985)
+            assert _f1(mask, gt[t][c]) >= min_f1, (method, t, cam.name)
+            assert shadows[t][c].sum() > 300  # a real shadow in every view
+            # the shadow region is background, but for the pixel or two along the subject's edge
+            assert np.count_nonzero(mask & shadows[t][c]) < 0.03 * shadows[t][c].sum()
+
+
+def test_shadow_rejection_is_what_removes_the_shadow(shadowed):
+    root, gt, shadows = shadowed
+    scene = Scene.open(root)
+    model = PlateModel.from_frames(scene.background("cam00"))
+    image = scene.frame("cam00", 0)
+    fg, shadow = plate_foreground(image, model, SegmentationConfig())
+    no_rejection = SegmentationConfig(shadow_chroma=0.0)
+    fg_all, _ = plate_foreground(image, model, no_rejection)
+    # without the ratio test most of the shadow is foreground; with it, almost none
+    assert np.count_nonzero(fg_all & shadows[0][0]) > 0.8 * shadows[0][0].sum()
+    assert np.count_nonzero(shadow & shadows[0][0]) > 0.9 * shadows[0][0].sum()
+    assert np.count_nonzero(fg & shadows[0][0]) < 0.05 * shadows[0][0].sum()
+
+
+def test_clean_mask_fills_small_holes_and_drops_small_blobs():
+    m = np.zeros((100, 100), bool)
+    m[20:80, 20:80] = True
+    m[40:45, 40:45] = False  # small hole: filled
+    m[25:50, 55:75] = False  # large hole (500 px): kept
+    m[90:93, 5:8] = True  # speck: removed
+    out = clean_mask(m, SegmentationConfig(open_radius=0, close_radius=0, max_hole_area=100,
+                                           min_blob_area=20))
+    assert out[40:45, 40:45].all() and not out[30:45, 60:70].any() and not out[90:93, 5:8].any()
+    assert out[20:80, 20:80].sum() == 3600 - 500
+
+
+def test_given_masks_pass_through(tmp_path):
+    cams = ring(2, 64, 48)
+    v, f = sphere()
+    masks = [masks_of(cams, v, f)]
+    root = write_scene(tmp_path / "s", cams, masks, given_masks=True)
+    scene = Scene.open(root)
+    seg = Segmenter(scene, SegmentationConfig())  # auto -> given
+    assert seg.method == "given"
+    assert np.array_equal(seg.mask("cam01", 0), masks[0][1])
+    with pytest.raises(InputError, match="background plates"):
+        Segmenter(scene, SegmentationConfig(method="plate"))
+
+
+def test_config_validation_names_the_parameter():
+    with pytest.raises(ValueError, match="shadow_ratio"):
+        SegmentationConfig(shadow_ratio=(0.9, 0.5))
+    with pytest.raises(ValueError, match="method"):
+        SegmentationConfig(method="grabcut")
