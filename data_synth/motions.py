@@ -13,7 +13,7 @@ import numpy as np
 
 from data_synth.skeleton import JOINTS, Pose
 
-__all__ = ["DANCE", "DRIBBLE", "TWIRL", "motion_keys"]
+__all__ = ["DANCE", "DRIBBLE", "DRIBBLE_PERIOD", "TWIRL", "motion_keys", "timed_keys"]
 
 REST = Pose({})
 
@@ -46,15 +46,24 @@ DANCE = (
     REST,
 )
 
-# basketball: wide stance, the right hand pumps up and down over the ball
+# basketball (times in seconds within a 3.2 s cycle): dribble with the right hand, cross the ball
+# between the legs to the left hand, lift it and hold it against the chest, back to the right
+_STANCE = {"l_hip": (0, -18, 0), "r_hip": (0, 18, 0), "l_knee": (20, 0, 0), "r_knee": (20, 0, 0)}
+_DRIB_UP = {"r_shoulder": (-33, -9, 33), "r_elbow": (-8, -8, 8)}
+_DRIB_DOWN = {"r_shoulder": (-29, -15, 29), "r_elbow": (1, -13, -1)}
+_RECEIVE = {"l_shoulder": (-29, 15, -29), "l_elbow": (1, 13, 1)}
+_HOLD = {"l_shoulder": (-11, 32, -11), "r_shoulder": (-11, -32, 11), "l_elbow": (-61, -9, -61),
+         "r_elbow": (-61, 9, 61)}
 DRIBBLE = (
-    Pose({"l_hip": (0, -18, 0), "r_hip": (0, 18, 0), "l_knee": (20, 0, 0), "r_knee": (20, 0, 0),
-          "r_shoulder": (-40, 25, 0), "r_elbow": (-30, 0, 0), "l_shoulder": (0, -20, 0)},
-         root=(0.0, 0.0, -0.05)),
-    Pose({"l_hip": (0, -18, 0), "r_hip": (0, 18, 0), "l_knee": (25, 0, 0), "r_knee": (25, 0, 0),
-          "r_shoulder": (-30, 30, 0), "r_elbow": (-10, 0, 0), "l_shoulder": (0, -20, 0),
-          "spine": (-10, 0, 0)}, root=(0.0, 0.0, -0.08)),
+    (0.4, Pose({**_STANCE, **_DRIB_DOWN}, root=(0.0, 0.0, -0.05))),
+    (0.8, Pose({**_STANCE, **_DRIB_UP}, root=(0.0, 0.0, -0.04))),
+    (1.2, Pose({**_STANCE, **_DRIB_DOWN, **_RECEIVE, "spine": (-12, 0, 0)}, root=(0.0, 0.0, -0.08))),
+    (1.6, Pose({**_STANCE, **_RECEIVE}, root=(0.0, 0.0, -0.05))),
+    (1.9, Pose({**_HOLD}, root=(0.0, 0.0, 0.0))),
+    (2.7, Pose({**_HOLD, "chest": (0, 0, 10)}, root=(0.0, 0.0, 0.0))),
+    (3.2, Pose({**_STANCE, **_DRIB_UP}, root=(0.0, 0.0, -0.04))),
 )
+DRIBBLE_PERIOD = 3.2
 
 # skirt scene: the body turns about its vertical axis and sways, arms out for balance
 TWIRL = (
@@ -95,4 +104,20 @@ def motion_keys(cycle: tuple[Pose, ...], duration: float, *, step: float, seed: 
             angles[name] = tuple(a)
         keys.append((keys[-1][0] + step, Pose(angles, base.root)))
         i += 1
+    return keys
+
+
+def timed_keys(cycle: tuple[tuple[float, Pose], ...], period: float, duration: float, *, seed: int,
+               jitter_deg: float = 2.0) -> list[tuple[float, Pose]]:
+    """Keys covering ``[0, duration]``: rest at t = 0, then ``cycle`` (times within ``period``)
+    repeated every ``period`` seconds; angles jittered by the seed as in ``motion_keys``."""
+    rng = np.random.default_rng(seed)
+    keys = [(0.0, REST)]
+    start = 0.0
+    while keys[-1][0] < duration:
+        for t, base in cycle:
+            angles = {n: tuple(np.asarray(a, dtype=np.float64) + jitter_deg * rng.standard_normal(3))
+                      for n, a in base.angles.items()}
+            keys.append((start + t, Pose(angles, base.root)))
+        start += period
     return keys

@@ -91,7 +91,8 @@ def add_parser(subparsers, parents):
         metavar="WxH",
         help="image size for cameras whose calibration and frames give none",
     )
-    p.add_argument("--force", action="store_true", help="overwrite an existing scene in SCENE_DIR")
+    p.add_argument("--force", action="store_true", help="overwrite an existing scene in SCENE_DIR (its frames, masks and plates are removed)",
+    )
     p.set_defaults(func=run)
     return p
 

@@ -7,6 +7,7 @@ so a scene whose ``scene.json`` exists was imported completely.
 from __future__ import annotations
 
 import datetime
+import shutil
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -14,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from checks import InputError
-from recon.calibration import write_calibration
+from recon.calibration import read_calibration, write_calibration
 from recon.camera import Camera
 from recon.fileio import write_json
 from recon.importers.base import UNITS, CameraRecord, ParsedSource
@@ -56,6 +57,23 @@ def _size_of(rec: CameraRecord, size: tuple[int, int] | None) -> tuple[int, int]
         f"{rec.source}: camera {rec.name!r}: the calibration gives no image size and "
         "no frames were found; pass --size WIDTHxHEIGHT"
     )
+
+
+def _clear_previous(layout: SceneLayout, names: list[str]) -> None:
+    """Remove the frames, masks and plates of a previous import (``--force``), so no stale
+    file from another mode or frame count survives; only the scene layout's own paths of the
+    old and new cameras are touched."""
+    try:
+        names = names + [c.name for c in read_calibration(layout.calibration)]
+    except InputError:
+        pass
+    for name in set(names):
+        for d in (layout.image_dir(name), layout.mask_dir(name)):
+            if d.is_dir() and not d.is_symlink():
+                shutil.rmtree(d)
+        for f in (layout.video(name), layout.background_image(name), layout.background_video(name)):
+            if f.is_file() or f.is_symlink():
+                f.unlink()
 
 
 def build_cameras(
@@ -134,7 +152,8 @@ def write_scene(
     size : (int, int), optional
         (width, height) for cameras with no size and no frames.
     force : bool
-        Write into a directory that already holds a ``calibration.json``.
+        Write into a directory that already holds a ``calibration.json``, first removing the
+        frames, masks and plates of its cameras and of the imported ones.
     progress : callable, optional
         ``progress(iterable, desc=...)`` wrapper for the long loops.
 
@@ -173,6 +192,8 @@ def write_scene(
                 f"{where}: {len(files)} mask(s) for camera {rec.name!r}, which has {n} frame(s)"
             )
 
+    if force and layout.calibration.exists():
+        _clear_previous(layout, [c.name for c in cameras])
     warnings: list[str] = []
     per_camera: dict[str, Any] = {}
     frame_counts: dict[str, int] = {}

@@ -97,3 +97,49 @@ def test_mesh_reader_any_text(tmp_path_factory, text):
         read_mesh(p)
     except InputError:
         pass
+
+
+# --- the scene-directory loader: random trees of plausible names with random contents ---------
+_SCENE_PATHS = ["calibration.json", "scene.json", "videos/cam00.mp4", "images/cam00/000000.png",
+                "images/cam00/000001.png", "images/cam01/000000.png", "masks/cam00/000000.png",
+                "background/cam00.png", "background/cam00.mp4", "gt/meshes/000000.ply"]
+
+
+def _calibration_text(n_cams: int) -> str:
+    cams = [dict(GOOD, name=f"cam{i:02d}") for i in range(n_cams)]
+    return json.dumps({"cameras": cams, "units": "m"})
+
+
+@FUZZ
+@given(files=st.dictionaries(st.sampled_from(_SCENE_PATHS),
+                             st.one_of(st.binary(max_size=64), st.sampled_from(["png", "calib1", "calib2", "meta"])),
+                             max_size=7))
+def test_scene_loader_any_tree(tmp_path_factory, files):
+    import cv2
+
+    from recon.scene import Scene
+
+    root = tmp_path_factory.mktemp("scene")
+    for rel, content in files.items():
+        p = root / rel
+        p.parent.mkdir(parents=True, exist_ok=True)
+        if content == "png":
+            p.write_bytes(cv2.imencode(".png", np.zeros((48, 64, 3), np.uint8))[1].tobytes())
+        elif content in ("calib1", "calib2"):
+            p.write_text(_calibration_text(int(content[-1])))
+        elif content == "meta":
+            p.write_text(json.dumps({"fps": 25, "volume": {"min": [0, 0, 0], "max": [1, 1, 1]}}))
+        else:
+            p.write_bytes(content)
+    try:
+        scene = Scene.open(root)
+    except InputError:
+        return
+    try:  # whatever opens must read its first frame or fail with our error
+        for cam in scene.cameras:
+            if scene.has_frames:
+                scene.frame(cam.name, 0)
+    except InputError:
+        pass
+    finally:
+        scene.close()

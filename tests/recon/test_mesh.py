@@ -32,6 +32,16 @@ def test_signed_distance_image_crosses_zero_on_pixel_edges():
     assert np.array_equal(d > 0, mask)
 
 
+def test_cropped_signed_distance_is_exact_within_the_margin():
+    cams = ring(1, 320, 240)
+    mask = masks_of(cams, *sphere(radius=0.3))[0]
+    full = signed_distance_image(mask)
+    crop = signed_distance_image(mask, margin=12)
+    near = full >= -12
+    assert np.allclose(crop[near], full[near], atol=1e-4)  # same transform, float32 rounding
+    assert np.all(crop[~near] <= -12) and np.all(crop[~near] >= full[~near] - 1e-4)
+
+
 def test_sphere_hull_is_closed_outward_and_sub_voxel_accurate(sphere_hull):
     cams, masks, grid, hull = sphere_hull
     mesh = trimesh.Trimesh(hull.vertices, hull.faces, process=False)
