@@ -48,7 +48,7 @@ DANCE = (
 
 # basketball (times in seconds within a 3.2 s cycle): dribble with the right hand, cross the ball
 # between the legs to the left hand, lift it and hold it against the chest, back to the right
-_STANCE = {"l_hip": (0, -18, 0), "r_hip": (0, 18, 0), "l_knee": (20, 0, 0), "r_knee": (20, 0, 0)}
+_STANCE = {"l_hip": (0, -25, 0), "r_hip": (0, 25, 0), "l_knee": (20, 0, 0), "r_knee": (20, 0, 0)}
 _DRIB_UP = {"r_shoulder": (-33, -9, 33), "r_elbow": (-8, -8, 8)}
 _DRIB_DOWN = {"r_shoulder": (-29, -15, 29), "r_elbow": (1, -13, -1)}
 _RECEIVE = {"l_shoulder": (-29, 15, -29), "l_elbow": (1, 13, 1)}

@@ -88,16 +88,15 @@ def _times(n_frames: int, fps: float) -> np.ndarray:
     return np.arange(n_frames) / fps
 
 
-def _animate_body(cycle, times: np.ndarray, seed: int, step: float):
-    """Posed body vertices (T, V, 3) on the floor, and joint transforms (rot, trans)."""
-    body = body_mesh()
-    keys = motions.motion_keys(cycle, float(times[-1]), step=step, seed=seed)
+def _animate_body(keys, times: np.ndarray):
+    """Posed body vertices (T, V, 3) on the floor, joint transforms (rot, trans), and the
+    per-frame vertical lift (T,) that put the lowest point on the floor."""
     rot, trans = forward_kinematics(interpolate_poses(keys, times))
-    verts = skin(body, rot, trans)
-    lift = -verts[:, :, 2].min(axis=1)  # per-frame shift: the lowest point touches the floor
+    verts = skin(body_mesh(), rot, trans)
+    lift = -verts[:, :, 2].min(axis=1)
     verts[:, :, 2] += lift[:, None]
     trans[:, :, 2] += lift[:, None]
-    return verts, rot, trans
+    return verts, rot, trans, lift
 
 
 def _joint_positions(rot: np.ndarray, trans: np.ndarray, name: str) -> np.ndarray:
@@ -110,9 +109,9 @@ def _joint_positions(rot: np.ndarray, trans: np.ndarray, name: str) -> np.ndarra
 def dancer(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth:
     """One watertight body (~5k vertices) dancing fast; arms cross in front of the torso."""
     times = _times(n_frames, fps)
-    verts, _, _ = _animate_body(motions.DANCE, times, seed, step=0.8)
-    body = body_mesh()
-    return _finish("dancer", verts, body.faces.copy(), np.zeros(verts.shape[1], np.int64), fps, seed)
+    keys = motions.motion_keys(motions.DANCE, float(times[-1]), step=0.8, seed=seed)
+    verts, _, _, _ = _animate_body(keys, times)
+    return _finish("dancer", verts, body_mesh().faces.copy(), np.zeros(verts.shape[1], np.int64), fps, seed)
 
 
 def balls(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth:
@@ -148,19 +147,104 @@ def balls(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth
                              0.75 + 0.1 * np.sin(1.7 * t)], axis=1)
     box = np.einsum("tab,vb->tva", R, xv) + centre[:, None]
 
-    parts = [(ball, sf), (blob, bf), (box, xf)]
+    return _combine("balls", [(ball, sf), (blob, bf), (box, xf)], fps, seed)
+
+
+def _combine(name: str, parts, fps: float, seed: int) -> SceneTruth:
+    """One scene from objects ``[(vertices (T, V_k, 3), faces (F_k, 3)), ...]``, labelled 0, 1, ..."""
     verts, faces, oid, off = [], [], [], 0
     for k, (v, f) in enumerate(parts):
         verts.append(v)
         faces.append(f + off)
         oid.append(np.full(v.shape[1], k, np.int64))
         off += v.shape[1]
-    return _finish("balls", np.concatenate(verts, axis=1), np.concatenate(faces), np.concatenate(oid), fps, seed)
+    return _finish(name, np.concatenate(verts, axis=1), np.concatenate(faces), np.concatenate(oid), fps, seed)
+
+
+def _smoothstep(u: np.ndarray) -> np.ndarray:
+    u = np.clip(u, 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+def basketball(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth:
+    """The dancer dribbling a ball: between the legs, then held against the chest."""
+    times = _times(n_frames, fps)
+    keys = motions.timed_keys(motions.DRIBBLE, motions.DRIBBLE_PERIOD, float(times[-1]), seed=seed)
+    body, rot, trans, _ = _animate_body(keys, times)
+    r = 0.12
+    bv, bf = shapes.icosphere(r, subdivisions=3)
+    # anchors: just under each hand (hand radius ~0.03 plus a 1 cm gap), and against the chest
+    below = np.array([0.0, 0.0, r + 0.04])
+    right = _joint_positions(rot, trans, "r_hand") - below
+    left = _joint_positions(rot, trans, "l_hand") - below
+    j = JOINT_INDEX["chest"]
+    chest = rot[:, j] @ (REST_JOINTS[j] + np.array([0.0, -0.26, -0.12])) + trans[:, j]
+    tc = np.mod(times, motions.DRIBBLE_PERIOD)[:, None]
+    centre = np.empty((times.size, 3))
+    # A: dribble under the right hand (bounce at 0.4 s)
+    u = tc / 0.8
+    z = r + (right[:, 2:] - r) * np.abs(np.cos(np.pi * u))
+    a = np.concatenate([right[:, :2], z], axis=1)
+    # B: crossover, bouncing on the floor between the feet (just in front of the ankles)
+    u = (tc - 0.8) / 0.8
+    mid = 0.5 * (right + left)
+    # the bump is sharp (sin^8) so the ball stays in front of the knees until it is low
+    bump = np.sin(np.pi * np.clip(u, 0, 1)) ** 8
+    xy = (1 - u) * right[:, :2] + u * left[:, :2] + (np.array([0.0, -0.12]) - mid[:, :2]) * bump
+    z = r + ((1 - u) * right[:, 2:] + u * left[:, 2:] - r) * np.abs(np.cos(np.pi * u))
+    b = np.concatenate([xy, z], axis=1)
+    # C: lift to the chest; D: held; E: back to the right hand
+    # (along arcs 0.15 m further forward, clear of the arms)
+    forward = np.array([0.0, -0.15, 0.0])
+    u = (tc - 1.6) / 0.3
+    c = left + _smoothstep(u) * (chest - left) + forward * np.sin(np.pi * np.clip(u, 0, 1))
+    u = (tc - 2.7) / 0.5
+    e = chest + _smoothstep(u) * (right - chest) + forward * np.sin(np.pi * np.clip(u, 0, 1))
+    phase = np.searchsorted([0.8, 1.6, 1.9, 2.7], tc[:, 0], side="right")
+    for k, p in enumerate((a, b, c, chest, e)):
+        centre[phase == k] = p[phase == k]
+    ball = bv[None] + centre[:, None]
+    return _combine("basketball", [(body, body_mesh().faces.copy()), (ball, bf)], fps, seed)
+
+
+def skirt(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth:
+    """A body turning in a skirt that lags, flares and ripples (non-articulated motion)."""
+    times = _times(n_frames, fps)
+    keys = motions.motion_keys(motions.TWIRL, float(times[-1]), step=0.6, seed=seed)
+    body, _, _, lift = _animate_body(keys, times)
+    params, sfaces, thick = shapes.skirt_shell()
+    theta, s, side = params[:, 0], params[:, 1], params[:, 2]
+    length, waist_z = 0.55, 1.02
+    # the waist ring follows the pelvis; lower rings follow it with a delay of up to 0.25 s
+    rings = np.unique(s)
+    ring_of = np.searchsorted(rings, s)
+    j = JOINT_INDEX["pelvis"]
+    yaw = np.empty((times.size, rings.size))
+    centre = np.empty((times.size, rings.size, 3))
+    for i, sv in enumerate(rings):
+        pose = interpolate_poses(keys, np.maximum(times - 0.25 * sv, 0.0))
+        yaw[:, i] = pose[:, j, 2]
+        centre[:, i] = REST_JOINTS[j] + pose[:, -1]
+    centre[:, :, 2] += lift[:, None]
+    # angular speed of the lagged pelvis (rad/s) flares the hem (spinning skirts open up)
+    omega = np.gradient(np.radians(yaw), times, axis=0) if times.size > 1 else np.zeros_like(yaw)
+    top = 1.0 / np.sqrt((np.cos(theta) / 0.168) ** 2 + (np.sin(theta) / 0.125) ** 2)
+    base = top * (1 - s) + 0.34 * s + 0.04 * np.sin(np.pi * s)
+    flare = (s ** 2)[None] * 0.12 * np.tanh(np.abs(omega[:, ring_of]) / 3.0)
+    ripple = (s ** 2)[None] * 0.025 * np.sin(5 * theta[None] - 4.0 * times[:, None] - 2.0 * s[None])
+    radius = base[None] + flare + ripple + side[None] * thick / 2
+    ang = theta[None] + np.radians(yaw[:, ring_of])
+    local_z = waist_z - length * s - REST_JOINTS[j, 2]
+    sk = np.stack([radius * np.cos(ang), radius * np.sin(ang), np.broadcast_to(local_z, radius.shape)], axis=-1)
+    sk += centre[:, ring_of]
+    return _combine("skirt", [(body, body_mesh().faces.copy()), (sk, sfaces)], fps, seed)
 
 
 SCENES: dict[str, tuple[Callable[..., SceneTruth], str]] = {
     "dancer": (dancer, dancer.__doc__.splitlines()[0]),
     "balls": (balls, balls.__doc__.splitlines()[0]),
+    "basketball": (basketball, basketball.__doc__.splitlines()[0]),
+    "skirt": (skirt, skirt.__doc__.splitlines()[0]),
 }
 
 

@@ -44,11 +44,18 @@ def _contact_frames(frames: list[int], n: int) -> list[int]:
     return [frames[i] for i in idx]
 
 
-def _load_meshes(directory: Path, frames: list[int], progress) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [read_mesh(directory / f"{f:06d}.ply") for f in progress(frames, desc="reading meshes", unit="frame")]
+def _load_meshes(
+    directory: Path, frames: list[int], progress
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [
+        read_mesh(directory / f"{f:06d}.ply")
+        for f in progress(frames, desc="reading meshes", unit="frame")
+    ]
 
 
-def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalConfig, progress) -> dict | None:
+def _ground_truth(
+    frames: list[int], meshes, scene: Path, what: str, cfg: EvalConfig, progress
+) -> dict | None:
     """Vertex, surface and jitter metrics against scene/gt/meshes (None without ground truth)."""
     layout = SceneLayout(scene)
     gt_dir = layout.gt_mesh(0).parent
@@ -56,17 +63,22 @@ def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalCo
         return None
     missing = [f for f in frames if not layout.gt_mesh(f).is_file()]
     if missing:
-        raise InputError(f"{gt_dir}: ground truth missing for frame(s) {missing[:5]}"
-                         f"{' ...' if len(missing) > 5 else ''}")
+        raise InputError(
+            f"{gt_dir}: ground truth missing for frame(s) {missing[:5]}"
+            f"{' ...' if len(missing) > 5 else ''}"
+        )
     truth = _load_meshes(gt_dir, frames, progress) if what != "gt" else meshes
     height = geometry.subject_height(truth[0][0])
     pct = cfg.percentile
     out: dict = {"subject_height_m": height, "correspondence": None}
-    fixed = all(m[1].shape == meshes[0][1].shape and np.array_equal(m[1], meshes[0][1]) for m in meshes)
+    fixed = all(
+        m[1].shape == meshes[0][1].shape and np.array_equal(m[1], meshes[0][1]) for m in meshes
+    )
     per_frame_vertex = None
     if fixed:
-        index, used = geometry.vertex_correspondence(meshes[0][0], meshes[0][1], truth[0][0], truth[0][1],
-                                                     method=cfg.correspondence)
+        index, used = geometry.vertex_correspondence(
+            meshes[0][0], meshes[0][1], truth[0][0], truth[0][1], method=cfg.correspondence
+        )
         tracked = np.stack([m[0] for m in meshes])
         true_v = np.stack([t[0] for t in truth])
         errors = geometry.vertex_errors(tracked, true_v, index)
@@ -81,10 +93,15 @@ def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalCo
         consecutive = len(frames) >= 3 and np.all(np.diff(frames) == 1)
         if consecutive:
             j = geometry.jitter(tracked, true_v, index)
-            out["jitter"] = {"unit": "m per frame^2", "tracked_mean": float(j.tracked.mean()),
-                             "truth_mean": float(j.truth.mean()), "excess_mean": float(j.excess.mean()),
-                             "per_frame_tracked": j.tracked.tolist(), "per_frame_truth": j.truth.tolist(),
-                             "per_frame_excess": j.excess.tolist()}
+            out["jitter"] = {
+                "unit": "m per frame^2",
+                "tracked_mean": float(j.tracked.mean()),
+                "truth_mean": float(j.truth.mean()),
+                "excess_mean": float(j.excess.mean()),
+                "per_frame_tracked": j.tracked.tolist(),
+                "per_frame_truth": j.truth.tolist(),
+                "per_frame_excess": j.excess.tolist(),
+            }
         else:
             out["jitter"] = None  # acceleration needs three consecutive frames
     else:
@@ -92,8 +109,14 @@ def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalCo
     sym, haus = [], []
     for t, frame in enumerate(progress(frames, desc="surface distance", unit="frame")):
         rng = np.random.default_rng([cfg.seed, frame])
-        sd = geometry.surface_distance(meshes[t][0], meshes[t][1], truth[t][0], truth[t][1],
-                                       n_samples=cfg.surface_samples, rng=rng)
+        sd = geometry.surface_distance(
+            meshes[t][0],
+            meshes[t][1],
+            truth[t][0],
+            truth[t][1],
+            n_samples=cfg.surface_samples,
+            rng=rng,
+        )
         sym.append(sd.symmetric_mean)
         haus.append(sd.hausdorff)
     sym, haus = np.array(sym), np.array(haus)
@@ -105,9 +128,14 @@ def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalCo
     return out
 
 
-def evaluate_run(run_root: str | Path, *, scene: str | Path | None = None, what: str = "track",
-                 config: EvalConfig | None = None,
-                 progress: Callable[..., Iterable] | None = None) -> dict:
+def evaluate_run(
+    run_root: str | Path,
+    *,
+    scene: str | Path | None = None,
+    what: str = "track",
+    config: EvalConfig | None = None,
+    progress: Callable[..., Iterable] | None = None,
+) -> dict:
     """Evaluate one mesh sequence of a run and write every output.
 
     Parameters
@@ -158,8 +186,14 @@ def evaluate_run(run_root: str | Path, *, scene: str | Path | None = None, what:
         for cam in cameras:
             for fmt in cfg.video_formats:
                 rel = f"overlay/{cam.name}.{fmt}"
-                writers.append((cam.name, overlay.OverlayVideo(out_dir / rel, fps=fps,
-                                                               size=(cam.width, cam.height), fmt=fmt)))
+                writers.append(
+                    (
+                        cam.name,
+                        overlay.OverlayVideo(
+                            out_dir / rel, fps=fps, size=(cam.width, cam.height), fmt=fmt
+                        ),
+                    )
+                )
                 videos.setdefault(cam.name, {})[fmt] = rel
     scores = []
     try:
@@ -169,19 +203,34 @@ def evaluate_run(run_root: str | Path, *, scene: str | Path | None = None, what:
             for cam in cameras:
                 observed = masks.read(cam, frame)
                 if cfg.overlay_videos or frame in sheet_frames:
-                    img, score = overlay.overlay_frame(cam, vertices, faces, observed, image=image(cam, frame),
-                                                       wireframe=cfg.wireframe)
+                    img, score = overlay.overlay_frame(
+                        cam,
+                        vertices,
+                        faces,
+                        observed,
+                        image=image(cam, frame),
+                        wireframe=cfg.wireframe,
+                    )
                     if writers:
-                        err = "undefined" if not np.isfinite(score.error) else f"{100 * score.error:.2f}%"
-                        captioned = overlay.draw_caption(img, f"{cam.name} frame {frame} error {err}")
+                        err = (
+                            "undefined"
+                            if not np.isfinite(score.error)
+                            else f"{100 * score.error:.2f}%"
+                        )
+                        captioned = overlay.draw_caption(
+                            img, f"{cam.name} frame {frame} error {err}"
+                        )
                         for name, w in writers:
                             if name == cam.name:
                                 w.write(captioned)
                     if frame in sheet_frames:
                         tiles[(cam.name, frame)] = img
                 else:
-                    score = compare_masks(silhouette(cam, vertices, faces), observed,
-                                          where=f"frame {frame}, camera {cam.name!r}")
+                    score = compare_masks(
+                        silhouette(cam, vertices, faces),
+                        observed,
+                        where=f"frame {frame}, camera {cam.name!r}",
+                    )
                 row.append(score)
             scores.append(row)
     except BaseException as exc:
@@ -206,8 +255,12 @@ def evaluate_run(run_root: str | Path, *, scene: str | Path | None = None, what:
         t = frames.index(worst["frame"])
         for cam in cameras:
             tiles[(cam.name, worst["frame"])] = overlay.overlay_frame(
-                cam, *meshes[t], masks.read(cam, worst["frame"]), image=image(cam, worst["frame"]),
-                wireframe=cfg.wireframe)[0]
+                cam,
+                *meshes[t],
+                masks.read(cam, worst["frame"]),
+                image=image(cam, worst["frame"]),
+                wireframe=cfg.wireframe,
+            )[0]
         scene_data.close()
         sheet_frames = sorted(sheet_frames + [worst["frame"]])
 
@@ -221,36 +274,82 @@ def evaluate_run(run_root: str | Path, *, scene: str | Path | None = None, what:
         figures["Error against the ground truth over time"] = "vertex_error.png"
         j = gt.get("jitter")
         plots.plot_vertex_error(
-            np.asarray(frames), gt_arrays["vertex_errors"], gt["subject_height_m"], out_dir / "vertex_error.png",
-            surface_m=gt_arrays["surface"], percentile=cfg.percentile,
+            np.asarray(frames),
+            gt_arrays["vertex_errors"],
+            gt["subject_height_m"],
+            out_dir / "vertex_error.png",
+            surface_m=gt_arrays["surface"],
+            percentile=cfg.percentile,
             jitter_frames=np.asarray(frames[1:-1]) if j else None,
             jitter_tracked=np.asarray(j["per_frame_tracked"]) if j else None,
-            jitter_truth=np.asarray(j["per_frame_truth"]) if j else None)
+            jitter_truth=np.asarray(j["per_frame_truth"]) if j else None,
+        )
     figures["Error distributions"] = "histogram.png"
-    plots.plot_histograms(table.error, out_dir / "histogram.png",
-                          vertex_errors_m=gt_arrays["vertex_errors"] if gt else None,
-                          height_m=gt["subject_height_m"] if gt else None)
-    notes = {(c, f): ("empty input" if not np.isfinite(table.error[frames.index(f), k])
-                      else f"{100 * table.error[frames.index(f), k]:.2f}%")
-             for k, c in enumerate(table.cameras) for f in sheet_frames}
-    write_png(out_dir / "contact_sheet.png",
-              overlay.contact_sheet(tiles, table.cameras, sheet_frames, width=cfg.contact_width, notes=notes,
-                                    headers={worst["frame"]: f"frame {worst['frame']} (worst)"}))
-
-    files = {"silhouette_error.csv (frame, camera, error, fp_px, fn_px, iou)": "silhouette_error.csv",
-             "metrics.json": "metrics.json"}
-    metrics = {
-        "what": what, "run": str(run_root), "scene": str(scene), "mesh_dir": str(src_dir),
-        "mask_source": f"{masks.kind} ({masks.root})", "n_frames": len(frames),
-        "frames": [frames[0], frames[-1]], "cameras": list(table.cameras),
-        "config": config_to_dict(cfg), "silhouette": sil, "ground_truth": gt,
-        "outputs": {"csv": "silhouette_error.csv", "figures": list(figures.values()),
-                    "contact_sheet": "contact_sheet.png", "videos": videos, "report": "report.html"},
+    plots.plot_histograms(
+        table.error,
+        out_dir / "histogram.png",
+        vertex_errors_m=gt_arrays["vertex_errors"] if gt else None,
+        height_m=gt["subject_height_m"] if gt else None,
+    )
+    notes = {
+        (c, f): (
+            "empty input"
+            if not np.isfinite(table.error[frames.index(f), k])
+            else f"{100 * table.error[frames.index(f), k]:.2f}%"
+        )
+        for k, c in enumerate(table.cameras)
+        for f in sheet_frames
     }
-    report.write_report(out_dir / "report.html", metrics, figures=figures, contact_sheet="contact_sheet.png",
-                        videos=videos, files=files,
-                        colours={"false_positive": overlay.FP_RGB, "false_negative": overlay.FN_RGB,
-                                 "outline": overlay.OUTLINE_RGB, "wireframe": overlay.WIRE_RGB})
+    write_png(
+        out_dir / "contact_sheet.png",
+        overlay.contact_sheet(
+            tiles,
+            table.cameras,
+            sheet_frames,
+            width=cfg.contact_width,
+            notes=notes,
+            headers={worst["frame"]: f"frame {worst['frame']} (worst)"},
+        ),
+    )
+
+    files = {
+        "silhouette_error.csv (frame, camera, error, fp_px, fn_px, iou)": "silhouette_error.csv",
+        "metrics.json": "metrics.json",
+    }
+    metrics = {
+        "what": what,
+        "run": str(run_root),
+        "scene": str(scene),
+        "mesh_dir": str(src_dir),
+        "mask_source": f"{masks.kind} ({masks.root})",
+        "n_frames": len(frames),
+        "frames": [frames[0], frames[-1]],
+        "cameras": list(table.cameras),
+        "config": config_to_dict(cfg),
+        "silhouette": sil,
+        "ground_truth": gt,
+        "outputs": {
+            "csv": "silhouette_error.csv",
+            "figures": list(figures.values()),
+            "contact_sheet": "contact_sheet.png",
+            "videos": videos,
+            "report": "report.html",
+        },
+    }
+    report.write_report(
+        out_dir / "report.html",
+        metrics,
+        figures=figures,
+        contact_sheet="contact_sheet.png",
+        videos=videos,
+        files=files,
+        colours={
+            "false_positive": overlay.FP_RGB,
+            "false_negative": overlay.FN_RGB,
+            "outline": overlay.OUTLINE_RGB,
+            "wireframe": overlay.WIRE_RGB,
+        },
+    )
     metrics["seconds"] = time.perf_counter() - t_start
     write_json(out_dir / "metrics.json", metrics)
     metrics["output_dir"] = str(out_dir)

@@ -28,7 +28,10 @@ __all__ = [
     "jitter",
 ]
 
-_BATCH = 400_000  # (point, candidate triangle) pairs per batch: bounds the temporaries to ~30 MB each
+_K0 = 16  # nearest-centroid candidates tried first per point (fastest on body meshes)
+_BATCH = (
+    400_000  # (point, candidate triangle) pairs per batch: bounds the temporaries to ~30 MB each
+)
 
 
 def _mesh(vertices, faces, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -37,7 +40,9 @@ def _mesh(vertices, faces, name: str) -> tuple[np.ndarray, np.ndarray]:
     if f.shape[0] == 0:
         raise ValueError(f"{name} faces: the mesh has no triangles")
     if f.min() < 0 or f.max() >= v.shape[0]:
-        raise ValueError(f"{name} faces: indices must lie in [0, {v.shape[0]}), got [{f.min()}, {f.max()}]")
+        raise ValueError(
+            f"{name} faces: indices must lie in [0, {v.shape[0]}), got [{f.min()}, {f.max()}]"
+        )
     return v, f
 
 
@@ -58,9 +63,14 @@ def subject_height(truth_vertices: np.ndarray) -> float:
     return h
 
 
-def vertex_correspondence(tracked_vertices: np.ndarray, tracked_faces: np.ndarray,
-                          truth_vertices: np.ndarray, truth_faces: np.ndarray, *,
-                          method: str = "auto") -> tuple[np.ndarray, str]:
+def vertex_correspondence(
+    tracked_vertices: np.ndarray,
+    tracked_faces: np.ndarray,
+    truth_vertices: np.ndarray,
+    truth_faces: np.ndarray,
+    *,
+    method: str = "auto",
+) -> tuple[np.ndarray, str]:
     """Which truth vertex each tracked vertex stands for.
 
     Parameters
@@ -90,8 +100,10 @@ def vertex_correspondence(tracked_vertices: np.ndarray, tracked_faces: np.ndarra
     same_topology = v.shape[0] == vt.shape[0] and f.shape == ft.shape and np.array_equal(f, ft)
     if method == "identity" or (method == "auto" and same_topology):
         if v.shape[0] != vt.shape[0]:
-            raise ValueError(f"correspondence 'identity' needs the truth's vertex count: tracked has "
-                             f"{v.shape[0]} vertices, truth {vt.shape[0]}")
+            raise ValueError(
+                f"correspondence 'identity' needs the truth's vertex count: tracked has "
+                f"{v.shape[0]} vertices, truth {vt.shape[0]}"
+            )
         return np.arange(v.shape[0], dtype=np.int64), "identity"
     _, index = cKDTree(vt).query(v)
     return index.astype(np.int64), "nearest"
@@ -122,8 +134,9 @@ def vertex_errors(tracked: np.ndarray, truth: np.ndarray, index: np.ndarray) -> 
     return np.linalg.norm(x - y[:, idx], axis=2)
 
 
-def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, *,
-                   rng: np.random.Generator) -> np.ndarray:
+def sample_surface(
+    vertices: np.ndarray, faces: np.ndarray, n: int, *, rng: np.random.Generator
+) -> np.ndarray:
     """Points uniformly distributed over a mesh's area.
 
     Parameters
@@ -149,50 +162,64 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, *,
     r1 = np.sqrt(rng.random(n))
     r2 = rng.random(n)
     t = tri[pick]
-    return ((1 - r1)[:, None] * t[:, 0] + (r1 * (1 - r2))[:, None] * t[:, 1]
-            + (r1 * r2)[:, None] * t[:, 2])
+    return (
+        (1 - r1)[:, None] * t[:, 0]
+        + (r1 * (1 - r2))[:, None] * t[:, 1]
+        + (r1 * r2)[:, None] * t[:, 2]
+    )
 
 
-def _closest_on_triangles(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Closest points of triangles (a, b, c) to points p, all (..., 3) (Voronoi-region test)."""
-    ab, ac, ap = b - a, c - a, p - a
-    d1 = np.einsum("...i,...i", ab, ap)
-    d2 = np.einsum("...i,...i", ac, ap)
-    bp = p - b
-    d3 = np.einsum("...i,...i", ab, bp)
-    d4 = np.einsum("...i,...i", ac, bp)
-    cp = p - c
-    d5 = np.einsum("...i,...i", ab, cp)
-    d6 = np.einsum("...i,...i", ac, cp)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        denom = va + vb + vc
-        face = a + ab * (vb / denom)[..., None] + ac * (vc / denom)[..., None]
-        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        t_ac = d2 / (d2 - d6)
-        t_ab = d1 / (d1 - d3)
-    out = face
-    # regions in reverse priority, so the first matching test of the classic order wins
-    cases = [
-        ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), lambda: b + (c - b) * t_bc[..., None]),
-        ((vb <= 0) & (d2 >= 0) & (d6 <= 0), lambda: a + ac * t_ac[..., None]),
-        ((d6 >= 0) & (d5 <= d6), lambda: c),
-        ((vc <= 0) & (d1 >= 0) & (d3 <= 0), lambda: a + ab * t_ab[..., None]),
-        ((d3 >= 0) & (d4 <= d3), lambda: b),
-        ((d1 <= 0) & (d2 <= 0), lambda: a),
-    ]
-    for cond, value in cases:
-        out = np.where(cond[..., None], value(), out)
-    # degenerate (zero-area) triangles that fell through every test: use the nearest vertex
-    bad = ~np.all(np.isfinite(out), axis=-1)
-    if np.any(bad):
-        cand = np.stack([a, b, c], axis=-2)
-        d = np.linalg.norm(cand - p[..., None, :], axis=-1)
-        nearest = np.take_along_axis(cand, d.argmin(axis=-1)[..., None, None], axis=-2)[..., 0, :]
-        out = np.where(bad[..., None], nearest, out)
-    return out
+class _Triangles:
+    """Per-triangle quantities of the point-triangle distance, computed once per mesh."""
+
+    def __init__(self, tri: np.ndarray):
+        self.a = tri[:, 0]
+        self.e0 = tri[:, 1] - self.a
+        self.e1 = tri[:, 2] - self.a
+        self.e2 = tri[:, 2] - tri[:, 1]
+        n = np.cross(self.e0, self.e1)
+        nn = np.linalg.norm(n, axis=1)
+        self.n = n / np.where(nn > 0, nn, 1.0)[:, None]
+        self.d00 = np.einsum("ij,ij->i", self.e0, self.e0)
+        self.d01 = np.einsum("ij,ij->i", self.e0, self.e1)
+        self.d11 = np.einsum("ij,ij->i", self.e1, self.e1)
+        den = self.d00 * self.d11 - self.d01**2
+        with np.errstate(divide="ignore"):
+            self.inv_den = np.where(
+                den > 0, 1.0 / np.where(den > 0, den, 1.0), np.nan
+            )  # NaN: degenerate
+        tiny = np.finfo(float).tiny
+        self.inv00 = 1.0 / np.maximum(self.d00, tiny)
+        self.inv11 = 1.0 / np.maximum(self.d11, tiny)
+        self.inv22 = 1.0 / np.maximum(np.einsum("ij,ij->i", self.e2, self.e2), tiny)
+
+    def distance(self, p: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """(N,) distance of points p (N, 3) to triangles idx (N,), pairwise.
+
+        The closest point is the projection onto the plane when it falls inside the triangle,
+        else the closest point of one of the three edges.
+        """
+        e0, e1 = self.e0[idx], self.e1[idx]
+        w = p - self.a[idx]
+        dot0 = np.einsum("ij,ij->i", w, e0)
+        dot1 = np.einsum("ij,ij->i", w, e1)
+        d01, inv = self.d01[idx], self.inv_den[idx]
+        beta = (self.d11[idx] * dot0 - d01 * dot1) * inv
+        gamma = (self.d00[idx] * dot1 - d01 * dot0) * inv
+        inside = (beta >= 0) & (gamma >= 0) & (beta + gamma <= 1)  # False for degenerate (NaN)
+        plane = np.abs(np.einsum("ij,ij->i", w, self.n[idx]))
+        t = np.clip(dot0 * self.inv00[idx], 0.0, 1.0)
+        r = w - t[:, None] * e0
+        best = np.einsum("ij,ij->i", r, r)
+        t = np.clip(dot1 * self.inv11[idx], 0.0, 1.0)
+        r = w - t[:, None] * e1
+        best = np.minimum(best, np.einsum("ij,ij->i", r, r))
+        e2 = self.e2[idx]
+        wb = w - e0
+        t = np.clip(np.einsum("ij,ij->i", wb, e2) * self.inv22[idx], 0.0, 1.0)
+        r = wb - t[:, None] * e2
+        best = np.minimum(best, np.einsum("ij,ij->i", r, r))
+        return np.where(inside, plane, np.sqrt(best))
 
 
 def point_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -200,7 +227,7 @@ def point_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndar
 
     Triangles are grouped by size (centroid-to-corner radius within a factor 2 of each other,
     the bulk of a regular mesh in one group). Within a group, the first candidates of a point
-    are the ``k = 8`` triangles with the nearest centroids; if the best distance ``b`` found so
+    are the ``k = 16`` triangles with the nearest centroids; if the best distance ``b`` found so
     far is not below ``d_k - R`` (``d_k`` the k-th centroid distance, ``R`` the group's largest
     radius), a non-candidate could be closer, and every triangle whose centroid lies within
     ``b + R`` is tested. The result is therefore exact, not a sampling estimate.
@@ -224,47 +251,50 @@ def point_mesh_distance(points: np.ndarray, vertices: np.ndarray, faces: np.ndar
     radius = np.linalg.norm(tri - centroid[:, None], axis=2).max(axis=1)
     r_ref = max(float(np.median(radius)), 1e-12)
     group = np.searchsorted(r_ref * 2.0 ** np.arange(1, 64), radius)
+    prepared = _Triangles(tri)
     out = np.full(p.shape[0], np.inf)
     for g in np.unique(group):
         sel = np.nonzero(group == g)[0]
-        _group_distance(p, tri[sel], centroid[sel], float(radius[sel].max()), out)
+        _group_distance(p, prepared, sel, centroid[sel], float(radius[sel].max()), out)
     return out
 
 
-def _pair_distances(p: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """(N,) distances of points p (N, 3) to triangles tri (N, 3, 3), pairwise."""
-    closest = _closest_on_triangles(p, tri[:, 0], tri[:, 1], tri[:, 2])
-    return np.linalg.norm(closest - p, axis=1)
-
-
-def _group_distance(p: np.ndarray, tri: np.ndarray, centroid: np.ndarray, radius: float,
-                    out: np.ndarray) -> None:
-    """Lower ``out`` (N,) to the exact distance of each point to the triangles ``tri`` (G, 3, 3)."""
+def _group_distance(
+    p: np.ndarray,
+    tris: _Triangles,
+    sel: np.ndarray,
+    centroid: np.ndarray,
+    radius: float,
+    out: np.ndarray,
+) -> None:
+    """Lower ``out`` (N,) to the exact distance of each point to the triangles ``sel`` (G,)."""
     tree = cKDTree(centroid)
-    n = tri.shape[0]
-    k = min(8, n)
+    n = sel.size
+    k = min(_K0, n)
     unresolved = []
     step = max(1, _BATCH // k)
     for start in range(0, p.shape[0], step):
         idx = np.arange(start, min(start + step, p.shape[0]))
         dk, cand = tree.query(p[idx], k=k)
         dk = dk.reshape(idx.size, -1)
-        cand = cand.reshape(idx.size, -1)
-        d = _pair_distances(np.repeat(p[idx], k, axis=0), tri[cand.ravel()]).reshape(idx.size, k)
+        d = tris.distance(np.repeat(p[idx], k, axis=0), sel[cand.ravel()]).reshape(idx.size, k)
         out[idx] = np.minimum(out[idx], d.min(axis=1))
         if k < n:
             unresolved.append(idx[out[idx] > dk[:, -1] - radius])
     todo = np.concatenate(unresolved) if unresolved else np.zeros(0, dtype=np.int64)
     # a closer triangle has its centroid within (best so far + radius): test exactly those
-    for start in range(0, todo.size, 256):
-        idx = todo[start:start + 256]
+    for start in range(0, todo.size, 2048):
+        idx = todo[start : start + 2048]
         balls = tree.query_ball_point(p[idx], r=out[idx] + radius)
-        counts = np.array([len(b) for b in balls])
-        if counts.sum() == 0:
+        counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(balls))
+        has = counts > 0
+        if not has.any():
             continue
-        owner = np.repeat(idx, counts)
-        d = _pair_distances(p[owner], tri[np.concatenate(balls).astype(np.int64)])
-        np.minimum.at(out, owner, d)
+        d = tris.distance(
+            np.repeat(p[idx], counts, axis=0), sel[np.concatenate(balls).astype(np.int64)]
+        )
+        starts = (np.cumsum(counts) - counts)[has]
+        out[idx[has]] = np.minimum(out[idx[has]], np.minimum.reduceat(d, starts))
 
 
 @dataclass(frozen=True)
@@ -293,8 +323,15 @@ class SurfaceDistance:
         return max(float(self.a_to_b.max()), float(self.b_to_a.max()))
 
 
-def surface_distance(vertices_a: np.ndarray, faces_a: np.ndarray, vertices_b: np.ndarray,
-                     faces_b: np.ndarray, *, n_samples: int, rng: np.random.Generator) -> SurfaceDistance:
+def surface_distance(
+    vertices_a: np.ndarray,
+    faces_a: np.ndarray,
+    vertices_b: np.ndarray,
+    faces_b: np.ndarray,
+    *,
+    n_samples: int,
+    rng: np.random.Generator,
+) -> SurfaceDistance:
     """Symmetric surface distance: samples of each surface to the other surface (exactly).
 
     Parameters
@@ -377,5 +414,8 @@ def jitter(tracked: np.ndarray, truth: np.ndarray, index: np.ndarray) -> Jitter:
     idx = check_array(index, "index", shape=(x.shape[1],), dtype=np.int64)
     ax = acceleration(x)
     ay = acceleration(y[:, idx])
-    return Jitter(np.linalg.norm(ax, axis=2).mean(axis=1), np.linalg.norm(ay, axis=2).mean(axis=1),
-                  np.linalg.norm(ax - ay, axis=2).mean(axis=1))
+    return Jitter(
+        np.linalg.norm(ax, axis=2).mean(axis=1),
+        np.linalg.norm(ay, axis=2).mean(axis=1),
+        np.linalg.norm(ax - ay, axis=2).mean(axis=1),
+    )

@@ -23,8 +23,16 @@ from recon.camera import Camera
 from recon.fileio import atomic_path, read_json, read_mask
 from recon.layout import RunLayout, SceneLayout, frame_name
 
-__all__ = ["WHATS", "resolve_scene", "mesh_dir", "mesh_frames", "MaskSource", "find_mask_source",
-           "write_silhouette_csv", "read_silhouette_csv"]
+__all__ = [
+    "WHATS",
+    "resolve_scene",
+    "mesh_dir",
+    "mesh_frames",
+    "MaskSource",
+    "find_mask_source",
+    "write_silhouette_csv",
+    "read_silhouette_csv",
+]
 
 WHATS = ("track", "recon", "gt")
 _MESH_NAME = re.compile(r"^(\d{6})\.ply$")  # excludes recon's NNNNNN.points.ply
@@ -101,11 +109,15 @@ class MaskSource:
         """(H, W) bool silhouette of ``camera`` at ``frame`` (size checked against the camera)."""
         path = self.root / camera.name / frame_name(frame)
         if not path.is_file():
-            raise InputError(f"{path}: {self.kind} missing for camera {camera.name!r}, frame {frame}")
+            raise InputError(
+                f"{path}: {self.kind} missing for camera {camera.name!r}, frame {frame}"
+            )
         return read_mask(path, shape=(camera.height, camera.width))
 
 
-def find_mask_source(run_root: str | Path, scene_root: str | Path, cameras: Sequence[Camera]) -> MaskSource:
+def find_mask_source(
+    run_root: str | Path, scene_root: str | Path, cameras: Sequence[Camera]
+) -> MaskSource:
     """The first silhouette source with a directory for every camera (see the module docstring).
 
     Raises
@@ -113,14 +125,18 @@ def find_mask_source(run_root: str | Path, scene_root: str | Path, cameras: Sequ
     InputError
         No source covers all cameras.
     """
-    candidates = [(Path(run_root) / "silhouettes", "run silhouettes"),
-                  (Path(scene_root) / "masks", "scene masks"),
-                  (Path(scene_root) / "gt" / "masks", "ground-truth masks")]
+    candidates = [
+        (Path(run_root) / "silhouettes", "run silhouettes"),
+        (Path(scene_root) / "masks", "scene masks"),
+        (Path(scene_root) / "gt" / "masks", "ground-truth masks"),
+    ]
     for root, kind in candidates:
         if all((root / c.name).is_dir() for c in cameras):
             return MaskSource(root, kind)
     tried = ", ".join(str(r) for r, _ in candidates)
-    raise InputError(f"no input silhouettes for every camera; looked for <camera>/ folders in {tried}")
+    raise InputError(
+        f"no input silhouettes for every camera; looked for <camera>/ folders in {tried}"
+    )
 
 
 _CSV_HEADER = ("frame", "camera", "error", "fp_px", "fn_px", "iou")
@@ -136,7 +152,9 @@ def write_silhouette_csv(path: str | Path, table: SilhouetteTable) -> None:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_CSV_HEADER)
     for frame, cam, err, fp, fn, iou in table.rows():
-        w.writerow([frame, cam, "nan" if not np.isfinite(err) else f"{err:.8f}", fp, fn, f"{iou:.8f}"])
+        w.writerow(
+            [frame, cam, "nan" if not np.isfinite(err) else f"{err:.8f}", fp, fn, f"{iou:.8f}"]
+        )
     with atomic_path(path) as tmp:
         tmp.write_text(buf.getvalue(), encoding="utf-8")
 
@@ -150,6 +168,14 @@ def read_silhouette_csv(path: str | Path) -> list[dict]:
         reader = csv.DictReader(fh)
         if tuple(reader.fieldnames or ()) != _CSV_HEADER:
             raise InputError(f"{path}: expected columns {_CSV_HEADER}, got {reader.fieldnames}")
-        return [{"frame": int(r["frame"]), "camera": r["camera"], "error": float(r["error"]),
-                 "fp_px": int(r["fp_px"]), "fn_px": int(r["fn_px"]), "iou": float(r["iou"])}
-                for r in reader]
+        return [
+            {
+                "frame": int(r["frame"]),
+                "camera": r["camera"],
+                "error": float(r["error"]),
+                "fp_px": int(r["fp_px"]),
+                "fn_px": int(r["fn_px"]),
+                "iou": float(r["iou"]),
+            }
+            for r in reader
+        ]

@@ -24,11 +24,19 @@ from recon.camera import Camera
 from recon.fileio import atomic_path
 from recon.raster import rasterize
 
-__all__ = ["FP_RGB", "FN_RGB", "OUTLINE_RGB", "WIRE_RGB", "overlay_frame", "draw_caption",
-           "OverlayVideo", "contact_sheet"]
+__all__ = [
+    "FP_RGB",
+    "FN_RGB",
+    "OUTLINE_RGB",
+    "WIRE_RGB",
+    "overlay_frame",
+    "draw_caption",
+    "OverlayVideo",
+    "contact_sheet",
+]
 
-FP_RGB = (235, 50, 50)     # rendered, not in the input
-FN_RGB = (40, 110, 255)    # in the input, not rendered
+FP_RGB = (235, 50, 50)  # rendered, not in the input
+FN_RGB = (40, 110, 255)  # in the input, not rendered
 OUTLINE_RGB = (255, 220, 0)
 WIRE_RGB = (60, 230, 90)
 _TINT = 0.8
@@ -39,18 +47,31 @@ _FOURCC = {"mp4": "mp4v", "webm": "VP80"}
 
 
 def _edges_of(faces: np.ndarray) -> np.ndarray:
+    """(E, 2) int64 unique undirected edges of (F, 3) faces."""
     e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    return np.unique(np.sort(e, axis=1), axis=0)
+    lo, hi = e.min(axis=1), e.max(axis=1)
+    n = int(hi.max()) + 1
+    key = np.unique(lo * n + hi)  # 1-D unique is much faster than unique(axis=0)
+    return np.stack([key // n, key % n], axis=1)
 
 
 def _label(img: np.ndarray, text: str, org: tuple[int, int], scale: float) -> None:
     thick = max(1, int(round(2 * scale)))
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick + 2, cv2.LINE_AA)
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick, cv2.LINE_AA)
+    cv2.putText(
+        img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick, cv2.LINE_AA
+    )
 
 
-def overlay_frame(camera: Camera, vertices: np.ndarray, faces: np.ndarray, observed: np.ndarray, *,
-                  image: np.ndarray | None = None, wireframe: bool = True) -> tuple[np.ndarray, MaskScore]:
+def overlay_frame(
+    camera: Camera,
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    observed: np.ndarray,
+    *,
+    image: np.ndarray | None = None,
+    wireframe: bool = True,
+) -> tuple[np.ndarray, MaskScore]:
     """Draw one frame's overlay for one camera and score its silhouette.
 
     Parameters
@@ -78,7 +99,9 @@ def overlay_frame(camera: Camera, vertices: np.ndarray, faces: np.ndarray, obser
     if image is None:
         out = np.where(obs[..., None], 110, 35).astype(np.uint8).repeat(3, axis=2)
     else:
-        out = check_array(image, f"camera {camera.name!r}: image", shape=(H, W, 3), dtype=np.uint8, copy=True)
+        out = check_array(
+            image, f"camera {camera.name!r}: image", shape=(H, W, 3), dtype=np.uint8, copy=True
+        )
     frags = rasterize(camera, vertices, faces)
     rendered = frags.mask
     score = compare_masks(rendered, obs, where=f"camera {camera.name!r}")
@@ -88,12 +111,20 @@ def overlay_frame(camera: Camera, vertices: np.ndarray, faces: np.ndarray, obser
             f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
             edges = _edges_of(f[visible])
             uv = camera.project(check_array(vertices, "vertices", shape=(None, 3)))
-            pts = np.rint(uv[edges] * (1 << _SHIFT)).astype(np.int32)  # (E, 2, 2)
+            seg = uv[edges]  # (E, 2, 2)
+            pts = np.rint(seg * (1 << _SHIFT)).astype(np.int32)
             ok = np.all(np.abs(pts) < (1 << 30 - _SHIFT), axis=(1, 2))
+            # edges a few pixels long would paint the mesh solid: fade the wireframe there
+            median_px = float(np.median(np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)))
+            alpha = _WIRE_ALPHA * float(np.clip((median_px - 2.0) / 8.0, 0.15, 1.0))
             layer = out.copy()
-            cv2.polylines(layer, list(pts[ok].reshape(-1, 2, 1, 2)), False, WIRE_RGB, 1, cv2.LINE_AA, _SHIFT)
-            cv2.addWeighted(layer, _WIRE_ALPHA, out, 1 - _WIRE_ALPHA, 0, dst=out)
-    contours, _ = cv2.findContours(rendered.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            cv2.polylines(
+                layer, list(pts[ok].reshape(-1, 2, 1, 2)), False, WIRE_RGB, 1, cv2.LINE_AA, _SHIFT
+            )
+            cv2.addWeighted(layer, alpha, out, 1 - alpha, 0, dst=out)
+    contours, _ = cv2.findContours(
+        rendered.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
+    )
     cv2.drawContours(out, contours, -1, OUTLINE_RGB, max(1, W // 640), cv2.LINE_AA)
     # disagreements last: they are thin bands along the outline and must stay visible
     for sel, rgb in ((rendered & ~obs, FP_RGB), (obs & ~rendered, FN_RGB)):
@@ -102,7 +133,7 @@ def overlay_frame(camera: Camera, vertices: np.ndarray, faces: np.ndarray, obser
 
 
 def draw_caption(image: np.ndarray, text: str) -> np.ndarray:
-    """A copy of ``image`` ((H, W, 3) uint8) with ``text`` in its top-left corner, sized to the image."""
+    """A copy of ``image`` ((H, W, 3) uint8) with ``text`` top left, sized to the image."""
     out = image.copy()
     scale = float(np.clip(out.shape[1] / 1280, 0.3, 1.5))
     _label(out, text, (6, int(6 + 22 * scale / 0.5)), scale)
@@ -147,7 +178,9 @@ class OverlayVideo:
         self._ctx = atomic_path(self.path)
         tmp = self._ctx.__enter__()
         with _quiet_stderr():  # FFmpeg complains about the VP80 tag in webm, then uses it fine
-            self._writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*_FOURCC[fmt]), float(fps), self.size)
+            self._writer = cv2.VideoWriter(
+                str(tmp), cv2.VideoWriter_fourcc(*_FOURCC[fmt]), float(fps), self.size
+            )
         if not self._writer.isOpened():
             self._ctx.__exit__(RuntimeError, RuntimeError(), None)
             raise RuntimeError(f"{self.path}: OpenCV cannot open a {fmt} video writer")
@@ -155,7 +188,9 @@ class OverlayVideo:
     def write(self, rgb: np.ndarray) -> None:
         """Append one ``(H, W, 3) uint8`` RGB frame."""
         if rgb.shape != (self.size[1], self.size[0], 3):
-            raise ValueError(f"{self.path}: frame is {rgb.shape}, video is {self.size[0]}x{self.size[1]}")
+            raise ValueError(
+                f"{self.path}: frame is {rgb.shape}, video is {self.size[0]}x{self.size[1]}"
+            )
         self._writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
     def close(self, exc: BaseException | None = None) -> None:
@@ -172,9 +207,15 @@ class OverlayVideo:
         self.close(exc)
 
 
-def contact_sheet(tiles: dict[tuple[str, int], np.ndarray], cameras: Sequence[str], frames: Sequence[int], *,
-                  width: int = 240, notes: dict[tuple[str, int], str] | None = None,
-                  headers: dict[int, str] | None = None) -> np.ndarray:
+def contact_sheet(
+    tiles: dict[tuple[str, int], np.ndarray],
+    cameras: Sequence[str],
+    frames: Sequence[int],
+    *,
+    width: int = 240,
+    notes: dict[tuple[str, int], str] | None = None,
+    headers: dict[int, str] | None = None,
+) -> np.ndarray:
     """Tile thumbnails: one row per camera, one column per frame.
 
     Parameters
@@ -199,13 +240,24 @@ def contact_sheet(tiles: dict[tuple[str, int], np.ndarray], cameras: Sequence[st
     """
     if not tiles:
         raise ValueError("tiles: no overlay images for the contact sheet")
-    thumbs = {k: cv2.resize(v, (width, max(1, round(v.shape[0] * width / v.shape[1]))),
-                            interpolation=cv2.INTER_AREA) for k, v in tiles.items()}
+    thumbs = {
+        k: cv2.resize(
+            v, (width, max(1, round(v.shape[0] * width / v.shape[1]))), interpolation=cv2.INTER_AREA
+        )
+        for k, v in tiles.items()
+    }
     th = max(t.shape[0] for t in thumbs.values())
     left, top, gap = 90, 28, 4
-    sheet = np.full((top + len(cameras) * (th + gap), left + len(frames) * (width + gap), 3), 24, np.uint8)
+    sheet = np.full(
+        (top + len(cameras) * (th + gap), left + len(frames) * (width + gap), 3), 24, np.uint8
+    )
     for j, frame in enumerate(frames):
-        _label(sheet, (headers or {}).get(frame, f"frame {frame}"), (left + j * (width + gap) + 6, 20), 0.5)
+        _label(
+            sheet,
+            (headers or {}).get(frame, f"frame {frame}"),
+            (left + j * (width + gap) + 6, 20),
+            0.5,
+        )
     for i, cam in enumerate(cameras):
         y = top + i * (th + gap)
         _label(sheet, cam, (6, y + th // 2), 0.5)
@@ -214,7 +266,7 @@ def contact_sheet(tiles: dict[tuple[str, int], np.ndarray], cameras: Sequence[st
             if t is None:
                 continue
             x = left + j * (width + gap)
-            sheet[y:y + t.shape[0], x:x + width] = t
+            sheet[y : y + t.shape[0], x : x + width] = t
             if notes and (cam, frame) in notes:
                 _label(sheet, notes[(cam, frame)], (x + 4, y + t.shape[0] - 8), 0.45)
     return sheet

@@ -54,8 +54,15 @@ def plot_silhouette_error(table: SilhouetteTable, path: str | Path, *, title: st
     cmap = plt.get_cmap("tab10" if len(table.cameras) <= 10 else "tab20")
     marker = _markers(table.frames.size)
     for c, name in enumerate(table.cameras):
-        ax.plot(table.frames, 100.0 * table.error[:, c], lw=1.2, marker=marker, ms=3,
-                color=cmap(c % cmap.N), label=name)
+        ax.plot(
+            table.frames,
+            100.0 * table.error[:, c],
+            lw=1.2,
+            marker=marker,
+            ms=3,
+            color=cmap(c % cmap.N),
+            label=name,
+        )
     with np.errstate(invalid="ignore"):
         mean = np.nanmean(table.error, axis=1) if table.error.size else np.zeros(0)
     ax.plot(table.frames, 100.0 * mean, "k--", lw=2, label="mean")
@@ -70,10 +77,18 @@ def plot_silhouette_error(table: SilhouetteTable, path: str | Path, *, title: st
     _save(fig, path)
 
 
-def plot_vertex_error(frames: np.ndarray, errors_m: np.ndarray, height_m: float, path: str | Path, *,
-                      surface_m: np.ndarray | None = None, jitter_frames: np.ndarray | None = None,
-                      jitter_tracked: np.ndarray | None = None, jitter_truth: np.ndarray | None = None,
-                      percentile: float = 95.0) -> None:
+def plot_vertex_error(
+    frames: np.ndarray,
+    errors_m: np.ndarray,
+    height_m: float,
+    path: str | Path,
+    *,
+    surface_m: np.ndarray | None = None,
+    jitter_frames: np.ndarray | None = None,
+    jitter_tracked: np.ndarray | None = None,
+    jitter_truth: np.ndarray | None = None,
+    percentile: float = 95.0,
+) -> None:
     """Ground-truth error over time: per-vertex error (mean, percentile, max), surface distance,
     and the tracked vs true acceleration (jitter) in a second panel when given.
 
@@ -93,33 +108,71 @@ def plot_vertex_error(frames: np.ndarray, errors_m: np.ndarray, height_m: float,
     percentile : float
     """
     with_jitter = jitter_frames is not None and jitter_frames.size > 0
-    fig, axes = plt.subplots(2 if with_jitter else 1, 1, figsize=(10, 7 if with_jitter else 4.5),
-                             squeeze=False, sharex=True)
+    fig, axes = plt.subplots(
+        2 if with_jitter else 1,
+        1,
+        figsize=(10, 7 if with_jitter else 4.5),
+        squeeze=False,
+        sharex=True,
+    )
     ax = axes[0, 0]
     marker = _markers(frames.size)
     cm = 100.0
     if errors_m is not None:
-        ax.fill_between(frames, cm * np.percentile(errors_m, percentile, axis=1), cm * errors_m.min(axis=1),
-                        color="tab:blue", alpha=0.15, label=f"vertex error, min to p{percentile:g}")
-        ax.plot(frames, cm * errors_m.mean(axis=1), color="tab:blue", lw=2, marker=marker, ms=3,
-                label="vertex error, mean")
-        ax.plot(frames, cm * errors_m.max(axis=1), color="tab:blue", lw=0.8, ls=":", label="vertex error, max")
+        ax.fill_between(
+            frames,
+            cm * np.percentile(errors_m, percentile, axis=1),
+            cm * errors_m.min(axis=1),
+            color="tab:blue",
+            alpha=0.15,
+            label=f"vertex error, min to p{percentile:g}",
+        )
+        ax.plot(
+            frames,
+            cm * errors_m.mean(axis=1),
+            color="tab:blue",
+            lw=2,
+            marker=marker,
+            ms=3,
+            label="vertex error, mean",
+        )
+        ax.plot(
+            frames,
+            cm * errors_m.max(axis=1),
+            color="tab:blue",
+            lw=0.8,
+            ls=":",
+            label="vertex error, max",
+        )
     if surface_m is not None:
-        ax.plot(frames, cm * surface_m, color="tab:orange", lw=2, marker=marker, ms=3,
-                label="surface distance (symmetric mean)")
+        ax.plot(
+            frames,
+            cm * surface_m,
+            color="tab:orange",
+            lw=2,
+            marker=marker,
+            ms=3,
+            label="surface distance (symmetric mean)",
+        )
     ax.set_ylabel("error (cm)")
     _top(ax, 0.1)
     ax.grid(alpha=0.3)
-    sec = ax.secondary_yaxis("right", functions=(lambda y: y / (cm * height_m) * 100.0,
-                                                 lambda p: p * cm * height_m / 100.0))
+    sec = ax.secondary_yaxis(
+        "right",
+        functions=(lambda y: y / (cm * height_m) * 100.0, lambda p: p * cm * height_m / 100.0),
+    )
     sec.set_ylabel("% of subject height")
     ax.set_title(f"Error against the ground truth (subject height {height_m:.2f} m)")
     ax.legend(fontsize=8, loc="upper left")
     if with_jitter:
         ax2 = axes[1, 0]
         mm = 1000.0
-        ax2.plot(jitter_frames, mm * jitter_truth, color="tab:green", lw=3, alpha=0.7, label="truth")
-        ax2.plot(jitter_frames, mm * jitter_tracked, color="tab:red", lw=1.2, ls="--", label="evaluated")
+        ax2.plot(
+            jitter_frames, mm * jitter_truth, color="tab:green", lw=3, alpha=0.7, label="truth"
+        )
+        ax2.plot(
+            jitter_frames, mm * jitter_tracked, color="tab:red", lw=1.2, ls="--", label="evaluated"
+        )
         ax2.set_ylabel("mean |acceleration| (mm / frame²)")
         _top(ax2, 0.1)
         ax2.grid(alpha=0.3)
@@ -131,8 +184,13 @@ def plot_vertex_error(frames: np.ndarray, errors_m: np.ndarray, height_m: float,
     _save(fig, path)
 
 
-def plot_histograms(silhouette_error: np.ndarray, path: str | Path, *,
-                    vertex_errors_m: np.ndarray | None = None, height_m: float | None = None) -> None:
+def plot_histograms(
+    silhouette_error: np.ndarray,
+    path: str | Path,
+    *,
+    vertex_errors_m: np.ndarray | None = None,
+    height_m: float | None = None,
+) -> None:
     """Histograms: silhouette error of every (frame, camera), and per-vertex error if given.
 
     Parameters

@@ -78,14 +78,22 @@ def compare_masks(rendered: np.ndarray, observed: np.ndarray, *, where: str = "m
     union = n_r + n_o - inter
     return MaskScore(
         error=(fp + fn) / n_o if n_o else float("nan"),
-        fp_px=fp, fn_px=fn,
+        fp_px=fp,
+        fn_px=fn,
         iou=inter / union if union else 1.0,
-        input_px=n_o, rendered_px=n_r,
+        input_px=n_o,
+        rendered_px=n_r,
     )
 
 
-def frame_scores(cameras: Sequence[Camera], vertices: np.ndarray, faces: np.ndarray,
-                 masks: Sequence[np.ndarray], *, frame: int | None = None) -> list[MaskScore]:
+def frame_scores(
+    cameras: Sequence[Camera],
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    masks: Sequence[np.ndarray],
+    *,
+    frame: int | None = None,
+) -> list[MaskScore]:
     """Score one frame's mesh against the input silhouettes of every camera.
 
     Parameters
@@ -107,12 +115,16 @@ def frame_scores(cameras: Sequence[Camera], vertices: np.ndarray, faces: np.ndar
         raise ValueError(f"masks: expected {len(cameras)} (one per camera), got {len(masks)}")
     tag = "" if frame is None else f"frame {frame}, "
     out = []
-    for cam, mask in zip(cameras, masks):
+    for cam, mask in zip(cameras, masks, strict=True):
         m = np.asarray(mask)
         if m.shape != (cam.height, cam.width):
-            raise ValueError(f"{tag}camera {cam.name!r}: input mask is {m.shape[1]}x{m.shape[0]}, "
-                             f"camera image is {cam.width}x{cam.height}")
-        out.append(compare_masks(silhouette(cam, vertices, faces), m, where=f"{tag}camera {cam.name!r}"))
+            raise ValueError(
+                f"{tag}camera {cam.name!r}: input mask is {m.shape[1]}x{m.shape[0]}, "
+                f"camera image is {cam.width}x{cam.height}"
+            )
+        out.append(
+            compare_masks(silhouette(cam, vertices, faces), m, where=f"{tag}camera {cam.name!r}")
+        )
     return out
 
 
@@ -140,8 +152,9 @@ class SilhouetteTable:
     input_px: np.ndarray
 
     @classmethod
-    def from_scores(cls, frames: Sequence[int], cameras: Sequence[str],
-                    scores: Sequence[Sequence[MaskScore]]) -> SilhouetteTable:
+    def from_scores(
+        cls, frames: Sequence[int], cameras: Sequence[str], scores: Sequence[Sequence[MaskScore]]
+    ) -> SilhouetteTable:
         """Build from ``scores[t][c]`` (T lists of C scores)."""
         frames = check_array(list(frames), "frames", shape=(None,), dtype=np.int64)
         if len(scores) != frames.size or any(len(row) != len(cameras) for row in scores):
@@ -152,20 +165,35 @@ class SilhouetteTable:
         def col(attr, dtype):
             return np.array([[getattr(s, attr) for s in row] for row in scores], dtype=dtype)
 
-        return cls(frames, tuple(cameras), col("error", np.float64), col("iou", np.float64),
-                   col("fp_px", np.int64), col("fn_px", np.int64), col("input_px", np.int64))
+        return cls(
+            frames,
+            tuple(cameras),
+            col("error", np.float64),
+            col("iou", np.float64),
+            col("fp_px", np.int64),
+            col("fn_px", np.int64),
+            col("input_px", np.int64),
+        )
 
     def rows(self):
         """Yield ``(frame, camera, error, fp_px, fn_px, iou)`` in frame-major order."""
         for t, frame in enumerate(self.frames):
             for c, name in enumerate(self.cameras):
-                yield (int(frame), name, float(self.error[t, c]), int(self.fp_px[t, c]),
-                       int(self.fn_px[t, c]), float(self.iou[t, c]))
+                yield (
+                    int(frame),
+                    name,
+                    float(self.error[t, c]),
+                    int(self.fp_px[t, c]),
+                    int(self.fn_px[t, c]),
+                    float(self.iou[t, c]),
+                )
 
     def _camera_summary(self, c: int, percentile: float) -> dict:
         col = self.error[:, c]
         out = summary(col, percentile=percentile)
-        out["worst_frame"] = int(self.frames[np.nanargmax(col)]) if np.any(np.isfinite(col)) else None
+        out["worst_frame"] = (
+            int(self.frames[np.nanargmax(col)]) if np.any(np.isfinite(col)) else None
+        )
         return out
 
     def summary(self, *, percentile: float = 95.0) -> dict:
@@ -175,25 +203,34 @@ class SilhouetteTable:
         -------
         dict
             ``error`` and ``iou``: ``eval.stats.summary`` over every pair; ``per_camera``:
-            the error summary of each camera with its ``worst_frame``; ``per_frame_mean``: the mean error over cameras
-            of each frame (a list, T); ``worst``: ``{"frame", "camera", "error"}`` of the largest
-            error; ``undefined``: (frame, camera) pairs whose input silhouette is empty.
+            the error summary of each camera with its ``worst_frame``; ``per_frame_mean``:
+            the mean error over cameras of each frame (a list, T); ``worst``:
+            ``{"frame", "camera", "error"}`` of the largest error; ``undefined``: the
+            (frame, camera) pairs whose input silhouette is empty.
         """
         err = self.error
         out = {
             "error": summary(err, percentile=percentile),
             "iou": summary(self.iou, percentile=percentile),
-            "per_camera": {name: self._camera_summary(c, percentile) for c, name in enumerate(self.cameras)},
-            "undefined": [{"frame": int(self.frames[t]), "camera": self.cameras[c]}
-                          for t, c in zip(*np.nonzero(~np.isfinite(err)))],
+            "per_camera": {
+                name: self._camera_summary(c, percentile) for c, name in enumerate(self.cameras)
+            },
+            "undefined": [
+                {"frame": int(self.frames[t]), "camera": self.cameras[c]}
+                for t, c in zip(*np.nonzero(~np.isfinite(err)), strict=True)
+            ],
         }
         with np.errstate(invalid="ignore"):
-            out["per_frame_mean"] = [None if not np.any(np.isfinite(r)) else float(np.nanmean(r))
-                                     for r in err]
+            out["per_frame_mean"] = [
+                None if not np.any(np.isfinite(r)) else float(np.nanmean(r)) for r in err
+            ]
         if np.any(np.isfinite(err)):
             t, c = np.unravel_index(np.nanargmax(err), err.shape)
-            out["worst"] = {"frame": int(self.frames[t]), "camera": self.cameras[c],
-                            "error": float(err[t, c])}
+            out["worst"] = {
+                "frame": int(self.frames[t]),
+                "camera": self.cameras[c],
+                "error": float(err[t, c]),
+            }
         else:
             out["worst"] = None
         return out

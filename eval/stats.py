@@ -24,12 +24,14 @@ def summary(values: np.ndarray, *, percentile: float = 95.0) -> dict[str, float 
     v = np.asarray(values, dtype=np.float64).ravel()
     finite = v[np.isfinite(v)]
     key = f"p{percentile:g}"
-    out: dict[str, float | int | None] = {"n": int(finite.size), "n_undefined": int(v.size - finite.size)}
+    out: dict[str, float | int | None] = {
+        "n": int(finite.size),
+        "n_undefined": int(v.size - finite.size),
+    }
     if finite.size == 0:
         out.update(mean=None, median=None, max=None)
         out[key] = None
         return out
-    out.update(mean=float(finite.mean()), median=float(np.median(finite)),
-               max=float(finite.max()))
+    out.update(mean=float(finite.mean()), median=float(np.median(finite)), max=float(finite.max()))
     out[key] = float(np.percentile(finite, percentile))
     return out

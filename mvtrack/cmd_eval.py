@@ -14,37 +14,56 @@ from mvtrack.progress import progress
 from mvtrack.rundir import RunDir
 
 EPILOG = """examples:
-  mvtrack eval runs/dancer                       evaluate run/track against the input silhouettes
-  mvtrack eval runs/dancer --scene scenes/dancer scene not recorded in run.json
-  mvtrack eval runs/dancer --what recon          the per-frame visual hulls (-> runs/dancer/eval/recon/)
-  mvtrack eval runs/dancer --what gt             the ground truth itself: a sanity check of masks and cameras
-  mvtrack eval runs/dancer --no-video            skip the overlay videos (faster)
+  mvtrack eval runs/dancer                  the track against the input silhouettes
+  mvtrack eval runs/dancer --scene scenes/dancer   when run.json records no scene
+  mvtrack eval runs/dancer --what recon     the per-frame visual hulls (-> eval/recon/)
+  mvtrack eval runs/dancer --what gt        the ground truth: a check of masks and cameras
+  mvtrack eval runs/dancer --no-video       skip the overlay videos (faster)
 
 outputs (run/eval/ for track, run/eval/<what>/ otherwise):
-  silhouette_error.csv, metrics.json, silhouette_error.png, vertex_error.png (with ground truth),
-  histogram.png, overlay/<camera>.mp4 and .webm, contact_sheet.png, report.html (open it in a browser)
+  silhouette_error.csv, metrics.json, silhouette_error.png, vertex_error.png (with ground
+  truth), histogram.png, overlay/<camera>.mp4 and .webm, contact_sheet.png, report.html
 """
 
 
 def add_parser(subparsers, parents):
     p = subparsers.add_parser(
-        "eval", parents=parents,
-        help="silhouette reprojection error, ground-truth metrics, plots, overlay videos, HTML report",
-        description="Render a mesh sequence (tracked, reconstructed or ground truth) through the input "
-        "cameras and compare it with the input silhouettes: error = |rendered XOR input| / |input| per "
-        "camera and frame. With ground truth (scene/gt/meshes), also per-vertex error, surface distance "
-        "and temporal jitter. See docs/eval.md.",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+        "eval",
+        parents=parents,
+        help="silhouette error, ground-truth metrics, plots, overlay videos, HTML report",
+        description="Render a mesh sequence (tracked, reconstructed or ground truth) through "
+        "the input cameras and compare it with the input silhouettes: error = |rendered XOR "
+        "input| / |input| per camera and frame. With ground truth (scene/gt/meshes), also "
+        "per-vertex error, surface distance and temporal jitter. See docs/eval.md.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("run", metavar="RUN", help="run directory")
-    p.add_argument("--scene", metavar="SCENE", help="scene directory (default: \"scene\" in RUN/run.json)")
-    p.add_argument("--what", choices=WHATS, default="track",
-                   help="meshes to evaluate: RUN/track, RUN/recon or SCENE/gt/meshes (default: track)")
+    p.add_argument(
+        "--scene", metavar="SCENE", help='scene directory (default: "scene" in RUN/run.json)'
+    )
+    p.add_argument(
+        "--what",
+        choices=WHATS,
+        default="track",
+        help="meshes to evaluate: RUN/track, RUN/recon or SCENE/gt/meshes (default: track)",
+    )
     p.add_argument("--no-video", action="store_true", help="do not write the overlay videos")
-    p.add_argument("--correspondence", choices=CORRESPONDENCES, default="auto",
-                   help="tracked-to-truth vertex map (default auto: identity when the topology is the "
-                   "truth's, else nearest vertex at the first frame)")
-    p.add_argument("--surface-samples", type=int, default=EvalConfig.surface_samples, metavar="N",
-                   help=f"points sampled per surface and frame for the surface distance (default {EvalConfig.surface_samples})")
+    p.add_argument(
+        "--correspondence",
+        choices=CORRESPONDENCES,
+        default="auto",
+        help="tracked-to-truth vertex map (default auto: identity when the topology is the "
+        "truth's, else nearest vertex at the first frame)",
+    )
+    p.add_argument(
+        "--surface-samples",
+        type=int,
+        default=EvalConfig.surface_samples,
+        metavar="N",
+        help="points sampled per surface and frame for the surface distance "
+        f"(default {EvalConfig.surface_samples})",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -61,35 +80,54 @@ def format_summary(m: dict) -> str:
     """The one-screen terminal summary of a ``metrics.json`` dict."""
     pkey = f"p{m['config']['percentile']:g}"
     sil = m["silhouette"]
-    lines = [f"eval {m['what']}: {m['n_frames']} frames ({m['frames'][0]}-{m['frames'][-1]}), "
-             f"{len(m['cameras'])} cameras, input: {m['mask_source']}",
-             "",
-             "silhouette error = |rendered XOR input| / |input|",
-             f"  {'camera':<12}{'mean':>8}{'median':>8}{pkey:>8}{'max':>8}  worst frame"]
+    lines = [
+        f"eval {m['what']}: {m['n_frames']} frames ({m['frames'][0]}-{m['frames'][-1]}), "
+        f"{len(m['cameras'])} cameras, input: {m['mask_source']}",
+        "",
+        "silhouette error = |rendered XOR input| / |input|",
+        f"  {'camera':<12}{'mean':>8}{'median':>8}{pkey:>8}{'max':>8}  worst frame",
+    ]
     for cam, s in sil["per_camera"].items():
-        lines.append(f"  {cam:<12}{_pct(s['mean'])}{_pct(s['median'])}{_pct(s[pkey])}{_pct(s['max'])}  "
-                     f"{s['worst_frame'] if s['worst_frame'] is not None else '-'}")
+        lines.append(
+            f"  {cam:<12}{_pct(s['mean'])}{_pct(s['median'])}{_pct(s[pkey])}{_pct(s['max'])}  "
+            f"{s['worst_frame'] if s['worst_frame'] is not None else '-'}"
+        )
     e = sil["error"]
-    lines.append(f"  {'all':<12}{_pct(e['mean'])}{_pct(e['median'])}{_pct(e[pkey])}{_pct(e['max'])}  "
-                 f"frame {sil['worst']['frame']}, {sil['worst']['camera']}")
-    lines.append(f"  mean IoU {100 * sil['iou']['mean']:.2f}%"
-                 + (f"; {len(sil['undefined'])} (frame, camera) pairs with an empty input silhouette "
-                    "left out" if sil["undefined"] else ""))
+    lines.append(
+        f"  {'all':<12}{_pct(e['mean'])}{_pct(e['median'])}{_pct(e[pkey])}{_pct(e['max'])}  "
+        f"frame {sil['worst']['frame']}, {sil['worst']['camera']}"
+    )
+    lines.append(
+        f"  mean IoU {100 * sil['iou']['mean']:.2f}%"
+        + (
+            f"; {len(sil['undefined'])} (frame, camera) pairs with an empty input silhouette "
+            "left out"
+            if sil["undefined"]
+            else ""
+        )
+    )
     gt = m.get("ground_truth")
     if gt:
         h = gt["subject_height_m"]
-        lines += ["", f"ground truth (subject height {h:.3f} m, correspondence: {gt['correspondence']})",
-                  f"  {'':<18}{'mean':>8}{'median':>8}{pkey:>8}{'max':>8}   mean % of height"]
+        lines += [
+            "",
+            f"ground truth (subject height {h:.3f} m, correspondence: {gt['correspondence']})",
+            f"  {'':<18}{'mean':>8}{'median':>8}{pkey:>8}{'max':>8}   mean % of height",
+        ]
         rows = [("surface distance", gt["surface_distance_m"])]
         if gt.get("vertex_error_m"):
             rows.insert(0, ("vertex error", gt["vertex_error_m"]))
         for name, s in rows:
-            lines.append(f"  {name:<18}{_cm(s['mean'])}{_cm(s['median'])}{_cm(s[pkey])}{_cm(s['max'])}   "
-                         f"{100 * s['mean'] / h:.2f}%")
+            lines.append(
+                f"  {name:<18}{_cm(s['mean'])}{_cm(s['median'])}{_cm(s[pkey])}{_cm(s['max'])}   "
+                f"{100 * s['mean'] / h:.2f}%"
+            )
         j = gt.get("jitter")
         if j:
-            lines.append(f"  jitter: mean |acceleration| {1000 * j['tracked_mean']:.2f} mm/frame² "
-                         f"(truth {1000 * j['truth_mean']:.2f}), excess {1000 * j['excess_mean']:.2f} mm/frame²")
+            lines.append(
+                f"  jitter: mean |acceleration| {1000 * j['tracked_mean']:.2f} mm/frame² (truth "
+                f"{1000 * j['truth_mean']:.2f}), excess {1000 * j['excess_mean']:.2f} mm/frame²"
+            )
     lines += ["", f"report: {m['output_dir']}/report.html   ({m['seconds']:.1f} s)"]
     return "\n".join(lines)
 
@@ -98,15 +136,27 @@ def run(args) -> int:
     if not Path(args.run).is_dir():
         raise InputError(f"{args.run}: no such run directory")
     try:
-        cfg = EvalConfig(correspondence=args.correspondence, surface_samples=args.surface_samples,
-                         overlay_videos=not args.no_video)
+        cfg = EvalConfig(
+            correspondence=args.correspondence,
+            surface_samples=args.surface_samples,
+            overlay_videos=not args.no_video,
+        )
     except ValueError as exc:
         raise InputError(f"eval options: {exc}") from None
     t0 = time.perf_counter()
     with RunDir(args.run) as rd:
-        metrics = evaluate_run(args.run, scene=args.scene, what=args.what, config=cfg, progress=progress)
-        rd.update(eval={args.what: {"config": config_to_dict(cfg), "seconds": time.perf_counter() - t0,
-                                    "metrics": str(metrics["output_dir"]) + "/metrics.json"}})
+        metrics = evaluate_run(
+            args.run, scene=args.scene, what=args.what, config=cfg, progress=progress
+        )
+        rd.update(
+            eval={
+                args.what: {
+                    "config": config_to_dict(cfg),
+                    "seconds": time.perf_counter() - t0,
+                    "metrics": str(metrics["output_dir"]) + "/metrics.json",
+                }
+            }
+        )
     if not args.quiet:
         print(format_summary(metrics))
     return 0

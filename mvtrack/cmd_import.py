@@ -36,6 +36,16 @@ def _size(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
+def _volume(text: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 6:
+        raise argparse.ArgumentTypeError(f"expected six numbers x0,y0,z0,x1,y1,z1, got {text!r}")
+    return vals
+
+
 def add_parser(subparsers, parents):
     p = subparsers.add_parser(
         "import",
@@ -91,7 +101,16 @@ def add_parser(subparsers, parents):
         metavar="WxH",
         help="image size for cameras whose calibration and frames give none",
     )
-    p.add_argument("--force", action="store_true", help="overwrite an existing scene in SCENE_DIR (its frames, masks and plates are removed)",
+    p.add_argument(
+        "--volume",
+        type=_volume,
+        metavar="X0,Y0,Z0,X1,Y1,Z1",
+        help="volume of interest in metres (world frame) to record in scene.json",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite an existing scene in SCENE_DIR (its frames, masks and plates are removed)",
     )
     p.set_defaults(func=run)
     return p
@@ -115,6 +134,7 @@ def run(args) -> int:
         video=args.video,
         size=args.size,
         force=args.force,
+        volume=args.volume,
         progress=progress,
     )
     for w in scene["warnings"]:

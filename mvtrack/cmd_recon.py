@@ -30,25 +30,51 @@ See docs/recon.md.
 
 def add_parser(subparsers, parents):
     p = subparsers.add_parser(
-        "recon", parents=parents, help="silhouettes and per-frame visual hull meshes + oriented points",
-        description="Segment every camera's frames (background plate, frozen MOG2, or given masks), "
-        "carve the visual hull of each frame on a voxel grid, and mesh the fused signed distance to "
-        "the silhouettes with marching cubes. Frames run in parallel (local processes or Dask).",
-        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("scene", metavar="SCENE", help="scene directory (calibration.json, videos/ or images/, ...)")
+        "recon",
+        parents=parents,
+        help="silhouettes and per-frame visual hull meshes + oriented points",
+        description="Segment every camera's frames (background plate, frozen MOG2, or given "
+        "masks), carve the visual hull of each frame on a voxel grid, and mesh the fused signed "
+        "distance to the silhouettes with marching cubes. Frames run in parallel (local processes "
+        "or Dask).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "scene", metavar="SCENE", help="scene directory (calibration.json, videos/ or images/, ...)"
+    )
     p.add_argument("run", metavar="RUN", help="run directory (created if missing)")
-    p.add_argument("--preset", choices=PRESETS, default="default", help="config preset (default: default)")
+    p.add_argument(
+        "--preset", choices=PRESETS, default="default", help="config preset (default: default)"
+    )
     p.add_argument("--config", metavar="FILE", help="TOML/JSON config overriding the preset")
-    p.add_argument("--resolution", type=int, metavar="N", help="voxels along the longest side of the volume")
-    p.add_argument("--segmentation", choices=SEGMENTATION_METHODS,
-                   help="auto (given masks if present, else plate), plate, mog2, given")
+    p.add_argument(
+        "--resolution", type=int, metavar="N", help="voxels along the longest side of the volume"
+    )
+    p.add_argument(
+        "--segmentation",
+        choices=SEGMENTATION_METHODS,
+        help="auto (given masks if present, else plate), plate, mog2, given",
+    )
     p.add_argument("--frames", metavar="A-B", help="frame range, inclusive (default: all)")
-    p.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: CPU count)")
-    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler address, e.g. tcp://host:8786")
-    p.add_argument("--n-points", type=int, metavar="M", help="oriented points per frame for the tracker")
-    p.add_argument("--max-outside", type=int, metavar="K",
-                   help="k-of-n voting: carve a voxel only when outside in more than K cameras")
-    p.add_argument("--lookup-table", action="store_true", help="cache voxel->pixel tables (long sequences)")
+    p.add_argument(
+        "--workers", type=int, metavar="N", help="local worker processes (default: CPU count)"
+    )
+    p.add_argument(
+        "--scheduler", metavar="ADDR", help="Dask scheduler address, e.g. tcp://host:8786"
+    )
+    p.add_argument(
+        "--n-points", type=int, metavar="M", help="oriented points per frame for the tracker"
+    )
+    p.add_argument(
+        "--max-outside",
+        type=int,
+        metavar="K",
+        help="k-of-n voting: carve a voxel only when outside in more than K cameras",
+    )
+    p.add_argument(
+        "--lookup-table", action="store_true", help="cache voxel->pixel tables (long sequences)"
+    )
     p.add_argument("--decimate", type=int, metavar="F", help="decimate each mesh to about F faces")
     p.set_defaults(func=run)
     return p
@@ -69,10 +95,15 @@ def _frame_range(text: str | None, n_frames: int) -> list[int]:
 
 def _configs(args):
     cfg = load_config(args.config, preset=args.preset)
-    changes = {"segmentation": {"method": args.segmentation},
-               "carving": {"resolution": args.resolution, "max_outside": args.max_outside,
-                           "lookup_table": True if args.lookup_table else None},
-               "meshing": {"n_points": args.n_points, "decimate_faces": args.decimate}}
+    changes = {
+        "segmentation": {"method": args.segmentation},
+        "carving": {
+            "resolution": args.resolution,
+            "max_outside": args.max_outside,
+            "lookup_table": True if args.lookup_table else None,
+        },
+        "meshing": {"n_points": args.n_points, "decimate_faces": args.decimate},
+    }
     try:
         for section, opts in changes.items():
             opts = {k: v for k, v in opts.items() if v is not None}
@@ -90,31 +121,52 @@ def run(args) -> int:
     scene = Scene.open(args.scene)
     frames = _frame_range(args.frames, scene.n_frames)
     grid = make_grid(scene, carving)
-    job = ReconJob(str(Path(args.scene).resolve()), str(Path(args.run).resolve()), grid, seg, carving, meshing)
+    job = ReconJob(
+        str(Path(args.scene).resolve()), str(Path(args.run).resolve()), grid, seg, carving, meshing
+    )
     t0 = time.perf_counter()
     with RunDir(args.run) as rd:
         previous = rd.state().get("recon", {})
-        results = run_frames(job, frames, workers=args.workers, scheduler=args.scheduler,
-                             progress=lambda it, total: progress(it, total=total, desc="recon", unit="frame"))
+        results = run_frames(
+            job,
+            frames,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            progress=lambda it, total: progress(it, total=total, desc="recon", unit="frame"),
+        )
         per_frame = dict(previous.get("frames", {}))
         for r in results:  # a skipped frame keeps the record of the run that made it
             key = f"{r['frame']:06d}"
             if r["status"] != "skipped" or key not in per_frame:
                 per_frame[key] = r
-        rd.update(scene=job.scene_dir, versions=versions(),
-                  recon={"config": {"segmentation": config_to_dict(seg), "carving": config_to_dict(carving),
-                                    "meshing": config_to_dict(meshing)},
-                         "grid": grid.to_dict(), "scheduler": args.scheduler,
-                         "seconds": round(time.perf_counter() - t0, 3), "frames": per_frame})
+        rd.update(
+            scene=job.scene_dir,
+            versions=versions(),
+            recon={
+                "config": {
+                    "segmentation": config_to_dict(seg),
+                    "carving": config_to_dict(carving),
+                    "meshing": config_to_dict(meshing),
+                },
+                "grid": grid.to_dict(),
+                "scheduler": args.scheduler,
+                "seconds": round(time.perf_counter() - t0, 3),
+                "frames": per_frame,
+            },
+        )
     done = [r for r in results if r["status"] == "done"]
     empty = [r for r in results if r["status"] == "empty"]
     if not args.quiet:
         skipped = len(results) - len(done) - len(empty)
         mean = sum(sum(r["seconds"].values()) for r in done) / max(len(done), 1)
-        print(f"recon: {len(done)} frames reconstructed ({mean:.2f} s/frame in the workers), "
-              f"{skipped} already done, grid {grid.shape} at {1000 * grid.spacing:.1f} mm -> {args.run}/recon/")
+        print(
+            f"recon: {len(done)} frames reconstructed ({mean:.2f} s/frame in the workers), "
+            f"{skipped} already done, grid {grid.shape} at {1000 * grid.spacing:.1f} mm "
+            f"-> {args.run}/recon/"
+        )
     if empty:
-        raise MvtrackError(f"empty visual hull in {len(empty)} frame(s) {[r['frame'] for r in empty]}: "
-                           f"{empty[0]['message']}; check the silhouettes in {args.run}/silhouettes/")
+        raise MvtrackError(
+            f"empty visual hull in {len(empty)} frame(s) {[r['frame'] for r in empty]}: "
+            f"{empty[0]['message']}; check the silhouettes in {args.run}/silhouettes/"
+        )
     return 0
-

@@ -25,7 +25,14 @@ from recon.camera import Camera
 from recon.config import CarvingConfig
 from recon.grid import VoxelGrid, check_memory
 
-__all__ = ["carve", "carve_full", "carve_octree", "VoxelLUT", "project_points", "carve_memory_bytes"]
+__all__ = [
+    "carve",
+    "carve_full",
+    "carve_octree",
+    "VoxelLUT",
+    "project_points",
+    "carve_memory_bytes",
+]
 
 NEAR = 1e-6  # metres; voxel centres closer to a camera's plane are not seen by it
 _CHUNK = 1 << 20  # voxels per chunk of the full-grid carving
@@ -66,8 +73,10 @@ def _distort(camera: Camera, a: np.ndarray, b: np.ndarray):
     k1, k2, p1, p2, k3 = camera.dist
     r2 = a * a + b * b
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    return (a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a),
-            b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b)
+    return (
+        a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a),
+        b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b,
+    )
 
 
 def _voxel_pixels(camera: Camera, x, y, z) -> np.ndarray:
@@ -85,7 +94,7 @@ def _voxel_pixels(camera: Camera, x, y, z) -> np.ndarray:
 def _padded_masks(cameras: list[Camera], masks) -> list[np.ndarray]:
     """Flat masks with one sentinel (True: an unseen voxel is never outside) appended."""
     out = []
-    for cam, m in zip(cameras, masks):
+    for cam, m in zip(cameras, masks, strict=True):
         m = check_array(m, f"masks[{cam.name}]", shape=(cam.height, cam.width), dtype=bool)
         out.append(np.append(m.ravel(), True))
     return out
@@ -98,7 +107,9 @@ def _check_inputs(cameras, masks, grid, config):
         raise ValueError(f"masks: expected one per camera ({len(cameras)}), got {len(masks)}")
     config = config or CarvingConfig()
     if config.min_views > len(cameras):
-        raise ValueError(f"min_views: {config.min_views} exceeds the number of cameras ({len(cameras)})")
+        raise ValueError(
+            f"min_views: {config.min_views} exceeds the number of cameras ({len(cameras)})"
+        )
     return config
 
 
@@ -115,8 +126,14 @@ def carve_memory_bytes(grid: VoxelGrid, n_cameras: int, config: CarvingConfig) -
     return int(total)
 
 
-def carve(cameras: list[Camera], masks, grid: VoxelGrid, config: CarvingConfig | None = None, *,
-          lut: VoxelLUT | None = None) -> np.ndarray:
+def carve(
+    cameras: list[Camera],
+    masks,
+    grid: VoxelGrid,
+    config: CarvingConfig | None = None,
+    *,
+    lut: VoxelLUT | None = None,
+) -> np.ndarray:
     """Carve the visual hull of ``masks`` on ``grid``.
 
     Parameters
@@ -141,14 +158,25 @@ def carve(cameras: list[Camera], masks, grid: VoxelGrid, config: CarvingConfig |
         The memory estimate exceeds ``config.max_memory_gb``.
     """
     config = _check_inputs(cameras, masks, grid, config)
-    check_memory(f"carving a {grid.shape} grid with {len(cameras)} cameras",
-                 carve_memory_bytes(grid, len(cameras), config), config.max_memory_gb)
+    check_memory(
+        f"carving a {grid.shape} grid with {len(cameras)} cameras",
+        carve_memory_bytes(grid, len(cameras), config),
+        config.max_memory_gb,
+    )
     if lut is not None:
         return lut.carve(masks, max_outside=config.max_outside, min_views=config.min_views)
     if config.octree:
-        return carve_octree(cameras, masks, grid, max_outside=config.max_outside,
-                            min_views=config.min_views, levels=config.octree_levels)
-    return carve_full(cameras, masks, grid, max_outside=config.max_outside, min_views=config.min_views)
+        return carve_octree(
+            cameras,
+            masks,
+            grid,
+            max_outside=config.max_outside,
+            min_views=config.min_views,
+            levels=config.octree_levels,
+        )
+    return carve_full(
+        cameras, masks, grid, max_outside=config.max_outside, min_views=config.min_views
+    )
 
 
 def _decide(flat_pixels_per_cam, padded, n_cams, max_outside, min_views):
@@ -171,8 +199,9 @@ def _voxel_test(cameras, padded, grid, ijk, max_outside, min_views) -> np.ndarra
     return _decide(flats, padded, len(cameras), max_outside, min_views)
 
 
-def carve_full(cameras: list[Camera], masks, grid: VoxelGrid, *, max_outside: int = 0,
-               min_views: int = 1) -> np.ndarray:
+def carve_full(
+    cameras: list[Camera], masks, grid: VoxelGrid, *, max_outside: int = 0, min_views: int = 1
+) -> np.ndarray:
     """Carve by projecting every voxel centre into every camera (the reference; see ``carve``)."""
     padded = _padded_masks(cameras, masks)
     nx, ny, nz = grid.shape
@@ -222,7 +251,12 @@ def _cell_rects(camera: Camera, lo_xyz: np.ndarray, extent: float):
     if not camera.has_distortion:
         u = K[0, 0] * a + K[0, 1] * b + K[0, 2]
         v = K[1, 1] * b + K[1, 2]
-        bounds = [np.minimum.reduce(u), np.maximum.reduce(u), np.minimum.reduce(v), np.maximum.reduce(v)]
+        bounds = [
+            np.minimum.reduce(u),
+            np.maximum.reduce(u),
+            np.minimum.reduce(v),
+            np.maximum.reduce(v),
+        ]
         pad = 1e-6  # covers last-bit differences from the per-voxel projection
     else:
         # the normalised projection of the box lies in this rectangle; distort its boundary
@@ -234,12 +268,17 @@ def _cell_rects(camera: Camera, lo_xyz: np.ndarray, extent: float):
         da, db = _distort(camera, amin + (amax - amin) * sa, bmin + (bmax - bmin) * sb)
         u = K[0, 0] * da + K[0, 1] * db + K[0, 2]
         v = K[1, 1] * db + K[1, 2]
-        bounds = [np.minimum.reduce(u), np.maximum.reduce(u), np.minimum.reduce(v), np.maximum.reduce(v)]
+        bounds = [
+            np.minimum.reduce(u),
+            np.maximum.reduce(u),
+            np.minimum.reduce(v),
+            np.maximum.reduce(v),
+        ]
         pad = 1.0
     lim = (camera.width + 10.0, camera.width + 10.0, camera.height + 10.0, camera.height + 10.0)
     rect = np.empty((4, len(lo_xyz)), dtype=np.int64)
     with np.errstate(invalid="ignore"):
-        for i, (x, sign) in enumerate(zip(bounds, (-pad, pad, -pad, pad))):
+        for i, (x, sign) in enumerate(zip(bounds, (-pad, pad, -pad, pad), strict=True)):
             rect[i] = np.rint(np.nan_to_num(np.clip(x + sign, -10.0, lim[i]), nan=0.0))
     return rect, front, behind
 
@@ -264,8 +303,15 @@ def _classify(camera: Camera, sat: np.ndarray, lo_xyz, extent) -> np.ndarray:
     return code
 
 
-def carve_octree(cameras: list[Camera], masks, grid: VoxelGrid, *, max_outside: int = 0,
-                 min_views: int = 1, levels: int = 3) -> np.ndarray:
+def carve_octree(
+    cameras: list[Camera],
+    masks,
+    grid: VoxelGrid,
+    *,
+    max_outside: int = 0,
+    min_views: int = 1,
+    levels: int = 3,
+) -> np.ndarray:
     """Coarse-to-fine carving; returns exactly the occupancy of ``carve_full`` (see module doc)."""
     padded = _padded_masks(cameras, masks)
     sats = [cv2.integral(np.asarray(m, dtype=np.uint8)) for m in masks]  # (H+1, W+1) int32
@@ -273,7 +319,9 @@ def carve_octree(cameras: list[Camera], masks, grid: VoxelGrid, *, max_outside: 
     n_cams = len(cameras)
     size = 1 << levels
     n_cells = -(-shape // size)
-    cells = np.stack(np.meshgrid(*[np.arange(n) for n in n_cells], indexing="ij"), -1).reshape(-1, 3)
+    cells = np.stack(np.meshgrid(*[np.arange(n) for n in n_cells], indexing="ij"), -1).reshape(
+        -1, 3
+    )
     full_per_level: dict[int, np.ndarray] = {}
     occ_leaf = np.zeros(0, dtype=np.int64)
     for level in range(levels, -1, -1):
@@ -288,7 +336,9 @@ def carve_octree(cameras: list[Camera], masks, grid: VoxelGrid, *, max_outside: 
         # past it: a larger box only makes the test more conservative)
         lo_xyz = grid.origin + grid.spacing * (cells * size)
         extent = grid.spacing * (size - 1)
-        codes = np.stack([_classify(c, s, lo_xyz, extent) for c, s in zip(cameras, sats)], axis=1)
+        codes = np.stack(
+            [_classify(c, s, lo_xyz, extent) for c, s in zip(cameras, sats, strict=True)], axis=1
+        )
         n_in = np.count_nonzero(codes == _IN_ALL, axis=1)
         n_out = np.count_nonzero(codes == _OUT_ALL, axis=1)
         n_nocarve = np.count_nonzero((codes == _NOCARVE) | (codes == _UNSEEN), axis=1)

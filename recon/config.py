@@ -77,7 +77,9 @@ class SegmentationConfig:
         check_positive(self.mog2_var_threshold, "mog2_var_threshold")
         lo_hi = tuple(self.shadow_ratio)
         if len(lo_hi) != 2 or not 0 <= lo_hi[0] < lo_hi[1] <= 1:
-            raise ValueError(f"shadow_ratio: expected (lo, hi) with 0 <= lo < hi <= 1, got {self.shadow_ratio!r}")
+            raise ValueError(
+                f"shadow_ratio: expected (lo, hi) with 0 <= lo < hi <= 1, got {self.shadow_ratio!r}"
+            )
         object.__setattr__(self, "shadow_ratio", (float(lo_hi[0]), float(lo_hi[1])))
         for name in ("open_radius", "close_radius", "max_hole_area", "min_blob_area"):
             _check_int(getattr(self, name), name, minimum=0)
@@ -134,9 +136,11 @@ class CarvingConfig:
         if not isinstance(self.lookup_table, bool):
             raise ValueError(f"lookup_table: expected a bool, got {self.lookup_table!r}")
         check_positive(self.margin, "margin", allow_zero=True)
-        if self.floor_z is not None and (isinstance(self.floor_z, bool)
-                                         or not isinstance(self.floor_z, (int, float))
-                                         or not math.isfinite(self.floor_z)):
+        if self.floor_z is not None and (
+            isinstance(self.floor_z, bool)
+            or not isinstance(self.floor_z, (int, float))
+            or not math.isfinite(self.floor_z)
+        ):
             raise ValueError(f"floor_z: expected a finite number or None, got {self.floor_z!r}")
         check_positive(self.max_memory_gb, "max_memory_gb")
 

@@ -52,8 +52,12 @@ class ReconJob:
 
 
 def make_grid(scene: Scene, carving: CarvingConfig) -> VoxelGrid:
-    """The scene's voxel grid: scene.json's volume, else the cameras' common view above the floor,
-    grown by ``carving.margin`` and divided into ``carving.resolution`` voxels along its longest side."""
+    """The scene's voxel grid.
+
+    The volume is scene.json's, else the cameras' common view above the floor; it is grown by
+    ``carving.margin``, clipped at ``carving.floor_z`` and divided into ``carving.resolution``
+    voxels along its longest side.
+    """
     if scene.volume is not None:
         lo, hi = scene.volume
     else:
@@ -121,19 +125,33 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
     masks = _silhouettes(job, scene, segmenter, frame)
     t1 = time.perf_counter()
     try:
-        hull = reconstruct(scene.cameras, masks, job.grid, carving=job.carving, meshing=job.meshing,
-                           frame=frame, lut=lut)
+        hull = reconstruct(
+            scene.cameras,
+            masks,
+            job.grid,
+            carving=job.carving,
+            meshing=job.meshing,
+            frame=frame,
+            lut=lut,
+        )
     except EmptyResultError as exc:
         return {"frame": frame, "status": "empty", "message": str(exc)}
     t2 = time.perf_counter()
     lay = RunLayout(job.run_dir)
     write_points(lay.recon_points(frame), hull.points, hull.point_normals)
-    write_mesh(lay.recon_mesh(frame), hull.vertices, hull.faces, normals=hull.normals)  # last: marks done
+    write_mesh(
+        lay.recon_mesh(frame), hull.vertices, hull.faces, normals=hull.normals
+    )  # last: marks done
     t3 = time.perf_counter()
     seconds = {"segment": t1 - t0, **hull.seconds, "write": t3 - t2}
-    return {"frame": frame, "status": "done", "seconds": {k: round(v, 4) for k, v in seconds.items()},
-            "vertices": int(len(hull.vertices)), "faces": int(len(hull.faces)),
-            "voxels": int(hull.occupancy.sum())}
+    return {
+        "frame": frame,
+        "status": "done",
+        "seconds": {k: round(v, 4) for k, v in seconds.items()},
+        "vertices": int(len(hull.vertices)),
+        "faces": int(len(hull.faces)),
+        "voxels": int(hull.occupancy.sum()),
+    }
 
 
 def _init_worker() -> None:
@@ -142,8 +160,14 @@ def _init_worker() -> None:
     cv2.setNumThreads(1)  # one frame per process: no nested thread pools
 
 
-def run_frames(job: ReconJob, frames: Sequence[int], *, workers: int | None = None,
-               scheduler: str | None = None, progress: Callable | None = None) -> list[dict]:
+def run_frames(
+    job: ReconJob,
+    frames: Sequence[int],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable | None = None,
+) -> list[dict]:
     """Reconstruct ``frames`` in parallel; results sorted by frame.
 
     Parameters
@@ -177,15 +201,22 @@ def run_frames(job: ReconJob, frames: Sequence[int], *, workers: int | None = No
         try:
             from distributed import Client
         except ImportError:
-            raise InputError("--scheduler needs dask distributed: pip install 'mvtrack[distributed]'") from None
+            raise InputError(
+                "--scheduler needs dask distributed: pip install 'mvtrack[distributed]'"
+            ) from None
         try:
             client = Client(scheduler, timeout=30)
         except (OSError, TimeoutError) as exc:
-            raise InputError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
+            raise InputError(
+                f"cannot connect to the Dask scheduler at {scheduler}: {exc}"
+            ) from None
         executor = client.get_executor()
     else:
-        executor = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                          initializer=_init_worker)
+        executor = cf.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_worker,
+        )
     try:
         futures = [executor.submit(reconstruct_frame, job, t) for t in todo]
         for fut in wrap(cf.as_completed(futures), total=len(futures)):

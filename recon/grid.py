@@ -64,7 +64,10 @@ class VoxelGrid:
         hi = check_array(volume_max, "volume_max", shape=(3,))
         extent = hi - lo
         if np.any(extent <= 0):
-            raise ValueError(f"volume: max must exceed min on every axis, got min={lo.tolist()} max={hi.tolist()}")
+            raise ValueError(
+                "volume: max must exceed min on every axis, "
+                f"got min={lo.tolist()} max={hi.tolist()}"
+            )
         spacing = float(extent.max()) / resolution
         shape = tuple(int(s) for s in np.maximum(np.ceil(extent / spacing - 1e-9), 1))
         return cls(lo + spacing / 2, spacing, shape)
@@ -90,15 +93,18 @@ class VoxelGrid:
 
     def axis_centres(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World x, y, z coordinates of the voxel centres along each axis, (n_a,) float64."""
-        return tuple(self.origin[a] + self.spacing * np.arange(self.shape[a], dtype=np.float64)
-                     for a in range(3))
+        return tuple(
+            self.origin[a] + self.spacing * np.arange(self.shape[a], dtype=np.float64)
+            for a in range(3)
+        )
 
     def to_dict(self) -> dict:
         return {"origin": self.origin.tolist(), "spacing": self.spacing, "shape": list(self.shape)}
 
 
-def volume_from_cameras(cameras: list[Camera], *, floor_z: float | None = 0.0,
-                        samples: int = 64) -> tuple[np.ndarray, np.ndarray]:
+def volume_from_cameras(
+    cameras: list[Camera], *, floor_z: float | None = 0.0, samples: int = 64
+) -> tuple[np.ndarray, np.ndarray]:
     """Bounding box of the region every camera sees (above the floor).
 
     Samples a box around the rig (the camera centres' bounding box, extended by its size) on a
@@ -128,8 +134,10 @@ def volume_from_cameras(cameras: list[Camera], *, floor_z: float | None = 0.0,
         uv, z = cam.project_with_depth(pts)
         keep &= (z > 0) & cam.in_image(np.nan_to_num(uv, nan=-1.0, posinf=-1.0, neginf=-1.0))
     if not keep.any():
-        raise InputError("volume of interest: no point is seen by all cameras "
-                         f"({[c.name for c in cameras]}); give 'volume' in scene.json")
+        raise InputError(
+            "volume of interest: no point is seen by all cameras "
+            f"({[c.name for c in cameras]}); give 'volume' in scene.json"
+        )
     step = (hi - lo) / (samples - 1)
     seen = pts[keep]
     vmin = np.maximum(seen.min(axis=0) - step, lo)
@@ -140,6 +148,8 @@ def volume_from_cameras(cameras: list[Camera], *, floor_z: float | None = 0.0,
 def check_memory(what: str, n_bytes: float, budget_gb: float) -> None:
     """Raise ``MvtrackError`` naming ``what`` when ``n_bytes`` exceeds ``budget_gb`` GiB."""
     if n_bytes > budget_gb * 2**30:
-        raise MvtrackError(f"{what} needs about {n_bytes / 2**30:.2f} GiB, over the budget of "
-                           f"{budget_gb:.2f} GiB (CarvingConfig.max_memory_gb); lower the resolution "
-                           "or raise the budget")
+        raise MvtrackError(
+            f"{what} needs about {n_bytes / 2**30:.2f} GiB, over the budget of "
+            f"{budget_gb:.2f} GiB (CarvingConfig.max_memory_gb); lower the resolution "
+            "or raise the budget"
+        )

@@ -47,9 +47,16 @@ class Hull:
     seconds: dict = field(default_factory=dict)
 
 
-def reconstruct(cameras: list[Camera], masks, grid: VoxelGrid, *,
-                carving: CarvingConfig | None = None, meshing: MeshingConfig | None = None,
-                frame: int = 0, lut: VoxelLUT | None = None) -> Hull:
+def reconstruct(
+    cameras: list[Camera],
+    masks,
+    grid: VoxelGrid,
+    *,
+    carving: CarvingConfig | None = None,
+    meshing: MeshingConfig | None = None,
+    frame: int = 0,
+    lut: VoxelLUT | None = None,
+) -> Hull:
     """Visual hull mesh and observations of one frame.
 
     Parameters
@@ -81,8 +88,15 @@ def reconstruct(cameras: list[Camera], masks, grid: VoxelGrid, *,
     t0 = time.perf_counter()
     occ = carve(cameras, masks, grid, carving, lut=lut)
     t1 = time.perf_counter()
-    v, f = hull_surface(cameras, masks, grid, occ, band=meshing.band,
-                        max_outside=carving.max_outside, min_views=carving.min_views)
+    v, f = hull_surface(
+        cameras,
+        masks,
+        grid,
+        occ,
+        band=meshing.band,
+        max_outside=carving.max_outside,
+        min_views=carving.min_views,
+    )
     v, f = clean_mesh(v, f, min_component_faces=meshing.min_component_faces)
     v, f = simplify(v, f, meshing)
     n = vertex_normals(v, f)
@@ -90,5 +104,4 @@ def reconstruct(cameras: list[Camera], masks, grid: VoxelGrid, *,
     rng = np.random.default_rng([meshing.seed, frame])
     pts, pn = sample_points(v, f, n, meshing.n_points, rng)
     t3 = time.perf_counter()
-    return Hull(v, f, n, pts, pn, occ, grid,
-                {"carve": t1 - t0, "mesh": t2 - t1, "points": t3 - t2})
+    return Hull(v, f, n, pts, pn, occ, grid, {"carve": t1 - t0, "mesh": t2 - t1, "points": t3 - t2})

@@ -1,4 +1,4 @@
-"""Visual hull surface: marching cubes on a fused per-view signed distance, cleanup, normals, points.
+"""Visual hull surface: marching cubes on a fused per-view signed distance; cleanup, normals.
 
 The field (docs/recon.md): per camera, a signed distance image ``D_c`` of the silhouette
 (pixels; > 0 inside, < 0 outside, 0 on the boundary between pixel centres). A point ``x`` seen
@@ -25,8 +25,15 @@ from recon.carve import NEAR, project_points
 from recon.config import MeshingConfig
 from recon.grid import VoxelGrid
 
-__all__ = ["signed_distance_image", "fused_distance", "hull_surface", "clean_mesh", "vertex_normals",
-           "simplify", "sample_points"]
+__all__ = [
+    "signed_distance_image",
+    "fused_distance",
+    "hull_surface",
+    "clean_mesh",
+    "vertex_normals",
+    "simplify",
+    "sample_points",
+]
 
 
 def signed_distance_image(mask: np.ndarray, *, margin: int | None = None) -> np.ndarray:
@@ -84,8 +91,16 @@ def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return top * (1 - dv) + bot * dv
 
 
-def fused_distance(cameras: list[Camera], distance_images: list[np.ndarray], x, y, z, *,
-                   max_outside: int = 0, min_views: int = 1) -> np.ndarray:
+def fused_distance(
+    cameras: list[Camera],
+    distance_images: list[np.ndarray],
+    x,
+    y,
+    z,
+    *,
+    max_outside: int = 0,
+    min_views: int = 1,
+) -> np.ndarray:
     """Fused signed distance (metres) of world points to the visual hull surface.
 
     Parameters
@@ -104,7 +119,7 @@ def fused_distance(cameras: list[Camera], distance_images: list[np.ndarray], x, 
         > 0 inside the hull, < 0 outside; ``-inf`` where fewer than ``min_views`` cameras see.
     """
     per_cam = np.full((len(cameras), len(x)), np.inf)
-    for c, (cam, dimg) in enumerate(zip(cameras, distance_images)):
+    for c, (cam, dimg) in enumerate(zip(cameras, distance_images, strict=True)):
         u, v, depth = project_points(cam, x, y, z)
         with np.errstate(invalid="ignore"):
             ui, vi = np.rint(u), np.rint(v)
@@ -118,8 +133,16 @@ def fused_distance(cameras: list[Camera], distance_images: list[np.ndarray], x, 
     return fused
 
 
-def hull_surface(cameras: list[Camera], masks, grid: VoxelGrid, occupancy: np.ndarray, *,
-                 band: int = 2, max_outside: int = 0, min_views: int = 1):
+def hull_surface(
+    cameras: list[Camera],
+    masks,
+    grid: VoxelGrid,
+    occupancy: np.ndarray,
+    *,
+    band: int = 2,
+    max_outside: int = 0,
+    min_views: int = 1,
+):
     """Marching cubes on the fused signed distance around the carved ``occupancy``.
 
     Parameters
@@ -155,36 +178,50 @@ def hull_surface(cameras: list[Camera], masks, grid: VoxelGrid, occupancy: np.nd
     sub = np.zeros(tuple(hi - lo), dtype=bool)
     src_lo = np.maximum(lo, 0)
     src_hi = np.minimum(hi, grid.shape)
-    sub[tuple(slice(a - l, b - l) for a, b, l in zip(src_lo, src_hi, lo))] = \
-        occ[tuple(slice(a, b) for a, b in zip(src_lo, src_hi))]
+    sub[tuple(slice(a - l, b - l) for a, b, l in zip(src_lo, src_hi, lo, strict=True))] = occ[
+        tuple(slice(a, b) for a, b in zip(src_lo, src_hi, strict=True))
+    ]
     clamp = pad * grid.spacing  # the crop's border voxels lie outside the band: closed surface
     size = 2 * band + 1
     u8 = sub.view(np.uint8)
-    near = (ndi.maximum_filter(u8, size=size) != ndi.minimum_filter(u8, size=size))
+    near = ndi.maximum_filter(u8, size=size) != ndi.minimum_filter(u8, size=size)
     field = np.where(sub, clamp, -clamp)
     ijk = np.argwhere(near) + lo
     pts = grid.world_from_voxel(ijk)
     dimgs = []
-    for cam, m in zip(cameras, masks):
+    for cam, m in zip(cameras, masks, strict=True):
         # pixels farther than the clamp distance only need their sign (see signed_distance_image)
         depth = project_points(cam, pts[:, 0], pts[:, 1], pts[:, 2])[2]
         z_min = depth.min() if depth.size else 0.0
         focal = max(cam.K[0, 0], cam.K[1, 1])
         margin = int(np.ceil(clamp * focal / z_min)) + 2 if z_min > NEAR else None
         dimgs.append(signed_distance_image(m, margin=margin))
-    d = fused_distance(cameras, dimgs, pts[:, 0], pts[:, 1], pts[:, 2],
-                       max_outside=max_outside, min_views=min_views)
+    d = fused_distance(
+        cameras,
+        dimgs,
+        pts[:, 0],
+        pts[:, 1],
+        pts[:, 2],
+        max_outside=max_outside,
+        min_views=min_views,
+    )
     field[near] = np.clip(d, -clamp, clamp)
-    verts, faces, _, _ = marching_cubes(field.astype(np.float32), level=0.0,
-                                        gradient_direction="ascent", allow_degenerate=False)
+    verts, faces, _, _ = marching_cubes(
+        field.astype(np.float32), level=0.0, gradient_direction="ascent", allow_degenerate=False
+    )
     if len(faces) == 0:
         raise EmptyResultError("visual hull has no surface (the fused distance never crosses zero)")
     vertices = grid.world_from_voxel(verts.astype(np.float64) + lo)
     return vertices, faces.astype(np.int64)
 
 
-def clean_mesh(vertices: np.ndarray, faces: np.ndarray, *, min_component_faces: int = 100,
-               min_area: float = 0.0):
+def clean_mesh(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    *,
+    min_component_faces: int = 100,
+    min_area: float = 0.0,
+):
     """Drop degenerate faces and small connected components, then unreferenced vertices.
 
     Parameters
@@ -214,14 +251,18 @@ def clean_mesh(vertices: np.ndarray, faces: np.ndarray, *, min_component_faces: 
     if len(f) and min_component_faces > 1:
         rows = np.concatenate([f[:, 0], f[:, 1]])
         cols = np.concatenate([f[:, 1], f[:, 2]])
-        graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(len(v), len(v)))
+        graph = coo_matrix(
+            (np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(len(v), len(v))
+        )
         _, label = connected_components(graph, directed=False)
         face_label = label[f[:, 0]]
         counts = np.bincount(face_label)
         f = f[counts[face_label] >= min_component_faces]
     if len(f) == 0:
-        raise EmptyResultError("visual hull mesh is empty after removing degenerate faces and "
-                               f"components under {min_component_faces} faces")
+        raise EmptyResultError(
+            "visual hull mesh is empty after removing degenerate faces and "
+            f"components under {min_component_faces} faces"
+        )
     used = np.unique(f)
     remap = np.full(len(v), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
@@ -251,21 +292,34 @@ def simplify(vertices: np.ndarray, faces: np.ndarray, config: MeshingConfig):
     import pymeshlab
 
     ms = pymeshlab.MeshSet()
-    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.asarray(vertices, dtype=np.float64),
-                               face_matrix=np.asarray(faces, dtype=np.int32)))
+    ms.add_mesh(
+        pymeshlab.Mesh(
+            vertex_matrix=np.asarray(vertices, dtype=np.float64),
+            face_matrix=np.asarray(faces, dtype=np.int32),
+        )
+    )
     if config.remesh_edge is not None:
         ms.meshing_isotropic_explicit_remeshing(targetlen=pymeshlab.PureValue(config.remesh_edge))
-    if config.decimate_faces is not None and ms.current_mesh().face_number() > config.decimate_faces:
-        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=config.decimate_faces,
-                                                    preservenormal=True, preservetopology=True,
-                                                    planarquadric=True)
+    if (
+        config.decimate_faces is not None
+        and ms.current_mesh().face_number() > config.decimate_faces
+    ):
+        ms.meshing_decimation_quadric_edge_collapse(
+            targetfacenum=config.decimate_faces,
+            preservenormal=True,
+            preservetopology=True,
+            planarquadric=True,
+        )
     m = ms.current_mesh()
-    return (np.asarray(m.vertex_matrix(), dtype=np.float64),
-            np.asarray(m.face_matrix(), dtype=np.int64))
+    return (
+        np.asarray(m.vertex_matrix(), dtype=np.float64),
+        np.asarray(m.face_matrix(), dtype=np.int64),
+    )
 
 
-def sample_points(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, n: int,
-                  rng: np.random.Generator):
+def sample_points(
+    vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray, n: int, rng: np.random.Generator
+):
     """Area-uniform oriented points on a mesh.
 
     Parameters

@@ -33,8 +33,10 @@ def _frame_files(directory: Path) -> list[Path]:
     files = sorted(p for p in directory.iterdir() if _FRAME_RE.match(p.name))
     for i, p in enumerate(files):
         if p.name != f"{i:06d}.png":
-            raise InputError(f"{directory}: frames must be numbered 000000.png, 000001.png, ... "
-                             f"without gaps; frame {i} is missing (found {p.name})")
+            raise InputError(
+                f"{directory}: frames must be numbered 000000.png, 000001.png, ... "
+                f"without gaps; frame {i} is missing (found {p.name})"
+            )
     return files
 
 
@@ -57,7 +59,9 @@ class _Video:
         ok, img = self.cap.read()
         if not ok or img is None:
             self.pos = -1
-            raise InputError(f"{self.path}: cannot decode frame {t} (of {self.n_frames} in the header)")
+            raise InputError(
+                f"{self.path}: cannot decode frame {t} (of {self.n_frames} in the header)"
+            )
         self.pos = t + 1
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
@@ -87,8 +91,18 @@ class Scene:
         Colour frames exist (a scene may bring masks only).
     """
 
-    def __init__(self, root: Path, cameras: list[Camera], meta: dict, sources: dict, n_frames: int,
-                 has_masks: bool, backgrounds: dict, has_gt_meshes: bool, has_gt_masks: bool):
+    def __init__(
+        self,
+        root: Path,
+        cameras: list[Camera],
+        meta: dict,
+        sources: dict,
+        n_frames: int,
+        has_masks: bool,
+        backgrounds: dict,
+        has_gt_meshes: bool,
+        has_gt_masks: bool,
+    ):
         self.root = root
         self.layout = SceneLayout(root)
         self.cameras = cameras
@@ -102,7 +116,9 @@ class Scene:
         self.has_gt_masks = has_gt_masks
         self.fps = meta.get("fps")
         vol = meta.get("volume")
-        self.volume = None if vol is None else (np.asarray(vol["min"], float), np.asarray(vol["max"], float))
+        self.volume = (
+            None if vol is None else (np.asarray(vol["min"], float), np.asarray(vol["max"], float))
+        )
 
     @property
     def has_frames(self) -> bool:
@@ -131,21 +147,36 @@ class Scene:
         cameras = read_calibration(lay.calibration)
         meta = cls._read_meta(lay.scene_json)
         names = [c.name for c in cameras]
-        if not (root / "videos").is_dir() and not (root / "images").is_dir() and (root / "masks").is_dir():
+        if (
+            not (root / "videos").is_dir()
+            and not (root / "images").is_dir()
+            and (root / "masks").is_dir()
+        ):
             # masks only (e.g. footage segmented elsewhere): frame count from the masks
             sources, n_frames = {}, len(_frame_files(lay.mask_dir(names[0])))
         else:
             sources, n_frames = cls._find_sources(root, lay, cameras)
         expected = meta.get("n_frames")
         if expected is not None and expected != n_frames:
-            raise InputError(f"{lay.scene_json}: n_frames is {expected} but the cameras have {n_frames} frames")
+            raise InputError(
+                f"{lay.scene_json}: n_frames is {expected} but the cameras have {n_frames} frames"
+            )
         has_masks = cls._check_frame_dirs(root / "masks", names, n_frames, "masks")
         has_gt_masks = cls._check_frame_dirs(root / "gt" / "masks", names, n_frames, "gt/masks")
         gt_dir = root / "gt" / "meshes"
         has_gt_meshes = gt_dir.is_dir() and any(gt_dir.glob("*.ply"))
         backgrounds = cls._find_backgrounds(root, lay, names)
-        scene = cls(root, cameras, meta, sources, n_frames, has_masks, backgrounds, has_gt_meshes,
-                    has_gt_masks)
+        scene = cls(
+            root,
+            cameras,
+            meta,
+            sources,
+            n_frames,
+            has_masks,
+            backgrounds,
+            has_gt_meshes,
+            has_gt_masks,
+        )
         scene._check_sizes()
         return scene
 
@@ -162,14 +193,25 @@ class Scene:
                 lo = np.asarray(vol["min"], dtype=float)
                 hi = np.asarray(vol["max"], dtype=float)
             except (KeyError, TypeError, ValueError):
-                raise InputError(f"{path}: 'volume' must be {{'min': [x, y, z], 'max': [x, y, z]}}") from None
-            if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo)) or np.any(hi <= lo):
-                raise InputError(f"{path}: 'volume' needs finite 3-vectors with max > min, got {vol!r}")
+                raise InputError(
+                    f"{path}: 'volume' must be {{'min': [x, y, z], 'max': [x, y, z]}}"
+                ) from None
+            if (
+                lo.shape != (3,)
+                or hi.shape != (3,)
+                or not np.all(np.isfinite(lo))
+                or np.any(hi <= lo)
+            ):
+                raise InputError(
+                    f"{path}: 'volume' needs finite 3-vectors with max > min, got {vol!r}"
+                )
         for key in ("fps",):
             if key in meta and (not isinstance(meta[key], (int, float)) or meta[key] <= 0):
                 raise InputError(f"{path}: '{key}' must be a positive number, got {meta[key]!r}")
         if "n_frames" in meta and (not isinstance(meta["n_frames"], int) or meta["n_frames"] <= 0):
-            raise InputError(f"{path}: 'n_frames' must be a positive integer, got {meta['n_frames']!r}")
+            raise InputError(
+                f"{path}: 'n_frames' must be a positive integer, got {meta['n_frames']!r}"
+            )
         return meta
 
     @staticmethod
@@ -180,13 +222,16 @@ class Scene:
         images = {p.name: p for p in img_dir.iterdir() if p.is_dir()} if img_dir.is_dir() else {}
         for name, p in sorted({**videos, **images}.items()):
             if name not in names:
-                raise InputError(f"{p}: no camera named {name!r} in {lay.calibration} "
-                                 f"(cameras: {sorted(names)})")
+                raise InputError(
+                    f"{p}: no camera named {name!r} in {lay.calibration} (cameras: {sorted(names)})"
+                )
         sources, counts = {}, {}
         for cam in cameras:
             if cam.name in videos and cam.name in images:
-                raise InputError(f"camera {cam.name!r}: both {videos[cam.name]} and {images[cam.name]} "
-                                 "exist; keep one")
+                raise InputError(
+                    f"camera {cam.name!r}: both {videos[cam.name]} and {images[cam.name]} "
+                    "exist; keep one"
+                )
             if cam.name in videos:
                 sources[cam.name] = ("video", videos[cam.name])
                 vid = _Video(videos[cam.name])
@@ -197,15 +242,19 @@ class Scene:
                 sources[cam.name] = ("images", files)
                 counts[cam.name] = len(files)
             else:
-                raise InputError(f"camera {cam.name!r}: no frames (expected {lay.video(cam.name)} "
-                                 f"or {lay.image_dir(cam.name)}/000000.png ...)")
+                raise InputError(
+                    f"camera {cam.name!r}: no frames (expected {lay.video(cam.name)} "
+                    f"or {lay.image_dir(cam.name)}/000000.png ...)"
+                )
             if counts[cam.name] == 0:
                 raise InputError(f"camera {cam.name!r}: {sources[cam.name][1]} has no frames")
         first = cameras[0].name
         for name, n in counts.items():
             if n != counts[first]:
-                raise InputError(f"camera {name!r} has {n} frames but camera {first!r} has "
-                                 f"{counts[first]}; all cameras need the same frame count")
+                raise InputError(
+                    f"camera {name!r} has {n} frames but camera {first!r} has "
+                    f"{counts[first]}; all cameras need the same frame count"
+                )
         return sources, counts[first]
 
     @staticmethod
@@ -234,8 +283,10 @@ class Scene:
                 found[name] = mp4
         if found and len(found) != len(names):
             missing = sorted(set(names) - set(found))
-            raise InputError(f"{root / 'background'}: no plate for camera(s) {missing} "
-                             f"(expected background/<camera>.png or .mp4)")
+            raise InputError(
+                f"{root / 'background'}: no plate for camera(s) {missing} "
+                f"(expected background/<camera>.png or .mp4)"
+            )
         return found
 
     def _check_sizes(self) -> None:
@@ -250,8 +301,10 @@ class Scene:
                 img = read_png(src[0])
                 size, where = (img.shape[1], img.shape[0]), src[0]
             if size != (cam.width, cam.height):
-                raise InputError(f"{where}: camera {cam.name!r} frames are {size[0]}x{size[1]} but "
-                                 f"the calibration says {cam.width}x{cam.height}")
+                raise InputError(
+                    f"{where}: camera {cam.name!r} frames are {size[0]}x{size[1]} but "
+                    f"the calibration says {cam.width}x{cam.height}"
+                )
 
     # ------------------------------------------------------------------ access
     def camera(self, name: str) -> Camera:
@@ -274,12 +327,16 @@ class Scene:
         self._check_frame(t)
         cam = self.camera(camera)
         if camera not in self._sources:
-            raise InputError(f"{self.root}: no colour frames (videos/ or images/) for camera {camera!r}")
+            raise InputError(
+                f"{self.root}: no colour frames (videos/ or images/) for camera {camera!r}"
+            )
         kind, src = self._sources[camera]
         img = self._video(camera).read(t) if kind == "video" else read_png(src[t])
         if img.shape[:2] != (cam.height, cam.width):
-            raise InputError(f"{src if kind == 'video' else src[t]}: frame {t} of camera {camera!r} "
-                             f"is {img.shape[1]}x{img.shape[0]}, expected {cam.width}x{cam.height}")
+            raise InputError(
+                f"{src if kind == 'video' else src[t]}: frame {t} of camera {camera!r} "
+                f"is {img.shape[1]}x{img.shape[0]}, expected {cam.width}x{cam.height}"
+            )
         return img
 
     def given_mask(self, camera: str, t: int) -> np.ndarray:
@@ -311,8 +368,10 @@ class Scene:
         path = self._backgrounds[camera]
         frames = read_png(path)[None] if path.suffix == ".png" else _Video(path).read_all()
         if frames.shape[1:3] != (cam.height, cam.width):
-            raise InputError(f"{path}: plate of camera {camera!r} is {frames.shape[2]}x{frames.shape[1]}, "
-                             f"expected {cam.width}x{cam.height}")
+            raise InputError(
+                f"{path}: plate of camera {camera!r} is {frames.shape[2]}x{frames.shape[1]}, "
+                f"expected {cam.width}x{cam.height}"
+            )
         return frames
 
     def close(self) -> None:

@@ -22,7 +22,14 @@ import numpy as np
 from checks import InputError, check_array
 from recon.config import SegmentationConfig
 
-__all__ = ["PlateModel", "plate_foreground", "clean_mask", "Mog2Model", "Segmenter", "resolve_method"]
+__all__ = [
+    "PlateModel",
+    "plate_foreground",
+    "clean_mask",
+    "Mog2Model",
+    "Segmenter",
+    "resolve_method",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,10 +127,11 @@ class Mog2Model:
     def __init__(self, frames: np.ndarray, config: SegmentationConfig):
         f = check_array(frames, "plate frames", shape=(None, None, None, 3), dtype=np.uint8)
         n_train = f.shape[0] * config.mog2_train_repeats
-        self.sub = cv2.createBackgroundSubtractorMOG2(history=n_train, varThreshold=config.mog2_var_threshold,
-                                                      detectShadows=True)
-        self.sub.setVarMin(config.min_std ** 2)
-        self.sub.setVarInit(max(config.min_std ** 2, 15.0))
+        self.sub = cv2.createBackgroundSubtractorMOG2(
+            history=n_train, varThreshold=config.mog2_var_threshold, detectShadows=True
+        )
+        self.sub.setVarMin(config.min_std**2)
+        self.sub.setVarInit(max(config.min_std**2, 15.0))
         self.sub.setShadowThreshold(config.shadow_ratio[0])
         for _ in range(config.mog2_train_repeats):
             for img in f:
@@ -144,10 +152,14 @@ def resolve_method(config: SegmentationConfig, scene) -> str:
         raise InputError(f"{scene.root}: segmentation 'given' needs masks/<camera>/NNNNNN.png")
     if method in ("plate", "mog2"):
         if not scene.has_background:
-            raise InputError(f"{scene.root}: segmentation {method!r} needs background plates "
-                             "(background/<camera>.png or .mp4); or give masks/ and use 'given'")
+            raise InputError(
+                f"{scene.root}: segmentation {method!r} needs background plates "
+                "(background/<camera>.png or .mp4); or give masks/ and use 'given'"
+            )
         if not scene.has_frames:
-            raise InputError(f"{scene.root}: segmentation {method!r} needs colour frames (videos/ or images/)")
+            raise InputError(
+                f"{scene.root}: segmentation {method!r} needs colour frames (videos/ or images/)"
+            )
     return method
 
 
@@ -169,8 +181,11 @@ class Segmenter:
     def _model(self, camera: str):
         if camera not in self._models:
             plate = self.scene.background(camera)
-            self._models[camera] = (PlateModel.from_frames(plate, min_std=self.config.min_std)
-                                    if self.method == "plate" else Mog2Model(plate, self.config))
+            self._models[camera] = (
+                PlateModel.from_frames(plate, min_std=self.config.min_std)
+                if self.method == "plate"
+                else Mog2Model(plate, self.config)
+            )
         return self._models[camera]
 
     def mask(self, camera: str, t: int) -> np.ndarray:

@@ -253,7 +253,7 @@ def read_opencv(src: str | Path) -> ParsedSource:
         files = [src]
         root = src.parent.parent if src.parent.name.lower() == "calibration" else src.parent
     elif src.is_dir():
-        root = src
+        root = src.parent if src.name.lower() == "calibration" else src
         folder = src / "calibration" if (src / "calibration").is_dir() else src
         files = sorted(
             (p for p in folder.iterdir() if p.suffix.lower() in _EXTS and p.is_file()),

@@ -164,7 +164,7 @@ def read_pmat(src: str | Path) -> ParsedSource:
     """
     src = Path(src)
     if src.is_dir():
-        root = src
+        root = src.parent if src.name.lower() == "calibration" else src
         folder = src / "calibration" if (src / "calibration").is_dir() else src
         files = sorted(folder.glob(f"*{_SUFFIX}"), key=lambda p: natural_key(p.name))
         if not files:

@@ -131,6 +131,7 @@ def write_scene(
     video: str = "frames",
     size: tuple[int, int] | None = None,
     force: bool = False,
+    volume: tuple[float, ...] | None = None,
     progress: Callable[..., Iterable] | None = None,
 ) -> dict[str, Any]:
     """Write the scene directory of a parsed data set.
@@ -154,6 +155,9 @@ def write_scene(
     force : bool
         Write into a directory that already holds a ``calibration.json``, first removing the
         frames, masks and plates of its cameras and of the imported ones.
+    volume : 6 floats, optional
+        Volume of interest ``(x0, y0, z0, x1, y1, z1)`` in metres (world frame, after unit
+        conversion), written to ``scene.json`` as ``{"min": [...], "max": [...]}``.
     progress : callable, optional
         ``progress(iterable, desc=...)`` wrapper for the long loops.
 
@@ -174,6 +178,11 @@ def write_scene(
     layout = SceneLayout(scene_dir)
     if layout.calibration.exists() and not force:
         raise FileExistsError(f"{layout.calibration} exists; pass --force to overwrite the scene")
+    if volume is not None:
+        box = np.asarray(volume, dtype=np.float64)
+        if box.shape != (6,) or not np.all(np.isfinite(box)) or np.any(box[3:] <= box[:3]):
+            raise InputError(f"--volume: expected x0,y0,z0,x1,y1,z1 (metres) with x1 > x0, "
+                             f"y1 > y0, z1 > z0, got {volume!r}")
     unit, unit_origin = resolve_units(parsed, units)
     scale = UNITS[unit]
     cameras = build_cameras(parsed, scale=scale, size=size)
@@ -243,6 +252,9 @@ def write_scene(
         scene["fps"] = fps
     if frame_counts:
         scene["n_frames"] = min(frame_counts.values())
+    if volume is not None:
+        scene["volume"] = {"min": [float(v) for v in volume[:3]],
+                           "max": [float(v) for v in volume[3:]]}
     scene["provenance"] = {
         "generator": "mvtrack import",
         "format": parsed.format,

@@ -17,12 +17,23 @@ TRACK_OFFSET = np.array([0.0, 0.015, 0.0])  # the "tracked" mesh is the truth sh
 
 
 def write_tiny_scene(root):
-    """Write scene/ and run/ under ``root``; returns (scene, run, cameras, truth (T, V, 3), faces)."""
+    """Write scene/ and run/ under ``root``.
+
+    Returns (scene layout, run layout, cameras, truth vertices (T, V, 3), faces (F, 3)).
+    """
     scene, run = SceneLayout(root / "scene"), RunLayout(root / "run")
     angles = np.linspace(0, 2 * np.pi, 3, endpoint=False)
-    cams = [make_camera((2.5 * np.cos(a), 2.5 * np.sin(a), 1.3), name=f"cam{i:02d}", width=96, height=72,
-                        f=90.0, dist=(-0.2, 0.05, 0, 0, 0) if i == 1 else (0, 0, 0, 0, 0))
-            for i, a in enumerate(angles)]
+    cams = [
+        make_camera(
+            (2.5 * np.cos(a), 2.5 * np.sin(a), 1.3),
+            name=f"cam{i:02d}",
+            width=96,
+            height=72,
+            f=90.0,
+            dist=(-0.2, 0.05, 0, 0, 0) if i == 1 else (0, 0, 0, 0, 0),
+        )
+        for i, a in enumerate(angles)
+    ]
     write_calibration(scene.calibration, cams)
     write_json(scene.scene_json, {"fps": 10.0})
     v0, f = sphere(0.35, center=(0.0, 0.0, 1.0), subdivisions=2)

@@ -9,8 +9,15 @@ def test_cli_writes_outputs_and_prints_summary(tmp_path, capsys):
     rc = main(["eval", str(run.root), "--no-video", "--surface-samples", "300"])
     out = capsys.readouterr().out
     assert rc == 0
-    for name in ("silhouette_error.csv", "metrics.json", "silhouette_error.png", "vertex_error.png",
-                 "histogram.png", "contact_sheet.png", "report.html"):
+    for name in (
+        "silhouette_error.csv",
+        "metrics.json",
+        "silhouette_error.png",
+        "vertex_error.png",
+        "histogram.png",
+        "contact_sheet.png",
+        "report.html",
+    ):
         assert (run.eval_dir / name).is_file(), name
     lines = out.splitlines()
     assert len(lines) <= 40  # one screen
@@ -23,8 +30,20 @@ def test_cli_writes_outputs_and_prints_summary(tmp_path, capsys):
 
 def test_cli_what_gt_writes_to_its_own_folder(tmp_path, capsys):
     scene, run, *_ = write_tiny_scene(tmp_path)
-    rc = main(["eval", str(run.root), "--scene", str(scene.root), "--what", "gt", "--no-video", "-q",
-               "--surface-samples", "200"])
+    rc = main(
+        [
+            "eval",
+            str(run.root),
+            "--scene",
+            str(scene.root),
+            "--what",
+            "gt",
+            "--no-video",
+            "-q",
+            "--surface-samples",
+            "200",
+        ]
+    )
     assert rc == 0 and capsys.readouterr().out == ""  # --quiet prints nothing
     assert (run.eval_dir / "gt" / "report.html").is_file()
     assert not (run.eval_dir / "report.html").exists()

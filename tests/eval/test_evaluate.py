@@ -31,7 +31,7 @@ def test_csv_matches_direct_scores(tiny, track_metrics):
         from recon.raster import silhouette
 
         masks = [silhouette(c, truth[t], f) for c in cams]
-        for c, s in zip(cams, frame_scores(cams, truth[t] + TRACK_OFFSET, f, masks)):
+        for c, s in zip(cams, frame_scores(cams, truth[t] + TRACK_OFFSET, f, masks), strict=True):
             r = by_key[(t, c.name)]
             assert (r["fp_px"], r["fn_px"]) == (s.fp_px, s.fn_px)
             assert r["error"] == pytest.approx(s.error, abs=1e-8)  # 8 decimals in the file
@@ -41,7 +41,11 @@ def test_csv_matches_direct_scores(tiny, track_metrics):
 def test_metrics_json_has_the_summaries(tiny, track_metrics):
     scene, run, cams, truth, f = tiny
     m = json.loads((run.eval_dir / "metrics.json").read_text())
-    assert m["what"] == "track" and m["n_frames"] == N_FRAMES and m["cameras"] == [c.name for c in cams]
+    assert (
+        m["what"] == "track"
+        and m["n_frames"] == N_FRAMES
+        and m["cameras"] == [c.name for c in cams]
+    )
     err = m["silhouette"]["error"]
     assert 0 < err["median"] <= err["p95"] <= err["max"] == m["silhouette"]["worst"]["error"]
     gt = m["ground_truth"]
@@ -60,7 +64,9 @@ def test_metrics_json_has_the_summaries(tiny, track_metrics):
 
 def test_ground_truth_against_its_masks_through_files_is_exact(tiny):
     scene, run, cams, *_ = tiny
-    m = evaluate_run(run.root, what="gt", config=EvalConfig(overlay_videos=False, surface_samples=500))
+    m = evaluate_run(
+        run.root, what="gt", config=EvalConfig(overlay_videos=False, surface_samples=500)
+    )
     assert m["output_dir"].endswith("eval/gt")
     # PNG masks written and read back, meshes through float32 PLY: still within 0.5% everywhere
     assert m["silhouette"]["error"]["max"] <= 0.005
@@ -89,7 +95,9 @@ def test_overlay_videos_have_every_frame_and_colour_disagreements(tiny, track_me
 def test_report_links_are_relative_and_exist(tiny, track_metrics):
     scene, run, *_ = tiny
     text = (run.eval_dir / "report.html").read_text()
-    links = re.findall(r"(?:src|href)='([^']+)'", text) + re.findall(r'(?:src|href)="([^"]+)"', text)
+    links = re.findall(r"(?:src|href)='([^']+)'", text) + re.findall(
+        r'(?:src|href)="([^"]+)"', text
+    )
     assert len(links) >= 8
     for link in links:
         assert "://" not in link and not link.startswith("/"), link
@@ -120,3 +128,41 @@ def test_no_scene_recorded_is_a_clear_error(tmp_path):
     (tmp_path / "run").mkdir()
     with pytest.raises(InputError, match="--scene"):
         evaluate_run(tmp_path / "run")
+
+
+def _facet_depth(v, f, centre, r):
+    """How far a sphere mesh's faces sink below its circumscribed radius r (metres)."""
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    h = np.abs(np.einsum("ij,ij->i", n, v[f[:, 0]] - centre)) / np.linalg.norm(n, axis=1)
+    return r - h.min()
+
+
+def test_recon_meshes_of_changing_topology_get_surface_metrics_only(tiny, tmp_path):
+    from recon.meshio import write_mesh, write_points
+    from tests.conftest import sphere
+
+    scene, run, cams, truth, f = tiny
+    radii = 0.36 + 0.001 * np.arange(N_FRAMES)
+    depth_recon = []
+    for t in range(N_FRAMES):
+        # a sphere of another radius and tessellation; the points file beside it is not a mesh
+        centre = truth[t].mean(axis=0)
+        v, faces = sphere(radii[t], center=centre, subdivisions=3 - t % 2)
+        write_mesh(run.recon_mesh(t), v, faces)
+        write_points(run.recon_points(t), v, v - centre)
+        depth_recon.append(_facet_depth(v, faces, centre, radii[t]))
+    m = evaluate_run(
+        run.root, what="recon", config=EvalConfig(overlay_videos=False, surface_samples=2000)
+    )
+    assert m["n_frames"] == N_FRAMES and m["output_dir"].endswith("eval/recon")
+    gt = m["ground_truth"]
+    assert "vertex_error_m" not in gt and gt["correspondence"].startswith("none")
+    # Both meshes are convex, with vertices on concentric spheres (radii R > 0.35). Each lies
+    # between its sphere and that sphere minus its facet depth, so every sample, either way, is
+    # between R - 0.35 - depth_recon and R - 0.35 + depth_truth from the other surface.
+    depth_truth = _facet_depth(truth[0], f, truth[0].mean(axis=0), 0.35)
+    per_frame = np.array(gt["per_frame_surface_distance_m"])
+    assert np.all(per_frame >= radii - 0.35 - np.array(depth_recon) - 1e-6)  # float32 PLY
+    assert np.all(per_frame <= radii - 0.35 + depth_truth + 1e-6)
+    assert 0 < m["silhouette"]["error"]["mean"] < 0.2
+    assert (Path(m["output_dir"]) / "report.html").is_file()

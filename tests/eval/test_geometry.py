@@ -5,6 +5,43 @@ from eval import geometry as g
 from tests.conftest import sphere
 
 
+def _closest_on_triangles(p, a, b, c):
+    """Reference: closest points of triangles (a, b, c) to points p, all (..., 3), by the
+    Voronoi-region tests of Ericson, Real-Time Collision Detection, 5.1.5 (an independent
+    formulation from eval.geometry's plane-or-edges one)."""
+
+    def dot(x, y):
+        return np.einsum("...i,...i", x, y)
+
+    ab, ac, ap, bp, cp = b - a, c - a, p - a, p - b, p - c
+    d1, d2, d3, d4, d5, d6 = (
+        dot(ab, ap),
+        dot(ac, ap),
+        dot(ab, bp),
+        dot(ac, bp),
+        dot(ab, cp),
+        dot(ac, cp),
+    )
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        out = a + ab * (vb / denom)[..., None] + ac * (vc / denom)[..., None]
+        cases = [
+            (
+                (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+                b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[..., None],
+            ),
+            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * (d2 / (d2 - d6))[..., None]),
+            ((d6 >= 0) & (d5 <= d6), c),
+            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * (d1 / (d1 - d3))[..., None]),
+            ((d3 >= 0) & (d4 <= d3), b),
+            ((d1 <= 0) & (d2 <= 0), a),
+        ]
+    for cond, value in cases:  # reverse priority: the first test of Ericson's order wins
+        out = np.where(cond[..., None], value, out)
+    return out
+
+
 def _sequence(T=6, subdivisions=2):
     """A sphere moving on a curve and breathing: (T, V, 3) truth vertices and faces."""
     v0, f = sphere(0.3, center=(0.0, 0.0, 1.0), subdivisions=subdivisions)
@@ -59,11 +96,15 @@ def test_point_mesh_distance_is_exact_against_brute_force():
     rng = np.random.default_rng(0)
     v, f = sphere(0.5, subdivisions=2)
     v = v + 0.08 * rng.standard_normal(v.shape)  # irregular triangles of many sizes
-    pts = np.concatenate([rng.normal(size=(200, 3)) * 0.6 + [0, 0, 1], rng.normal(size=(50, 3)) * 4])
+    pts = np.concatenate(
+        [rng.normal(size=(200, 3)) * 0.6 + [0, 0, 1], rng.normal(size=(50, 3)) * 4]
+    )
     d = g.point_mesh_distance(pts, v, f)
     tri = v[f]
     q = np.broadcast_to(pts[:, None], (len(pts), len(f), 3))
-    closest = g._closest_on_triangles(q, *(np.broadcast_to(tri[None, :, i], q.shape) for i in range(3)))
+    closest = _closest_on_triangles(
+        q, *(np.broadcast_to(tri[None, :, i], q.shape) for i in range(3))
+    )
     brute = np.linalg.norm(closest - q, axis=2).min(axis=1)
     np.testing.assert_allclose(d, brute, rtol=0, atol=1e-12)
     # and the closest points are on the triangles: never farther than the nearest vertex
@@ -79,9 +120,13 @@ def test_surface_distance_of_scaled_sphere_is_the_scale_gap():
     v, f = sphere(r, center=(0.0, 0.0, 1.0), subdivisions=3)
     centre = np.array([0.0, 0.0, 1.0])
     outer = centre + (v - centre) * s
-    h = np.abs(np.einsum("ij,ij->i", np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
-                         v[f[:, 0]] - centre)) / np.linalg.norm(
-        np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    h = np.abs(
+        np.einsum(
+            "ij,ij->i",
+            np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]),
+            v[f[:, 0]] - centre,
+        )
+    ) / np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
     sd = g.surface_distance(outer, f, v, f, n_samples=4000, rng=np.random.default_rng(1))
     assert sd.a_to_b.min() >= (s - 1) * h.min() - 1e-12
     assert sd.a_to_b.max() <= (s - 1) * r + 1e-12
@@ -131,3 +176,11 @@ def test_acceleration_of_constant_velocity_is_zero():
     np.testing.assert_allclose(g.acceleration(seq), 0.0, atol=1e-12)
     with pytest.raises(ValueError, match="3 frames"):
         g.acceleration(seq[:2])
+
+
+def test_degenerate_triangles_measure_to_their_segment():
+    # a zero-area (collinear) triangle is a segment: distance to its closest point on it
+    v = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [5, 5, 5]])
+    f = np.array([[0, 1, 2], [3, 3, 3]])
+    d = g.point_mesh_distance(np.array([[1.0, 1.0, 0.0], [3.0, 0.0, 0.0], [-1.0, 0.0, 2.0]]), v, f)
+    np.testing.assert_allclose(d, [1.0, 1.0, np.sqrt(5.0)], atol=1e-12)

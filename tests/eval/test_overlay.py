@@ -2,7 +2,15 @@ import cv2
 import numpy as np
 import pytest
 
-from eval.overlay import FN_RGB, FP_RGB, OUTLINE_RGB, OverlayVideo, contact_sheet, draw_caption, overlay_frame
+from eval.overlay import (
+    FN_RGB,
+    FP_RGB,
+    OUTLINE_RGB,
+    OverlayVideo,
+    contact_sheet,
+    draw_caption,
+    overlay_frame,
+)
 from eval.silhouette import compare_masks
 from recon.raster import silhouette
 from tests.conftest import make_camera, sphere
@@ -10,8 +18,9 @@ from tests.conftest import make_camera, sphere
 
 @pytest.fixture(scope="module")
 def shifted():
-    cam = make_camera((3.0, 0.0, 1.0), name="cam00", width=160, height=120, f=150.0,
-                      dist=(-0.2, 0.04, 0, 0, 0))
+    cam = make_camera(
+        (3.0, 0.0, 1.0), name="cam00", width=160, height=120, f=150.0, dist=(-0.2, 0.04, 0, 0, 0)
+    )
     v, f = sphere(0.4, center=(0.0, 0.0, 1.0), subdivisions=3)
     observed = silhouette(cam, v + [0.0, 0.08, 0.0], f)  # 8 cm sideways: ~4 px at this zoom
     image = np.full((120, 160, 3), 50, np.uint8)
@@ -28,7 +37,9 @@ def test_overlay_colours_false_positives_and_negatives(shifted):
     # disagreements are painted last with an 80% tint over whatever lies below (frame or outline)
     for sel, rgb in ((fp, FP_RGB), (fn, FN_RGB)):
         px = out[sel].astype(float)
-        assert np.all(px >= 0.8 * np.array(rgb) - 1) and np.all(px <= 0.8 * np.array(rgb) + 0.2 * 255 + 1)
+        assert np.all(px >= 0.8 * np.array(rgb) - 1) and np.all(
+            px <= 0.8 * np.array(rgb) + 0.2 * 255 + 1
+        )
         # away from the outline the frame below is the 50 grey
         assert np.mean(np.all(np.abs(px - (0.8 * np.array(rgb) + 10)) <= 1, axis=1)) > 0.3
     # pixels far from the silhouettes keep the input frame

@@ -14,11 +14,24 @@ TAB10 = np.array([(31, 119, 180), (255, 127, 14), (44, 160, 44)])
 
 
 def _screenshot(html, out_png, profile):
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           f"--user-data-dir={profile}", f"--screenshot={out_png}", "--window-size=1200,1600",
-           html.resolve().as_uri()]
-    subprocess.run(cmd, check=True, timeout=120, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cmd = [
+        CHROMIUM,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={profile}",
+        f"--screenshot={out_png}",
+        "--window-size=1200,1600",
+        html.resolve().as_uri(),
+    ]
+    subprocess.run(
+        cmd, check=True, timeout=120, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     return read_png(out_png)
 
 
@@ -27,13 +40,18 @@ def _plot_pixels(img):
     return int(np.count_nonzero(d.min(axis=2) <= 12))
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="Chromium not installed (Debian package 'chromium'); "
-                    "the report's browser rendering is not checked here")
+@pytest.mark.skipif(
+    CHROMIUM is None,
+    reason="Chromium not installed (Debian package 'chromium'); "
+    "the report's browser rendering is not checked here",
+)
 def test_report_renders_with_its_plots_in_headless_chromium(tiny, tmp_path):
     scene, run, *_ = tiny
     m = evaluate_run(run.root, config=EvalConfig(overlay_videos=False, surface_samples=200))
     report_dir = tmp_path / "report"
-    shutil.copytree(m["output_dir"], report_dir)  # opened from a different place: links are relative
+    shutil.copytree(
+        m["output_dir"], report_dir
+    )  # opened from a different place: links are relative
     shot = _screenshot(report_dir / "report.html", tmp_path / "shot.png", tmp_path / "profile")
     assert shot.shape[:2] == (1600, 1200)
     assert shot.reshape(-1, 3).std(axis=0).max() > 20  # not a blank page

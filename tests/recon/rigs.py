@@ -9,9 +9,19 @@ from recon.camera import Camera, look_at_rotation
 from recon.raster import silhouette
 
 
-def ring(n: int = 8, width: int = 160, height: int = 120, *, radius: float = 3.0, z: float = 1.5,
-         target=(0.0, 0.0, 0.8), fov_deg: float = 50.0, dist=None, jitter: float = 0.0,
-         seed: int = 0) -> list[Camera]:
+def ring(
+    n: int = 8,
+    width: int = 160,
+    height: int = 120,
+    *,
+    radius: float = 3.0,
+    z: float = 1.5,
+    target=(0.0, 0.0, 0.8),
+    fov_deg: float = 50.0,
+    dist=None,
+    jitter: float = 0.0,
+    seed: int = 0,
+) -> list[Camera]:
     """``n`` cameras on a horizontal circle looking at ``target`` (metres, world z up)."""
     rng = np.random.default_rng(seed)
     f = 0.5 * width / np.tan(np.radians(fov_deg) / 2)
@@ -21,8 +31,11 @@ def ring(n: int = 8, width: int = 160, height: int = 120, *, radius: float = 3.0
         a = 2 * np.pi * i / n + jitter * rng.standard_normal()
         eye = np.array([radius * np.cos(a), radius * np.sin(a), z + jitter * rng.standard_normal()])
         R = look_at_rotation(eye, np.asarray(target, dtype=float))
-        cams.append(Camera(f"cam{i:02d}", width, height, K, np.zeros(5) if dist is None else dist,
-                           R, -R @ eye))
+        cams.append(
+            Camera(
+                f"cam{i:02d}", width, height, K, np.zeros(5) if dist is None else dist, R, -R @ eye
+            )
+        )
     return cams
 
 
@@ -50,8 +63,19 @@ def plate_texture(height: int, width: int, seed: int = 0) -> np.ndarray:
     return np.clip(big, 0, 255).astype(np.uint8)
 
 
-def write_scene(root, cameras, masks_per_frame, *, colour=None, videos=False, background=None,
-                given_masks=False, gt_masks=False, volume=None, fps=25.0):
+def write_scene(
+    root,
+    cameras,
+    masks_per_frame,
+    *,
+    colour=None,
+    videos=False,
+    background=None,
+    given_masks=False,
+    gt_masks=False,
+    volume=None,
+    fps=25.0,
+):
     """Write a scene directory.
 
     masks_per_frame : list over T of list over C of (H, W) bool

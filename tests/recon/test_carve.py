@@ -33,8 +33,9 @@ def test_octree_and_lookup_table_equal_full_grid_voxel_for_voxel(seed, max_outsi
     full = carve_full(cams, masks, grid, max_outside=max_outside, min_views=min_views)
     assert 0 < full.sum() < full.size  # a non-trivial hull, or the comparison proves nothing
     for levels in (2, 3):
-        octree = carve_octree(cams, masks, grid, max_outside=max_outside, min_views=min_views,
-                              levels=levels)
+        octree = carve_octree(
+            cams, masks, grid, max_outside=max_outside, min_views=min_views, levels=levels
+        )
         assert np.array_equal(octree, full)
     lut = VoxelLUT(cams, grid).carve(masks, max_outside=max_outside, min_views=min_views)
     assert np.array_equal(lut, full)
@@ -59,7 +60,9 @@ def test_voxels_outside_an_image_are_not_carved_by_it():
     grid = VoxelGrid.from_volume([-0.5, -0.5, 0.3], [0.5, 0.5, 1.3], 32)
     base = carve_full(cams, masks, grid, min_views=1)
     # a fifth camera that sees only a corner of the volume and whose mask is all background
-    narrow = cams[0].replace(name="narrow", K=np.array([[2000.0, 0, -300], [0, 2000.0, 60], [0, 0, 1]]))
+    narrow = cams[0].replace(
+        name="narrow", K=np.array([[2000.0, 0, -300], [0, 2000.0, 60], [0, 0, 1]])
+    )
     empty = np.zeros((narrow.height, narrow.width), bool)
     with_narrow = carve_full(cams + [narrow], masks + [empty], grid, min_views=1)
     ijk = np.argwhere(np.ones(grid.shape, bool))
@@ -93,8 +96,12 @@ def test_memory_estimate_refuses_before_allocating():
     with pytest.raises(MvtrackError, match=r"GiB.*budget of 4\.00 GiB"):
         carve(cams, masks, grid, CarvingConfig(resolution=4096))
     with pytest.raises(MvtrackError, match="GiB"):
-        carve(cams, masks, VoxelGrid.from_volume([0, 0, 0], [1, 1, 1], 256),
-              CarvingConfig(lookup_table=True, max_memory_gb=0.25))
+        carve(
+            cams,
+            masks,
+            VoxelGrid.from_volume([0, 0, 0], [1, 1, 1], 256),
+            CarvingConfig(lookup_table=True, max_memory_gb=0.25),
+        )
 
 
 def test_volume_from_cameras_is_the_common_view_above_the_floor():

@@ -24,7 +24,9 @@ def _rig(width, height):
 
 def _masks(cams, vertices, faces):
     masks = masks_of(cams, vertices, faces)
-    for cam, m in zip(cams, masks):  # the whole body in every view, or the hull may be cut
+    for cam, m in zip(
+        cams, masks, strict=True
+    ):  # the whole body in every view, or the hull may be cut
         assert not (m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any()), cam.name
     return masks
 
@@ -53,7 +55,7 @@ def test_reprojected_hull_matches_the_masks_at_128(dancer, frame):
     masks = _masks(cams, v, f)
     grid = VoxelGrid.from_volume(*dancer.volume, 128)
     hull = reconstruct(cams, masks, grid)
-    for cam, mask in zip(cams, masks):
+    for cam, mask in zip(cams, masks, strict=True):
         err = np.count_nonzero(silhouette(cam, hull.vertices, hull.faces) ^ mask) / mask.sum()
         # The exact hull reprojects onto the masks; the mesh loses the tips of fingers and toes
         # thinner than a 15 mm voxel and marching cubes rounds sharp rims: measured 0.7-1.2% of

@@ -82,3 +82,13 @@ def test_npz_is_byte_reproducible(tmp_path):
     time.sleep(2.1)  # zip timestamps have 2 s resolution
     save_npz(tmp_path / "b.npz", x=np.arange(10.0))
     assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
+
+
+def test_outputs_get_the_usual_file_mode(tmp_path):
+    import os
+    import stat
+
+    write_json(tmp_path / "a.json", {})
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(os.stat(tmp_path / "a.json").st_mode) == 0o666 & ~umask

@@ -19,15 +19,28 @@ N_FRAMES = 3
 def scene_dir(tmp_path_factory):
     """Four cameras, a sphere moving along x, given masks, a volume in scene.json."""
     cams = ring(4, 96, 72)
-    masks = [masks_of(cams, *sphere(center=(0.1 * t, 0.0, 0.8), radius=0.35)) for t in range(N_FRAMES)]
-    return write_scene(tmp_path_factory.mktemp("scene"), cams, masks, given_masks=True,
-                       volume=([-0.6, -0.6, 0.3], [0.8, 0.6, 1.3]))
+    masks = [
+        masks_of(cams, *sphere(center=(0.1 * t, 0.0, 0.8), radius=0.35)) for t in range(N_FRAMES)
+    ]
+    return write_scene(
+        tmp_path_factory.mktemp("scene"),
+        cams,
+        masks,
+        given_masks=True,
+        volume=([-0.6, -0.6, 0.3], [0.8, 0.6, 1.3]),
+    )
 
 
 def _job(scene_dir, run_dir):
     carving = CarvingConfig(resolution=32)
-    return ReconJob(str(scene_dir), str(run_dir), make_grid(Scene.open(scene_dir), carving),
-                    SegmentationConfig(), carving, MeshingConfig(n_points=500))
+    return ReconJob(
+        str(scene_dir),
+        str(run_dir),
+        make_grid(Scene.open(scene_dir), carving),
+        SegmentationConfig(),
+        carving,
+        MeshingConfig(n_points=500),
+    )
 
 
 def _outputs(run_dir):
@@ -40,7 +53,11 @@ def _outputs(run_dir):
 
 
 def _same(a, b):
-    return all(np.array_equal(x, y) for fa, fb in zip(a, b) for x, y in zip(fa, fb))
+    return all(
+        np.array_equal(x, y)
+        for fa, fb in zip(a, b, strict=True)
+        for x, y in zip(fa, fb, strict=True)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +73,9 @@ def test_frames_match_the_array_pipeline_and_reruns_skip(scene_dir, local_run):
     job = _job(scene_dir, run_dir)
     scene = Scene.open(scene_dir)
     masks = [scene.given_mask(c.name, 1) for c in scene.cameras]
-    hull = reconstruct(scene.cameras, masks, job.grid, carving=job.carving, meshing=job.meshing, frame=1)
+    hull = reconstruct(
+        scene.cameras, masks, job.grid, carving=job.carving, meshing=job.meshing, frame=1
+    )
     v, f, n, p, pn = _outputs(run_dir)[1]
     # PLY meshes store float32 positions: equal to the array pipeline to float32 rounding
     assert np.array_equal(f, hull.faces) and np.allclose(v, hull.vertices, atol=1e-6)
@@ -74,11 +93,19 @@ def test_process_pool_gives_identical_files(scene_dir, local_run, tmp_path):
 
 def test_dask_cluster_on_localhost_gives_identical_files(scene_dir, local_run, tmp_path):
     import distributed  # the distributed extra, installed by make test
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
-                                  host="127.0.0.1", dashboard_address=None) as cluster:
+
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=2,
+        processes=False,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        results = run_frames(_job(scene_dir, tmp_path), range(N_FRAMES),
-                             scheduler=cluster.scheduler_address)
+        results = run_frames(
+            _job(scene_dir, tmp_path), range(N_FRAMES), scheduler=cluster.scheduler_address
+        )
     assert [r["status"] for r in results] == ["done"] * N_FRAMES
     assert _same(_outputs(tmp_path), _outputs(local_run[0]))
 
@@ -87,27 +114,54 @@ def test_cli_recon_writes_outputs_and_keeps_run_json(scene_dir, tmp_path, capsys
     run_dir = tmp_path / "run"
     run_dir.mkdir()
     (run_dir / "run.json").write_text(json.dumps({"track": {"note": "kept"}}))
-    args = ["recon", str(scene_dir), str(run_dir), "--resolution", "32", "--workers", "1",
-            "--n-points", "400", "--frames", "0-1"]
+    args = [
+        "recon",
+        str(scene_dir),
+        str(run_dir),
+        "--resolution",
+        "32",
+        "--workers",
+        "1",
+        "--n-points",
+        "400",
+        "--frames",
+        "0-1",
+    ]
     assert main(args) == 0
     state = json.loads((run_dir / "run.json").read_text())
     assert state["track"] == {"note": "kept"}
     rec = state["recon"]
-    assert rec["config"]["carving"]["resolution"] == 32 and rec["config"]["meshing"]["n_points"] == 400
-    assert sorted(rec["frames"]) == ["000000", "000001"] and rec["frames"]["000001"]["status"] == "done"
+    assert (
+        rec["config"]["carving"]["resolution"] == 32 and rec["config"]["meshing"]["n_points"] == 400
+    )
+    assert (
+        sorted(rec["frames"]) == ["000000", "000001"]
+        and rec["frames"]["000001"]["status"] == "done"
+    )
     assert rec["frames"]["000000"]["seconds"]["carve"] > 0
     assert read_points(run_dir / "recon" / "000001.points.ply")[0].shape == (400, 3)
     assert main(args) == 0  # rerun: nothing to do, records kept
-    assert json.loads((run_dir / "run.json").read_text())["recon"]["frames"]["000001"]["status"] == "done"
+    assert (
+        json.loads((run_dir / "run.json").read_text())["recon"]["frames"]["000001"]["status"]
+        == "done"
+    )
     assert main(["recon", str(scene_dir), str(run_dir), "--frames", "5-9"]) == 2
     assert "outside the scene's frames 0-2" in capsys.readouterr().err
 
 
 def test_empty_hull_is_reported_by_the_cli(tmp_path, capsys):
     cams = ring(3, 64, 48)
-    root = write_scene(tmp_path / "s", cams, [[np.zeros((48, 64), bool)] * 3], given_masks=True,
-                       volume=([-0.5, -0.5, 0.3], [0.5, 0.5, 1.3]))
-    assert main(["recon", str(root), str(tmp_path / "run"), "--resolution", "16", "--workers", "1"]) == 2
+    root = write_scene(
+        tmp_path / "s",
+        cams,
+        [[np.zeros((48, 64), bool)] * 3],
+        given_masks=True,
+        volume=([-0.5, -0.5, 0.3], [0.5, 0.5, 1.3]),
+    )
+    assert (
+        main(["recon", str(root), str(tmp_path / "run"), "--resolution", "16", "--workers", "1"])
+        == 2
+    )
     assert "empty visual hull in 1 frame(s) [0]" in capsys.readouterr().err
 
 

@@ -37,3 +37,22 @@ def test_import_command_writes_scene_and_reports_user_errors(tmp_path, capsys):
     assert len(err) == 1 and "--force" in err[0]
     assert main(["import", "-q", "nerf", str(src), str(tmp_path / "other")]) == 2
     assert "transforms.json" in capsys.readouterr().err
+
+
+def test_volume_option_is_recorded_and_validated(tmp_path, capsys):
+    cams = rig(1)
+    src = tmp_path / "set"
+    vals = np.concatenate([cams[0].K.ravel(), cams[0].R.ravel(), cams[0].t])
+    src.mkdir()
+    (src / "x_par.txt").write_text("1\nc.png " + " ".join(f"{v:.17g}" for v in vals) + "\n")
+    write_png(src / "c.png", frame_image(cams[0].width, cams[0].height, 0))
+    out = tmp_path / "scene"
+    # negative numbers need the '=' form so argparse does not read them as options
+    assert main(["import", "-q", "middlebury", str(src), str(out), "--volume=-1,-2,0,1,2,2.5"]) == 0
+    meta = json.loads((out / "scene.json").read_text())
+    assert meta["volume"] == {"min": [-1.0, -2.0, 0.0], "max": [1.0, 2.0, 2.5]}
+    capsys.readouterr()
+    bad = ["import", "-q", "middlebury", str(src), str(tmp_path / "s2"), "--volume=0,0,0,1,1,0"]
+    assert main(bad) == 2
+    assert "z1 > z0" in capsys.readouterr().err
+    assert not (tmp_path / "s2").exists()

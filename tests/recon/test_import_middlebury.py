@@ -5,6 +5,7 @@ from checks import InputError
 from recon.calibration import read_calibration
 from recon.fileio import read_mask
 from recon.importers import import_scene
+from recon.scene import Scene
 from tests.recon.test_import_helpers import assert_same_camera, frame_image, rig, write_png
 
 
@@ -46,6 +47,8 @@ def test_par_file_round_trip_with_images_and_masks(tmp_path, images_subdir):
             read_mask(src / "silhouettes" / f"dinoXX{i:04d}.png"),
         )
     assert scene["n_frames"] == 1
+    opened = Scene.open(out)  # the project's own scene reader accepts the import
+    assert opened.n_frames == 1 and opened.has_masks
 
 
 def test_count_line_and_field_errors_name_file_and_line(tmp_path):

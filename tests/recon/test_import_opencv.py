@@ -8,8 +8,9 @@ import pytest
 from checks import InputError
 from recon.calibration import read_calibration
 from recon.fileio import read_mask
-from recon.importers import import_scene
+from recon.importers import import_scene, media
 from recon.importers.opencv import read_opencv_file
+from recon.scene import Scene
 from tests.recon.test_import_helpers import (
     PIXEL_TOL,
     assert_same_camera,
@@ -102,6 +103,8 @@ def test_studio_layout_mm_rodrigues_videos_background_masks(tmp_path):
     }
     assert any("checkerboard.xml" in n for n in saved["provenance"]["conventions"])
     assert not scene["warnings"]
+    opened = Scene.open(out)  # the project's own scene reader accepts the import
+    assert opened.n_frames == N_FRAMES and opened.has_masks and opened.has_background
 
 
 def test_link_mode_links_everything_and_videos_stay_readable(tmp_path):
@@ -122,9 +125,30 @@ def test_mp4_mode_transcodes(tmp_path):
     src = _studio(tmp_path, cams, masks=False)
     out = tmp_path / "scene"
     import_scene("opencv", src, out, units="mm", video="mp4")
-    frames = decode_all(out / "videos" / "cam1.mp4")
-    assert len(frames) == N_FRAMES and frames[0].shape == (30, 40, 3)
-    assert len(decode_all(out / "background" / "cam1.mp4")) == 5
+    for path, n in ((out / "videos" / "cam1.mp4", N_FRAMES), (out / "background" / "cam1.mp4", 5)):
+        frames = decode_all(path)
+        assert len(frames) == n and frames[0].shape == (30, 40, 3)
+        cap = cv2.VideoCapture(str(path))  # scene readers trust the header's frame count
+        assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == n
+        cap.release()
+    assert Scene.open(out).n_frames == N_FRAMES
+
+
+def test_video_whose_header_lies_is_decoded_instead_of_linked(tmp_path, monkeypatch):
+    # The studio set's AVIs announce 428 frames and decode 426; a linked copy would make the
+    # scene promise frames that do not exist. Simulated here: our MJPG files have honest headers.
+    cams = rig(1)
+    src = _studio(tmp_path, cams, masks=False)
+    monkeypatch.setattr(media, "_honest_header", lambda path: (False, f"{path}: header lies"))
+    out = tmp_path / "scene"
+    scene = import_scene("opencv", src, out, units="mm", link=True)
+    assert not (out / "videos").exists()
+    decoded = decode_all(src / "videos" / "cam1" / "video.avi")
+    assert len(decoded) == N_FRAMES
+    assert np.array_equal(cv2.imread(str(out / "images" / "cam1" / "000003.png")), decoded[3])
+    assert (out / "background" / "cam1.png").is_file()
+    assert sum("header lies" in w for w in scene["warnings"]) == 2  # video and plate
+    assert Scene.open(out).n_frames == N_FRAMES
 
 
 def test_yaml_spellings_rotation_matrix_size_tags_and_units_tag(tmp_path):
@@ -204,4 +228,9 @@ def test_existing_scene_needs_force(tmp_path):
     import_scene("opencv", src, tmp_path / "scene", units="mm")
     with pytest.raises(FileExistsError, match="--force"):
         import_scene("opencv", src, tmp_path / "scene", units="mm")
-    import_scene("opencv", src, tmp_path / "scene", units="mm", force=True)
+    # --force removes the previous import's frames: no images/ left beside the linked video
+    assert (tmp_path / "scene" / "images" / "cam1" / "000000.png").is_file()
+    import_scene("opencv", src, tmp_path / "scene", units="mm", force=True, link=True)
+    assert not (tmp_path / "scene" / "images" / "cam1").exists()
+    assert (tmp_path / "scene" / "videos" / "cam1.mp4").is_symlink()
+    assert Scene.open(tmp_path / "scene").n_frames == N_FRAMES

@@ -109,3 +109,14 @@ def test_missing_size_asks_for_size_option(tmp_path):
     with pytest.raises(InputError, match=r"a\.Pmat\.cal.*--size"):
         import_scene("pmat", tmp_path, tmp_path / "scene")
     assert not (tmp_path / "scene" / "calibration.json").exists()
+
+
+def test_src_may_be_the_calibration_folder_itself(tmp_path):
+    cams = rig(1)
+    (tmp_path / "calibration").mkdir()
+    np.savetxt(tmp_path / "calibration" / "camera1.Pmat.cal", _P(cams[0]), fmt="%.17g")
+    img = frame_image(cams[0].width, cams[0].height, 0)
+    write_png(tmp_path / "images" / "Image1" / "0.png", img)
+    scene = import_scene("pmat", tmp_path / "calibration", tmp_path / "scene")
+    assert scene["n_frames"] == 1  # frames found beside the calibration folder
+    assert_same_camera(cams[0], read_calibration(tmp_path / "scene" / "calibration.json")[0])

@@ -59,7 +59,7 @@ def test_sphere_hull_is_closed_outward_and_sub_voxel_accurate(sphere_hull):
 
 def test_reprojected_hull_matches_the_masks(sphere_hull):
     cams, masks, grid, hull = sphere_hull
-    for cam, mask in zip(cams, masks):
+    for cam, mask in zip(cams, masks, strict=True):
         err = np.count_nonzero(silhouette(cam, hull.vertices, hull.faces) ^ mask) / mask.sum()
         # the hull is tangent to every viewing cone; boundary pixels flip at most along the
         # contour (~1.3% of the area of a 60-px-radius disc): 2% of the silhouette area
@@ -81,8 +81,12 @@ def test_smooth_field_beats_the_binary_grid():
     bv = grid.world_from_voxel(bv.astype(np.float64) - 1)
 
     def error(vertices, faces):
-        return np.mean([np.count_nonzero(silhouette(c, vertices, faces) ^ m) / m.sum()
-                        for c, m in zip(cams, masks)])
+        return np.mean(
+            [
+                np.count_nonzero(silhouette(c, vertices, faces) ^ m) / m.sum()
+                for c, m in zip(cams, masks, strict=True)
+            ]
+        )
 
     smooth, binary = error(hull.vertices, hull.faces), error(bv, bf.astype(np.int64))
     # one voxel is ~9 px here: the binary surface is off by up to half of it (4.7% measured);
@@ -97,10 +101,14 @@ def test_points_deterministic_on_surface_with_unit_normals(sphere_hull):
     rng = np.random.default_rng([0, 0])
     p2, n2 = sample_points(hull.vertices, hull.faces, hull.normals, 3000, rng)
     assert np.array_equal(p2, hull.points) and np.array_equal(n2, hull.point_normals)
-    p3, _ = sample_points(hull.vertices, hull.faces, hull.normals, 3000, np.random.default_rng([0, 1]))
+    p3, _ = sample_points(
+        hull.vertices, hull.faces, hull.normals, 3000, np.random.default_rng([0, 1])
+    )
     assert not np.array_equal(p3, hull.points)
     # on the surface: within one edge length of a vertex, and on the hull's radius band
-    edge = np.linalg.norm(hull.vertices[hull.faces[:, 0]] - hull.vertices[hull.faces[:, 1]], axis=1).max()
+    edge = np.linalg.norm(
+        hull.vertices[hull.faces[:, 0]] - hull.vertices[hull.faces[:, 1]], axis=1
+    ).max()
     assert cKDTree(hull.vertices).query(hull.points)[0].max() < edge
     r = np.linalg.norm(hull.points - CENTRE, axis=1)
     assert r.min() > 0.39 and r.max() < 0.43

@@ -13,8 +13,10 @@ from tests.recon.rigs import masks_of, plate_texture, ring, sphere, write_scene
 
 def _colour(cams, n_frames, seed=0):
     rng = np.random.default_rng(seed)
-    return [[rng.integers(0, 256, size=(c.height, c.width, 3), dtype=np.uint8) for c in cams]
-            for _ in range(n_frames)]
+    return [
+        [rng.integers(0, 256, size=(c.height, c.width, 3), dtype=np.uint8) for c in cams]
+        for _ in range(n_frames)
+    ]
 
 
 def _masks(cams, n_frames):
@@ -29,8 +31,14 @@ def cams():
 
 def test_image_sequence_scene_reads_rgb_frames_and_metadata(tmp_path, cams):
     colour = _colour(cams, 3)
-    root = write_scene(tmp_path / "s", cams, _masks(cams, 3), colour=colour, given_masks=True,
-                       volume=([-1, -1, 0], [1, 1, 2]))
+    root = write_scene(
+        tmp_path / "s",
+        cams,
+        _masks(cams, 3),
+        colour=colour,
+        given_masks=True,
+        volume=([-1, -1, 0], [1, 1, 2]),
+    )
     scene = Scene.open(root)
     assert scene.n_frames == 3 and [c.name for c in scene.cameras] == ["cam00", "cam01"]
     assert scene.fps == 25.0 and np.allclose(scene.volume[0], [-1, -1, 0])
@@ -65,7 +73,9 @@ def test_frame_count_mismatch_names_the_camera(tmp_path, cams):
 def test_size_mismatch_names_the_file_and_camera(tmp_path, cams):
     root = write_scene(tmp_path / "s", cams, _masks(cams, 1), colour=_colour(cams, 1))
     write_png(root / "images" / "cam01" / "000000.png", np.zeros((50, 64, 3), np.uint8))
-    with pytest.raises(InputError, match=r"cam01/000000.png: camera 'cam01' frames are 64x50 .* 64x48"):
+    with pytest.raises(
+        InputError, match=r"cam01/000000.png: camera 'cam01' frames are 64x50 .* 64x48"
+    ):
         Scene.open(root)
 
 
@@ -81,8 +91,14 @@ def test_camera_without_frames_and_frames_without_camera(tmp_path, cams):
 
 
 def test_gaps_masks_plates_and_scene_json_are_checked(tmp_path, cams):
-    root = write_scene(tmp_path / "s", cams, _masks(cams, 3), colour=_colour(cams, 3), given_masks=True,
-                       background=[plate_texture(48, 64)] * 2)
+    root = write_scene(
+        tmp_path / "s",
+        cams,
+        _masks(cams, 3),
+        colour=_colour(cams, 3),
+        given_masks=True,
+        background=[plate_texture(48, 64)] * 2,
+    )
     (root / "images" / "cam00" / "000001.png").rename(root / "images" / "cam00" / "000005.png")
     with pytest.raises(InputError, match="frame 1 is missing"):
         Scene.open(root)

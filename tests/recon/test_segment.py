@@ -20,7 +20,7 @@ def _shadow_mesh(v, f):
 def _render(cams, v, f, plates, rng):
     """Colour frames: textured subject over the plate, floor shadow darkened to 55%, noise."""
     subj = masks_of(cams, v, f)
-    shadow = [m & ~s for m, s in zip(masks_of(cams, *_shadow_mesh(v, f)), subj)]
+    shadow = [m & ~s for m, s in zip(masks_of(cams, *_shadow_mesh(v, f)), subj, strict=True)]
     frames = []
     for c, cam in enumerate(cams):
         img = plates[c].astype(np.float64)
@@ -46,10 +46,21 @@ def shadowed(tmp_path_factory):
         colour.append(frames)
         gt.append(subj)
         shadows.append(shadow)
-    noisy_plates = [np.stack([np.clip(p + rng.normal(0, 2.0, p.shape), 0, 255).astype(np.uint8)
-                              for _ in range(6)]) for p in plates]
-    root = write_scene(tmp_path_factory.mktemp("shadowed"), cams, gt, colour=colour, videos=True,
-                       background=noisy_plates, gt_masks=True)
+    noisy_plates = [
+        np.stack(
+            [np.clip(p + rng.normal(0, 2.0, p.shape), 0, 255).astype(np.uint8) for _ in range(6)]
+        )
+        for p in plates
+    ]
+    root = write_scene(
+        tmp_path_factory.mktemp("shadowed"),
+        cams,
+        gt,
+        colour=colour,
+        videos=True,
+        background=noisy_plates,
+        gt_masks=True,
+    )
     return root, gt, shadows
 
 
@@ -96,8 +107,9 @@ def test_clean_mask_fills_small_holes_and_drops_small_blobs():
     m[40:45, 40:45] = False  # small hole: filled
     m[25:50, 55:75] = False  # large hole (500 px): kept
     m[90:93, 5:8] = True  # speck: removed
-    out = clean_mask(m, SegmentationConfig(open_radius=0, close_radius=0, max_hole_area=100,
-                                           min_blob_area=20))
+    out = clean_mask(
+        m, SegmentationConfig(open_radius=0, close_radius=0, max_hole_area=100, min_blob_area=20)
+    )
     assert out[40:45, 40:45].all() and not out[30:45, 60:70].any() and not out[90:93, 5:8].any()
     assert out[20:80, 20:80].sum() == 3600 - 500
 
