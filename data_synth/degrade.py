@@ -5,7 +5,7 @@ name               what it changes (nothing else)
 =================  =========================================================================
 ``shadows``        darkens floor pixels outside the silhouette under the subject's cast shadow
                    (colour frames only; factor ``1 - 0.7 * strength``)
-``occluders``      a static pillar near a camera hides part of the subject (a limb) in a
+``occluders``      a static pillar near a camera hides a shoulder and upper arm in a
                    fraction ``strength`` of the views: painted into the colour frames and the
                    clean plate, and removed from the given masks; the exact masks are unchanged
 ``mask_noise``     flips given-mask pixels within 2 px of the silhouette boundary with
@@ -128,24 +128,25 @@ class Occluder:
 
 
 def make_occluder(camera: Camera, first_mask: np.ndarray, rng: np.random.Generator) -> Occluder | None:
-    """A pillar over one side of the subject's frame-0 silhouette (where an arm is).
+    """A pillar over one shoulder and upper arm of the subject's frame-0 silhouette.
 
-    It spans from the top of the image down to ~55% of the silhouette's height and covers the
-    outer 30% of the silhouette's width on a random side, so it hides most of one arm.
-    Returns None when the subject is not visible.
+    It spans from the top of the image down to ~55% of the silhouette's height, and from 10%
+    to 35% of the silhouette's width away from its centre column on a random side: the
+    shoulder and upper arm are there in every pose. Returns None when the subject is not
+    visible.
     """
     rows = np.nonzero(first_mask.any(axis=1))[0]
     cols = np.nonzero(first_mask.any(axis=0))[0]
     if rows.size == 0:
         return None
     top, bottom, left, right = rows[0], rows[-1], cols[0], cols[-1]
-    w = max(int(0.3 * (right - left + 1)), 2)
-    if rng.random() < 0.5:
-        u0, u1 = max(left - 2, 0), min(left + w, camera.width)
-    else:
-        u0, u1 = max(right + 1 - w, 0), min(right + 3, camera.width)
+    centre, w = 0.5 * (left + right), right - left + 1
+    sign = 1 if rng.random() < 0.5 else -1
+    a, b = sorted((centre + sign * 0.10 * w, centre + sign * 0.35 * w))
+    u0 = int(np.clip(np.floor(a), 0, camera.width - 1))
+    u1 = int(np.clip(np.ceil(b), u0 + 1, camera.width))
     v1 = int(top + 0.55 * (bottom - top + 1))
-    return Occluder(camera.name, int(u0), int(u1), max(v1, 1))
+    return Occluder(camera.name, u0, u1, max(v1, 1))
 
 
 def apply_occluder_image(image: np.ndarray, occ: Occluder) -> np.ndarray:

@@ -68,7 +68,13 @@ def _ground_truth(
             f"{' ...' if len(missing) > 5 else ''}"
         )
     truth = _load_meshes(gt_dir, frames, progress) if what != "gt" else meshes
-    height = geometry.subject_height(truth[0][0])
+    # the subject's height is the truth's frame-0 z extent, whatever frames are evaluated
+    first = (
+        truth[0][0]
+        if frames[0] == 0 or not layout.gt_mesh(0).is_file()
+        else read_mesh(layout.gt_mesh(0))[0]
+    )
+    height = geometry.subject_height(first)
     pct = cfg.percentile
     out: dict = {"subject_height_m": height, "correspondence": None}
     fixed = all(

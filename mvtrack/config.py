@@ -1,7 +1,7 @@
 """The pipeline's configuration: one section per stage, loaded from TOML or JSON presets.
 
 A config file has one table per stage (``[segmentation]``, ``[carving]``, ``[meshing]``,
-``[track]``, ``[eval]``); every key is an option of that stage's frozen config dataclass, and
+``[track]``, ``[sequence]``, ``[eval]``); every key is an option of that stage's frozen config dataclass, and
 missing keys take the dataclass defaults. Presets (``fast``, ``default``, ``quality``) are such
 files shipped in ``mvtrack/presets/``. The resolved config is saved in ``run.json`` with every run.
 """
@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import tomllib
+
 from checks import InputError, config_from_dict, config_to_dict
 from eval.config import EvalConfig
+from mvtrack.track_stage import SequenceConfig
 from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 from track.config import TrackConfig
 
@@ -33,6 +35,7 @@ class PipelineConfig:
     carving: CarvingConfig = dataclasses.field(default_factory=CarvingConfig)
     meshing: MeshingConfig = dataclasses.field(default_factory=MeshingConfig)
     track: TrackConfig = dataclasses.field(default_factory=TrackConfig)
+    sequence: SequenceConfig = dataclasses.field(default_factory=SequenceConfig)
     eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
 
     def to_dict(self) -> dict[str, Any]:

@@ -59,8 +59,8 @@ class SegmentationConfig:
     method: str = "auto"
     color_threshold: float = 5.0
     min_std: float = 3.0
-    shadow_ratio: tuple[float, float] = (0.35, 0.95)
-    shadow_chroma: float = 0.08
+    shadow_ratio: tuple[float, float] = (0.4, 0.95)
+    shadow_chroma: float = 0.035
     open_radius: int = 1
     close_radius: int = 2
     max_hole_area: int = 400

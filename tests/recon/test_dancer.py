@@ -1,14 +1,20 @@
-"""Visual hulls of the synthetic dancer (data_synth): containment and silhouette agreement."""
+"""The synthetic dancer (data_synth): hull containment, silhouette agreement, segmentation."""
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from data_synth.degrade import apply_shadow, shadow_region
+from data_synth.render import render_view, studio
+from data_synth.rigs import ring_rig
 from data_synth.scenes import make_scene
 from recon.grid import VoxelGrid
 from recon.hull import reconstruct
+from recon.config import SegmentationConfig
 from recon.raster import silhouette
-from tests.recon.rigs import masks_of, ring
+from recon.scene import Scene
+from recon.segment import Segmenter
+from tests.recon.rigs import masks_of, write_scene
 
 FRAMES = (0, 9)  # two different poses (arms apart / crossing)
 
@@ -18,8 +24,8 @@ def dancer():
     return make_scene("dancer", n_frames=10, seed=0)
 
 
-def _rig(width, height):
-    return ring(8, width, height, radius=4.0, z=1.8, target=(0.0, 0.0, 1.0), fov_deg=50.0)
+def _rig(dancer, width, height, n=8):
+    return ring_rig(n, width=width, height=height, volume=dancer.volume)
 
 
 def _masks(cams, vertices, faces):
@@ -33,7 +39,7 @@ def _masks(cams, vertices, faces):
 
 @pytest.mark.parametrize("frame", FRAMES)
 def test_every_true_vertex_is_inside_the_hull_or_within_one_voxel(dancer, frame):
-    cams = _rig(320, 240)
+    cams = _rig(dancer, 320, 240)
     v, f = dancer.vertices[frame], dancer.faces
     grid = VoxelGrid.from_volume(*dancer.volume, 96)  # about 20 mm voxels
     hull = reconstruct(cams, _masks(cams, v, f), grid)
@@ -50,7 +56,7 @@ def test_every_true_vertex_is_inside_the_hull_or_within_one_voxel(dancer, frame)
 @pytest.mark.slow
 @pytest.mark.parametrize("frame", FRAMES)
 def test_reprojected_hull_matches_the_masks_at_128(dancer, frame):
-    cams = _rig(640, 480)
+    cams = _rig(dancer, 640, 480)
     v, f = dancer.vertices[frame], dancer.faces
     masks = _masks(cams, v, f)
     grid = VoxelGrid.from_volume(*dancer.volume, 128)
@@ -61,3 +67,49 @@ def test_reprojected_hull_matches_the_masks_at_128(dancer, frame):
         # thinner than a 15 mm voxel and marching cubes rounds sharp rims: measured 0.7-1.2% of
         # a ~12k-pixel silhouette, bounded by 2%.
         assert err <= 0.02, (cam.name, err)
+
+
+def _f1(pred, truth):
+    return 2 * np.count_nonzero(pred & truth) / (np.count_nonzero(pred) + np.count_nonzero(truth))
+
+
+@pytest.fixture(scope="module")
+def shadowed_dancer(dancer, tmp_path_factory):
+    """Four cameras at 640x480, two frames rendered over the studio with a floor shadow (60%
+    strength) from a light up and to the side, written as mp4 videos with png clean plates."""
+    cams = _rig(dancer, 640, 480, n=4)
+    light = np.array([0.5, 0.3, 1.0]) / np.linalg.norm([0.5, 0.3, 1.0])
+    plates = [studio(c) for c in cams]
+    colour, gt, shadows = [], [], []
+    for t in FRAMES:
+        frames, masks, shade = [], [], []
+        for cam, (plate, floor) in zip(cams, plates, strict=True):
+            img, mask = render_view(cam, dancer.vertices[t], dancer.faces, dancer.vertices[0],
+                                    dancer.object_id, plate)
+            region = shadow_region(cam, dancer.vertices[t], dancer.faces, light)
+            frames.append(apply_shadow(img, region, floor, mask, 0.6))
+            masks.append(mask)
+            shade.append(region & floor & ~mask)
+        colour.append(frames)
+        gt.append(masks)
+        shadows.append(shade)
+    root = write_scene(tmp_path_factory.mktemp("dancer"), cams, gt, colour=colour, videos=True,
+                       background=[p for p, _ in plates], gt_masks=True)
+    return root, shadows
+
+
+@pytest.mark.parametrize("method,min_f1", [("plate", 0.97), ("mog2", 0.96)])
+def test_segmentation_of_the_shadowed_dancer(shadowed_dancer, method, min_f1):
+    root, shadows = shadowed_dancer
+    scene = Scene.open(root)
+    seg = Segmenter(scene, SegmentationConfig(method=method))
+    for t in range(len(FRAMES)):
+        for c, cam in enumerate(scene.cameras):
+            mask, truth = seg.mask(cam.name, t), scene.gt_mask(cam.name, t)
+            # The errors are a one-pixel band along the contour (mp4 compression bleeds colour
+            # across it) on 7-13k-pixel silhouettes: plate F1 0.982-0.994 measured, MOG2 (a
+            # frozen mixture, wider on textured plates) 0.972-0.987.
+            assert _f1(mask, truth) >= min_f1, (method, t, cam.name)
+            assert shadows[t][c].sum() > 1000  # a real floor shadow in every view
+            # the shadow is background: below 1% of it survives (along the feet, measured 0.9%)
+            assert np.count_nonzero(mask & shadows[t][c]) <= 0.01 * shadows[t][c].sum()

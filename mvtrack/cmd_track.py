@@ -1,0 +1,73 @@
+"""``mvtrack track RUN``: track the reference mesh through run/recon, writing run/track/."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+from checks import InputError, config_to_dict
+from mvtrack.config import load_config
+from mvtrack.progress import progress
+from mvtrack.rundir import RunDir, versions
+from mvtrack.track_stage import run_track_stage
+
+EXAMPLES = """examples:
+  mvtrack track runs/dancer                         frame 0's hull (decimated to ~5k vertices) as reference
+  mvtrack track runs/dancer --reference body.obj    a template mesh, fitted to frame 0 first
+  mvtrack track runs/dancer --patch-size 3 --max-iters 20
+Rerunning continues after the last complete frame.
+"""
+
+
+def add_parser(sub, parents):
+    p = sub.add_parser("track", parents=parents, help="track one mesh through the reconstructed frames",
+                       description="Deform one reference mesh of fixed topology through every frame of "
+                       "run/recon with the probabilistic patch-based EM of Cagniart, Boyer and Ilic (2010).",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("run", help="run directory holding recon/")
+    p.add_argument("--config", help="TOML/JSON config file (sections [track], [sequence])")
+    p.add_argument("--preset", choices=("fast", "default", "quality"), help="base preset (default: default)")
+    p.add_argument("--reference", help="'frame0' (default) or the path of a template mesh")
+    p.add_argument("--reference-vertices", type=int, help="vertex count of the decimated frame-0 reference")
+    p.add_argument("--patch-size", type=int, help="maximal patch radius S in edge hops (default 4)")
+    p.add_argument("--max-iters", type=int, help="maximal EM iterations per frame (default 30)")
+    p.add_argument("--mode", choices=("probabilistic", "deterministic"), help="EM (default) or the ICP-like baseline")
+    p.set_defaults(func=run)
+    return p
+
+
+def resolve(args):
+    """The track and sequence configs of a command line (preset < file < flags)."""
+    cfg = load_config(args.config, preset=args.preset)
+    track = {"patch_size": args.patch_size, "max_iters": args.max_iters, "mode": args.mode}
+    seq = {"reference": args.reference, "reference_vertices": args.reference_vertices}
+    try:
+        t = dataclasses.replace(cfg.track, **{k: v for k, v in track.items() if v is not None})
+        s = dataclasses.replace(cfg.sequence, **{k: v for k, v in seq.items() if v is not None})
+    except ValueError as exc:
+        raise InputError(f"track options: {exc}") from None
+    if s.reference != "frame0" and not Path(s.reference).is_file():
+        raise InputError(f"--reference {s.reference}: no such mesh file")
+    return t, s
+
+
+def run(args) -> int:
+    if not Path(args.run).is_dir():
+        raise InputError(f"{args.run}: no such run directory")
+    track, seq = resolve(args)
+    t0 = time.perf_counter()
+    with RunDir(args.run) as rd:
+        result = run_track_stage(args.run, track, seq, progress=progress)
+        rd.update(versions=versions(), track={"config": {"track": config_to_dict(track), "sequence": config_to_dict(seq)},
+                                              "seconds": round(time.perf_counter() - t0, 3), **result})
+    if not args.quiet:
+        recs = result["frames"].values()
+        bad = [k for k, r in result["frames"].items() if r["status"] in ("no_data", "diverged")]
+        done = [r for r in recs if r["status"] == "ok"]
+        mean = sum(r["seconds"] for r in done) / max(len(done), 1)
+        print(f"track: {len(done)} frames tracked ({mean:.2f} s/frame), reference "
+              f"{result['reference']['vertices']} vertices / {result['reference']['patches']} patches"
+              + (f", {len(bad)} flagged: {bad[:8]}" if bad else "") + f" -> {args.run}/track/")
+    return 0

@@ -1,0 +1,219 @@
+"""The track stage at the file edge: run/recon -> run/track, resumable frame by frame.
+
+``track/`` knows no files; this module reads the recon outputs, builds (once) the reference,
+runs the tracker frame after frame, and writes, atomically:
+
+- ``track/reference.ply`` / ``reference.obj``: the reference mesh (rest pose), written first so
+  that a resumed run tracks the very same mesh;
+- ``track/state/NNNNNN.npz``: the patch motions and the frame's statistics (the warm start of
+  frame t+1, read back on resume);
+- ``track/NNNNNN.ply``: the tracked mesh (same faces every frame), written last per frame:
+  its existence marks the frame complete;
+- when every frame is done: ``sequence.npz``, ``sequence.pc2`` and ``sequence.glb``.
+
+Hard frames are flagged, not fatal: a frame without observations (empty visual hull, no points)
+or one where EM diverges (outlier fraction or rigidity energy beyond the guard) holds the last
+good pose, and tracking resumes from it when data returns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from checks import EmptyResultError, InputError, check_positive
+from mvtrack.exports import write_glb, write_pc2
+from recon.fileio import load_npz, save_npz
+from recon.layout import RunLayout, frame_name
+from recon.meshio import read_mesh, read_points, write_mesh
+from track.config import TrackConfig
+from track.deform import Motions
+from track.em import Tracker
+from track.mesh import Reference
+
+__all__ = ["SequenceConfig", "run_track_stage", "recon_frames"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass(frozen=True)
+class SequenceConfig:
+    """How a sequence is tracked around the per-frame EM.
+
+    Parameters
+    ----------
+    reference : str
+        ``"frame0"``: the first frame's visual hull, decimated to ``reference_vertices``;
+        otherwise the path of a template mesh (fitted to the first frame first).
+    reference_vertices : int
+        Target vertex count of the decimated frame-0 reference.
+    max_outlier_fraction : float
+        A frame whose mean outlier posterior exceeds this is flagged ``diverged``.
+    max_rigidity_jump : float
+        ... or whose rigidity energy exceeds this many times the median of the good frames so far.
+    """
+
+    reference: str = "frame0"
+    reference_vertices: int = 5000
+    max_outlier_fraction: float = 0.6
+    max_rigidity_jump: float = 25.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.reference, str) or not self.reference:
+            raise ValueError(f"reference: expected 'frame0' or a mesh path, got {self.reference!r}")
+        if isinstance(self.reference_vertices, bool) or not isinstance(self.reference_vertices, int) \
+                or self.reference_vertices < 100:
+            raise ValueError(f"reference_vertices: expected an integer >= 100, got {self.reference_vertices!r}")
+        check_positive(self.max_outlier_fraction, "max_outlier_fraction")
+        check_positive(self.max_rigidity_jump, "max_rigidity_jump")
+
+
+def recon_frames(layout: RunLayout) -> list[int]:
+    """Frames that have recon outputs (a mesh or a points file) in ``run/recon``."""
+    names = {p.name.split(".")[0] for p in (layout.root / "recon").glob("[0-9]" * 6 + ".*ply")}
+    return sorted(int(n) for n in names)
+
+
+def _state_path(layout: RunLayout, t: int) -> Path:
+    return layout.track_dir / "state" / frame_name(t, ".npz")
+
+
+def _build_reference(layout: RunLayout, seq: SequenceConfig, first: int) -> Reference:
+    """Load the saved reference, or make it from frame ``first`` / the template and save it."""
+    from track.reference import reference_from_mesh, template_reference
+
+    saved = layout.track_dir / "reference.ply"
+    if saved.is_file():
+        v, f = read_mesh(saved)
+        return Reference(v, f)
+    if seq.reference == "frame0":
+        v, f = read_mesh(layout.recon_mesh(first))
+        ref = reference_from_mesh(v, f, target_vertices=seq.reference_vertices)
+    else:
+        path = Path(seq.reference)
+        tv, tf = read_mesh(path)
+        pts, nrm = read_points(layout.recon_points(first))
+        try:
+            ref = template_reference(tv, tf, pts, nrm)
+        except ValueError as exc:
+            raise InputError(f"{path}: template unusable: {exc}") from None
+    write_mesh(layout.track_dir / "reference.obj", ref.vertices, ref.faces)
+    write_mesh(saved, ref.vertices, ref.faces)  # last: its existence means the reference is final
+    return ref
+
+
+def _load_observations(layout: RunLayout, t: int):
+    path = layout.recon_points(t)
+    if not path.is_file():
+        return None
+    pts, nrm = read_points(path)
+    return (pts, nrm) if len(pts) else None
+
+
+def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfig, *,
+                    progress: Callable | None = None) -> dict:
+    """Track every recon frame of a run; resumes from the last complete frame.
+
+    Parameters
+    ----------
+    run_root : path
+        The run directory (``recon/`` must hold at least the first frame).
+    track : TrackConfig
+    seq : SequenceConfig
+    progress : callable, optional
+        ``progress(iterable, total=, desc=)`` returning a tqdm-like bar (``set_postfix`` used).
+
+    Returns
+    -------
+    dict
+        ``frames``: per-frame records (status ``ok``/``no_data``/``diverged``/``skipped``, sigma,
+        iterations, converged, outlier fraction, energies, seconds), ``reference`` (vertex and
+        face counts, patches), ``outputs``.
+
+    Raises
+    ------
+    InputError
+        No recon frames, or an unusable template.
+    """
+    layout = RunLayout(run_root)
+    frames = recon_frames(layout)
+    if not frames:
+        raise InputError(f"{layout.root}/recon: no reconstructed frames; run `mvtrack recon` first")
+    expected = list(range(frames[0], frames[-1] + 1))
+    if frames != expected:
+        missing = sorted(set(expected) - set(frames))
+        raise InputError(f"{layout.root}/recon: frames {missing[:5]} missing; rerun `mvtrack recon`")
+    ref = _build_reference(layout, seq, frames[0])
+    tracker = Tracker(ref, track)
+    good = tracker.rest_motions()
+    rigidity_history: list[float] = []
+    records: dict[str, dict] = {}
+    bar = progress(frames, total=len(frames), desc="track") if progress else frames
+    for t in bar:
+        key = f"{t:06d}"
+        mesh_path = layout.track_mesh(t)
+        if mesh_path.is_file() and _state_path(layout, t).is_file():
+            st = load_npz(_state_path(layout, t))
+            if st["status"].item() in ("ok",):
+                good = Motions(st["rotations"], st["centres"])
+                rigidity_history.append(float(st["energy_rigidity"]))
+            records[key] = {"status": "skipped", "was": str(st["status"].item())}
+            continue
+        t0 = time.perf_counter()
+        obs = _load_observations(layout, t)
+        rec: dict = {}
+        if obs is None:
+            status, motions = "no_data", good
+        else:
+            try:
+                res = tracker.track_frame(obs[0], obs[1], good)
+            except EmptyResultError:
+                res = None
+            if res is None:
+                status, motions = "no_data", good
+            else:
+                rec = {"sigma": res.sigma, "iterations": res.iterations, "converged": res.converged,
+                       "outlier_fraction": res.outlier_fraction, "energy_data": res.energy_data,
+                       "energy_rigidity": res.energy_rigidity}
+                med = float(np.median(rigidity_history)) if len(rigidity_history) >= 3 else None
+                if res.outlier_fraction > seq.max_outlier_fraction:
+                    status, motions = "diverged", good
+                    rec["reason"] = f"outlier fraction {res.outlier_fraction:.2f} > {seq.max_outlier_fraction}"
+                elif med is not None and res.energy_rigidity > seq.max_rigidity_jump * max(med, 1e-12):
+                    status, motions = "diverged", good
+                    rec["reason"] = f"rigidity energy {res.energy_rigidity:.3g} > {seq.max_rigidity_jump} x median"
+                else:
+                    status, motions = "ok", res.motions
+                    good = res.motions
+                    rigidity_history.append(res.energy_rigidity)
+        vertices = tracker.vertices_of(motions)
+        save_npz(_state_path(layout, t), rotations=motions.rotations, centres=motions.centres,
+                 vertices=vertices, status=np.array(status),
+                 energy_rigidity=np.array(rec.get("energy_rigidity", np.nan)))
+        write_mesh(mesh_path, vertices, ref.faces)  # last: marks the frame complete
+        rec.update(status=status, seconds=round(time.perf_counter() - t0, 4))
+        records[key] = rec
+        if status != "ok":
+            log.warning("frame %d: %s (%s); holding the last good pose", t, status, rec.get("reason", "no observations"))
+        if hasattr(bar, "set_postfix") and "sigma" in rec:
+            bar.set_postfix(sigma=f"{1000 * rec['sigma']:.1f}mm", iters=rec["iterations"], status=status)
+    outputs = _write_sequence(layout, tracker, frames, ref)
+    return {"frames": records, "outputs": outputs,
+            "reference": {"vertices": len(ref.vertices), "faces": len(ref.faces),
+                          "patches": tracker.n_patches, "mean_edge_m": tracker.mean_edge}}
+
+
+def _write_sequence(layout: RunLayout, tracker: Tracker, frames: list[int], ref: Reference) -> list[str]:
+    """The whole-sequence files, from the per-frame states (float64, exact on resume)."""
+    verts = np.stack([load_npz(_state_path(layout, t))["vertices"] for t in frames])
+    d = layout.track_dir
+    save_npz(d / "sequence.npz", vertices=verts.astype(np.float32), faces=ref.faces,
+             patch_labels=tracker.patches.labels.astype(np.int64), frames=np.asarray(frames, dtype=np.int64))
+    write_pc2(d / "sequence.pc2", verts, start_frame=float(frames[0]))
+    write_glb(d / "sequence.glb", verts, ref.faces)
+    return [str(d / n) for n in ("reference.obj", "sequence.npz", "sequence.pc2", "sequence.glb")]
