@@ -16,7 +16,7 @@ from data_synth import motions, shapes
 from data_synth.body import body_mesh, skin
 from data_synth.skeleton import JOINT_INDEX, REST_JOINTS, forward_kinematics, interpolate_poses, rotation_xyz
 
-__all__ = ["SceneTruth", "make_scene", "SCENES"]
+__all__ = ["SceneTruth", "make_scene", "SCENES", "scene_from_sequence"]
 
 _VOLUME_MARGIN = 0.10  # metres around the union of every frame's bounding box
 
@@ -270,3 +270,57 @@ def make_scene(name: str, *, n_frames: int = 60, seed: int = 0, fps: float = 25.
     if name not in SCENES:
         raise ValueError(f"scene: unknown scene {name!r}; known: {sorted(SCENES)}")
     return SCENES[name][0](n_frames, seed=seed, fps=fps)
+
+
+def _components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+    A = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n_vertices, n_vertices))
+    _, labels = connected_components(A, directed=False)
+    # number the components in order of first vertex, so labels are stable
+    _, first = np.unique(labels, return_index=True)
+    order = np.argsort(np.argsort(first))
+    return order[labels].astype(np.int64)
+
+
+def scene_from_sequence(vertices: np.ndarray, faces: np.ndarray, *, name: str = "sequence",
+                        fps: float = 25.0, up: str = "z", scale: float = 1.0) -> SceneTruth:
+    """A scene from any fixed-topology mesh sequence (e.g. a motion-capture animation).
+
+    Parameters
+    ----------
+    vertices : (T, V, 3) float64
+        Positions per frame, in the sequence's own frame and units.
+    faces : (F, 3) int64
+        Shared by every frame.
+    up : {"z", "y"}
+        The sequence's up axis; y-up data are rotated so that +y becomes +z (right-handed).
+    scale : float
+        Multiplies positions into metres (e.g. 0.001 for millimetres).
+
+    Returns
+    -------
+    SceneTruth
+        Centred over the world origin at frame 0 (x, y), the lowest point of the sequence on the
+        floor z = 0; ``object_id`` numbers the connected components.
+    """
+    v = check_array(vertices, "vertices", shape=(None, None, 3), copy=True)
+    f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+    if v.shape[0] < 1 or v.shape[1] < 3 or f.shape[0] < 1:
+        raise ValueError(f"vertices/faces: need at least one frame and one triangle, got {v.shape}, {f.shape}")
+    if f.min() < 0 or f.max() >= v.shape[1]:
+        raise ValueError(f"faces: indices must lie in [0, {v.shape[1]}), got [{f.min()}, {f.max()}]")
+    check_positive(scale, "scale")
+    check_positive(fps, "fps")
+    if up == "y":
+        v = np.stack([v[..., 0], -v[..., 2], v[..., 1]], axis=-1)
+    elif up != "z":
+        raise ValueError(f"up: expected 'y' or 'z', got {up!r}")
+    v *= scale
+    centre = v[0].mean(axis=0)
+    v[..., 0] -= centre[0]
+    v[..., 1] -= centre[1]
+    v[..., 2] -= v[..., 2].min()
+    return _finish(name, v, f.copy(), _components(f, v.shape[1]), fps, 0)

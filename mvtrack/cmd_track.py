@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import time
 from pathlib import Path
 
-from checks import InputError, config_to_dict
+from checks import InputError
 from mvtrack.config import load_config
-from mvtrack.progress import progress
-from mvtrack.rundir import RunDir, versions
-from mvtrack.track_stage import run_track_stage
+from mvtrack.rundir import RunDir
+from mvtrack.stages import track_stage
 
 EXAMPLES = """examples:
   mvtrack track runs/dancer                         frame 0's hull (decimated to ~5k vertices) as reference
@@ -39,7 +37,7 @@ def add_parser(sub, parents):
 
 
 def resolve(args):
-    """The track and sequence configs of a command line (preset < file < flags)."""
+    """The pipeline config of a command line, track options applied (preset < file < flags)."""
     cfg = load_config(args.config, preset=args.preset)
     track = {"patch_size": args.patch_size, "max_iters": args.max_iters, "mode": args.mode}
     seq = {"reference": args.reference, "reference_vertices": args.reference_vertices}
@@ -50,18 +48,15 @@ def resolve(args):
         raise InputError(f"track options: {exc}") from None
     if s.reference != "frame0" and not Path(s.reference).is_file():
         raise InputError(f"--reference {s.reference}: no such mesh file")
-    return t, s
+    return dataclasses.replace(cfg, track=t, sequence=s)
 
 
 def run(args) -> int:
     if not Path(args.run).is_dir():
         raise InputError(f"{args.run}: no such run directory")
-    track, seq = resolve(args)
-    t0 = time.perf_counter()
+    cfg = resolve(args)
     with RunDir(args.run) as rd:
-        result = run_track_stage(args.run, track, seq, progress=progress)
-        rd.update(versions=versions(), track={"config": {"track": config_to_dict(track), "sequence": config_to_dict(seq)},
-                                              "seconds": round(time.perf_counter() - t0, 3), **result})
+        result = track_stage(rd, cfg)
     if not args.quiet:
         recs = result["frames"].values()
         bad = [k for k, r in result["frames"].items() if r["status"] in ("no_data", "diverged")]

@@ -116,7 +116,7 @@ def _load_observations(layout: RunLayout, t: int):
 
 
 def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfig, *,
-                    progress: Callable | None = None) -> dict:
+                    progress: Callable | None = None, fps: float | None = None) -> dict:
     """Track every recon frame of a run; resumes from the last complete frame.
 
     Parameters
@@ -127,6 +127,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     seq : SequenceConfig
     progress : callable, optional
         ``progress(iterable, total=, desc=)`` returning a tqdm-like bar (``set_postfix`` used).
+    fps : float, optional
+        Playback rate of ``sequence.glb`` (default 25).
 
     Returns
     -------
@@ -202,18 +204,19 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
             log.warning("frame %d: %s (%s); holding the last good pose", t, status, rec.get("reason", "no observations"))
         if hasattr(bar, "set_postfix") and "sigma" in rec:
             bar.set_postfix(sigma=f"{1000 * rec['sigma']:.1f}mm", iters=rec["iterations"], status=status)
-    outputs = _write_sequence(layout, tracker, frames, ref)
+    outputs = _write_sequence(layout, tracker, frames, ref, fps=fps or 25.0)
     return {"frames": records, "outputs": outputs,
             "reference": {"vertices": len(ref.vertices), "faces": len(ref.faces),
                           "patches": tracker.n_patches, "mean_edge_m": tracker.mean_edge}}
 
 
-def _write_sequence(layout: RunLayout, tracker: Tracker, frames: list[int], ref: Reference) -> list[str]:
+def _write_sequence(layout: RunLayout, tracker: Tracker, frames: list[int], ref: Reference, *,
+                    fps: float) -> list[str]:
     """The whole-sequence files, from the per-frame states (float64, exact on resume)."""
     verts = np.stack([load_npz(_state_path(layout, t))["vertices"] for t in frames])
     d = layout.track_dir
     save_npz(d / "sequence.npz", vertices=verts.astype(np.float32), faces=ref.faces,
              patch_labels=tracker.patches.labels.astype(np.int64), frames=np.asarray(frames, dtype=np.int64))
     write_pc2(d / "sequence.pc2", verts, start_frame=float(frames[0]))
-    write_glb(d / "sequence.glb", verts, ref.faces)
+    write_glb(d / "sequence.glb", verts, ref.faces, fps=fps)
     return [str(d / n) for n in ("reference.obj", "sequence.npz", "sequence.pc2", "sequence.glb")]

@@ -44,9 +44,9 @@ class TrackConfig:
         The E-step looks for candidates within ``search_sigmas * sigma`` of an observation.
     max_candidates : int
         ... and among its ``max_candidates`` nearest candidates (KD-tree k).
-    candidate_merge : float
-        A neighbour's prediction within this distance (meanEdge) of the own patch's prediction,
-        with a normal within ~18 degrees, is not a separate candidate (0 keeps all).
+    requery : float
+        The KD-tree is queried again when a candidate moved more than this (meanEdge) since the
+        last query; otherwise the stored nearest candidates are re-measured.
     outlier_proportion : float
         Prior of the uniform outlier component (``priors="paper"``).
     outlier_weight : float
@@ -86,7 +86,7 @@ class TrackConfig:
     convergence: float = 0.07
     search_sigmas: float = 3.0
     max_candidates: int = 16
-    candidate_merge: float = 0.05
+    requery: float = 0.5
     outlier_proportion: float = 0.1
     outlier_weight: float = 0.1
     bbox_margin: float = 2.0
@@ -107,7 +107,7 @@ class TrackConfig:
         for name in ("blend_width", "sigma0", "sigma_min", "convergence", "search_sigmas",
                      "outlier_weight", "data_weight", "rigidity_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}")
-        for name in ("bbox_margin", "damping", "candidate_merge"):
+        for name in ("bbox_margin", "damping", "requery"):
             check_positive(getattr(self, name), f"TrackConfig.{name}", allow_zero=True)
         if not -1.0 <= self.normal_threshold < 1.0:
             raise ValueError(

@@ -18,7 +18,7 @@ from track.deform import (
     predict,
     rigidity_terms,
 )
-from track.estep import find_candidates, hard_assign, posteriors
+from track.estep import CandidateSearch, hard_assign, posteriors
 from track.mesh import Reference, mean_edge_length, vertex_normals
 from track.mstep import GaussNewton
 from track.patches import grow_patches
@@ -102,6 +102,10 @@ class Tracker:
         self._own = np.flatnonzero(b.own)  # entries predicting a vertex by its own patch
         if not np.array_equal(b.vertex[self._own], np.arange(len(x0))):
             raise RuntimeError("Tracker: blending entries are not one own patch per vertex")
+        # Candidates: every (vertex, predicting patch) entry, or the own predictions only.
+        self._cand = np.arange(len(b.vertex)) if cfg.neighbor_predictions else self._own
+        self._cand_vertex = b.vertex[self._cand]
+        self._cand_normals0 = self.normals0[self._cand_vertex]
         # Pi_k of the paper: patch areas (a third of each incident face) times (1 - Pi_out).
         v0, v1, v2 = (x0[faces[:, j]] for j in range(3))
         farea = 0.5 * np.linalg.norm(np.cross(v1 - v0, v2 - v0), axis=1)
@@ -157,28 +161,6 @@ class Tracker:
                              f"got {motions.rotations.shape[0]}")
         return self._em(points, normals, motions)
 
-    def _candidates(
-        self, motions: Motions, pos: np.ndarray, own_pos: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Candidate positions, normals and vertices of the E-step.
-
-        A neighbour's prediction that agrees with the own patch's prediction (position within
-        ``candidate_merge`` meanEdge, normal within ~18 degrees) cannot change which candidate
-        is nearest by more than that distance, so it is dropped: the KD-tree shrinks from
-        about 7V to little more than V candidates once the patches agree.
-        """
-        b = self.blending
-        nrm = np.einsum("nij,nj->ni", motions.rotations[b.patch], self.normals0[b.vertex])
-        if not self.config.neighbor_predictions:
-            keep = self._own
-        else:
-            own_nrm = nrm[self._own]
-            tol = self.config.candidate_merge * self.mean_edge
-            dev2 = np.sum((pos - own_pos[b.vertex]) ** 2, axis=1)
-            same_n = np.sum(nrm * own_nrm[b.vertex], axis=1) > 0.95
-            keep = np.flatnonzero(b.own | (dev2 > tol**2) | ~same_n)
-        return pos[keep], nrm[keep], b.vertex[keep]
-
     def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions) -> FrameResult:
         cfg, me = self.config, self.mean_edge
         x0, c0, b = self.reference.vertices, self.patches.centres, self.blending
@@ -188,6 +170,11 @@ class Tracker:
         lo = points.min(axis=0) - cfg.bbox_margin * me
         hi = points.max(axis=0) + cfg.bbox_margin * me
         outlier_density = cfg.outlier_proportion / float(np.prod(hi - lo))
+        search = CandidateSearch(
+            points, normals, self._cand_vertex, self.patches.labels[self._cand_vertex],
+            self.n_patches, max_candidates=cfg.max_candidates,
+            query_radius=cfg.search_sigmas * sigma0, requery_distance=cfg.requery * me,
+            normal_threshold=cfg.normal_threshold)
         post = None
         converged = False
         step = None
@@ -206,12 +193,11 @@ class Tracker:
                 if sw > 0:
                     sigma = float(np.sqrt(np.sum(post.weight * d2) / (3.0 * sw)))
                 sigma = min(max(sigma, cfg.sigma_min * me), sigma0)
-            cpos, cnrm, cvert = self._candidates(motions, pos, own_pos)
-            cands = find_candidates(
-                points, normals, cpos, cnrm, cvert, self.patches.labels[cvert],
-                self.n_patches, radius=cfg.search_sigmas * sigma,
-                max_candidates=cfg.max_candidates, normal_threshold=cfg.normal_threshold,
-                nearest_only=deterministic)
+            cpos = pos[self._cand]
+            cnrm = np.einsum("nij,nj->ni", motions.rotations[b.patch[self._cand]],
+                             self._cand_normals0)
+            cands = search.find(cpos, cnrm, radius=cfg.search_sigmas * sigma,
+                                nearest_only=deterministic)
             if deterministic:
                 post = hard_assign(cands)
             else:

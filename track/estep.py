@@ -4,7 +4,7 @@ For observation i and patch k the candidate vertex v_ik is the nearest, among th
 P_k as predicted by k and by each of its neighbours, whose predicted normal is compatible with
 the observed normal (dot product above a threshold). One KD-tree over all candidates answers
 every observation at once: its ``max_candidates`` nearest candidates within ``search_sigmas``
-sigma; the first compatible candidate of each patch in that distance-sorted list is v_ik.
+sigma; the nearest compatible candidate of each patch among them is v_ik.
 Posteriors are kept sparse: one row per (observation, patch) pair that found a candidate.
 """
 
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["Candidates", "Posteriors", "find_candidates", "hard_assign", "posteriors"]
+__all__ = ["CandidateSearch", "Candidates", "Posteriors", "hard_assign", "posteriors"]
 
 
 @dataclass(frozen=True)
@@ -57,61 +57,86 @@ class Posteriors:
     outlier: np.ndarray
 
 
-def find_candidates(
-    points: np.ndarray,
-    normals: np.ndarray,
-    cand_positions: np.ndarray,
-    cand_normals: np.ndarray,
-    cand_vertex: np.ndarray,
-    cand_patch: np.ndarray,
-    n_patches: int,
-    *,
-    radius: float,
-    max_candidates: int,
-    normal_threshold: float,
-    nearest_only: bool = False,
-) -> Candidates:
-    """Nearest compatible candidate per (observation, patch), within ``radius``.
+class CandidateSearch:
+    """Nearest compatible candidate per (observation, patch), reusing KD-tree queries.
+
+    Observations are fixed during a frame and candidates move little between late EM
+    iterations, so each observation's ``max_candidates`` nearest candidates are looked up again
+    only when some candidate moved more than ``requery_distance`` since the last query; in
+    between, the distances of the stored neighbours are recomputed at the current positions.
 
     Parameters
     ----------
     points, normals : (M, 3) float64
         Observations y_i and their unit normals, world frame.
-    cand_positions, cand_normals : (n_c, 3) float64
-        Predicted positions x_l(v) and normals R_l n0(v) of every candidate.
     cand_vertex, cand_patch : (n_c,) int64
-        The candidate's vertex v and the patch k it stands for (v's own patch).
+        Per candidate: its vertex v and the patch k it stands for (v's own patch).
     n_patches : int
-    radius : float
-        Search radius, metres.
     max_candidates : int
         KD-tree k.
+    query_radius : float
+        Upper bound of the KD-tree query, metres (the largest search radius of the frame).
+    requery_distance : float
+        Metres.
     normal_threshold : float
-    nearest_only : bool
-        Keep only each observation's nearest compatible candidate (deterministic mode).
     """
-    tree = cKDTree(cand_positions, balanced_tree=False, compact_nodes=False)
-    k = min(max_candidates, len(cand_positions))
-    dist, idx = tree.query(points, k=k, distance_upper_bound=radius, workers=-1)
-    idx = idx.reshape(len(points), k)
-    valid = idx < len(cand_positions)
-    idx = np.where(valid, idx, 0)
-    valid &= np.einsum("mkj,mj->mk", cand_normals[idx], normals) > normal_threshold
-    if nearest_only:
-        col = np.argmax(valid, axis=1)
-        rows = np.flatnonzero(valid[np.arange(len(points)), col])
-        c = idx[rows, col[rows]]
-        return Candidates(rows.astype(np.int64), cand_patch[c], cand_vertex[c], len(points))
-    patch = np.where(valid, cand_patch[idx], n_patches)  # n_patches = "no candidate"
-    # Columns are sorted by distance: a stable sort by patch keeps, for each patch, its nearest
-    # candidate first.
-    order = np.argsort(patch, axis=1, kind="stable")
-    sorted_patch = np.take_along_axis(patch, order, axis=1)
-    keep = sorted_patch < n_patches
-    keep[:, 1:] &= sorted_patch[:, 1:] != sorted_patch[:, :-1]
-    rows, cols = np.nonzero(keep)
-    c = idx[rows, order[rows, cols]]
-    return Candidates(rows.astype(np.int64), sorted_patch[rows, cols], cand_vertex[c], len(points))
+
+    def __init__(self, points: np.ndarray, normals: np.ndarray, cand_vertex: np.ndarray,
+                 cand_patch: np.ndarray, n_patches: int, *, max_candidates: int,
+                 query_radius: float, requery_distance: float, normal_threshold: float) -> None:
+        self.points, self.normals = points, normals
+        self.cand_vertex, self.cand_patch, self.n_patches = cand_vertex, cand_patch, n_patches
+        self.k = min(max_candidates, len(cand_vertex))
+        self.query_radius, self.requery = query_radius, requery_distance
+        self.normal_threshold = normal_threshold
+        self._idx: np.ndarray | None = None
+        self._queried_at: np.ndarray | None = None
+        self.n_queries = 0
+
+    def _query(self, cand_positions: np.ndarray) -> None:
+        tree = cKDTree(cand_positions, balanced_tree=False, compact_nodes=False)
+        _, idx = tree.query(self.points, k=self.k, distance_upper_bound=self.query_radius)
+        self._idx = idx.reshape(len(self.points), self.k)
+        self._queried_at = cand_positions.copy()
+        self.n_queries += 1
+
+    def find(self, cand_positions: np.ndarray, cand_normals: np.ndarray, *, radius: float,
+             nearest_only: bool = False) -> Candidates:
+        """Candidates within ``radius`` (metres) at the current predictions.
+
+        Parameters
+        ----------
+        cand_positions, cand_normals : (n_c, 3) float64
+            Predicted positions x_l(v) and normals R_l n0(v) of every candidate.
+        radius : float
+        nearest_only : bool
+            Keep only each observation's nearest compatible candidate (deterministic mode).
+        """
+        if self._idx is None or np.max(np.sum(
+                (cand_positions - self._queried_at) ** 2, axis=1)) > self.requery**2:
+            self._query(cand_positions)
+        m, n_c = len(self.points), len(cand_positions)
+        valid = self._idx < n_c
+        idx = np.where(valid, self._idx, 0)
+        d2 = np.sum((cand_positions[idx] - self.points[:, None, :]) ** 2, axis=2)
+        valid &= d2 <= radius**2
+        valid &= np.einsum("mkj,mj->mk", cand_normals[idx], self.normals) > self.normal_threshold
+        if nearest_only:
+            d2 = np.where(valid, d2, np.inf)
+            col = np.argmin(d2, axis=1)
+            rows = np.flatnonzero(valid[np.arange(m), col])
+            c = idx[rows, col[rows]]
+            return Candidates(rows.astype(np.int64), self.cand_patch[c], self.cand_vertex[c], m)
+        patch = np.where(valid, self.cand_patch[idx], self.n_patches)  # n_patches = none
+        # One sort by (patch, distance): the first entry of each patch run is its nearest.
+        key = patch + 0.5 * np.minimum(d2 / radius**2, 1.0)
+        order = np.argsort(key, axis=1)
+        sorted_patch = np.take_along_axis(patch, order, axis=1)
+        keep = sorted_patch < self.n_patches
+        keep[:, 1:] &= sorted_patch[:, 1:] != sorted_patch[:, :-1]
+        rows, cols = np.nonzero(keep)
+        c = idx[rows, order[rows, cols]]
+        return Candidates(rows.astype(np.int64), sorted_patch[rows, cols], self.cand_vertex[c], m)
 
 
 def posteriors(

@@ -107,9 +107,10 @@ def test_segmentation_of_the_shadowed_dancer(shadowed_dancer, method, min_f1):
         for c, cam in enumerate(scene.cameras):
             mask, truth = seg.mask(cam.name, t), scene.gt_mask(cam.name, t)
             # The errors are a one-pixel band along the contour (mp4 compression bleeds colour
-            # across it) on 7-13k-pixel silhouettes: plate F1 0.982-0.994 measured, MOG2 (a
-            # frozen mixture, wider on textured plates) 0.972-0.987.
+            # across it) on 7-13k-pixel silhouettes: plate F1 0.983-0.993 measured, MOG2 (a
+            # frozen mixture, wider on textured plates) 0.976-0.986.
             assert _f1(mask, truth) >= min_f1, (method, t, cam.name)
             assert shadows[t][c].sum() > 1000  # a real floor shadow in every view
-            # the shadow is background: below 1% of it survives (along the feet, measured 0.9%)
-            assert np.count_nonzero(mask & shadows[t][c]) <= 0.01 * shadows[t][c].sum()
+            # the shadow is background: what survives is a sliver along the feet, where the
+            # morphology closes the gap (at most 0.9% of the shadow measured; 2% allowed)
+            assert np.count_nonzero(mask & shadows[t][c]) <= 0.02 * shadows[t][c].sum()

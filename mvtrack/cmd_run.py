@@ -1,0 +1,52 @@
+"""``mvtrack run SCENE RUN``: recon -> track -> eval in one command, resumable."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from checks import InputError
+from mvtrack.config import PRESETS, load_config
+from mvtrack.pipeline import STAGES, run_pipeline
+from mvtrack.summary import pipeline_summary
+
+EXAMPLES = """examples:
+  mvtrack run scenes/dancer runs/dancer                   the default preset
+  mvtrack run scenes/dancer runs/fast --preset fast       coarser and quicker
+  mvtrack run scenes/dancer runs/dancer --config my.toml  your options over the default preset
+  mvtrack run scenes/dancer runs/dancer --stages recon,track
+  mvtrack config show default > my.toml                   a config file to start from
+Killed or interrupted, the same command continues where it stopped. A different config on an
+existing run directory is refused unless --force (which recomputes from the first changed stage).
+"""
+
+
+def add_parser(sub, parents):
+    p = sub.add_parser("run", parents=parents, help="the whole pipeline: recon -> track -> eval",
+                       description="Reconstruct every frame, track one mesh through them and evaluate it "
+                       "against the input silhouettes (and the ground truth when the scene has it).",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scene", help="scene directory (calibration.json + videos or images)")
+    p.add_argument("run", help="run directory (created; reused to resume)")
+    p.add_argument("--config", help="TOML/JSON file with [segmentation] [carving] [meshing] [track] [sequence] [eval]")
+    p.add_argument("--preset", choices=PRESETS, help="base preset (default: default)")
+    p.add_argument("--force", action="store_true", help="accept a config that differs from the run's")
+    p.add_argument("--workers", type=int, help="local processes for recon (default: all cores)")
+    p.add_argument("--scheduler", help="Dask scheduler address tcp://host:port for recon")
+    p.add_argument("--stages", default=",".join(STAGES), help="comma-separated subset of recon,track,eval")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    if not Path(args.scene).is_dir():
+        raise InputError(f"{args.scene}: no such scene directory")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
+    stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
+    cfg = load_config(args.config, preset=args.preset)
+    out = run_pipeline(args.scene, args.run, cfg, force=args.force, workers=args.workers,
+                       scheduler=args.scheduler, stages=stages)
+    if not args.quiet:
+        print(pipeline_summary(args.run, out))
+    return 0

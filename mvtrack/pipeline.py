@@ -1,0 +1,87 @@
+"""``recon -> track -> eval`` on one scene, resumable, with the config pinned to the run.
+
+The resolved config is saved in ``run.json`` on the first run. A later run with a different
+config is refused (it would mix results of two configs) unless ``force``: then the outputs of
+the first changed stage and of every stage after it are deleted and recomputed.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+
+from checks import InputError
+from mvtrack.config import PipelineConfig
+from mvtrack.rundir import RunDir
+from mvtrack.stages import eval_stage, recon_stage, track_stage
+from recon.scene import Scene
+
+__all__ = ["STAGES", "run_pipeline", "changed_stage"]
+
+STAGES = ("recon", "track", "eval")
+# config sections each stage depends on, and the run sub-directories it owns
+_SECTIONS = {"recon": ("segmentation", "carving", "meshing"), "track": ("track", "sequence"), "eval": ("eval",)}
+_OUTPUTS = {"recon": ("silhouettes", "recon"), "track": ("track",), "eval": ("eval",)}
+
+
+def changed_stage(saved: dict, current: dict) -> str | None:
+    """The first stage whose config sections differ between two config dicts, else None."""
+    for stage in STAGES:
+        if any(saved.get(s) != current.get(s) for s in _SECTIONS[stage]):
+            return stage
+    return None
+
+
+def _pin_config(rd: RunDir, cfg: PipelineConfig, force: bool) -> None:
+    current = cfg.to_dict()
+    saved = rd.state().get("config")
+    if saved is None:
+        rd.update(config=current)
+        return
+    stage = changed_stage(saved, current)
+    if stage is None:
+        return
+    diff = sorted(s for s in current if saved.get(s) != current.get(s))
+    if not force:
+        raise InputError(f"{rd.root}: made with a different config (sections {', '.join(diff)} differ); "
+                         "use another run directory, or --force to recompute from the "
+                         f"{stage} stage on")
+    for later in STAGES[STAGES.index(stage):]:
+        for sub in _OUTPUTS[later]:
+            shutil.rmtree(rd.root / sub, ignore_errors=True)
+    rd.update(config=current, forced={"from_stage": stage, "sections": diff})
+
+
+def run_pipeline(scene_dir: str | Path, run_dir: str | Path, cfg: PipelineConfig, *, force: bool = False,
+                 workers: int | None = None, scheduler: str | None = None,
+                 stages: tuple[str, ...] = STAGES) -> dict:
+    """Run the stages on a scene; a rerun continues where the previous one stopped.
+
+    Returns
+    -------
+    dict
+        ``recon``, ``track``, ``eval`` sections (as in ``run.json``) and ``seconds`` per stage.
+    """
+    unknown = set(stages) - set(STAGES)
+    if unknown:
+        raise InputError(f"stages: unknown {sorted(unknown)}; choose from {STAGES}")
+    scene = Scene.open(scene_dir)
+    fps = scene.fps
+    scene.close()
+    out: dict = {"seconds": {}}
+    with RunDir(run_dir) as rd:
+        _pin_config(rd, cfg, force)
+        for stage in STAGES:
+            if stage not in stages:
+                continue
+            t0 = time.perf_counter()
+            if stage == "recon":
+                out["recon"] = recon_stage(rd, scene_dir, cfg, workers=workers, scheduler=scheduler)
+            elif stage == "track":
+                out["track"] = track_stage(rd, cfg, fps=fps)
+            else:
+                out["eval"] = eval_stage(rd, cfg, scene_dir=scene_dir)
+            out["seconds"][stage] = round(time.perf_counter() - t0, 3)
+        rd.update(pipeline={"seconds": out["seconds"], "stages": list(stages)})
+    return out

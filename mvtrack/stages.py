@@ -1,0 +1,72 @@
+"""The three stages as functions of (scene, run, config), shared by the per-stage commands and
+``mvtrack run``. Each records its config, timings and per-frame status in ``run.json``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from checks import config_to_dict
+from eval.evaluate import evaluate_run
+from mvtrack.config import PipelineConfig
+from mvtrack.progress import progress
+from mvtrack.rundir import RunDir, versions
+from mvtrack.track_stage import run_track_stage
+from recon.frames import ReconJob, make_grid, run_frames
+from recon.scene import Scene
+
+__all__ = ["recon_stage", "track_stage", "eval_stage"]
+
+
+def _bar(desc: str, unit: str = "frame"):
+    return lambda it, total=None: progress(it, total=total, desc=desc, unit=unit)
+
+
+def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frames: list[int] | None = None,
+                workers: int | None = None, scheduler: str | None = None) -> dict:
+    """Silhouettes, visual hulls and observations of every frame (skips finished frames).
+
+    Returns the ``run.json`` ``recon`` section; frames whose hull is empty have status ``empty``.
+    """
+    t0 = time.perf_counter()
+    scene = Scene.open(scene_dir)
+    try:
+        frames = list(range(scene.n_frames)) if frames is None else frames
+        grid = make_grid(scene, cfg.carving)
+    finally:
+        scene.close()
+    job = ReconJob(str(Path(scene_dir).resolve()), str(rd.root.resolve()), grid,
+                   cfg.segmentation, cfg.carving, cfg.meshing)
+    results = run_frames(job, frames, workers=workers, scheduler=scheduler, progress=_bar("recon"))
+    previous = rd.state().get("recon", {}).get("frames", {})
+    per_frame = dict(previous)
+    for r in results:  # a skipped frame keeps the record of the run that made it
+        key = f"{r['frame']:06d}"
+        if r["status"] != "skipped" or key not in per_frame:
+            per_frame[key] = r
+    section = {"config": {"segmentation": config_to_dict(cfg.segmentation), "carving": config_to_dict(cfg.carving),
+                          "meshing": config_to_dict(cfg.meshing)},
+               "grid": grid.to_dict(), "scheduler": scheduler, "seconds": round(time.perf_counter() - t0, 3),
+               "frames": per_frame}
+    rd.update(scene=job.scene_dir, versions=versions(), recon=section)
+    return section
+
+
+def track_stage(rd: RunDir, cfg: PipelineConfig, *, fps: float | None = None) -> dict:
+    """Track the reference through run/recon (resumes after the last complete frame)."""
+    t0 = time.perf_counter()
+    result = run_track_stage(rd.root, cfg.track, cfg.sequence, progress=progress, fps=fps)
+    section = {"config": {"track": config_to_dict(cfg.track), "sequence": config_to_dict(cfg.sequence)},
+               "seconds": round(time.perf_counter() - t0, 3), **result}
+    rd.update(versions=versions(), track=section)
+    return section
+
+
+def eval_stage(rd: RunDir, cfg: PipelineConfig, *, scene_dir: str | Path | None = None, what: str = "track") -> dict:
+    """Silhouette error (and ground-truth metrics when the scene has them) of one mesh sequence."""
+    t0 = time.perf_counter()
+    metrics = evaluate_run(rd.root, scene=scene_dir, what=what, config=cfg.eval, progress=progress)
+    rd.update(eval={what: {"config": config_to_dict(cfg.eval), "seconds": round(time.perf_counter() - t0, 3),
+                           "metrics": str(Path(metrics["output_dir"]) / "metrics.json")}})
+    return metrics
