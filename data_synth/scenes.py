@@ -286,7 +286,8 @@ def _components(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 
 
 def scene_from_sequence(vertices: np.ndarray, faces: np.ndarray, *, name: str = "sequence",
-                        fps: float = 25.0, up: str = "z", scale: float = 1.0) -> SceneTruth:
+                        fps: float = 25.0, up: str = "z", scale: float = 1.0,
+                        n_frames: int | None = None) -> SceneTruth:
     """A scene from any fixed-topology mesh sequence (e.g. a motion-capture animation).
 
     Parameters
@@ -299,6 +300,8 @@ def scene_from_sequence(vertices: np.ndarray, faces: np.ndarray, *, name: str = 
         The sequence's up axis; y-up data are rotated so that +y becomes +z (right-handed).
     scale : float
         Multiplies positions into metres (e.g. 0.001 for millimetres).
+    n_frames : int, optional
+        Keep only the first ``n_frames`` frames.
 
     Returns
     -------
@@ -308,6 +311,10 @@ def scene_from_sequence(vertices: np.ndarray, faces: np.ndarray, *, name: str = 
     """
     v = check_array(vertices, "vertices", shape=(None, None, 3), copy=True)
     f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+    if n_frames is not None:
+        if isinstance(n_frames, bool) or not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
+            raise ValueError(f"n_frames: expected an integer >= 1, got {n_frames!r}")
+        v = v[:n_frames]
     if v.shape[0] < 1 or v.shape[1] < 3 or f.shape[0] < 1:
         raise ValueError(f"vertices/faces: need at least one frame and one triangle, got {v.shape}, {f.shape}")
     if f.min() < 0 or f.max() >= v.shape[1]:

@@ -46,7 +46,7 @@ class EvalConfig:
     """
 
     correspondence: str = "auto"
-    surface_samples: int = 10_000
+    surface_samples: int = 5_000
     seed: int = 0
     percentile: float = 95.0
     overlay_videos: bool = True

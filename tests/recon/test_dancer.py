@@ -3,14 +3,15 @@
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
+from trimesh.triangles import closest_point
 
 from data_synth.degrade import apply_shadow, shadow_region
 from data_synth.render import render_view, studio
 from data_synth.rigs import ring_rig
 from data_synth.scenes import make_scene
+from recon.config import SegmentationConfig
 from recon.grid import VoxelGrid
 from recon.hull import reconstruct
-from recon.config import SegmentationConfig
 from recon.raster import silhouette
 from recon.scene import Scene
 from recon.segment import Segmenter
@@ -30,9 +31,7 @@ def _rig(dancer, width, height, n=8):
 
 def _masks(cams, vertices, faces):
     masks = masks_of(cams, vertices, faces)
-    for cam, m in zip(
-        cams, masks, strict=True
-    ):  # the whole body in every view, or the hull may be cut
+    for cam, m in zip(cams, masks, strict=True):  # the whole body in every view, or the hull may be cut
         assert not (m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any()), cam.name
     return masks
 
@@ -45,11 +44,17 @@ def test_every_true_vertex_is_inside_the_hull_or_within_one_voxel(dancer, frame)
     hull = reconstruct(cams, _masks(cams, v, f), grid)
     # A visual hull contains the object; the discrete one can miss only what lies between voxel
     # centres (a feature thinner than a voxel, e.g. a hand seen edge-on), so a true vertex is
-    # inside a carved voxel or at most a voxel from the surface (measured: 0.88 voxel at worst).
-    # The distance to the nearest mesh vertex bounds the distance to the surface from above.
+    # inside a carved voxel or at most a voxel from the surface (measured: 0.72 voxel at worst).
     idx = np.floor((v - grid.volume_min) / grid.spacing).astype(np.int64)
     inside = hull.occupancy[idx[:, 0], idx[:, 1], idx[:, 2]]
-    near = cKDTree(hull.vertices).query(v)[0] <= grid.spacing
+    dist = cKDTree(hull.vertices).query(v)[0]  # to the nearest mesh vertex: an upper bound
+    far = np.flatnonzero(~inside & (dist > 0.5 * grid.spacing))
+    tri = hull.vertices[hull.faces]
+    centroids = cKDTree(tri.mean(axis=1))
+    for i in far:  # the exact distance to the surface, over the faces nearby
+        nearby = centroids.query_ball_point(v[i], dist[i] + grid.spacing)
+        dist[i] = np.linalg.norm(closest_point(tri[nearby], np.repeat(v[i][None], len(nearby), 0)) - v[i], axis=1).min()
+    near = dist <= grid.spacing
     assert np.all(inside | near), f"{np.count_nonzero(~(inside | near))} vertices outside"
 
 
@@ -64,8 +69,8 @@ def test_reprojected_hull_matches_the_masks_at_128(dancer, frame):
     for cam, mask in zip(cams, masks, strict=True):
         err = np.count_nonzero(silhouette(cam, hull.vertices, hull.faces) ^ mask) / mask.sum()
         # The exact hull reprojects onto the masks; the mesh loses the tips of fingers and toes
-        # thinner than a 15 mm voxel and marching cubes rounds sharp rims: measured 0.7-1.2% of
-        # a ~12k-pixel silhouette, bounded by 2%.
+        # thinner than a 15 mm voxel and marching cubes rounds sharp rims: measured 0.5-1.1% of
+        # 7-12k-pixel silhouettes, bounded by 2%.
         assert err <= 0.02, (cam.name, err)
 
 
@@ -84,8 +89,7 @@ def shadowed_dancer(dancer, tmp_path_factory):
     for t in FRAMES:
         frames, masks, shade = [], [], []
         for cam, (plate, floor) in zip(cams, plates, strict=True):
-            img, mask = render_view(cam, dancer.vertices[t], dancer.faces, dancer.vertices[0],
-                                    dancer.object_id, plate)
+            img, mask = render_view(cam, dancer.vertices[t], dancer.faces, dancer.vertices[0], dancer.object_id, plate)
             region = shadow_region(cam, dancer.vertices[t], dancer.faces, light)
             frames.append(apply_shadow(img, region, floor, mask, 0.6))
             masks.append(mask)
@@ -93,8 +97,15 @@ def shadowed_dancer(dancer, tmp_path_factory):
         colour.append(frames)
         gt.append(masks)
         shadows.append(shade)
-    root = write_scene(tmp_path_factory.mktemp("dancer"), cams, gt, colour=colour, videos=True,
-                       background=[p for p, _ in plates], gt_masks=True)
+    root = write_scene(
+        tmp_path_factory.mktemp("dancer"),
+        cams,
+        gt,
+        colour=colour,
+        videos=True,
+        background=[p for p, _ in plates],
+        gt_masks=True,
+    )
     return root, shadows
 
 

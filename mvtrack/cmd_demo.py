@@ -1,0 +1,101 @@
+"""``mvtrack demo [OUT]``: synthesise the built-in scene and run the whole pipeline on it.
+
+The scene is the dancer with floor shadows, filmed by a ring of cameras and written as videos
+with clean plates; the pipeline segments those videos itself (the given masks are not used), so
+the demo exercises every stage a user's footage would. Sized to take about a minute on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from checks import InputError
+from mvtrack.config import load_config
+from mvtrack.pipeline import run_pipeline
+from mvtrack.progress import progress
+from mvtrack.summary import pipeline_summary
+from recon.fileio import read_json, write_json
+
+EXAMPLES = """examples:
+  mvtrack demo                  writes demo_run/scene and demo_run/run
+  mvtrack demo /tmp/demo --frames 60 --cameras 8 --resolution 640x480
+Run again to reuse the scene and resume the run.
+"""
+
+DEGRADE = "shadows=0.6"
+
+
+def add_parser(sub, parents):
+    p = sub.add_parser("demo", parents=parents, help="synthesise the built-in dancer and run everything on it",
+                       description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("out", nargs="?", default="demo_run", help="output directory (default demo_run)")
+    p.add_argument("--frames", type=int, default=30, help="frames (default 30)")
+    p.add_argument("--cameras", type=int, default=8, help="cameras on a ring (default 8)")
+    p.add_argument("--resolution", default="320x240", help="WxH of every camera (default 320x240)")
+    p.add_argument("--workers", type=int, help="local processes (default: all cores)")
+    p.set_defaults(func=run)
+    return p
+
+
+def demo_config():
+    """The demo's pipeline config: the fast preset, segmentation from the videos and clean plates."""
+    cfg = load_config(preset="fast")
+    return dataclasses.replace(
+        cfg,
+        segmentation=dataclasses.replace(cfg.segmentation, method="plate"),
+        carving=dataclasses.replace(cfg.carving, resolution=96),
+        sequence=dataclasses.replace(cfg.sequence, reference_vertices=3000),
+    )
+
+
+def _parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--resolution: expected WxH like 320x240, got {text!r}") from None
+    if w < 32 or h < 32:
+        raise InputError(f"--resolution: at least 32x32, got {text}")
+    return w, h
+
+
+def synth_demo_scene(scene_dir: Path, *, frames: int, cameras: int, size: tuple[int, int],
+                     workers: int | None) -> None:
+    """Write the demo scene, unless a complete one with the same parameters exists."""
+    from data_synth.rigs import ring_rig
+    from data_synth.scenes import make_scene
+    from data_synth.writer import default_workers, write_scene
+
+    params = {"scene": "dancer", "n_frames": frames, "cameras": cameras, "size": list(size), "degrade": DEGRADE}
+    stamp = scene_dir / "demo.json"  # written after the scene is complete
+    if stamp.is_file() and (scene_dir / "scene.json").is_file() and read_json(stamp) == params:
+        return
+    truth = make_scene("dancer", n_frames=frames, seed=0)
+    rig = ring_rig(cameras, width=size[0], height=size[1], volume=truth.volume)
+    bar = progress(total=cameras, desc="synth", unit="camera")
+
+    def wrap(it):
+        for x in it:
+            bar.update()
+            yield x
+
+    write_scene(scene_dir, truth, rig, degrade=DEGRADE, formats=("mp4",), seed=0,
+                workers=workers or default_workers(), progress=wrap)
+    bar.close()
+    write_json(stamp, params)
+
+
+def run(args) -> int:
+    if args.frames < 3:
+        raise InputError(f"--frames: at least 3, got {args.frames}")
+    if args.cameras < 3:
+        raise InputError(f"--cameras: at least 3, got {args.cameras}")
+    size = _parse_size(args.resolution)
+    out = Path(args.out)
+    scene_dir, run_dir = out / "scene", out / "run"
+    synth_demo_scene(scene_dir, frames=args.frames, cameras=args.cameras, size=size, workers=args.workers)
+    result = run_pipeline(scene_dir, run_dir, demo_config(), workers=args.workers)
+    if not args.quiet:
+        print(pipeline_summary(run_dir, result))
+    return 0
