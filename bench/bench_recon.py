@@ -23,39 +23,21 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import platform
 import time
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from data_synth.rigs import ring_rig
 from data_synth.scenes import make_scene
-from recon.camera import Camera, look_at_rotation
 from recon.carve import VoxelLUT, carve_full
 from recon.config import CarvingConfig, MeshingConfig
 from recon.grid import VoxelGrid
 from recon.hull import reconstruct
 from recon.mesh import sample_points, vertex_normals
 from recon.raster import silhouette
-
-
-def ring_rig(n=8, width=640, height=480, radius=4.0, z=1.8, target=(0.0, 0.0, 1.0), fov_deg=50.0):
-    """``n`` cameras on a circle looking at ``target``; the dancer fills about half the height."""
-    try:
-        from data_synth.rigs import ring_rig as synth_ring  # the project's rig, when present
-
-        return synth_ring(n, width=width, height=height)
-    except (ImportError, TypeError):
-        pass
-    f = 0.5 * width / np.tan(np.radians(fov_deg) / 2)
-    K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
-    cams = []
-    for i in range(n):
-        a = 2 * np.pi * i / n
-        eye = np.array([radius * np.cos(a), radius * np.sin(a), z])
-        R = look_at_rotation(eye, np.asarray(target))
-        cams.append(Camera(f"cam{i:02d}", width, height, K, np.zeros(5), R, -R @ eye))
-    return cams
 
 
 def voxelize(vertices, faces, grid: VoxelGrid) -> np.ndarray:
@@ -149,9 +131,10 @@ def main() -> int:
     args = ap.parse_args()
     if args.quick:
         args.frames, args.resolutions = 1, [64, 128]
+    load = round(os.getloadavg()[0], 2)
     truth = make_scene("dancer", n_frames=max(2 * args.frames, 2), seed=0)
     frames = list(range(0, truth.n_frames, 2))[: args.frames]
-    cams = ring_rig()
+    cams = ring_rig(8, width=640, height=480, volume=truth.volume)  # frames the dancer
     masks = {t: [silhouette(c, truth.vertices[t], truth.faces) for c in cams] for t in frames}
     dense = {
         t: sample_points(
@@ -232,6 +215,7 @@ def main() -> int:
         "meets_time_target": None if at128 is None else at128["ours_s"] <= 0.3,
         "iou_higher_than_open3d": all(r["iou_mesh"] > r["iou_open3d"] for r in rows),
         "cpu": platform.processor() or platform.machine(),
+        "load_average_at_start": load,  # other jobs on the machine inflate the times
         "results": rows,
     }
     print(json.dumps(summary, indent=2))

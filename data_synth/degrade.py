@@ -130,8 +130,8 @@ class Occluder:
 def make_occluder(camera: Camera, first_mask: np.ndarray, rng: np.random.Generator) -> Occluder | None:
     """A pillar over one shoulder and upper arm of the subject's frame-0 silhouette.
 
-    It spans from the top of the image down to ~55% of the silhouette's height, and from 10%
-    to 35% of the silhouette's width away from its centre column on a random side: the
+    It spans from the top of the image down to ~55% of the silhouette's height, and from 4%
+    to 28% of the silhouette's width away from its centre column on a random side: the
     shoulder and upper arm are there in every pose. Returns None when the subject is not
     visible.
     """
@@ -142,7 +142,7 @@ def make_occluder(camera: Camera, first_mask: np.ndarray, rng: np.random.Generat
     top, bottom, left, right = rows[0], rows[-1], cols[0], cols[-1]
     centre, w = 0.5 * (left + right), right - left + 1
     sign = 1 if rng.random() < 0.5 else -1
-    a, b = sorted((centre + sign * 0.10 * w, centre + sign * 0.35 * w))
+    a, b = sorted((centre + sign * 0.04 * w, centre + sign * 0.28 * w))
     u0 = int(np.clip(np.floor(a), 0, camera.width - 1))
     u1 = int(np.clip(np.ceil(b), u0 + 1, camera.width))
     v1 = int(top + 0.55 * (bottom - top + 1))
@@ -182,7 +182,7 @@ def mask_holes(mask: np.ndarray, strength: float, rng: np.random.Generator) -> n
         return mask.copy()
     holes = np.zeros(mask.shape, np.uint8)
     pick = rng.integers(0, ys.size, size=n)
-    for i, r in zip(pick, rng.integers(1, 5, size=n)):
+    for i, r in zip(pick, rng.integers(1, 5, size=n), strict=True):
         cv2.circle(holes, (int(xs[i]), int(ys[i])), int(r), 1, thickness=-1)
     return mask & ~(holes > 0)
 

@@ -17,10 +17,10 @@ __all__ = ["DANCE", "DRIBBLE", "DRIBBLE_PERIOD", "TWIRL", "motion_keys", "timed_
 
 REST = Pose({})
 
-# 0.8 s between keys (scenes.dancer): hand tips peak at ~0.15 m per frame at 25 fps; the arms are
-# crossed from 1.6 s to 3.2 s
+# 0.8 s between keys (scenes.dancer): hand tips peak at ~0.14 m per frame at 25 fps; the arms are
+# crossed from 1.6 s to 2.4 s, uncrossed by 3.2 s
 DANCE = (
-    Pose({"l_shoulder": (0, -120, 0), "r_shoulder": (0, 120, 0), "l_elbow": (0, -20, 0),
+    Pose({"l_shoulder": (0, -100, 0), "r_shoulder": (0, 100, 0), "l_elbow": (0, -20, 0),
           "r_elbow": (0, 20, 0), "l_knee": (25, 0, 0), "r_knee": (25, 0, 0),
           "l_hip": (-15, 0, 0), "r_hip": (-15, 0, 0)}, root=(0.0, 0.0, -0.06)),
     # arms crossed in front of the chest: upper arms forward, forearms across, ~0.25 m in front

@@ -24,7 +24,7 @@ __all__ = ["Light", "WALL_RADIUS", "pixel_grid", "background_plate", "studio", "
 
 WALL_RADIUS = 6.0  # metres
 _PALETTE = np.array([  # base colours per object id (RGB in [0, 1]); cycled
-    [0.85, 0.55, 0.40],
+    [0.80, 0.22, 0.18],
     [0.90, 0.45, 0.10],
     [0.25, 0.55, 0.85],
     [0.45, 0.75, 0.35],
@@ -130,17 +130,19 @@ def studio(camera: Camera, *, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return img.reshape(camera.height, camera.width, 3), floor.reshape(camera.height, camera.width)
 
 
-def object_albedo(rest_points: np.ndarray, object_id: np.ndarray, *, seed: int = 0) -> np.ndarray:
+def object_albedo(rest_points: np.ndarray, object_id: np.ndarray, *, bodies: tuple[int, ...] = (),
+                  seed: int = 0) -> np.ndarray:
     """Solid texture: (N, 3) float64 RGB in [0, 1] at rest-pose points of objects ``object_id``.
 
-    Bodies (object 0 in the human scenes) get skin, shirt and trousers by rest height; every
-    object carries stripes and noise at a few centimetres, so the surface is trackable.
+    Objects listed in ``bodies`` get skin, shirt and trousers by rest height; every object
+    carries stripes and noise at a few centimetres, so the surface is trackable.
     """
     base = _PALETTE[object_id % len(_PALETTE)].copy()
     z = rest_points[:, 2]
-    body = object_id == 0
+    body = np.isin(object_id, np.asarray(bodies, dtype=np.int64))
     shirt = body & (z > 0.92) & (z < 1.45)
     trousers = body & (z <= 0.92)
+    base[body] = [0.85, 0.60, 0.45]  # skin
     base[shirt] = [0.25, 0.45, 0.70]
     base[trousers] = [0.30, 0.28, 0.35]
     stripes = 0.5 + 0.5 * np.sin(rest_points @ np.array([41.0, 23.0, 57.0]))
@@ -150,7 +152,7 @@ def object_albedo(rest_points: np.ndarray, object_id: np.ndarray, *, seed: int =
 
 def shade_objects(camera: Camera, fragments: Fragments, vertices: np.ndarray, faces: np.ndarray,
                   rest_vertices: np.ndarray, object_id: np.ndarray, *, light: Light = Light(),
-                  seed: int = 0) -> np.ndarray:
+                  bodies: tuple[int, ...] = (), seed: int = 0) -> np.ndarray:
     """Shaded colour of the covered pixels.
 
     Parameters
@@ -162,6 +164,8 @@ def shade_objects(camera: Camera, fragments: Fragments, vertices: np.ndarray, fa
         Current and rest (texture) positions, metres.
     faces : (F, 3) int64
     object_id : (V,) int64
+    bodies : tuple of int
+        Object ids textured as clothed bodies.
 
     Returns
     -------
@@ -173,7 +177,7 @@ def shade_objects(camera: Camera, fragments: Fragments, vertices: np.ndarray, fa
     bary = fragments.bary[cov]
     tri = faces[fidx]
     rest = np.einsum("nk,nkc->nc", bary, rest_vertices[tri])
-    albedo = object_albedo(rest, object_id[tri[:, 0]], seed=seed)
+    albedo = object_albedo(rest, object_id[tri[:, 0]], bodies=bodies, seed=seed)
     v = vertices[tri]
     n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
@@ -187,7 +191,7 @@ def shade_objects(camera: Camera, fragments: Fragments, vertices: np.ndarray, fa
 
 def render_view(camera: Camera, vertices: np.ndarray, faces: np.ndarray, rest_vertices: np.ndarray,
                 object_id: np.ndarray, background: np.ndarray, *, light: Light = Light(),
-                seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                bodies: tuple[int, ...] = (), seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Colour frame and exact silhouette of one frame in one camera.
 
     Parameters
@@ -201,6 +205,8 @@ def render_view(camera: Camera, vertices: np.ndarray, faces: np.ndarray, rest_ve
     object_id : (V,) int64
     background : (H, W, 3) uint8
         The clean plate (``background_plate``).
+    bodies : tuple of int
+        Object ids textured as clothed bodies (``SceneTruth.bodies``).
 
     Returns
     -------
@@ -217,6 +223,6 @@ def render_view(camera: Camera, vertices: np.ndarray, faces: np.ndarray, rest_ve
     mask = frags.mask
     if mask.any():
         rgb = shade_objects(camera, frags, v, np.asarray(faces, np.int64), r, np.asarray(object_id, np.int64),
-                            light=light, seed=seed)
+                            light=light, bodies=bodies, seed=seed)
         img[mask] = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
     return img, mask

@@ -59,7 +59,7 @@ def _build(eyes: np.ndarray, target: np.ndarray, *, width: int, height: int, foc
     else:
         corners = _corners(volume)
         f = np.inf
-        for R, e in zip(Rs, eyes):
+        for R, e in zip(Rs, eyes, strict=True):
             p = (corners - e) @ R.T
             if np.any(p[:, 2] <= 0.05):
                 raise ValueError("radius: cameras are inside the volume of interest; increase it")
@@ -81,7 +81,7 @@ def _build(eyes: np.ndarray, target: np.ndarray, *, width: int, height: int, foc
 def _cameras(eyes, Rs, f, cx, cy, width, height, dist) -> list[Camera]:
     K = np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
     return [Camera(f"cam{i:02d}", int(width), int(height), K, dist, R, -R @ e)
-            for i, (e, R) in enumerate(zip(eyes, Rs))]
+            for i, (e, R) in enumerate(zip(eyes, Rs, strict=True))]
 
 
 def _target(target, volume) -> np.ndarray:
@@ -160,7 +160,7 @@ def dome_rig(n_cameras: int = 8, *, width: int = 640, height: int = 480, focal_p
     n_ring = len(elev)
     counts = [n_cameras // n_ring + (1 if i < n_cameras % n_ring else 0) for i in range(n_ring)]
     eyes = []
-    for i, (e, n) in enumerate(zip(elev, counts)):
+    for i, (e, n) in enumerate(zip(elev, counts, strict=True)):
         if n == 0:
             continue
         a = 2 * np.pi * (np.arange(n) + 0.5 * (i % 2)) / n - np.pi / 2

@@ -41,6 +41,8 @@ class SceneTruth:
     volume : ((3,), (3,)) float64
         ``(min, max)`` corners of an axis-aligned box containing every frame, with a margin.
     seed : int
+    bodies : tuple of int
+        Object ids that are human bodies (rendered with skin and clothes).
     """
 
     name: str
@@ -51,6 +53,7 @@ class SceneTruth:
     height: float
     volume: tuple[np.ndarray, np.ndarray]
     seed: int = 0
+    bodies: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         v = check_array(self.vertices, "vertices", shape=(None, None, 3))
@@ -58,8 +61,12 @@ class SceneTruth:
         o = check_array(self.object_id, "object_id", shape=(v.shape[1],), dtype=np.int64)
         if f.size and (f.min() < 0 or f.max() >= v.shape[1]):
             raise ValueError(f"faces: indices must lie in [0, {v.shape[1]})")
-        for a in (v, f, o):
+        lo = check_array(self.volume[0], "volume min", shape=(3,), copy=True)
+        hi = check_array(self.volume[1], "volume max", shape=(3,), copy=True)
+        for a in (v, f, o, lo, hi):
             a.setflags(write=False)
+        object.__setattr__(self, "volume", (lo, hi))
+        object.__setattr__(self, "bodies", tuple(int(b) for b in self.bodies))
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "faces", f)
         object.__setattr__(self, "object_id", o)
@@ -74,11 +81,11 @@ class SceneTruth:
 
 
 def _finish(name: str, vertices: np.ndarray, faces: np.ndarray, object_id: np.ndarray,
-            fps: float, seed: int) -> SceneTruth:
+            fps: float, seed: int, bodies: tuple[int, ...] = ()) -> SceneTruth:
     lo = vertices.reshape(-1, 3).min(axis=0) - _VOLUME_MARGIN
     hi = vertices.reshape(-1, 3).max(axis=0) + _VOLUME_MARGIN
     height = float(np.ptp(vertices[0, :, 2]))
-    return SceneTruth(name, vertices, faces, object_id, float(fps), height, (lo, hi), int(seed))
+    return SceneTruth(name, vertices, faces, object_id, float(fps), height, (lo, hi), int(seed), bodies)
 
 
 def _times(n_frames: int, fps: float) -> np.ndarray:
@@ -111,7 +118,8 @@ def dancer(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTrut
     times = _times(n_frames, fps)
     keys = motions.motion_keys(motions.DANCE, float(times[-1]), step=0.8, seed=seed)
     verts, _, _, _ = _animate_body(keys, times)
-    return _finish("dancer", verts, body_mesh().faces.copy(), np.zeros(verts.shape[1], np.int64), fps, seed)
+    return _finish("dancer", verts, body_mesh().faces.copy(), np.zeros(verts.shape[1], np.int64), fps, seed,
+                   bodies=(0,))
 
 
 def balls(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth:
@@ -120,7 +128,7 @@ def balls(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth
     rng = np.random.default_rng(seed)
     ph = rng.uniform(-0.05, 0.05, size=4)
 
-    # bouncing ball: |sin| bounce of 0.6 m every 0.8 s, squashed vertically near the floor
+    # bouncing ball: |cos| bounce of 0.6 m every 0.8 s, squashed vertically near the floor
     r = 0.15
     sv, sf = shapes.icosphere(r, subdivisions=3)
     bounce = np.abs(np.cos(np.pi * (t + 0.4 + ph[0]) / 0.8))  # 1 at the top, 0 at contact
@@ -139,7 +147,7 @@ def balls(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth
     blob = d[None] * (0.2 * (1.0 + wave))[..., None] + np.array([0.55, 0.35, 0.55])
     blob[..., 2] += 0.1 * np.sin(2.0 * t + ph[3])
 
-    # tumbling rounded box: constant angular velocity about a tilted axis
+    # tumbling rounded box: its x, y, z rotation angles grow at 170, 110, 60 degrees per second
     xv, xf = shapes.superellipsoid((0.16, 0.11, 0.07), subdivisions=3)
     angles = np.concatenate([170.0 * t, 110.0 * t, 60.0 * t], axis=1)
     R = rotation_xyz(angles)
@@ -150,7 +158,7 @@ def balls(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth
     return _combine("balls", [(ball, sf), (blob, bf), (box, xf)], fps, seed)
 
 
-def _combine(name: str, parts, fps: float, seed: int) -> SceneTruth:
+def _combine(name: str, parts, fps: float, seed: int, bodies: tuple[int, ...] = ()) -> SceneTruth:
     """One scene from objects ``[(vertices (T, V_k, 3), faces (F_k, 3)), ...]``, labelled 0, 1, ..."""
     verts, faces, oid, off = [], [], [], 0
     for k, (v, f) in enumerate(parts):
@@ -158,7 +166,8 @@ def _combine(name: str, parts, fps: float, seed: int) -> SceneTruth:
         faces.append(f + off)
         oid.append(np.full(v.shape[1], k, np.int64))
         off += v.shape[1]
-    return _finish(name, np.concatenate(verts, axis=1), np.concatenate(faces), np.concatenate(oid), fps, seed)
+    return _finish(name, np.concatenate(verts, axis=1), np.concatenate(faces), np.concatenate(oid), fps, seed,
+                   bodies)
 
 
 def _smoothstep(u: np.ndarray) -> np.ndarray:
@@ -204,7 +213,7 @@ def basketball(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> Scene
     for k, p in enumerate((a, b, c, chest, e)):
         centre[phase == k] = p[phase == k]
     ball = bv[None] + centre[:, None]
-    return _combine("basketball", [(body, body_mesh().faces.copy()), (ball, bf)], fps, seed)
+    return _combine("basketball", [(body, body_mesh().faces.copy()), (ball, bf)], fps, seed, bodies=(0,))
 
 
 def skirt(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth:
@@ -237,7 +246,7 @@ def skirt(n_frames: int = 60, *, seed: int = 0, fps: float = 25.0) -> SceneTruth
     local_z = waist_z - length * s - REST_JOINTS[j, 2]
     sk = np.stack([radius * np.cos(ang), radius * np.sin(ang), np.broadcast_to(local_z, radius.shape)], axis=-1)
     sk += centre[:, ring_of]
-    return _combine("skirt", [(body, body_mesh().faces.copy()), (sk, sfaces)], fps, seed)
+    return _combine("skirt", [(body, body_mesh().faces.copy()), (sk, sfaces)], fps, seed, bodies=(0,))
 
 
 SCENES: dict[str, tuple[Callable[..., SceneTruth], str]] = {

@@ -9,7 +9,9 @@ process pool when ``workers > 1``. Every file is written atomically.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import shutil
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -17,6 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from checks import InputError
 from data_synth import degrade as dg
 from data_synth.render import Light, render_view, studio
 from data_synth.scenes import SceneTruth
@@ -66,7 +69,7 @@ def _camera_job(job: dict) -> dict:
                 raise OSError(f"{layout.video(cam.name)}: cv2.VideoWriter (mp4v) could not be opened")
         for t in range(truth.n_frames):
             img, mask = render_view(cam, truth.vertices[t], truth.faces, rest, truth.object_id, plate,
-                                    light=_LIGHT, seed=seed)
+                                    light=_LIGHT, bodies=truth.bodies, seed=seed)
             if deg.shadows > 0:
                 shadow = dg.shadow_region(cam, truth.vertices[t], truth.faces, light)
                 img = dg.apply_shadow(img, shadow, floor, mask, deg.shadows)
@@ -91,6 +94,34 @@ def _camera_job(job: dict) -> dict:
     return out
 
 
+_OWN_DIRS = ("videos", "images", "background", "masks", "gt")
+
+
+def _prepare(layout: SceneLayout) -> None:
+    """Create ``layout.root``; clear an earlier synthetic scene there, refuse anything else.
+
+    A previous ``mvtrack synth`` output (its scene.json says so) is replaced whole, so no stale
+    frames or cameras survive; a non-empty directory of other origin is never touched.
+    """
+    root = layout.root
+    if root.exists() and not root.is_dir():
+        raise InputError(f"{root}: exists and is not a directory")
+    if root.is_dir() and any(root.iterdir()):
+        try:
+            meta = json.loads(layout.scene_json.read_text(encoding="utf-8"))
+            ours = meta.get("provenance", {}).get("generator") == "mvtrack synth"
+        except (OSError, ValueError, AttributeError):
+            ours = False
+        if not ours:
+            raise InputError(f"{root}: directory is not empty and not a synthetic scene; "
+                             "choose a new or empty OUT_DIR")
+        for name in _OWN_DIRS:
+            shutil.rmtree(root / name, ignore_errors=True)
+        for path in (layout.calibration, layout.scene_json):
+            path.unlink(missing_ok=True)
+    root.mkdir(parents=True, exist_ok=True)
+
+
 def write_scene(out_dir: str | Path, truth: SceneTruth, cameras: list[Camera], *,
                 degrade: dg.Degradations | dict | str | None = None, formats: Iterable[str] = FORMATS,
                 seed: int = 0, workers: int = 1,
@@ -100,7 +131,8 @@ def write_scene(out_dir: str | Path, truth: SceneTruth, cameras: list[Camera], *
     Parameters
     ----------
     out_dir : path
-        Created if needed; existing files of the same names are replaced.
+        Created if needed. An earlier synthetic scene there is replaced whole; any other
+        non-empty directory is refused (``InputError``).
     truth : SceneTruth
     cameras : list of Camera
         The true cameras (C of them); renders use them, ``calibration.json`` gets them with
@@ -134,7 +166,7 @@ def write_scene(out_dir: str | Path, truth: SceneTruth, cameras: list[Camera], *
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
     layout = SceneLayout(out_dir)
-    layout.root.mkdir(parents=True, exist_ok=True)
+    _prepare(layout)
 
     # which cameras get a pillar: a fraction `occluders` of them, at least one when > 0
     occ_rng = np.random.default_rng([int(seed), 99])

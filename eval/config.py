@@ -58,9 +58,7 @@ class EvalConfig:
 
     def __post_init__(self) -> None:
         if self.correspondence not in CORRESPONDENCES:
-            raise ValueError(
-                f"correspondence: expected one of {CORRESPONDENCES}, got {self.correspondence!r}"
-            )
+            raise ValueError(f"correspondence: expected one of {CORRESPONDENCES}, got {self.correspondence!r}")
         for name in ("surface_samples", "contact_frames", "contact_width", "seed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int):
@@ -77,8 +75,7 @@ class EvalConfig:
         bad = [f for f in formats if f not in VIDEO_FORMATS]
         if bad or len(set(formats)) != len(formats):
             raise ValueError(
-                f"video_formats: expected distinct values from {VIDEO_FORMATS}, "
-                f"got {self.video_formats!r}"
+                f"video_formats: expected distinct values from {VIDEO_FORMATS}, got {self.video_formats!r}"
             )
         object.__setattr__(self, "video_formats", formats)
         for name in ("overlay_videos", "wireframe"):

@@ -7,6 +7,7 @@ evaluating the reconstruction or the truth never overwrites the tracking's repor
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -44,18 +45,11 @@ def _contact_frames(frames: list[int], n: int) -> list[int]:
     return [frames[i] for i in idx]
 
 
-def _load_meshes(
-    directory: Path, frames: list[int], progress
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    return [
-        read_mesh(directory / f"{f:06d}.ply")
-        for f in progress(frames, desc="reading meshes", unit="frame")
-    ]
+def _load_meshes(directory: Path, frames: list[int], progress) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [read_mesh(directory / f"{f:06d}.ply") for f in progress(frames, desc="reading meshes", unit="frame")]
 
 
-def _ground_truth(
-    frames: list[int], meshes, scene: Path, what: str, cfg: EvalConfig, progress
-) -> dict | None:
+def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalConfig, progress) -> dict | None:
     """Vertex, surface and jitter metrics against scene/gt/meshes (None without ground truth)."""
     layout = SceneLayout(scene)
     gt_dir = layout.gt_mesh(0).parent
@@ -64,22 +58,15 @@ def _ground_truth(
     missing = [f for f in frames if not layout.gt_mesh(f).is_file()]
     if missing:
         raise InputError(
-            f"{gt_dir}: ground truth missing for frame(s) {missing[:5]}"
-            f"{' ...' if len(missing) > 5 else ''}"
+            f"{gt_dir}: ground truth missing for frame(s) {missing[:5]}{' ...' if len(missing) > 5 else ''}"
         )
     truth = _load_meshes(gt_dir, frames, progress) if what != "gt" else meshes
     # the subject's height is the truth's frame-0 z extent, whatever frames are evaluated
-    first = (
-        truth[0][0]
-        if frames[0] == 0 or not layout.gt_mesh(0).is_file()
-        else read_mesh(layout.gt_mesh(0))[0]
-    )
+    first = truth[0][0] if frames[0] == 0 or not layout.gt_mesh(0).is_file() else read_mesh(layout.gt_mesh(0))[0]
     height = geometry.subject_height(first)
     pct = cfg.percentile
     out: dict = {"subject_height_m": height, "correspondence": None}
-    fixed = all(
-        m[1].shape == meshes[0][1].shape and np.array_equal(m[1], meshes[0][1]) for m in meshes
-    )
+    fixed = all(m[1].shape == meshes[0][1].shape and np.array_equal(m[1], meshes[0][1]) for m in meshes)
     per_frame_vertex = None
     if fixed:
         index, used = geometry.vertex_correspondence(
@@ -134,6 +121,96 @@ def _ground_truth(
     return out
 
 
+def _score_frames(cameras, frames, meshes, masks, image, cfg, out_dir, fps, sheet_frames, progress):
+    """Score every (frame, camera), write the overlay videos, keep the contact-sheet overlays.
+
+    Returns ``scores[t][c]``, ``tiles {(camera, frame): overlay}``, ``shown {camera: [mask]}``
+    (rendered or input silhouettes of the tiles) and ``videos {camera: {fmt: rel}}``.
+    """
+    tiles: dict[tuple[str, int], np.ndarray] = {}
+    shown: dict[str, list[np.ndarray]] = {}  # silhouettes on the sheet, to crop it to the subject
+    videos: dict[str, dict[str, str]] = {}
+    scores = []
+    with contextlib.ExitStack() as stack:  # an exception removes every half-written video
+        writers: dict[str, list] = {}
+        if cfg.overlay_videos:
+            for cam in cameras:
+                for fmt in cfg.video_formats:
+                    rel = f"overlay/{cam.name}.{fmt}"
+                    video = overlay.OverlayVideo(out_dir / rel, fps=fps, size=(cam.width, cam.height), fmt=fmt)
+                    writers.setdefault(cam.name, []).append(stack.enter_context(video))
+                    videos.setdefault(cam.name, {})[fmt] = rel
+        for t, frame in enumerate(progress(frames, desc="eval", unit="frame")):
+            vertices, faces = meshes[t]
+            row = []
+            for cam in cameras:
+                observed = masks.read(cam, frame)
+                if not writers and frame not in sheet_frames:
+                    where = f"frame {frame}, camera {cam.name!r}"
+                    row.append(compare_masks(silhouette(cam, vertices, faces), observed, where=where))
+                    continue
+                img, score, rendered = overlay.overlay_frame(
+                    cam, vertices, faces, observed, image=image(cam, frame), wireframe=cfg.wireframe
+                )
+                row.append(score)
+                if frame in sheet_frames:
+                    tiles[(cam.name, frame)] = img
+                    shown.setdefault(cam.name, []).append(rendered | observed)
+                if writers:
+                    err = f"{100 * score.error:.2f}%" if np.isfinite(score.error) else "undefined"
+                    captioned = overlay.draw_caption(img, f"{cam.name} frame {frame} error {err}")
+                    for w in writers[cam.name]:
+                        w.write(captioned)
+            scores.append(row)
+    return scores, tiles, shown, videos
+
+
+def _write_figures(out_dir: Path, table, gt, gt_arrays, frames, cfg: EvalConfig, what: str) -> dict:
+    """The plots; returns {caption: file name} in report order."""
+    figures = {"Silhouette error per camera over time": "silhouette_error.png"}
+    plots.plot_silhouette_error(table, out_dir / "silhouette_error.png", title=what)
+    if gt:
+        figures["Error against the ground truth over time"] = "vertex_error.png"
+        j = gt.get("jitter")
+        plots.plot_vertex_error(
+            np.asarray(frames),
+            gt_arrays["vertex_errors"],
+            gt["subject_height_m"],
+            out_dir / "vertex_error.png",
+            surface_m=gt_arrays["surface"],
+            percentile=cfg.percentile,
+            jitter_frames=np.asarray(frames[1:-1]) if j else None,
+            jitter_tracked=np.asarray(j["per_frame_tracked"]) if j else None,
+            jitter_truth=np.asarray(j["per_frame_truth"]) if j else None,
+        )
+    figures["Error distributions"] = "histogram.png"
+    plots.plot_histograms(
+        table.error,
+        out_dir / "histogram.png",
+        vertex_errors_m=gt_arrays["vertex_errors"] if gt else None,
+        height_m=gt["subject_height_m"] if gt else None,
+    )
+    return figures
+
+
+def _write_contact_sheet(out_dir: Path, table, tiles, crops, frames, sheet_frames, worst_frame, cfg) -> None:
+    def note(cam_index: int, frame: int) -> str:
+        e = table.error[frames.index(frame), cam_index]
+        return f"{100 * e:.2f}%" if np.isfinite(e) else "empty input"
+
+    notes = {(c, f): note(k, f) for k, c in enumerate(table.cameras) for f in sheet_frames}
+    sheet = overlay.contact_sheet(
+        tiles,
+        table.cameras,
+        sheet_frames,
+        width=cfg.contact_width,
+        notes=notes,
+        headers={worst_frame: f"frame {worst_frame} (worst)"},
+        crops=crops,
+    )
+    write_png(out_dir / "contact_sheet.png", sheet)
+
+
 def evaluate_run(
     run_root: str | Path,
     *,
@@ -185,67 +262,10 @@ def evaluate_run(
         return scene_data.frame(cam.name, frame) if scene_data.has_frames else None
 
     sheet_frames = _contact_frames(frames, cfg.contact_frames)
-    tiles: dict[tuple[str, int], np.ndarray] = {}
-    videos: dict[str, dict[str, str]] = {}
-    writers = []
-    if cfg.overlay_videos:
-        for cam in cameras:
-            for fmt in cfg.video_formats:
-                rel = f"overlay/{cam.name}.{fmt}"
-                writers.append(
-                    (
-                        cam.name,
-                        overlay.OverlayVideo(
-                            out_dir / rel, fps=fps, size=(cam.width, cam.height), fmt=fmt
-                        ),
-                    )
-                )
-                videos.setdefault(cam.name, {})[fmt] = rel
-    scores = []
     try:
-        for t, frame in enumerate(progress(frames, desc=f"eval {what}", unit="frame")):
-            vertices, faces = meshes[t]
-            row = []
-            for cam in cameras:
-                observed = masks.read(cam, frame)
-                if cfg.overlay_videos or frame in sheet_frames:
-                    img, score = overlay.overlay_frame(
-                        cam,
-                        vertices,
-                        faces,
-                        observed,
-                        image=image(cam, frame),
-                        wireframe=cfg.wireframe,
-                    )
-                    if writers:
-                        err = (
-                            "undefined"
-                            if not np.isfinite(score.error)
-                            else f"{100 * score.error:.2f}%"
-                        )
-                        captioned = overlay.draw_caption(
-                            img, f"{cam.name} frame {frame} error {err}"
-                        )
-                        for name, w in writers:
-                            if name == cam.name:
-                                w.write(captioned)
-                    if frame in sheet_frames:
-                        tiles[(cam.name, frame)] = img
-                else:
-                    score = compare_masks(
-                        silhouette(cam, vertices, faces),
-                        observed,
-                        where=f"frame {frame}, camera {cam.name!r}",
-                    )
-                row.append(score)
-            scores.append(row)
-    except BaseException as exc:
-        for _, w in writers:
-            w.close(exc)
-        raise
-    else:
-        for _, w in writers:
-            w.close()
+        scores, tiles, shown, videos = _score_frames(
+            cameras, frames, meshes, masks, image, cfg, out_dir, fps, sheet_frames, progress
+        )
     finally:
         scene_data.close()
 
@@ -260,13 +280,12 @@ def evaluate_run(
     if worst["frame"] not in sheet_frames:
         t = frames.index(worst["frame"])
         for cam in cameras:
-            tiles[(cam.name, worst["frame"])] = overlay.overlay_frame(
-                cam,
-                *meshes[t],
-                masks.read(cam, worst["frame"]),
-                image=image(cam, worst["frame"]),
-                wireframe=cfg.wireframe,
-            )[0]
+            observed = masks.read(cam, worst["frame"])
+            img, _, rendered = overlay.overlay_frame(
+                cam, *meshes[t], observed, image=image(cam, worst["frame"]), wireframe=cfg.wireframe
+            )
+            tiles[(cam.name, worst["frame"])] = img
+            shown.setdefault(cam.name, []).append(rendered | observed)
         scene_data.close()
         sheet_frames = sorted(sheet_frames + [worst["frame"]])
 
@@ -274,49 +293,9 @@ def evaluate_run(
     gt_arrays = gt.pop("_arrays") if gt else None
 
     io.write_silhouette_csv(out_dir / "silhouette_error.csv", table)
-    figures = {"Silhouette error per camera over time": "silhouette_error.png"}
-    plots.plot_silhouette_error(table, out_dir / "silhouette_error.png", title=what)
-    if gt:
-        figures["Error against the ground truth over time"] = "vertex_error.png"
-        j = gt.get("jitter")
-        plots.plot_vertex_error(
-            np.asarray(frames),
-            gt_arrays["vertex_errors"],
-            gt["subject_height_m"],
-            out_dir / "vertex_error.png",
-            surface_m=gt_arrays["surface"],
-            percentile=cfg.percentile,
-            jitter_frames=np.asarray(frames[1:-1]) if j else None,
-            jitter_tracked=np.asarray(j["per_frame_tracked"]) if j else None,
-            jitter_truth=np.asarray(j["per_frame_truth"]) if j else None,
-        )
-    figures["Error distributions"] = "histogram.png"
-    plots.plot_histograms(
-        table.error,
-        out_dir / "histogram.png",
-        vertex_errors_m=gt_arrays["vertex_errors"] if gt else None,
-        height_m=gt["subject_height_m"] if gt else None,
-    )
-    notes = {
-        (c, f): (
-            "empty input"
-            if not np.isfinite(table.error[frames.index(f), k])
-            else f"{100 * table.error[frames.index(f), k]:.2f}%"
-        )
-        for k, c in enumerate(table.cameras)
-        for f in sheet_frames
-    }
-    write_png(
-        out_dir / "contact_sheet.png",
-        overlay.contact_sheet(
-            tiles,
-            table.cameras,
-            sheet_frames,
-            width=cfg.contact_width,
-            notes=notes,
-            headers={worst["frame"]: f"frame {worst['frame']} (worst)"},
-        ),
-    )
+    figures = _write_figures(out_dir, table, gt, gt_arrays, frames, cfg, what)
+    crops = {cam: overlay.crop_box(m) for cam, m in shown.items()}
+    _write_contact_sheet(out_dir, table, tiles, crops, frames, sheet_frames, worst["frame"], cfg)
 
     files = {
         "silhouette_error.csv (frame, camera, error, fp_px, fn_px, iou)": "silhouette_error.csv",

@@ -29,9 +29,7 @@ __all__ = [
 ]
 
 _K0 = 16  # nearest-centroid candidates tried first per point (fastest on body meshes)
-_BATCH = (
-    400_000  # (point, candidate triangle) pairs per batch: bounds the temporaries to ~30 MB each
-)
+_BATCH = 400_000  # (point, candidate triangle) pairs per batch: bounds the temporaries to ~30 MB each
 
 
 def _mesh(vertices, faces, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -40,9 +38,7 @@ def _mesh(vertices, faces, name: str) -> tuple[np.ndarray, np.ndarray]:
     if f.shape[0] == 0:
         raise ValueError(f"{name} faces: the mesh has no triangles")
     if f.min() < 0 or f.max() >= v.shape[0]:
-        raise ValueError(
-            f"{name} faces: indices must lie in [0, {v.shape[0]}), got [{f.min()}, {f.max()}]"
-        )
+        raise ValueError(f"{name} faces: indices must lie in [0, {v.shape[0]}), got [{f.min()}, {f.max()}]")
     return v, f
 
 
@@ -134,9 +130,7 @@ def vertex_errors(tracked: np.ndarray, truth: np.ndarray, index: np.ndarray) -> 
     return np.linalg.norm(x - y[:, idx], axis=2)
 
 
-def sample_surface(
-    vertices: np.ndarray, faces: np.ndarray, n: int, *, rng: np.random.Generator
-) -> np.ndarray:
+def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, *, rng: np.random.Generator) -> np.ndarray:
     """Points uniformly distributed over a mesh's area.
 
     Parameters
@@ -162,11 +156,7 @@ def sample_surface(
     r1 = np.sqrt(rng.random(n))
     r2 = rng.random(n)
     t = tri[pick]
-    return (
-        (1 - r1)[:, None] * t[:, 0]
-        + (r1 * (1 - r2))[:, None] * t[:, 1]
-        + (r1 * r2)[:, None] * t[:, 2]
-    )
+    return (1 - r1)[:, None] * t[:, 0] + (r1 * (1 - r2))[:, None] * t[:, 1] + (r1 * r2)[:, None] * t[:, 2]
 
 
 class _Triangles:
@@ -185,9 +175,7 @@ class _Triangles:
         self.d11 = np.einsum("ij,ij->i", self.e1, self.e1)
         den = self.d00 * self.d11 - self.d01**2
         with np.errstate(divide="ignore"):
-            self.inv_den = np.where(
-                den > 0, 1.0 / np.where(den > 0, den, 1.0), np.nan
-            )  # NaN: degenerate
+            self.inv_den = np.where(den > 0, 1.0 / np.where(den > 0, den, 1.0), np.nan)  # NaN: degenerate
         tiny = np.finfo(float).tiny
         self.inv00 = 1.0 / np.maximum(self.d00, tiny)
         self.inv11 = 1.0 / np.maximum(self.d11, tiny)
@@ -290,9 +278,7 @@ def _group_distance(
         has = counts > 0
         if not has.any():
             continue
-        d = tris.distance(
-            np.repeat(p[idx], counts, axis=0), sel[np.concatenate(balls).astype(np.int64)]
-        )
+        d = tris.distance(np.repeat(p[idx], counts, axis=0), sel[np.concatenate(balls).astype(np.int64)])
         starts = (np.cumsum(counts) - counts)[has]
         out[idx[has]] = np.minimum(out[idx[has]], np.minimum.reduceat(d, starts))
 

@@ -84,7 +84,8 @@ def mesh_frames(directory: str | Path) -> list[int]:
     """
     directory = Path(directory)
     if not directory.is_dir():
-        raise InputError(f"{directory}: no such directory (has that stage been run?)")
+        hint = "the scene has no ground truth" if directory.parent.name == "gt" else "has that stage been run?"
+        raise InputError(f"{directory}: no such directory ({hint})")
     frames = sorted(int(m.group(1)) for p in directory.iterdir() if (m := _MESH_NAME.match(p.name)))
     if not frames:
         raise InputError(f"{directory}: no NNNNNN.ply meshes")
@@ -109,15 +110,11 @@ class MaskSource:
         """(H, W) bool silhouette of ``camera`` at ``frame`` (size checked against the camera)."""
         path = self.root / camera.name / frame_name(frame)
         if not path.is_file():
-            raise InputError(
-                f"{path}: {self.kind} missing for camera {camera.name!r}, frame {frame}"
-            )
+            raise InputError(f"{path}: {self.kind} missing for camera {camera.name!r}, frame {frame}")
         return read_mask(path, shape=(camera.height, camera.width))
 
 
-def find_mask_source(
-    run_root: str | Path, scene_root: str | Path, cameras: Sequence[Camera]
-) -> MaskSource:
+def find_mask_source(run_root: str | Path, scene_root: str | Path, cameras: Sequence[Camera]) -> MaskSource:
     """The first silhouette source with a directory for every camera (see the module docstring).
 
     Raises
@@ -134,9 +131,7 @@ def find_mask_source(
         if all((root / c.name).is_dir() for c in cameras):
             return MaskSource(root, kind)
     tried = ", ".join(str(r) for r, _ in candidates)
-    raise InputError(
-        f"no input silhouettes for every camera; looked for <camera>/ folders in {tried}"
-    )
+    raise InputError(f"no input silhouettes for every camera; looked for <camera>/ folders in {tried}")
 
 
 _CSV_HEADER = ("frame", "camera", "error", "fp_px", "fn_px", "iou")
@@ -152,9 +147,7 @@ def write_silhouette_csv(path: str | Path, table: SilhouetteTable) -> None:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_CSV_HEADER)
     for frame, cam, err, fp, fn, iou in table.rows():
-        w.writerow(
-            [frame, cam, "nan" if not np.isfinite(err) else f"{err:.8f}", fp, fn, f"{iou:.8f}"]
-        )
+        w.writerow([frame, cam, "nan" if not np.isfinite(err) else f"{err:.8f}", fp, fn, f"{iou:.8f}"])
     with atomic_path(path) as tmp:
         tmp.write_text(buf.getvalue(), encoding="utf-8")
 

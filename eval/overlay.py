@@ -25,6 +25,7 @@ from recon.fileio import atomic_path
 from recon.raster import rasterize
 
 __all__ = [
+    "crop_box",
     "FP_RGB",
     "FN_RGB",
     "OUTLINE_RGB",
@@ -58,9 +59,7 @@ def _edges_of(faces: np.ndarray) -> np.ndarray:
 def _label(img: np.ndarray, text: str, org: tuple[int, int], scale: float) -> None:
     thick = max(1, int(round(2 * scale)))
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), thick + 2, cv2.LINE_AA)
-    cv2.putText(
-        img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick, cv2.LINE_AA
-    )
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), thick, cv2.LINE_AA)
 
 
 def overlay_frame(
@@ -71,7 +70,7 @@ def overlay_frame(
     *,
     image: np.ndarray | None = None,
     wireframe: bool = True,
-) -> tuple[np.ndarray, MaskScore]:
+) -> tuple[np.ndarray, MaskScore, np.ndarray]:
     """Draw one frame's overlay for one camera and score its silhouette.
 
     Parameters
@@ -93,15 +92,15 @@ def overlay_frame(
         RGB.
     score : MaskScore
         The same numbers ``eval.silhouette.compare_masks`` gives.
+    rendered : (H, W) bool
+        The mesh's silhouette.
     """
     H, W = camera.height, camera.width
     obs = check_array(observed, f"camera {camera.name!r}: input mask", shape=(H, W), dtype=bool)
     if image is None:
         out = np.where(obs[..., None], 110, 35).astype(np.uint8).repeat(3, axis=2)
     else:
-        out = check_array(
-            image, f"camera {camera.name!r}: image", shape=(H, W, 3), dtype=np.uint8, copy=True
-        )
+        out = check_array(image, f"camera {camera.name!r}: image", shape=(H, W, 3), dtype=np.uint8, copy=True)
     frags = rasterize(camera, vertices, faces)
     rendered = frags.mask
     score = compare_masks(rendered, obs, where=f"camera {camera.name!r}")
@@ -118,18 +117,42 @@ def overlay_frame(
             median_px = float(np.median(np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)))
             alpha = _WIRE_ALPHA * float(np.clip((median_px - 2.0) / 8.0, 0.15, 1.0))
             layer = out.copy()
-            cv2.polylines(
-                layer, list(pts[ok].reshape(-1, 2, 1, 2)), False, WIRE_RGB, 1, cv2.LINE_AA, _SHIFT
-            )
+            cv2.polylines(layer, list(pts[ok].reshape(-1, 2, 1, 2)), False, WIRE_RGB, 1, cv2.LINE_AA, _SHIFT)
             cv2.addWeighted(layer, alpha, out, 1 - alpha, 0, dst=out)
-    contours, _ = cv2.findContours(
-        rendered.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
-    )
+    contours, _ = cv2.findContours(rendered.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     cv2.drawContours(out, contours, -1, OUTLINE_RGB, max(1, W // 640), cv2.LINE_AA)
     # disagreements last: they are thin bands along the outline and must stay visible
     for sel, rgb in ((rendered & ~obs, FP_RGB), (obs & ~rendered, FN_RGB)):
         out[sel] = (_TINT * np.array(rgb) + (1 - _TINT) * out[sel]).astype(np.uint8)
-    return out, score
+    return out, score, rendered
+
+
+def crop_box(masks: Sequence[np.ndarray], *, margin: float = 0.15) -> tuple[int, int, int, int]:
+    """A square-ish box ``(u0, v0, u1, v1)`` (exclusive ends, pixels) around the union of masks.
+
+    Parameters
+    ----------
+    masks : sequence of (H, W) bool
+        E.g. the rendered and the input silhouettes of the contact-sheet frames of one camera.
+    margin : float
+        Added on each side, as a fraction of the box's larger side.
+
+    Returns
+    -------
+    tuple of 4 int
+        Grown to a square where the image allows; the whole image when every mask is empty.
+    """
+    union = np.logical_or.reduce([np.asarray(m, dtype=bool) for m in masks])
+    H, W = union.shape
+    rows, cols = np.nonzero(union.any(axis=1))[0], np.nonzero(union.any(axis=0))[0]
+    if rows.size == 0:
+        return 0, 0, W, H
+    cu, cv = (cols[0] + cols[-1] + 1) / 2, (rows[0] + rows[-1] + 1) / 2
+    side = max(cols[-1] + 1 - cols[0], rows[-1] + 1 - rows[0]) * (1 + 2 * margin)
+    side = min(side, W, H)
+    u0 = int(np.clip(round(cu - side / 2), 0, W - side))
+    v0 = int(np.clip(round(cv - side / 2), 0, H - side))
+    return u0, v0, int(u0 + side), int(v0 + side)
 
 
 def draw_caption(image: np.ndarray, text: str) -> np.ndarray:
@@ -178,9 +201,7 @@ class OverlayVideo:
         self._ctx = atomic_path(self.path)
         tmp = self._ctx.__enter__()
         with _quiet_stderr():  # FFmpeg complains about the VP80 tag in webm, then uses it fine
-            self._writer = cv2.VideoWriter(
-                str(tmp), cv2.VideoWriter_fourcc(*_FOURCC[fmt]), float(fps), self.size
-            )
+            self._writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*_FOURCC[fmt]), float(fps), self.size)
         if not self._writer.isOpened():
             self._ctx.__exit__(RuntimeError, RuntimeError(), None)
             raise RuntimeError(f"{self.path}: OpenCV cannot open a {fmt} video writer")
@@ -188,9 +209,7 @@ class OverlayVideo:
     def write(self, rgb: np.ndarray) -> None:
         """Append one ``(H, W, 3) uint8`` RGB frame."""
         if rgb.shape != (self.size[1], self.size[0], 3):
-            raise ValueError(
-                f"{self.path}: frame is {rgb.shape}, video is {self.size[0]}x{self.size[1]}"
-            )
+            raise ValueError(f"{self.path}: frame is {rgb.shape}, video is {self.size[0]}x{self.size[1]}")
         self._writer.write(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
 
     def close(self, exc: BaseException | None = None) -> None:
@@ -215,6 +234,7 @@ def contact_sheet(
     width: int = 240,
     notes: dict[tuple[str, int], str] | None = None,
     headers: dict[int, str] | None = None,
+    crops: dict[str, tuple[int, int, int, int]] | None = None,
 ) -> np.ndarray:
     """Tile thumbnails: one row per camera, one column per frame.
 
@@ -232,6 +252,8 @@ def contact_sheet(
         ``(camera, frame) -> text`` written in each thumbnail's bottom-left corner.
     headers : dict, optional
         ``frame -> text`` column titles (default ``"frame N"``).
+    crops : dict, optional
+        ``camera -> (u0, v0, u1, v1)`` region of its images to show (see ``crop_box``).
 
     Returns
     -------
@@ -240,17 +262,19 @@ def contact_sheet(
     """
     if not tiles:
         raise ValueError("tiles: no overlay images for the contact sheet")
-    thumbs = {
-        k: cv2.resize(
-            v, (width, max(1, round(v.shape[0] * width / v.shape[1]))), interpolation=cv2.INTER_AREA
-        )
-        for k, v in tiles.items()
-    }
+
+    def thumb(cam: str, img: np.ndarray) -> np.ndarray:
+        if crops and cam in crops:
+            u0, v0, u1, v1 = crops[cam]
+            img = img[v0:v1, u0:u1]
+        size = (width, max(1, round(img.shape[0] * width / img.shape[1])))
+        shrink = img.shape[1] > width
+        return cv2.resize(img, size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+    thumbs = {k: thumb(k[0], v) for k, v in tiles.items()}
     th = max(t.shape[0] for t in thumbs.values())
     left, top, gap = 90, 28, 4
-    sheet = np.full(
-        (top + len(cameras) * (th + gap), left + len(frames) * (width + gap), 3), 24, np.uint8
-    )
+    sheet = np.full((top + len(cameras) * (th + gap), left + len(frames) * (width + gap), 3), 24, np.uint8)
     for j, frame in enumerate(frames):
         _label(
             sheet,

@@ -29,9 +29,10 @@ def _frame_axis(ax) -> None:
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
 
 
-def _top(ax, floor: float) -> None:
-    """y from 0 to the data (at least ``floor``), so float noise never fills the axes."""
-    ax.set_ylim(0, max(floor, ax.get_ylim()[1]))
+def _top(ax, floor: float, *, headroom: float = 1.0) -> None:
+    """y from 0 to the data (at least ``floor``, so float noise never fills the axes), with
+    ``headroom`` times the data's top to keep an upper-left legend off the lines."""
+    ax.set_ylim(0, max(floor, headroom * ax.get_ylim()[1]))
 
 
 def _markers(n_frames: int) -> str | None:
@@ -155,7 +156,7 @@ def plot_vertex_error(
             label="surface distance (symmetric mean)",
         )
     ax.set_ylabel("error (cm)")
-    _top(ax, 0.1)
+    _top(ax, 0.1, headroom=1.45)
     ax.grid(alpha=0.3)
     sec = ax.secondary_yaxis(
         "right",
@@ -167,14 +168,10 @@ def plot_vertex_error(
     if with_jitter:
         ax2 = axes[1, 0]
         mm = 1000.0
-        ax2.plot(
-            jitter_frames, mm * jitter_truth, color="tab:green", lw=3, alpha=0.7, label="truth"
-        )
-        ax2.plot(
-            jitter_frames, mm * jitter_tracked, color="tab:red", lw=1.2, ls="--", label="evaluated"
-        )
+        ax2.plot(jitter_frames, mm * jitter_truth, color="tab:green", lw=3, alpha=0.7, label="truth")
+        ax2.plot(jitter_frames, mm * jitter_tracked, color="tab:red", lw=1.2, ls="--", label="evaluated")
         ax2.set_ylabel("mean |acceleration| (mm / frame²)")
-        _top(ax2, 0.1)
+        _top(ax2, 0.1, headroom=1.3)
         ax2.grid(alpha=0.3)
         ax2.set_title("Temporal jitter: frame-to-frame vertex acceleration")
         ax2.legend(fontsize=8, loc="upper left")

@@ -116,9 +116,7 @@ def write_report(
         _card(_pct(sil["iou"]["mean"], 1), "mean IoU"),
     ]
     if worst:
-        cards.append(
-            _card(_pct(worst["error"]), f"worst: frame {worst['frame']}, {worst['camera']}")
-        )
+        cards.append(_card(_pct(worst["error"]), f"worst: frame {worst['frame']}, {worst['camera']}"))
     if gt:
         ve = gt.get("vertex_error_m")
         if ve:
@@ -171,10 +169,7 @@ def write_report(
         + "</p>"
     )
     if contact_sheet:
-        parts.append(
-            f"<section><h2>Contact sheet</h2>{legend}"
-            f"{_figure(contact_sheet, 'contact sheet')}</section>"
-        )
+        parts.append(f"<section><h2>Contact sheet</h2>{legend}{_figure(contact_sheet, 'contact sheet')}</section>")
     if videos:
         figs = []
         for cam, by_fmt in videos.items():
@@ -183,9 +178,7 @@ def write_report(
                 src = html.escape(by_fmt["webm"])
                 player = f"<video controls loop muted preload='metadata' src='{src}'></video>"
             links = " · ".join(_link(rel, fmt) for fmt, rel in by_fmt.items())
-            figs.append(
-                f"<figure>{player}<figcaption>{html.escape(cam)}: {links}</figcaption></figure>"
-            )
+            figs.append(f"<figure>{player}<figcaption>{html.escape(cam)}: {links}</figcaption></figure>")
         parts.append(
             f"<section><h2>Overlay videos</h2>{'' if contact_sheet else legend}"
             "<p class='note'>The .webm files play here; the .mp4 files "

@@ -122,9 +122,7 @@ def frame_scores(
                 f"{tag}camera {cam.name!r}: input mask is {m.shape[1]}x{m.shape[0]}, "
                 f"camera image is {cam.width}x{cam.height}"
             )
-        out.append(
-            compare_masks(silhouette(cam, vertices, faces), m, where=f"{tag}camera {cam.name!r}")
-        )
+        out.append(compare_masks(silhouette(cam, vertices, faces), m, where=f"{tag}camera {cam.name!r}"))
     return out
 
 
@@ -191,9 +189,7 @@ class SilhouetteTable:
     def _camera_summary(self, c: int, percentile: float) -> dict:
         col = self.error[:, c]
         out = summary(col, percentile=percentile)
-        out["worst_frame"] = (
-            int(self.frames[np.nanargmax(col)]) if np.any(np.isfinite(col)) else None
-        )
+        out["worst_frame"] = int(self.frames[np.nanargmax(col)]) if np.any(np.isfinite(col)) else None
         return out
 
     def summary(self, *, percentile: float = 95.0) -> dict:
@@ -212,18 +208,14 @@ class SilhouetteTable:
         out = {
             "error": summary(err, percentile=percentile),
             "iou": summary(self.iou, percentile=percentile),
-            "per_camera": {
-                name: self._camera_summary(c, percentile) for c, name in enumerate(self.cameras)
-            },
+            "per_camera": {name: self._camera_summary(c, percentile) for c, name in enumerate(self.cameras)},
             "undefined": [
                 {"frame": int(self.frames[t]), "camera": self.cameras[c]}
                 for t, c in zip(*np.nonzero(~np.isfinite(err)), strict=True)
             ],
         }
         with np.errstate(invalid="ignore"):
-            out["per_frame_mean"] = [
-                None if not np.any(np.isfinite(r)) else float(np.nanmean(r)) for r in err
-            ]
+            out["per_frame_mean"] = [None if not np.any(np.isfinite(r)) else float(np.nanmean(r)) for r in err]
         if np.any(np.isfinite(err)):
             t, c = np.unravel_index(np.nanargmax(err), err.shape)
             out["worst"] = {

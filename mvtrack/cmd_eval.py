@@ -39,9 +39,7 @@ def add_parser(subparsers, parents):
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("run", metavar="RUN", help="run directory")
-    p.add_argument(
-        "--scene", metavar="SCENE", help='scene directory (default: "scene" in RUN/run.json)'
-    )
+    p.add_argument("--scene", metavar="SCENE", help='scene directory (default: "scene" in RUN/run.json)')
     p.add_argument(
         "--what",
         choices=WHATS,
@@ -61,8 +59,7 @@ def add_parser(subparsers, parents):
         type=int,
         default=EvalConfig.surface_samples,
         metavar="N",
-        help="points sampled per surface and frame for the surface distance "
-        f"(default {EvalConfig.surface_samples})",
+        help=f"points sampled per surface and frame for the surface distance (default {EvalConfig.surface_samples})",
     )
     p.set_defaults(func=run)
     return p
@@ -100,8 +97,7 @@ def format_summary(m: dict) -> str:
     lines.append(
         f"  mean IoU {100 * sil['iou']['mean']:.2f}%"
         + (
-            f"; {len(sil['undefined'])} (frame, camera) pairs with an empty input silhouette "
-            "left out"
+            f"; {len(sil['undefined'])} (frame, camera) pairs with an empty input silhouette left out"
             if sil["undefined"]
             else ""
         )
@@ -145,9 +141,7 @@ def run(args) -> int:
         raise InputError(f"eval options: {exc}") from None
     t0 = time.perf_counter()
     with RunDir(args.run) as rd:
-        metrics = evaluate_run(
-            args.run, scene=args.scene, what=args.what, config=cfg, progress=progress
-        )
+        metrics = evaluate_run(args.run, scene=args.scene, what=args.what, config=cfg, progress=progress)
         rd.update(
             eval={
                 args.what: {

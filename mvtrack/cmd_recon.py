@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import time
-from pathlib import Path
 
-from checks import InputError, MvtrackError, config_to_dict
+from checks import InputError, MvtrackError
 from mvtrack.config import PRESETS, load_config
-from mvtrack.progress import progress
-from mvtrack.rundir import RunDir, versions
+from mvtrack.rundir import RunDir
+from mvtrack.stages import recon_stage
 from recon.config import SEGMENTATION_METHODS
-from recon.frames import ReconJob, make_grid, run_frames
+from recon.frames import frame_done
 from recon.scene import Scene
 
 EPILOG = """examples:
@@ -111,58 +109,28 @@ def _configs(args):
                 cfg = cfg.replace(section, **opts)
     except ValueError as exc:
         raise InputError(f"recon options: {exc}") from None
-    return cfg.segmentation, cfg.carving, cfg.meshing
+    return cfg
 
 
 def run(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
-    seg, carving, meshing = _configs(args)
+    cfg = _configs(args)
     scene = Scene.open(args.scene)
     frames = _frame_range(args.frames, scene.n_frames)
-    grid = make_grid(scene, carving)
-    job = ReconJob(
-        str(Path(args.scene).resolve()), str(Path(args.run).resolve()), grid, seg, carving, meshing
-    )
-    t0 = time.perf_counter()
+    scene.close()
+    already = sum(frame_done(args.run, t) for t in frames)
     with RunDir(args.run) as rd:
-        previous = rd.state().get("recon", {})
-        results = run_frames(
-            job,
-            frames,
-            workers=args.workers,
-            scheduler=args.scheduler,
-            progress=lambda it, total: progress(it, total=total, desc="recon", unit="frame"),
-        )
-        per_frame = dict(previous.get("frames", {}))
-        for r in results:  # a skipped frame keeps the record of the run that made it
-            key = f"{r['frame']:06d}"
-            if r["status"] != "skipped" or key not in per_frame:
-                per_frame[key] = r
-        rd.update(
-            scene=job.scene_dir,
-            versions=versions(),
-            recon={
-                "config": {
-                    "segmentation": config_to_dict(seg),
-                    "carving": config_to_dict(carving),
-                    "meshing": config_to_dict(meshing),
-                },
-                "grid": grid.to_dict(),
-                "scheduler": args.scheduler,
-                "seconds": round(time.perf_counter() - t0, 3),
-                "frames": per_frame,
-            },
-        )
-    done = [r for r in results if r["status"] == "done"]
-    empty = [r for r in results if r["status"] == "empty"]
+        section = recon_stage(rd, args.scene, cfg, frames=frames, workers=args.workers,
+                              scheduler=args.scheduler)
+    records = [section["frames"][f"{t:06d}"] for t in frames]
+    empty = [r for r in records if r["status"] == "empty"]
     if not args.quiet:
-        skipped = len(results) - len(done) - len(empty)
-        mean = sum(sum(r["seconds"].values()) for r in done) / max(len(done), 1)
+        done = len(frames) - already - len(empty)
+        shape, spacing = tuple(section["grid"]["shape"]), section["grid"]["spacing"]
         print(
-            f"recon: {len(done)} frames reconstructed ({mean:.2f} s/frame in the workers), "
-            f"{skipped} already done, grid {grid.shape} at {1000 * grid.spacing:.1f} mm "
-            f"-> {args.run}/recon/"
+            f"recon: {done} frames reconstructed, {already} already done, grid {shape} at "
+            f"{1000 * spacing:.1f} mm, {section['seconds']:.1f} s -> {args.run}/recon/"
         )
     if empty:
         raise MvtrackError(

@@ -179,9 +179,10 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
             if res is None:
                 status, motions = "no_data", good
             else:
-                rec = {"sigma": res.sigma, "iterations": res.iterations, "converged": res.converged,
-                       "outlier_fraction": res.outlier_fraction, "energy_data": res.energy_data,
-                       "energy_rigidity": res.energy_rigidity}
+                rec = {"sigma": float(res.sigma), "iterations": int(res.iterations),
+                       "converged": bool(res.converged), "outlier_fraction": float(res.outlier_fraction),
+                       "energy_data": float(np.sum(res.energy_data)),
+                       "energy_rigidity": float(np.sum(res.energy_rigidity))}
                 med = float(np.median(rigidity_history)) if len(rigidity_history) >= 3 else None
                 if res.outlier_fraction > seq.max_outlier_fraction:
                     status, motions = "diverged", good
@@ -192,11 +193,11 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                 else:
                     status, motions = "ok", res.motions
                     good = res.motions
-                    rigidity_history.append(res.energy_rigidity)
+                    rigidity_history.append(rec["energy_rigidity"])
         vertices = tracker.vertices_of(motions)
         save_npz(_state_path(layout, t), rotations=motions.rotations, centres=motions.centres,
                  vertices=vertices, status=np.array(status),
-                 energy_rigidity=np.array(rec.get("energy_rigidity", np.nan)))
+                 energy_rigidity=np.array(float(np.sum(rec.get("energy_rigidity", np.nan)))))
         write_mesh(mesh_path, vertices, ref.faces)  # last: marks the frame complete
         rec.update(status=status, seconds=round(time.perf_counter() - t0, 4))
         records[key] = rec

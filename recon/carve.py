@@ -17,6 +17,8 @@ per-voxel test above.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -31,6 +33,7 @@ __all__ = [
     "carve_octree",
     "VoxelLUT",
     "project_points",
+    "distortion_limit",
     "carve_memory_bytes",
 ]
 
@@ -53,7 +56,9 @@ def project_points(camera: Camera, x: np.ndarray, y: np.ndarray, z: np.ndarray):
     Returns
     -------
     u, v : (N,) float64
-        Pixel coordinates (distortion applied); meaningless where ``depth <= 0``.
+        Pixel coordinates (distortion applied); meaningless where ``depth <= 0``. NaN beyond the
+        lens model's fold (``distortion_limit``): there the polynomial turns back and would map
+        points far outside the field of view into the image.
     depth : (N,) float64
         Camera-frame z (metres).
     """
@@ -65,8 +70,28 @@ def project_points(camera: Camera, x: np.ndarray, y: np.ndarray, z: np.ndarray):
         a = xc / zc
         b = yc / zc
     if camera.has_distortion:
+        beyond = a * a + b * b > distortion_limit(camera)
         a, b = _distort(camera, a, b)
+        a[beyond] = np.nan
     return K[0, 0] * a + K[0, 1] * b + K[0, 2], K[1, 1] * b + K[1, 2], zc
+
+
+def distortion_limit(camera: Camera) -> float:
+    """Largest ``r² = (x/z)² + (y/z)²`` up to which the radial distortion is monotonic.
+
+    ``r (1 + k1 r² + k2 r⁴ + k3 r⁶)`` increases with r until its derivative
+    ``1 + 3 k1 r² + 5 k2 r⁴ + 7 k3 r⁶`` first vanishes (strong barrel lenses fold back within the
+    sensor's reach); ``inf`` when it never does for r up to 3 (72 degrees off-axis).
+    """
+    return _fold(*(float(k) for k in camera.dist[[0, 1, 4]]))
+
+
+@functools.lru_cache(maxsize=64)
+def _fold(k1: float, k2: float, k3: float) -> float:
+    s = np.linspace(0.0, 9.0, 90_001)
+    slope = 1.0 + s * (3 * k1 + s * (5 * k2 + s * 7 * k3))
+    bad = np.flatnonzero(slope <= 0.0)
+    return float(s[bad[0] - 1]) if bad.size else np.inf
 
 
 def _distort(camera: Camera, a: np.ndarray, b: np.ndarray):
@@ -262,6 +287,10 @@ def _cell_rects(camera: Camera, lo_xyz: np.ndarray, extent: float):
         # the normalised projection of the box lies in this rectangle; distort its boundary
         amin, amax = np.minimum.reduce(a), np.maximum.reduce(a)
         bmin, bmax = np.minimum.reduce(b), np.maximum.reduce(b)
+        # a box reaching past the lens fold is left undecided: its voxels take the exact test
+        reach = np.maximum(amin**2, amax**2) + np.maximum(bmin**2, bmax**2)
+        folds = ~(reach <= distortion_limit(camera))
+        front &= ~folds
         s = np.linspace(0.0, 1.0, 9)
         sa = np.concatenate([s, s, np.zeros(9), np.ones(9)])[:, None]
         sb = np.concatenate([np.zeros(9), np.ones(9), s, s])[:, None]

@@ -128,7 +128,7 @@ def save_npz(path: str | Path, **arrays: np.ndarray) -> None:
                 info = zipfile.ZipInfo(f"{key}.npy", date_time=(1980, 1, 1, 0, 0, 0))
                 info.compress_type = zipfile.ZIP_DEFLATED
                 with zf.open(info, "w", force_zip64=True) as fh:
-                    np.lib.format.write_array(fh, np.ascontiguousarray(value), allow_pickle=False)
+                    np.lib.format.write_array(fh, np.asarray(value, order="C"), allow_pickle=False)
 
 
 def load_npz(path: str | Path) -> dict[str, np.ndarray]:

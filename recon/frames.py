@@ -190,7 +190,8 @@ def run_frames(
     frames = [int(t) for t in frames]
     wrap = progress or (lambda it, total=None: it)
     todo = [t for t in frames if not frame_done(job.run_dir, t)]
-    results = [{"frame": t, "status": "skipped"} for t in frames if t not in set(todo)]
+    pending = set(todo)
+    results = [{"frame": t, "status": "skipped"} for t in frames if t not in pending]
     if not todo:
         return results
     if scheduler is None and (workers == 1 or len(todo) == 1):

@@ -205,6 +205,8 @@ def hull_surface(
         max_outside=max_outside,
         min_views=min_views,
     )
+    # the volume of interest bounds the hull (e.g. the floor): outside it, the field is outside
+    d[np.any((ijk < 0) | (ijk >= np.asarray(grid.shape)), axis=1)] = -clamp
     field[near] = np.clip(d, -clamp, clamp)
     verts, faces, _, _ = marching_cubes(
         field.astype(np.float32), level=0.0, gradient_direction="ascent", allow_degenerate=False

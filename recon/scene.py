@@ -1,9 +1,10 @@
 """Read a scene directory (DESIGN.md §3): cameras, colour frames, plates, given masks, truth.
 
 ``Scene.open`` checks everything that can be checked without decoding every frame: every
-camera has exactly one source (``videos/<cam>.mp4`` or ``images/<cam>/NNNNNN.png``), no source
-lacks a camera, all sources have the same frame count and the calibrated image size, masks and
-plates (when present) exist for every camera. Errors are ``InputError`` naming the file, the
+camera has a source (``images/<cam>/NNNNNN.png``, preferred as lossless, or
+``videos/<cam>.mp4``; when both exist their frame counts must agree), no source lacks a
+camera, all sources have the same frame count and the calibrated image size, masks and plates
+(when present) exist for every camera. Errors are ``InputError`` naming the file, the
 camera and the frame.
 """
 
@@ -65,8 +66,18 @@ class _Video:
         self.pos = t + 1
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
-    def read_all(self) -> np.ndarray:
-        frames = [self.read(t) for t in range(self.n_frames)]
+    def release(self) -> int:
+        """Close the file; returns the frame count."""
+        self.cap.release()
+        return self.n_frames
+
+    def read_spaced(self, max_frames: int) -> np.ndarray:
+        """(N, H, W, 3) uint8: every k-th frame, N <= max_frames, read sequentially."""
+        step = max(1, -(-self.n_frames // max_frames))
+        frames = []
+        for t in range(0, self.n_frames, step):
+            frames.append(self.read(t))
+        self.release()
         if not frames:
             raise InputError(f"{self.path}: video has no frames")
         return np.stack(frames)
@@ -227,20 +238,20 @@ class Scene:
                 )
         sources, counts = {}, {}
         for cam in cameras:
-            if cam.name in videos and cam.name in images:
-                raise InputError(
-                    f"camera {cam.name!r}: both {videos[cam.name]} and {images[cam.name]} "
-                    "exist; keep one"
-                )
-            if cam.name in videos:
-                sources[cam.name] = ("video", videos[cam.name])
-                vid = _Video(videos[cam.name])
-                counts[cam.name] = vid.n_frames
-                vid.cap.release()
-            elif cam.name in images:
+            if cam.name in images:  # lossless, preferred when both exist
                 files = _frame_files(images[cam.name])
                 sources[cam.name] = ("images", files)
                 counts[cam.name] = len(files)
+                if cam.name in videos:
+                    n_video = _Video(videos[cam.name]).release()
+                    if n_video != len(files):
+                        raise InputError(
+                            f"camera {cam.name!r}: {videos[cam.name]} has {n_video} frames but "
+                            f"{images[cam.name]} has {len(files)}"
+                        )
+            elif cam.name in videos:
+                sources[cam.name] = ("video", videos[cam.name])
+                counts[cam.name] = _Video(videos[cam.name]).release()
             else:
                 raise InputError(
                     f"camera {cam.name!r}: no frames (expected {lay.video(cam.name)} "
@@ -360,13 +371,17 @@ class Scene:
         self._check_frame(t)
         return read_mesh(self.layout.gt_mesh(t))
 
-    def background(self, camera: str) -> np.ndarray:
-        """(N, H, W, 3) uint8 RGB frames of the clean plate (N = 1 for a png plate)."""
+    def background(self, camera: str, *, max_frames: int = 100) -> np.ndarray:
+        """(N, H, W, 3) uint8 RGB frames of the clean plate.
+
+        N = 1 for a png plate; for a video of the empty studio, at most ``max_frames`` evenly
+        spaced frames (enough for per-pixel statistics, bounded memory).
+        """
         if camera not in self._backgrounds:
             raise InputError(f"{self.root}: no background plate for camera {camera!r}")
         cam = self.camera(camera)
         path = self._backgrounds[camera]
-        frames = read_png(path)[None] if path.suffix == ".png" else _Video(path).read_all()
+        frames = read_png(path)[None] if path.suffix == ".png" else _Video(path).read_spaced(max_frames)
         if frames.shape[1:3] != (cam.height, cam.width):
             raise InputError(
                 f"{path}: plate of camera {camera!r} is {frames.shape[2]}x{frames.shape[1]}, "

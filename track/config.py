@@ -36,6 +36,9 @@ class TrackConfig:
         Initial sigma of every frame, in meanEdge.
     sigma_min : float
         Floor of the re-estimated sigma, in meanEdge (keeps the Gaussians from collapsing).
+    sigma_ref : float
+        With ``data_scaling="inv_sigma2"`` the data weight is ``data_weight`` at this sigma
+        (meanEdge), a typical converged sigma.
     max_iters : int
         Maximal EM iterations per frame.
     convergence : float
@@ -64,8 +67,9 @@ class TrackConfig:
         ``paper``: Pi_k from patch areas and ``outlier_proportion``; ``uniform``: equal priors and
         a constant ``outlier_weight`` (the authors' code).
     data_scaling : {"inv_sigma2", "constant"}
-        ``inv_sigma2``: the data weight is ``data_weight * (sigma0 / sigma)^2`` (strict EM, up to
-        a constant that makes it unit-free); ``constant``: ``data_weight`` throughout (the code).
+        ``inv_sigma2``: the data weight is ``data_weight * (sigma_ref / sigma)^2`` (strict EM, up
+        to a constant that makes it unit-free: stiff while sigma is large, as the Gaussians of
+        Eq. 7 are flat); ``constant``: ``data_weight`` throughout (the authors' code).
     match_on : {"blended", "patch"}
         Gaussian of Eq. 7 on the blended vertex x(v) (paper) or on patch k's own prediction
         x_k(v).
@@ -82,6 +86,7 @@ class TrackConfig:
     normal_threshold: float = 0.5
     sigma0: float = 4.0
     sigma_min: float = 0.1
+    sigma_ref: float = 0.25
     max_iters: int = 30
     convergence: float = 0.07
     search_sigmas: float = 3.0
@@ -104,7 +109,7 @@ class TrackConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"TrackConfig.{name}: expected an int >= 1, got {value!r}")
-        for name in ("blend_width", "sigma0", "sigma_min", "convergence", "search_sigmas",
+        for name in ("blend_width", "sigma0", "sigma_min", "sigma_ref", "convergence", "search_sigmas",
                      "outlier_weight", "data_weight", "rigidity_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}")
         for name in ("bbox_margin", "damping", "requery"):

@@ -207,7 +207,7 @@ class Tracker:
                     outlier_weight=cfg.outlier_weight)
             scale = cfg.data_weight
             if cfg.data_scaling == "inv_sigma2" and not deterministic:
-                scale *= (sigma0 / sigma) ** 2
+                scale *= (cfg.sigma_ref * me / sigma) ** 2
             step = self.solver.step(
                 motions, points[post.obs], post.patch, post.vertex, post.weight,
                 data_scale=scale, rigidity_scale=cfg.rigidity_weight)

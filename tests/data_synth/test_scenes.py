@@ -102,3 +102,24 @@ def test_unknown_scene_and_bad_frames():
         make_scene("nope")
     with pytest.raises(ValueError, match="n_frames"):
         make_scene("dancer", n_frames=0)
+
+
+def test_scene_from_sequence_y_up_components_and_errors():
+    from data_synth.scenes import scene_from_sequence
+    from data_synth.shapes import icosphere
+
+    v, f = icosphere(0.2, subdivisions=1)
+    two = np.concatenate([v, v + [1.0, 0.0, 0.0]])  # two spheres side by side (y up data)
+    faces = np.concatenate([f, f + len(v)])
+    seq = np.stack([two, two + [0.0, 0.5, 0.0], two + [0.0, 1.0, 0.0]])
+    s = scene_from_sequence(seq, faces, up="y", scale=2.0, n_frames=2)
+    assert s.n_frames == 2 and s.n_objects == 2
+    assert np.array_equal(s.object_id, np.repeat([0, 1], len(v)))
+    # y up became z up, scaled by 2: frame 1 is 1 m higher; frame 0 on the floor, centred
+    assert np.isclose(s.vertices[1, :, 2].min() - s.vertices[0, :, 2].min(), 1.0)
+    assert abs(s.vertices[0, :, 2].min()) < 1e-12
+    assert np.allclose(s.vertices[0].mean(axis=0)[:2], 0.0, atol=1e-12)
+    with pytest.raises(ValueError, match="up"):
+        scene_from_sequence(seq, faces, up="x")
+    with pytest.raises(ValueError, match="faces"):
+        scene_from_sequence(seq, faces + 1000)

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from checks import InputError
 from data_synth.rigs import ring_rig
 from data_synth.scenes import make_scene
 from data_synth.writer import write_scene
@@ -50,7 +51,7 @@ def test_layout_and_read_back(tmp_path, scene):
     assert _files(root) == _expected(("mp4", "png"))
     got = read_calibration(root / "calibration.json")
     assert [c.name for c in got] == list(CAMS)
-    for a, b in zip(got, cams):  # no calibration jitter: exact round trip
+    for a, b in zip(got, cams, strict=True):  # no calibration jitter: exact round trip
         assert np.array_equal(a.K, b.K) and np.array_equal(a.R, b.R) and np.array_equal(a.t, b.t)
     meta = json.loads((root / "scene.json").read_text())
     assert meta["fps"] == truth.fps and meta["n_frames"] == T and meta["up"] == "z"
@@ -87,7 +88,7 @@ def test_same_seed_same_files_any_worker_count(tmp_path, scene):
         assert (a / rel).read_bytes() == (b / rel).read_bytes(), rel
     # the jittered calibration differs from the truth; one of the two cameras has a pillar
     got = read_calibration(a / "calibration.json")
-    assert any(not np.allclose(g.R, c.R) for g, c in zip(got, cams))
+    assert any(not np.allclose(g.R, c.R) for g, c in zip(got, cams, strict=True))
     meta = json.loads((a / "scene.json").read_text())
     occ = [o["camera"] for o in meta["provenance"]["occluders"]]
     assert len(occ) == 1
@@ -101,3 +102,20 @@ def test_bad_arguments(tmp_path, scene):
         write_scene(tmp_path / "x", truth, cams, degrade="fog=1")
     with pytest.raises(ValueError, match="unique"):
         write_scene(tmp_path / "x", truth, [cams[0], cams[0]])
+
+
+def test_rewrite_replaces_old_scene_and_refuses_foreign_dirs(tmp_path, scene):
+    truth, cams = scene
+    root = write_scene(tmp_path / "s", truth, cams, formats=("png",))
+    fewer = make_scene("balls", n_frames=2)
+    write_scene(root, fewer, cams[:1], formats=("mp4",))
+    files = _files(root)
+    # no stale frames, cameras or formats of the first scene survive
+    assert not any("cam01" in f or f.startswith("images/") or "000002" in f for f in files)
+    assert "videos/cam00.mp4" in files
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("keep me")
+    with pytest.raises(InputError, match="not empty"):
+        write_scene(foreign, truth, cams)
+    assert (foreign / "notes.txt").read_text() == "keep me"

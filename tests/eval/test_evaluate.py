@@ -41,11 +41,7 @@ def test_csv_matches_direct_scores(tiny, track_metrics):
 def test_metrics_json_has_the_summaries(tiny, track_metrics):
     scene, run, cams, truth, f = tiny
     m = json.loads((run.eval_dir / "metrics.json").read_text())
-    assert (
-        m["what"] == "track"
-        and m["n_frames"] == N_FRAMES
-        and m["cameras"] == [c.name for c in cams]
-    )
+    assert m["what"] == "track" and m["n_frames"] == N_FRAMES and m["cameras"] == [c.name for c in cams]
     err = m["silhouette"]["error"]
     assert 0 < err["median"] <= err["p95"] <= err["max"] == m["silhouette"]["worst"]["error"]
     gt = m["ground_truth"]
@@ -64,9 +60,7 @@ def test_metrics_json_has_the_summaries(tiny, track_metrics):
 
 def test_ground_truth_against_its_masks_through_files_is_exact(tiny):
     scene, run, cams, *_ = tiny
-    m = evaluate_run(
-        run.root, what="gt", config=EvalConfig(overlay_videos=False, surface_samples=500)
-    )
+    m = evaluate_run(run.root, what="gt", config=EvalConfig(overlay_videos=False, surface_samples=500))
     assert m["output_dir"].endswith("eval/gt")
     # PNG masks written and read back, meshes through float32 PLY: still within 0.5% everywhere
     assert m["silhouette"]["error"]["max"] <= 0.005
@@ -95,9 +89,7 @@ def test_overlay_videos_have_every_frame_and_colour_disagreements(tiny, track_me
 def test_report_links_are_relative_and_exist(tiny, track_metrics):
     scene, run, *_ = tiny
     text = (run.eval_dir / "report.html").read_text()
-    links = re.findall(r"(?:src|href)='([^']+)'", text) + re.findall(
-        r'(?:src|href)="([^"]+)"', text
-    )
+    links = re.findall(r"(?:src|href)='([^']+)'", text) + re.findall(r'(?:src|href)="([^"]+)"', text)
     assert len(links) >= 8
     for link in links:
         assert "://" not in link and not link.startswith("/"), link
@@ -151,9 +143,7 @@ def test_recon_meshes_of_changing_topology_get_surface_metrics_only(tiny, tmp_pa
         write_mesh(run.recon_mesh(t), v, faces)
         write_points(run.recon_points(t), v, v - centre)
         depth_recon.append(_facet_depth(v, faces, centre, radii[t]))
-    m = evaluate_run(
-        run.root, what="recon", config=EvalConfig(overlay_videos=False, surface_samples=2000)
-    )
+    m = evaluate_run(run.root, what="recon", config=EvalConfig(overlay_videos=False, surface_samples=2000))
     assert m["n_frames"] == N_FRAMES and m["output_dir"].endswith("eval/recon")
     gt = m["ground_truth"]
     assert "vertex_error_m" not in gt and gt["correspondence"].startswith("none")

@@ -96,15 +96,11 @@ def test_point_mesh_distance_is_exact_against_brute_force():
     rng = np.random.default_rng(0)
     v, f = sphere(0.5, subdivisions=2)
     v = v + 0.08 * rng.standard_normal(v.shape)  # irregular triangles of many sizes
-    pts = np.concatenate(
-        [rng.normal(size=(200, 3)) * 0.6 + [0, 0, 1], rng.normal(size=(50, 3)) * 4]
-    )
+    pts = np.concatenate([rng.normal(size=(200, 3)) * 0.6 + [0, 0, 1], rng.normal(size=(50, 3)) * 4])
     d = g.point_mesh_distance(pts, v, f)
     tri = v[f]
     q = np.broadcast_to(pts[:, None], (len(pts), len(f), 3))
-    closest = _closest_on_triangles(
-        q, *(np.broadcast_to(tri[None, :, i], q.shape) for i in range(3))
-    )
+    closest = _closest_on_triangles(q, *(np.broadcast_to(tri[None, :, i], q.shape) for i in range(3)))
     brute = np.linalg.norm(closest - q, axis=2).min(axis=1)
     np.testing.assert_allclose(d, brute, rtol=0, atol=1e-12)
     # and the closest points are on the triangles: never farther than the nearest vertex

@@ -8,6 +8,7 @@ from eval.overlay import (
     OUTLINE_RGB,
     OverlayVideo,
     contact_sheet,
+    crop_box,
     draw_caption,
     overlay_frame,
 )
@@ -18,9 +19,7 @@ from tests.conftest import make_camera, sphere
 
 @pytest.fixture(scope="module")
 def shifted():
-    cam = make_camera(
-        (3.0, 0.0, 1.0), name="cam00", width=160, height=120, f=150.0, dist=(-0.2, 0.04, 0, 0, 0)
-    )
+    cam = make_camera((3.0, 0.0, 1.0), name="cam00", width=160, height=120, f=150.0, dist=(-0.2, 0.04, 0, 0, 0))
     v, f = sphere(0.4, center=(0.0, 0.0, 1.0), subdivisions=3)
     observed = silhouette(cam, v + [0.0, 0.08, 0.0], f)  # 8 cm sideways: ~4 px at this zoom
     image = np.full((120, 160, 3), 50, np.uint8)
@@ -29,17 +28,16 @@ def shifted():
 
 def test_overlay_colours_false_positives_and_negatives(shifted):
     cam, v, f, observed, image = shifted
-    out, score = overlay_frame(cam, v, f, observed, image=image, wireframe=False)
+    out, score, rendered_out = overlay_frame(cam, v, f, observed, image=image, wireframe=False)
     rendered = silhouette(cam, v, f)
+    np.testing.assert_array_equal(rendered_out, rendered)
     assert score == compare_masks(rendered, observed)  # same numbers as the metric
     fp, fn = rendered & ~observed, observed & ~rendered
     assert fp.sum() > 100 and fn.sum() > 100
     # disagreements are painted last with an 80% tint over whatever lies below (frame or outline)
     for sel, rgb in ((fp, FP_RGB), (fn, FN_RGB)):
         px = out[sel].astype(float)
-        assert np.all(px >= 0.8 * np.array(rgb) - 1) and np.all(
-            px <= 0.8 * np.array(rgb) + 0.2 * 255 + 1
-        )
+        assert np.all(px >= 0.8 * np.array(rgb) - 1) and np.all(px <= 0.8 * np.array(rgb) + 0.2 * 255 + 1)
         # away from the outline the frame below is the 50 grey
         assert np.mean(np.all(np.abs(px - (0.8 * np.array(rgb) + 10)) <= 1, axis=1)) > 0.3
     # pixels far from the silhouettes keep the input frame
@@ -51,8 +49,8 @@ def test_overlay_colours_false_positives_and_negatives(shifted):
 
 def test_wireframe_marks_the_inside_only(shifted):
     cam, v, f, observed, image = shifted
-    plain, _ = overlay_frame(cam, v, f, observed, image=image, wireframe=False)
-    wired, _ = overlay_frame(cam, v, f, observed, image=image, wireframe=True)
+    plain, *_ = overlay_frame(cam, v, f, observed, image=image, wireframe=False)
+    wired, *_ = overlay_frame(cam, v, f, observed, image=image, wireframe=True)
     rendered = silhouette(cam, v, f)
     inner = cv2.erode(rendered.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     changed = np.any(plain != wired, axis=2)
@@ -63,13 +61,13 @@ def test_wireframe_marks_the_inside_only(shifted):
 
 def test_overlay_without_image_draws_on_the_mask(shifted):
     cam, v, f, observed, _ = shifted
-    out, _ = overlay_frame(cam, v, f, observed, wireframe=False)
+    out, *_ = overlay_frame(cam, v, f, observed, wireframe=False)
     assert out.shape == (120, 160, 3) and out.dtype == np.uint8
 
 
 def test_video_round_trip_and_atomicity(tmp_path, shifted):
     cam, v, f, observed, image = shifted
-    frame, _ = overlay_frame(cam, v, f, observed, image=image)
+    frame, *_ = overlay_frame(cam, v, f, observed, image=image)
     frame = draw_caption(frame, "cam00 frame 0")
     for fmt in ("mp4", "webm"):
         path = tmp_path / f"a.{fmt}"
@@ -94,3 +92,18 @@ def test_contact_sheet_layout():
     assert sheet.shape[2] == 3 and sheet.shape[0] >= 2 * 90 and sheet.shape[1] >= 2 * 120
     with pytest.raises(ValueError, match="no overlay"):
         contact_sheet({}, ["a"], [0])
+
+
+def test_crop_box_is_a_square_around_the_silhouettes():
+    a = np.zeros((100, 200), bool)
+    a[40:60, 50:70] = True  # 20 x 20
+    b = np.zeros((100, 200), bool)
+    b[45:55, 90:100] = True  # the union spans u 50..99, v 40..59
+    u0, v0, u1, v1 = crop_box([a, b], margin=0.1)
+    assert u1 - u0 == v1 - v0 == 60  # longest side 50 plus 10% margin each side
+    assert u0 <= 50 and u1 >= 100 and v0 <= 40 and v1 >= 60
+    # clipped to the image, and the whole image without any silhouette
+    edge = np.zeros((100, 200), bool)
+    edge[0:90, 0:10] = True
+    assert crop_box([edge]) == (0, 0, 100, 100)
+    assert crop_box([np.zeros((100, 200), bool)]) == (0, 0, 200, 100)

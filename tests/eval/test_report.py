@@ -29,9 +29,7 @@ def _screenshot(html, out_png, profile):
         "--window-size=1200,1600",
         html.resolve().as_uri(),
     ]
-    subprocess.run(
-        cmd, check=True, timeout=120, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
+    subprocess.run(cmd, check=True, timeout=120, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return read_png(out_png)
 
 
@@ -42,16 +40,13 @@ def _plot_pixels(img):
 
 @pytest.mark.skipif(
     CHROMIUM is None,
-    reason="Chromium not installed (Debian package 'chromium'); "
-    "the report's browser rendering is not checked here",
+    reason="Chromium not installed (Debian package 'chromium'); the report's browser rendering is not checked here",
 )
 def test_report_renders_with_its_plots_in_headless_chromium(tiny, tmp_path):
     scene, run, *_ = tiny
     m = evaluate_run(run.root, config=EvalConfig(overlay_videos=False, surface_samples=200))
     report_dir = tmp_path / "report"
-    shutil.copytree(
-        m["output_dir"], report_dir
-    )  # opened from a different place: links are relative
+    shutil.copytree(m["output_dir"], report_dir)  # opened from a different place: links are relative
     shot = _screenshot(report_dir / "report.html", tmp_path / "shot.png", tmp_path / "profile")
     assert shot.shape[:2] == (1600, 1200)
     assert shot.reshape(-1, 3).std(axis=0).max() > 20  # not a blank page

@@ -90,9 +90,7 @@ def test_error_grows_with_translation():
     masks = [silhouette(c, v, f) for c in cams]
     direction = np.array([1.0, 0.5, 0.3]) / np.linalg.norm([1.0, 0.5, 0.3])
     shifts = [0.0, 0.01, 0.02, 0.04, 0.08, 0.16]  # metres
-    errors = np.array(
-        [[s.error for s in frame_scores(cams, v + d * direction, f, masks)] for d in shifts]
-    )
+    errors = np.array([[s.error for s in frame_scores(cams, v + d * direction, f, masks)] for d in shifts])
     assert errors[0].max() == 0.0
     # every camera sees a non-decreasing error, the mean over cameras grows strictly
     assert np.all(np.diff(errors, axis=0) >= 0)
@@ -105,9 +103,7 @@ def test_table_summary_names_worst_pair_and_skips_undefined():
     def sc(e):
         return MaskScore(e, 1, 1, 0.5, 0 if np.isnan(e) else 10, 10)
 
-    table = SilhouetteTable.from_scores(
-        [3, 4], ["a", "b"], [[sc(0.1), sc(0.3)], [sc(float("nan")), sc(0.2)]]
-    )
+    table = SilhouetteTable.from_scores([3, 4], ["a", "b"], [[sc(0.1), sc(0.3)], [sc(float("nan")), sc(0.2)]])
     s = table.summary(percentile=95.0)
     assert s["worst"] == {"frame": 3, "camera": "b", "error": 0.3}
     assert s["error"]["n"] == 3 and s["error"]["n_undefined"] == 1

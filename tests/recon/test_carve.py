@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from checks import MvtrackError
-from recon.carve import VoxelLUT, carve, carve_full, carve_octree, project_points
+from recon.carve import VoxelLUT, carve, carve_full, carve_octree, distortion_limit, project_points
 from recon.config import CarvingConfig
 from recon.grid import VoxelGrid, volume_from_cameras
 from tests.recon.rigs import masks_of, ring, sphere
@@ -33,9 +33,7 @@ def test_octree_and_lookup_table_equal_full_grid_voxel_for_voxel(seed, max_outsi
     full = carve_full(cams, masks, grid, max_outside=max_outside, min_views=min_views)
     assert 0 < full.sum() < full.size  # a non-trivial hull, or the comparison proves nothing
     for levels in (2, 3):
-        octree = carve_octree(
-            cams, masks, grid, max_outside=max_outside, min_views=min_views, levels=levels
-        )
+        octree = carve_octree(cams, masks, grid, max_outside=max_outside, min_views=min_views, levels=levels)
         assert np.array_equal(octree, full)
     lut = VoxelLUT(cams, grid).carve(masks, max_outside=max_outside, min_views=min_views)
     assert np.array_equal(lut, full)
@@ -60,9 +58,7 @@ def test_voxels_outside_an_image_are_not_carved_by_it():
     grid = VoxelGrid.from_volume([-0.5, -0.5, 0.3], [0.5, 0.5, 1.3], 32)
     base = carve_full(cams, masks, grid, min_views=1)
     # a fifth camera that sees only a corner of the volume and whose mask is all background
-    narrow = cams[0].replace(
-        name="narrow", K=np.array([[2000.0, 0, -300], [0, 2000.0, 60], [0, 0, 1]])
-    )
+    narrow = cams[0].replace(name="narrow", K=np.array([[2000.0, 0, -300], [0, 2000.0, 60], [0, 0, 1]]))
     empty = np.zeros((narrow.height, narrow.width), bool)
     with_narrow = carve_full(cams + [narrow], masks + [empty], grid, min_views=1)
     ijk = np.argwhere(np.ones(grid.shape, bool))
@@ -118,3 +114,20 @@ def test_grid_convention_voxel_centres():
     assert grid.shape == (20, 20, 10) and grid.spacing == pytest.approx(0.1)
     assert np.allclose(grid.world_from_voxel(np.array([[0, 0, 0]])), [[0.05, -0.95, 0.05]])
     assert np.allclose(grid.volume_min, [0, -1, 0]) and np.allclose(grid.volume_max, [2, 1, 1])
+
+
+def test_strong_barrel_distortion_fold_is_unseen_and_octree_still_exact():
+    """k1 = -0.42 (the real 4-camera studio's lens) folds back at 42 degrees off-axis: points
+    beyond would land inside the image; they are unseen, and the octree stays exact."""
+    cams = ring(4, 120, 90, fov_deg=70, dist=np.array([-0.42, 0.0, 0.0, 0.0, 0.0]))
+    limit = distortion_limit(cams[0])
+    assert limit == pytest.approx(1 / (3 * 0.42), rel=1e-3)
+    pts = cams[0].R.T @ (np.array([[0.0, 0.0, 1.0], [1.2, 0.0, 1.0]]).T - cams[0].t[:, None])
+    u, _, _ = project_points(cams[0], *pts)
+    assert np.isfinite(u[0]) and np.isnan(u[1])  # r^2 = 1.44 > 0.79: beyond the fold
+    masks = [np.ones((90, 120), bool)] * 4
+    grid = VoxelGrid.from_volume([-4, -4, -1], [4, 4, 3], 36)  # reaches far past every fold
+    for min_views in (1, 4):  # with 4, a voxel beyond one camera's fold is carved
+        full = carve_full(cams, masks, grid, min_views=min_views)
+        assert np.array_equal(carve_octree(cams, masks, grid, min_views=min_views), full)
+        assert 0 < full.sum() < full.size

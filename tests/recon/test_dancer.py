@@ -1,21 +1,24 @@
 """The synthetic dancer (data_synth): hull containment, silhouette agreement, segmentation."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 from trimesh.triangles import closest_point
 
-from data_synth.degrade import apply_shadow, shadow_region
-from data_synth.render import render_view, studio
+from data_synth.degrade import shadow_region
+from data_synth.render import Light, studio
 from data_synth.rigs import ring_rig
 from data_synth.scenes import make_scene
+from data_synth.writer import write_scene
 from recon.config import SegmentationConfig
 from recon.grid import VoxelGrid
 from recon.hull import reconstruct
 from recon.raster import silhouette
 from recon.scene import Scene
 from recon.segment import Segmenter
-from tests.recon.rigs import masks_of, write_scene
+from tests.recon.rigs import masks_of
 
 FRAMES = (0, 9)  # two different poses (arms apart / crossing)
 
@@ -80,32 +83,21 @@ def _f1(pred, truth):
 
 @pytest.fixture(scope="module")
 def shadowed_dancer(dancer, tmp_path_factory):
-    """Four cameras at 640x480, two frames rendered over the studio with a floor shadow (60%
-    strength) from a light up and to the side, written as mp4 videos with png clean plates."""
+    """data_synth's scene writer: four cameras at 640x480, two frames of the dancer over the
+    studio with floor shadows (strength 0.6), mp4 videos only, png clean plates."""
+    truth = dataclasses.replace(dancer, vertices=dancer.vertices[list(FRAMES)])
     cams = _rig(dancer, 640, 480, n=4)
-    light = np.array([0.5, 0.3, 1.0]) / np.linalg.norm([0.5, 0.3, 1.0])
-    plates = [studio(c) for c in cams]
-    colour, gt, shadows = [], [], []
-    for t in FRAMES:
-        frames, masks, shade = [], [], []
-        for cam, (plate, floor) in zip(cams, plates, strict=True):
-            img, mask = render_view(cam, dancer.vertices[t], dancer.faces, dancer.vertices[0], dancer.object_id, plate)
-            region = shadow_region(cam, dancer.vertices[t], dancer.faces, light)
-            frames.append(apply_shadow(img, region, floor, mask, 0.6))
-            masks.append(mask)
-            shade.append(region & floor & ~mask)
-        colour.append(frames)
-        gt.append(masks)
-        shadows.append(shade)
-    root = write_scene(
-        tmp_path_factory.mktemp("dancer"),
-        cams,
-        gt,
-        colour=colour,
-        videos=True,
-        background=[p for p, _ in plates],
-        gt_masks=True,
-    )
+    root = write_scene(tmp_path_factory.mktemp("dancer"), truth, cams, degrade="shadows=0.6",
+                       formats=("mp4",))
+    light = Light().unit()  # the writer's light
+    floors = [studio(cam)[1] for cam in cams]
+    shadows = []
+    for t in range(truth.n_frames):
+        row = []
+        for cam, floor in zip(cams, floors, strict=True):
+            subject = silhouette(cam, truth.vertices[t], truth.faces)
+            row.append(shadow_region(cam, truth.vertices[t], truth.faces, light) & floor & ~subject)
+        shadows.append(row)
     return root, shadows
 
 
@@ -118,10 +110,10 @@ def test_segmentation_of_the_shadowed_dancer(shadowed_dancer, method, min_f1):
         for c, cam in enumerate(scene.cameras):
             mask, truth = seg.mask(cam.name, t), scene.gt_mask(cam.name, t)
             # The errors are a one-pixel band along the contour (mp4 compression bleeds colour
-            # across it) on 7-13k-pixel silhouettes: plate F1 0.983-0.993 measured, MOG2 (a
-            # frozen mixture, wider on textured plates) 0.976-0.986.
+            # across it) on 7-12k-pixel silhouettes: plate F1 0.984-0.992 measured, MOG2 (a
+            # frozen mixture, wider on textured plates) 0.976-0.987.
             assert _f1(mask, truth) >= min_f1, (method, t, cam.name)
             assert shadows[t][c].sum() > 1000  # a real floor shadow in every view
             # the shadow is background: what survives is a sliver along the feet, where the
-            # morphology closes the gap (at most 0.9% of the shadow measured; 2% allowed)
-            assert np.count_nonzero(mask & shadows[t][c]) <= 0.02 * shadows[t][c].sum()
+            # closing bridges the gap (at most 0.16% of the shadow measured; 1% allowed)
+            assert np.count_nonzero(mask & shadows[t][c]) <= 0.01 * shadows[t][c].sum()

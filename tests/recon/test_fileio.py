@@ -76,11 +76,12 @@ def test_unreadable_mesh_names_file(tmp_path):
 
 def test_npz_is_byte_reproducible(tmp_path):
     # resumed runs must write the same bytes as uninterrupted ones (no timestamps inside)
-    save_npz(tmp_path / "a.npz", x=np.arange(10.0))
+    x = np.arange(12.0).reshape(3, 4)
+    save_npz(tmp_path / "a.npz", x=x)
     import time
 
     time.sleep(2.1)  # zip timestamps have 2 s resolution
-    save_npz(tmp_path / "b.npz", x=np.arange(10.0))
+    save_npz(tmp_path / "b.npz", x=np.asfortranarray(x))  # memory layout must not matter either
     assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
 
 
@@ -92,3 +93,9 @@ def test_outputs_get_the_usual_file_mode(tmp_path):
     umask = os.umask(0)
     os.umask(umask)
     assert stat.S_IMODE(os.stat(tmp_path / "a.json").st_mode) == 0o666 & ~umask
+
+
+def test_npz_keeps_zero_dimensional_arrays(tmp_path):
+    save_npz(tmp_path / "s.npz", x=np.array(2.5), s=np.array("ok"))
+    d = load_npz(tmp_path / "s.npz")
+    assert d["x"].shape == () and float(d["x"]) == 2.5 and d["s"].item() == "ok"

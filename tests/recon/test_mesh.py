@@ -161,3 +161,14 @@ def test_empty_hull_raises():
     grid = VoxelGrid.from_volume([-0.5, -0.5, 0.3], [0.5, 0.5, 1.3], 16)
     with pytest.raises(EmptyResultError, match="empty"):
         reconstruct(cams, masks, grid)
+
+
+def test_hull_is_cut_at_the_volume_boundary():
+    """A sphere standing through the floor: the mesh stops at the volume's floor (z = 0.55)."""
+    cams = ring(8, 160, 120)
+    masks = masks_of(cams, *sphere(radius=0.4))
+    grid = VoxelGrid.from_volume([-0.6, -0.6, 0.55], [0.6, 0.6, 1.4], 32)
+    hull = reconstruct(cams, masks, grid)
+    # marching cubes closes the cut half a voxel inside the volume, at the last voxel centres
+    assert hull.vertices[:, 2].min() >= grid.volume_min[2] - 1e-9
+    assert trimesh.Trimesh(hull.vertices, hull.faces, process=False).is_watertight

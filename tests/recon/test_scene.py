@@ -143,3 +143,29 @@ def test_missing_directory_and_unreadable_video(tmp_path, cams):
         (root / "videos" / f"{c.name}.mp4").write_bytes(b"not a video")
     with pytest.raises(InputError, match="cam00.mp4: cannot open video"):
         Scene.open(root)
+
+
+def test_images_are_preferred_over_videos_when_both_exist(tmp_path, cams):
+    colour = _colour(cams, 3)
+    root = write_scene(tmp_path / "s", cams, _masks(cams, 3), colour=colour)
+    write_scene(tmp_path / "v", cams, _masks(cams, 3), colour=colour, videos=True)
+    (tmp_path / "v" / "videos").rename(root / "videos")
+    scene = Scene.open(root)
+    assert np.array_equal(scene.frame("cam00", 2), colour[2][0])  # exact: the png, not the mp4
+    (root / "images" / "cam01" / "000002.png").unlink()
+    (root / "scene.json").unlink()
+    with pytest.raises(InputError, match=r"camera 'cam01': .*cam01.mp4 has 3 frames but .* has 2"):
+        Scene.open(root)
+
+
+def test_video_plate_frames_are_spaced_and_bounded(tmp_path, cams):
+    plate = plate_texture(48, 64)
+    video_plates = [np.stack([np.roll(plate, t, axis=0) for t in range(10)])] * 2
+    root = write_scene(tmp_path / "s", cams, _masks(cams, 1), colour=_colour(cams, 1),
+                       background=video_plates)
+    scene = Scene.open(root)
+    assert scene.background("cam00").shape == (10, 48, 64, 3)
+    frames = scene.background("cam01", max_frames=4)
+    assert frames.shape == (4, 48, 64, 3)  # frames 0, 3, 6, 9
+    # lossy codec: each kept frame is the right one (mean error in grey levels)
+    assert np.abs(frames[1].astype(int) - np.roll(plate, 3, axis=0)).mean() < 8

@@ -1,0 +1,173 @@
+"""Benchmark of the EM patch tracker on the synthetic dancer, against trimesh's nricp_amberg and
+pycpd's deformable CPD, plus the ablation table of the tracker's options.
+
+Observations: the dancer truth sampled to ``--points`` noisy points with normals per frame
+(2 mm noise); the reference is the truth's frame 0 (same vertex order, so the vertex error is
+the distance to the same truth vertex). The degraded variant adds 30% outliers (half uniform in
+the volume, half a floor slab like carved shadows) and removes the left forearm's points for a
+third of the sequence (an occluder). Every method starts frame t from its own frame t-1 result.
+
+Usage: ``python bench/bench_track.py [--frames 60] [--peer-frames 6] [--cpd-frames 2]
+[--no-ablation] [--no-peers]``; prints
+one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from data_synth.body import body_mesh  # noqa: E402
+from data_synth.scenes import make_scene  # noqa: E402
+from data_synth.skeleton import JOINT_INDEX  # noqa: E402
+from tests.track.synth import add_outliers, sample_points  # noqa: E402
+from track import Reference, TrackConfig, Tracker  # noqa: E402
+
+NOISE = 0.002  # metres
+
+
+def observations(scene, n_points: int, *, degraded: bool):
+    part = np.argmax(body_mesh().weights, axis=1)
+    forearm = np.isin(part, [JOINT_INDEX["l_elbow"], JOINT_INDEX["l_wrist"]])
+    t_lo, t_hi = scene.n_frames // 3, 2 * scene.n_frames // 3
+    out = []
+    for t in range(scene.n_frames):
+        keep = ~forearm if degraded and t_lo <= t < t_hi else None
+        p, n = sample_points(scene.vertices[t], scene.faces, n_points, noise=NOISE, seed=t,
+                             keep_vertices=keep)
+        if degraded:
+            p, n = add_outliers(p, n, 0.3, seed=1000 + t)
+        out.append((p, n))
+    return out
+
+
+def errors(vertices, truth):
+    e = np.linalg.norm(vertices - truth, axis=1)
+    return float(e.mean()), float(e.max())
+
+
+def summarise(per_frame, seconds, height):
+    per_frame = np.asarray(per_frame)
+    third = max(len(per_frame) // 3, 1)
+    return {
+        "frames": len(per_frame),
+        "seconds_per_frame": round(seconds / len(per_frame), 4),
+        "mean_error_m": round(float(per_frame[:, 0].mean()), 5),
+        "mean_error_pct_height": round(100 * float(per_frame[:, 0].mean()) / height, 3),
+        "max_error_m": round(float(per_frame[:, 1].max()), 4),
+        "last_third_mean_error_m": round(float(per_frame[-third:, 0].mean()), 5),
+    }
+
+
+def run_ours(scene, obs, config, frames):
+    tracker = Tracker(Reference(scene.vertices[0], scene.faces), config)
+    motions, per_frame, iters = None, [], []
+    t0 = time.perf_counter()
+    for t in range(frames):
+        r = tracker.track_frame(*obs[t], motions)
+        motions = r.motions
+        per_frame.append(errors(r.vertices, scene.vertices[t]))
+        iters.append(r.iterations)
+    out = summarise(per_frame, time.perf_counter() - t0, scene.height)
+    out["mean_iterations"] = round(float(np.mean(iters)), 2)
+    return out
+
+
+def run_nricp(scene, obs, frames):
+    import trimesh
+    from trimesh.registration import nricp_amberg
+
+    verts = scene.vertices[0].copy()
+    per_frame = []
+    t0 = time.perf_counter()
+    for t in range(frames):
+        src = trimesh.Trimesh(verts, scene.faces, process=False)
+        # a face-less Trimesh: trimesh 4.x fails on a bare PointCloud target
+        target = trimesh.Trimesh(obs[t][0], np.zeros((0, 3), dtype=np.int64), process=False)
+        verts = np.asarray(nricp_amberg(src, target, distance_threshold=0.1))
+        per_frame.append(errors(verts, scene.vertices[t]))
+    return summarise(per_frame, time.perf_counter() - t0, scene.height)
+
+
+def run_cpd(scene, obs, frames):
+    from pycpd import DeformableRegistration
+
+    verts = scene.vertices[0].copy()
+    per_frame = []
+    t0 = time.perf_counter()
+    for t in range(frames):
+        # sigma2 of a warm start (the tracker's 4 meanEdge), not pycpd's all-pairs default
+        reg = DeformableRegistration(X=np.array(obs[t][0]), Y=np.array(verts), alpha=2.0,
+                                     beta=0.1, w=0.1, sigma2=0.08**2, max_iterations=50,
+                                     tolerance=1e-4)
+        verts, _ = reg.register()
+        verts = np.asarray(verts)
+        per_frame.append(errors(verts, scene.vertices[t]))
+    return summarise(per_frame, time.perf_counter() - t0, scene.height)
+
+
+ABLATION = {
+    "default": {},
+    "priors=uniform": {"priors": "uniform"},
+    "priors=paper": {"priors": "paper"},
+    "data_scaling=inv_sigma2": {"data_scaling": "inv_sigma2"},
+    "data_scaling=constant": {"data_scaling": "constant"},
+    "match_on=patch": {"match_on": "patch"},
+    "match_on=blended": {"match_on": "blended"},
+    "neighbor_predictions=False": {"neighbor_predictions": False},
+    "mode=deterministic": {"mode": "deterministic"},
+}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--points", type=int, default=10000)
+    ap.add_argument("--peer-frames", type=int, default=6,
+                    help="first frames run by the slow peers (nricp, CPD)")
+    ap.add_argument("--cpd-frames", type=int, default=2,
+                    help="first frames run by pycpd (about 150 s per frame at 5k x 10k)")
+    ap.add_argument("--no-ablation", action="store_true")
+    ap.add_argument("--no-peers", action="store_true")
+    args = ap.parse_args()
+
+    scene = make_scene("dancer", n_frames=args.frames, seed=0)
+    result = {"scene": "dancer", "frames": args.frames, "points_per_frame": args.points,
+              "vertices": int(scene.vertices.shape[1]), "height_m": round(scene.height, 3),
+              "noise_m": NOISE, "default_config": None}
+    clean = observations(scene, args.points, degraded=False)
+    cfg = TrackConfig()
+    from checks import config_to_dict
+    result["default_config"] = config_to_dict(cfg)
+    ours = run_ours(scene, clean, cfg, args.frames)
+    result["ours"] = ours
+    if not args.no_peers:
+        n = min(args.peer_frames, args.frames)
+        result["peer_subset_frames"] = n
+        result["ours_on_peer_subset"] = run_ours(scene, clean, cfg, n)
+        result["nricp_amberg"] = run_nricp(scene, clean, n)
+        n_cpd = min(args.cpd_frames, n)
+        result["cpd_subset_frames"] = n_cpd
+        result["pycpd_deformable"] = run_cpd(scene, clean, n_cpd)
+    if not args.no_ablation:
+        degraded = observations(scene, args.points, degraded=True)
+        table = {}
+        for name, kw in ABLATION.items():
+            c = TrackConfig(**kw)
+            table[name] = {"clean": run_ours(scene, clean, c, args.frames),
+                           "degraded": run_ours(scene, degraded, c, args.frames)}
+            print(name, json.dumps(table[name]), file=sys.stderr, flush=True)
+        result["ablation"] = table
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
