@@ -14,6 +14,9 @@ it, so that 128 means 128³ voxels) and frame:
   error (|rendered XOR mask| / |mask|, worst camera); mean distance from our hull's points to
   the true surface.
 
+Times are the fastest of ``--repeat`` runs per frame (one at 256), for ours and Open3D alike,
+then averaged over frames: the machine is shared, and the minimum is the least disturbed.
+
 Usage: ``python bench/bench_recon.py [--frames 3] [--resolutions 64 128 256] [--quick]``.
 Prints one JSON object.
 """
@@ -128,6 +131,7 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=3, help="dancer frames per resolution")
     ap.add_argument("--resolutions", type=int, nargs="+", default=[64, 128, 256])
     ap.add_argument("--quick", action="store_true", help="one frame, 64³ and 128³")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per frame up to 128 (fastest kept)")
     args = ap.parse_args()
     if args.quick:
         args.frames, args.resolutions = 1, [64, 128]
@@ -169,13 +173,19 @@ def main() -> int:
                 "hull_to_truth_mm",
             )
         }
+        repeat = args.repeat if res <= 128 else 1
         for t in frames:
-            t0 = time.perf_counter()
-            hull = reconstruct(cams, masks[t], grid, carving=carving, meshing=meshing, frame=t)
-            acc["ours_s"].append(time.perf_counter() - t0)
+            runs = []  # the fastest of `repeat` runs: least disturbed by other jobs
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                hull = reconstruct(cams, masks[t], grid, carving=carving, meshing=meshing, frame=t)
+                runs.append((time.perf_counter() - t0, hull))
+            wall, hull = min(runs, key=lambda r: r[0])
+            acc["ours_s"].append(wall)
             for k in ("carve", "mesh", "points"):
                 acc[f"{k}_s"].append(hull.seconds[k])
-            occ_o3d, s_o3d = open3d_carve(cams, masks[t], grid)
+            o3d_runs = [open3d_carve(cams, masks[t], grid) for _ in range(repeat)]
+            occ_o3d, s_o3d = min(o3d_runs, key=lambda r: r[1])
             acc["open3d_s"].append(s_o3d)
             gt = voxelize(truth.vertices[t], truth.faces, grid)
             acc["iou_voxels"].append(iou(hull.occupancy, gt))

@@ -97,5 +97,5 @@ def run(args) -> int:
     synth_demo_scene(scene_dir, frames=args.frames, cameras=args.cameras, size=size, workers=args.workers)
     result = run_pipeline(scene_dir, run_dir, demo_config(), workers=args.workers)
     if not args.quiet:
-        print(pipeline_summary(run_dir, result))
+        print(pipeline_summary(result))
     return 0

@@ -48,5 +48,5 @@ def run(args) -> int:
     out = run_pipeline(args.scene, args.run, cfg, force=args.force, workers=args.workers,
                        scheduler=args.scheduler, stages=stages)
     if not args.quiet:
-        print(pipeline_summary(args.run, out))
+        print(pipeline_summary(out))
     return 0

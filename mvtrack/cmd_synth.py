@@ -47,7 +47,9 @@ def add_parser(subparsers, parents):
     p.add_argument("--fps", type=float, default=25.0, help="frames per second (25)")
     p.add_argument("--resolution", default="640x480", metavar="WxH", help="image size (640x480)")
     p.add_argument("--rig", choices=("ring", "dome"), default="ring", help="camera layout (ring)")
-    p.add_argument("--distortion", metavar="K1,K2,K3", help="radial lens distortion of every camera")
+    p.add_argument("--distortion", metavar="K1,K2,K3",
+                   help="radial lens distortion of every camera (write --distortion=-0.1,0.02,0 "
+                   "when k1 is negative)")
     p.add_argument("--degrade", default="", metavar="NAME=S,...", help="degradations and strengths")
     p.add_argument("--format", default="mp4,png", metavar="LIST",
                    help="colour frames as mp4 and/or png (default mp4,png)")

@@ -69,6 +69,13 @@ class RunDir:
                                  "run directory; wait for it or stop it") from None
         os.ftruncate(self._fd, 0)
         os.write(self._fd, str(os.getpid()).encode())
+        self._sweep_temp_files()
+
+    def _sweep_temp_files(self) -> None:
+        """Remove temp files left by writes that a kill interrupted (we hold the lock: none is live)."""
+        for p in self.root.rglob(".*.tmp*"):
+            if p.is_file():
+                p.unlink(missing_ok=True)
 
     # the lock dies with the process (flock), so a SIGKILLed run never leaves a stale lock
     def close(self) -> None:

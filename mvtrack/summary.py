@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from mvtrack.cmd_eval import format_summary
 
 __all__ = ["pipeline_summary", "stage_timings"]
@@ -30,7 +28,7 @@ def stage_timings(out: dict) -> dict[str, dict]:
     return rows
 
 
-def pipeline_summary(run_dir: str | Path, out: dict) -> str:
+def pipeline_summary(out: dict) -> str:
     lines = ["", f"{'stage':<8}{'frames':>8}{'s/frame':>10}{'wall s':>10}   (frames computed in this run)"]
     for stage, row in stage_timings(out).items():
         spf = "-" if row["s_per_frame"] is None else f"{row['s_per_frame']:.3f}"
@@ -46,6 +44,4 @@ def pipeline_summary(run_dir: str | Path, out: dict) -> str:
         lines.append(f"flagged frames ({len(flagged)}): " + ", ".join(flagged[:10]) + (" ..." if len(flagged) > 10 else ""))
     if out.get("eval"):
         lines += ["", format_summary(out["eval"])]
-        report = Path(out["eval"]["output_dir"]) / "report.html"
-        lines += ["", f"report: {report.resolve()}"]
     return "\n".join(lines)

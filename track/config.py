@@ -99,7 +99,7 @@ class TrackConfig:
     rigidity_weight: float = 1.0
     damping: float = 1e-3
     priors: str = "paper"
-    data_scaling: str = "inv_sigma2"
+    data_scaling: str = "constant"
     match_on: str = "blended"
     neighbor_predictions: bool = True
     mode: str = "probabilistic"

@@ -72,9 +72,8 @@ def test_sequence_exports_agree(tiny_run):
 
 
 def test_errors_are_bounded(tiny_run):
-    root, truth, out = tiny_run
-    m = json.loads((root / "run" / "eval" / "track" / "metrics.json").read_text()) \
-        if (root / "run" / "eval" / "track" / "metrics.json").exists() else out["eval"]
+    root, truth, _ = tiny_run
+    m = json.loads((root / "run" / "eval" / "metrics.json").read_text())
     # at 160x120 one pixel is ~1.5 cm on the subject and the 48^3 grid has 4 cm voxels: a hull
     # this coarse and a tracked mesh over it still overlap the silhouettes to within 25%
     assert m["silhouette"]["error"]["median"] < 0.25

@@ -169,6 +169,7 @@ def test_hull_is_cut_at_the_volume_boundary():
     masks = masks_of(cams, *sphere(radius=0.4))
     grid = VoxelGrid.from_volume([-0.6, -0.6, 0.55], [0.6, 0.6, 1.4], 32)
     hull = reconstruct(cams, masks, grid)
-    # marching cubes closes the cut half a voxel inside the volume, at the last voxel centres
+    # the field is at most +clamp inside and -clamp just outside: the cut closes between the
+    # last voxel centres and the volume's face, half a voxel below them
     assert hull.vertices[:, 2].min() >= grid.volume_min[2] - 1e-9
     assert trimesh.Trimesh(hull.vertices, hull.faces, process=False).is_watertight

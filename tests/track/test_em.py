@@ -1,0 +1,171 @@
+"""EM tracker behaviour: rigid recovery, outliers, a vanished limb, separate objects, accuracy."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from checks import EmptyResultError, config_from_dict, config_to_dict
+from data_synth.body import body_mesh
+from data_synth.scenes import make_scene
+from data_synth.skeleton import JOINT_INDEX
+from tests.track.synth import add_outliers, sample_points
+from track import FrameResult, Reference, TrackConfig, Tracker, track_sequence
+
+NOISE = 0.002  # metres: a good visual hull's point noise
+
+
+@pytest.fixture(scope="module")
+def dancer():
+    return make_scene("dancer", n_frames=60, seed=0)
+
+
+def observe(scene, frames, n=10000, **kw):
+    return [sample_points(scene.vertices[t], scene.faces, n, noise=NOISE, seed=t, **kw)
+            for t in frames]
+
+
+def run(reference, obs, config=None):
+    return list(track_sequence(reference, obs, config))
+
+
+def vertex_errors(results, truth):
+    """(T, V) distance of each tracked vertex to the same truth vertex, metres."""
+    return np.stack([np.linalg.norm(r.vertices - truth[t], axis=1) for t, r in enumerate(results)])
+
+
+def test_rigid_motion_is_recovered():
+    b = body_mesh()
+    v, f = b.vertices, b.faces
+    size = float(np.linalg.norm(np.ptp(v, axis=0)))  # bounding-box diagonal, ~2.2 m
+    rot = Rotation.from_rotvec(np.radians(3.0) * np.array([0.3, -0.4, 0.87])).as_matrix()
+    c = v.mean(axis=0)
+    moved = (v - c) @ rot.T + c + np.array([0.012, -0.016, 0.0])
+    pts, nrm = sample_points(moved, f, 20000, noise=0.0, seed=3)
+    # run to convergence: point-to-point EM creeps along the surface, the default stops early
+    res = Tracker(Reference(v, f), TrackConfig(max_iters=100, convergence=0.01)).track_frame(
+        pts, nrm)
+    # the rigid transform best fitting the tracked vertices (Kabsch)
+    a, m = v - v.mean(axis=0), res.vertices - res.vertices.mean(axis=0)
+    u, _, vt = np.linalg.svd(m.T @ a)
+    r_fit = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
+    fitted = a @ r_fit.T + res.vertices.mean(axis=0)
+    # the issue's bound: the recovered motion within 0.1% of the mesh size at every vertex
+    assert np.linalg.norm(fitted - moved, axis=1).max() <= 1e-3 * size
+    assert np.degrees(np.linalg.norm(Rotation.from_matrix(r_fit @ rot.T).as_rotvec())) < 0.2
+    # per vertex the mesh also carries the sampling jitter of 2 points per vertex: 0.15%
+    assert np.linalg.norm(res.vertices - moved, axis=1).mean() <= 1.5e-3 * size
+    assert res.energy_rigidity >= 0 and res.outlier_fraction < 0.02
+
+
+def test_sequence_api_and_warm_start(dancer):
+    ref = Reference(dancer.vertices[0], dancer.faces)
+    obs = observe(dancer, range(3))
+    results = run(ref, obs)
+    assert len(results) == 3 and all(isinstance(r, FrameResult) for r in results)
+    tracker = Tracker(ref)
+    manual, motions = [], None
+    for p, n in obs:
+        manual.append(tracker.track_frame(p, n, motions))
+        motions = manual[-1].motions
+    for a, b in zip(results, manual):
+        assert a.vertices.shape == ref.vertices.shape
+        assert np.array_equal(a.vertices, b.vertices)  # deterministic, frame t-1 warm start
+        assert np.allclose(np.linalg.norm(a.normals, axis=1), 1.0)
+        assert 1 <= a.iterations <= TrackConfig().max_iters and a.sigma > 0
+        rot = a.motions.rotations
+        assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-9)
+
+
+def test_outliers_barely_change_the_error(dancer):
+    frames = range(10)
+    ref = Reference(dancer.vertices[0], dancer.faces)
+    clean = observe(dancer, frames)
+    dirty = [add_outliers(p, n, 0.3, seed=100 + t) for t, (p, n) in enumerate(clean)]
+    e_clean = vertex_errors(run(ref, clean), dancer.vertices).mean()
+    results = run(ref, dirty)
+    e_dirty = vertex_errors(results, dancer.vertices).mean()
+    # the issue's bound: 30% outliers (uniform + floor slab) change the mean error by <= 10%
+    assert e_dirty <= 1.10 * e_clean
+    # the outlier component takes most of them (the added points are 23% of the total)
+    assert np.mean([r.outlier_fraction for r in results]) > 0.15
+
+
+def test_vanished_limb_follows_and_recovers(dancer):
+    part = np.argmax(body_mesh().weights, axis=1)
+    arm = np.isin(part, [JOINT_INDEX[j] for j in ("l_elbow", "l_wrist")])
+    frames = range(16)
+    gone = range(5, 10)
+    obs = [sample_points(dancer.vertices[t], dancer.faces, 10000, noise=NOISE, seed=t,
+                         keep_vertices=~arm if t in gone else None) for t in frames]
+    ref = Reference(dancer.vertices[0], dancer.faces)
+    e = vertex_errors(run(ref, obs), dancer.vertices)
+    e_full = vertex_errors(run(ref, observe(dancer, frames)), dancer.vertices)
+    arm_err = e[:, arm].mean(axis=1)
+    # while its points are missing the forearm stays attached (it follows the body: within
+    # 6 cm, a forearm's length is ~25 cm), and the rest of the body is unaffected
+    assert arm_err[list(gone)].max() < 0.06
+    assert e[:, ~arm].mean() <= 1.1 * e_full[:, ~arm].mean()
+    # once the points return the forearm is pulled back: within 5 mm of the unoccluded run
+    assert arm_err[-2:].mean() <= e_full[-2:, arm].mean() + 0.005
+
+
+def test_separate_objects_are_tracked_independently():
+    scene = make_scene("balls", n_frames=12, seed=0)
+    ref = Reference(scene.vertices[0], scene.faces)
+    tracker = Tracker(ref)
+    labels = tracker.patches.labels
+    for k in range(tracker.n_patches):  # no patch spans two objects
+        assert len(np.unique(scene.object_id[labels == k])) == 1
+    obs = observe(scene, range(scene.n_frames), n=6000)
+    e = vertex_errors(run(ref, obs), scene.vertices)
+    for o in range(scene.n_objects):
+        sel = scene.object_id == o
+        size = np.linalg.norm(np.ptp(scene.vertices[0, sel], axis=0))
+        # each object followed to 3% of its own size although they move independently
+        # (tumbling box, bouncing ball, deforming blob)
+        assert e[:, sel].mean() <= 0.03 * size, f"object {o}"
+
+
+@pytest.mark.slow
+def test_dancer_accuracy_and_no_drift(dancer):
+    ref = Reference(dancer.vertices[0], dancer.faces)
+    per_frame = vertex_errors(run(ref, observe(dancer, range(dancer.n_frames))),
+                              dancer.vertices).mean(axis=1)
+    # the issue's bound: mean vertex error <= 1% of the subject's height over 60 frames
+    assert per_frame.mean() <= 0.01 * dancer.height
+    # no upward drift: the last third is no worse than the worst pose in the middle
+    third = len(per_frame) // 3
+    assert per_frame[-third:].mean() <= per_frame[third:2 * third].max()
+    assert per_frame.max() <= 0.02 * dancer.height
+
+
+def test_bad_input_is_refused(dancer):
+    tracker = Tracker(Reference(dancer.vertices[0], dancer.faces))
+    p, n = observe(dancer, [0], n=500)[0]
+    with pytest.raises(ValueError, match="points"):
+        tracker.track_frame(p[:, :2], n)
+    with pytest.raises(ValueError, match="normals"):
+        tracker.track_frame(p, n[:-1])
+    with pytest.raises(ValueError, match="normals"):
+        tracker.track_frame(p, np.zeros_like(n))
+    with pytest.raises(EmptyResultError):
+        tracker.track_frame(np.zeros((0, 3)), np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="frame 1"):
+        list(track_sequence(tracker.reference, [(p, n), (p[:, :2], n)]))
+    with pytest.raises(ValueError, match="reference.faces"):
+        Reference(dancer.vertices[0], dancer.faces + 10**6)
+
+
+def test_config_validation_and_round_trip():
+    cfg = TrackConfig(priors="uniform", mode="deterministic", patch_size=3)
+    assert config_from_dict(TrackConfig, config_to_dict(cfg)) == cfg
+    for bad in ({"patch_size": 0}, {"priors": "magic"}, {"normal_threshold": 1.5},
+                {"sigma_min": 10.0}, {"outlier_proportion": 1.0}, {"data_weight": -1.0},
+                {"neighbor_predictions": "yes"}):
+        (name,) = bad
+        with pytest.raises(ValueError, match=name):
+            dataclasses.replace(cfg, **bad)
