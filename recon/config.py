@@ -109,8 +109,10 @@ class CarvingConfig:
     margin : float
         Metres added on every side of the volume of interest.
     floor_z : float or None
-        Height of the floor (metres, world z); the volume derived from the cameras starts here.
-        ``None``: no floor clipping.
+        Height of the floor (metres, world z) in scenes whose scene.json says ``"up": "z"``
+        (synthetic scenes, our convention): the volume of interest starts there, so the hull
+        never grows below the floor (cast shadows, cones under the feet). Other scenes have no
+        known floor and are not clipped; ``None`` never clips.
     max_memory_gb : float
         Budget for the grids this stage allocates; a larger estimate raises ``MvtrackError``
         with the numbers before anything is allocated.

@@ -54,18 +54,21 @@ class ReconJob:
 def make_grid(scene: Scene, carving: CarvingConfig) -> VoxelGrid:
     """The scene's voxel grid.
 
-    The volume is scene.json's, else the cameras' common view above the floor; it is grown by
-    ``carving.margin``, clipped at ``carving.floor_z`` and divided into ``carving.resolution``
-    voxels along its longest side.
+    The volume is scene.json's, else the cameras' common view (above the floor); it is grown by
+    ``carving.margin``, clipped at the floor (``carving.floor_z``, in scenes whose scene.json
+    says ``"up": "z"``) and divided into ``carving.resolution`` voxels along its longest side.
     """
+    floor = carving.floor_z if scene.meta.get("up") == "z" else None
     if scene.volume is not None:
         lo, hi = scene.volume
     else:
-        lo, hi = volume_from_cameras(scene.cameras, floor_z=carving.floor_z)
+        lo, hi = volume_from_cameras(scene.cameras, floor_z=floor)
     lo = np.array(lo, dtype=float) - carving.margin
     hi = np.array(hi, dtype=float) + carving.margin
-    if carving.floor_z is not None:
-        lo[2] = max(lo[2], carving.floor_z)
+    if floor is not None:
+        if hi[2] <= floor:
+            raise InputError(f"{scene.root}: the volume of interest lies below the floor z = {floor}")
+        lo[2] = max(lo[2], floor)
     return VoxelGrid.from_volume(lo, hi, carving.resolution)
 
 

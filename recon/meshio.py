@@ -116,24 +116,56 @@ def write_points(path: str | Path, points: np.ndarray, normals: np.ndarray) -> N
             fh.write(rec.tobytes())
 
 
+_OUR_POINT_PROPS = [f"property double {k}" for k in ("x", "y", "z", "nx", "ny", "nz")]
+
+
+def _read_our_points(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """Fast path for the layout ``write_points`` produces; None for any other PLY."""
+    with open(path, "rb") as fh:
+        head = fh.read(512)
+    end = head.find(b"end_header\n")
+    if not head.startswith(b"ply\n") or end < 0:
+        return None
+    lines = head[:end].decode("ascii", errors="replace").splitlines()
+    if len(lines) != 9 or lines[1] != "format binary_little_endian 1.0" or lines[3:9] != _OUR_POINT_PROPS:
+        return None
+    try:
+        n = int(lines[2].removeprefix("element vertex "))
+    except ValueError:
+        return None
+    body = path.read_bytes()[end + len(b"end_header\n"):]
+    if n < 0 or len(body) != n * 48:
+        raise InputError(f"{path}: {len(body)} bytes of point data, header says {n} points ({n * 48} bytes)")
+    data = np.frombuffer(body, "<f8").reshape(n, 6).astype(np.float64)
+    return data[:, :3].copy(), data[:, 3:].copy()
+
+
 def read_points(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read an oriented point cloud PLY: ``points (M, 3)``, ``normals (M, 3)`` float64.
+
+    ``M`` may be 0 (a frame whose visual hull was empty).
 
     Raises
     ------
     InputError
-        Missing file, no normals, non-finite values.
+        Missing or truncated file, no normals, non-finite values.
     """
     path = Path(path)
-    obj = _load(path)
-    pts = np.asarray(obj.vertices, dtype=np.float64)
-    attrs = getattr(obj, "metadata", {}).get("_ply_raw", {}).get("vertex", {}).get("data")
-    if attrs is not None and all(k in attrs.dtype.names for k in ("nx", "ny", "nz")):
-        nrm = np.stack([attrs["nx"], attrs["ny"], attrs["nz"]], axis=1).astype(np.float64)
-    elif isinstance(obj, trimesh.Trimesh) and "vertex_normals" in obj._cache:
-        nrm = np.asarray(obj.vertex_normals, dtype=np.float64)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    ours = _read_our_points(path)
+    if ours is not None:
+        pts, nrm = ours
     else:
-        raise InputError(f"{path}: point cloud has no normals (nx, ny, nz)")
+        obj = _load(path)
+        pts = np.asarray(obj.vertices, dtype=np.float64)
+        attrs = getattr(obj, "metadata", {}).get("_ply_raw", {}).get("vertex", {}).get("data")
+        if attrs is not None and all(k in attrs.dtype.names for k in ("nx", "ny", "nz")):
+            nrm = np.stack([attrs["nx"], attrs["ny"], attrs["nz"]], axis=1).astype(np.float64)
+        elif isinstance(obj, trimesh.Trimesh) and "vertex_normals" in obj._cache:
+            nrm = np.asarray(obj.vertex_normals, dtype=np.float64)
+        else:
+            raise InputError(f"{path}: point cloud has no normals (nx, ny, nz)")
     if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(nrm))):
         raise InputError(f"{path}: points or normals contain NaN or inf")
     return pts, nrm

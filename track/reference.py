@@ -12,7 +12,8 @@ from track.config import TrackConfig
 from track.em import Tracker
 from track.mesh import Reference
 
-__all__ = ["align_similarity", "decimate", "fit_template", "reference_from_mesh"]
+__all__ = ["align_similarity", "decimate", "fit_template", "reference_from_mesh",
+           "template_reference"]
 
 
 def decimate(vertices: np.ndarray, faces: np.ndarray, *, target_vertices: int = 5000
@@ -122,3 +123,10 @@ def fit_template(template: Reference, points: np.ndarray, normals: np.ndarray, *
     aligned = Reference(s * template.vertices @ r.T + t, template.faces)
     result = Tracker(aligned, config).track_frame(points, normals)
     return Reference(result.vertices, template.faces)
+
+
+def template_reference(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
+                       normals: np.ndarray, *, config: TrackConfig | None = None) -> Reference:
+    """``fit_template`` on arrays: template (V, 3) / (F, 3), frame 0's points and normals
+    (M, 3)."""
+    return fit_template(Reference(vertices, faces), points, normals, config=config)

@@ -94,7 +94,7 @@ def write_scene(
     root = Path(root)
     lay = SceneLayout(root)
     write_calibration(lay.calibration, cameras)
-    meta = {"fps": fps, "n_frames": len(masks_per_frame)}
+    meta = {"fps": fps, "n_frames": len(masks_per_frame), "up": "z"}
     if volume is not None:
         meta["volume"] = {"min": list(map(float, volume[0])), "max": list(map(float, volume[1]))}
     lay.scene_json.write_text(json.dumps(meta))

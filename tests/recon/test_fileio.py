@@ -99,3 +99,14 @@ def test_npz_keeps_zero_dimensional_arrays(tmp_path):
     save_npz(tmp_path / "s.npz", x=np.array(2.5), s=np.array("ok"))
     d = load_npz(tmp_path / "s.npz")
     assert d["x"].shape == () and float(d["x"]) == 2.5 and d["s"].item() == "ok"
+
+
+def test_empty_and_truncated_point_clouds(tmp_path):
+    write_points(tmp_path / "e.ply", np.zeros((0, 3)), np.zeros((0, 3)))
+    p, n = read_points(tmp_path / "e.ply")
+    assert p.shape == (0, 3) and n.shape == (0, 3)
+    write_points(tmp_path / "t.ply", np.ones((5, 3)), np.ones((5, 3)))
+    data = (tmp_path / "t.ply").read_bytes()
+    (tmp_path / "t.ply").write_bytes(data[:-10])
+    with pytest.raises(InputError, match="t.ply: 230 bytes of point data, header says 5 points"):
+        read_points(tmp_path / "t.ply")

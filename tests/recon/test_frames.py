@@ -165,10 +165,12 @@ def test_empty_hull_is_reported_by_the_cli(tmp_path, capsys):
     assert "empty visual hull in 1 frame(s) [0]" in capsys.readouterr().err
 
 
-def test_default_volume_comes_from_the_cameras(tmp_path):
+def test_default_volume_comes_from_the_cameras_above_a_known_floor(tmp_path):
     cams = ring(4, 96, 72)
     root = write_scene(tmp_path / "s", cams, [masks_of(cams, *sphere())], given_masks=True)
-    (root / "scene.json").unlink()
     grid = make_grid(Scene.open(root), CarvingConfig(resolution=40))
-    assert isinstance(grid, VoxelGrid) and grid.volume_min[2] == 0.0
+    assert isinstance(grid, VoxelGrid) and grid.volume_min[2] == 0.0  # "up": "z": floor z = 0
     assert np.all(grid.volume_min < [-0.4, -0.4, 0.4]) and np.all(grid.volume_max > [0.4, 0.4, 1.2])
+    (root / "scene.json").unlink()  # a user scene: no known floor, the common view is not cut
+    grid = make_grid(Scene.open(root), CarvingConfig(resolution=40))
+    assert grid.volume_min[2] < -0.1

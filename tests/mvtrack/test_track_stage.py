@@ -1,0 +1,99 @@
+"""The track stage at the file edge: hard frames are flagged and survived, not fatal."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from checks import InputError
+from mvtrack.track_stage import SequenceConfig, run_track_stage
+from recon.layout import RunLayout
+from recon.meshio import read_mesh, write_mesh, write_points
+from track.config import TrackConfig
+
+
+def _sphere_sequence(n_frames=6, step=0.02):
+    s = trimesh.creation.icosphere(subdivisions=4, radius=0.3)
+    v0 = np.asarray(s.vertices) + [0, 0, 1.0]
+    f = np.asarray(s.faces, dtype=np.int64)
+    return [v0 + [step * t, 0, 0] for t in range(n_frames)], f
+
+
+def _write_recon(run, verts, faces, *, skip=(), garbage=(), seed=0):
+    lay = RunLayout(run)
+    rng = np.random.default_rng(seed)
+    for t, v in enumerate(verts):
+        if t in skip:
+            continue
+        m = trimesh.Trimesh(v, faces, process=False)
+        if t in garbage:  # the "subject" is replaced by clutter far from where it was
+            pts = rng.uniform(-3, 3, size=(2000, 3)) + [10, 10, 0]
+            nrm = rng.normal(size=(2000, 3))
+        else:
+            pts, fid = trimesh.sample.sample_surface_even(m, 2000, seed=seed + t)
+            nrm = m.face_normals[fid]
+        write_mesh(lay.recon_mesh(t), v, faces)
+        write_points(lay.recon_points(t), np.asarray(pts), np.asarray(nrm))
+    return lay
+
+
+SEQ = SequenceConfig(reference_vertices=5000)
+TRACK = TrackConfig(max_iters=15)
+
+
+def test_frame_without_observations_holds_pose_and_recovers(tmp_path):
+    verts, faces = _sphere_sequence()
+    lay = _write_recon(tmp_path, verts, faces, skip=(3,))
+    # frame 3 has no recon output at all: the frame range has a hole
+    with pytest.raises(InputError, match=r"frames \[3\] missing"):
+        run_track_stage(tmp_path, TRACK, SEQ)
+    # an empty points file (empty visual hull) is a hard frame, not a hole
+    write_points(lay.recon_points(3), np.zeros((0, 3)), np.zeros((0, 3)))
+    out = run_track_stage(tmp_path, TRACK, SEQ)
+    status = {k: r["status"] for k, r in out["frames"].items()}
+    assert status["000003"] == "no_data" and all(s == "ok" for k, s in status.items() if k != "000003")
+    v2, _ = read_mesh(lay.track_mesh(2))
+    v3, _ = read_mesh(lay.track_mesh(3))
+    assert np.abs(v3 - v2).max() < 1e-6  # held the last good pose (float32 PLY)
+    # and recovers: frame 5 follows the data again (sphere centre within 5 mm of the truth)
+    v5, _ = read_mesh(lay.track_mesh(5))
+    assert np.linalg.norm(v5.mean(0) - verts[5].mean(0)) < 5e-3
+
+
+def test_diverging_frame_is_flagged_and_the_last_good_pose_kept(tmp_path):
+    verts, faces = _sphere_sequence()
+    lay = _write_recon(tmp_path, verts, faces, garbage=(2,))
+    out = run_track_stage(tmp_path, TRACK, SEQ)
+    rec = out["frames"]["000002"]
+    assert rec["status"] == "diverged" and "outlier fraction" in rec["reason"]
+    v1, _ = read_mesh(lay.track_mesh(1))
+    v2, _ = read_mesh(lay.track_mesh(2))
+    assert np.abs(v2 - v1).max() < 1e-6
+    v5, _ = read_mesh(lay.track_mesh(5))
+    assert np.linalg.norm(v5.mean(0) - verts[5].mean(0)) < 5e-3
+
+
+def test_no_recon_is_a_clear_error(tmp_path):
+    with pytest.raises(InputError, match="no reconstructed frames; run `mvtrack recon` first"):
+        run_track_stage(tmp_path, TRACK, SEQ)
+
+
+def test_template_far_from_data_is_refused(tmp_path):
+    verts, faces = _sphere_sequence(n_frames=2)
+    _write_recon(tmp_path, verts, faces)
+    far = tmp_path / "far.ply"
+    write_mesh(far, verts[0] + [5.0, 0, 0], faces)
+    with pytest.raises(InputError, match="far.ply: template unusable: .*place the template where the subject is"):
+        run_track_stage(tmp_path, TRACK, SequenceConfig(reference=str(far)))
+
+
+def test_template_with_bad_topology_is_refused(tmp_path):
+    verts, faces = _sphere_sequence(n_frames=2)
+    _write_recon(tmp_path, verts, faces)
+    bad = tmp_path / "flipped.ply"
+    f = faces.copy()
+    f[:10] = f[:10, ::-1]  # inconsistent winding
+    write_mesh(bad, verts[0], f)
+    with pytest.raises(InputError, match="flipped.ply: template unusable: .*not an oriented manifold"):
+        run_track_stage(tmp_path, TRACK, SequenceConfig(reference=str(bad)))
