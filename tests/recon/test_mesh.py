@@ -173,3 +173,13 @@ def test_hull_is_cut_at_the_volume_boundary():
     # last voxel centres and the volume's face, half a voxel below them
     assert hull.vertices[:, 2].min() >= grid.volume_min[2] - 1e-9
     assert trimesh.Trimesh(hull.vertices, hull.faces, process=False).is_watertight
+
+
+def test_isotropic_remeshing_reaches_the_edge_length(sphere_hull):
+    cams, masks, grid, _ = sphere_hull
+    h = reconstruct(cams, masks, grid, meshing=MeshingConfig(remesh_edge=0.05, n_points=100))
+    edges = h.vertices[h.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)]
+    length = np.linalg.norm(edges[:, 0] - edges[:, 1], axis=1)
+    # pymeshlab's remesher splits edges above 4/3 and collapses below 4/5 of the target
+    assert 0.04 < np.median(length) < 0.06
+    assert trimesh.Trimesh(h.vertices, h.faces, process=False).volume > 0
