@@ -67,7 +67,7 @@ def summarise(per_frame, seconds, height):
 
 
 def run_ours(scene, obs, config, frames):
-    tracker = Tracker(Reference(scene.vertices[0], scene.faces), config)
+    tracker = Tracker(Reference(scene.vertices[0], scene.faces), config, bounds=scene.volume)
     motions, per_frame, iters = None, [], []
     t0 = time.perf_counter()
     for t in range(frames):

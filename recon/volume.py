@@ -4,16 +4,17 @@ Used when a scene's ``scene.json`` gives no ``volume``. Two steps:
 
 1. ``common_view``: the box of the region seen (in front of the camera, inside its image) by at
    least ``min_views`` cameras, found by sampling a box around the rig.
-2. ``volume_from_silhouettes``: coarse carving of that box with the silhouettes (union over a
-   few frames, so a moving subject fits at every one of them), repeated on the box of the kept
-   voxels until it stops shrinking; the result is that box grown by a margin and optionally
-   clipped at a floor height.
+2. ``volume_from_silhouettes``: coarse conservative carving of that box with the silhouettes
+   (union over a few frames, so a moving subject fits at every one of them), repeated on the
+   box of the kept cells until it stops shrinking; then one carving of that box by the rule of
+   ``recon.carve`` (voxel centres) at twice the resolution. The result is the bounding box of
+   those voxels grown by one voxel and a margin, optionally clipped at a floor height.
 
 The coarse test is conservative: a cell is removed by a camera only when the pixel rectangle
 holding the projections of its 8 corners (plus a pixel) lies inside the image and holds no
-foreground pixel. So no part of the silhouettes' visual hull is lost however coarse the grid,
-and the final box exceeds the hull's bounding box by at most one cell of the last pass on each
-side (plus the margin).
+foreground pixel, and it counts as seen by every camera whose image that rectangle meets. So no
+part of the silhouettes' visual hull is lost however coarse the grid; but near the silhouette
+outlines such cells overshoot by about their own footprint, hence the final pass.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ import numpy as np
 
 from checks import EmptyResultError, InputError, check_array
 from recon.camera import Camera
-from recon.carve import NEAR, project_points
+from recon.carve import NEAR, carve, project_points
+from recon.config import CarvingConfig
+from recon.grid import VoxelGrid
 
 __all__ = ["common_view", "volume_from_silhouettes", "union_masks"]
 
@@ -32,8 +35,8 @@ _CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)],
 
 def _seen(camera: Camera, points: np.ndarray) -> np.ndarray:
     """(N,) bool: in front of ``camera`` and projecting inside its image (rounded pixel)."""
-    u, v, d = project_points(camera, points[:, 0], points[:, 1], points[:, 2])
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"):  # NaN beyond the lens fold: unseen
+        u, v, d = project_points(camera, points[:, 0], points[:, 1], points[:, 2])
         ui, vi = np.rint(u), np.rint(v)
         return (d > NEAR) & (ui >= 0) & (ui < camera.width) & (vi >= 0) & (vi < camera.height)
 
@@ -111,22 +114,34 @@ def union_masks(cameras: list[Camera], masks) -> list[np.ndarray]:
     return out
 
 
-def _carved_by(camera: Camera, sat: np.ndarray, lo_xyz: np.ndarray, step: np.ndarray) -> np.ndarray:
-    """(K,) bool: cells (lower corners ``lo_xyz`` (K, 3), size ``step`` (3,)) that ``camera``
-    shows to be empty: wholly in front, rectangle of the corner projections (+1 px) inside the
-    image, no foreground pixel in it."""
+def _classify_cells(camera: Camera, sat: np.ndarray, lo_xyz: np.ndarray, step: np.ndarray):
+    """What ``camera`` says of cells (lower corners ``lo_xyz`` (K, 3), size ``step`` (3,)).
+
+    Returns
+    -------
+    may_see : (K,) bool
+        Some point of the cell may be seen: a corner lies in front and, when all do, the
+        rectangle of the corner projections (+1 px) meets the image.
+    empty : (K,) bool
+        The cell is wholly in front, its rectangle lies inside the image and holds no
+        foreground pixel: no point of it is in this camera's silhouette.
+    """
     corners = lo_xyz[None, :, :] + (_CORNERS * step)[:, None, :]  # (8, K, 3)
-    u, v, d = project_points(camera, corners[..., 0], corners[..., 1], corners[..., 2])
+    with np.errstate(invalid="ignore"):  # NaN beyond the lens fold: never carves
+        u, v, d = project_points(camera, corners[..., 0], corners[..., 1], corners[..., 2])
+    front = np.all(d > NEAR, axis=0) & np.all(np.isfinite(u) & np.isfinite(v), axis=0)
+    some_front = np.any(d > NEAR, axis=0)
     with np.errstate(invalid="ignore"):
-        ok = np.all(d > NEAR, axis=0) & np.all(np.isfinite(u) & np.isfinite(v), axis=0)
         u0 = np.floor(np.nan_to_num(u.min(axis=0), nan=-1.0) - 1.0)
         u1 = np.ceil(np.nan_to_num(u.max(axis=0), nan=-1.0) + 1.0)
         v0 = np.floor(np.nan_to_num(v.min(axis=0), nan=-1.0) - 1.0)
         v1 = np.ceil(np.nan_to_num(v.max(axis=0), nan=-1.0) + 1.0)
-    ok &= (u0 >= 0) & (v0 >= 0) & (u1 < camera.width) & (v1 < camera.height)
-    u0, u1, v0, v1 = (np.where(ok, x, 0).astype(np.int64) for x in (u0, u1, v0, v1))
+    meets = (u1 >= 0) & (v1 >= 0) & (u0 < camera.width) & (v0 < camera.height)
+    may_see = some_front & (~front | meets)
+    inside = front & (u0 >= 0) & (v0 >= 0) & (u1 < camera.width) & (v1 < camera.height)
+    u0, u1, v0, v1 = (np.where(inside, x, 0).astype(np.int64) for x in (u0, u1, v0, v1))
     count = sat[v1 + 1, u1 + 1] - sat[v0, u1 + 1] - sat[v1 + 1, u0] + sat[v0, u0]
-    return ok & (count == 0)
+    return may_see, inside & (count == 0)
 
 
 def _carve_box(cameras, sats, lo, hi, resolution, min_views):
@@ -137,12 +152,12 @@ def _carve_box(cameras, sats, lo, hi, resolution, min_views):
     step = extent / n
     idx = np.stack(np.meshgrid(*[np.arange(k) for k in n], indexing="ij"), -1).reshape(-1, 3)
     lo_xyz = lo + idx * step
-    centres = lo_xyz + step / 2
     n_seen = np.zeros(len(idx), dtype=np.int64)
     keep = np.ones(len(idx), dtype=bool)
     for cam, sat in zip(cameras, sats, strict=True):
-        n_seen += _seen(cam, centres)
-        keep &= ~_carved_by(cam, sat, lo_xyz, step)
+        may_see, empty = _classify_cells(cam, sat, lo_xyz, step)
+        n_seen += may_see
+        keep &= ~empty
     keep &= n_seen >= min_views
     return lo_xyz[keep], step
 
@@ -152,7 +167,7 @@ def volume_from_silhouettes(
     masks,
     *,
     resolution: int = 40,
-    min_views: int = 2,
+    min_views: int | None = None,
     margin: float = 0.0,
     floor_z: float | None = None,
     search: tuple | None = None,
@@ -168,8 +183,10 @@ def volume_from_silhouettes(
     resolution : int
         Cells along the longest side of the box carved at each pass (32-48 is plenty: the
         box is refined by repeated passes).
-    min_views : int
-        Cells whose centre fewer cameras see are dropped (2: a single cone has no depth).
+    min_views : int, optional
+        Cells whose centre fewer cameras see are dropped. Default ``max(2, C // 2)``: two
+        cones alone meet far from the subject too (the dino's ring has such phantoms 1.8 m
+        away, where only two cameras look), while a subject is seen by most of the rig.
     margin : float
         Metres added on every side of the result.
     floor_z : float or None
@@ -183,9 +200,9 @@ def volume_from_silhouettes(
     Returns
     -------
     volume_min, volume_max : (3,) float64
-        Metres, world. Contains the silhouettes' visual hull (restricted to points seen by
-        ``min_views`` cameras) and exceeds its bounding box by at most one cell of the last
-        pass plus ``margin`` on each side.
+        Metres, world: the bounding box of the voxel centres kept by carving (``recon.carve``
+        rule, ``min_views``) a grid of ``2 * resolution`` voxels along the longest side of the
+        converged coarse box, grown by one voxel plus ``margin`` on each side.
 
     Raises
     ------
@@ -198,6 +215,8 @@ def volume_from_silhouettes(
         raise ValueError(f"margin: expected a finite number >= 0, got {margin!r}")
     if floor_z is not None and not np.isfinite(floor_z):
         raise ValueError(f"floor_z: expected a finite number or None, got {floor_z!r}")
+    if min_views is None:
+        min_views = max(2, len(cameras) // 2)
     if not 1 <= min_views <= len(cameras):
         raise ValueError(f"min_views: expected 1..{len(cameras)} (cameras), got {min_views}")
     united = union_masks(cameras, masks)
@@ -225,6 +244,18 @@ def volume_from_silhouettes(
         lo, hi = new_lo, new_hi
         if shrunk <= 2 * float(step.max()):  # converged: the box lost at most two cells
             break
+    # the conservative cells overshoot the hull by about a cell's footprint in each view: a
+    # last pass with the carving rule itself (voxel centres, recon.carve) on a finer grid
+    grid = VoxelGrid.from_volume(lo, hi, 2 * resolution)
+    occ = carve(cameras, united, grid, CarvingConfig(min_views=min_views))
+    if not occ.any():
+        raise EmptyResultError(
+            "volume of interest: no voxel lies inside the silhouettes of "
+            f"{min_views} or more of the cameras {[c.name for c in cameras]}"
+        )
+    ijk = np.argwhere(occ).astype(np.float64)
+    lo = grid.world_from_voxel(ijk.min(axis=0)[None])[0] - grid.spacing
+    hi = grid.world_from_voxel(ijk.max(axis=0)[None])[0] + grid.spacing
     lo, hi = lo - margin, hi + margin
     if floor_z is not None:
         lo[2] = max(lo[2], floor_z)

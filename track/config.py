@@ -56,7 +56,8 @@ class TrackConfig:
         Constant added to the denominator of the posteriors (``priors="uniform"``), against
         unnormalised Gaussians exp(-d^2 / 2 sigma^2) of value 1 at d = 0.
     bbox_margin : float
-        The outlier component's box is the observations' box grown by this (meanEdge) each side.
+        Without a scene box given to the tracker, the outlier component's box is the
+        observations' box grown by this (meanEdge) each side.
     data_weight : float
         Weight of the data term against the unit rigidity term.
     rigidity_weight : float
@@ -92,7 +93,7 @@ class TrackConfig:
     search_sigmas: float = 3.0
     max_candidates: int = 16
     requery: float = 0.5
-    outlier_proportion: float = 0.1
+    outlier_proportion: float = 0.3
     outlier_weight: float = 0.1
     bbox_margin: float = 2.0
     data_weight: float = 5.0

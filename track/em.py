@@ -78,6 +78,11 @@ class Tracker:
     reference : Reference
         The mesh to deform (its pose is the rest pose of the rigidity prior).
     config : TrackConfig, optional
+    bounds : ((3,), (3,)) float64, optional
+        Corners (min, max) of the scene's bounding box in metres, the support of the uniform
+        outlier component (Eq. 6). By default each frame's observations' box grown by
+        ``bbox_margin``; a fixed scene box keeps the outlier density independent of the
+        outliers themselves.
 
     Attributes
     ----------
@@ -87,8 +92,16 @@ class Tracker:
         Mean edge length of the reference, metres; every config length is in this unit.
     """
 
-    def __init__(self, reference: Reference, config: TrackConfig | None = None) -> None:
+    def __init__(self, reference: Reference, config: TrackConfig | None = None, *,
+                 bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         self.reference = reference
+        if bounds is not None:
+            lo = check_array(bounds[0], "bounds[0]", shape=(3,))
+            hi = check_array(bounds[1], "bounds[1]", shape=(3,))
+            if np.any(hi <= lo):
+                raise ValueError(f"bounds: expected min < max on every axis, got {lo} and {hi}")
+            bounds = (lo, hi)
+        self.bounds = bounds
         self.config = cfg = config or TrackConfig()
         x0, faces = reference.vertices, reference.faces
         self.mean_edge = mean_edge_length(x0, faces)
@@ -167,8 +180,11 @@ class Tracker:
         deterministic = cfg.mode == "deterministic"
         sigma0 = cfg.sigma0 * me
         sigma = sigma0
-        lo = points.min(axis=0) - cfg.bbox_margin * me
-        hi = points.max(axis=0) + cfg.bbox_margin * me
+        if self.bounds is not None:
+            lo, hi = self.bounds
+        else:
+            lo = points.min(axis=0) - cfg.bbox_margin * me
+            hi = points.max(axis=0) + cfg.bbox_margin * me
         outlier_density = cfg.outlier_proportion / float(np.prod(hi - lo))
         search = CandidateSearch(
             points, normals, self._cand_vertex, self.patches.labels[self._cand_vertex],
@@ -236,6 +252,7 @@ def track_sequence(
     config: TrackConfig | None = None,
     *,
     init_motions: Motions | None = None,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Iterator[FrameResult]:
     """Track ``reference`` through a sequence of observed point clouds.
 
@@ -247,13 +264,15 @@ def track_sequence(
     config : TrackConfig, optional
     init_motions : Motions, optional
         Start of the first frame (the rest pose by default).
+    bounds : ((3,), (3,)) float64, optional
+        The scene's bounding box (see ``Tracker``).
 
     Yields
     ------
     FrameResult
         One per frame; frame t starts from frame t-1's motions, sigma reset every frame.
     """
-    tracker = Tracker(reference, config)
+    tracker = Tracker(reference, config, bounds=bounds)
     motions = init_motions
     for t, (points, normals) in enumerate(observations):
         try:

@@ -151,6 +151,8 @@ class GaussNewton:
         *,
         data_scale: float,
         rigidity_scale: float,
+        extra_blocks: np.ndarray | None = None,
+        extra_grad: np.ndarray | None = None,
     ) -> StepResult:
         """One damped Gauss-Newton step.
 
@@ -166,6 +168,9 @@ class GaussNewton:
             Posterior of each pair.
         data_scale, rigidity_scale : float
             Weights of the data and rigidity terms.
+        extra_blocks, extra_grad : (P, 6, 6) float64, (P, 6) float64, optional
+            A further term's per-patch Gauss-Newton blocks J^T W J and gradient J^T W r in the
+            step's unknowns [w_k; t_k], added as given (``track.refine``'s silhouette term).
         """
         p = self.n_patches
         rot, cen = motions.rotations, motions.centres
@@ -215,6 +220,10 @@ class GaussNewton:
         diag_m = diag_mom[:, 4:13].reshape(-1, 3, 3) + sd * q
         diag = _blocks(diag_w, diag_a, diag_a, diag_m)
         diag[:, np.arange(6), np.arange(6)] += self._damp
+        if extra_blocks is not None:
+            diag += extra_blocks
+        if extra_grad is not None:
+            grad = grad + extra_grad
 
         flat = np.concatenate([diag.ravel(), upper.ravel(), upper.transpose(0, 2, 1).ravel()])
         h = sp.csc_matrix((flat[self._perm], self._indices, self._indptr), shape=(6 * p, 6 * p))

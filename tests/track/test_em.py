@@ -28,8 +28,8 @@ def observe(scene, frames, n=10000, **kw):
             for t in frames]
 
 
-def run(reference, obs, config=None):
-    return list(track_sequence(reference, obs, config))
+def run(reference, obs, config=None, bounds=None):
+    return list(track_sequence(reference, obs, config, bounds=bounds))
 
 
 def vertex_errors(results, truth):
@@ -85,8 +85,9 @@ def test_outliers_barely_change_the_error(dancer):
     ref = Reference(dancer.vertices[0], dancer.faces)
     clean = observe(dancer, frames)
     dirty = [add_outliers(p, n, 0.3, seed=100 + t) for t, (p, n) in enumerate(clean)]
-    e_clean = vertex_errors(run(ref, clean), dancer.vertices).mean()
-    results = run(ref, dirty)
+    # the outlier component lives on the scene's box (the paper's), the same for both runs
+    e_clean = vertex_errors(run(ref, clean, bounds=dancer.volume), dancer.vertices).mean()
+    results = run(ref, dirty, bounds=dancer.volume)
     e_dirty = vertex_errors(results, dancer.vertices).mean()
     # the bound: 30% outliers (uniform + floor slab) change the mean error by <= 10%
     assert e_dirty <= 1.10 * e_clean
