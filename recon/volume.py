@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import scipy.ndimage as ndi
 
 from checks import EmptyResultError, InputError, check_array
 from recon.camera import Camera
@@ -144,6 +145,22 @@ def _classify_cells(camera: Camera, sat: np.ndarray, lo_xyz: np.ndarray, step: n
     return may_see, inside & (count == 0)
 
 
+def _best_components(occ: np.ndarray, n_seen: np.ndarray) -> np.ndarray:
+    """Keep the 26-connected components of ``occ`` (3-D bool) seen by the most cameras.
+
+    A component's score is the largest ``n_seen`` (3-D int, cameras seeing the cell's centre)
+    over its cells; the components with the best score are kept. Cones of a few cameras also
+    meet far from the subject (behind it, outside the other cameras' fields of view), but only
+    the subject is seen by (nearly) the whole rig; several objects seen by all are all kept.
+    """
+    labels, n = ndi.label(occ, structure=np.ones((3, 3, 3), dtype=bool))
+    if n <= 1:
+        return occ
+    score = ndi.maximum(n_seen, labels, index=np.arange(1, n + 1))
+    best = np.flatnonzero(score == score.max()) + 1
+    return np.isin(labels, best)
+
+
 def _carve_box(cameras, sats, lo, hi, resolution, min_views):
     """Kept cells of a ``resolution``-per-longest-side grid over [lo, hi]: (K, 3) lower corners
     and the (3,) cell size."""
@@ -152,13 +169,16 @@ def _carve_box(cameras, sats, lo, hi, resolution, min_views):
     step = extent / n
     idx = np.stack(np.meshgrid(*[np.arange(k) for k in n], indexing="ij"), -1).reshape(-1, 3)
     lo_xyz = lo + idx * step
+    may_see = np.zeros(len(idx), dtype=np.int64)
     n_seen = np.zeros(len(idx), dtype=np.int64)
     keep = np.ones(len(idx), dtype=bool)
     for cam, sat in zip(cameras, sats, strict=True):
-        may_see, empty = _classify_cells(cam, sat, lo_xyz, step)
-        n_seen += may_see
+        may, empty = _classify_cells(cam, sat, lo_xyz, step)
+        may_see += may
+        n_seen += _seen(cam, lo_xyz + step / 2)
         keep &= ~empty
-    keep &= n_seen >= min_views
+    keep &= may_see >= min_views
+    keep = _best_components(keep.reshape(tuple(n)), n_seen.reshape(tuple(n))).ravel()
     return lo_xyz[keep], step
 
 
@@ -167,7 +187,7 @@ def volume_from_silhouettes(
     masks,
     *,
     resolution: int = 40,
-    min_views: int | None = None,
+    min_views: int = 2,
     margin: float = 0.0,
     floor_z: float | None = None,
     search: tuple | None = None,
@@ -183,10 +203,11 @@ def volume_from_silhouettes(
     resolution : int
         Cells along the longest side of the box carved at each pass (32-48 is plenty: the
         box is refined by repeated passes).
-    min_views : int, optional
-        Cells whose centre fewer cameras see are dropped. Default ``max(2, C // 2)``: two
-        cones alone meet far from the subject too (the dino's ring has such phantoms 1.8 m
-        away, where only two cameras look), while a subject is seen by most of the rig.
+    min_views : int
+        Cells fewer cameras see are dropped (2: a single cone has no depth). Of the connected
+        regions left, only those seen by the most cameras are kept: cones of a few cameras
+        also meet far from the subject (the dino's ring has such regions 1.8 m away, where
+        only two cameras look), while the subject is seen by (nearly) the whole rig.
     margin : float
         Metres added on every side of the result.
     floor_z : float or None
@@ -215,8 +236,6 @@ def volume_from_silhouettes(
         raise ValueError(f"margin: expected a finite number >= 0, got {margin!r}")
     if floor_z is not None and not np.isfinite(floor_z):
         raise ValueError(f"floor_z: expected a finite number or None, got {floor_z!r}")
-    if min_views is None:
-        min_views = max(2, len(cameras) // 2)
     if not 1 <= min_views <= len(cameras):
         raise ValueError(f"min_views: expected 1..{len(cameras)} (cameras), got {min_views}")
     united = union_masks(cameras, masks)
@@ -253,7 +272,10 @@ def volume_from_silhouettes(
             "volume of interest: no voxel lies inside the silhouettes of "
             f"{min_views} or more of the cameras {[c.name for c in cameras]}"
         )
-    ijk = np.argwhere(occ).astype(np.float64)
+    centres = grid.world_from_voxel(np.argwhere(occ).astype(np.float64))
+    n_seen = np.zeros(grid.shape, dtype=np.int64)
+    n_seen[occ] = sum(_seen(cam, centres).astype(np.int64) for cam in cameras)
+    ijk = np.argwhere(_best_components(occ, n_seen)).astype(np.float64)
     lo = grid.world_from_voxel(ijk.min(axis=0)[None])[0] - grid.spacing
     hi = grid.world_from_voxel(ijk.max(axis=0)[None])[0] + grid.spacing
     lo, hi = lo - margin, hi + margin

@@ -38,7 +38,7 @@ import scipy.sparse as sp
 
 from checks import EmptyResultError, check_array, check_positive
 from track.deform import Motions
-from track.em import Tracker, orthonormalise_rotations
+from track.em import Tracker
 from track.mesh import vertex_normals
 
 __all__ = ["RefineConfig", "RefineResult", "SilhouetteCamera", "refine_silhouettes",
@@ -240,6 +240,12 @@ def _crossings(phi: np.ndarray, s: np.ndarray, centre: np.ndarray, slope_min: fl
     return np.where(np.isfinite(dist[rows, j]), pos[rows, j], np.nan)
 
 
+def _orthonormal(r: np.ndarray) -> np.ndarray:
+    """Nearest rotations of (P, 3, 3) matrices (rounding drift over many steps)."""
+    u, _, vt = np.linalg.svd(r)
+    return u @ vt  # det stays +1: the inputs are rotations up to rounding
+
+
 def _projection_jacobian(camera: SilhouetteCamera, x: np.ndarray, h: float) -> np.ndarray:
     """(n, 2, 3) d(pixel)/d(world point) by central differences of step ``h`` metres."""
     n = len(x)
@@ -399,7 +405,7 @@ class _Problem:
         res = tr.solver.step(motions, empty, np.zeros(0, np.int64), np.zeros(0, np.int64),
                              np.zeros(0), data_scale=0.0, rigidity_scale=cfg.rigidity_weight,
                              extra_blocks=blocks, extra_grad=grad)
-        new = Motions(orthonormalise_rotations(res.motions.rotations), res.motions.centres)
+        new = Motions(_orthonormal(res.motions.rotations), res.motions.centres)
         return new, res.max_move
 
 
