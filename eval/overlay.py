@@ -2,7 +2,7 @@
 
 Each overlay shows the input frame, pixels where the rendered silhouette and the input disagree
 tinted (false positive: rendered but not seen, red; false negative: seen but not rendered,
-blue), the rendered silhouette's outline (yellow) and, optionally, the edges of the mesh's
+cyan), the rendered silhouette's outline (yellow) and, optionally, the edges of the mesh's
 visible triangles (the wireframe, green). A contact sheet tiles thumbnails of a few frames of
 every camera.
 """
@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 FP_RGB = (235, 50, 50)  # rendered, not in the input
-FN_RGB = (40, 110, 255)  # in the input, not rendered
+FN_RGB = (0, 225, 255)  # in the input, not rendered (cyan: stands out on dark and blue clothes)
 OUTLINE_RGB = (255, 220, 0)
 WIRE_RGB = (60, 230, 90)
 _TINT = 0.8

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import time
+import dataclasses
 from pathlib import Path
 
-from checks import InputError, config_to_dict
-from eval.config import CORRESPONDENCES, EvalConfig
-from eval.evaluate import evaluate_run
+from checks import InputError
+from eval.config import CORRESPONDENCES
 from eval.io import WHATS
-from mvtrack.progress import progress
+from mvtrack.config import load_config
 from mvtrack.rundir import RunDir
+from mvtrack.stages import eval_stage
 
 EPILOG = """examples:
   mvtrack eval runs/dancer                  the track against the input silhouettes
@@ -19,6 +19,7 @@ EPILOG = """examples:
   mvtrack eval runs/dancer --what recon     the per-frame visual hulls (-> eval/recon/)
   mvtrack eval runs/dancer --what gt        the ground truth: a check of masks and cameras
   mvtrack eval runs/dancer --no-video       skip the overlay videos (faster)
+  mvtrack eval runs/dancer --preset quality 40000 surface samples per frame
 
 outputs (run/eval/ for track, run/eval/<what>/ otherwise):
   silhouette_error.csv, metrics.json, silhouette_error.png, vertex_error.png (with ground
@@ -46,20 +47,20 @@ def add_parser(subparsers, parents):
         default="track",
         help="meshes to evaluate: RUN/track, RUN/recon or SCENE/gt/meshes (default: track)",
     )
+    p.add_argument("--config", help="TOML/JSON config file (section [eval])")
+    p.add_argument("--preset", choices=("fast", "default", "quality"), help="base preset (default: default)")
     p.add_argument("--no-video", action="store_true", help="do not write the overlay videos")
     p.add_argument(
         "--correspondence",
         choices=CORRESPONDENCES,
-        default="auto",
         help="tracked-to-truth vertex map (default auto: identity when the topology is the "
         "truth's, else nearest vertex at the first frame)",
     )
     p.add_argument(
         "--surface-samples",
         type=int,
-        default=EvalConfig.surface_samples,
         metavar="N",
-        help=f"points sampled per surface and frame for the surface distance (default {EvalConfig.surface_samples})",
+        help="points sampled per surface and frame for the surface distance (default 5000)",
     )
     p.set_defaults(func=run)
     return p
@@ -128,29 +129,27 @@ def format_summary(m: dict) -> str:
     return "\n".join(lines)
 
 
+def resolve(args):
+    """The pipeline config of a command line, eval options applied (preset < file < flags)."""
+    cfg = load_config(args.config, preset=args.preset)
+    flags = {
+        "correspondence": args.correspondence,
+        "surface_samples": args.surface_samples,
+        "overlay_videos": False if args.no_video else None,
+    }
+    try:
+        ev = dataclasses.replace(cfg.eval, **{k: v for k, v in flags.items() if v is not None})
+    except ValueError as exc:
+        raise InputError(f"eval options: {exc}") from None
+    return dataclasses.replace(cfg, eval=ev)
+
+
 def run(args) -> int:
     if not Path(args.run).is_dir():
         raise InputError(f"{args.run}: no such run directory")
-    try:
-        cfg = EvalConfig(
-            correspondence=args.correspondence,
-            surface_samples=args.surface_samples,
-            overlay_videos=not args.no_video,
-        )
-    except ValueError as exc:
-        raise InputError(f"eval options: {exc}") from None
-    t0 = time.perf_counter()
+    cfg = resolve(args)
     with RunDir(args.run) as rd:
-        metrics = evaluate_run(args.run, scene=args.scene, what=args.what, config=cfg, progress=progress)
-        rd.update(
-            eval={
-                args.what: {
-                    "config": config_to_dict(cfg),
-                    "seconds": time.perf_counter() - t0,
-                    "metrics": str(metrics["output_dir"]) + "/metrics.json",
-                }
-            }
-        )
+        metrics = eval_stage(rd, cfg, scene_dir=args.scene, what=args.what)
     if not args.quiet:
         print(format_summary(metrics))
     return 0

@@ -16,6 +16,7 @@ EPILOG = """examples:
   mvtrack recon scenes/dancer runs/dancer                      all frames, 128^3, local processes
   mvtrack recon scenes/dancer runs/dancer --resolution 192 --frames 0-49
   mvtrack recon scenes/studio runs/studio --segmentation mog2  footage + background/ plates
+  mvtrack recon scenes/uu runs/uu --floor-z 0                  imported studio: floor at z = 0
   mvtrack recon scenes/dancer runs/dancer --scheduler tcp://10.0.0.5:8786   on a Dask cluster
 
 A rerun skips frames whose outputs exist (writes are atomic); delete RUN/recon/NNNNNN.* to redo
@@ -74,6 +75,13 @@ def add_parser(subparsers, parents):
         "--lookup-table", action="store_true", help="cache voxel->pixel tables (long sequences)"
     )
     p.add_argument("--decimate", type=int, metavar="F", help="decimate each mesh to about F faces")
+    p.add_argument(
+        "--floor-z",
+        type=float,
+        metavar="Z",
+        help="clip the volume at this floor height (metres, world z) in any scene "
+        "(default: z = 0 in scenes whose scene.json says up = z, else no clip)",
+    )
     p.set_defaults(func=run)
     return p
 
@@ -99,6 +107,7 @@ def _configs(args):
             "resolution": args.resolution,
             "max_outside": args.max_outside,
             "lookup_table": True if args.lookup_table else None,
+            "floor_z": args.floor_z,
         },
         "meshing": {"n_points": args.n_points, "decimate_faces": args.decimate},
     }

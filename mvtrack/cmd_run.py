@@ -34,6 +34,8 @@ def add_parser(sub, parents):
     p.add_argument("--workers", type=int, help="local processes for recon (default: all cores)")
     p.add_argument("--scheduler", help="Dask scheduler address tcp://host:port for recon")
     p.add_argument("--stages", default=",".join(STAGES), help="comma-separated subset of recon,track,eval")
+    p.add_argument("--floor-z", type=float, metavar="Z",
+                   help="clip the volume at this floor height (metres, world z); default: z = 0 when scene.json says up = z")
     p.set_defaults(func=run)
     return p
 
@@ -45,6 +47,11 @@ def run(args) -> int:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
     cfg = load_config(args.config, preset=args.preset)
+    if args.floor_z is not None:
+        try:
+            cfg = cfg.replace("carving", floor_z=args.floor_z)
+        except ValueError as exc:
+            raise InputError(f"--floor-z: {exc}") from None
     out = run_pipeline(args.scene, args.run, cfg, force=args.force, workers=args.workers,
                        scheduler=args.scheduler, stages=stages)
     if not args.quiet:

@@ -33,7 +33,7 @@ def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frame
     scene = Scene.open(scene_dir)
     try:
         frames = list(range(scene.n_frames)) if frames is None else frames
-        grid = make_grid(scene, cfg.carving)
+        grid = make_grid(scene, cfg.carving, segmentation=cfg.segmentation)
     finally:
         scene.close()
     job = ReconJob(str(Path(scene_dir).resolve()), str(rd.root.resolve()), grid,

@@ -109,10 +109,11 @@ class CarvingConfig:
     margin : float
         Metres added on every side of the volume of interest.
     floor_z : float or None
-        Height of the floor (metres, world z) in scenes whose scene.json says ``"up": "z"``
-        (synthetic scenes, our convention): the volume of interest starts there, so the hull
-        never grows below the floor (cast shadows, cones under the feet). Other scenes have no
-        known floor and are not clipped; ``None`` never clips.
+        Height of the floor (metres, world z): the volume of interest starts there, so the hull
+        never grows below the floor (cast shadows, cones under the feet). A number clips every
+        scene (``mvtrack recon --floor-z``, e.g. 0 for the studio set, z up). ``None``: the
+        scene's own floor, z = 0 in scenes whose scene.json says ``"up": "z"`` (synthetic
+        scenes, our convention); other scenes have no known floor and are not clipped.
     max_memory_gb : float
         Budget for the grids this stage allocates; a larger estimate raises ``MvtrackError``
         with the numbers before anything is allocated.
@@ -125,7 +126,7 @@ class CarvingConfig:
     min_views: int = 2
     lookup_table: bool = False
     margin: float = 0.02
-    floor_z: float | None = 0.0
+    floor_z: float | None = None
     max_memory_gb: float = 4.0
 
     def __post_init__(self) -> None:

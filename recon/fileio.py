@@ -97,10 +97,15 @@ def read_png(path: str | Path, *, gray: bool = False) -> np.ndarray:
     return img if gray else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
+MAX_GREY_FRACTION = 0.02  # anti-aliased mask edges are fine; a grey-level photo is not a mask
+
+
 def read_mask(path: str | Path, *, shape: tuple[int, int] | None = None) -> np.ndarray:
     """Read a silhouette PNG as ``(H, W)`` bool (0 = background, > 0 = foreground).
 
-    ``shape = (H, W)`` is checked when given; a mismatch names the file.
+    ``shape = (H, W)`` is checked when given; a mismatch names the file. A mask must be binary:
+    at most 2% of its pixels may lie strictly between 0 and its maximum (anti-aliased edges),
+    otherwise it is probably an image given as a mask and is refused.
     """
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
@@ -109,6 +114,11 @@ def read_mask(path: str | Path, *, shape: tuple[int, int] | None = None) -> np.n
         img = img.max(axis=2)
     if shape is not None and img.shape != tuple(shape):
         raise InputError(f"{path}: mask has size {img.shape[1]}x{img.shape[0]}, expected {shape[1]}x{shape[0]}")
+    top = img.max(initial=0)
+    grey = np.count_nonzero((img > 0) & (img < top)) / max(img.size, 1)
+    if grey > MAX_GREY_FRACTION:
+        raise InputError(f"{path}: not a binary mask ({100 * grey:.1f}% of pixels are neither 0 nor {top}); "
+                         "masks are 0 = background, > 0 = foreground")
     return img > 0
 
 

@@ -21,12 +21,13 @@ from checks import EmptyResultError, InputError
 from recon.carve import VoxelLUT
 from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 from recon.fileio import read_mask, write_png
-from recon.grid import VoxelGrid, volume_from_cameras
+from recon.grid import VoxelGrid
 from recon.hull import reconstruct
 from recon.layout import RunLayout
 from recon.meshio import write_mesh, write_points
 from recon.scene import Scene
 from recon.segment import Segmenter
+from recon.volume import sample_frames, volume_from_silhouettes
 
 __all__ = ["ReconJob", "make_grid", "reconstruct_frame", "frame_done", "run_frames"]
 
@@ -51,18 +52,27 @@ class ReconJob:
     meshing: MeshingConfig = field(default_factory=MeshingConfig)
 
 
-def make_grid(scene: Scene, carving: CarvingConfig) -> VoxelGrid:
+def make_grid(
+    scene: Scene, carving: CarvingConfig, *, segmentation: SegmentationConfig | None = None
+) -> VoxelGrid:
     """The scene's voxel grid.
 
-    The volume is scene.json's, else the cameras' common view (above the floor); it is grown by
-    ``carving.margin``, clipped at the floor (``carving.floor_z``, in scenes whose scene.json
-    says ``"up": "z"``) and divided into ``carving.resolution`` voxels along its longest side.
+    The volume is scene.json's, else the bounding box of the visual hull of a few evenly spaced
+    frames' silhouettes (``recon.volume``; segmented with ``segmentation``, default config);
+    it is grown by ``carving.margin``, clipped at the floor (``carving.floor_z``, else z = 0 in
+    scenes whose scene.json says ``"up": "z"``) and divided into ``carving.resolution`` voxels
+    along its longest side.
     """
-    floor = carving.floor_z if scene.meta.get("up") == "z" else None
+    floor = carving.floor_z
+    if floor is None and scene.meta.get("up") == "z":
+        floor = 0.0
     if scene.volume is not None:
         lo, hi = scene.volume
     else:
-        lo, hi = volume_from_cameras(scene.cameras, floor_z=floor)
+        segmenter = Segmenter(scene, segmentation or SegmentationConfig())
+        frames = sample_frames(scene.n_frames)
+        masks = [np.stack([segmenter.mask(c.name, t) for t in frames]) for c in scene.cameras]
+        lo, hi = volume_from_silhouettes(scene.cameras, masks, floor_z=floor)
     lo = np.array(lo, dtype=float) - carving.margin
     hi = np.array(hi, dtype=float) + carving.margin
     if floor is not None:

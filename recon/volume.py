@@ -8,7 +8,7 @@ Used when a scene's ``scene.json`` gives no ``volume``. Two steps:
    (union over a few frames, so a moving subject fits at every one of them), repeated on the
    box of the kept cells until it stops shrinking; then one carving of that box by the rule of
    ``recon.carve`` (voxel centres) at twice the resolution. The result is the bounding box of
-   those voxels grown by one voxel and a margin, optionally clipped at a floor height.
+   those voxels grown by two voxels and a margin, optionally clipped at a floor height.
 
 The coarse test is conservative: a cell is removed by a camera only when the pixel rectangle
 holding the projections of its 8 corners (plus a pixel) lies inside the image and holds no
@@ -29,7 +29,7 @@ from recon.carve import NEAR, carve, project_points
 from recon.config import CarvingConfig
 from recon.grid import VoxelGrid
 
-__all__ = ["common_view", "volume_from_silhouettes", "union_masks"]
+__all__ = ["common_view", "volume_from_silhouettes", "union_masks", "sample_frames"]
 
 _CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.float64)
 
@@ -115,36 +115,6 @@ def union_masks(cameras: list[Camera], masks) -> list[np.ndarray]:
     return out
 
 
-def _classify_cells(camera: Camera, sat: np.ndarray, lo_xyz: np.ndarray, step: np.ndarray):
-    """What ``camera`` says of cells (lower corners ``lo_xyz`` (K, 3), size ``step`` (3,)).
-
-    Returns
-    -------
-    may_see : (K,) bool
-        Some point of the cell may be seen: a corner lies in front and, when all do, the
-        rectangle of the corner projections (+1 px) meets the image.
-    empty : (K,) bool
-        The cell is wholly in front, its rectangle lies inside the image and holds no
-        foreground pixel: no point of it is in this camera's silhouette.
-    """
-    corners = lo_xyz[None, :, :] + (_CORNERS * step)[:, None, :]  # (8, K, 3)
-    with np.errstate(invalid="ignore"):  # NaN beyond the lens fold: never carves
-        u, v, d = project_points(camera, corners[..., 0], corners[..., 1], corners[..., 2])
-    front = np.all(d > NEAR, axis=0) & np.all(np.isfinite(u) & np.isfinite(v), axis=0)
-    some_front = np.any(d > NEAR, axis=0)
-    with np.errstate(invalid="ignore"):
-        u0 = np.floor(np.nan_to_num(u.min(axis=0), nan=-1.0) - 1.0)
-        u1 = np.ceil(np.nan_to_num(u.max(axis=0), nan=-1.0) + 1.0)
-        v0 = np.floor(np.nan_to_num(v.min(axis=0), nan=-1.0) - 1.0)
-        v1 = np.ceil(np.nan_to_num(v.max(axis=0), nan=-1.0) + 1.0)
-    meets = (u1 >= 0) & (v1 >= 0) & (u0 < camera.width) & (v0 < camera.height)
-    may_see = some_front & (~front | meets)
-    inside = front & (u0 >= 0) & (v0 >= 0) & (u1 < camera.width) & (v1 < camera.height)
-    u0, u1, v0, v1 = (np.where(inside, x, 0).astype(np.int64) for x in (u0, u1, v0, v1))
-    count = sat[v1 + 1, u1 + 1] - sat[v0, u1 + 1] - sat[v1 + 1, u0] + sat[v0, u0]
-    return may_see, inside & (count == 0)
-
-
 def _best_components(occ: np.ndarray, n_seen: np.ndarray) -> np.ndarray:
     """Keep the 26-connected components of ``occ`` (3-D bool) seen by the most cameras.
 
@@ -161,25 +131,37 @@ def _best_components(occ: np.ndarray, n_seen: np.ndarray) -> np.ndarray:
     return np.isin(labels, best)
 
 
-def _carve_box(cameras, sats, lo, hi, resolution, min_views):
-    """Kept cells of a ``resolution``-per-longest-side grid over [lo, hi]: (K, 3) lower corners
-    and the (3,) cell size."""
-    extent = hi - lo
-    n = np.maximum(np.ceil(extent / (extent.max() / resolution) - 1e-9), 1).astype(np.int64)
-    step = extent / n
-    idx = np.stack(np.meshgrid(*[np.arange(k) for k in n], indexing="ij"), -1).reshape(-1, 3)
-    lo_xyz = lo + idx * step
-    may_see = np.zeros(len(idx), dtype=np.int64)
-    n_seen = np.zeros(len(idx), dtype=np.int64)
-    keep = np.ones(len(idx), dtype=bool)
-    for cam, sat in zip(cameras, sats, strict=True):
-        may, empty = _classify_cells(cam, sat, lo_xyz, step)
-        may_see += may
-        n_seen += _seen(cam, lo_xyz + step / 2)
-        keep &= ~empty
-    keep &= may_see >= min_views
-    keep = _best_components(keep.reshape(tuple(n)), n_seen.reshape(tuple(n))).ravel()
-    return lo_xyz[keep], step
+def _footprint_px(camera: Camera, lo: np.ndarray, hi: np.ndarray, spacing: float) -> int:
+    """Pixels covered by half a voxel diagonal at the box centre's depth (1..32)."""
+    depth = float(np.linalg.norm((lo + hi) / 2 - camera.center))
+    f = float(max(camera.K[0, 0], camera.K[1, 1]))
+    return int(np.clip(np.ceil(f * 0.87 * spacing / max(depth, 1e-6)), 1, 32))
+
+
+def _carve_pass(cameras, masks, lo, hi, resolution, min_views, *, dilate: bool):
+    """Bounding box (lo, hi) of the best components of one carving, grown by two voxels (a
+    narrow cap of the hull can fall between voxel centres) or three when ``dilate`` (what a
+    coarse pass misses lies within reach of the next one)."""
+    grid = VoxelGrid.from_volume(lo, hi, resolution)
+    if dilate:  # thin parts between coarse voxel centres survive on masks grown by a footprint
+        masks = [
+            cv2.dilate(m.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)
+            for m, r in ((m, _footprint_px(c, lo, hi, grid.spacing)) for m, c in zip(masks, cameras))
+        ]
+    occ = carve(cameras, masks, grid, CarvingConfig(min_views=min_views))
+    if not occ.any():
+        raise EmptyResultError(
+            "volume of interest: no region lies inside the silhouettes of "
+            f"{min_views} or more of the cameras {[c.name for c in cameras]}"
+        )
+    centres = grid.world_from_voxel(np.argwhere(occ).astype(np.float64))
+    n_seen = np.zeros(grid.shape, dtype=np.int64)
+    n_seen[occ] = sum(_seen(cam, centres).astype(np.int64) for cam in cameras)
+    ijk = np.argwhere(_best_components(occ, n_seen)).astype(np.float64)
+    grow = (3 if dilate else 2) * grid.spacing
+    lo = grid.world_from_voxel(ijk.min(axis=0)[None])[0] - grow
+    hi = grid.world_from_voxel(ijk.max(axis=0)[None])[0] + grow
+    return lo, hi, grid.spacing
 
 
 def volume_from_silhouettes(
@@ -191,7 +173,7 @@ def volume_from_silhouettes(
     margin: float = 0.0,
     floor_z: float | None = None,
     search: tuple | None = None,
-    max_passes: int = 6,
+    max_passes: int = 8,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bounding box of the silhouettes' visual hull, by coarse conservative carving.
 
@@ -216,14 +198,15 @@ def volume_from_silhouettes(
     search : ((3,), (3,)) float64, optional
         Box to carve (metres, world); default ``common_view(cameras, min_views=min_views)``.
     max_passes : int
-        Carving passes at most; each one carves the previous box's kept cells.
+        Carving passes at most; each one carves the previous pass's box, until no side moves
+        by more than 3.5 voxels.
 
     Returns
     -------
     volume_min, volume_max : (3,) float64
         Metres, world: the bounding box of the voxel centres kept by carving (``recon.carve``
         rule, ``min_views``) a grid of ``2 * resolution`` voxels along the longest side of the
-        converged coarse box, grown by one voxel plus ``margin`` on each side.
+        converged coarse box, grown by two voxels plus ``margin`` on each side.
 
     Raises
     ------
@@ -250,35 +233,25 @@ def volume_from_silhouettes(
         lo[2] = max(lo[2], floor_z)
         if hi[2] <= lo[2]:
             raise InputError(f"volume of interest: the searched box lies below the floor z = {floor_z}")
-    sats = [cv2.integral(m.astype(np.uint8)).astype(np.int64) for m in united]
-    for _ in range(max_passes):
-        kept, step = _carve_box(cameras, sats, lo, hi, resolution, min_views)
-        if len(kept) == 0:
-            raise EmptyResultError(
-                "volume of interest: no region lies inside the silhouettes of "
-                f"{min_views} or more of the cameras {[c.name for c in cameras]}"
-            )
-        new_lo, new_hi = kept.min(axis=0), kept.max(axis=0) + step
-        shrunk = np.max((new_lo - lo).clip(0) + (hi - new_hi).clip(0))
+    for n_pass in range(max_passes - 1):
+        new_lo, new_hi, spacing = _carve_pass(cameras, united, lo, hi, resolution, min_views,
+                                              dilate=True)
+        new_lo, new_hi = np.maximum(new_lo, lo), np.minimum(new_hi, hi)
+        # converged when no side moved by more than the three voxels the pass grows it by
+        converged = max(np.abs(new_lo - lo).max(), np.abs(new_hi - hi).max()) <= 3.5 * spacing
         lo, hi = new_lo, new_hi
-        if shrunk <= 2 * float(step.max()):  # converged: the box lost at most two cells
+        if converged and n_pass >= 2:  # the first passes may keep far cone crossings
             break
-    # the conservative cells overshoot the hull by about a cell's footprint in each view: a
-    # last pass with the carving rule itself (voxel centres, recon.carve) on a finer grid
-    grid = VoxelGrid.from_volume(lo, hi, 2 * resolution)
-    occ = carve(cameras, united, grid, CarvingConfig(min_views=min_views))
-    if not occ.any():
-        raise EmptyResultError(
-            "volume of interest: no voxel lies inside the silhouettes of "
-            f"{min_views} or more of the cameras {[c.name for c in cameras]}"
-        )
-    centres = grid.world_from_voxel(np.argwhere(occ).astype(np.float64))
-    n_seen = np.zeros(grid.shape, dtype=np.int64)
-    n_seen[occ] = sum(_seen(cam, centres).astype(np.int64) for cam in cameras)
-    ijk = np.argwhere(_best_components(occ, n_seen)).astype(np.float64)
-    lo = grid.world_from_voxel(ijk.min(axis=0)[None])[0] - grid.spacing
-    hi = grid.world_from_voxel(ijk.max(axis=0)[None])[0] + grid.spacing
+    lo, hi, _ = _carve_pass(cameras, united, lo, hi, 2 * resolution, min_views, dilate=False)
     lo, hi = lo - margin, hi + margin
     if floor_z is not None:
         lo[2] = max(lo[2], floor_z)
     return lo, hi
+
+
+def sample_frames(n_frames: int, count: int = 5) -> list[int]:
+    """Up to ``count`` evenly spaced frame indices of ``0 .. n_frames - 1``, first and last
+    included (a moving subject's volume is the union over the sequence)."""
+    if n_frames < 1:
+        raise ValueError(f"n_frames: expected >= 1, got {n_frames}")
+    return sorted({int(round(x)) for x in np.linspace(0, n_frames - 1, min(count, n_frames))})

@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+import os
 import cv2
 import numpy as np
 import scipy.sparse as sp
@@ -221,9 +222,13 @@ def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear samples of a float32 image at (n, 2) pixel positions (edge values beyond)."""
     if len(uv) == 0:
         return np.zeros(0)
-    m = uv.astype(np.float32).reshape(-1, 1, 2)
+    n = len(uv)
+    cols = 1024  # remap wants maps of fewer than 32767 rows and columns
+    m = np.zeros((-(-n // cols) * cols, 2), np.float32)
+    m[:n] = uv
+    m = m.reshape(-1, cols, 2)
     out = cv2.remap(image, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(-1).astype(np.float64)
+    return out.reshape(-1)[:n].astype(np.float64)
 
 
 def _crossings(phi: np.ndarray, s: np.ndarray, centre: np.ndarray, slope_min: float) -> np.ndarray:
@@ -468,12 +473,20 @@ def refine_silhouettes(
     best = _score(ev.error, weights0)
     damping, floor = cfg.damping, 0.01 * cfg.damping
     accepted = it = 0
+    best_m, best_ev = motions, ev
     for it in range(1, cfg.iterations + 1):
         if len(ev.rows.vertex) == 0:
             break
         trial, move = problem.step(motions, ev.rows, damping)
         ev_trial = problem.evaluate(trial)
         score = _score(ev_trial.error, weights0)
+        if os.environ.get("REFINE_DEBUG"):
+            print(f"  it {it} damping {damping:.3g} score {best:.4f} -> {score:.4f} move {move/tracker.mean_edge:.3f} rows {len(ev.rows.vertex)}")
+        if os.environ.get("REFINE_ALWAYS"):
+            motions, ev = trial, ev_trial
+            if score < best:
+                best, best_m, best_ev = score, trial, ev_trial
+            continue
         if score <= best:
             motions, ev, best = trial, ev_trial, score
             accepted += 1
@@ -482,6 +495,8 @@ def refine_silhouettes(
                 break
         else:
             damping *= 4.0
+    if os.environ.get("REFINE_ALWAYS"):
+        motions, ev = best_m, best_ev
     vertices = tracker.vertices_of(motions)
     return RefineResult(
         motions=motions,

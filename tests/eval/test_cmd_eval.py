@@ -58,3 +58,19 @@ def test_cli_user_errors_exit_2_with_one_line(tmp_path, capsys):
     assert "recon" in capsys.readouterr().err
     assert main(["eval", str(run.root), "--surface-samples", "0"]) == 2
     assert "surface_samples" in capsys.readouterr().err
+
+
+def test_cli_options_layer_preset_then_file_then_flags(tmp_path, capsys):
+    scene, run, *_ = write_tiny_scene(tmp_path)
+    cfg_file = tmp_path / "eval.toml"
+    cfg_file.write_text("[eval]\nsurface_samples = 321\ncorrespondence = 'nearest'\ncontact_frames = 2\n")
+    rc = main(
+        ["eval", str(run.root), "--preset", "fast", "--config", str(cfg_file), "--correspondence", "identity", "-q"]
+    )
+    assert rc == 0
+    used = json.loads(run.run_json.read_text())["eval"]["track"]["config"]
+    # fast preset: no videos; the file: 321 samples; the flag beats the file's correspondence
+    assert used["overlay_videos"] is False and used["surface_samples"] == 321
+    assert used["correspondence"] == "identity" and used["contact_frames"] == 2
+    m = json.loads((run.eval_dir / "metrics.json").read_text())
+    assert m["ground_truth"]["correspondence"] == "identity"

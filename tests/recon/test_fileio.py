@@ -110,3 +110,16 @@ def test_empty_and_truncated_point_clouds(tmp_path):
     (tmp_path / "t.ply").write_bytes(data[:-10])
     with pytest.raises(InputError, match="t.ply: 230 bytes of point data, header says 5 points"):
         read_points(tmp_path / "t.ply")
+
+
+def test_non_binary_mask_is_refused_but_antialiased_edges_pass(tmp_path):
+    rng = np.random.default_rng(4)
+    photo = rng.integers(0, 256, (40, 50), dtype=np.uint8)
+    write_png(tmp_path / "photo.png", photo)
+    with pytest.raises(InputError, match=r"photo.png: not a binary mask \(\d+\.\d% of pixels"):
+        read_mask(tmp_path / "photo.png")
+    mask = np.zeros((40, 50), np.uint8)
+    mask[10:30, 10:40] = 255
+    mask[10, 10:40] = 128  # one anti-aliased edge row: 30 of 2000 pixels = 1.5%
+    write_png(tmp_path / "aa.png", mask)
+    assert read_mask(tmp_path / "aa.png").sum() == 20 * 30

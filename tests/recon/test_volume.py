@@ -36,8 +36,8 @@ def hull_excess_bound(n_cams: int, spacing: float) -> float:
 
     A ring of n cameras sees the sphere through n tangent cones; their intersection reaches
     r (1 / cos(pi / n) - 1) past the sphere between two views (a regular n-gon around a
-    circle), a little more in perspective, plus the final voxel of the box (1 spacing) and
-    pixel rounding (another spacing)."""
+    circle), a little more in perspective, plus the two voxels the box is grown by and pixel
+    rounding (another voxel)."""
     return 1.3 * RADIUS * (1 / np.cos(np.pi / n_cams) - 1) + 3 * spacing
 
 

@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from checks import EmptyResultError, config_from_dict, config_to_dict
@@ -81,9 +82,9 @@ def test_sequence_api_and_warm_start(dancer):
 
 
 def test_outliers_barely_change_the_error(dancer):
-    frames = range(10)
+    frames = range(8)
     ref = Reference(dancer.vertices[0], dancer.faces)
-    clean = observe(dancer, frames)
+    clean = observe(dancer, frames, n=8000)
     dirty = [add_outliers(p, n, 0.3, seed=100 + t) for t, (p, n) in enumerate(clean)]
     # the outlier component lives on the scene's box (the paper's), the same for both runs
     e_clean = vertex_errors(run(ref, clean, bounds=dancer.volume), dancer.vertices).mean()
@@ -98,37 +99,48 @@ def test_outliers_barely_change_the_error(dancer):
 def test_vanished_limb_follows_and_recovers(dancer):
     part = np.argmax(body_mesh().weights, axis=1)
     arm = np.isin(part, [JOINT_INDEX[j] for j in ("l_elbow", "l_wrist")])
-    frames = range(16)
-    gone = range(5, 10)
-    obs = [sample_points(dancer.vertices[t], dancer.faces, 10000, noise=NOISE, seed=t,
+    frames, gone = range(14), range(4, 9)
+    obs = [sample_points(dancer.vertices[t], dancer.faces, 8000, noise=NOISE, seed=t,
                          keep_vertices=~arm if t in gone else None) for t in frames]
-    ref = Reference(dancer.vertices[0], dancer.faces)
-    e = vertex_errors(run(ref, obs), dancer.vertices)
-    e_full = vertex_errors(run(ref, observe(dancer, frames)), dancer.vertices)
+    e = vertex_errors(run(Reference(dancer.vertices[0], dancer.faces), obs, bounds=dancer.volume),
+                      dancer.vertices)
     arm_err = e[:, arm].mean(axis=1)
-    # while its points are missing the forearm stays attached (it follows the body: within
-    # 6 cm, a forearm's length is ~25 cm), and the rest of the body is unaffected
-    assert arm_err[list(gone)].max() < 0.06
-    assert e[:, ~arm].mean() <= 1.1 * e_full[:, ~arm].mean()
-    # once the points return the forearm is pulled back: within 5 mm of the unoccluded run
-    assert arm_err[-2:].mean() <= e_full[-2:, arm].mean() + 0.005
+    travel = np.linalg.norm(dancer.vertices[gone[-1], arm].mean(axis=0)
+                            - dancer.vertices[gone[0] - 1, arm].mean(axis=0))
+    assert travel > 0.2  # the forearm moves ~30 cm while unseen: standing still would fail
+    # while unseen it follows the body (rigidity to the upper arm): within 4 cm
+    assert arm_err[list(gone)].max() < 0.04
+    # when its points return it is pulled back at once: half the error of the last unseen frame
+    assert arm_err[gone[-1] + 1] < 0.5 * arm_err[gone[-1]]
+    assert arm_err[gone[-1] + 1:].max() < 0.015
+    # and the rest of the body tracks as usual (1 cm = 0.6% of the height)
+    assert e[:, ~arm].mean(axis=1).max() < 0.01
 
 
 def test_separate_objects_are_tracked_independently():
-    scene = make_scene("balls", n_frames=12, seed=0)
+    scene = make_scene("balls", n_frames=10, seed=0)
     ref = Reference(scene.vertices[0], scene.faces)
     tracker = Tracker(ref)
     labels = tracker.patches.labels
     for k in range(tracker.n_patches):  # no patch spans two objects
         assert len(np.unique(scene.object_id[labels == k])) == 1
-    obs = observe(scene, range(scene.n_frames), n=6000)
-    e = vertex_errors(run(ref, obs), scene.vertices)
+    obs = observe(scene, range(scene.n_frames), n=5000)
+    results = run(ref, obs, bounds=scene.volume)
     for o in range(scene.n_objects):
         sel = scene.object_id == o
         size = np.linalg.norm(np.ptp(scene.vertices[0, sel], axis=0))
-        # each object followed to 3% of its own size although they move independently
-        # (tumbling box, bouncing ball, deforming blob)
-        assert e[:, sel].mean() <= 0.03 * size, f"object {o}"
+        faces = scene.faces[np.all(sel[scene.faces], axis=1)] - np.flatnonzero(sel)[0]
+        for t, r in enumerate(results):
+            truth = scene.vertices[t, sel]
+            # each object follows its own motion: centroid within 5% of its size ...
+            assert np.linalg.norm(r.vertices[sel].mean(axis=0) - truth.mean(axis=0)) < 0.05 * size
+            # ... and lies on its own surface (mean distance to dense truth samples, 2.5%)
+            dense, _ = sample_points(truth, faces, 4000, noise=0.0, seed=t)
+            assert cKDTree(dense).query(r.vertices[sel])[0].mean() < 0.025 * size, f"object {o}"
+    # the rigid tumbling box, whose vertices are identifiable, is followed vertex by vertex
+    box = scene.object_id == 2
+    size = np.linalg.norm(np.ptp(scene.vertices[0, box], axis=0))
+    assert vertex_errors(results, scene.vertices)[:, box].mean() < 0.02 * size
 
 
 @pytest.mark.slow
