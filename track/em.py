@@ -194,8 +194,9 @@ class Tracker:
         post = None
         converged = False
         step = None
-        it = 0
-        for it in range(1, cfg.max_iters + 1):
+        n_iter = 0
+        for _ in range(cfg.max_iters):
+            n_iter += 1
             pos, _ = predict(x0, c0, motions, b.vertex, b.patch)
             own_pos = pos[self._own]
             if cfg.match_on == "blended":
@@ -238,7 +239,7 @@ class Tracker:
             normals=vertex_normals(vertices, self.reference.faces),
             motions=motions,
             sigma=sigma,
-            iterations=it,
+            iterations=n_iter,
             converged=converged,
             outlier_fraction=float(post.outlier.mean()),
             energy_data=step.energy_data,

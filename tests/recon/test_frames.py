@@ -165,12 +165,18 @@ def test_empty_hull_is_reported_by_the_cli(tmp_path, capsys):
     assert "empty visual hull in 1 frame(s) [0]" in capsys.readouterr().err
 
 
-def test_default_volume_comes_from_the_cameras_above_a_known_floor(tmp_path):
+def test_default_volume_comes_from_the_silhouettes_and_the_floor_clips(tmp_path):
     cams = ring(4, 96, 72)
     root = write_scene(tmp_path / "s", cams, [masks_of(cams, *sphere())], given_masks=True)
     grid = make_grid(Scene.open(root), CarvingConfig(resolution=40))
-    assert isinstance(grid, VoxelGrid) and grid.volume_min[2] == 0.0  # "up": "z": floor z = 0
+    # the sphere (radius 0.4 at z = 0.8) fits, and the box is not the cameras' whole common
+    # view: 4 cameras' cones reach r (sqrt(2) - 1) = 0.17 m past the sphere between two views,
+    # plus the 0.02 m margin and a few voxels
     assert np.all(grid.volume_min < [-0.4, -0.4, 0.4]) and np.all(grid.volume_max > [0.4, 0.4, 1.2])
-    (root / "scene.json").unlink()  # a user scene: no known floor, the common view is not cut
+    assert np.all(grid.volume_min > [-0.65, -0.65, 0.15]) and np.all(grid.volume_max < [0.65, 0.65, 1.45])
+    # an explicit floor clips any scene; "up": "z" scenes clip at z = 0 by default (not binding here)
+    grid = make_grid(Scene.open(root), CarvingConfig(resolution=40, floor_z=0.8))
+    assert grid.volume_min[2] == 0.8 and grid.volume_max[2] > 1.2
+    (root / "scene.json").unlink()  # a user scene: no known floor
     grid = make_grid(Scene.open(root), CarvingConfig(resolution=40))
-    assert grid.volume_min[2] < -0.1
+    assert grid.volume_min[2] < 0.4

@@ -72,7 +72,7 @@ def test_sequence_api_and_warm_start(dancer):
     for p, n in obs:
         manual.append(tracker.track_frame(p, n, motions))
         motions = manual[-1].motions
-    for a, b in zip(results, manual):
+    for a, b in zip(results, manual, strict=True):
         assert a.vertices.shape == ref.vertices.shape
         assert np.array_equal(a.vertices, b.vertices)  # deterministic, frame t-1 warm start
         assert np.allclose(np.linalg.norm(a.normals, axis=1), 1.0)
@@ -182,3 +182,18 @@ def test_config_validation_and_round_trip():
         (name,) = bad
         with pytest.raises(ValueError, match=name):
             dataclasses.replace(cfg, **bad)
+
+
+@pytest.mark.parametrize("option", [
+    {"priors": "uniform"}, {"data_scaling": "inv_sigma2"}, {"match_on": "patch"},
+    {"neighbor_predictions": False}, {"mode": "deterministic"}])
+def test_every_option_tracks_a_small_motion(option):
+    b = body_mesh()
+    moved = b.vertices + np.array([0.01, -0.015, 0.005])  # 1.9 cm, about one edge
+    pts, nrm = sample_points(moved, b.faces, 8000, noise=NOISE, seed=5)
+    res = Tracker(Reference(b.vertices, b.faces), TrackConfig(**option)).track_frame(pts, nrm)
+    # every variant closes most of the gap: mean error under a third of the motion
+    assert np.linalg.norm(res.vertices - moved, axis=1).mean() < 0.006
+    if option.get("mode") == "deterministic":
+        assert res.sigma == pytest.approx(TrackConfig().sigma0 * Tracker(
+            Reference(b.vertices, b.faces)).mean_edge)  # fixed sigma
