@@ -3,7 +3,8 @@ pycpd's deformable CPD, plus the ablation table of the tracker's options.
 
 Observations: the dancer truth sampled to ``--points`` noisy points with normals per frame
 (2 mm noise); the reference is the truth's frame 0 (same vertex order, so the vertex error is
-the distance to the same truth vertex). The degraded variant adds 30% outliers (half uniform in
+the distance to the same truth vertex). Wall and CPU seconds are both reported (the machine may
+be shared; CPU time is less sensitive to other load). The degraded variant adds 30% outliers (half uniform in
 the volume, half a floor slab like carved shadows) and removes the left forearm's points for a
 third of the sequence (an occluder). Every method starts frame t from its own frame t-1 result.
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -53,12 +55,13 @@ def errors(vertices, truth):
     return float(e.mean()), float(e.max())
 
 
-def summarise(per_frame, seconds, height):
+def summarise(per_frame, seconds, cpu_seconds, height):
     per_frame = np.asarray(per_frame)
     third = max(len(per_frame) // 3, 1)
     return {
         "frames": len(per_frame),
         "seconds_per_frame": round(seconds / len(per_frame), 4),
+        "cpu_seconds_per_frame": round(cpu_seconds / len(per_frame), 4),
         "mean_error_m": round(float(per_frame[:, 0].mean()), 5),
         "mean_error_pct_height": round(100 * float(per_frame[:, 0].mean()) / height, 3),
         "max_error_m": round(float(per_frame[:, 1].max()), 4),
@@ -69,13 +72,14 @@ def summarise(per_frame, seconds, height):
 def run_ours(scene, obs, config, frames):
     tracker = Tracker(Reference(scene.vertices[0], scene.faces), config, bounds=scene.volume)
     motions, per_frame, iters = None, [], []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for t in range(frames):
         r = tracker.track_frame(*obs[t], motions)
         motions = r.motions
         per_frame.append(errors(r.vertices, scene.vertices[t]))
         iters.append(r.iterations)
-    out = summarise(per_frame, time.perf_counter() - t0, scene.height)
+    out = summarise(per_frame, time.perf_counter() - t0, time.process_time() - c0,
+                    scene.height)
     out["mean_iterations"] = round(float(np.mean(iters)), 2)
     return out
 
@@ -86,14 +90,15 @@ def run_nricp(scene, obs, frames):
 
     verts = scene.vertices[0].copy()
     per_frame = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for t in range(frames):
         src = trimesh.Trimesh(verts, scene.faces, process=False)
         # a face-less Trimesh: trimesh 4.x fails on a bare PointCloud target
         target = trimesh.Trimesh(obs[t][0], np.zeros((0, 3), dtype=np.int64), process=False)
         verts = np.asarray(nricp_amberg(src, target, distance_threshold=0.1))
         per_frame.append(errors(verts, scene.vertices[t]))
-    return summarise(per_frame, time.perf_counter() - t0, scene.height)
+    return summarise(per_frame, time.perf_counter() - t0, time.process_time() - c0,
+                    scene.height)
 
 
 def run_cpd(scene, obs, frames):
@@ -101,7 +106,7 @@ def run_cpd(scene, obs, frames):
 
     verts = scene.vertices[0].copy()
     per_frame = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for t in range(frames):
         # sigma2 of a warm start (the tracker's 4 meanEdge), not pycpd's all-pairs default
         reg = DeformableRegistration(X=np.array(obs[t][0]), Y=np.array(verts), alpha=2.0,
@@ -110,17 +115,15 @@ def run_cpd(scene, obs, frames):
         verts, _ = reg.register()
         verts = np.asarray(verts)
         per_frame.append(errors(verts, scene.vertices[t]))
-    return summarise(per_frame, time.perf_counter() - t0, scene.height)
+    return summarise(per_frame, time.perf_counter() - t0, time.process_time() - c0,
+                    scene.height)
 
 
-ABLATION = {
+ABLATION = {  # each row changes one option of the default (see docs/tracking.md)
     "default": {},
     "priors=uniform": {"priors": "uniform"},
-    "priors=paper": {"priors": "paper"},
     "data_scaling=inv_sigma2": {"data_scaling": "inv_sigma2"},
-    "data_scaling=constant": {"data_scaling": "constant"},
     "match_on=patch": {"match_on": "patch"},
-    "match_on=blended": {"match_on": "blended"},
     "neighbor_predictions=False": {"neighbor_predictions": False},
     "mode=deterministic": {"mode": "deterministic"},
 }
@@ -139,7 +142,8 @@ def main() -> int:
     args = ap.parse_args()
 
     scene = make_scene("dancer", n_frames=args.frames, seed=0)
-    result = {"scene": "dancer", "frames": args.frames, "points_per_frame": args.points,
+    result = {"load_average_1min_at_start": round(os.getloadavg()[0], 2),
+              "scene": "dancer", "frames": args.frames, "points_per_frame": args.points,
               "vertices": int(scene.vertices.shape[1]), "height_m": round(scene.height, 3),
               "noise_m": NOISE, "default_config": None}
     clean = observations(scene, args.points, degraded=False)
@@ -165,6 +169,7 @@ def main() -> int:
                            "degraded": run_ours(scene, degraded, c, args.frames)}
             print(name, json.dumps(table[name]), file=sys.stderr, flush=True)
         result["ablation"] = table
+    result["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result, indent=1))
     return 0
 

@@ -313,6 +313,7 @@ def evaluate_run(
         "config": config_to_dict(cfg),
         "silhouette": sil,
         "ground_truth": gt,
+        "flagged_frames": io.flagged_frames(run_root),
         "outputs": {
             "csv": "silhouette_error.csv",
             "figures": list(figures.values()),

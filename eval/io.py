@@ -172,3 +172,28 @@ def read_silhouette_csv(path: str | Path) -> list[dict]:
             }
             for r in reader
         ]
+
+
+FLAGGED = {"recon": ("empty",), "track": ("no_data", "diverged")}
+
+
+def flagged_frames(run_root: str | Path) -> list[dict]:
+    """Frames the stages flagged in ``run.json`` (empty hull, no observations, divergence).
+
+    Returns
+    -------
+    list of dict
+        ``frame``, ``stage``, ``status``, ``reason`` — sorted by frame; empty without run.json.
+    """
+    path = RunLayout(run_root).run_json
+    if not path.is_file():
+        return []
+    state = read_json(path)
+    out = []
+    for stage, bad in FLAGGED.items():
+        for key, rec in (state.get(stage) or {}).get("frames", {}).items():
+            if isinstance(rec, dict) and rec.get("status") in bad:
+                reason = rec.get("reason") or rec.get("message") or {
+                    "empty": "empty visual hull", "no_data": "no observations: last good pose held"}.get(rec["status"], "")
+                out.append({"frame": int(key), "stage": stage, "status": rec["status"], "reason": reason})
+    return sorted(out, key=lambda r: (r["frame"], r["stage"]))

@@ -138,6 +138,9 @@ def write_report(
                     f"excess acceleration (truth {1000 * j['truth_mean']:.2f})",
                 )
             )
+    flagged = metrics.get("flagged_frames") or []
+    if flagged:
+        cards.append(_card(str(len(flagged)), "flagged frames (see below)", "bad"))
     corr = html.escape(str(gt["correspondence"]) if gt else "no ground truth")
     parts = [
         "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>",
@@ -151,6 +154,12 @@ def write_report(
     ]
     for caption, rel in figures.items():
         parts.append(f"<section><h2>{html.escape(caption)}</h2>{_figure(rel, caption)}</section>")
+    if flagged:
+        rows = "".join(f"<tr><td>{r['frame']}</td><td>{html.escape(r['stage'])}</td><td>{html.escape(r['status'])}"
+                       f"</td><td>{html.escape(str(r['reason']))}</td></tr>" for r in flagged)
+        parts.append("<section><h2>Flagged frames</h2><p>Frames a stage could not process normally; tracking "
+                     "held the last good pose through them.</p><table><tr><th>frame</th><th>stage</th><th>status"
+                     f"</th><th>reason</th></tr>{rows}</table></section>")
     rows = "".join(
         f"<tr><td>{html.escape(cam)}</td><td>{_pct(s['mean'])}</td><td>{_pct(s['median'])}</td>"
         f"<td>{_pct(s[pkey])}</td><td>{_pct(s['max'])}</td><td>{s['n_undefined']}</td></tr>"

@@ -327,9 +327,16 @@ class _Problem:
             & (uv[:, 1] <= H - 2)
         ray = x - centre
         cos = np.einsum("ij,ij->i", n, ray) / np.linalg.norm(ray, axis=1)
-        sdf_r = signed_distance(rendered)
+        # The rendered distance field is only read near its boundary: crop to the silhouette.
+        rows_any, cols_any = np.flatnonzero(rendered.any(axis=1)), np.flatnonzero(rendered.any(axis=0))
+        if len(rows_any) == 0:
+            return None, error
+        pad = int(np.ceil(2 * cfg.rim_band + 4))
+        r0, c0 = max(rows_any[0] - pad, 0), max(cols_any[0] - pad, 0)
+        sdf_r = signed_distance(rendered[r0:rows_any[-1] + pad + 1, c0:cols_any[-1] + pad + 1])
+        origin = np.array([c0, r0], dtype=np.float64)
         phi_in = _sample(sdf_in, uv)
-        near_r = np.abs(_sample(sdf_r, uv)) < cfg.rim_band
+        near_r = np.abs(_sample(sdf_r, uv - origin)) < cfg.rim_band
         rim = np.flatnonzero(valid & (np.abs(cos) < cfg.rim_cosine) & near_r)
         out = np.flatnonzero(valid & ~(np.abs(cos) < cfg.rim_cosine) & (phi_in > cfg.outside_margin)
                              & (phi_in < cfg.search_range))
@@ -341,12 +348,13 @@ class _Problem:
         nr = len(rim)
         m = np.einsum("nij,nj->ni", jac[:nr], n[rim])
         m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
-        line = uv[rim, None, :] + self.s[None, :, None] * m[:, None, :]
-        flat = line.reshape(-1, 2)
-        phi_r_line = _sample(sdf_r, flat).reshape(nr, -1)
-        phi_in_line = _sample(sdf_in, flat).reshape(nr, -1)
-        s_r = _crossings(phi_r_line, self.s, np.zeros(nr), 0.0)
+        short = self.s[np.abs(self.s) <= cfg.rim_band + 1.5]
+        line = uv[rim, None, :] + short[None, :, None] * m[:, None, :] - origin
+        phi_r_line = _sample(sdf_r, line.reshape(-1, 2)).reshape(nr, -1)
+        s_r = _crossings(phi_r_line, short, np.zeros(nr), 0.0)
         s_r = np.where(np.abs(s_r) <= cfg.rim_band + 1.0, s_r, np.nan)
+        line = uv[rim, None, :] + self.s[None, :, None] * m[:, None, :]
+        phi_in_line = _sample(sdf_in, line.reshape(-1, 2)).reshape(nr, -1)
         s_i = _crossings(phi_in_line, self.s, np.nan_to_num(s_r), cfg.edge_agreement)
         target = uv[rim] + np.nan_to_num(s_i)[:, None] * m
         at_border = (target[:, 0] < 1) | (target[:, 0] > W - 2) | (target[:, 1] < 1) \

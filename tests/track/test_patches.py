@@ -11,13 +11,14 @@ from scipy.spatial.transform import Rotation
 
 from track.deform import (
     Motions,
+    blend_normals,
     blend_vertices,
     blending_weights,
     rigidity_energy,
     rigidity_terms,
     rotations_from_axis_angle,
 )
-from track.mesh import edges_of
+from track.mesh import edges_of, vertex_normals
 from track.patches import grow_patches
 
 
@@ -112,6 +113,8 @@ def test_rigid_motion_has_zero_rigidity_and_blends_rigidly():
     # tolerance: float64 round-off on 1 m coordinates
     assert rigidity_energy(v, p.centres, rigid, terms) < 1e-20
     assert np.allclose(blend_vertices(v, p.centres, rigid, b), v @ R.T + t, atol=1e-12)
+    n0 = vertex_normals(v, f)
+    assert np.allclose(blend_normals(n0, rigid, b), n0 @ R.T, atol=1e-12)
     # a non-rigid motion (one patch turned) costs rigidity
     rot = rigid.rotations.copy()
     rot[0] = rotations_from_axis_angle(np.array([[0.0, 0.0, 0.2]]))[0] @ rot[0]

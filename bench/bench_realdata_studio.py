@@ -1,0 +1,243 @@
+"""The real 4-camera studio video (uu-sitting-person): the whole pipeline on footage we did not make.
+
+Imports the set (``mvtrack import opencv --units mm``, reference masks brought along as
+``masks/``), then runs ``recon -> track -> eval`` with **our segmentation** from the raw videos
+and the background plates (``segmentation.method = "plate"``, not the reference masks), the
+floor clipped at z = 0 (``carving.floor_z = 0``: the shadows at the feet leak below it) and the
+volume of interest computed from the silhouettes (scene.json gives none). Measures:
+
+- IoU of our silhouettes against the reference masks, per camera (mean and worst frame);
+- silhouette error (|rendered XOR mask| / |mask|) of the visual hulls and of the tracked mesh,
+  per frame and camera, against our silhouettes (the pipeline's input, as ``mvtrack eval``)
+  and against the reference masks; a plot (``bench/out/realdata_studio_silhouette_error.png``);
+- drift: the slope of the per-frame error (mean over cameras) over the sequence, per 100 frames
+  (least squares), and the error of the first and last tenth of the frames;
+- seconds per frame per stage.
+
+``--every K`` runs the evenly spaced subset of every K-th frame (a scene of symbolic links to
+the imported frames, plates and masks); K = 1 is all 426 frames.
+
+Usage: ``python bench/bench_realdata_studio.py [DATA] [--every 1] [--work DIR] [--preset default]``
+(DATA default: ``../shared/realdata/uu-sitting-person`` relative to the repo root). Prints one
+JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "bench" / "out"
+PLOT = OUT / "realdata_studio_silhouette_error.png"
+
+
+def import_scene(data: Path, scene: Path) -> float:
+    """Import the set into ``scene`` (skipped when already there); seconds taken."""
+    from mvtrack.cli import main as cli
+
+    if (scene / "scene.json").is_file():
+        return 0.0
+    t0 = time.perf_counter()
+    rc = cli(["import", "opencv", str(data), str(scene), "--units", "mm", "-q",
+              "--masks", str(data / "reference_silhouettes")])
+    if rc != 0:
+        raise SystemExit(f"import failed ({rc})")
+    return time.perf_counter() - t0
+
+
+def subset_scene(scene: Path, out: Path, every: int) -> list[int]:
+    """A scene of every ``every``-th frame of ``scene`` (symbolic links); the source frames."""
+    from recon.fileio import read_json, write_json
+
+    meta = read_json(scene / "scene.json")
+    frames = list(range(0, meta["n_frames"], every))
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    os.symlink(scene / "calibration.json", out / "calibration.json")
+    os.symlink(scene / "background", out / "background")
+    for kind in ("images", "masks"):
+        for cam_dir in sorted((scene / kind).iterdir()):
+            (out / kind / cam_dir.name).mkdir(parents=True)
+            for i, t in enumerate(frames):
+                os.symlink(cam_dir / f"{t:06d}.png", out / kind / cam_dir.name / f"{i:06d}.png")
+    meta = dict(meta, n_frames=len(frames), fps=meta["fps"] / every,
+                provenance=dict(meta["provenance"], subset=f"every {every}th frame of {scene}"))
+    write_json(out / "scene.json", meta)
+    return frames
+
+
+def iou_per_camera(run: Path, scene, frames_src: list[int]) -> list[dict]:
+    from recon.fileio import read_mask
+    from recon.layout import RunLayout
+
+    lay = RunLayout(run)
+    rows = []
+    for cam in scene.cameras:
+        ious = []
+        for i in range(len(frames_src)):
+            ours = read_mask(lay.silhouette(cam.name, i), shape=(cam.height, cam.width))
+            ref = scene.given_mask(cam.name, i)
+            ious.append((ours & ref).sum() / max((ours | ref).sum(), 1))
+        ious = np.array(ious)
+        rows.append({"camera": cam.name, "iou_mean": round(float(ious.mean()), 4),
+                     "iou_min": round(float(ious.min()), 4),
+                     "iou_min_frame": frames_src[int(ious.argmin())]})
+    return rows
+
+
+def errors_vs_reference(run: Path, what: str, scene) -> np.ndarray:
+    """(T, C) silhouette error of ``run/<what>/NNNNNN.ply`` against the reference masks."""
+    from recon.meshio import read_mesh
+    from recon.raster import silhouette
+
+    err = np.full((scene.n_frames, len(scene.cameras)), np.nan)
+    for t in range(scene.n_frames):
+        path = run / what / f"{t:06d}.ply"
+        if not path.is_file():
+            continue
+        v, f = read_mesh(path)
+        for c, cam in enumerate(scene.cameras):
+            ref = scene.given_mask(cam.name, t)
+            sil = silhouette(cam, v, f)
+            err[t, c] = (sil ^ ref).sum() / max(ref.sum(), 1)
+    return err
+
+
+def errors_from_csv(path: Path, n_frames: int, cameras: list[str]) -> np.ndarray:
+    """(T, C) silhouette error of an eval CSV (NaN where absent)."""
+    from eval.io import read_silhouette_csv
+
+    err = np.full((n_frames, len(cameras)), np.nan)
+    for r in read_silhouette_csv(path):
+        err[r["frame"], cameras.index(r["camera"])] = r["error"]
+    return err
+
+
+def drift(err: np.ndarray, frames_src: list[int]) -> dict:
+    """Trend of the per-frame mean error: slope per 100 source frames, first/last tenth (%)."""
+    per_frame = np.nanmean(err, axis=1)
+    ok = np.isfinite(per_frame)
+    x, y = np.asarray(frames_src, float)[ok], per_frame[ok]
+    slope = np.polyfit(x, y, 1)[0] if len(x) >= 2 else float("nan")
+    k = max(1, len(y) // 10)
+    return {"mean_pct": round(100 * float(y.mean()), 3),
+            "p95_pct": round(100 * float(np.nanpercentile(err, 95)), 3),
+            "max_pct": round(100 * float(np.nanmax(err)), 3),
+            "slope_pct_per_100_frames": round(100 * 100 * float(slope), 4),
+            "first_tenth_pct": round(100 * float(y[:k].mean()), 3),
+            "last_tenth_pct": round(100 * float(y[-k:].mean()), 3)}
+
+
+def per_camera(err: np.ndarray, cameras: list[str]) -> dict:
+    return {c: {"mean_pct": round(100 * float(np.nanmean(err[:, i])), 3),
+                "max_pct": round(100 * float(np.nanmax(err[:, i])), 3)} for i, c in enumerate(cameras)}
+
+
+def plot(frames_src, curves: dict, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(curves), figsize=(6 * len(curves), 3.6), sharey=True)
+    for ax, (name, (err, cams)) in zip(np.atleast_1d(axes), curves.items(), strict=True):
+        for i, c in enumerate(cams):
+            ax.plot(frames_src, 100 * err[:, i], lw=0.9, label=c)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("frame")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].set_ylabel("silhouette error (% of mask)")
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared" / "realdata" / "uu-sitting-person"))
+    ap.add_argument("--every", type=int, default=1, help="run every K-th frame (1: all)")
+    ap.add_argument("--work", help="work directory (kept; the import is reused)")
+    ap.add_argument("--preset", default="default")
+    ap.add_argument("--workers", type=int)
+    args = ap.parse_args()
+
+    from eval.evaluate import evaluate_run
+    from mvtrack.config import load_config
+    from mvtrack.pipeline import run_pipeline
+    from mvtrack.summary import stage_timings
+    from recon.scene import Scene
+
+    data = Path(args.data).resolve()
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_studio_", dir="/tmp"))
+    work.mkdir(parents=True, exist_ok=True)
+    scene_dir = work / "scene"
+    t_import = import_scene(data, scene_dir)
+    if args.every > 1:
+        sub = work / f"scene_every{args.every}"
+        frames_src = subset_scene(scene_dir, sub, args.every)
+        scene_dir = sub
+    else:
+        frames_src = list(range(Scene.open(scene_dir).n_frames))
+    run = work / f"run_{args.preset}_every{args.every}"
+    if run.exists():
+        shutil.rmtree(run)
+    cfg = load_config(preset=args.preset)
+    cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="plate"),
+                              carving=dataclasses.replace(cfg.carving, floor_z=0.0),
+                              eval=dataclasses.replace(cfg.eval, overlay_videos=False))
+    t0 = time.perf_counter()
+    out = run_pipeline(scene_dir, run, cfg, workers=args.workers)
+    t_pipeline = time.perf_counter() - t0
+    evaluate_run(run, scene=scene_dir, what="recon", config=cfg.eval)
+    scene = Scene.open(scene_dir)
+    cams = [c.name for c in scene.cameras]
+    n = scene.n_frames
+    track_ours = errors_from_csv(run / "eval" / "silhouette_error.csv", n, cams)
+    hull_ours = errors_from_csv(run / "eval" / "recon" / "silhouette_error.csv", n, cams)
+    track_ref = errors_vs_reference(run, "track", scene)
+    hull_ref = errors_vs_reference(run, "recon", scene)
+    plot(frames_src, {"visual hulls vs our silhouettes": (hull_ours, cams),
+                      "tracked mesh vs our silhouettes": (track_ours, cams),
+                      "tracked mesh vs reference masks": (track_ref, cams)},
+         PLOT, f"uu-sitting-person, {n} frames (every {args.every}), preset {args.preset}")
+    timings = stage_timings(out)
+    grid = out["recon"]["grid"]
+    tracked = out["track"]["frames"]
+    print(json.dumps({
+        "setup": f"uu-sitting-person, 4 cameras 644x486, {n} of 426 frames (every {args.every}th), preset "
+                 f"{args.preset}, segmentation 'plate' from the videos + background plates, floor_z = 0, "
+                 "volume from the silhouettes",
+        "frames": n, "every": args.every,
+        "grid": {"shape": grid["shape"], "spacing_mm": round(1000 * grid["spacing"], 2),
+                 "volume_min": [round(x - grid["spacing"] / 2, 3) for x in grid["origin"]]},
+        "import_s": round(t_import, 1), "pipeline_wall_s": round(t_pipeline, 1),
+        "s_per_frame": {k: (round(v["s_per_frame"], 3) if v["s_per_frame"] is not None else None)
+                        for k, v in timings.items()},
+        "segmentation_iou_vs_reference": iou_per_camera(run, scene, frames_src),
+        "hull_vs_our_silhouettes": drift(hull_ours, frames_src),
+        "tracked_vs_our_silhouettes": drift(track_ours, frames_src),
+        "hull_vs_reference_masks": drift(hull_ref, frames_src),
+        "tracked_vs_reference_masks": drift(track_ref, frames_src),
+        "tracked_per_camera_vs_our_silhouettes": per_camera(track_ours, cams),
+        "tracked_per_camera_vs_reference_masks": per_camera(track_ref, cams),
+        "track_flagged_frames": sum(r.get("status") in ("no_data", "diverged") for r in tracked.values()),
+        "plot": str(PLOT.relative_to(ROOT)),
+        "work_dir": str(work),
+    }, indent=2))
+
+
+if __name__ == "__main__":
+    main()
