@@ -12,7 +12,7 @@ from track.config import TrackConfig
 from track.em import Tracker
 from track.mesh import Reference
 
-__all__ = ["align_similarity", "decimate", "fit_template", "reference_from_mesh",
+__all__ = ["align_similarity", "check_manifold", "decimate", "fit_template", "reference_from_mesh",
            "template_reference"]
 
 
@@ -125,8 +125,42 @@ def fit_template(template: Reference, points: np.ndarray, normals: np.ndarray, *
     return Reference(result.vertices, template.faces)
 
 
+def check_manifold(faces: np.ndarray, *, name: str = "mesh") -> None:
+    """Raise ValueError unless every edge joins at most two faces with opposite windings."""
+    f = check_array(faces, f"{name} faces", shape=(None, 3), dtype=np.int64)
+    directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    _, counts = np.unique(directed, axis=0, return_counts=True)
+    if np.any(counts > 1):
+        raise ValueError(f"{name}: not an oriented manifold ({int(np.sum(counts > 1))} directed edge(s) used "
+                         "twice: non-manifold edges or inconsistent winding)")
+
+
 def template_reference(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
-                       normals: np.ndarray, *, config: TrackConfig | None = None) -> Reference:
-    """``fit_template`` on arrays: template (V, 3) / (F, 3), frame 0's points and normals
-    (M, 3)."""
-    return fit_template(Reference(vertices, faces), points, normals, config=config)
+                       normals: np.ndarray, *, config: TrackConfig | None = None,
+                       max_offset: float = 1.0) -> Reference:
+    """``fit_template`` on arrays, after checking the template is usable.
+
+    Parameters
+    ----------
+    vertices, faces : (V, 3) float64, (F, 3) int64
+        The template, in the scene's world frame (scale and pose are refined by the fit).
+    points, normals : (M, 3) float64
+        Frame 0's observations.
+    max_offset : float
+        Refuse a template whose centroid lies farther from the data's centroid than this many
+        times the data's bounding-box diagonal: it is not where the subject is.
+
+    Raises
+    ------
+    ValueError
+        NaN/inf vertices, not an oriented manifold, or far from the frame-0 data.
+    """
+    v = check_array(vertices, "template vertices", shape=(None, 3))
+    check_manifold(faces, name="template")
+    p = check_array(points, "points", shape=(None, 3))
+    diag = float(np.linalg.norm(p.max(axis=0) - p.min(axis=0)))
+    offset = float(np.linalg.norm(v.mean(axis=0) - p.mean(axis=0)))
+    if offset > max_offset * diag:
+        raise ValueError(f"template: its centre is {offset:.2f} m from the frame-0 data's centre, more than "
+                         f"{max_offset:g} x the data's size ({diag:.2f} m); place the template where the subject is")
+    return fit_template(Reference(v, faces), points, normals, config=config)
