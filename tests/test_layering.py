@@ -1,0 +1,51 @@
+"""The dependency direction of DESIGN.md §1, checked on the source: mvtrack -> {data_synth,
+recon, track, eval}; data_synth -> recon; eval -> recon; track -> nothing of ours but checks;
+checks -> nothing of ours; nothing imports mvtrack."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+OURS = {"mvtrack", "recon", "track", "eval", "data_synth", "checks"}
+ALLOWED = {
+    "mvtrack": {"mvtrack", "recon", "track", "eval", "data_synth", "checks"},
+    "data_synth": {"data_synth", "recon", "checks"},
+    "eval": {"eval", "recon", "checks"},
+    "recon": {"recon", "checks"},
+    "track": {"track", "checks"},
+    "checks": {"checks"},
+}
+
+
+def _imports(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names & OURS
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED))
+def test_package_imports_only_what_the_design_allows(package):
+    bad = {}
+    for path in sorted((ROOT / package).rglob("*.py")):
+        extra = _imports(path) - ALLOWED[package]
+        if extra:
+            bad[str(path.relative_to(ROOT))] = sorted(extra)
+    assert not bad, f"{package} imports outside its allowed set: {bad}"
+
+
+def test_no_pickles_on_user_files():
+    hits = []
+    for package in ALLOWED:
+        for path in (ROOT / package).rglob("*.py"):
+            text = path.read_text(encoding="utf-8")
+            for needle in ("allow_pickle=True", "pickle.load", "yaml.load("):
+                if needle in text:
+                    hits.append(f"{path.relative_to(ROOT)}: {needle}")
+    assert not hits
