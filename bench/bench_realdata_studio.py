@@ -12,7 +12,10 @@ volume of interest computed from the silhouettes (scene.json gives none). Measur
   and against the reference masks; a plot (``bench/out/realdata_studio_silhouette_error.png``);
 - drift: the slope of the per-frame error (mean over cameras) over the sequence, per 100 frames
   (least squares), and the error of the first and last tenth of the frames;
-- seconds per frame per stage.
+- seconds per frame per stage;
+- distortion check (issue 9 item 3): the hull carved from the reference masks of three frames
+  (first, middle, last) at 128³ covers what % of each camera's reference mask once rasterised
+  through the distorted cameras; control: the same with the distortion coefficients dropped.
 
 ``--every K`` runs the evenly spaced subset of every K-th frame (a scene of symbolic links to
 the imported frames, plates and masks); K = 1 is all 426 frames.
@@ -138,6 +141,37 @@ def drift(err: np.ndarray, frames_src: list[int]) -> dict:
             "last_tenth_pct": round(100 * float(y[-k:].mean()), 3)}
 
 
+def distortion_check(scene, *, resolution: int = 128, frames=(0,)) -> dict:
+    """Carve the reference masks of ``frames`` (k1 = -0.42 lenses), mesh, rasterise through the
+    same cameras: per camera, the % of each reference mask the hull covers (and its error).
+    Control: the same with the distortion dropped from the cameras (what ignoring it costs)."""
+    from recon.config import CarvingConfig
+    from recon.grid import VoxelGrid
+    from recon.hull import reconstruct
+    from recon.raster import silhouette
+    from recon.volume import volume_from_silhouettes
+
+    out = {}
+    for name, floor, cams in (
+        ("no floor clip", None, scene.cameras),
+        ("floor_z = 0", 0.0, scene.cameras),
+        ("distortion ignored, no floor clip", None, [c.replace(dist=np.zeros(5)) for c in scene.cameras]),
+    ):
+        rows = {c.name: [] for c in cams}
+        for t in frames:
+            masks = [scene.given_mask(c.name, t) for c in cams]
+            lo, hi = volume_from_silhouettes(cams, masks, floor_z=floor, margin=0.02)
+            grid = VoxelGrid.from_volume(lo, hi, resolution)
+            hull = reconstruct(cams, masks, grid, carving=CarvingConfig(resolution=resolution))
+            for c, m in zip(cams, masks, strict=True):
+                r = silhouette(c, hull.vertices, hull.faces)
+                rows[c.name].append(((r & m).sum() / m.sum(), (r ^ m).sum() / m.sum()))
+        out[name] = {k: {"coverage_pct": round(100 * float(np.mean([a for a, _ in v])), 2),
+                         "error_pct": round(100 * float(np.mean([b for _, b in v])), 2)} for k, v in rows.items()}
+        out[name]["voxel_mm"] = round(1000 * grid.spacing, 1)
+    return out
+
+
 def per_camera(err: np.ndarray, cameras: list[str]) -> dict:
     return {c: {"mean_pct": round(100 * float(np.nanmean(err[:, i])), 3),
                 "max_pct": round(100 * float(np.nanmax(err[:, i])), 3)} for i, c in enumerate(cameras)}
@@ -213,6 +247,7 @@ def main() -> None:
                       "tracked mesh vs our silhouettes": (track_ours, cams),
                       "tracked mesh vs reference masks": (track_ref, cams)},
          PLOT, f"uu-sitting-person, {n} frames (every {args.every}), preset {args.preset}")
+    distortion = distortion_check(scene, frames=sorted({0, n // 2, n - 1}))
     timings = stage_timings(out)
     grid = out["recon"]["grid"]
     tracked = out["track"]["frames"]
@@ -226,6 +261,7 @@ def main() -> None:
         "import_s": round(t_import, 1), "pipeline_wall_s": round(t_pipeline, 1),
         "s_per_frame": {k: (round(v["s_per_frame"], 3) if v["s_per_frame"] is not None else None)
                         for k, v in timings.items()},
+        "distortion_check_reference_masks": distortion,
         "segmentation_iou_vs_reference": iou_per_camera(run, scene, frames_src),
         "hull_vs_our_silhouettes": drift(hull_ours, frames_src),
         "tracked_vs_our_silhouettes": drift(track_ours, frames_src),

@@ -12,6 +12,7 @@ import dataclasses
 from pathlib import Path
 
 from checks import InputError
+from mvtrack.cmd_synth import parse_resolution
 from mvtrack.config import load_config
 from mvtrack.pipeline import run_pipeline
 from mvtrack.progress import progress
@@ -50,16 +51,6 @@ def demo_config():
     )
 
 
-def _parse_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(x) for x in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--resolution: expected WxH like 320x240, got {text!r}") from None
-    if w < 32 or h < 32:
-        raise InputError(f"--resolution: at least 32x32, got {text}")
-    return w, h
-
-
 def synth_demo_scene(scene_dir: Path, *, frames: int, cameras: int, size: tuple[int, int],
                      workers: int | None) -> None:
     """Write the demo scene, unless a complete one with the same parameters exists."""
@@ -91,7 +82,7 @@ def run(args) -> int:
         raise InputError(f"--frames: at least 3, got {args.frames}")
     if args.cameras < 3:
         raise InputError(f"--cameras: at least 3, got {args.cameras}")
-    size = _parse_size(args.resolution)
+    size = parse_resolution(args.resolution)
     out = Path(args.out)
     scene_dir, run_dir = out / "scene", out / "run"
     synth_demo_scene(scene_dir, frames=args.frames, cameras=args.cameras, size=size, workers=args.workers)

@@ -60,7 +60,8 @@ def add_parser(subparsers, parents):
     return p
 
 
-def _resolution(text: str) -> tuple[int, int]:
+def parse_resolution(text: str) -> tuple[int, int]:
+    """``"640x480"`` -> ``(640, 480)``; a user error names ``--resolution``."""
     try:
         w, h = (int(x) for x in text.lower().split("x"))
     except ValueError:
@@ -92,7 +93,7 @@ def run(args) -> int:
         out_dir = args.out_dir
     if not out_dir:
         raise InputError("expected OUT_DIR")
-    width, height = _resolution(args.resolution)
+    width, height = parse_resolution(args.resolution)
     formats = tuple(f.strip() for f in args.format.split(",") if f.strip())
     try:
         degrade = parse_degradations(args.degrade)

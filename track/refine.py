@@ -101,6 +101,10 @@ class RefineConfig:
     outside_margin : float
         Vertices more than this many pixels outside an input silhouette are pulled in (the
         residual is the excess over the margin).
+    mask_smoothing : float
+        Standard deviation (pixels) of a Gaussian applied to each input silhouette before its
+        distance transforms, re-thresholded at one half: flipped pixels along a noisy boundary
+        then no longer create contours of their own. 0 uses the masks as given.
     robust : {"huber", "tukey"}
         Weight function of the pixel residuals.
     robust_scale : float
@@ -129,12 +133,13 @@ class RefineConfig:
     rim_band: float = 1.5
     edge_agreement: float = 0.3
     outside_margin: float = 1.0
+    mask_smoothing: float = 1.0
     robust: str = "huber"
-    robust_scale: float = 2.0
+    robust_scale: float = 1.0
     camera_outlier_ratio: float = 3.0
-    silhouette_weight: float = 20.0
+    silhouette_weight: float = 50.0
     rigidity_weight: float = 1.0
-    damping: float = 0.1
+    damping: float = 1.0
     convergence: float = 0.005
     seed_next_frame: bool = True
 
@@ -150,6 +155,7 @@ class RefineConfig:
                      "convergence"):
             check_positive(getattr(self, name), f"RefineConfig.{name}")
         check_positive(self.outside_margin, "RefineConfig.outside_margin", allow_zero=True)
+        check_positive(self.mask_smoothing, "RefineConfig.mask_smoothing", allow_zero=True)
         if self.search_step > self.search_range:
             raise ValueError(f"RefineConfig.search_step: must be <= search_range "
                              f"({self.search_range}), got {self.search_step}")
@@ -218,6 +224,14 @@ def signed_distance(mask: np.ndarray) -> np.ndarray:
     return np.where(mask, 0.5 - d_in, d_out - 0.5).astype(np.float32)
 
 
+def _smooth(mask: np.ndarray, sigma: float) -> np.ndarray:
+    """The mask blurred by a Gaussian of ``sigma`` pixels and thresholded at 1/2."""
+    if sigma == 0:
+        return mask
+    blurred = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), sigma)
+    return blurred > 0.5
+
+
 def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear samples of a float32 image at (n, 2) pixel positions (edge values beyond)."""
     if len(uv) == 0:
@@ -274,6 +288,7 @@ class _Rows:
 class _Evaluation:
     rows: _Rows
     error: np.ndarray  # (C,) silhouette error per camera
+    smoothed_error: np.ndarray  # (C,) the same against the smoothed masks (the LM's measure)
     camera_weights: np.ndarray  # (C,)
 
 
@@ -286,7 +301,8 @@ class _Problem:
         self.faces = tracker.reference.faces
         self.masks = masks
         self.area = np.array([float(np.count_nonzero(m)) for m in masks])
-        self.sdf = [signed_distance(m) if a > 0 else None for m, a in zip(masks, self.area)]
+        self.smoothed = [_smooth(m, cfg.mask_smoothing) for m in masks]
+        self.sdf = [signed_distance(m) if a > 0 else None for m, a in zip(self.smoothed, self.area)]
         n = int(round(cfg.search_range / cfg.search_step))
         self.s = cfg.search_step * np.arange(-n, n + 1)
         self.h = 1e-3 * tracker.mean_edge
@@ -320,8 +336,9 @@ class _Problem:
         if rendered.shape != (H, W):
             raise ValueError(f"rasterize: expected a ({H}, {W}) mask, got {rendered.shape}")
         if sdf_in is None:
-            return None, float("nan")
-        error = float(np.count_nonzero(rendered ^ self.masks[c])) / self.area[c]
+            return None, (float("nan"), float("nan"))
+        error = (float(np.count_nonzero(rendered ^ self.masks[c])) / self.area[c],
+                 float(np.count_nonzero(rendered ^ self.smoothed[c])) / self.area[c])
         uv, z = cam.project_with_depth(x)
         valid = (z > _NEAR) & (uv[:, 0] >= 1) & (uv[:, 0] <= W - 2) & (uv[:, 1] >= 1) \
             & (uv[:, 1] <= H - 2)
@@ -384,21 +401,19 @@ class _Problem:
             per_cam.append(rows)
             errors.append(err)
         cfg = self.cfg
+        error, smoothed_error = (np.array(e) for e in zip(*errors))
         mean_abs = np.array([np.mean(np.abs(r[3])) if r is not None and len(r[3]) else np.nan
                              for r in per_cam])
-        weights = np.zeros(len(per_cam))
-        if np.any(np.isfinite(mean_abs)):
-            thr = cfg.camera_outlier_ratio * max(float(np.nanmedian(mean_abs)), 0.5)
-            weights = np.where(np.isfinite(mean_abs),
-                               np.minimum(1.0, (thr / np.maximum(np.nan_to_num(mean_abs), 1e-12)) ** 2),
-                               0.0)
+        # A camera is down-weighted when its residuals or its silhouette error stand out.
+        weights = np.minimum(_outlier_weights(mean_abs, cfg.camera_outlier_ratio, 0.5),
+                             _outlier_weights(smoothed_error, cfg.camera_outlier_ratio, 0.01))
         parts = [(r[0], r[1], r[2], self._robust(r[3]) * w)
                  for r, w in zip(per_cam, weights) if r is not None and w > 0]
         if parts:
             rows = _Rows(*(np.concatenate([p[j] for p in parts]) for j in range(4)))
         else:
             rows = _Rows(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
-        return _Evaluation(rows, np.array(errors), weights)
+        return _Evaluation(rows, error, smoothed_error, weights)
 
     # ------------------------------------------------------------------ solve
     def step(self, motions: Motions, rows: _Rows, damping: float) -> tuple[Motions, float]:
@@ -420,6 +435,17 @@ class _Problem:
                              extra_blocks=blocks, extra_grad=grad)
         new = Motions(_orthonormal(res.motions.rotations), res.motions.centres)
         return new, res.max_move
+
+
+def _outlier_weights(values: np.ndarray, ratio: float, floor: float) -> np.ndarray:
+    """(C,) weights: 1 up to ``ratio`` times the median (at least ``floor``), then falling as
+    the inverse square; 0 where the value is NaN (a camera without data)."""
+    ok = np.isfinite(values)
+    if not np.any(ok):
+        return np.zeros(len(values))
+    thr = ratio * max(float(np.median(values[ok])), floor)
+    safe = np.maximum(np.where(ok, values, 1.0), 1e-300)
+    return np.where(ok, np.minimum(1.0, (thr / safe) ** 2), 0.0)
 
 
 def _score(error: np.ndarray, weights: np.ndarray) -> float:
@@ -478,7 +504,7 @@ def refine_silhouettes(
         raise EmptyResultError("refine_silhouettes: every input silhouette is empty")
     ev = problem.evaluate(motions)
     before, weights0 = ev.error, ev.camera_weights
-    best = _score(ev.error, weights0)
+    best = _score(ev.smoothed_error, weights0)
     damping, floor = cfg.damping, 0.01 * cfg.damping
     accepted = it = 0
     best_m, best_ev = motions, ev
@@ -487,7 +513,7 @@ def refine_silhouettes(
             break
         trial, move = problem.step(motions, ev.rows, damping)
         ev_trial = problem.evaluate(trial)
-        score = _score(ev_trial.error, weights0)
+        score = _score(ev_trial.smoothed_error, weights0)
         if os.environ.get("REFINE_DEBUG"):
             print(f"  it {it} damping {damping:.3g} score {best:.4f} -> {score:.4f} move {move/tracker.mean_edge:.3f} rows {len(ev.rows.vertex)}")
         if os.environ.get("REFINE_ALWAYS"):
