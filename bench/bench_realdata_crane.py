@@ -13,11 +13,14 @@ of the subject's height, and its drift (mean error of the last tenth of the fram
 first tenth); silhouette error of the hulls and of the tracked mesh (median, p95); the truth's
 own motion (median and p99 vertex displacement per frame); seconds per frame per stage.
 
-The crane moves fast (median 2.3 cm per frame over the whole sequence): tracking needs
-consecutive frames, so a subset is the first ``--frames`` frames (default 40 of 175: rendering
-takes about 3 s per frame for 8 cameras on this machine, four scenes).
+The crane moves fast (median 2.3 cm per frame over the whole sequence, but only 0.2-0.3 cm
+over its first 15 frames): tracking needs consecutive frames, so the subset is the window of
+``--frames`` consecutive frames from ``--start`` (default frames 30-59, median motion about
+2.5 cm per frame, as the whole sequence; rendering and evaluating take several seconds per
+frame for 8 cameras on this machine, four scenes). The window is written as an .npz into the
+work directory (under /tmp), never into the repository.
 
-Usage: ``python bench/bench_realdata_crane.py [DATA] [--frames 40] [--work DIR] [--cameras 8]``
+Usage: ``python bench/bench_realdata_crane.py [DATA] [--start 30] [--frames 30] [--work DIR]``
 (DATA default: ``../shared/realdata/vlasic-crane`` relative to the repo root). Prints one JSON
 object.
 """
@@ -94,7 +97,8 @@ def row(name: str, out: dict, hull: dict, motion: dict, t_synth: float) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared" / "realdata" / "vlasic-crane"))
-    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--start", type=int, default=30, help="first crane frame of the window")
+    ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--cameras", type=int, default=8)
     ap.add_argument("--work", help="work directory (kept; rendered scenes are reused)")
     ap.add_argument("--only", choices=("crane", "dancer"), help="one subject only")
@@ -104,8 +108,14 @@ def main() -> None:
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
 
-    npz = str(Path(args.data).resolve() / "crane.npz")
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_crane_", dir="/tmp"))
+    work.mkdir(parents=True, exist_ok=True)
+    crane = np.load(Path(args.data).resolve() / "crane.npz")
+    window = crane["vertices"][args.start:args.start + args.frames]
+    if len(window) < args.frames:
+        raise SystemExit(f"--start {args.start} --frames {args.frames}: the crane has {len(crane['vertices'])} frames")
+    npz = str(work / f"crane_{args.start}_{args.frames}.npz")
+    np.savez(npz, vertices=window, faces=crane["faces"])
     cfg = load_config(preset="default")
     cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="plate"),
                               eval=dataclasses.replace(cfg.eval, overlay_videos=False))
@@ -123,8 +133,9 @@ def main() -> None:
         hull = evaluate_run(run, scene=scene, what="recon", config=cfg.eval)
         rows.append(row(name, out, hull, truth_motion(scene, args.frames), t_synth))
     print(json.dumps({
-        "setup": f"{args.cameras} cameras 640x480 on a ring, first {args.frames} frames, mp4 videos, default "
-                 "preset, segmentation 'plate' from the videos + clean plates; crane from "
+        "setup": f"{args.cameras} cameras 640x480 on a ring, {args.frames} frames (crane frames "
+                 f"{args.start}-{args.start + args.frames - 1}; dancer frames 0-{args.frames - 1}), mp4 videos, "
+                 "default preset, segmentation 'plate' from the videos + clean plates; crane from "
                  "mvtrack synth --from-meshes crane.npz --up y, dancer from mvtrack synth dancer",
         "results": rows, "work_dir": str(work),
     }, indent=2))

@@ -35,7 +35,8 @@ def add_parser(sub, parents):
     p.add_argument("--scheduler", help="Dask scheduler address tcp://host:port for recon")
     p.add_argument("--stages", default=",".join(STAGES), help="comma-separated subset of recon,track,eval")
     p.add_argument("--floor-z", type=float, metavar="Z",
-                   help="clip the volume at this floor height (metres, world z); default: z = 0 when scene.json says up = z")
+                   help="clip the volume at this floor height (metres, world z); "
+                   "default: z = 0 when scene.json says up = z")
     p.set_defaults(func=run)
     return p
 

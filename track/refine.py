@@ -32,7 +32,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
-import os
 import cv2
 import numpy as np
 import scipy.sparse as sp
@@ -111,11 +110,16 @@ class RefineConfig:
         Its scale in pixels (Huber's k, Tukey's c).
     camera_outlier_ratio : float
         A camera whose mean absolute residual exceeds this many times the median over cameras
-        (floored at 0.5 px) is down-weighted by (ratio * median / mean)^2.
+        (floored at 0.5 px) is down-weighted by (ratio * median / mean)^4 (likewise for its silhouette error).
     silhouette_weight : float
         Weight of the silhouette term (residuals in metres) ...
     rigidity_weight : float
         ... against the rigidity term (Eq. 4).
+    anchor_weight : float
+        Weight of a term keeping every vertex's own-patch prediction near its EM position (the
+        M-step's data term with the EM mesh as observations). Silhouettes constrain the rim
+        only: without it the rest of the mesh relaxes toward the rigidity term's optimum (the
+        reference's shape) and away from the EM fit. 0 disables it.
     damping : float
         Initial Levenberg-Marquardt damping per patch vertex (as the M-step's); multiplied by
         4 after a rejected step, halved after an accepted one (not below a hundredth of this).
@@ -139,6 +143,7 @@ class RefineConfig:
     camera_outlier_ratio: float = 3.0
     silhouette_weight: float = 50.0
     rigidity_weight: float = 1.0
+    anchor_weight: float = 1.0
     damping: float = 1.0
     convergence: float = 0.005
     seed_next_frame: bool = True
@@ -156,6 +161,7 @@ class RefineConfig:
             check_positive(getattr(self, name), f"RefineConfig.{name}")
         check_positive(self.outside_margin, "RefineConfig.outside_margin", allow_zero=True)
         check_positive(self.mask_smoothing, "RefineConfig.mask_smoothing", allow_zero=True)
+        check_positive(self.anchor_weight, "RefineConfig.anchor_weight", allow_zero=True)
         if self.search_step > self.search_range:
             raise ValueError(f"RefineConfig.search_step: must be <= search_range "
                              f"({self.search_range}), got {self.search_step}")
@@ -295,8 +301,15 @@ class _Evaluation:
 class _Problem:
     """The refinement of one frame: cameras, masks and the tracker's structures."""
 
-    def __init__(self, tracker: Tracker, cameras: Sequence[SilhouetteCamera],
+    def __init__(self, tracker: Tracker, motions: Motions, cameras: Sequence[SilhouetteCamera],
                  masks: Sequence[np.ndarray], rasterize: Rasterize, cfg: RefineConfig) -> None:
+        self.anchor = tracker.vertices_of(motions)  # the EM mesh
+        p = tracker.patches
+        self.face_patch = p.labels[tracker.reference.faces[:, 0]]
+        near = np.eye(p.n_patches, dtype=bool)
+        near[p.neighbours[:, 0], p.neighbours[:, 1]] = True
+        near[p.neighbours[:, 1], p.neighbours[:, 0]] = True
+        self.near_patch = near
         self.tracker, self.cameras, self.rasterize, self.cfg = tracker, cameras, rasterize, cfg
         self.faces = tracker.reference.faces
         self.masks = masks
@@ -315,6 +328,23 @@ class _Problem:
             [np.repeat(np.maximum(rms2, 1e-12)[:, None], 3, axis=1), np.ones((p.n_patches, 3))],
             axis=1)
 
+    def _visible(self, vertex: np.ndarray, uv: np.ndarray, normals: np.ndarray,
+                 face_patch: np.ndarray) -> np.ndarray:
+        """(n,) bool: a rim candidate makes the contour, i.e. the surface seen just inside it
+        (half and one and a half pixels against the image direction of its normal) belongs to
+        its own or a neighbouring patch, not to a part in front of it."""
+        H, W = face_patch.shape
+        ok = np.zeros(len(vertex), dtype=bool)
+        own = self.tracker.patches.labels[vertex]
+        d = np.sign(normals[:, :2])  # only the image direction's quadrant matters here
+        for back in (0.0, 0.5, 1.5):
+            p = np.rint(uv - back * d).astype(np.int64)
+            p[:, 0] = np.clip(p[:, 0], 0, W - 1)
+            p[:, 1] = np.clip(p[:, 1], 0, H - 1)
+            seen = face_patch[p[:, 1], p[:, 0]]
+            ok |= (seen >= 0) & self.near_patch[own, np.maximum(seen, 0)]
+        return ok
+
     # ------------------------------------------------------------------ residuals
     def _robust(self, r_px: np.ndarray) -> np.ndarray:
         k = self.cfg.robust_scale
@@ -332,31 +362,40 @@ class _Problem:
         # Front faces only: their union is the silhouette of a closed mesh, at half the cost.
         v0, v1, v2 = (x[f[:, j]] for j in range(3))
         front = np.einsum("ij,ij->i", np.cross(v1 - v0, v2 - v0), v0 - centre) < 0
-        rendered = np.asarray(self.rasterize(cam, x, f[front]), dtype=bool)
-        if rendered.shape != (H, W):
-            raise ValueError(f"rasterize: expected a ({H}, {W}) mask, got {rendered.shape}")
+        front_idx = np.flatnonzero(front)
+        face_id = np.asarray(self.rasterize(cam, x, f[front_idx]))
+        if face_id.shape != (H, W):
+            raise ValueError(f"rasterize: expected a ({H}, {W}) face-index image, got {face_id.shape}")
+        rendered = face_id >= 0
+        face_patch = np.where(rendered, self.face_patch[front_idx[np.maximum(face_id, 0)]], -1)
         if sdf_in is None:
             return None, (float("nan"), float("nan"))
+        # The rendered mask is smoothed like the input, so that the mesh rendering exactly the
+        # input silhouette stays a fixed point.
+        rendered_s = _smooth(rendered, cfg.mask_smoothing)
         error = (float(np.count_nonzero(rendered ^ self.masks[c])) / self.area[c],
-                 float(np.count_nonzero(rendered ^ self.smoothed[c])) / self.area[c])
+                 float(np.count_nonzero(rendered_s ^ self.smoothed[c])) / self.area[c])
         uv, z = cam.project_with_depth(x)
         valid = (z > _NEAR) & (uv[:, 0] >= 1) & (uv[:, 0] <= W - 2) & (uv[:, 1] >= 1) \
             & (uv[:, 1] <= H - 2)
         ray = x - centre
         cos = np.einsum("ij,ij->i", n, ray) / np.linalg.norm(ray, axis=1)
         # The rendered distance field is only read near its boundary: crop to the silhouette.
-        rows_any, cols_any = np.flatnonzero(rendered.any(axis=1)), np.flatnonzero(rendered.any(axis=0))
+        rows_any = np.flatnonzero(rendered_s.any(axis=1))
+        cols_any = np.flatnonzero(rendered_s.any(axis=0))
         if len(rows_any) == 0:
             return None, error
         pad = int(np.ceil(2 * cfg.rim_band + 4))
         r0, c0 = max(rows_any[0] - pad, 0), max(cols_any[0] - pad, 0)
-        sdf_r = signed_distance(rendered[r0:rows_any[-1] + pad + 1, c0:cols_any[-1] + pad + 1])
+        sdf_r = signed_distance(rendered_s[r0:rows_any[-1] + pad + 1, c0:cols_any[-1] + pad + 1])
         origin = np.array([c0, r0], dtype=np.float64)
         phi_in = _sample(sdf_in, uv)
-        near_r = np.abs(_sample(sdf_r, uv - origin)) < cfg.rim_band
-        rim = np.flatnonzero(valid & (np.abs(cos) < cfg.rim_cosine) & near_r)
-        out = np.flatnonzero(valid & ~(np.abs(cos) < cfg.rim_cosine) & (phi_in > cfg.outside_margin)
-                             & (phi_in < cfg.search_range))
+        phi_r = _sample(sdf_r, uv - origin)
+        rim = np.flatnonzero(valid & (np.abs(cos) < cfg.rim_cosine) & (np.abs(phi_r) < cfg.rim_band))
+        rim = rim[self._visible(rim, uv[rim], n[rim], face_patch)]
+        # outside: in the rendered silhouette (as smoothed) but out of the input one
+        out = np.flatnonzero(valid & ~(np.abs(cos) < cfg.rim_cosine) & (phi_r < 0)
+                             & (phi_in > cfg.outside_margin) & (phi_in < cfg.search_range))
         idx = np.concatenate([rim, out])
         jac = _projection_jacobian(cam, x[idx], self.h)
         d2 = np.zeros((len(idx), 2))
@@ -429,23 +468,24 @@ class _Problem:
                             ).reshape(p, 6, 6)
         grad = np.asarray(to_patch @ (g * rows.residual[:, None]))
         blocks[:, np.arange(6), np.arange(6)] += damping * self.damp_unit
-        empty = np.zeros((0, 3))
-        res = tr.solver.step(motions, empty, np.zeros(0, np.int64), np.zeros(0, np.int64),
-                             np.zeros(0), data_scale=0.0, rigidity_scale=cfg.rigidity_weight,
-                             extra_blocks=blocks, extra_grad=grad)
+        v = self.anchor.shape[0]
+        res = tr.solver.step(motions, self.anchor, tr.patches.labels, np.arange(v),
+                             np.ones(v), data_scale=cfg.anchor_weight,
+                             rigidity_scale=cfg.rigidity_weight, extra_blocks=blocks,
+                             extra_grad=grad)
         new = Motions(_orthonormal(res.motions.rotations), res.motions.centres)
         return new, res.max_move
 
 
 def _outlier_weights(values: np.ndarray, ratio: float, floor: float) -> np.ndarray:
     """(C,) weights: 1 up to ``ratio`` times the median (at least ``floor``), then falling as
-    the inverse square; 0 where the value is NaN (a camera without data)."""
+    the inverse fourth power; 0 where the value is NaN (a camera without data)."""
     ok = np.isfinite(values)
     if not np.any(ok):
         return np.zeros(len(values))
     thr = ratio * max(float(np.median(values[ok])), floor)
-    safe = np.maximum(np.where(ok, values, 1.0), 1e-300)
-    return np.where(ok, np.minimum(1.0, (thr / safe) ** 2), 0.0)
+    safe = np.maximum(np.where(ok, values, 1.0), 1e-12 * thr)
+    return np.where(ok, np.minimum(1.0, (thr / safe) ** 4), 0.0)
 
 
 def _score(error: np.ndarray, weights: np.ndarray) -> float:
@@ -499,7 +539,7 @@ def refine_silhouettes(
     if motions.rotations.shape[0] != tracker.n_patches:
         raise ValueError(f"motions: expected {tracker.n_patches} patches, got "
                          f"{motions.rotations.shape[0]}")
-    problem = _Problem(tracker, cameras, masks, rasterize, cfg)
+    problem = _Problem(tracker, motions, cameras, masks, rasterize, cfg)
     if not np.any(problem.area > 0):
         raise EmptyResultError("refine_silhouettes: every input silhouette is empty")
     ev = problem.evaluate(motions)
@@ -507,20 +547,12 @@ def refine_silhouettes(
     best = _score(ev.smoothed_error, weights0)
     damping, floor = cfg.damping, 0.01 * cfg.damping
     accepted = it = 0
-    best_m, best_ev = motions, ev
     for it in range(1, cfg.iterations + 1):
         if len(ev.rows.vertex) == 0:
             break
         trial, move = problem.step(motions, ev.rows, damping)
         ev_trial = problem.evaluate(trial)
         score = _score(ev_trial.smoothed_error, weights0)
-        if os.environ.get("REFINE_DEBUG"):
-            print(f"  it {it} damping {damping:.3g} score {best:.4f} -> {score:.4f} move {move/tracker.mean_edge:.3f} rows {len(ev.rows.vertex)}")
-        if os.environ.get("REFINE_ALWAYS"):
-            motions, ev = trial, ev_trial
-            if score < best:
-                best, best_m, best_ev = score, trial, ev_trial
-            continue
         if score <= best:
             motions, ev, best = trial, ev_trial, score
             accepted += 1
@@ -529,8 +561,6 @@ def refine_silhouettes(
                 break
         else:
             damping *= 4.0
-    if os.environ.get("REFINE_ALWAYS"):
-        motions, ev = best_m, best_ev
     vertices = tracker.vertices_of(motions)
     return RefineResult(
         motions=motions,

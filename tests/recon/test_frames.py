@@ -169,6 +169,7 @@ def test_default_volume_comes_from_the_silhouettes_and_the_floor_clips(tmp_path)
     cams = ring(4, 96, 72)
     root = write_scene(tmp_path / "s", cams, [masks_of(cams, *sphere())], given_masks=True)
     grid = make_grid(Scene.open(root), CarvingConfig(resolution=40))
+    assert isinstance(grid, VoxelGrid)
     # the sphere (radius 0.4 at z = 0.8) fits, and the box is not the cameras' whole common
     # view: 4 cameras' cones reach r (sqrt(2) - 1) = 0.17 m past the sphere between two views,
     # plus the 0.02 m margin and a few voxels
