@@ -1,6 +1,7 @@
 """Where eval finds its inputs in the run and scene directories, and how it writes its tables.
 
-Meshes: ``run/track/NNNNNN.ply`` (``what="track"``), ``run/recon/NNNNNN.ply`` (``"recon"``) or
+Meshes: ``run/track/NNNNNN.ply`` (``what="track"``), ``run/track_em/NNNNNN.ply`` (``"track_em"``,
+the EM meshes kept when silhouette refinement is on), ``run/recon/NNNNNN.ply`` (``"recon"``) or
 ``scene/gt/meshes/NNNNNN.ply`` (``"gt"``). Input silhouettes, the first source that has a
 directory for every camera: ``run/silhouettes/<cam>/``, ``scene/masks/<cam>/``,
 ``scene/gt/masks/<cam>/``. Cameras and colour frames come from ``recon.scene.Scene``.
@@ -34,7 +35,7 @@ __all__ = [
     "read_silhouette_csv",
 ]
 
-WHATS = ("track", "recon", "gt")
+WHATS = ("track", "recon", "gt", "track_em")  # track_em: the EM meshes before silhouette refinement
 _MESH_NAME = re.compile(r"^(\d{6})\.ply$")  # excludes recon's NNNNNN.points.ply
 
 
@@ -71,6 +72,8 @@ def mesh_dir(run_root: str | Path, scene_root: str | Path, what: str) -> Path:
     if what == "gt":
         return SceneLayout(scene_root).gt_mesh(0).parent
     run = RunLayout(run_root)
+    if what == "track_em":
+        return run.root / "track_em"
     return run.track_dir if what == "track" else run.recon_mesh(0).parent
 
 

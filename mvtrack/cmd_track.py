@@ -15,6 +15,7 @@ EXAMPLES = """examples:
   mvtrack track runs/dancer                         frame 0's hull (decimated to ~5k vertices) as reference
   mvtrack track runs/dancer --reference body.obj    a template mesh, fitted to frame 0 first
   mvtrack track runs/dancer --patch-size 3 --max-iters 20
+  mvtrack track runs/dancer --refine-silhouettes     pull each frame onto the silhouettes after EM
 Rerunning continues after the last complete frame.
 """
 
@@ -25,13 +26,16 @@ def add_parser(sub, parents):
                        "run/recon with the probabilistic patch-based EM of Cagniart, Boyer and Ilic (2010).",
                        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="run directory holding recon/")
-    p.add_argument("--config", help="TOML/JSON config file (sections [track], [sequence])")
+    p.add_argument("--config", help="TOML/JSON config file (sections [track], [sequence], [refine])")
     p.add_argument("--preset", choices=("fast", "default", "quality"), help="base preset (default: default)")
     p.add_argument("--reference", help="'frame0' (default) or the path of a template mesh")
     p.add_argument("--reference-vertices", type=int, help="vertex count of the decimated frame-0 reference")
     p.add_argument("--patch-size", type=int, help="maximal patch radius S in edge hops (default 4)")
     p.add_argument("--max-iters", type=int, help="maximal EM iterations per frame (default 30)")
     p.add_argument("--mode", choices=("probabilistic", "deterministic"), help="EM (default) or the ICP-like baseline")
+    p.add_argument("--refine-silhouettes", action="store_true",
+                   help="after each frame's EM, fit the mesh to the input silhouettes ([refine] section; "
+                   "the EM meshes are kept in RUN/track_em/)")
     p.set_defaults(func=run)
     return p
 
@@ -48,7 +52,8 @@ def resolve(args):
         raise InputError(f"track options: {exc}") from None
     if s.reference != "frame0" and not Path(s.reference).is_file():
         raise InputError(f"--reference {s.reference}: no such mesh file")
-    return dataclasses.replace(cfg, track=t, sequence=s)
+    r = dataclasses.replace(cfg.refine, enabled=True) if args.refine_silhouettes else cfg.refine
+    return dataclasses.replace(cfg, track=t, sequence=s, refine=r)
 
 
 def run(args) -> int:

@@ -56,8 +56,9 @@ def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frame
 def track_stage(rd: RunDir, cfg: PipelineConfig, *, fps: float | None = None) -> dict:
     """Track the reference through run/recon (resumes after the last complete frame)."""
     t0 = time.perf_counter()
-    result = run_track_stage(rd.root, cfg.track, cfg.sequence, progress=progress, fps=fps)
-    section = {"config": {"track": config_to_dict(cfg.track), "sequence": config_to_dict(cfg.sequence)},
+    result = run_track_stage(rd.root, cfg.track, cfg.sequence, progress=progress, fps=fps, refine=cfg.refine)
+    section = {"config": {"track": config_to_dict(cfg.track), "sequence": config_to_dict(cfg.sequence),
+                          "refine": config_to_dict(cfg.refine)},
                "seconds": round(time.perf_counter() - t0, 3), **result}
     rd.update(versions=versions(), track=section)
     return section

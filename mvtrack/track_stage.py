@@ -9,6 +9,10 @@ runs the tracker frame after frame, and writes, atomically:
   frame t+1, read back on resume);
 - ``track/NNNNNN.ply``: the tracked mesh (same faces every frame), written last per frame:
   its existence marks the frame complete;
+- with silhouette refinement on (``RefineConfig.enabled``): ``track/NNNNNN.ply`` is the refined
+  mesh and ``track_em/NNNNNN.ply`` the EM mesh before refinement (so both can be evaluated);
+  refinement reads the scene's cameras (``scene/calibration.json``, the scene path from
+  run.json) and the run's silhouettes ``silhouettes/<camera>/NNNNNN.png``;
 - when every frame is done: ``sequence.npz``, ``sequence.pc2`` and ``sequence.glb``.
 
 Hard frames are flagged, not fatal: a frame without observations (empty visual hull, no points)
@@ -28,13 +32,16 @@ import numpy as np
 
 from checks import EmptyResultError, InputError, check_positive
 from mvtrack.exports import write_glb, write_pc2
-from recon.fileio import load_npz, save_npz
-from recon.layout import RunLayout, frame_name
+from recon.calibration import read_calibration
+from recon.fileio import load_npz, read_mask, save_npz
+from recon.layout import RunLayout, SceneLayout, frame_name
 from recon.meshio import read_mesh, read_points, write_mesh
+from recon.raster import rasterize
 from track.config import TrackConfig
 from track.deform import Motions
 from track.em import Tracker
 from track.mesh import Reference
+from track.refine import RefineConfig, refine_silhouettes
 
 __all__ = ["SequenceConfig", "run_track_stage", "recon_frames"]
 
@@ -115,8 +122,44 @@ def _load_observations(layout: RunLayout, t: int):
     return (pts, nrm) if len(pts) else None
 
 
+def _em_mesh_path(layout: RunLayout, t: int) -> Path:
+    return layout.root / "track_em" / frame_name(t, ".ply")
+
+
+class _Silhouettes:
+    """The scene's cameras and the run's input silhouettes, for the refinement."""
+
+    def __init__(self, layout: RunLayout) -> None:
+        from eval.io import resolve_scene
+
+        self.layout = layout
+        scene = resolve_scene(layout.root, None)
+        self.cameras = read_calibration(SceneLayout(scene).calibration)
+
+    def masks(self, t: int) -> list[np.ndarray]:
+        return [read_mask(self.layout.silhouette(c.name, t), shape=(c.height, c.width))
+                for c in self.cameras]
+
+
+def _refine(sil: _Silhouettes, tracker: Tracker, motions: Motions, t: int, cfg: RefineConfig
+            ) -> tuple[Motions, dict]:
+    """Refine one frame's EM motions; the refined motions and the frame record's ``refine``."""
+    t0 = time.perf_counter()
+    res = refine_silhouettes(tracker, motions, sil.cameras, sil.masks(t),
+                             rasterize=lambda c, v, f: rasterize(c, v, f).face, config=cfg)
+    def stats(e):
+        return {"median": float(np.nanmedian(e)), "max": float(np.nanmax(e))}
+    rec = {"silhouette_error_before": stats(res.error_before),
+           "silhouette_error_after": stats(res.error_after),
+           "camera_weights": {c.name: round(float(w), 4) for c, w in zip(sil.cameras, res.camera_weights)},
+           "iterations": res.iterations, "accepted": res.accepted,
+           "seconds": round(time.perf_counter() - t0, 4)}
+    return res.motions, rec
+
+
 def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfig, *,
-                    progress: Callable | None = None, fps: float | None = None) -> dict:
+                    progress: Callable | None = None, fps: float | None = None,
+                    refine: RefineConfig | None = None) -> dict:
     """Track every recon frame of a run; resumes from the last complete frame.
 
     Parameters
@@ -129,6 +172,9 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         ``progress(iterable, total=, desc=)`` returning a tqdm-like bar (``set_postfix`` used).
     fps : float, optional
         Playback rate of ``sequence.glb`` (default 25).
+    refine : RefineConfig, optional
+        Silhouette refinement after each frame's EM when ``enabled`` (off by default); the
+        refined motions start the next frame when ``seed_next_frame``.
 
     Returns
     -------
@@ -152,6 +198,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         raise InputError(f"{layout.root}/recon: frames {missing[:5]} missing; rerun `mvtrack recon`")
     ref = _build_reference(layout, seq, frames[0])
     tracker = Tracker(ref, track)
+    refine = refine or RefineConfig()
+    sil = _Silhouettes(layout) if refine.enabled else None
     good = tracker.rest_motions()
     rigidity_history: list[float] = []
     records: dict[str, dict] = {}
@@ -162,7 +210,10 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         if mesh_path.is_file() and _state_path(layout, t).is_file():
             st = load_npz(_state_path(layout, t))
             if st["status"].item() in ("ok",):
-                good = Motions(st["rotations"], st["centres"])
+                if refine.enabled and not refine.seed_next_frame and "em_rotations" in st:
+                    good = Motions(st["em_rotations"], st["em_centres"])
+                else:
+                    good = Motions(st["rotations"], st["centres"])
                 rigidity_history.append(float(st["energy_rigidity"]))
             records[key] = {"status": "skipped", "was": str(st["status"].item())}
             continue
@@ -194,10 +245,18 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                     status, motions = "ok", res.motions
                     good = res.motions
                     rigidity_history.append(rec["energy_rigidity"])
+        extra = {}
+        if sil is not None:  # the EM mesh is kept beside the refined one, for the evaluation
+            write_mesh(_em_mesh_path(layout, t), tracker.vertices_of(motions), ref.faces)
+            extra = {"em_rotations": motions.rotations, "em_centres": motions.centres}
+            if status == "ok":
+                motions, rec["refine"] = _refine(sil, tracker, motions, t, refine)
+                if refine.seed_next_frame:
+                    good = motions
         vertices = tracker.vertices_of(motions)
         save_npz(_state_path(layout, t), rotations=motions.rotations, centres=motions.centres,
                  vertices=vertices, status=np.array(status),
-                 energy_rigidity=np.array(float(np.sum(rec.get("energy_rigidity", np.nan)))))
+                 energy_rigidity=np.array(float(np.sum(rec.get("energy_rigidity", np.nan)))), **extra)
         write_mesh(mesh_path, vertices, ref.faces)  # last: marks the frame complete
         rec.update(status=status, seconds=round(time.perf_counter() - t0, 4))
         records[key] = rec

@@ -3,27 +3,31 @@
 The EM fit is pulled onto the input silhouettes of every camera under the same patch rigidity
 term (Eq. 4), by damped Gauss-Newton (Levenberg-Marquardt) on the patch motions, 6 unknowns
 per patch as in the M-step (axis-angle about the moved centre, translation). Per camera and
-iteration the current mesh is rasterised (a ``rasterize`` callable: ``track`` knows no camera
-model or rasteriser, the caller hands them in) and two kinds of scalar pixel residuals are
-formed, both from signed distance fields of the silhouettes (``cv2.distanceTransform`` on the
-mask and its inverse, negative inside):
+iteration the current mesh is rasterised (a ``rasterize`` callable returning per-pixel face
+indices: ``track`` knows no camera model or rasteriser, the caller hands them in), and two
+kinds of scalar pixel residuals are formed from signed distance fields of the silhouettes
+(``cv2.distanceTransform`` on the mask and its inverse, negative inside):
 
 - rim: vertices on the contour generator (normal near-perpendicular to the viewing ray) that
-  project onto the rendered silhouette's boundary. Along the vertex's projected normal m, the
-  rendered boundary crossing s_r and the input boundary crossing s_i (the nearest one within
-  ``search_range`` whose orientation agrees with m) are found; the residual s_r - s_i is how far
-  the rendered contour must move along m. Measuring both boundaries the same way makes the mesh
-  that renders exactly the input silhouette a fixed point, whatever the pixel grid.
-- outside: any other vertex projecting more than ``outside_margin`` outside the input
-  silhouette (every surface point lies inside every silhouette), pulled in along the input
-  distance field's gradient.
+  project onto the rendered silhouette's boundary, where the surface seen just inside belongs
+  to their own or a neighbouring patch (not to a part in front of them). Along the vertex's
+  projected normal m, the rendered boundary crossing s_r and the input boundary crossing s_i
+  (the nearest one within ``search_range`` whose orientation agrees with m) are found; the
+  residual s_r - s_i is how far the rendered contour must move along m. Measuring both
+  boundaries the same way (same smoothing, same distance transform) makes the mesh that renders
+  exactly the input silhouette a fixed point, whatever the pixel grid.
+- outside: any other vertex inside the rendered silhouette but more than ``outside_margin``
+  outside the input one (every surface point lies inside every silhouette), pulled in along the
+  input distance field's gradient.
 
 Residuals are converted to metres through the projection's Jacobian (so the silhouette term and
 the rigidity term are both square metres), weighted by a Huber or Tukey function of the pixel
-residual, and by a per-camera weight that shrinks a camera whose mean residual is far above the
-other cameras' median (one bad mask cannot drag the mesh). A step is kept only if it does not
-increase the camera-weighted silhouette error; otherwise the damping grows and the step is
-retried from the same motions.
+residual, and by a per-camera weight that shrinks a camera whose mean residual or silhouette
+error is far above the other cameras' median (one bad mask cannot drag the mesh). An anchor term
+(the M-step's data term with the EM mesh as observations) keeps the vertices the silhouettes do
+not see near their EM positions. A step is kept only if it does not increase the
+camera-weighted silhouette error; otherwise the damping grows and the step is retried from the
+same motions.
 """
 
 from __future__ import annotations
@@ -72,6 +76,8 @@ class SilhouetteCamera(Protocol):
         ...
 
 
+# rasterize(camera, vertices (V, 3), faces (F, 3)) -> (H, W) int64 index of the nearest face
+# covering each pixel centre, -1 where none (``recon.raster.rasterize(...).face``)
 Rasterize = Callable[[SilhouetteCamera, np.ndarray, np.ndarray], np.ndarray]
 
 
@@ -515,9 +521,11 @@ def refine_silhouettes(
     masks : sequence of C (H, W) bool
         Input silhouettes, ``masks[c]`` of ``cameras[c]``'s image size.
     rasterize : callable
-        ``rasterize(camera, vertices (V, 3) float64, faces (F, 3) int64) -> (H, W) bool``, the
-        mesh's silhouette in that camera (``recon.raster.silhouette``; the same rasteriser as
-        the evaluation makes its pixels the ones optimised).
+        ``rasterize(camera, vertices (V, 3) float64, faces (F, 3) int64) -> (H, W) int64``, the
+        index into ``faces`` of the nearest face covering each pixel centre, -1 where none
+        (``lambda c, v, f: recon.raster.rasterize(c, v, f).face``). Its silhouette is the one
+        optimised (the evaluation's rasteriser makes it the one measured); the face indices
+        tell which rim vertices make the contour rather than lie behind another part.
     config : RefineConfig, optional
 
     Returns
@@ -546,10 +554,9 @@ def refine_silhouettes(
     before, weights0 = ev.error, ev.camera_weights
     best = _score(ev.smoothed_error, weights0)
     damping, floor = cfg.damping, 0.01 * cfg.damping
-    accepted = it = 0
-    for it in range(1, cfg.iterations + 1):
-        if len(ev.rows.vertex) == 0:
-            break
+    accepted = iterations = 0
+    while iterations < cfg.iterations and len(ev.rows.vertex):
+        iterations += 1
         trial, move = problem.step(motions, ev.rows, damping)
         ev_trial = problem.evaluate(trial)
         score = _score(ev_trial.smoothed_error, weights0)
@@ -569,6 +576,6 @@ def refine_silhouettes(
         error_before=before,
         error_after=ev.error,
         camera_weights=ev.camera_weights,
-        iterations=it,
+        iterations=iterations,
         accepted=accepted,
     )

@@ -1,6 +1,6 @@
-"""Silhouette refinement on the synthetic dancer: a displaced forearm pulled back onto the
+"""Silhouette refinement on the synthetic dancer: tracked (EM) frames pulled onto the
 silhouettes of 8 cameras, without and with bad masks (boundary noise everywhere, an occluder
-hiding the shoulder in one camera).
+hiding a shoulder in one camera).
 
 Size: 8 ring cameras at 320x240 framing the scene volume, so the dancer is ~135 px tall (one
 reference edge ~1.5 px, 1 px ~ 1.3 cm at the subject). That is the smallest image where the
@@ -14,13 +14,12 @@ import numpy as np
 import pytest
 
 from checks import EmptyResultError, config_from_dict, config_to_dict
-from data_synth.body import body_mesh
 from data_synth.degrade import apply_occluder_mask, make_occluder, mask_noise
 from data_synth.rigs import ring_rig
 from data_synth.scenes import make_scene
-from data_synth.skeleton import JOINT_INDEX
 from recon.camera import Camera
-from recon.raster import silhouette
+from recon.raster import rasterize, silhouette
+from tests.track.synth import sample_points
 from track import Motions, Reference, Tracker
 from track.refine import RefineConfig, SilhouetteCamera, refine_silhouettes, signed_distance
 
@@ -50,32 +49,15 @@ def fit_motions(tracker: Tracker, truth: np.ndarray) -> Motions:
     return Motions(rot, cen)
 
 
-def displaced_forearm(tracker: Tracker, truth: np.ndarray, degrees: float = 12.0) -> Motions:
-    """The truth fit with the left forearm's patches turned about the elbow (hand ~7 cm off)."""
-    m = fit_motions(tracker, truth)
-    weights = body_mesh().weights
-    part = np.argmax(weights, axis=1)
-    forearm = np.isin(part, [JOINT_INDEX[j] for j in ("l_elbow", "l_wrist", "l_hand")])
-    elbow_region = (weights[:, JOINT_INDEX["l_shoulder"]] > 0.3) & (weights[:, JOINT_INDEX["l_elbow"]] > 0.3)
-    pivot = truth[elbow_region].mean(axis=0)
-    labels = tracker.patches.labels
-    share = np.bincount(labels, weights=forearm, minlength=tracker.n_patches) / tracker.patches.sizes
-    moved = share > 0.5
-    direction = truth[forearm].mean(axis=0) - pivot
-    axis = np.cross(direction, [0.0, 0.0, 1.0])
-    axis *= np.radians(degrees) / np.linalg.norm(axis)
-    r = _rodrigues(axis)
-    rot = m.rotations.copy()
-    cen = m.centres.copy()
-    rot[moved] = r @ rot[moved]
-    cen[moved] = (cen[moved] - pivot) @ r.T + pivot
-    return Motions(rot, cen)
+def face_ids(camera, vertices, faces):
+    """The rasteriser refinement is given: the exact z-buffer's per-pixel face index."""
+    return rasterize(camera, vertices, faces).face
 
 
-def _rodrigues(w: np.ndarray) -> np.ndarray:
-    t = np.linalg.norm(w)
-    k = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]]) / t
-    return np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * k @ k
+def em_start(tracker: Tracker, scene, t: int) -> Motions:
+    """A tracked result: one EM frame on 10k noisy truth samples, started from frame t-4."""
+    pts, nrm = sample_points(scene.vertices[t], scene.faces, 10000, noise=0.002, seed=t)
+    return tracker.track_frame(pts, nrm, fit_motions(tracker, scene.vertices[t - 4])).motions
 
 
 def silhouette_errors(cameras, vertices, faces, masks) -> np.ndarray:
@@ -103,15 +85,15 @@ def test_signed_distance_has_its_zero_level_on_the_boundary():
     assert sdf[20, 0] == pytest.approx(19.5, abs=1e-3)
 
 
-def test_refinement_pulls_a_displaced_forearm_back(setup):
+def test_refinement_lowers_the_silhouette_error_of_tracked_frames(setup):
     scene, tracker, cameras = setup
     cfg = RefineConfig()
     medians = []
     for t in FRAMES:
         truth = scene.vertices[t]
         masks = [silhouette(c, truth, scene.faces) for c in cameras]
-        start = displaced_forearm(tracker, truth)
-        res = refine_silhouettes(tracker, start, cameras, masks, rasterize=silhouette, config=cfg)
+        start = em_start(tracker, scene, t)
+        res = refine_silhouettes(tracker, start, cameras, masks, rasterize=face_ids, config=cfg)
         before = silhouette_errors(cameras, tracker.vertices_of(start), scene.faces, masks)
         after = silhouette_errors(cameras, res.vertices, scene.faces, masks)
         # the result reports the same errors the exact rasteriser measures
@@ -119,10 +101,9 @@ def test_refinement_pulls_a_displaced_forearm_back(setup):
         assert np.median(after) < np.median(before) and after.sum() < before.sum()
         medians.append(np.median(after))
         # the silhouettes say nothing of depth, so the vertex error only has to not get worse
-        # (0.5 mm slack: a sixtieth of a pixel here, below what the masks can resolve)
         e0 = mean_vertex_error(tracker.vertices_of(start), truth)
         e1 = mean_vertex_error(res.vertices, truth)
-        assert e1 <= e0 + 5e-4, (t, e0, e1)
+        assert e1 <= e0, (t, e0, e1)
         rot = res.motions.rotations
         assert np.allclose(rot @ rot.transpose(0, 2, 1), np.eye(3), atol=1e-9)
     # the issue's target: median over frames and cameras at most 1.5% of the silhouette area
@@ -137,16 +118,17 @@ def test_one_bad_camera_and_noisy_masks_do_not_drag_the_mesh(setup):
     for t in FRAMES:
         truth = scene.vertices[t]
         clean = [silhouette(c, truth, scene.faces) for c in cameras]
-        # boundary noise: pixels within 2 px of the contour flipped with probability 0.15
-        masks = [mask_noise(m, 0.3, rng) for m in clean]
+        # boundary noise: pixels within 2 px of the contour flipped with probability 0.075
+        # (about 7% silhouette error at this size)
+        masks = [mask_noise(m, 0.15, rng) for m in clean]
         masks[bad] = apply_occluder_mask(masks[bad], occluder)
-        start = displaced_forearm(tracker, truth)
-        res = refine_silhouettes(tracker, start, cameras, masks, rasterize=silhouette)
+        start = em_start(tracker, scene, t)
+        res = refine_silhouettes(tracker, start, cameras, masks, rasterize=face_ids)
         e0 = mean_vertex_error(tracker.vertices_of(start), truth)
         e1 = mean_vertex_error(res.vertices, truth)
         assert e1 <= e0, (t, e0, e1)
         # the occluded camera is recognised and (nearly) ignored
-        assert res.camera_weights[bad] < 0.2 and np.all(np.delete(res.camera_weights, bad) == 1.0)
+        assert res.camera_weights[bad] < 0.1 and np.all(np.delete(res.camera_weights, bad) == 1.0)
         # against the clean silhouettes the other cameras improve
         good = np.arange(len(cameras)) != bad
         before = silhouette_errors(cameras, tracker.vertices_of(start), scene.faces, clean)
@@ -160,7 +142,7 @@ def test_an_exact_fit_stays_put(setup):
     start = fit_motions(tracker, scene.vertices[FRAMES[0]])
     x = tracker.vertices_of(start)
     masks = [silhouette(c, x, scene.faces) for c in cameras]
-    res = refine_silhouettes(tracker, start, cameras, masks, rasterize=silhouette,
+    res = refine_silhouettes(tracker, start, cameras, masks, rasterize=face_ids,
                              config=RefineConfig(iterations=3))
     assert np.all(res.error_after <= res.error_before)
     # 0.1 mm: far below a pixel (13 mm); it only absorbs the solver's damping of nothing
@@ -184,13 +166,47 @@ def test_bad_inputs_are_refused(setup):
     start = tracker.rest_motions()
     masks = [np.zeros((240, 320), bool) for _ in cameras]
     with pytest.raises(ValueError, match="masks"):
-        refine_silhouettes(tracker, start, cameras, masks[:3], rasterize=silhouette)
+        refine_silhouettes(tracker, start, cameras, masks[:3], rasterize=face_ids)
     with pytest.raises(ValueError, match=r"masks\[0\]"):
         refine_silhouettes(tracker, start, cameras, [np.zeros((10, 10), bool)] + masks[1:],
-                           rasterize=silhouette)
+                           rasterize=face_ids)
     with pytest.raises(EmptyResultError):
-        refine_silhouettes(tracker, start, cameras, masks, rasterize=silhouette)
+        refine_silhouettes(tracker, start, cameras, masks, rasterize=face_ids)
     with pytest.raises(ValueError, match="patches"):
         refine_silhouettes(tracker, Motions.identity(np.zeros((3, 3))), cameras,
                            [silhouette(c, scene.vertices[0], scene.faces) for c in cameras],
-                           rasterize=silhouette)
+                           rasterize=face_ids)
+
+
+def test_track_stage_refines_keeps_the_em_meshes_and_eval_reads_both(tmp_path):
+    """The pipeline wiring: ``[refine] enabled`` in the track stage writes the refined meshes to
+    track/, the EM meshes to track_em/, per-frame before/after statistics, and seeds the next
+    frame with the refined motions (4 cameras 160x120, 3 frames: the smoke test's scene)."""
+    import dataclasses
+
+    from eval.io import mesh_dir, mesh_frames
+    from mvtrack.pipeline import run_pipeline
+    from recon.fileio import load_npz
+    from recon.layout import RunLayout
+    from recon.meshio import read_mesh
+    from tests.mvtrack.test_pipeline_smoke import tiny_config, write_tiny_scene
+
+    write_tiny_scene(tmp_path / "scene", n_frames=3)
+    cfg = tiny_config()
+    cfg = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine, enabled=True))
+    out = run_pipeline(tmp_path / "scene", tmp_path / "run", cfg, workers=1, stages=("recon", "track"))
+    frames = out["track"]["frames"]
+    lay = RunLayout(tmp_path / "run")
+    assert mesh_frames(mesh_dir(lay.root, tmp_path / "scene", "track_em")) == [0, 1, 2]
+    for t in range(3):
+        rec = frames[f"{t:06d}"]["refine"]
+        before, after = rec["silhouette_error_before"], rec["silhouette_error_after"]
+        # refinement never keeps a step that raises the (weighted) error; medians follow here
+        assert after["median"] <= before["median"] and set(rec["camera_weights"]) == {
+            "cam00", "cam01", "cam02", "cam03"}
+        v_ref, f_ref = read_mesh(lay.track_mesh(t))
+        v_em, f_em = read_mesh(lay.root / "track_em" / f"{t:06d}.ply")
+        assert np.array_equal(f_ref, f_em) and v_ref.shape == v_em.shape
+        st = load_npz(lay.track_dir / "state" / f"{t:06d}.npz")
+        assert np.allclose(st["vertices"], v_ref, atol=1e-5) and "em_rotations" in st
+    assert out["track"]["config"]["refine"]["enabled"] is True

@@ -1,0 +1,109 @@
+"""Benchmark of the silhouette refinement (track.refine) on the synthetic dancer.
+
+Setup: the dancer truth, 8 ring cameras at 640x480 framing the scene volume, exact silhouettes
+(recon.raster.silhouette of the truth). Observations for EM: the truth sampled to 10k points with
+2 mm noise (as bench_track). The reference is the truth's frame 0 (same vertex order, so the
+vertex error is the distance to the same truth vertex). Two sequences are tracked: EM alone, and
+EM followed by refinement in every frame, the refined motions seeding the next frame. Silhouette
+errors are measured with the exact rasteriser against the truth masks.
+
+Usage: ``python bench/bench_refine.py [--frames 12] [--width 640 --height 480]``; prints one
+JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from data_synth.rigs import ring_rig  # noqa: E402
+from data_synth.scenes import make_scene  # noqa: E402
+from recon.raster import rasterize, silhouette  # noqa: E402
+from tests.track.synth import sample_points  # noqa: E402
+from track import Reference, Tracker  # noqa: E402
+from track.refine import RefineConfig, refine_silhouettes  # noqa: E402
+
+
+def face_ids(camera, vertices, faces):
+    return rasterize(camera, vertices, faces).face
+
+
+def sil_errors(cameras, vertices, faces, masks):
+    return [float(np.count_nonzero(silhouette(c, vertices, faces) ^ m) / np.count_nonzero(m))
+            for c, m in zip(cameras, masks)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=12)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    args = ap.parse_args()
+    t_start = time.perf_counter()
+    scene = make_scene("dancer", n_frames=args.frames, seed=0)
+    cameras = ring_rig(8, width=args.width, height=args.height, volume=scene.volume)
+    tracker = Tracker(Reference(scene.vertices[0], scene.faces))
+    cfg = RefineConfig(enabled=True)
+    em_motions = ref_motions = None
+    rows = []
+    for t in range(args.frames):
+        truth = scene.vertices[t]
+        masks = [silhouette(c, truth, scene.faces) for c in cameras]
+        pts, nrm = sample_points(truth, scene.faces, 10000, noise=0.002, seed=t)
+        em = tracker.track_frame(pts, nrm, em_motions)  # EM alone
+        em_motions = em.motions
+        seeded = tracker.track_frame(pts, nrm, ref_motions)  # EM of the refined sequence
+        t0 = time.perf_counter()
+        res = refine_silhouettes(tracker, seeded.motions, cameras, masks, rasterize=face_ids, config=cfg)
+        seconds = time.perf_counter() - t0
+        ref_motions = res.motions if cfg.seed_next_frame else seeded.motions
+        e_em = sil_errors(cameras, em.vertices, scene.faces, masks)
+        e_before = sil_errors(cameras, seeded.vertices, scene.faces, masks)
+        e_after = sil_errors(cameras, res.vertices, scene.faces, masks)
+
+        def v(x, truth=truth):
+            return float(np.linalg.norm(x - truth, axis=1).mean())
+
+        rows.append({"frame": t, "refine_s": round(seconds, 3), "iterations": res.iterations,
+                     "sil_median_em": float(np.median(e_em)),
+                     "sil_median_before": float(np.median(e_before)),
+                     "sil_median_after": float(np.median(e_after)),
+                     "vertex_mm_em": 1000 * v(em.vertices),
+                     "vertex_mm_before": 1000 * v(seeded.vertices),
+                     "vertex_mm_after": 1000 * v(res.vertices)})
+    col = lambda k: np.array([r[k] for r in rows])  # noqa: E731
+    h = scene.height
+    out = {
+        "setup": f"dancer, {args.frames} frames, 8 cameras {args.width}x{args.height}, exact masks, "
+                 "EM on 10k points (2 mm noise), refinement seeds the next frame",
+        "refine_s_per_frame_mean": round(float(col("refine_s").mean()), 3),
+        "table": [
+            {"sequence": "EM only", "sil_err_median": round(float(np.median(col("sil_median_em"))), 4),
+             "vertex_err_mean_mm": round(float(col("vertex_mm_em").mean()), 2),
+             "vertex_err_pct_height": round(float(col("vertex_mm_em").mean()) / (10 * h), 3)},
+            {"sequence": "EM (refined seeding), before refinement",
+             "sil_err_median": round(float(np.median(col("sil_median_before"))), 4),
+             "vertex_err_mean_mm": round(float(col("vertex_mm_before").mean()), 2),
+             "vertex_err_pct_height": round(float(col("vertex_mm_before").mean()) / (10 * h), 3)},
+            {"sequence": "EM + refinement", "sil_err_median": round(float(np.median(col("sil_median_after"))), 4),
+             "vertex_err_mean_mm": round(float(col("vertex_mm_after").mean()), 2),
+             "vertex_err_pct_height": round(float(col("vertex_mm_after").mean()) / (10 * h), 3)},
+        ],
+        "lower_in_every_frame": bool(np.all(col("sil_median_after") < col("sil_median_before"))),
+        "meets_sil_target_1.5pct": bool(np.median(col("sil_median_after")) <= 0.015),
+        "vertex_not_worse_than_em_only": bool(col("vertex_mm_after").mean() <= col("vertex_mm_em").mean()),
+        "frames": rows,
+        "bench_wall_seconds": round(time.perf_counter() - t_start, 1),
+    }
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
