@@ -95,7 +95,8 @@ class CandidateSearch:
 
     def _query(self, cand_positions: np.ndarray) -> None:
         tree = cKDTree(cand_positions, balanced_tree=False, compact_nodes=False)
-        _, idx = tree.query(self.points, k=self.k, distance_upper_bound=self.query_radius)
+        _, idx = tree.query(self.points, k=self.k, distance_upper_bound=self.query_radius,
+                            workers=-1)
         self._idx = idx.reshape(len(self.points), self.k)
         self._queried_at = cand_positions.copy()
         self.n_queries += 1
