@@ -11,9 +11,11 @@ Twice: from the reference silhouettes, and from our own segmentation of the imag
 background is black, so the plate model gets a constant black plate per camera
 (``background/<camera>.png`` all zeros, written into a copy of the scene made of symbolic
 links): ``segmentation.method = "plate"`` then keeps pixels whose RMS colour exceeds
-``color_threshold * min_std`` grey levels (5 x 3 = 15 by default; the shadow test never fires
-on a black plate), followed by the usual morphology and hole filling. Our masks are also
-compared with the reference ones (IoU per camera).
+``color_threshold * min_std`` grey levels (the shadow test never fires on a black plate),
+followed by the usual morphology and hole filling. Two thresholds by default: the config's
+default 5 (15 grey levels), and 8 (24 grey levels): the backdrop is dark grey cloth, not black,
+and its lit folds pass 15 grey levels in some views. Our masks are also compared with the
+reference ones (IoU per camera).
 
 Usage: ``python bench/bench_realdata_dino.py [DATA] [--resolution 150] [--work DIR]``
 (DATA default: ``../shared/realdata/middlebury-dino-sparse-ring`` relative to the repo root).
@@ -107,6 +109,8 @@ def main() -> None:
                     default=str(ROOT.parent / "shared" / "realdata" / "middlebury-dino-sparse-ring"))
     ap.add_argument("--resolution", type=int, default=150)
     ap.add_argument("--work", help="work directory (kept)")
+    ap.add_argument("--thresholds", type=float, nargs="+", default=[5.0, 8.0],
+                    help="segmentation color_threshold values to run (x min_std = grey levels)")
     args = ap.parse_args()
 
     from recon.config import SegmentationConfig
@@ -121,23 +125,26 @@ def main() -> None:
     reference = [scene.given_mask(c.name, 0) for c in cams]
     ref_result = score(cams, reference, args.resolution)
 
-    seg_cfg = SegmentationConfig(method="plate")
     black = Scene.open(black_plate_scene(scene_dir, work / "scene_black_plate"))
-    t0 = time.perf_counter()
-    seg = Segmenter(black, seg_cfg)
-    ours = [seg.mask(c.name, 0) for c in cams]
-    t_seg = time.perf_counter() - t0
-    ours_result = score(cams, ours, args.resolution)
-    ious = [float((a & b).sum() / (a | b).sum()) for a, b in zip(ours, reference, strict=True)]
-    ours_result["segmentation_s"] = round(t_seg, 2)
-    ours_result["iou_vs_reference_masks"] = {"min": round(min(ious), 4), "mean": round(float(np.mean(ious)), 4)}
+    ours_results = {}
+    for threshold in args.thresholds:
+        t0 = time.perf_counter()
+        seg = Segmenter(black, SegmentationConfig(method="plate", color_threshold=threshold))
+        ours = [seg.mask(c.name, 0) for c in cams]
+        t_seg = time.perf_counter() - t0
+        result = score(cams, ours, args.resolution)
+        ious = [float((a & b).sum() / (a | b).sum()) for a, b in zip(ours, reference, strict=True)]
+        result["segmentation_s"] = round(t_seg, 2)
+        result["iou_vs_reference_masks"] = {"min": round(min(ious), 4), "mean": round(float(np.mean(ious)), 4)}
+        key = f"color_threshold {threshold:g} ({threshold * SegmentationConfig().min_std:g} grey levels)"
+        ours_results[key] = result
     print(json.dumps({
         "setup": f"Middlebury dinoSparseRing, 16 cameras 640x480, {args.resolution} voxels along the "
                  "longest side of the volume computed from the silhouettes, recon.hull.reconstruct "
                  "(octree carving, fused signed distance, marching cubes), mesh rasterised back",
         "target": "coverage >= 99% of every camera's silhouette",
         "reference_silhouettes": ref_result,
-        "our_segmentation_black_plate": ours_result,
+        "our_segmentation_black_plate": ours_results,
         "work_dir": str(work),
     }, indent=2))
 

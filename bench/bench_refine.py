@@ -7,7 +7,7 @@ vertex error is the distance to the same truth vertex). Two sequences are tracke
 EM followed by refinement in every frame, the refined motions seeding the next frame. Silhouette
 errors are measured with the exact rasteriser against the truth masks.
 
-Usage: ``python bench/bench_refine.py [--frames 12] [--width 640 --height 480]``; prints one
+Usage: ``python bench/bench_refine.py [--frames 30] [--width 640 --height 480]``; prints one
 JSON object.
 """
 
@@ -42,7 +42,7 @@ def sil_errors(cameras, vertices, faces, masks):
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=12)
+    ap.add_argument("--frames", type=int, default=30)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
     args = ap.parse_args()

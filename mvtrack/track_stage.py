@@ -141,17 +141,21 @@ class _Silhouettes:
                 for c in self.cameras]
 
 
+def _stats(errors: np.ndarray) -> dict:
+    """Median and max over cameras of per-camera silhouette errors (NaN: empty input mask)."""
+    return {"median": float(np.nanmedian(errors)), "max": float(np.nanmax(errors))}
+
+
 def _refine(sil: _Silhouettes, tracker: Tracker, motions: Motions, t: int, cfg: RefineConfig
             ) -> tuple[Motions, dict]:
     """Refine one frame's EM motions; the refined motions and the frame record's ``refine``."""
     t0 = time.perf_counter()
     res = refine_silhouettes(tracker, motions, sil.cameras, sil.masks(t),
                              rasterize=lambda c, v, f: rasterize(c, v, f).face, config=cfg)
-    def stats(e):
-        return {"median": float(np.nanmedian(e)), "max": float(np.nanmax(e))}
-    rec = {"silhouette_error_before": stats(res.error_before),
-           "silhouette_error_after": stats(res.error_after),
+    rec = {"silhouette_error_before": _stats(res.error_before),
+           "silhouette_error_after": _stats(res.error_after),
            "camera_weights": {c.name: round(float(w), 4) for c, w in zip(sil.cameras, res.camera_weights)},
+           "mask_noise_px": {c.name: round(float(w), 4) for c, w in zip(sil.cameras, res.mask_noise)},
            "iterations": res.iterations, "accepted": res.accepted,
            "seconds": round(time.perf_counter() - t0, 4)}
     return res.motions, rec

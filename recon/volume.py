@@ -4,17 +4,17 @@ Used when a scene's ``scene.json`` gives no ``volume``. Two steps:
 
 1. ``common_view``: the box of the region seen (in front of the camera, inside its image) by at
    least ``min_views`` cameras, found by sampling a box around the rig.
-2. ``volume_from_silhouettes``: coarse conservative carving of that box with the silhouettes
-   (union over a few frames, so a moving subject fits at every one of them), repeated on the
-   box of the kept cells until it stops shrinking; then one carving of that box by the rule of
-   ``recon.carve`` (voxel centres) at twice the resolution. The result is the bounding box of
-   those voxels grown by two voxels and a margin, optionally clipped at a floor height.
+2. ``volume_from_silhouettes``: carving passes over that box with the silhouettes (union over a
+   few frames, so a moving subject fits at every one of them), each on the box the previous
+   pass kept, until it stops shrinking; then a last pass at twice the resolution. The result is
+   the bounding box of its voxels grown by two voxels and a margin, optionally clipped at a
+   floor height.
 
-The coarse test is conservative: a cell is removed by a camera only when the pixel rectangle
-holding the projections of its 8 corners (plus a pixel) lies inside the image and holds no
-foreground pixel, and it counts as seen by every camera whose image that rectangle meets. So no
-part of the silhouettes' visual hull is lost however coarse the grid; but near the silhouette
-outlines such cells overshoot by about their own footprint, hence the final pass.
+Every pass carves by the rule of ``recon.carve`` (voxel centres; a camera that does not see a
+voxel does not carve it). The coarse passes carve masks dilated by the voxel's footprint, so
+thin parts falling between coarse voxel centres survive, and grow their box by three voxels.
+Of the connected regions a pass keeps, only those seen by the most cameras stay: cones of a
+few cameras also cross far from the subject, where the other cameras do not look.
 """
 
 from __future__ import annotations
@@ -30,9 +30,6 @@ from recon.config import CarvingConfig
 from recon.grid import VoxelGrid
 
 __all__ = ["common_view", "volume_from_silhouettes", "union_masks", "sample_frames"]
-
-_CORNERS = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=np.float64)
-
 
 def _seen(camera: Camera, points: np.ndarray) -> np.ndarray:
     """(N,) bool: in front of ``camera`` and projecting inside its image (rounded pixel)."""
@@ -118,8 +115,8 @@ def union_masks(cameras: list[Camera], masks) -> list[np.ndarray]:
 def _best_components(occ: np.ndarray, n_seen: np.ndarray) -> np.ndarray:
     """Keep the 26-connected components of ``occ`` (3-D bool) seen by the most cameras.
 
-    A component's score is the largest ``n_seen`` (3-D int, cameras seeing the cell's centre)
-    over its cells; the components with the best score are kept. Cones of a few cameras also
+    A component's score is the largest ``n_seen`` (3-D int, cameras seeing the voxel's centre)
+    over its voxels; the components with the best score are kept. Cones of a few cameras also
     meet far from the subject (behind it, outside the other cameras' fields of view), but only
     the subject is seen by (nearly) the whole rig; several objects seen by all are all kept.
     """
@@ -175,7 +172,7 @@ def volume_from_silhouettes(
     search: tuple | None = None,
     max_passes: int = 8,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Bounding box of the silhouettes' visual hull, by coarse conservative carving.
+    """Bounding box of the silhouettes' visual hull, by coarse-to-fine carving passes.
 
     Parameters
     ----------
@@ -183,10 +180,10 @@ def volume_from_silhouettes(
     masks : sequence of C arrays, each (H, W) or (T, H, W) bool
         Silhouettes per camera (True = foreground); several frames are united.
     resolution : int
-        Cells along the longest side of the box carved at each pass (32-48 is plenty: the
-        box is refined by repeated passes).
+        Voxels along the longest side of the box carved at each coarse pass (32-48 is plenty:
+        the box is refined by repeated passes).
     min_views : int
-        Cells fewer cameras see are dropped (2: a single cone has no depth). Of the connected
+        Voxels fewer cameras see are dropped (2: a single cone has no depth). Of the connected
         regions left, only those seen by the most cameras are kept: cones of a few cameras
         also meet far from the subject (the dino's ring has such regions 1.8 m away, where
         only two cameras look), while the subject is seen by (nearly) the whole rig.
@@ -198,8 +195,8 @@ def volume_from_silhouettes(
     search : ((3,), (3,)) float64, optional
         Box to carve (metres, world); default ``common_view(cameras, min_views=min_views)``.
     max_passes : int
-        Carving passes at most; each one carves the previous pass's box, until no side moves
-        by more than 3.5 voxels.
+        Carving passes at most (the last one included); each coarse pass carves the previous
+        pass's box, at least three of them, until no side moves by more than 3.5 voxels.
 
     Returns
     -------
@@ -211,10 +208,12 @@ def volume_from_silhouettes(
     Raises
     ------
     EmptyResultError
-        No cell survives (silhouettes empty or inconsistent with the cameras).
+        No voxel survives (silhouettes empty or inconsistent with the cameras).
     """
     if isinstance(resolution, bool) or not isinstance(resolution, int) or resolution < 4:
         raise ValueError(f"resolution: expected an integer >= 4, got {resolution!r}")
+    if isinstance(max_passes, bool) or not isinstance(max_passes, int) or max_passes < 2:
+        raise ValueError(f"max_passes: expected an integer >= 2, got {max_passes!r}")
     if not (np.isfinite(margin) and margin >= 0):
         raise ValueError(f"margin: expected a finite number >= 0, got {margin!r}")
     if floor_z is not None and not np.isfinite(floor_z):

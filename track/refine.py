@@ -110,6 +110,12 @@ class RefineConfig:
         Standard deviation (pixels) of a Gaussian applied to each input silhouette before its
         distance transforms, re-thresholded at one half: flipped pixels along a noisy boundary
         then no longer create contours of their own. 0 uses the masks as given.
+    noise_scale : float
+        Boundary noise (pixels) at which a camera's silhouette term is halved: each mask's noise
+        is estimated as the pixels where it differs from its smoothed self per boundary pixel of
+        the latter (about 0.01 for a clean mask, 0.5 when a quarter of the pixels within 2 px of
+        the contour are flipped), and its rows weighted by 1 / (1 + (noise / noise_scale)^2), as
+        in weighted least squares. 0 disables it.
     robust : {"huber", "tukey"}
         Weight function of the pixel residuals.
     robust_scale : float
@@ -144,6 +150,7 @@ class RefineConfig:
     edge_agreement: float = 0.3
     outside_margin: float = 1.0
     mask_smoothing: float = 1.0
+    noise_scale: float = 0.25
     robust: str = "huber"
     robust_scale: float = 1.0
     camera_outlier_ratio: float = 3.0
@@ -168,6 +175,7 @@ class RefineConfig:
         check_positive(self.outside_margin, "RefineConfig.outside_margin", allow_zero=True)
         check_positive(self.mask_smoothing, "RefineConfig.mask_smoothing", allow_zero=True)
         check_positive(self.anchor_weight, "RefineConfig.anchor_weight", allow_zero=True)
+        check_positive(self.noise_scale, "RefineConfig.noise_scale", allow_zero=True)
         if self.search_step > self.search_range:
             raise ValueError(f"RefineConfig.search_step: must be <= search_range "
                              f"({self.search_range}), got {self.search_step}")
@@ -200,6 +208,8 @@ class RefineResult:
         as rendered by the given ``rasterize`` (NaN for a camera with an empty input mask).
     camera_weights : (C,) float64
         The per-camera robust weights of the last iteration, in [0, 1].
+    mask_noise : (C,) float64
+        Estimated boundary noise of each input mask, pixels (see ``noise_scale``).
     iterations : int
         Iterations run (accepted and rejected steps).
     accepted : int
@@ -212,6 +222,7 @@ class RefineResult:
     error_before: np.ndarray
     error_after: np.ndarray
     camera_weights: np.ndarray
+    mask_noise: np.ndarray
     iterations: int
     accepted: int
 
@@ -242,6 +253,14 @@ def _smooth(mask: np.ndarray, sigma: float) -> np.ndarray:
         return mask
     blurred = cv2.GaussianBlur(mask.astype(np.float32), (0, 0), sigma)
     return blurred > 0.5
+
+
+def _boundary_noise(mask: np.ndarray, smoothed: np.ndarray) -> float:
+    """Pixels where ``mask`` differs from its smoothed version, per boundary pixel of the
+    latter: roughly the mask's boundary noise in pixels (0 for an empty mask)."""
+    s8 = smoothed.astype(np.uint8)
+    boundary = np.count_nonzero(s8 - cv2.erode(s8, np.ones((3, 3), np.uint8)))
+    return float(np.count_nonzero(mask ^ smoothed)) / boundary if boundary else 0.0
 
 
 def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -322,6 +341,9 @@ class _Problem:
         self.area = np.array([float(np.count_nonzero(m)) for m in masks])
         self.smoothed = [_smooth(m, cfg.mask_smoothing) for m in masks]
         self.sdf = [signed_distance(m) if a > 0 else None for m, a in zip(self.smoothed, self.area)]
+        self.noise = noise = np.array([_boundary_noise(m, ms) for m, ms in zip(masks, self.smoothed)])
+        self.noise_weight = 1.0 / (1.0 + (noise / cfg.noise_scale) ** 2) if cfg.noise_scale > 0 \
+            else np.ones(len(masks))
         n = int(round(cfg.search_range / cfg.search_step))
         self.s = cfg.search_step * np.arange(-n, n + 1)
         self.h = 1e-3 * tracker.mean_edge
@@ -334,17 +356,16 @@ class _Problem:
             [np.repeat(np.maximum(rms2, 1e-12)[:, None], 3, axis=1), np.ones((p.n_patches, 3))],
             axis=1)
 
-    def _visible(self, vertex: np.ndarray, uv: np.ndarray, normals: np.ndarray,
+    def _visible(self, vertex: np.ndarray, uv: np.ndarray, m: np.ndarray,
                  face_patch: np.ndarray) -> np.ndarray:
-        """(n,) bool: a rim candidate makes the contour, i.e. the surface seen just inside it
-        (half and one and a half pixels against the image direction of its normal) belongs to
-        its own or a neighbouring patch, not to a part in front of it."""
+        """(n,) bool: a rim candidate makes the contour, i.e. the surface seen at it or just
+        inside it (0.5 and 1.5 px against its projected normal ``m`` (n, 2)) belongs to its own
+        or a neighbouring patch, not to a part in front of it."""
         H, W = face_patch.shape
         ok = np.zeros(len(vertex), dtype=bool)
         own = self.tracker.patches.labels[vertex]
-        d = np.sign(normals[:, :2])  # only the image direction's quadrant matters here
         for back in (0.0, 0.5, 1.5):
-            p = np.rint(uv - back * d).astype(np.int64)
+            p = np.rint(uv - back * m).astype(np.int64)
             p[:, 0] = np.clip(p[:, 0], 0, W - 1)
             p[:, 1] = np.clip(p[:, 1], 0, H - 1)
             seen = face_patch[p[:, 1], p[:, 0]]
@@ -398,18 +419,20 @@ class _Problem:
         phi_in = _sample(sdf_in, uv)
         phi_r = _sample(sdf_r, uv - origin)
         rim = np.flatnonzero(valid & (np.abs(cos) < cfg.rim_cosine) & (np.abs(phi_r) < cfg.rim_band))
-        rim = rim[self._visible(rim, uv[rim], n[rim], face_patch)]
+        jac_rim = _projection_jacobian(cam, x[rim], self.h)
+        m = np.einsum("nij,nj->ni", jac_rim, n[rim])  # the projected normal
+        m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
+        seen = self._visible(rim, uv[rim], m, face_patch)
+        rim, jac_rim, m = rim[seen], jac_rim[seen], m[seen]
         # outside: in the rendered silhouette (as smoothed) but out of the input one
         out = np.flatnonzero(valid & ~(np.abs(cos) < cfg.rim_cosine) & (phi_r < 0)
                              & (phi_in > cfg.outside_margin) & (phi_in < cfg.search_range))
         idx = np.concatenate([rim, out])
-        jac = _projection_jacobian(cam, x[idx], self.h)
+        jac = np.concatenate([jac_rim, _projection_jacobian(cam, x[out], self.h)])
         d2 = np.zeros((len(idx), 2))
         r_px = np.full(len(idx), np.nan)
         # rim: contour displacement along the projected normal
         nr = len(rim)
-        m = np.einsum("nij,nj->ni", jac[:nr], n[rim])
-        m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-12)
         short = self.s[np.abs(self.s) <= cfg.rim_band + 1.5]
         line = uv[rim, None, :] + short[None, :, None] * m[:, None, :] - origin
         phi_r_line = _sample(sdf_r, line.reshape(-1, 2)).reshape(nr, -1)
@@ -452,8 +475,8 @@ class _Problem:
         # A camera is down-weighted when its residuals or its silhouette error stand out.
         weights = np.minimum(_outlier_weights(mean_abs, cfg.camera_outlier_ratio, 0.5),
                              _outlier_weights(smoothed_error, cfg.camera_outlier_ratio, 0.01))
-        parts = [(r[0], r[1], r[2], self._robust(r[3]) * w)
-                 for r, w in zip(per_cam, weights) if r is not None and w > 0]
+        parts = [(r[0], r[1], r[2], self._robust(r[3]) * w * wn)
+                 for r, w, wn in zip(per_cam, weights, self.noise_weight) if r is not None and w > 0]
         if parts:
             rows = _Rows(*(np.concatenate([p[j] for p in parts]) for j in range(4)))
         else:
@@ -576,6 +599,7 @@ def refine_silhouettes(
         error_before=before,
         error_after=ev.error,
         camera_weights=ev.camera_weights,
+        mask_noise=problem.noise,
         iterations=iterations,
         accepted=accepted,
     )

@@ -3,15 +3,22 @@ path from pixels to hull and back (carving, meshing, rasterisation through a k1 
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from checks import EmptyResultError
+from mvtrack.cli import main
 from recon.grid import VoxelGrid
 from recon.hull import reconstruct
 from recon.raster import silhouette
 from recon.volume import common_view, volume_from_silhouettes
 from tests.conftest import make_camera, sphere
+from tests.recon.rigs import masks_of as rig_masks
+from tests.recon.rigs import ring as rig_ring
+from tests.recon.rigs import sphere as rig_sphere
+from tests.recon.rigs import write_scene
 
 CENTRE = np.array([0.3, -0.2, 1.0])
 RADIUS = 0.3
@@ -124,6 +131,8 @@ def test_bad_inputs_name_the_parameter():
         volume_from_silhouettes(cams, masks_of(cams), resolution=2)
     with pytest.raises(ValueError, match="min_views"):
         volume_from_silhouettes(cams, masks_of(cams), min_views=5)
+    with pytest.raises(ValueError, match="max_passes"):
+        volume_from_silhouettes(cams, masks_of(cams), max_passes=1)
 
 
 def test_distorted_hull_reprojects_onto_the_silhouettes():
@@ -141,3 +150,18 @@ def test_distorted_hull_reprojects_onto_the_silhouettes():
         assert coverage >= 0.99, (cam.name, coverage)
         # and it is not a fat blob: false positives under 5% of the silhouette
         assert (rendered & ~m).sum() / m.sum() < 0.05, cam.name
+
+
+def test_recon_cli_floor_flag_clips_a_scene_without_up_axis(tmp_path):
+    """``mvtrack recon --floor-z`` reaches ``CarvingConfig.floor_z`` and clips even a user scene
+    (no "up" in scene.json), whose volume comes from its silhouettes."""
+    cams = rig_ring(4, 96, 72)
+    root = write_scene(tmp_path / "s", cams, [rig_masks(cams, *rig_sphere())], given_masks=True)
+    (root / "scene.json").write_text(json.dumps({"n_frames": 1}))  # a user scene: no up, no volume
+    args = ["recon", str(root), str(tmp_path / "run"), "--resolution", "24", "--workers", "1", "-q"]
+    assert main(args + ["--floor-z", "0.8"]) == 0
+    run = json.loads((tmp_path / "run" / "run.json").read_text())["recon"]
+    grid = VoxelGrid(np.array(run["grid"]["origin"]), run["grid"]["spacing"], run["grid"]["shape"])
+    assert run["config"]["carving"]["floor_z"] == 0.8
+    # the sphere (radius 0.4 at z = 0.8) is cut at its equator, its top kept (within a voxel)
+    assert grid.volume_min[2] == pytest.approx(0.8) and grid.volume_max[2] > 1.2 - grid.spacing
