@@ -7,6 +7,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
+
 from checks import config_to_dict
 from eval.evaluate import evaluate_run
 from mvtrack.config import PipelineConfig
@@ -53,10 +55,24 @@ def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frame
     return section
 
 
+def _recon_box(rd: RunDir):
+    """The recon grid's box from run.json (the scene's volume of interest), or None."""
+    grid = rd.state().get("recon", {}).get("grid")
+    if not grid:
+        return None
+    lo = np.asarray(grid["origin"], dtype=float) - 0.5 * grid["spacing"]
+    return lo, lo + grid["spacing"] * np.asarray(grid["shape"], dtype=float)
+
+
 def track_stage(rd: RunDir, cfg: PipelineConfig, *, fps: float | None = None) -> dict:
-    """Track the reference through run/recon (resumes after the last complete frame)."""
+    """Track the reference through run/recon (resumes after the last complete frame).
+
+    The outlier component of the EM is spread over the recon grid's box (the scene's volume of
+    interest), not over each frame's points: outliers must not enlarge their own support.
+    """
     t0 = time.perf_counter()
-    result = run_track_stage(rd.root, cfg.track, cfg.sequence, progress=progress, fps=fps, refine=cfg.refine)
+    result = run_track_stage(rd.root, cfg.track, cfg.sequence, progress=progress, fps=fps, refine=cfg.refine,
+                             bounds=_recon_box(rd))
     section = {"config": {"track": config_to_dict(cfg.track), "sequence": config_to_dict(cfg.sequence),
                           "refine": config_to_dict(cfg.refine)},
                "seconds": round(time.perf_counter() - t0, 3), **result}

@@ -163,7 +163,8 @@ def _refine(sil: _Silhouettes, tracker: Tracker, motions: Motions, t: int, cfg: 
 
 def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfig, *,
                     progress: Callable | None = None, fps: float | None = None,
-                    refine: RefineConfig | None = None) -> dict:
+                    refine: RefineConfig | None = None,
+                    bounds: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """Track every recon frame of a run; resumes from the last complete frame.
 
     Parameters
@@ -176,6 +177,9 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         ``progress(iterable, total=, desc=)`` returning a tqdm-like bar (``set_postfix`` used).
     fps : float, optional
         Playback rate of ``sequence.glb`` (default 25).
+    bounds : ((3,), (3,)) float64, optional
+        The scene's box (metres, world), support of the EM's uniform outlier component; by
+        default each frame's observations' box.
     refine : RefineConfig, optional
         Silhouette refinement after each frame's EM when ``enabled`` (off by default); the
         refined motions start the next frame when ``seed_next_frame``.
@@ -201,7 +205,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         missing = sorted(set(expected) - set(frames))
         raise InputError(f"{layout.root}/recon: frames {missing[:5]} missing; rerun `mvtrack recon`")
     ref = _build_reference(layout, seq, frames[0])
-    tracker = Tracker(ref, track)
+    tracker = Tracker(ref, track, bounds=bounds)
     refine = refine or RefineConfig()
     sil = _Silhouettes(layout) if refine.enabled else None
     good = tracker.rest_motions()
