@@ -111,7 +111,8 @@ def _build_reference(layout: RunLayout, seq: SequenceConfig, first: int) -> Refe
             raise InputError(f"{path}: template unusable: {exc}") from None
     write_mesh(layout.track_dir / "reference.obj", ref.vertices, ref.faces)
     write_mesh(saved, ref.vertices, ref.faces)  # last: its existence means the reference is final
-    return ref
+    # track what the file holds (float32 PLY), so a resumed run tracks exactly the same reference
+    return Reference(*read_mesh(saved))
 
 
 def _load_observations(layout: RunLayout, t: int):
