@@ -45,7 +45,8 @@ def add_parser(subparsers, parents):
         "--what",
         choices=WHATS,
         default="track",
-        help="meshes to evaluate: RUN/track, RUN/recon or SCENE/gt/meshes (default: track)",
+        help="meshes to evaluate: RUN/track, RUN/track_em (EM before silhouette refinement), RUN/recon "
+        "or SCENE/gt/meshes (default: track)",
     )
     p.add_argument("--config", help="TOML/JSON config file (section [eval])")
     p.add_argument("--preset", choices=("fast", "default", "quality"), help="base preset (default: default)")

@@ -15,6 +15,7 @@ EXAMPLES = """examples:
   mvtrack run scenes/dancer runs/fast --preset fast       coarser and quicker
   mvtrack run scenes/dancer runs/dancer --config my.toml  your options over the default preset
   mvtrack run scenes/dancer runs/dancer --stages recon,track
+  mvtrack run scenes/dancer runs/refined --refine-silhouettes   EM, then fit the silhouettes
   mvtrack config show default > my.toml                   a config file to start from
 Killed or interrupted, the same command continues where it stopped. A different config on an
 existing run directory is refused unless --force (which recomputes from the first changed stage).
@@ -34,6 +35,8 @@ def add_parser(sub, parents):
     p.add_argument("--workers", type=int, help="local processes for recon (default: all cores)")
     p.add_argument("--scheduler", help="Dask scheduler address tcp://host:port for recon")
     p.add_argument("--stages", default=",".join(STAGES), help="comma-separated subset of recon,track,eval")
+    p.add_argument("--refine-silhouettes", action="store_true",
+                   help="after EM, pull the mesh onto the input silhouettes (sets [refine] enabled = true)")
     p.add_argument("--floor-z", type=float, metavar="Z",
                    help="clip the volume at this floor height (metres, world z); "
                    "default: z = 0 when scene.json says up = z")
@@ -48,6 +51,8 @@ def run(args) -> int:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
     cfg = load_config(args.config, preset=args.preset)
+    if args.refine_silhouettes:
+        cfg = cfg.replace("refine", enabled=True)
     if args.floor_z is not None:
         try:
             cfg = cfg.replace("carving", floor_z=args.floor_z)

@@ -21,8 +21,9 @@ __all__ = ["STAGES", "run_pipeline", "changed_stage"]
 
 STAGES = ("recon", "track", "eval")
 # config sections each stage depends on, and the run sub-directories it owns
-_SECTIONS = {"recon": ("segmentation", "carving", "meshing"), "track": ("track", "sequence"), "eval": ("eval",)}
-_OUTPUTS = {"recon": ("silhouettes", "recon"), "track": ("track",), "eval": ("eval",)}
+_SECTIONS = {"recon": ("segmentation", "carving", "meshing"), "track": ("track", "sequence", "refine"),
+             "eval": ("eval",)}
+_OUTPUTS = {"recon": ("silhouettes", "recon"), "track": ("track", "track_em"), "eval": ("eval",)}
 
 
 def changed_stage(saved: dict, current: dict) -> str | None:
