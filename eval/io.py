@@ -195,6 +195,10 @@ def flagged_frames(run_root: str | Path) -> list[dict]:
     out = []
     for stage, bad in FLAGGED.items():
         for key, rec in (state.get(stage) or {}).get("frames", {}).items():
+            if isinstance(rec, dict) and rec.get("empty_silhouettes") and rec.get("status") == "done":
+                cams = ", ".join(rec["empty_silhouettes"])
+                out.append({"frame": int(key), "stage": stage, "status": "empty_silhouette",
+                            "reason": f"empty silhouette in {cams}: camera ignored in this frame"})
             if isinstance(rec, dict) and rec.get("status") in bad:
                 reason = rec.get("reason") or rec.get("message") or {
                     "empty": "empty visual hull", "no_data": "no observations: last good pose held"}.get(rec["status"], "")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 from pathlib import Path
 
 import matplotlib
@@ -64,7 +66,8 @@ def plot_silhouette_error(table: SilhouetteTable, path: str | Path, *, title: st
             color=cmap(c % cmap.N),
             label=name,
         )
-    with np.errstate(invalid="ignore"):
+    with warnings.catch_warnings():  # a frame where every input silhouette is empty has no mean
+        warnings.simplefilter("ignore", RuntimeWarning)
         mean = np.nanmean(table.error, axis=1) if table.error.size else np.zeros(0)
     ax.plot(table.frames, 100.0 * mean, "k--", lw=2, label="mean")
     ax.set_xlabel("frame")

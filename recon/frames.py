@@ -136,7 +136,13 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
     t0 = time.perf_counter()
     scene, segmenter, lut = _worker_state(job)
     masks = _silhouettes(job, scene, segmenter, frame)
+    # A camera with an empty silhouette while others see the subject has lost it (segmentation
+    # failure, occlusion): it would carve everything away, so this frame it carves nothing.
+    empty = [c.name for c, m in zip(scene.cameras, masks) if not m.any()]
+    if empty and len(empty) < len(masks):
+        masks = [np.ones_like(m) if not m.any() else m for m in masks]
     t1 = time.perf_counter()
+    lay = RunLayout(job.run_dir)
     try:
         hull = reconstruct(
             scene.cameras,
@@ -148,9 +154,10 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
             lut=lut,
         )
     except EmptyResultError as exc:
-        return {"frame": frame, "status": "empty", "message": str(exc)}
+        # an empty point file tells the tracker "no observations" (it holds the last pose)
+        write_points(lay.recon_points(frame), np.zeros((0, 3)), np.zeros((0, 3)))
+        return {"frame": frame, "status": "empty", "message": str(exc), "empty_silhouettes": empty}
     t2 = time.perf_counter()
-    lay = RunLayout(job.run_dir)
     write_points(lay.recon_points(frame), hull.points, hull.point_normals)
     write_mesh(
         lay.recon_mesh(frame), hull.vertices, hull.faces, normals=hull.normals
@@ -163,6 +170,7 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
         "seconds": {k: round(v, 4) for k, v in seconds.items()},
         "vertices": int(len(hull.vertices)),
         "faces": int(len(hull.faces)),
+        "empty_silhouettes": empty,
         "voxels": int(hull.occupancy.sum()),
     }
 

@@ -1,19 +1,25 @@
-"""Building the reference mesh: frame 0's reconstruction decimated, or a user template fitted to
-frame 0 (similarity alignment, then one tracking pass)."""
+"""Building the reference mesh: a frame's reconstruction decimated (by default frame 0, or the
+frame ``choose_reference_frame`` picks), or a user template fitted to frame 0 (similarity
+alignment, then one tracking pass)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from dataclasses import dataclass
+
 import numpy as np
 import pymeshlab
+import scipy.sparse as sp
+from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
 from checks import check_array
 from track.config import TrackConfig
 from track.em import Tracker
-from track.mesh import Reference
+from track.mesh import Reference, edges_of
 
-__all__ = ["align_similarity", "check_manifold", "decimate", "fit_template", "reference_from_mesh",
-           "template_reference"]
+__all__ = ["HullStats", "align_similarity", "check_manifold", "choose_reference_frame", "decimate",
+           "fit_template", "hull_stats", "reference_from_mesh", "template_reference"]
 
 
 def decimate(vertices: np.ndarray, faces: np.ndarray, *, target_vertices: int = 5000
@@ -164,3 +170,86 @@ def template_reference(vertices: np.ndarray, faces: np.ndarray, points: np.ndarr
         raise ValueError(f"template: its centre is {offset:.2f} m from the frame-0 data's centre, more than "
                          f"{max_offset:g} x the data's size ({diag:.2f} m); place the template where the subject is")
     return fit_template(Reference(v, faces), points, normals, config=config)
+
+
+@dataclass(frozen=True)
+class HullStats:
+    """Topology and size of one reconstructed mesh, to choose the reference frame.
+
+    Attributes
+    ----------
+    handles : int
+        Total genus: sum over connected components of (2 - Euler characteristic) / 2 (a closed
+        body surface has 0; a visual hull whose arm is fused to the torso has 1 per fusion).
+    components : int
+        Connected components (of the faces' vertices).
+    volume : float
+        Enclosed volume, cubic metres (divergence theorem, outward faces).
+    """
+
+    handles: int
+    components: int
+    volume: float
+
+
+def hull_stats(vertices: np.ndarray, faces: np.ndarray) -> HullStats:
+    """``HullStats`` of a closed triangle mesh.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+        Metres.
+    faces : (F, 3) int64
+        Counter-clockwise seen from outside.
+    """
+    vertices = check_array(vertices, "vertices", shape=(None, 3))
+    faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+    if len(faces) == 0:
+        raise ValueError("hull_stats: mesh has no faces")
+    used = np.unique(faces)
+    edges = edges_of(faces)
+    g = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])),
+                      shape=(len(vertices), len(vertices)))
+    _, labels = csgraph.connected_components(g, directed=False)
+    comps = len(np.unique(labels[used]))
+    euler = len(used) - len(edges) + len(faces)
+    v0, v1, v2 = (vertices[faces[:, j]] for j in range(3))
+    volume = float(np.sum(v0 * np.cross(v1, v2)) / 6.0)
+    return HullStats(handles=max((2 * comps - euler) // 2, 0), components=comps, volume=volume)
+
+
+def choose_reference_frame(meshes: Iterable[tuple[np.ndarray, np.ndarray]], *,
+                           min_volume_ratio: float = 0.9) -> tuple[int, list[HullStats]]:
+    """The frame whose visual hull makes the best reference: fewest handles, then least volume.
+
+    The paper asks for a topologically suitable reference. A visual hull contains the subject
+    and adds phantom volume where limbs are close to the body (fused armpits and crotch: extra
+    handles, fat webbing). The subject's own volume is constant, so among the frames with the
+    fewest handles the smallest hull carries the least phantom volume. Frames whose hull is
+    below ``min_volume_ratio`` times the median volume are passed over (a missed limb or a
+    segmentation hole also makes a hull small).
+
+    Parameters
+    ----------
+    meshes : iterable of ((V_t, 3) float64, (F_t, 3) int64)
+        The reconstructed meshes of the candidate frames, in order.
+    min_volume_ratio : float
+
+    Returns
+    -------
+    index : int
+        Position in ``meshes`` of the chosen frame.
+    stats : list of HullStats
+        One per mesh (None-free; frames without faces raise).
+    """
+    stats = [hull_stats(v, f) for v, f in meshes]
+    if not stats:
+        raise ValueError("choose_reference_frame: no meshes given")
+    if not 0.0 <= min_volume_ratio <= 1.0:
+        raise ValueError(f"min_volume_ratio: expected a value in [0, 1], got {min_volume_ratio!r}")
+    volumes = np.array([s.volume for s in stats])
+    ok = volumes >= min_volume_ratio * np.median(volumes)
+    handles = np.array([s.handles for s in stats])
+    best = ok & (handles == handles[ok].min())
+    index = int(np.flatnonzero(best)[np.argmin(volumes[best])])
+    return index, stats

@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
 from tests.track.synth import sample_points
 from track.mesh import Reference, edges_of
-from track.reference import align_similarity, decimate, fit_template, reference_from_mesh
+from track.reference import (
+    align_similarity,
+    choose_reference_frame,
+    decimate,
+    fit_template,
+    hull_stats,
+    reference_from_mesh,
+)
 
 
 def sphere(subdivisions, radius=0.5):
@@ -45,3 +53,34 @@ def test_template_is_fitted_to_frame0():
     q = np.linalg.norm(fitted.vertices / [0.3, 0.2, 0.5], axis=1)
     d = np.linalg.norm(fitted.vertices, axis=1) * np.abs(1.0 - 1.0 / q)
     assert d.mean() < 0.003 and d.max() < 0.01
+
+
+def test_hull_stats_count_handles_components_and_volume():
+    v, f = sphere(3, radius=0.5)
+    s = hull_stats(v, f)
+    # an icosphere of 642 vertices holds ~1.5% less than the true ball: 2% tolerance
+    assert s.handles == 0 and s.components == 1
+    assert abs(s.volume - 4 / 3 * np.pi * 0.5**3) < 0.02 * 4 / 3 * np.pi * 0.5**3
+    t = trimesh.creation.torus(major_radius=0.45, minor_radius=0.22, major_sections=48,
+                               minor_sections=24)
+    ts = hull_stats(np.asarray(t.vertices), np.asarray(t.faces, dtype=np.int64))
+    assert ts.handles == 1 and ts.components == 1
+    assert abs(ts.volume - 2 * np.pi**2 * 0.45 * 0.22**2) < 0.02 * ts.volume  # polygonal: 2%
+    two = (np.concatenate([v, v + 3.0]), np.concatenate([f, f + len(v)]))
+    assert hull_stats(*two).components == 2 and hull_stats(*two).handles == 0
+
+
+def test_reference_frame_has_fewest_handles_then_least_volume():
+    torus = trimesh.creation.torus(major_radius=0.45, minor_radius=0.22, major_sections=48,
+                                   minor_sections=24)
+    frames = [(np.asarray(torus.vertices), np.asarray(torus.faces, dtype=np.int64)),  # 0.43 m³
+              sphere(3, radius=0.5),   # 0.52 m³
+              sphere(3, radius=0.48),  # 0.46 m³: the smallest without a handle
+              sphere(3, radius=0.3),   # 0.11 m³: far below the median, a hull missing parts
+              sphere(3, radius=0.5)]
+    k, stats = choose_reference_frame(frames)
+    assert k == 2 and len(stats) == 5 and stats[0].handles == 1
+    # without the volume guard the shrunken hull would win
+    assert choose_reference_frame(frames, min_volume_ratio=0.0)[0] == 3
+    with pytest.raises(ValueError, match="no meshes"):
+        choose_reference_frame([])

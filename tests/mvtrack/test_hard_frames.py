@@ -1,0 +1,33 @@
+"""Hard frames through the whole pipeline: an empty silhouette in one camera, and a frame where
+the subject is gone from every camera. Both are flagged, neither is fatal."""
+
+import numpy as np
+
+from eval.io import flagged_frames
+from mvtrack.pipeline import run_pipeline
+from recon.fileio import write_png
+from recon.layout import SceneLayout
+from recon.meshio import read_mesh
+from tests.mvtrack.test_pipeline_smoke import tiny_config, write_tiny_scene
+
+
+def test_empty_silhouettes_are_flagged_not_fatal(tmp_path):
+    write_tiny_scene(tmp_path / "scene", n_frames=5)
+    lay = SceneLayout(tmp_path / "scene")
+    empty = np.zeros((120, 160), bool)
+    for cam in ("cam00", "cam01", "cam02", "cam03"):  # frame 2: the subject left every view
+        write_png(lay.mask(cam, 2), empty)
+    write_png(lay.mask("cam01", 3), empty)  # frame 3: one camera lost the subject
+    out = run_pipeline(tmp_path / "scene", tmp_path / "run", tiny_config(), workers=1)
+    rec, trk = out["recon"]["frames"], out["track"]["frames"]
+    assert rec["000002"]["status"] == "empty" and trk["000002"]["status"] == "no_data"
+    assert rec["000003"]["status"] == "done" and rec["000003"]["empty_silhouettes"] == ["cam01"]
+    assert trk["000003"]["status"] == "ok" and trk["000004"]["status"] == "ok"
+    v1, _ = read_mesh(tmp_path / "run" / "track" / "000001.ply")
+    v2, _ = read_mesh(tmp_path / "run" / "track" / "000002.ply")
+    assert np.abs(v2 - v1).max() < 1e-6  # the last good pose is held through the empty frame
+    flags = {(r["frame"], r["status"]) for r in flagged_frames(tmp_path / "run")}
+    assert flags == {(2, "empty"), (2, "no_data"), (3, "empty_silhouette")}
+    assert "Flagged frames" in (tmp_path / "run" / "eval" / "report.html").read_text()
+    # ignoring the camera keeps the frame-3 hull: the error there stays within the smoke bound
+    assert out["eval"]["silhouette"]["error"]["median"] < 0.25
