@@ -9,8 +9,13 @@ the volume, half a floor slab like carved shadows) and removes the left forearm'
 third of the sequence (an occluder). Every method starts frame t from its own frame t-1 result.
 
 Usage: ``python bench/bench_track.py [--frames 60] [--peer-frames 6] [--cpd-frames 2]
-[--no-ablation] [--no-peers]``; prints
-one JSON object.
+[--no-ablation] [--no-peers]``; prints one JSON object.
+
+``--hull-run RUN`` instead tracks a pipeline run's visual-hull points (``RUN/recon``, scene with
+``gt/`` from run.json) twice: with frame 0's hull as the reference, and with the frame
+``track.reference.choose_reference_frame`` picks (tracked forward to the end, then backward to
+frame 0); it prints the silhouette error (against ``RUN/silhouettes``) and the vertex error
+(nearest truth vertex at the reference frame) per variant.
 """
 
 from __future__ import annotations
@@ -129,6 +134,64 @@ ABLATION = {  # each row changes one option of the default (see docs/tracking.md
 }
 
 
+def run_hull(run_dir: str, reference_vertices: int) -> dict:
+    from eval import geometry
+    from eval.silhouette import frame_scores
+    from recon.calibration import read_calibration
+    from recon.fileio import read_mask
+    from recon.meshio import read_mesh, read_points
+    from track.reference import choose_reference_frame, reference_from_mesh
+
+    run = Path(run_dir)
+    scene = Path(json.loads((run / "run.json").read_text())["scene"])
+    vol = json.loads((scene / "scene.json").read_text())["volume"]
+    bounds = (np.array(vol["min"], dtype=float), np.array(vol["max"], dtype=float))
+    cams = read_calibration(scene / "calibration.json")
+    n = len(list((run / "recon").glob("*.points.ply")))
+    hulls = [read_mesh(run / "recon" / f"{t:06d}.ply") for t in range(n)]
+    obs = [read_points(run / "recon" / f"{t:06d}.points.ply") for t in range(n)]
+    truth = [read_mesh(scene / "gt" / "meshes" / f"{t:06d}.ply") for t in range(n)]
+    height = geometry.subject_height(truth[0][0])
+
+    def sil(v, f, t):
+        masks = [read_mask(run / "silhouettes" / c.name / f"{t:06d}.png", shape=(c.height, c.width))
+                 for c in cams]
+        return float(np.mean([s.error for s in frame_scores(cams, v, f, masks)]))
+
+    k_best, stats = choose_reference_frame(hulls)
+    out = {"run": str(run), "frames": n, "reference_vertices": reference_vertices,
+           "hull_silhouette_error_pct": round(100 * float(np.mean([sil(*h, t) for t, h in enumerate(hulls)])), 2),
+           # the truth is not carved from these masks: its own error bounds what a body-shaped mesh gets
+           "truth_silhouette_error_pct": round(100 * float(np.mean([sil(*m, t) for t, m in enumerate(truth)])), 2),
+           "hull_handles": [s.handles for s in stats],
+           "hull_volume_m3": [round(s.volume, 4) for s in stats]}
+    for name, k in (("frame0_reference", 0), ("chosen_reference", k_best)):
+        ref = reference_from_mesh(*hulls[k], target_vertices=reference_vertices)
+        tracker = Tracker(ref, TrackConfig(), bounds=bounds)
+        res: dict = {}
+        c0 = time.process_time()
+        for order in (range(k, n), range(k - 1, -1, -1)):
+            motions = res[k].motions if k in res else None
+            for t in order:
+                res[t] = tracker.track_frame(*obs[t], motions)
+                motions = res[t].motions
+        cpu = (time.process_time() - c0) / n
+        idx, _ = geometry.vertex_correspondence(res[k].vertices, ref.faces, *truth[k], method="nearest")
+        ve = np.array([np.linalg.norm(res[t].vertices - truth[t][0][idx], axis=1) for t in range(n)])
+        se = np.array([sil(res[t].vertices, ref.faces, t) for t in range(n)])
+        third = max(n // 3, 1)
+        out[name] = {"frame": k, "cpu_seconds_per_frame": round(cpu, 3),
+                     "mean_iterations": round(float(np.mean([res[t].iterations for t in range(n)])), 2),
+                     "vertex_error_pct_height": round(100 * float(ve.mean()) / height, 3),
+                     "vertex_error_max_m": round(float(ve.max()), 3),
+                     "silhouette_error_pct": round(100 * float(se.mean()), 2),
+                     "silhouette_error_first_third_pct": round(100 * float(se[:third].mean()), 2),
+                     "silhouette_error_last_third_pct": round(100 * float(se[-third:].mean()), 2),
+                     "silhouette_error_max_pct": round(100 * float(se.max()), 2)}
+        print(name, json.dumps(out[name]), file=sys.stderr, flush=True)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
@@ -139,7 +202,12 @@ def main() -> int:
                     help="first frames run by pycpd (about 150 s per frame at 5k x 10k)")
     ap.add_argument("--no-ablation", action="store_true")
     ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--hull-run", metavar="RUN", help="track a pipeline run's hull points instead")
+    ap.add_argument("--reference-vertices", type=int, default=3000, help="with --hull-run")
     args = ap.parse_args()
+    if args.hull_run:
+        print(json.dumps(run_hull(args.hull_run, args.reference_vertices), indent=1))
+        return 0
 
     scene = make_scene("dancer", n_frames=args.frames, seed=0)
     result = {"load_average_1min_at_start": round(os.getloadavg()[0], 2),

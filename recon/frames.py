@@ -21,7 +21,7 @@ from checks import EmptyResultError, InputError
 from recon.carve import VoxelLUT
 from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 from recon.fileio import read_mask, write_png
-from recon.grid import VoxelGrid
+from recon.grid import VoxelGrid, check_volume_seen
 from recon.hull import reconstruct
 from recon.layout import RunLayout
 from recon.meshio import write_mesh, write_points
@@ -68,6 +68,8 @@ def make_grid(
         floor = 0.0
     if scene.volume is not None:
         lo, hi = scene.volume
+        check_volume_seen(scene.cameras, np.asarray(lo, float), np.asarray(hi, float), min_views=carving.min_views,
+                          where=f"{scene.root}/scene.json: volume")
     else:
         segmenter = Segmenter(scene, segmentation or SegmentationConfig())
         frames = sample_frames(scene.n_frames)

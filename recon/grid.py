@@ -153,3 +153,30 @@ def check_memory(what: str, n_bytes: float, budget_gb: float) -> None:
             f"{budget_gb:.2f} GiB (CarvingConfig.max_memory_gb); lower the resolution "
             "or raise the budget"
         )
+
+
+def check_volume_seen(cameras: list[Camera], lo: np.ndarray, hi: np.ndarray, *, min_views: int = 2,
+                      where: str = "volume of interest") -> None:
+    """Refuse a volume of interest that fewer than ``min_views`` cameras see anywhere.
+
+    A 9x9x9 lattice over the box is projected into every camera; a point counts as seen by a
+    camera when it is in front of it and inside its image.
+
+    Raises
+    ------
+    InputError
+        Naming the box and how many cameras see its best point.
+    """
+    lo = check_array(lo, "lo", shape=(3,))
+    hi = check_array(hi, "hi", shape=(3,))
+    axes = [np.linspace(lo[i], hi[i], 9) for i in range(3)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    seen = np.zeros(len(pts), dtype=np.int64)
+    for cam in cameras:
+        uv, z = cam.project_with_depth(pts)
+        with np.errstate(invalid="ignore"):
+            seen += (z > 0) & np.all(np.isfinite(uv), axis=1) & cam.in_image(np.nan_to_num(uv, nan=-1.0))
+    best = int(seen.max(initial=0))
+    if best < min(min_views, len(cameras)):
+        raise InputError(f"{where} [{lo.round(3).tolist()}, {hi.round(3).tolist()}] m is seen by at most {best} "
+                         f"camera(s), {min_views} needed: check scene.json 'volume' against calibration.json")

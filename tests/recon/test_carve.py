@@ -131,3 +131,16 @@ def test_strong_barrel_distortion_fold_is_unseen_and_octree_still_exact():
         full = carve_full(cams, masks, grid, min_views=min_views)
         assert np.array_equal(carve_octree(cams, masks, grid, min_views=min_views), full)
         assert 0 < full.sum() < full.size
+
+
+def test_volume_seen_by_no_camera_is_refused():
+    from checks import InputError
+    from recon.grid import check_volume_seen
+    from tests.conftest import make_camera
+
+    cams = [make_camera((3.0 * np.cos(a), 3.0 * np.sin(a), 1.5), name=f"c{i}")
+            for i, a in enumerate(np.linspace(0, 2 * np.pi, 4, endpoint=False))]
+    check_volume_seen(cams, np.array([-0.5, -0.5, 0.5]), np.array([0.5, 0.5, 1.5]))
+    # a box 20 m behind the rig: no camera sees any of it
+    with pytest.raises(InputError, match=r"volume .* is seen by at most 0 camera\(s\), 2 needed"):
+        check_volume_seen(cams, np.array([-0.5, -0.5, 20.0]), np.array([0.5, 0.5, 21.0]))
