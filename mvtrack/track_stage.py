@@ -33,7 +33,7 @@ import numpy as np
 from checks import EmptyResultError, InputError, check_positive
 from mvtrack.exports import write_glb, write_pc2
 from recon.calibration import read_calibration
-from recon.fileio import load_npz, read_mask, save_npz
+from recon.fileio import load_npz, read_json, read_mask, save_npz, write_json
 from recon.layout import RunLayout, SceneLayout, frame_name
 from recon.meshio import read_mesh, read_points, write_mesh
 from recon.raster import rasterize
@@ -55,24 +55,27 @@ class SequenceConfig:
     Parameters
     ----------
     reference : str
-        ``"frame0"``: the first frame's visual hull, decimated to ``reference_vertices``;
-        otherwise the path of a template mesh (fitted to the first frame first).
+        ``"auto"``: the visual hull of the frame that makes the best reference (most separate
+        objects, fewest handles, least phantom volume: ``track.reference.choose_reference_frame``),
+        decimated to ``reference_vertices``; tracking runs forward from that frame to the end,
+        then backward from it to the first frame. ``"frame0"``: the first frame's hull.
+        Otherwise the path of a template mesh (fitted to the first frame first).
     reference_vertices : int
-        Target vertex count of the decimated frame-0 reference.
+        Target vertex count of the decimated reference.
     max_outlier_fraction : float
         A frame whose mean outlier posterior exceeds this is flagged ``diverged``.
     max_rigidity_jump : float
         ... or whose rigidity energy exceeds this many times the median of the good frames so far.
     """
 
-    reference: str = "frame0"
+    reference: str = "auto"
     reference_vertices: int = 5000
     max_outlier_fraction: float = 0.6
     max_rigidity_jump: float = 25.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.reference, str) or not self.reference:
-            raise ValueError(f"reference: expected 'frame0' or a mesh path, got {self.reference!r}")
+            raise ValueError(f"reference: expected 'auto', 'frame0' or a mesh path, got {self.reference!r}")
         if isinstance(self.reference_vertices, bool) or not isinstance(self.reference_vertices, int) \
                 or self.reference_vertices < 100:
             raise ValueError(f"reference_vertices: expected an integer >= 100, got {self.reference_vertices!r}")
@@ -90,29 +93,64 @@ def _state_path(layout: RunLayout, t: int) -> Path:
     return layout.track_dir / "state" / frame_name(t, ".npz")
 
 
-def _build_reference(layout: RunLayout, seq: SequenceConfig, first: int) -> Reference:
-    """Load the saved reference, or make it from frame ``first`` / the template and save it."""
+_MAX_CANDIDATES = 60  # hulls examined by the "auto" reference choice (evenly spaced)
+
+
+def _pick_reference_frame(layout: RunLayout, frames: list[int]) -> tuple[int, dict]:
+    """The frame whose hull becomes the reference, and why (run.json record)."""
+    from track.reference import choose_reference_frame
+
+    with_mesh = [t for t in frames if layout.recon_mesh(t).is_file()]
+    if not with_mesh:
+        raise InputError(f"{layout.root}/recon: every frame's visual hull is empty; nothing to track")
+    step = max(1, -(-len(with_mesh) // _MAX_CANDIDATES))
+    cand = with_mesh[::step]
+    i, stats = choose_reference_frame([read_mesh(layout.recon_mesh(t)) for t in cand])
+    return cand[i], {"frame": cand[i], "candidates": len(cand), "handles": stats[i].handles,
+                     "components": stats[i].components, "volume_m3": stats[i].volume}
+
+
+def _build_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int]) -> tuple[Reference, dict]:
+    """Load the saved reference, or make it (hull of the chosen frame, or the template) and save it.
+
+    Returns the reference and its record (``frame``: where tracking starts).
+    """
     from track.reference import reference_from_mesh, template_reference
 
-    saved = layout.track_dir / "reference.ply"
-    if saved.is_file():
-        v, f = read_mesh(saved)
-        return Reference(v, f)
-    if seq.reference == "frame0":
-        v, f = read_mesh(layout.recon_mesh(first))
+    saved, meta_path = layout.track_dir / "reference.ply", layout.track_dir / "reference.json"
+    if saved.is_file() and meta_path.is_file():
+        return Reference(*read_mesh(saved)), read_json(meta_path)
+    if seq.reference in ("auto", "frame0"):
+        if seq.reference == "auto":
+            k, meta = _pick_reference_frame(layout, frames)
+        else:
+            k = next((t for t in frames if layout.recon_mesh(t).is_file()), None)
+            if k is None:
+                raise InputError(f"{layout.root}/recon: every frame's visual hull is empty; nothing to track")
+            meta = {"frame": k}
+        v, f = read_mesh(layout.recon_mesh(k))
         ref = reference_from_mesh(v, f, target_vertices=seq.reference_vertices)
+        meta["source"] = f"recon/{frame_name(k, '.ply')}"
     else:
         path = Path(seq.reference)
         tv, tf = read_mesh(path)
-        pts, nrm = read_points(layout.recon_points(first))
+        pts, nrm = read_points(layout.recon_points(frames[0]))
         try:
             ref = template_reference(tv, tf, pts, nrm)
         except ValueError as exc:
             raise InputError(f"{path}: template unusable: {exc}") from None
+        meta = {"frame": frames[0], "source": str(path)}
     write_mesh(layout.track_dir / "reference.obj", ref.vertices, ref.faces)
+    write_json(meta_path, meta)
     write_mesh(saved, ref.vertices, ref.faces)  # last: its existence means the reference is final
     # track what the file holds (float32 PLY), so a resumed run tracks exactly the same reference
-    return Reference(*read_mesh(saved))
+    return Reference(*read_mesh(saved)), meta
+
+
+def tracking_order(frames: list[int], start: int) -> list[int]:
+    """Forward from ``start`` to the last frame, then backward from ``start - 1`` to the first."""
+    i = frames.index(start)
+    return frames[i:] + frames[:i][::-1]
 
 
 def _load_observations(layout: RunLayout, t: int):
@@ -205,16 +243,22 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     if frames != expected:
         missing = sorted(set(expected) - set(frames))
         raise InputError(f"{layout.root}/recon: frames {missing[:5]} missing; rerun `mvtrack recon`")
-    ref = _build_reference(layout, seq, frames[0])
+    ref, ref_meta = _build_reference(layout, seq, frames)
+    start = ref_meta["frame"]
     tracker = Tracker(ref, track, bounds=bounds)
     refine = refine or RefineConfig()
     sil = _Silhouettes(layout) if refine.enabled else None
     good = tracker.rest_motions()
     rigidity_history: list[float] = []
     records: dict[str, dict] = {}
-    bar = progress(frames, total=len(frames), desc="track") if progress else frames
+    order = tracking_order(frames, start)
+    backward_from = start - 1 if start > frames[0] else None
+    start_motions = None
+    bar = progress(order, total=len(order), desc="track") if progress else order
     for t in bar:
         key = f"{t:06d}"
+        if t == backward_from:  # the backward pass starts from the reference frame's pose
+            good = start_motions
         mesh_path = layout.track_mesh(t)
         if mesh_path.is_file() and _state_path(layout, t).is_file():
             st = load_npz(_state_path(layout, t))
@@ -225,6 +269,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                     good = Motions(st["rotations"], st["centres"])
                 rigidity_history.append(float(st["energy_rigidity"]))
             records[key] = {"status": "skipped", "was": str(st["status"].item())}
+            if t == start:
+                start_motions = good
             continue
         t0 = time.perf_counter()
         obs = _load_observations(layout, t)
@@ -269,14 +315,17 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         write_mesh(mesh_path, vertices, ref.faces)  # last: marks the frame complete
         rec.update(status=status, seconds=round(time.perf_counter() - t0, 4))
         records[key] = rec
+        if t == start:
+            start_motions = good
         if status != "ok":
             log.warning("frame %d: %s (%s); holding the last good pose", t, status, rec.get("reason", "no observations"))
         if hasattr(bar, "set_postfix") and "sigma" in rec:
             bar.set_postfix(sigma=f"{1000 * rec['sigma']:.1f}mm", iters=rec["iterations"], status=status)
     outputs = _write_sequence(layout, tracker, frames, ref, fps=fps or 25.0)
+    records = dict(sorted(records.items()))
     return {"frames": records, "outputs": outputs,
             "reference": {"vertices": len(ref.vertices), "faces": len(ref.faces),
-                          "patches": tracker.n_patches, "mean_edge_m": tracker.mean_edge}}
+                          "patches": tracker.n_patches, "mean_edge_m": tracker.mean_edge, **ref_meta}}
 
 
 def _write_sequence(layout: RunLayout, tracker: Tracker, frames: list[int], ref: Reference, *,

@@ -220,7 +220,8 @@ def hull_stats(vertices: np.ndarray, faces: np.ndarray) -> HullStats:
 
 def choose_reference_frame(meshes: Iterable[tuple[np.ndarray, np.ndarray]], *,
                            min_volume_ratio: float = 0.9) -> tuple[int, list[HullStats]]:
-    """The frame whose visual hull makes the best reference: fewest handles, then least volume.
+    """The frame whose visual hull makes the best reference: most components, fewest handles,
+    then least volume.
 
     The paper asks for a topologically suitable reference. A visual hull contains the subject
     and adds phantom volume where limbs are close to the body (fused armpits and crotch: extra
@@ -249,6 +250,10 @@ def choose_reference_frame(meshes: Iterable[tuple[np.ndarray, np.ndarray]], *,
         raise ValueError(f"min_volume_ratio: expected a value in [0, 1], got {min_volume_ratio!r}")
     volumes = np.array([s.volume for s in stats])
     ok = volumes >= min_volume_ratio * np.median(volumes)
+    # objects that must be tracked separately must be separate in the reference (the paper's
+    # "split wherever the surface might split"): most components first, then fewest handles
+    comps = np.array([s.components for s in stats])
+    ok &= comps == comps[ok].max()
     handles = np.array([s.handles for s in stats])
     best = ok & (handles == handles[ok].min())
     index = int(np.flatnonzero(best)[np.argmin(volumes[best])])

@@ -23,9 +23,13 @@ def test_empty_silhouettes_are_flagged_not_fatal(tmp_path):
     assert rec["000002"]["status"] == "empty" and trk["000002"]["status"] == "no_data"
     assert rec["000003"]["status"] == "done" and rec["000003"]["empty_silhouettes"] == ["cam01"]
     assert trk["000003"]["status"] == "ok" and trk["000004"]["status"] == "ok"
-    v1, _ = read_mesh(tmp_path / "run" / "track" / "000001.ply")
+    # the last good pose is held through the empty frame: that of the frame tracked just before
+    # it (tracking runs forward from the reference frame, then backward)
+    start = out["track"]["reference"]["frame"]
+    before = 1 if start < 2 else 3
+    v_before, _ = read_mesh(tmp_path / "run" / "track" / f"{before:06d}.ply")
     v2, _ = read_mesh(tmp_path / "run" / "track" / "000002.ply")
-    assert np.abs(v2 - v1).max() < 1e-6  # the last good pose is held through the empty frame
+    assert np.abs(v2 - v_before).max() < 1e-6
     flags = {(r["frame"], r["status"]) for r in flagged_frames(tmp_path / "run")}
     assert flags == {(2, "empty"), (2, "no_data"), (3, "empty_silhouette")}
     assert "Flagged frames" in (tmp_path / "run" / "eval" / "report.html").read_text()

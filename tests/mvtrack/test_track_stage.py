@@ -97,3 +97,23 @@ def test_template_with_bad_topology_is_refused(tmp_path):
     write_mesh(bad, verts[0], f)
     with pytest.raises(InputError, match="flipped.ply: template unusable: .*not an oriented manifold"):
         run_track_stage(tmp_path, TRACK, SequenceConfig(reference=str(bad)))
+
+
+def test_tracking_order_runs_forward_then_backward_from_the_reference():
+    from mvtrack.track_stage import tracking_order
+
+    assert tracking_order([0, 1, 2, 3, 4], 2) == [2, 3, 4, 1, 0]
+    assert tracking_order([0, 1, 2], 0) == [0, 1, 2]
+
+
+def test_backward_pass_follows_the_data(tmp_path):
+    # the sphere moves along x; whichever frame is the reference, every frame must follow it
+    verts, faces = _sphere_sequence(n_frames=6)
+    lay = _write_recon(tmp_path, verts, faces)
+    out = run_track_stage(tmp_path, TrackConfig(max_iters=30), SequenceConfig(reference="auto"))
+    assert all(r["status"] == "ok" for r in out["frames"].values())
+    for t in range(6):
+        v, _ = read_mesh(lay.track_mesh(t))
+        # within a third of the 2 cm step: EM stops with a few mm of lag; starting the backward
+        # pass from the wrong pose would leave a whole step (2 cm) or more
+        assert np.linalg.norm(v.mean(0) - verts[t].mean(0)) < 7e-3
