@@ -120,19 +120,20 @@ class Camera:
         """
         p = self.to_camera(points_in_world)
         z = p[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # points on or behind the camera plane get meaningless uv (documented), without warnings
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             x = p[:, 0] / z
             y = p[:, 1] / z
-        k1, k2, p1, p2, k3 = self.dist
-        if self.has_distortion:
-            r2 = x * x + y * y
-            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-            yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        else:
-            xd, yd = x, y
-        K = self.K
-        uv = np.stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=1)
+            k1, k2, p1, p2, k3 = self.dist
+            if self.has_distortion:
+                r2 = x * x + y * y
+                radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+                xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+                yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+            else:
+                xd, yd = x, y
+            K = self.K
+            uv = np.stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=1)
         return uv, z
 
     def project(self, points_in_world: np.ndarray) -> np.ndarray:
