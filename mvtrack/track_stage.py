@@ -55,11 +55,12 @@ class SequenceConfig:
     Parameters
     ----------
     reference : str
+        ``"frame0"`` (default): the first frame's hull, decimated to ``reference_vertices``.
         ``"auto"``: the visual hull of the frame that makes the best reference (most separate
         objects, fewest handles, least phantom volume: ``track.reference.choose_reference_frame``),
         decimated to ``reference_vertices``; tracking runs forward from that frame to the end,
-        then backward from it to the first frame. ``"frame0"``: the first frame's hull.
-        Otherwise the path of a template mesh (fitted to the first frame first).
+        then backward from it to the first frame (better on the 30-frame demo, worse on the
+        60-frame dancer bench: see docs/tracking.md). Otherwise the path of a template mesh (fitted to the first frame first).
     reference_vertices : int
         Target vertex count of the decimated reference.
     max_outlier_fraction : float
@@ -68,7 +69,7 @@ class SequenceConfig:
         ... or whose rigidity energy exceeds this many times the median of the good frames so far.
     """
 
-    reference: str = "auto"
+    reference: str = "frame0"
     reference_vertices: int = 5000
     max_outlier_fraction: float = 0.6
     max_rigidity_jump: float = 25.0
