@@ -200,7 +200,7 @@ def flagged_frames(run_root: str | Path) -> list[dict]:
                 out.append({"frame": int(key), "stage": stage, "status": "empty_silhouette",
                             "reason": f"empty silhouette in {cams}: camera ignored in this frame"})
             if isinstance(rec, dict) and rec.get("status") in bad:
-                reason = rec.get("reason") or rec.get("message") or {
-                    "empty": "empty visual hull", "no_data": "no observations: last good pose held"}.get(rec["status"], "")
+                default = {"empty": "empty visual hull", "no_data": "no observations: last good pose held"}
+                reason = rec.get("reason") or rec.get("message") or default.get(rec["status"], "")
                 out.append({"frame": int(key), "stage": stage, "status": rec["status"], "reason": reason})
     return sorted(out, key=lambda r: (r["frame"], r["stage"]))

@@ -18,7 +18,8 @@ def stage_timings(out: dict) -> dict[str, dict]:
     trk = out.get("track")
     if trk:
         done = [r for r in trk["frames"].values() if r.get("status") not in ("skipped",) and "seconds" in r]
-        rows["track"] = {"frames": len(done), "s_per_frame": sum(r["seconds"] for r in done) / len(done) if done else None}
+        spf = sum(r["seconds"] for r in done) / len(done) if done else None
+        rows["track"] = {"frames": len(done), "s_per_frame": spf}
     ev = out.get("eval")
     if ev:
         n = ev.get("n_frames") or 0
@@ -41,7 +42,8 @@ def pipeline_summary(out: dict) -> str:
         flagged += [f"{k} track:{r['status']}" for k, r in out["track"]["frames"].items()
                     if r.get("status") in ("no_data", "diverged")]
     if flagged:
-        lines.append(f"flagged frames ({len(flagged)}): " + ", ".join(flagged[:10]) + (" ..." if len(flagged) > 10 else ""))
+        more = " ..." if len(flagged) > 10 else ""
+        lines.append(f"flagged frames ({len(flagged)}): " + ", ".join(flagged[:10]) + more)
     if out.get("eval"):
         lines += ["", format_summary(out["eval"])]
     return "\n".join(lines)

@@ -60,7 +60,8 @@ class SequenceConfig:
         objects, fewest handles, least phantom volume: ``track.reference.choose_reference_frame``),
         decimated to ``reference_vertices``; tracking runs forward from that frame to the end,
         then backward from it to the first frame (better on the 30-frame demo, worse on the
-        60-frame dancer bench: see docs/tracking.md). Otherwise the path of a template mesh (fitted to the first frame first).
+        60-frame dancer bench: see docs/tracking.md). Otherwise the path of a template mesh
+        (fitted to the first frame first).
     reference_vertices : int
         Target vertex count of the decimated reference.
     max_outlier_fraction : float
@@ -319,7 +320,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         if t == start:
             start_motions = good
         if status != "ok":
-            log.warning("frame %d: %s (%s); holding the last good pose", t, status, rec.get("reason", "no observations"))
+            why = rec.get("reason", "no observations")
+            log.warning("frame %d: %s (%s); holding the last good pose", t, status, why)
         if hasattr(bar, "set_postfix") and "sigma" in rec:
             bar.set_postfix(sigma=f"{1000 * rec['sigma']:.1f}mm", iters=rec["iterations"], status=status)
     outputs = _write_sequence(layout, tracker, frames, ref, fps=fps or 25.0)

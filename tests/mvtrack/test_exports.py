@@ -21,7 +21,8 @@ def test_pc2_round_trip_and_header(tmp_path):
     back = read_pc2(tmp_path / "s.pc2")
     # float32 storage: 1e-6 m on positions of a few metres
     assert back.shape == V.shape and np.abs(back - V).max() < 1e-6
-    magic, version, n_points, start, rate, n_samples = struct.unpack_from("<12siiffi", (tmp_path / "s.pc2").read_bytes())
+    header = (tmp_path / "s.pc2").read_bytes()
+    magic, version, n_points, start, rate, n_samples = struct.unpack_from("<12siiffi", header)
     assert (magic, version, n_points, n_samples) == (b"POINTCACHE2\0", 1, V.shape[1], V.shape[0])
 
 
