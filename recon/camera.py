@@ -12,7 +12,7 @@ import numpy as np
 
 from checks import check_array
 
-__all__ = ["Camera", "look_at_rotation"]
+__all__ = ["Camera", "distort_normalized", "look_at_rotation"]
 
 _ROTATION_TOL = 1e-6
 
@@ -124,14 +124,7 @@ class Camera:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             x = p[:, 0] / z
             y = p[:, 1] / z
-            k1, k2, p1, p2, k3 = self.dist
-            if self.has_distortion:
-                r2 = x * x + y * y
-                radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-                xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-                yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-            else:
-                xd, yd = x, y
+            xd, yd = distort_normalized(x, y, self.dist) if self.has_distortion else (x, y)
             K = self.K
             uv = np.stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=1)
         return uv, z
@@ -200,6 +193,19 @@ class Camera:
                 f"{self.K[1, 1]:.1f}), center={np.round(self.center, 3).tolist()})")
 
 
+def distort_normalized(x: np.ndarray, y: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's distortion of normalised coordinates ``(x/z, y/z)``, elementwise (any shape).
+
+    The one implementation of the model (docs/conventions.md): projection, undistortion and the
+    carving's bounds all call it, so they agree to the last bit.
+    """
+    k1, k2, p1, p2, k3 = dist
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    return (x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y)
+
+
 def _distort(xy: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distorted normalised coordinates and their (N, 2, 2) Jacobian."""
     k1, k2, p1, p2, k3 = dist
@@ -207,8 +213,7 @@ def _distort(xy: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     r2 = x * x + y * y
     radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     d_radial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
-    out = np.stack([x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
-                    y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y], axis=1)
+    out = np.stack(distort_normalized(x, y, dist), axis=1)
     J = np.empty((xy.shape[0], 2, 2))
     J[:, 0, 0] = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x
     J[:, 0, 1] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from checks import check_array
-from recon.camera import Camera
+from recon.camera import Camera, distort_normalized
 from recon.config import CarvingConfig
 from recon.grid import VoxelGrid, check_memory
 
@@ -71,7 +71,7 @@ def project_points(camera: Camera, x: np.ndarray, y: np.ndarray, z: np.ndarray):
         b = yc / zc
     if camera.has_distortion:
         beyond = a * a + b * b > distortion_limit(camera)
-        a, b = _distort(camera, a, b)
+        a, b = distort_normalized(a, b, camera.dist)
         a[beyond] = np.nan
     return K[0, 0] * a + K[0, 1] * b + K[0, 2], K[1, 1] * b + K[1, 2], zc
 
@@ -92,16 +92,6 @@ def _fold(k1: float, k2: float, k3: float) -> float:
     slope = 1.0 + s * (3 * k1 + s * (5 * k2 + s * 7 * k3))
     bad = np.flatnonzero(slope <= 0.0)
     return float(s[bad[0] - 1]) if bad.size else np.inf
-
-
-def _distort(camera: Camera, a: np.ndarray, b: np.ndarray):
-    k1, k2, p1, p2, k3 = camera.dist
-    r2 = a * a + b * b
-    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    return (
-        a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a),
-        b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b,
-    )
 
 
 def _voxel_pixels(camera: Camera, x, y, z) -> np.ndarray:
@@ -294,7 +284,7 @@ def _cell_rects(camera: Camera, lo_xyz: np.ndarray, extent: float):
         s = np.linspace(0.0, 1.0, 9)
         sa = np.concatenate([s, s, np.zeros(9), np.ones(9)])[:, None]
         sb = np.concatenate([np.zeros(9), np.ones(9), s, s])[:, None]
-        da, db = _distort(camera, amin + (amax - amin) * sa, bmin + (bmax - bmin) * sb)
+        da, db = distort_normalized(amin + (amax - amin) * sa, bmin + (bmax - bmin) * sb, camera.dist)
         u = K[0, 0] * da + K[0, 1] * db + K[0, 2]
         v = K[1, 1] * db + K[1, 2]
         bounds = [
