@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 from checks import InputError
 from eval.config import CORRESPONDENCES
 from eval.io import WHATS
-from mvtrack.config import load_config
+from mvtrack.config import load_config_with
 from mvtrack.rundir import RunDir
 from mvtrack.stages import eval_stage
 
@@ -132,17 +131,12 @@ def format_summary(m: dict) -> str:
 
 def resolve(args):
     """The pipeline config of a command line, eval options applied (preset < file < flags)."""
-    cfg = load_config(args.config, preset=args.preset)
     flags = {
         "correspondence": args.correspondence,
         "surface_samples": args.surface_samples,
         "overlay_videos": False if args.no_video else None,
     }
-    try:
-        ev = dataclasses.replace(cfg.eval, **{k: v for k, v in flags.items() if v is not None})
-    except ValueError as exc:
-        raise InputError(f"eval options: {exc}") from None
-    return dataclasses.replace(cfg, eval=ev)
+    return load_config_with(args.config, args.preset, {"eval": flags}, what="eval options")
 
 
 def run(args) -> int:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from checks import InputError, MvtrackError
-from mvtrack.config import PRESETS, load_config
+from mvtrack.config import PRESETS, load_config_with
 from mvtrack.rundir import RunDir
 from mvtrack.stages import recon_stage
 from recon.config import SEGMENTATION_METHODS
@@ -100,7 +100,6 @@ def _frame_range(text: str | None, n_frames: int) -> list[int]:
 
 
 def _configs(args):
-    cfg = load_config(args.config, preset=args.preset)
     changes = {
         "segmentation": {"method": args.segmentation},
         "carving": {
@@ -111,14 +110,7 @@ def _configs(args):
         },
         "meshing": {"n_points": args.n_points, "decimate_faces": args.decimate},
     }
-    try:
-        for section, opts in changes.items():
-            opts = {k: v for k, v in opts.items() if v is not None}
-            if opts:
-                cfg = cfg.replace(section, **opts)
-    except ValueError as exc:
-        raise InputError(f"recon options: {exc}") from None
-    return cfg
+    return load_config_with(args.config, args.preset, changes, what="recon options")
 
 
 def run(args) -> int:

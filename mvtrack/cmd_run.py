@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from checks import InputError
-from mvtrack.config import PRESETS, load_config
+from mvtrack.config import PRESETS, load_config_with
 from mvtrack.pipeline import STAGES, run_pipeline
 from mvtrack.summary import pipeline_summary
 
@@ -50,14 +50,10 @@ def run(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
-    cfg = load_config(args.config, preset=args.preset)
-    if args.refine_silhouettes:
-        cfg = cfg.replace("refine", enabled=True)
-    if args.floor_z is not None:
-        try:
-            cfg = cfg.replace("carving", floor_z=args.floor_z)
-        except ValueError as exc:
-            raise InputError(f"--floor-z: {exc}") from None
+    cfg = load_config_with(args.config, args.preset, {
+        "refine": {"enabled": True if args.refine_silhouettes else None},
+        "carving": {"floor_z": args.floor_z},
+    }, what="run options")
     out = run_pipeline(args.scene, args.run, cfg, force=args.force, workers=args.workers,
                        scheduler=args.scheduler, stages=stages)
     if not args.quiet:

@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 
 from checks import InputError
-from mvtrack.config import load_config
+from mvtrack.config import load_config_with
 from mvtrack.rundir import RunDir
 from mvtrack.stages import track_stage
 
@@ -42,18 +41,15 @@ def add_parser(sub, parents):
 
 def resolve(args):
     """The pipeline config of a command line, track options applied (preset < file < flags)."""
-    cfg = load_config(args.config, preset=args.preset)
-    track = {"patch_size": args.patch_size, "max_iters": args.max_iters, "mode": args.mode}
-    seq = {"reference": args.reference, "reference_vertices": args.reference_vertices}
-    try:
-        t = dataclasses.replace(cfg.track, **{k: v for k, v in track.items() if v is not None})
-        s = dataclasses.replace(cfg.sequence, **{k: v for k, v in seq.items() if v is not None})
-    except ValueError as exc:
-        raise InputError(f"track options: {exc}") from None
-    if s.reference != "frame0" and not Path(s.reference).is_file():
-        raise InputError(f"--reference {s.reference}: no such mesh file")
-    r = dataclasses.replace(cfg.refine, enabled=True) if args.refine_silhouettes else cfg.refine
-    return dataclasses.replace(cfg, track=t, sequence=s, refine=r)
+    cfg = load_config_with(args.config, args.preset, {
+        "track": {"patch_size": args.patch_size, "max_iters": args.max_iters, "mode": args.mode},
+        "sequence": {"reference": args.reference, "reference_vertices": args.reference_vertices},
+        "refine": {"enabled": True if args.refine_silhouettes else None},
+    }, what="track options")
+    ref = cfg.sequence.reference
+    if ref not in ("frame0", "auto") and not Path(ref).is_file():
+        raise InputError(f"--reference {ref}: no such mesh file")
+    return cfg
 
 
 def run(args) -> int:

@@ -24,7 +24,7 @@ from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 from track.config import TrackConfig
 from track.refine import RefineConfig
 
-__all__ = ["PipelineConfig", "PRESETS", "load_config", "preset_text"]
+__all__ = ["PipelineConfig", "PRESETS", "load_config", "load_config_with", "preset_text"]
 
 PRESETS = ("fast", "default", "quality")
 
@@ -100,3 +100,30 @@ def load_config(path: str | Path | None = None, *, preset: str | None = None) ->
         return PipelineConfig.from_dict(data, where=where)
     except ValueError as exc:
         raise InputError(str(exc)) from None
+
+
+def load_config_with(path: str | Path | None, preset: str | None, overrides: dict[str, dict[str, Any]], *,
+                     what: str) -> PipelineConfig:
+    """``load_config`` then command-line overrides: preset < file < flags.
+
+    Parameters
+    ----------
+    overrides : dict
+        Section -> {option: value}; ``None`` values (flags not given) are left out.
+    what : str
+        Names the options in errors (e.g. ``"recon options"``).
+
+    Raises
+    ------
+    InputError
+        A flag's value is invalid for its option.
+    """
+    cfg = load_config(path, preset=preset)
+    try:
+        for section, opts in overrides.items():
+            given = {k: v for k, v in opts.items() if v is not None}
+            if given:
+                cfg = cfg.replace(section, **given)
+    except ValueError as exc:
+        raise InputError(f"{what}: {exc}") from None
+    return cfg

@@ -46,3 +46,19 @@ def test_cli_user_error_is_one_line_exit_2(tmp_path, capsys):
     assert main(["config", "check", str(p)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("mvtrack config: error:") and "Traceback" not in err
+
+
+def test_track_flags_override_the_config_and_reference_choices(tmp_path):
+    from mvtrack.cli import build_parser
+    from mvtrack.cmd_track import resolve
+
+    args = build_parser().parse_args(["track", str(tmp_path), "--reference", "auto", "--patch-size", "3",
+                                      "--refine-silhouettes"])
+    cfg = resolve(args)
+    assert cfg.sequence.reference == "auto" and cfg.track.patch_size == 3 and cfg.refine.enabled
+    args = build_parser().parse_args(["track", str(tmp_path), "--reference", str(tmp_path / "none.obj")])
+    with pytest.raises(InputError, match="none.obj: no such mesh file"):
+        resolve(args)
+    args = build_parser().parse_args(["track", str(tmp_path), "--patch-size", "0"])
+    with pytest.raises(InputError, match="track options: .*patch_size"):
+        resolve(args)
