@@ -266,12 +266,6 @@ def _cell_rects(camera: Camera, lo_xyz: np.ndarray, extent: float):
     if not camera.has_distortion:
         u = K[0, 0] * a + K[0, 1] * b + K[0, 2]
         v = K[1, 1] * b + K[1, 2]
-        bounds = [
-            np.minimum.reduce(u),
-            np.maximum.reduce(u),
-            np.minimum.reduce(v),
-            np.maximum.reduce(v),
-        ]
         pad = 1e-6  # covers last-bit differences from the per-voxel projection
     else:
         # the normalised projection of the box lies in this rectangle; distort its boundary
@@ -287,13 +281,8 @@ def _cell_rects(camera: Camera, lo_xyz: np.ndarray, extent: float):
         da, db = distort_normalized(amin + (amax - amin) * sa, bmin + (bmax - bmin) * sb, camera.dist)
         u = K[0, 0] * da + K[0, 1] * db + K[0, 2]
         v = K[1, 1] * db + K[1, 2]
-        bounds = [
-            np.minimum.reduce(u),
-            np.maximum.reduce(u),
-            np.minimum.reduce(v),
-            np.maximum.reduce(v),
-        ]
         pad = 1.0
+    bounds = [np.minimum.reduce(u), np.maximum.reduce(u), np.minimum.reduce(v), np.maximum.reduce(v)]
     lim = (camera.width + 10.0, camera.width + 10.0, camera.height + 10.0, camera.height + 10.0)
     rect = np.empty((4, len(lo_xyz)), dtype=np.int64)
     with np.errstate(invalid="ignore"):
