@@ -8,6 +8,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from checks import EmptyResultError, check_array
 from track.config import TrackConfig
@@ -168,6 +169,10 @@ class Tracker:
         if np.any(nlen < 1e-12):
             raise ValueError(f"normals: {int(np.sum(nlen < 1e-12))} zero-length normal(s)")
         normals = normals / nlen[:, None]
+        # Spatially coherent order (a KD-tree's leaf order): faster neighbour queries and
+        # gathers in the E-step; no result depends on the order of the observations.
+        order = cKDTree(points, balanced_tree=False, compact_nodes=False).indices
+        points, normals = points[order], normals[order]
         motions = init_motions if init_motions is not None else self.rest_motions()
         if motions.rotations.shape[0] != self.n_patches:
             raise ValueError(f"init_motions: expected {self.n_patches} patches, "

@@ -136,8 +136,16 @@ class GaussNewton:
         bc = np.concatenate([np.arange(p), pairs[:, 1], pairs[:, 0]])
         r = (6 * br[:, None] + bi[None]).ravel()
         c = (6 * bc[:, None] + bj[None]).ravel()
-        pattern = sp.csc_matrix((np.arange(1, len(r) + 1, dtype=np.float64), (r, c)),
-                                shape=(6 * p, 6 * p))
+        # The fill-reducing ordering depends on the pattern only: computed once here on a
+        # diagonally dominant matrix of that pattern, then every step factorises in that order.
+        n = 6 * p
+        probe = sp.csc_matrix((np.where(r == c, float(n), 1.0), (r, c)), shape=(n, n))
+        self._new_from_old = splu(probe, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                  options={"SymmetricMode": True}).perm_c
+        self._old_from_new = np.argsort(self._new_from_old)
+        pattern = sp.csc_matrix(
+            (np.arange(1, len(r) + 1, dtype=np.float64),
+             (self._new_from_old[r], self._new_from_old[c])), shape=(n, n))
         self._perm = pattern.data.astype(np.int64) - 1
         self._indices, self._indptr = pattern.indices, pattern.indptr
 
@@ -227,9 +235,8 @@ class GaussNewton:
 
         flat = np.concatenate([diag.ravel(), upper.ravel(), upper.transpose(0, 2, 1).ravel()])
         h = sp.csc_matrix((flat[self._perm], self._indices, self._indptr), shape=(6 * p, 6 * p))
-        lu = splu(h, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                  options={"SymmetricMode": True})
-        delta = lu.solve(-grad.ravel()).reshape(p, 6)
+        lu = splu(h, permc_spec="NATURAL", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        delta = lu.solve(-grad.ravel()[self._old_from_new])[self._new_from_old].reshape(p, 6)
         new_rot = rotations_from_axis_angle(delta[:, :3]) @ rot
         new_cen = cen + delta[:, 3:]
         return StepResult(
