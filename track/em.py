@@ -16,7 +16,6 @@ from track.deform import (
     Motions,
     blend_vertices,
     blending_weights,
-    predict,
     rigidity_terms,
 )
 from track.estep import CandidateSearch, hard_assign, posteriors
@@ -119,7 +118,10 @@ class Tracker:
         # Candidates: every (vertex, predicting patch) entry, or the own predictions only.
         self._cand = np.arange(len(b.vertex)) if cfg.neighbor_predictions else self._own
         self._cand_vertex = b.vertex[self._cand]
-        self._cand_normals0 = self.normals0[self._cand_vertex]
+        # Per entry (v, k): the reference offset x0(v) - c0_k and normal n0(v) as the two
+        # columns of a (n, 3, 2) stack, so one batched product rotates both each iteration.
+        self._entry_frame0 = np.stack([x0[b.vertex] - self.patches.centres[b.patch],
+                                       self.normals0[b.vertex]], axis=2)
         # Pi_k of the paper: patch areas (a third of each incident face) times (1 - Pi_out).
         v0, v1, v2 = (x0[faces[:, j]] for j in range(3))
         farea = 0.5 * np.linalg.norm(np.cross(v1 - v0, v2 - v0), axis=1)
@@ -181,7 +183,7 @@ class Tracker:
 
     def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions) -> FrameResult:
         cfg, me = self.config, self.mean_edge
-        x0, c0, b = self.reference.vertices, self.patches.centres, self.blending
+        x0, b = self.reference.vertices, self.blending
         deterministic = cfg.mode == "deterministic"
         sigma0 = cfg.sigma0 * me
         sigma = sigma0
@@ -202,7 +204,8 @@ class Tracker:
         n_iter = 0
         for _ in range(cfg.max_iters):
             n_iter += 1
-            pos, _ = predict(x0, c0, motions, b.vertex, b.patch)
+            rotated = motions.rotations[b.patch] @ self._entry_frame0
+            pos = rotated[:, :, 0] + motions.centres[b.patch]  # x_k(v), Eq. 1
             own_pos = pos[self._own]
             if cfg.match_on == "blended":
                 match = np.stack([np.bincount(b.vertex, weights=pos[:, a] * b.weight,
@@ -215,10 +218,8 @@ class Tracker:
                 if sw > 0:
                     sigma = float(np.sqrt(np.sum(post.weight * d2) / (3.0 * sw)))
                 sigma = min(max(sigma, cfg.sigma_min * me), sigma0)
-            cpos = pos[self._cand]
-            cnrm = np.einsum("nij,nj->ni", motions.rotations[b.patch[self._cand]],
-                             self._cand_normals0)
-            cands = search.find(cpos, cnrm, radius=cfg.search_sigmas * sigma,
+            cands = search.find(pos[self._cand], rotated[self._cand, :, 1],
+                                radius=cfg.search_sigmas * sigma,
                                 nearest_only=deterministic)
             if deterministic:
                 post = hard_assign(cands)
