@@ -98,7 +98,9 @@ class GaussNewton:
         pairs = patches.neighbours
         n_pairs = len(pairs)
         self.n_patches, self.pairs = p, pairs
-        self.offsets0 = vertices0 - patches.centres[patches.labels]  # d of each vertex, own patch
+        self.offsets0 = d0 = vertices0 - patches.centres[patches.labels]  # d of each vertex, own patch
+        self._vertex_moments = np.concatenate(
+            [np.ones((len(d0), 1)), d0, (d0[:, :, None] * d0[:, None, :]).reshape(-1, 9)], axis=1)
         # Constant rigidity moments per pair.
         c0 = patches.centres
         dk = vertices0[terms.vertex] - c0[terms.patch_k]
@@ -202,16 +204,16 @@ class GaussNewton:
         upper = -s * _blocks(self._rw, ak, al, qkl)
 
         # Data, per pair (i, k): residual x_k(v_ik) - y_i = q + c_k - y_i.
+        # Weighted moments per patch in one sparse product: rows = patches, weights = posteriors;
+        # the columns [1, d, d d^T] depend on the vertex only and are precomputed.
         d = self.offsets0[data_vertex]
-        pw = data_weight
-        feats = np.concatenate([
-            pw[:, None], pw[:, None] * d,
-            (pw[:, None, None] * d[:, :, None] * d[:, None, :]).reshape(-1, 9),
-            pw[:, None] * points,
-            (pw[:, None, None] * d[:, :, None] * points[:, None, :]).reshape(-1, 9),
-            (pw * np.sum(points**2, axis=1))[:, None]], axis=1)
-        mom = np.stack([np.bincount(data_patch, weights=feats[:, j], minlength=p)
-                        for j in range(feats.shape[1])], axis=1)
+        cols = np.concatenate([
+            self._vertex_moments[data_vertex], points,
+            (d[:, :, None] * points[:, None, :]).reshape(-1, 9),
+            np.sum(points**2, axis=1)[:, None]], axis=1)
+        n_data = len(data_weight)
+        mom = sp.csr_matrix((data_weight, data_patch, np.arange(n_data + 1)),
+                            shape=(n_data, p)).T @ cols
         dw, ds, dmdd = mom[:, 0], mom[:, 1:4], mom[:, 4:13].reshape(-1, 3, 3)
         dy, dmdy, dyy = mom[:, 13:16], mom[:, 16:25].reshape(-1, 3, 3), mom[:, 25]
         a = np.einsum("nij,nj->ni", rot, ds)
