@@ -5,7 +5,18 @@ volume of interest from the silhouettes (``recon.volume``; the dino's world has 
 clip), carves and meshes it (``recon.hull.reconstruct``, the pipeline's recon) at about 150
 voxels along the volume's longest side, and rasterises the mesh back through every camera.
 Per camera: **coverage** (% of the silhouette's pixels inside the reprojected hull; issue 9
-asks >= 99%), false positives and silhouette error (|rendered XOR mask| / |mask|), IoU.
+asks >= 99%), false positives and silhouette error (|rendered XOR mask| / |mask|), IoU, and
+where the missed pixels lie (share within 1, 2, 4 px of the silhouette's outline).
+
+Variants (``--variants``): the exact visual hull with the marching cubes vertices as they come
+(``snap_iterations=0``), the same snapped onto the continuous fused distance (the default
+``MeshingConfig``), and with a one-pixel silhouette tolerance (``CarvingConfig.tolerance_px=1``):
+the reference silhouettes disagree with the calibration by about a pixel, and most of what the
+exact hull misses is not reachable by any hull of these masks. ``--explain`` measures that per
+camera: for every missed pixel, points along its ray (inside the volume) are tested against
+every other camera's continuous silhouette distance; the pixel is *reachable* when some point
+is inside all of them, else the smallest silhouette dilation (px) that would make it so is
+recorded.
 
 Twice: from the reference silhouettes, and from our own segmentation of the images. The
 background is black, so the plate model gets a constant black plate per camera
@@ -15,9 +26,13 @@ links): ``segmentation.method = "plate"`` then keeps pixels whose RMS colour exc
 followed by the usual morphology and hole filling. Two thresholds by default: the config's
 default 5 (15 grey levels), and 8 (24 grey levels): the backdrop is dark grey cloth, not black,
 and its lit folds pass 15 grey levels in some views. Our masks are also compared with the
-reference ones (IoU per camera).
+reference ones (IoU per camera), raw and after the reference recipe's own post-processing
+(dilate 10 px, erode 7 px: the reference silhouettes are 3 px fatter than the object by design,
+which alone costs about 3% of IoU). Last, our masks as ``mvtrack recon`` scores them: after its
+multi-view consistency filter (``recon/consistency.py``: mask components the first hull does not
+explain are dropped; ``--no-consistency`` skips it).
 
-Usage: ``python bench/bench_realdata_dino.py [DATA] [--resolution 150] [--work DIR]``
+Usage: ``python bench/bench_realdata_dino.py [DATA] [--resolution 150] [--work DIR] [--explain]``
 (DATA default: ``../shared/realdata/middlebury-dino-sparse-ring`` relative to the repo root).
 Prints one JSON object.
 """
@@ -63,9 +78,18 @@ def black_plate_scene(scene: Path, out: Path) -> Path:
     return out
 
 
-def score(cameras, masks, resolution: int) -> dict:
+VARIANTS = {
+    "exact": ({"tolerance_px": 0.0}, {"snap_iterations": 0}),
+    "exact_snapped": ({"tolerance_px": 0.0}, {}),
+    "tolerance_1px_snapped": ({"tolerance_px": 1.0}, {}),
+}
+
+
+def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, explain=False) -> dict:
     """Volume, carving, meshing and per-camera reprojection scores of one set of masks."""
-    from recon.config import CarvingConfig
+    import scipy.ndimage as ndi
+
+    from recon.config import CarvingConfig, MeshingConfig
     from recon.grid import VoxelGrid
     from recon.hull import reconstruct
     from recon.raster import silhouette
@@ -75,32 +99,96 @@ def score(cameras, masks, resolution: int) -> dict:
     lo, hi = volume_from_silhouettes(cameras, masks, margin=0.005)
     t1 = time.perf_counter()
     grid = VoxelGrid.from_volume(lo, hi, resolution)
-    carving = CarvingConfig(resolution=resolution)
-    hull = reconstruct(cameras, masks, grid, carving=carving)
+    carving = CarvingConfig(resolution=resolution, **(carving_kw or {}))
+    meshing = MeshingConfig(**(meshing_kw or {}))
+    hull = reconstruct(cameras, masks, grid, carving=carving, meshing=meshing)
     t2 = time.perf_counter()
-    rows = []
+    rows, near, n_miss = [], np.zeros(3), 0
     for cam, m in zip(cameras, masks, strict=True):
         r = silhouette(cam, hull.vertices, hull.faces)
         n = m.sum()
+        miss = m & ~r
+        depth = ndi.distance_transform_edt(m)[miss]  # px from the missed pixel to the outline
+        near += [(depth <= b).sum() for b in (1, 2, 4)]
+        n_miss += int(miss.sum())
         rows.append({"camera": cam.name,
                      "coverage_pct": round(100 * float((r & m).sum() / n), 2),
                      "false_pos_pct": round(100 * float((r & ~m).sum() / n), 2),
                      "error_pct": round(100 * float((r ^ m).sum() / n), 2),
                      "iou": round(float((r & m).sum() / (r | m).sum()), 4),
                      "mask_touches_border": bool(m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())})
+        if explain:
+            rows[-1].update(explain_misses(cameras, masks, cam, miss, lo, hi))
     cov = np.array([r["coverage_pct"] for r in rows])
     pts = grid.world_from_voxel(np.argwhere(hull.occupancy).astype(float))
     return {
+        "carving": {"tolerance_px": carving.tolerance_px}, "meshing": {"snap_iterations": meshing.snap_iterations},
         "volume_min": [round(float(x), 4) for x in lo], "volume_max": [round(float(x), 4) for x in hi],
         "hull_min": [round(float(x), 4) for x in pts.min(0)], "hull_max": [round(float(x), 4) for x in pts.max(0)],
         "grid": list(grid.shape), "voxel_mm": round(1000 * grid.spacing, 3),
         "volume_s": round(t1 - t0, 2), "recon_s": round(t2 - t1, 2),
+        "carve_s": round(hull.seconds["carve"], 2), "mesh_s": round(hull.seconds["mesh"], 2),
         "mesh_vertices": int(len(hull.vertices)),
         "coverage_min_pct": float(cov.min()), "coverage_mean_pct": round(float(cov.mean()), 2),
         "cameras_below_99pct": int((cov < 99).sum()),
+        "false_pos_max_pct": float(max(r["false_pos_pct"] for r in rows)),
+        "false_pos_mean_pct": round(float(np.mean([r["false_pos_pct"] for r in rows])), 2),
         "error_mean_pct": round(float(np.mean([r["error_pct"] for r in rows])), 2),
+        "missed_px": n_miss,
+        "missed_within_1_2_4_px_of_outline_pct": [round(100 * float(x) / max(n_miss, 1), 1) for x in near],
         "per_camera": rows,
     }
+
+
+def explain_misses(cameras, masks, cam, miss, lo, hi, steps: int = 1600) -> dict:
+    """Whether any hull of these masks could cover ``cam``'s missed pixels (see module doc)."""
+    from recon.carve import project_points
+    from recon.mesh import _bilinear, signed_distance_image
+
+    if not miss.any():
+        return {"missed_reachable_pct": None, "dilation_needed_px_median": None}
+    others = [(c, signed_distance_image(m)) for c, m in zip(cameras, masks, strict=True) if c.name != cam.name]
+    uv = np.argwhere(miss)[:, ::-1].astype(float)
+    origin, direction = cam.pixel_rays(uv)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    reach = np.linalg.norm(corners - cam.center, axis=1)
+    need = np.full(len(uv), np.inf)
+    for t in np.linspace(reach.min(), reach.max(), steps):  # 0.1 mm steps on the dino
+        p = origin + t * direction
+        worst = np.full(len(uv), -np.inf)
+        for c, dimg in others:
+            u, v, z = project_points(c, p[:, 0], p[:, 1], p[:, 2])
+            seen = (z > 0) & (u >= 0) & (u <= c.width - 1) & (v >= 0) & (v <= c.height - 1)
+            worst[seen] = np.maximum(worst[seen], -_bilinear(dimg, u[seen], v[seen]))
+        in_volume = np.all((p >= lo) & (p <= hi), axis=1)
+        need = np.minimum(need, np.where(in_volume, worst, np.inf))
+    return {"missed_reachable_pct": round(100 * float((need <= 0).mean()), 1),
+            "dilation_needed_px_median": round(float(np.median(need)), 2),
+            "dilation_needed_px_p90": round(float(np.quantile(need, 0.9)), 2)}
+
+
+def consistency_cleaned(cameras, masks, resolution: int, carving_kw=None) -> tuple[list[np.ndarray], int]:
+    """Masks without the components the hull does not explain, as ``mvtrack recon`` does
+    (``segmentation.consistency``, ``recon/consistency.py``); and the pixels dropped."""
+    from recon.config import CarvingConfig
+    from recon.consistency import consistent_masks
+    from recon.grid import VoxelGrid
+    from recon.hull import reconstruct
+    from recon.volume import volume_from_silhouettes
+
+    lo, hi = volume_from_silhouettes(cameras, masks, margin=0.005)
+    grid = VoxelGrid.from_volume(lo, hi, resolution)
+    hull = reconstruct(cameras, masks, grid, carving=CarvingConfig(resolution=resolution, **(carving_kw or {})))
+    cleaned, reports = consistent_masks(cameras, masks, hull.occupancy, grid)
+    return cleaned, int(sum(r.pixels for r in reports.values()))
+
+
+def middlebury_post(mask: np.ndarray) -> np.ndarray:
+    """The reference recipe's morphology: dilate by 10 px, then erode by 7 px (square)."""
+    import cv2
+
+    u8 = cv2.dilate(mask.astype(np.uint8), np.ones((21, 21), np.uint8))
+    return cv2.erode(u8, np.ones((15, 15), np.uint8)).astype(bool)
 
 
 def main() -> None:
@@ -111,6 +199,14 @@ def main() -> None:
     ap.add_argument("--work", help="work directory (kept)")
     ap.add_argument("--thresholds", type=float, nargs="+", default=[5.0, 8.0],
                     help="segmentation color_threshold values to run (x min_std = grey levels)")
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS),
+                    help="carving/meshing variants scored on the reference silhouettes")
+    ap.add_argument("--ours-variants", nargs="+", default=["exact_snapped", "tolerance_1px_snapped"],
+                    choices=list(VARIANTS), help="variants scored on our own segmentation")
+    ap.add_argument("--no-consistency", dest="consistency", action="store_false",
+                    help="skip scoring our masks after the pipeline's multi-view consistency filter")
+    ap.add_argument("--explain", action="store_true",
+                    help="per camera, how many missed pixels any hull of the masks could cover (~1 min)")
     args = ap.parse_args()
 
     from recon.config import SegmentationConfig
@@ -123,7 +219,11 @@ def main() -> None:
     scene = Scene.open(scene_dir)
     cams = scene.cameras
     reference = [scene.given_mask(c.name, 0) for c in cams]
-    ref_result = score(cams, reference, args.resolution)
+    ref_results = {}
+    for name in args.variants:
+        carving_kw, meshing_kw = VARIANTS[name]
+        ref_results[name] = score(cams, reference, args.resolution, carving_kw=carving_kw, meshing_kw=meshing_kw,
+                                  explain=args.explain and name == "exact_snapped")
 
     black = Scene.open(black_plate_scene(scene_dir, work / "scene_black_plate"))
     ours_results = {}
@@ -132,18 +232,35 @@ def main() -> None:
         seg = Segmenter(black, SegmentationConfig(method="plate", color_threshold=threshold))
         ours = [seg.mask(c.name, 0) for c in cams]
         t_seg = time.perf_counter() - t0
-        result = score(cams, ours, args.resolution)
         ious = [float((a & b).sum() / (a | b).sum()) for a, b in zip(ours, reference, strict=True)]
-        result["segmentation_s"] = round(t_seg, 2)
-        result["iou_vs_reference_masks"] = {"min": round(min(ious), 4), "mean": round(float(np.mean(ious)), 4)}
+        post = [middlebury_post(a) for a in ours]
+        ious_post = [float((a & b).sum() / (a | b).sum()) for a, b in zip(post, reference, strict=True)]
         key = f"color_threshold {threshold:g} ({threshold * SegmentationConfig().min_std:g} grey levels)"
-        ours_results[key] = result
+        ours_results[key] = {
+            "segmentation_s": round(t_seg, 2),
+            "iou_vs_reference_masks": {"min": round(min(ious), 4), "mean": round(float(np.mean(ious)), 4)},
+            "iou_vs_reference_masks_after_their_dilate10_erode7": {
+                "min": round(min(ious_post), 4), "mean": round(float(np.mean(ious_post)), 4)},
+        }
+        for name in args.ours_variants:
+            carving_kw, meshing_kw = VARIANTS[name]
+            ours_results[key][name] = score(cams, ours, args.resolution, carving_kw=carving_kw, meshing_kw=meshing_kw)
+        if args.consistency:  # what the pipeline scores: masks cleaned by the first hull
+            name = args.ours_variants[-1]
+            carving_kw, meshing_kw = VARIANTS[name]
+            cleaned, dropped = consistency_cleaned(cams, ours, args.resolution, carving_kw)
+            result = score(cams, cleaned, args.resolution, carving_kw=carving_kw, meshing_kw=meshing_kw)
+            result["pixels_dropped"] = dropped
+            ious = [float((a & b).sum() / (a | b).sum()) for a, b in zip(cleaned, reference, strict=True)]
+            result["iou_vs_reference_masks"] = {"min": round(min(ious), 4), "mean": round(float(np.mean(ious)), 4)}
+            ours_results[key][f"{name}_consistency_filtered"] = result
     print(json.dumps({
         "setup": f"Middlebury dinoSparseRing, 16 cameras 640x480, {args.resolution} voxels along the "
                  "longest side of the volume computed from the silhouettes, recon.hull.reconstruct "
-                 "(octree carving, fused signed distance, marching cubes), mesh rasterised back",
+                 "(octree carving, fused signed distance, marching cubes, vertices snapped onto the "
+                 "field unless snap_iterations is 0), mesh rasterised back",
         "target": "coverage >= 99% of every camera's silhouette",
-        "reference_silhouettes": ref_result,
+        "reference_silhouettes": ref_results,
         "our_segmentation_black_plate": ours_results,
         "work_dir": str(work),
     }, indent=2))

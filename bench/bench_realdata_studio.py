@@ -1,10 +1,13 @@
 """The real 4-camera studio video (uu-sitting-person): the whole pipeline on footage we did not make.
 
-Imports the set (``mvtrack import opencv --units mm``, reference masks brought along as
-``masks/``), then runs ``recon -> track -> eval`` with **our segmentation** from the raw videos
-and the background plates (``segmentation.method = "plate"``, not the reference masks), the
-floor clipped at z = 0 (``carving.floor_z = 0``: the shadows at the feet leak below it) and the
-volume of interest computed from the silhouettes (scene.json gives none). Measures:
+Imports the set (``mvtrack import opencv --units mm --link``: videos, plates and reference
+masks linked, not decoded; ``--copy`` decodes the videos to PNG as before), then runs
+``recon -> track -> eval`` with **our segmentation** from the raw videos and the background
+plates (``segmentation.method = "plate"``, not the reference masks; the multi-view consistency
+step on, ``--no-consistency`` for the old silhouettes), carving by lookup table (``--octree``
+for the octree), the floor clipped at z = 0 (``carving.floor_z = 0``: the shadows at the feet
+leak below it) and the volume of interest computed from the silhouettes (scene.json gives
+none). Measures:
 
 - IoU of our silhouettes against the reference masks, per camera (mean and worst frame);
 - silhouette error (|rendered XOR mask| / |mask|) of the visual hulls and of the tracked mesh,
@@ -12,13 +15,16 @@ volume of interest computed from the silhouettes (scene.json gives none). Measur
   and against the reference masks; a plot (``bench/out/realdata_studio_silhouette_error.png``);
 - drift: the slope of the per-frame error (mean over cameras) over the sequence, per 100 frames
   (least squares), and the error of the first and last tenth of the frames;
-- seconds per frame per stage;
+- the same error for the tracker's reference mesh left unmoved (how far the subject itself
+  strays from frame 0's pose: what a tracker that followed nothing would score);
+- seconds per frame per stage: per frame in a worker (``s_per_frame``), stage wall time over
+  frames (``wall_s_per_frame``, 2 workers), recon CPU time per frame (robust to a loaded machine);
 - distortion check (issue 9 item 3): the hull carved from the reference masks of three frames
   (first, middle, last) at 128³ covers what % of each camera's reference mask once rasterised
   through the distorted cameras; control: the same with the distortion coefficients dropped.
 
-``--every K`` runs the evenly spaced subset of every K-th frame (a scene of symbolic links to
-the imported frames, plates and masks); K = 1 is all 426 frames.
+``--every K`` runs the evenly spaced subset of every K-th frame (a scene of those frames decoded
+to PNG, masks and plates linked); K = 1 is all 426 frames.
 
 Usage: ``python bench/bench_realdata_studio.py [DATA] [--every 1] [--work DIR] [--preset default]``
 (DATA default: ``../shared/realdata/uu-sitting-person`` relative to the repo root). Prints one
@@ -43,23 +49,35 @@ OUT = ROOT / "bench" / "out"
 PLOT = OUT / "realdata_studio_silhouette_error.png"
 
 
-def import_scene(data: Path, scene: Path) -> float:
-    """Import the set into ``scene`` (skipped when already there); seconds taken."""
+def import_scene(data: Path, scene: Path, *, link: bool) -> float | None:
+    """Import the set into ``scene``; seconds taken (None: a copied import reused).
+
+    ``link``: videos, plates and masks symbolically linked (the scene reader counts the AVIs'
+    decodable frames itself), redone every time (seconds); else copied, the videos decoded to
+    PNG frames, reused when already there.
+    """
     from mvtrack.cli import main as cli
 
     if (scene / "scene.json").is_file():
-        return 0.0
+        if not link:
+            return None
+        shutil.rmtree(scene)
     t0 = time.perf_counter()
     rc = cli(["import", "opencv", str(data), str(scene), "--units", "mm", "-q",
-              "--masks", str(data / "reference_silhouettes")])
+              "--link" if link else "--copy", "--masks", str(data / "reference_silhouettes")])
     if rc != 0:
         raise SystemExit(f"import failed ({rc})")
     return time.perf_counter() - t0
 
 
 def subset_scene(scene: Path, out: Path, every: int) -> list[int]:
-    """A scene of every ``every``-th frame of ``scene`` (symbolic links); the source frames."""
-    from recon.fileio import read_json, write_json
+    """A scene of every ``every``-th frame of ``scene``; the source frames.
+
+    Image frames and masks are symbolic links; frames of videos are decoded to PNG (only the
+    subset's); calibration and plates are linked.
+    """
+    from recon.fileio import read_json, write_json, write_png
+    from recon.scene import Scene
 
     meta = read_json(scene / "scene.json")
     frames = list(range(0, meta["n_frames"], every))
@@ -68,11 +86,18 @@ def subset_scene(scene: Path, out: Path, every: int) -> list[int]:
     out.mkdir(parents=True)
     os.symlink(scene / "calibration.json", out / "calibration.json")
     os.symlink(scene / "background", out / "background")
-    for kind in ("images", "masks"):
+    kinds = ["masks"] + (["images"] if (scene / "images").is_dir() else [])
+    for kind in kinds:
         for cam_dir in sorted((scene / kind).iterdir()):
             (out / kind / cam_dir.name).mkdir(parents=True)
             for i, t in enumerate(frames):
                 os.symlink(cam_dir / f"{t:06d}.png", out / kind / cam_dir.name / f"{i:06d}.png")
+    if "images" not in kinds:
+        src = Scene.open(scene)
+        for cam in src.cameras:
+            for i, t in enumerate(frames):
+                write_png(out / "images" / cam.name / f"{i:06d}.png", src.frame(cam.name, t))
+        src.close()
     meta = dict(meta, n_frames=len(frames), fps=meta["fps"] / every,
                 provenance=dict(meta["provenance"], subset=f"every {every}th frame of {scene}"))
     write_json(out / "scene.json", meta)
@@ -113,6 +138,26 @@ def errors_vs_reference(run: Path, what: str, scene) -> np.ndarray:
             ref = scene.given_mask(cam.name, t)
             sil = silhouette(cam, v, f)
             err[t, c] = (sil ^ ref).sum() / max(ref.sum(), 1)
+    return err
+
+
+def errors_of_unmoved_reference(run: Path, scene) -> np.ndarray:
+    """(T, C) silhouette error of the tracker's reference mesh left where it is (frame 0's
+    pose) against our silhouettes of every frame: how much the subject itself moves away
+    from frame 0, the error a tracker that followed nothing would have."""
+    from recon.fileio import read_mask
+    from recon.layout import RunLayout
+    from recon.meshio import read_mesh
+    from recon.raster import silhouette
+
+    v, f = read_mesh(run / "track" / "reference.ply")
+    lay = RunLayout(run)
+    sils = [silhouette(cam, v, f) for cam in scene.cameras]
+    err = np.full((scene.n_frames, len(scene.cameras)), np.nan)
+    for t in range(scene.n_frames):
+        for c, cam in enumerate(scene.cameras):
+            ours = read_mask(lay.silhouette(cam.name, t), shape=(cam.height, cam.width))
+            err[t, c] = (sils[c] ^ ours).sum() / max(ours.sum(), 1)
     return err
 
 
@@ -206,6 +251,12 @@ def main() -> None:
     ap.add_argument("--work", help="work directory (kept; the import is reused)")
     ap.add_argument("--preset", default="default")
     ap.add_argument("--workers", type=int)
+    ap.add_argument("--copy", action="store_true",
+                    help="import by copying (videos decoded to PNG) instead of linking")
+    ap.add_argument("--no-consistency", action="store_true",
+                    help="keep the mask components no hull voxel explains (the old behaviour)")
+    ap.add_argument("--octree", action="store_true",
+                    help="octree carving instead of the per-rig lookup table")
     args = ap.parse_args()
 
     from eval.evaluate import evaluate_run
@@ -214,11 +265,12 @@ def main() -> None:
     from mvtrack.summary import stage_timings
     from recon.scene import Scene
 
+    load_start = round(os.getloadavg()[0], 2)
     data = Path(args.data).resolve()
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_studio_", dir="/tmp"))
     work.mkdir(parents=True, exist_ok=True)
-    scene_dir = work / "scene"
-    t_import = import_scene(data, scene_dir)
+    scene_dir = work / ("scene_copy" if args.copy else "scene")
+    t_import = import_scene(data, scene_dir, link=not args.copy)
     if args.every > 1:
         sub = work / f"scene_every{args.every}"
         frames_src = subset_scene(scene_dir, sub, args.every)
@@ -229,9 +281,14 @@ def main() -> None:
     if run.exists():
         shutil.rmtree(run)
     cfg = load_config(preset=args.preset)
-    cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="plate"),
-                              carving=dataclasses.replace(cfg.carving, floor_z=0.0),
-                              eval=dataclasses.replace(cfg.eval, overlay_videos=False))
+    # few cameras with strong distortion: the octree's distorted cell bounds cost more than a
+    # per-rig table of every voxel's pixel (built once per worker, ~0.5 s; 12 MB)
+    cfg = dataclasses.replace(
+        cfg,
+        segmentation=dataclasses.replace(cfg.segmentation, method="plate",
+                                         consistency=not args.no_consistency),
+        carving=dataclasses.replace(cfg.carving, floor_z=0.0, lookup_table=not args.octree),
+        eval=dataclasses.replace(cfg.eval, overlay_videos=False))
     t0 = time.perf_counter()
     out = run_pipeline(scene_dir, run, cfg, workers=args.workers)
     t_pipeline = time.perf_counter() - t0
@@ -243,14 +300,22 @@ def main() -> None:
     hull_ours = errors_from_csv(run / "eval" / "recon" / "silhouette_error.csv", n, cams)
     track_ref = errors_vs_reference(run, "track", scene)
     hull_ref = errors_vs_reference(run, "recon", scene)
+    unmoved = errors_of_unmoved_reference(run, scene)
     plot(frames_src, {"visual hulls vs our silhouettes": (hull_ours, cams),
                       "tracked mesh vs our silhouettes": (track_ours, cams),
+                      "reference mesh left unmoved vs our silhouettes": (unmoved, cams),
                       "tracked mesh vs reference masks": (track_ref, cams)},
          PLOT, f"uu-sitting-person, {n} frames (every {args.every}), preset {args.preset}")
     distortion = distortion_check(scene, frames=sorted({0, n // 2, n - 1}))
     timings = stage_timings(out)
     grid = out["recon"]["grid"]
     tracked = out["track"]["frames"]
+    recon_frames = [r for r in out["recon"]["frames"].values() if r.get("status") == "done"]
+    steps = sorted({k for r in recon_frames for k in r["seconds"]})
+    recon_steps = {k: round(float(np.mean([r["seconds"].get(k, 0.0) for r in recon_frames])), 4) for k in steps}
+    recon_cpu = [r["cpu_seconds"] for r in recon_frames if "cpu_seconds" in r]
+    dropped = {c: round(float(np.mean([r.get("dropped", {}).get(c, {}).get("pixels", 0) for r in recon_frames])), 1)
+               for c in cams}
     print(json.dumps({
         "setup": f"uu-sitting-person, 4 cameras 644x486, {n} of 426 frames (every {args.every}th), preset "
                  f"{args.preset}, segmentation 'plate' from the videos + background plates, floor_z = 0, "
@@ -258,15 +323,27 @@ def main() -> None:
         "frames": n, "every": args.every,
         "grid": {"shape": grid["shape"], "spacing_mm": round(1000 * grid["spacing"], 2),
                  "volume_min": [round(x - grid["spacing"] / 2, 3) for x in grid["origin"]]},
-        "import_s": round(t_import, 1), "pipeline_wall_s": round(t_pipeline, 1),
+        "import": {"mode": "copy (videos decoded to PNG)" if args.copy else "link",
+                   "seconds": None if t_import is None else round(t_import, 2)},
+        "segmentation": {"method": "plate", "consistency": cfg.segmentation.consistency,
+                         "mean_pixels_dropped_per_frame": dropped,
+                         "frames_recarved": sum(bool(r.get("recarved")) for r in recon_frames)},
+        "carving": {"lookup_table": cfg.carving.lookup_table},
+        "pipeline_wall_s": round(t_pipeline, 1),
+        "load_average_at_start": load_start,
         "s_per_frame": {k: (round(v["s_per_frame"], 3) if v["s_per_frame"] is not None else None)
                         for k, v in timings.items()},
+        "wall_s_per_frame": {k: (round(v["wall_s"] / n, 3) if v.get("wall_s") else None)
+                             for k, v in timings.items()},
+        "recon_steps_s_per_frame": recon_steps,
+        "recon_cpu_s_per_frame": round(float(np.mean(recon_cpu)), 3) if recon_cpu else None,
         "distortion_check_reference_masks": distortion,
         "segmentation_iou_vs_reference": iou_per_camera(run, scene, frames_src),
         "hull_vs_our_silhouettes": drift(hull_ours, frames_src),
         "tracked_vs_our_silhouettes": drift(track_ours, frames_src),
         "hull_vs_reference_masks": drift(hull_ref, frames_src),
         "tracked_vs_reference_masks": drift(track_ref, frames_src),
+        "unmoved_reference_vs_our_silhouettes": drift(unmoved, frames_src),
         "tracked_per_camera_vs_our_silhouettes": per_camera(track_ours, cams),
         "tracked_per_camera_vs_reference_masks": per_camera(track_ref, cams),
         "track_flagged_frames": sum(r.get("status") in ("no_data", "diverged") for r in tracked.values()),

@@ -6,7 +6,9 @@ volume (``scene``: the scene's tight box, as ``mvtrack recon`` uses; ``cube``: t
 it, so that 128 means 128³ voxels) and frame:
 
 - ours: ``recon.hull.reconstruct`` (octree carving + fused signed distance + marching cubes +
-  cleanup + normals + 10k oriented points, no decimation), wall time per frame;
+  vertices snapped onto the field + cleanup + normals + 10k oriented points, no decimation),
+  wall time per frame; the same without snapping (``snap_iterations=0``: ``*_no_snap``) for
+  what snapping costs and gains;
 - Open3D: ``VoxelGrid.create_dense`` + ``carve_silhouette`` per camera on the same masks and the
   same voxel grid, wall time per frame;
 - IoU against the truth voxelised on the same grid (voxel centres inside the true mesh): our
@@ -171,8 +173,12 @@ def main() -> int:
                 "iou_open3d",
                 "sil_err_max",
                 "hull_to_truth_mm",
+                "ours_s_no_snap",
+                "iou_mesh_no_snap",
+                "sil_err_max_no_snap",
             )
         }
+        no_snap = MeshingConfig(snap_iterations=0)
         repeat = args.repeat if res <= 128 else 1
         for t in frames:
             runs = []  # the fastest of `repeat` runs: least disturbed by other jobs
@@ -198,6 +204,20 @@ def main() -> int:
                 )
             )
             acc["hull_to_truth_mm"].append(1000 * cKDTree(dense[t]).query(hull.points)[0].mean())
+            runs = []
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                plain = reconstruct(cams, masks[t], grid, carving=carving, meshing=no_snap, frame=t)
+                runs.append((time.perf_counter() - t0, plain))
+            wall, plain = min(runs, key=lambda r: r[0])
+            acc["ours_s_no_snap"].append(wall)
+            acc["iou_mesh_no_snap"].append(iou(voxelize(plain.vertices, plain.faces, grid), gt))
+            acc["sil_err_max_no_snap"].append(
+                max(
+                    np.count_nonzero(silhouette(c, plain.vertices, plain.faces) ^ m) / m.sum()
+                    for c, m in zip(cams, masks[t], strict=True)
+                )
+            )
         row = {
             "resolution": res,
             "volume": vol_name,
@@ -224,6 +244,7 @@ def main() -> int:
         "target_s_per_frame_128": 0.3,
         "meets_time_target": None if at128 is None else at128["ours_s"] <= 0.3,
         "iou_higher_than_open3d": all(r["iou_mesh"] > r["iou_open3d"] for r in rows),
+        "snapping_iou_not_worse": all(r["iou_mesh"] >= r["iou_mesh_no_snap"] - 1e-4 for r in rows),
         "cpu": platform.processor() or platform.machine(),
         "load_average_at_start": load,  # other jobs on the machine inflate the times
         "results": rows,

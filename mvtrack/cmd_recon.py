@@ -74,6 +74,13 @@ def add_parser(subparsers, parents):
     p.add_argument(
         "--lookup-table", action="store_true", help="cache voxel->pixel tables (long sequences)"
     )
+    p.add_argument(
+        "--tolerance-px",
+        type=float,
+        metavar="PX",
+        help="silhouette tolerance: a point is inside when it projects within PX pixels of every "
+        "silhouette (default 0; ~1 for real rigs whose masks and calibration disagree by a pixel)",
+    )
     p.add_argument("--decimate", type=int, metavar="F", help="decimate each mesh to about F faces")
     p.add_argument(
         "--floor-z",
@@ -107,6 +114,7 @@ def _configs(args):
             "max_outside": args.max_outside,
             "lookup_table": True if args.lookup_table else None,
             "floor_z": args.floor_z,
+            "tolerance_px": args.tolerance_px,
         },
         "meshing": {"n_points": args.n_points, "decimate_faces": args.decimate},
     }

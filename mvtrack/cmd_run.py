@@ -40,6 +40,8 @@ def add_parser(sub, parents):
     p.add_argument("--floor-z", type=float, metavar="Z",
                    help="clip the volume at this floor height (metres, world z); "
                    "default: z = 0 when scene.json says up = z")
+    p.add_argument("--tolerance-px", type=float, metavar="PX",
+                   help="silhouette tolerance in pixels for carving (sets [carving] tolerance_px)")
     p.set_defaults(func=run)
     return p
 
@@ -52,7 +54,7 @@ def run(args) -> int:
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
     cfg = load_config_with(args.config, args.preset, {
         "refine": {"enabled": True if args.refine_silhouettes else None},
-        "carving": {"floor_z": args.floor_z},
+        "carving": {"floor_z": args.floor_z, "tolerance_px": args.tolerance_px},
     }, what="run options")
     out = run_pipeline(args.scene, args.run, cfg, force=args.force, workers=args.workers,
                        scheduler=args.scheduler, stages=stages)

@@ -36,6 +36,7 @@ def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frame
     try:
         frames = list(range(scene.n_frames)) if frames is None else frames
         grid = make_grid(scene, cfg.carving, segmentation=cfg.segmentation)
+        scene_warnings = list(scene.warnings)
     finally:
         scene.close()
     job = ReconJob(str(Path(scene_dir).resolve()), str(rd.root.resolve()), grid,
@@ -50,7 +51,7 @@ def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frame
     section = {"config": {"segmentation": config_to_dict(cfg.segmentation), "carving": config_to_dict(cfg.carving),
                           "meshing": config_to_dict(cfg.meshing)},
                "grid": grid.to_dict(), "scheduler": scheduler, "seconds": round(time.perf_counter() - t0, 3),
-               "frames": per_frame}
+               "scene_warnings": scene_warnings, "frames": per_frame}
     rd.update(scene=job.scene_dir, versions=versions(), recon=section)
     return section
 

@@ -54,6 +54,21 @@ class SegmentationConfig:
     mog2_train_repeats : int
         Times the plate frames are fed to MOG2 during training (a single plate image needs
         several passes for the mixture to settle).
+    consistency : bool
+        Multi-view consistency (``recon.consistency``, any method, given masks included):
+        after carving, drop from each camera's mask the connected components the visual hull
+        does not explain (objects missing from one camera's plate, lights that differ between
+        plate and video). The cleaned masks are the run's silhouettes (what eval compares with).
+    consistency_min_coverage : float
+        A component is kept when at least this fraction (0, 1] of its pixels lies in the
+        hull's reprojected footprint ...
+    consistency_min_share : float
+        ... or when it holds at least this fraction [0, 1] of that footprint (a hull that lost
+        parts because another camera missed them still projects into the true silhouette).
+    consistency_recarve : bool
+        Carve and mesh again from the cleaned masks when a dropped component had supported some
+        voxels (phantom volume where its cone crossed the others); otherwise the hull is the
+        same with or without the dropped components and is kept.
     """
 
     method: str = "auto"
@@ -67,6 +82,10 @@ class SegmentationConfig:
     min_blob_area: int = 150
     mog2_var_threshold: float = 25.0
     mog2_train_repeats: int = 20
+    consistency: bool = True
+    consistency_min_coverage: float = 0.5
+    consistency_min_share: float = 0.05
+    consistency_recarve: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in SEGMENTATION_METHODS:
@@ -84,6 +103,15 @@ class SegmentationConfig:
         for name in ("open_radius", "close_radius", "max_hole_area", "min_blob_area"):
             _check_int(getattr(self, name), name, minimum=0)
         _check_int(self.mog2_train_repeats, "mog2_train_repeats", minimum=1)
+        for name in ("consistency", "consistency_recarve"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected a bool, got {getattr(self, name)!r}")
+        c = self.consistency_min_coverage
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0 < c <= 1:
+            raise ValueError(f"consistency_min_coverage: expected a number in (0, 1], got {c!r}")
+        c = self.consistency_min_share
+        if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0 <= c <= 1:
+            raise ValueError(f"consistency_min_share: expected a number in [0, 1], got {c!r}")
 
 
 @dataclass(frozen=True)
@@ -103,6 +131,12 @@ class CarvingConfig:
         this many of the cameras that see it (0 = classic visual hull).
     min_views : int
         A voxel seen (in front of the camera and inside the image) by fewer cameras is carved.
+    tolerance_px : float
+        Calibration/segmentation error allowed (pixels): a point is inside the hull when it
+        projects within this distance of every silhouette (the distance images are raised by
+        it, the carving masks grown by it). 0 = the exact visual hull of the masks; real rigs
+        whose silhouettes disagree by about a pixel (the Middlebury dino) need ~1
+        (docs/recon.md).
     lookup_table : bool
         Cache, per rig and grid, the pixel of every voxel centre in every camera (full grid);
         each frame is then gathers only. Pays off for long sequences; memory C x N^3 x 4 bytes.
@@ -124,6 +158,7 @@ class CarvingConfig:
     octree_levels: int = 3
     max_outside: int = 0
     min_views: int = 2
+    tolerance_px: float = 0.0
     lookup_table: bool = False
     margin: float = 0.02
     floor_z: float | None = None
@@ -139,6 +174,7 @@ class CarvingConfig:
         if not isinstance(self.lookup_table, bool):
             raise ValueError(f"lookup_table: expected a bool, got {self.lookup_table!r}")
         check_positive(self.margin, "margin", allow_zero=True)
+        check_positive(self.tolerance_px, "tolerance_px", allow_zero=True)
         if self.floor_z is not None and (
             isinstance(self.floor_z, bool)
             or not isinstance(self.floor_z, (int, float))
@@ -157,6 +193,11 @@ class MeshingConfig:
     band : int
         The fused signed distance is evaluated on voxels within this many voxels of the carved
         boundary; farther voxels take ``+-(band + 1)`` voxels (only their sign matters there).
+    snap_iterations : int
+        After marching cubes, each vertex moves along its normal (at most one voxel) onto the
+        zero level of the continuous fused distance, with this many root-finding steps:
+        linear interpolation between voxel centres puts the surface slightly inside the hull
+        at curved and cornered outlines (docs/recon.md). 0 keeps the marching cubes vertices.
     min_component_faces : int
         Connected components with fewer faces are removed (floaters).
     decimate_faces : int or None
@@ -170,6 +211,7 @@ class MeshingConfig:
     """
 
     band: int = 2
+    snap_iterations: int = 2
     min_component_faces: int = 100
     decimate_faces: int | None = None
     remesh_edge: float | None = None
@@ -178,6 +220,7 @@ class MeshingConfig:
 
     def __post_init__(self) -> None:
         _check_int(self.band, "band", minimum=1)
+        _check_int(self.snap_iterations, "snap_iterations", minimum=0)
         _check_int(self.min_component_faces, "min_component_faces", minimum=0)
         _check_int(self.n_points, "n_points", minimum=1)
         _check_int(self.seed, "seed", minimum=0)

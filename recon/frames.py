@@ -1,8 +1,9 @@
 """Per-frame reconstruction jobs on a ``concurrent.futures`` executor (local processes or Dask).
 
-A job reads frame ``t`` of a scene, segments (or passes through) the silhouettes and writes
-``run/silhouettes/<camera>/NNNNNN.png``, carves and meshes, and writes ``run/recon/NNNNNN.ply``
-and ``run/recon/NNNNNN.points.ply``. Frames are independent and deterministic (the point
+A job reads frame ``t`` of a scene, segments (or passes through) the silhouettes, carves and
+meshes, drops the mask components the hull does not explain (``recon.consistency``), and
+writes ``run/silhouettes/<camera>/NNNNNN.png``, ``run/recon/NNNNNN.points.ply`` and
+``run/recon/NNNNNN.ply``. Frames are independent and deterministic (the point
 sampling is seeded by ``(meshing.seed, t)``), so a local pool and a Dask cluster give identical
 files. Every write is atomic, so an existing output is a complete one and a rerun skips it.
 """
@@ -20,6 +21,7 @@ import numpy as np
 from checks import EmptyResultError, InputError
 from recon.carve import VoxelLUT
 from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from recon.consistency import consistent_masks
 from recon.fileio import read_mask, write_png
 from recon.grid import VoxelGrid, check_volume_seen
 from recon.hull import reconstruct
@@ -110,69 +112,112 @@ def _worker_state(job: ReconJob):
     return _STATE["scene"], _STATE["segmenter"], lut
 
 
-def _silhouettes(job: ReconJob, scene: Scene, segmenter: Segmenter, frame: int) -> list[np.ndarray]:
+def _silhouettes(job: ReconJob, scene: Scene, segmenter: Segmenter, frame: int):
+    """Each camera's mask of ``frame``: read back when a previous run wrote it, else segmented.
+
+    Returns the masks and the names of the cameras read back (not to be written again).
+    """
     lay = RunLayout(job.run_dir)
-    masks = []
+    masks, on_disk = [], set()
     for cam in scene.cameras:
         path = lay.silhouette(cam.name, frame)
         if path.is_file():
             masks.append(read_mask(path, shape=(cam.height, cam.width)))
-            continue
-        m = segmenter.mask(cam.name, frame)
-        write_png(path, m)
-        masks.append(m)
-    return masks
+            on_disk.add(cam.name)
+        else:
+            masks.append(segmenter.mask(cam.name, frame))
+    return masks, on_disk
+
+
+def _write_silhouettes(job: ReconJob, scene: Scene, frame: int, masks, on_disk: set, changed: set) -> None:
+    lay = RunLayout(job.run_dir)
+    for cam, m in zip(scene.cameras, masks, strict=True):
+        if cam.name not in on_disk or cam.name in changed:
+            write_png(lay.silhouette(cam.name, frame), m)
 
 
 def reconstruct_frame(job: ReconJob, frame: int) -> dict:
     """Reconstruct one frame and write its outputs (skipped when they already exist).
 
+    Segments each camera (or reads back the silhouettes a previous run wrote), carves and
+    meshes, and with ``segmentation.consistency`` drops the mask components the hull does not
+    explain (``recon.consistency``; carving again when they had supported voxels). The
+    silhouettes written are the final ones, then the points, then the mesh (which marks the
+    frame done).
+
     Returns
     -------
     dict
-        ``frame``, ``status`` (``"done"``, ``"skipped"`` or ``"empty"``), ``seconds`` per step,
-        ``vertices``, ``faces``, ``voxels``, and ``message`` for an empty hull.
+        ``frame``, ``status`` (``"done"``, ``"skipped"`` or ``"empty"``), ``seconds`` per step
+        (wall), ``cpu_seconds`` (this process's CPU time for the frame), ``vertices``,
+        ``faces``, ``voxels``, ``empty_silhouettes``, ``dropped`` (camera -> components and
+        pixels removed by the consistency step, ``recarved``), and ``message`` for an empty hull.
     """
     if frame_done(job.run_dir, frame):
         return {"frame": frame, "status": "skipped"}
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     scene, segmenter, lut = _worker_state(job)
-    masks = _silhouettes(job, scene, segmenter, frame)
+    masks, on_disk = _silhouettes(job, scene, segmenter, frame)
     # A camera with an empty silhouette while others see the subject has lost it (segmentation
     # failure, occlusion): it would carve everything away, so this frame it carves nothing.
     empty = [c.name for c, m in zip(scene.cameras, masks) if not m.any()]
+    carve_masks = masks
     if empty and len(empty) < len(masks):
-        masks = [np.ones_like(m) if not m.any() else m for m in masks]
+        carve_masks = [np.ones_like(m) if not m.any() else m for m in masks]
     t1 = time.perf_counter()
     lay = RunLayout(job.run_dir)
+
+    def hull_of(ms):
+        return reconstruct(scene.cameras, ms, job.grid, carving=job.carving, meshing=job.meshing,
+                           frame=frame, lut=lut)
+
     try:
-        hull = reconstruct(
-            scene.cameras,
-            masks,
-            job.grid,
-            carving=job.carving,
-            meshing=job.meshing,
-            frame=frame,
-            lut=lut,
-        )
+        hull = hull_of(carve_masks)
     except EmptyResultError as exc:
+        _write_silhouettes(job, scene, frame, masks, on_disk, set())
         # an empty point file tells the tracker "no observations" (it holds the last pose)
         write_points(lay.recon_points(frame), np.zeros((0, 3)), np.zeros((0, 3)))
         return {"frame": frame, "status": "empty", "message": str(exc), "empty_silhouettes": empty}
-    t2 = time.perf_counter()
+    seconds = {"segment": t1 - t0, **hull.seconds}
+    dropped, recarved = {}, False
+    if job.segmentation.consistency:
+        t2 = time.perf_counter()
+        raw = masks
+        masks, reports = consistent_masks(
+            scene.cameras, raw, hull.occupancy, job.grid,
+            min_coverage=job.segmentation.consistency_min_coverage,
+            min_share=job.segmentation.consistency_min_share, skip=frozenset(empty),
+        )
+        dropped = {k: {"components": r.components, "pixels": r.pixels} for k, r in reports.items()}
+        seconds["consistency"] = time.perf_counter() - t2
+        if job.segmentation.consistency_recarve and any(r.supported for r in reports.values()):
+            carve_masks = [np.ones_like(m) if c.name in empty else m for c, m in zip(scene.cameras, masks)]
+            try:
+                hull2 = hull_of(carve_masks)
+            except EmptyResultError:
+                # the dropped parts were all the hull had: keep the first hull and its masks
+                hull2, masks, dropped = None, raw, {}
+            if hull2 is not None:
+                hull, recarved = hull2, True
+                for k, v in hull2.seconds.items():
+                    seconds[k] += v
+    t3 = time.perf_counter()
+    _write_silhouettes(job, scene, frame, masks, on_disk, set(dropped))
     write_points(lay.recon_points(frame), hull.points, hull.point_normals)
     write_mesh(
         lay.recon_mesh(frame), hull.vertices, hull.faces, normals=hull.normals
     )  # last: marks done
-    t3 = time.perf_counter()
-    seconds = {"segment": t1 - t0, **hull.seconds, "write": t3 - t2}
+    seconds["write"] = time.perf_counter() - t3
     return {
         "frame": frame,
         "status": "done",
         "seconds": {k: round(v, 4) for k, v in seconds.items()},
+        "cpu_seconds": round(time.process_time() - cpu0, 4),
         "vertices": int(len(hull.vertices)),
         "faces": int(len(hull.faces)),
         "empty_silhouettes": empty,
+        "dropped": dropped,
+        "recarved": recarved,
         "voxels": int(hull.occupancy.sum()),
     }
 

@@ -11,7 +11,14 @@ from recon.camera import Camera
 from recon.carve import VoxelLUT, carve
 from recon.config import CarvingConfig, MeshingConfig
 from recon.grid import VoxelGrid
-from recon.mesh import clean_mesh, hull_surface, sample_points, simplify, vertex_normals
+from recon.mesh import (
+    clean_mesh,
+    dilate_silhouettes,
+    hull_surface,
+    sample_points,
+    simplify,
+    vertex_normals,
+)
 
 __all__ = ["Hull", "reconstruct"]
 
@@ -86,7 +93,8 @@ def reconstruct(
     carving = carving or CarvingConfig()
     meshing = meshing or MeshingConfig()
     t0 = time.perf_counter()
-    occ = carve(cameras, masks, grid, carving, lut=lut)
+    carve_masks = dilate_silhouettes(masks, carving.tolerance_px) if carving.tolerance_px else masks
+    occ = carve(cameras, carve_masks, grid, carving, lut=lut)
     t1 = time.perf_counter()
     v, f = hull_surface(
         cameras,
@@ -96,6 +104,8 @@ def reconstruct(
         band=meshing.band,
         max_outside=carving.max_outside,
         min_views=carving.min_views,
+        tolerance_px=carving.tolerance_px,
+        snap_iterations=meshing.snap_iterations,
     )
     v, f = clean_mesh(v, f, min_component_faces=meshing.min_component_faces)
     v, f = simplify(v, f, meshing)

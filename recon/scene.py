@@ -4,7 +4,10 @@
 camera has a source (``images/<cam>/NNNNNN.png``, preferred as lossless, or
 ``videos/<cam>.mp4``; when both exist their frame counts must agree), no source lacks a
 camera, all sources have the same frame count and the calibrated image size, masks and plates
-(when present) exist for every camera. Errors are ``InputError`` naming the file, the
+(when present) exist for every camera. A video's frame count is its header's once the last
+announced frame is seen to decode (and nothing after it); a header that lies (the studio AVIs
+announce 428 frames and decode 426) is replaced by the count of decodable frames, with a
+message in ``Scene.warnings``. Errors are ``InputError`` naming the file, the
 camera and the frame.
 """
 
@@ -26,6 +29,7 @@ from recon.meshio import read_mesh
 __all__ = ["Scene"]
 
 _FRAME_RE = re.compile(r"^(\d{6})\.png$")
+_MAX_SKIP = 32  # frames decoded and dropped rather than seeking (a seek can cost ~100 decodes)
 
 
 def _frame_files(directory: Path) -> list[Path]:
@@ -42,27 +46,60 @@ def _frame_files(directory: Path) -> list[Path]:
 
 
 class _Video:
-    """A video file read frame by frame; sequential reads avoid seeking."""
+    """A video file read frame by frame; sequential reads avoid seeking.
+
+    The frame count is the header's when its last announced frame decodes and no frame follows
+    it; otherwise (headers of some AVI writers count frames that were never written) the frames
+    that decode are counted, and ``warning`` says so.
+    """
 
     def __init__(self, path: Path):
         self.path = path
         self.cap = cv2.VideoCapture(str(path))
         if not self.cap.isOpened():
             raise InputError(f"{path}: cannot open video (unsupported codec or corrupt file)")
-        self.n_frames = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        self.header_frames = int(self.cap.get(cv2.CAP_PROP_FRAME_COUNT))
         self.width = int(self.cap.get(cv2.CAP_PROP_FRAME_WIDTH))
         self.height = int(self.cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
-        self.pos = 0
+        self.n_frames = self._decodable_frames()
+        self.warning = None
+        if self.n_frames != self.header_frames:
+            self.warning = (f"{path}: the header announces {self.header_frames} frames but "
+                            f"{self.n_frames} decode; using {self.n_frames}")
+
+    def _header_is_right(self) -> bool:
+        n = self.header_frames
+        if n <= 0:
+            return False
+        self.cap.set(cv2.CAP_PROP_POS_FRAMES, n - 1)
+        if not self.cap.grab():
+            return False
+        return not self.cap.grab()  # nothing after the last announced frame
+
+    def _decodable_frames(self) -> int:
+        if self._header_is_right():
+            n = self.header_frames
+        else:
+            self.cap.release()  # count from the start on a fresh handle (no seek involved)
+            self.cap = cv2.VideoCapture(str(self.path))
+            n = 0
+            while self.cap.grab():
+                n += 1
+        self.pos = -1  # position unknown: the next read seeks
+        return n
 
     def read(self, t: int) -> np.ndarray:
-        if t != self.pos:
+        if 0 <= self.pos < t <= self.pos + _MAX_SKIP:
+            # a short skip forward (a worker given every other frame): decoding the frames in
+            # between is cheaper than a seek, which decodes from the previous keyframe
+            while self.pos < t and self.cap.grab():
+                self.pos += 1
+        elif t != self.pos:
             self.cap.set(cv2.CAP_PROP_POS_FRAMES, t)
         ok, img = self.cap.read()
         if not ok or img is None:
             self.pos = -1
-            raise InputError(
-                f"{self.path}: cannot decode frame {t} (of {self.n_frames} in the header)"
-            )
+            raise InputError(f"{self.path}: cannot decode frame {t} (of {self.n_frames})")
         self.pos = t + 1
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
@@ -100,6 +137,9 @@ class Scene:
     has_masks, has_background, has_gt_meshes, has_gt_masks : bool
     has_frames : bool
         Colour frames exist (a scene may bring masks only).
+    warnings : list of str
+        What was read differently from what the files claim (a video whose header announces
+        frames that do not decode: its decodable frames are used).
     """
 
     def __init__(
@@ -125,6 +165,7 @@ class Scene:
         self._backgrounds = backgrounds  # camera -> Path
         self.has_gt_meshes = has_gt_meshes
         self.has_gt_masks = has_gt_masks
+        self.warnings: list[str] = []
         self.fps = meta.get("fps")
         vol = meta.get("volume")
         self.volume = (
@@ -165,8 +206,9 @@ class Scene:
         ):
             # masks only (e.g. footage segmented elsewhere): frame count from the masks
             sources, n_frames = {}, len(_frame_files(lay.mask_dir(names[0])))
+            opened, warnings = {}, []
         else:
-            sources, n_frames = cls._find_sources(root, lay, cameras)
+            sources, n_frames, opened, warnings = cls._find_sources(root, lay, cameras)
         expected = meta.get("n_frames")
         if expected is not None and expected != n_frames:
             raise InputError(
@@ -188,6 +230,8 @@ class Scene:
             has_gt_meshes,
             has_gt_masks,
         )
+        scene._videos.update(opened)
+        scene.warnings = warnings
         scene._check_sizes()
         return scene
 
@@ -227,6 +271,7 @@ class Scene:
 
     @staticmethod
     def _find_sources(root: Path, lay: SceneLayout, cameras: list[Camera]):
+        """Each camera's frames: ``(sources, n_frames, opened videos, warnings)``."""
         names = {c.name for c in cameras}
         vid_dir, img_dir = root / "videos", root / "images"
         videos = {p.stem: p for p in vid_dir.glob("*.mp4")} if vid_dir.is_dir() else {}
@@ -236,12 +281,13 @@ class Scene:
                 raise InputError(
                     f"{p}: no camera named {name!r} in {lay.calibration} (cameras: {sorted(names)})"
                 )
-        sources, counts = {}, {}
+        sources, counts, opened, warnings, how = {}, {}, {}, [], {}
         for cam in cameras:
             if cam.name in images:  # lossless, preferred when both exist
                 files = _frame_files(images[cam.name])
                 sources[cam.name] = ("images", files)
                 counts[cam.name] = len(files)
+                how[cam.name] = f"{len(files)} images in {images[cam.name]}"
                 if cam.name in videos:
                     n_video = _Video(videos[cam.name]).release()
                     if n_video != len(files):
@@ -250,8 +296,14 @@ class Scene:
                             f"{images[cam.name]} has {len(files)}"
                         )
             elif cam.name in videos:
+                vid = _Video(videos[cam.name])
                 sources[cam.name] = ("video", videos[cam.name])
-                counts[cam.name] = _Video(videos[cam.name]).release()
+                opened[cam.name] = vid
+                counts[cam.name] = vid.n_frames
+                how[cam.name] = f"{vid.n_frames} decodable frames in {videos[cam.name]}"
+                if vid.warning:
+                    warnings.append(vid.warning)
+                    how[cam.name] += f" (the header announces {vid.header_frames})"
             else:
                 raise InputError(
                     f"camera {cam.name!r}: no frames (expected {lay.video(cam.name)} "
@@ -262,11 +314,14 @@ class Scene:
         first = cameras[0].name
         for name, n in counts.items():
             if n != counts[first]:
+                for vid in opened.values():
+                    vid.release()
                 raise InputError(
-                    f"camera {name!r} has {n} frames but camera {first!r} has "
-                    f"{counts[first]}; all cameras need the same frame count"
+                    f"camera {name!r} has {n} frames but camera {first!r} has {counts[first]}; "
+                    f"all cameras need the same frame count ({name}: {how[name]}; "
+                    f"{first}: {how[first]})"
                 )
-        return sources, counts[first]
+        return sources, counts[first], opened, warnings
 
     @staticmethod
     def _check_frame_dirs(base: Path, names: list[str], n_frames: int, what: str) -> bool:

@@ -48,11 +48,20 @@ class PlateModel:
     @classmethod
     def from_frames(cls, frames: np.ndarray, *, min_std: float = 3.0) -> PlateModel:
         """Build from (N, H, W, 3) uint8 RGB frames of the empty scene (N >= 1)."""
-        f = check_array(frames, "plate frames", shape=(None, None, None, 3), dtype=np.float32)
+        f = check_array(frames, "plate frames", shape=(None, None, None, 3), dtype=np.uint8)
         if f.shape[0] == 0:
             raise ValueError("plate frames: need at least one frame")
-        std = f.std(axis=0) if f.shape[0] > 1 else np.zeros(f.shape[1:], np.float32)
-        return cls(f.mean(axis=0), np.maximum(std, np.float32(min_std)))
+        # sums in float64 frame by frame: no float copy of the whole stack
+        total = np.zeros(f.shape[1:], np.float64)
+        total_sq = np.zeros(f.shape[1:], np.float64)
+        for img in f:
+            x = img.astype(np.float64)
+            total += x
+            total_sq += x * x
+        mean = total / f.shape[0]
+        var = np.maximum(total_sq / f.shape[0] - mean * mean, 0.0)
+        std = np.maximum(np.sqrt(var), min_std)
+        return cls(mean.astype(np.float32), std.astype(np.float32))
 
 
 def plate_foreground(image: np.ndarray, model: PlateModel, config: SegmentationConfig):
@@ -73,14 +82,23 @@ def plate_foreground(image: np.ndarray, model: PlateModel, config: SegmentationC
     """
     img = check_array(image, "image", shape=model.mean.shape, dtype=np.float32)
     B = model.mean
-    diff = img - B
-    dist = np.sqrt(np.mean((diff / model.std) ** 2, axis=2))
-    cand = dist > config.color_threshold
-    bb = np.einsum("hwc,hwc->hw", B, B) + 1e-6
-    ratio = np.einsum("hwc,hwc->hw", img, B) / bb
-    chroma = np.linalg.norm(img - ratio[..., None] * B, axis=2) / np.sqrt(bb)
-    lo, hi = config.shadow_ratio
-    shadow = cand & (ratio >= lo) & (ratio <= hi) & (chroma <= config.shadow_chroma)
+    # squared RMS distance in deviations, compared squared (no square root per pixel)
+    z = (img - B) / model.std
+    dist2 = np.einsum("hwc,hwc->hw", z, z)
+    cand = dist2 > np.float32(3.0 * config.color_threshold**2)
+    shadow = np.zeros_like(cand)
+    # the shadow test only on the candidates (a few % of the pixels)
+    idx = np.flatnonzero(cand)
+    if idx.size:
+        i_c = img.reshape(-1, 3)[idx]
+        b_c = B.reshape(-1, 3)[idx]
+        bb = np.einsum("nc,nc->n", b_c, b_c) + np.float32(1e-6)
+        ratio = np.einsum("nc,nc->n", i_c, b_c) / bb
+        off = i_c - ratio[:, None] * b_c
+        chroma2 = np.einsum("nc,nc->n", off, off) / bb
+        lo, hi = config.shadow_ratio
+        is_shadow = (ratio >= lo) & (ratio <= hi) & (chroma2 <= np.float32(config.shadow_chroma**2))
+        shadow.reshape(-1)[idx[is_shadow]] = True
     return cand & ~shadow, shadow
 
 

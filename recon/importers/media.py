@@ -11,6 +11,9 @@ Modes (docs/import.md):
 - copy with ``video="mp4"``: non-mp4 videos are re-encoded (MPEG-4 part 2, lossy) to
   ``videos/<cam>.mp4`` and background videos to ``background/<cam>.mp4``.
 
+A video whose header announces frames that do not decode is linked or copied all the same
+(scene readers count its decodable frames), with a warning in the provenance.
+
 Images that are PNG are copied byte for byte, others converted to PNG. Masks are read
 (> 0 = foreground), checked against the camera's image size and written as 0/255 PNG.
 """
@@ -223,21 +226,19 @@ def count_frames(media: MediaSource) -> int:
     return n
 
 
-def _honest_header(path: Path) -> tuple[bool, str | None]:
-    """Whether a video's header frame count is the number of frames that decode.
+def _header_note(path: Path, decoded: int) -> str | None:
+    """The warning to record when a video's header frame count differs from what decodes.
 
-    Readers of a scene trust the header (``recon.scene``); a file whose header promises frames
-    that do not decode (the studio set: 428 announced, 426 decode) is therefore decoded or
-    re-encoded instead of linked or copied. Returns (honest, the warning when not).
+    Scene readers count the decodable frames of such a file themselves (``recon.scene``), so
+    it is linked or copied all the same; the note tells the user why the counts differ.
     """
     cap = _open_video(path)
     header = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
     cap.release()
-    n = count_frames(MediaSource("video", (path,)))
-    if header == n:
-        return True, None
-    return False, (f"{path}: the header announces {header} frames but {n} decode; written "
-                   "frame by frame instead of linked/copied")
+    if header == decoded:
+        return None
+    return (f"{path}: the header announces {header} frames but {decoded} decode; scene "
+            f"readers use {decoded}")
 
 
 def video_fps(path: Path) -> float | None:
@@ -370,19 +371,18 @@ def bring_frames(
             "written": f"images/{cam}/",
         }
     src = media.paths[0]
-    note = None
     if link or src.suffix.lower() == ".mp4":
-        honest, note = _honest_header(src)
-        if honest:
-            _check_size(src, media_size(media), size, "video")
-            (_link if link else _copy)(src, layout.video(cam))
-            return {
-                "source": str(src),
-                "how": "linked" if link else "copied",
-                "frames": count_frames(media),
-                "written": f"videos/{cam}.mp4",
-            }
-    extra = {"warning": note} if note else {}
+        _check_size(src, media_size(media), size, "video")
+        (_link if link else _copy)(src, layout.video(cam))
+        n = count_frames(media)
+        note = _header_note(src, n)
+        return {
+            "source": str(src),
+            "how": "linked" if link else "copied",
+            "frames": n,
+            "written": f"videos/{cam}.mp4",
+            **({"warning": note} if note else {}),
+        }
     if video == "mp4":
         n = _transcode(src, layout.video(cam), size, progress, f"{cam} transcode")
         return {
@@ -390,7 +390,6 @@ def bring_frames(
             "how": "transcoded to mp4v (lossy)",
             "frames": n,
             "written": f"videos/{cam}.mp4",
-            **extra,
         }
     n = 0
     for frame in progress(_video_frames(src), desc=f"{cam} decode"):
@@ -404,7 +403,6 @@ def bring_frames(
         "how": "decoded to PNG (lossless)",
         "frames": n,
         "written": f"images/{cam}/",
-        **extra,
     }
 
 
@@ -425,25 +423,22 @@ def bring_background(
     if plate.kind == "images":
         how = _bring_image(src, layout.background_image(cam), size, link=link)
         return {"source": str(src), "how": how, "written": f"background/{cam}.png"}
-    note = None
     if link or src.suffix.lower() == ".mp4":
-        honest, note = _honest_header(src)
-        if honest:
-            _check_size(src, media_size(plate), size, "background video")
-            (_link if link else _copy)(src, layout.background_video(cam))
-            return {
-                "source": str(src),
-                "how": "linked" if link else "copied",
-                "written": f"background/{cam}.mp4",
-            }
-    extra = {"warning": note} if note else {}
+        _check_size(src, media_size(plate), size, "background video")
+        (_link if link else _copy)(src, layout.background_video(cam))
+        note = _header_note(src, count_frames(plate))
+        return {
+            "source": str(src),
+            "how": "linked" if link else "copied",
+            "written": f"background/{cam}.mp4",
+            **({"warning": note} if note else {}),
+        }
     if video == "mp4":
         _transcode(src, layout.background_video(cam), size, progress, f"{cam} background")
         return {
             "source": str(src),
             "how": "transcoded to mp4v (lossy)",
             "written": f"background/{cam}.mp4",
-            **extra,
         }
     n_total = count_frames(plate)
     if n_total == 0:
@@ -458,7 +453,6 @@ def bring_background(
         "source": str(src),
         "how": f"per-pixel median of {len(frames)} of {n_total} frames",
         "written": f"background/{cam}.png",
-        **extra,
     }
 
 

@@ -62,3 +62,16 @@ def test_track_flags_override_the_config_and_reference_choices(tmp_path):
     args = build_parser().parse_args(["track", str(tmp_path), "--patch-size", "0"])
     with pytest.raises(InputError, match="track options: .*patch_size"):
         resolve(args)
+
+
+def test_recon_and_run_tolerance_flag_reaches_the_carving_config(tmp_path):
+    from mvtrack.cli import build_parser
+    from mvtrack.cmd_recon import _configs
+
+    args = build_parser().parse_args(["recon", str(tmp_path), str(tmp_path / "run"), "--tolerance-px", "1.5"])
+    assert _configs(args).carving.tolerance_px == 1.5
+    args = build_parser().parse_args(["recon", str(tmp_path), str(tmp_path / "run")])
+    assert _configs(args).carving.tolerance_px == 0.0  # the exact visual hull by default
+    args = build_parser().parse_args(["recon", str(tmp_path), str(tmp_path / "run"), "--tolerance-px", "-1"])
+    with pytest.raises(InputError, match="tolerance_px"):
+        _configs(args)

@@ -35,3 +35,27 @@ def test_empty_silhouettes_are_flagged_not_fatal(tmp_path):
     assert "Flagged frames" in (tmp_path / "run" / "eval" / "report.html").read_text()
     # ignoring the camera keeps the frame-3 hull: the error there stays within the smoke bound
     assert out["eval"]["silhouette"]["error"]["median"] < 0.25
+
+
+def test_scene_reader_warnings_are_recorded_in_run_json(tmp_path):
+    """A video whose header announces frames that do not decode (the studio set's AVIs) is read to
+    its real length, and the run says so in ``recon.scene_warnings``."""
+    from mvtrack.config import PipelineConfig
+    from mvtrack.rundir import RunDir
+    from mvtrack.stages import recon_stage
+    from tests.recon.rigs import masks_of, ring, sphere, write_scene
+    from tests.recon.test_import_helpers import lie_about_frame_count, write_video
+
+    cams = ring(3, 64, 48)
+    m = masks_of(cams, *sphere())
+    root = write_scene(tmp_path / "s", cams, [m] * 3, given_masks=True, volume=([-1, -1, 0], [1, 1, 2]))
+    for c in cams:
+        path = root / "videos" / f"{c.name}.mp4"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_video(path.with_suffix(".avi"), 64, 48, 3).rename(path)
+        lie_about_frame_count(path, 5)
+    cfg = PipelineConfig.from_dict({"segmentation": {"method": "given"}, "carving": {"resolution": 24}})
+    with RunDir(tmp_path / "run") as rd:
+        section = recon_stage(rd, root, cfg, workers=1)
+    assert len(section["frames"]) == 3  # the decodable frames, not the 5 announced
+    assert len(section["scene_warnings"]) == 3 and "announces 5 frames but 3 decode" in section["scene_warnings"][0]

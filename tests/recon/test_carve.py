@@ -6,6 +6,7 @@ from checks import MvtrackError
 from recon.carve import VoxelLUT, carve, carve_full, carve_octree, distortion_limit, project_points
 from recon.config import CarvingConfig
 from recon.grid import VoxelGrid, volume_from_cameras
+from recon.mesh import dilate_silhouettes
 from tests.recon.rigs import masks_of, ring, sphere
 
 
@@ -144,3 +145,57 @@ def test_volume_seen_by_no_camera_is_refused():
     # a box 20 m behind the rig: no camera sees any of it
     with pytest.raises(InputError, match=r"volume .* is seen by at most 0 camera\(s\), 2 needed"):
         check_volume_seen(cams, np.array([-0.5, -0.5, 20.0]), np.array([0.5, 0.5, 21.0]))
+
+
+def test_dilated_silhouettes_hold_the_pixels_within_the_tolerance():
+    mask = np.zeros((40, 50), bool)
+    mask[10:30, 15:35] = True
+    mask[20, 5] = True  # an isolated pixel
+    assert np.array_equal(dilate_silhouettes([mask], 0.4)[0], mask)  # under half a pixel: none
+    grown = dilate_silhouettes([mask], 1.6)[0]
+    rows, cols = np.mgrid[:40, :50]
+    fg = np.argwhere(mask)
+    # the Euclidean distance from each pixel centre to the nearest foreground centre
+    dist = np.min(np.hypot(rows[..., None] - fg[:, 0], cols[..., None] - fg[:, 1]), axis=-1)
+    # the zero crossing sits half a pixel past the last centre: 1.6 px keeps centres within 2.1
+    assert np.array_equal(grown, dist <= 2.1)
+    with pytest.raises(ValueError, match="tolerance_px"):
+        dilate_silhouettes([mask], -1.0)
+    with pytest.raises(ValueError, match="tolerance_px"):
+        CarvingConfig(tolerance_px=-0.5)
+
+
+def test_tolerance_restores_coverage_under_a_one_pixel_calibration_error():
+    """Every camera's principal point off by one pixel (each in another direction): the exact
+    hull of the masks loses their rims; a one-pixel tolerance covers them again, growing the
+    sphere by about one pixel's footprint."""
+    import dataclasses
+
+    from recon.hull import reconstruct
+    from recon.raster import silhouette
+
+    true = ring(8, 320, 240)
+    masks = masks_of(true, *sphere(radius=0.4))
+    cams = []
+    for i, c in enumerate(true):
+        a = 2 * np.pi * i / 8 + 0.3
+        K = c.K.copy()
+        K[0, 2] += np.cos(a)
+        K[1, 2] += np.sin(a)
+        cams.append(dataclasses.replace(c, K=K))
+    grid = VoxelGrid.from_volume([-0.6, -0.6, 0.2], [0.6, 0.6, 1.4], 48)
+    cover, radius = {}, {}
+    for tol in (0.0, 1.0):
+        h = reconstruct(cams, masks, grid, carving=CarvingConfig(tolerance_px=tol))
+        cover[tol] = min(
+            np.count_nonzero(silhouette(c, h.vertices, h.faces) & m) / m.sum()
+            for c, m in zip(cams, masks, strict=True)
+        )
+        radius[tol] = np.linalg.norm(h.vertices - [0, 0, 0.8], axis=1).mean()
+    # a 1 px shift of a 60 px disc uncovers ~1% of it in the worst view (98.6% measured)
+    assert cover[0.0] < 0.99
+    # with the tolerance the rims are back (99.9% measured; a staircase pixel may stay out)
+    assert cover[1.0] > 0.995
+    # the sphere grows by about one pixel at the rim's depth (2.9 m / 343 px = 8.5 mm): 25%
+    px = 2.9 / true[0].K[0, 0]
+    assert 0.75 * px < radius[1.0] - radius[0.0] < 1.25 * px

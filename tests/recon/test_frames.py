@@ -5,6 +5,7 @@ import pytest
 
 from mvtrack.cli import main
 from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from recon.fileio import read_mask
 from recon.frames import ReconJob, make_grid, run_frames
 from recon.grid import VoxelGrid
 from recon.hull import reconstruct
@@ -181,3 +182,35 @@ def test_default_volume_comes_from_the_silhouettes_and_the_floor_clips(tmp_path)
     (root / "scene.json").unlink()  # a user scene: no known floor
     grid = make_grid(Scene.open(root), CarvingConfig(resolution=40))
     assert grid.volume_min[2] < 0.4
+
+
+def test_consistency_recarves_when_a_dropped_blob_had_made_volume(tmp_path):
+    # three views leave lobes beside a sphere; a blob in cam00 reaching into one carves
+    # phantom voxels there (tests/recon/test_consistency.py builds the same case on arrays)
+    cams = ring(3, 96, 72)
+    clean = masks_of(cams, *sphere(center=(0.0, 0.0, 0.8), radius=0.35))
+    dirty = [m.copy() for m in clean]
+    dirty[0][34:36, 2:30] = True
+    volume = ([-0.8, -0.8, 0.2], [0.8, 0.8, 1.4])
+    roots = {k: write_scene(tmp_path / k, cams, [ms], given_masks=True, volume=volume)
+             for k, ms in (("clean", clean), ("dirty", dirty))}
+    carving, meshing = CarvingConfig(resolution=48), MeshingConfig(n_points=300)
+
+    def run(name, **seg):
+        root, out = roots["clean" if name == "clean" else "dirty"], tmp_path / f"run_{name}"
+        job = ReconJob(str(root), str(out), make_grid(Scene.open(root), carving),
+                       SegmentationConfig(**seg), carving, meshing)
+        (result,) = run_frames(job, [0], workers=1)
+        sil = read_mask(out / "silhouettes" / "cam00" / "000000.png", shape=(72, 96))
+        return result, sil, read_mesh(out / "recon" / "000000.ply")
+
+    ref, _, (v_ref, f_ref) = run("clean")
+    rec, sil, (v, f) = run("recarve")
+    assert rec["recarved"] and rec["dropped"]["cam00"]["components"] == 1
+    assert np.array_equal(sil, clean[0])
+    assert rec["voxels"] == ref["voxels"] and np.array_equal(f, f_ref) and np.allclose(v, v_ref)
+    kept, sil, _ = run("no_recarve", consistency_recarve=False)
+    assert not kept["recarved"] and np.array_equal(sil, clean[0])  # silhouettes cleaned all the same
+    assert kept["voxels"] > ref["voxels"]  # but the hull keeps the phantom
+    raw, sil, _ = run("off", consistency=False)
+    assert np.array_equal(sil, dirty[0]) and raw["dropped"] == {}

@@ -92,6 +92,24 @@ def write_video(path: Path, width: int, height: int, n: int, *, start: int = 0) 
     return path
 
 
+def lie_about_frame_count(path: Path, announced: int) -> Path:
+    """Rewrite an AVI's header frame counts (main header ``dwTotalFrames`` and the video
+    stream's ``dwLength``) to ``announced``, as the studio set's writer did (428 for 426)."""
+    import struct
+
+    data = bytearray(path.read_bytes())
+    # 'avih' chunk: fourcc, size, then MicroSecPerFrame, MaxBytesPerSec, Padding, Flags, TotalFrames
+    # 'strh' chunk: fourcc, size, then fccType, fccHandler, Flags, Priority+Language,
+    # InitialFrames, Scale, Rate, Start, Length
+    for tag, offset in ((b"avih", 8 + 16), (b"strh", 8 + 32)):
+        struct.pack_into("<I", data, data.index(tag) + offset, announced)
+    path.write_bytes(bytes(data))
+    cap = cv2.VideoCapture(str(path))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == announced  # the reader believes it
+    cap.release()
+    return path
+
+
 def decode_all(path: Path) -> list[np.ndarray]:
     cap = cv2.VideoCapture(str(path))
     frames = []

@@ -8,13 +8,14 @@ import pytest
 from checks import InputError
 from recon.calibration import read_calibration
 from recon.fileio import read_mask
-from recon.importers import import_scene, media
+from recon.importers import import_scene
 from recon.importers.opencv import read_opencv_file
 from recon.scene import Scene
 from tests.recon.test_import_helpers import (
     PIXEL_TOL,
     assert_same_camera,
     decode_all,
+    lie_about_frame_count,
     rig,
     world_points,
     write_png,
@@ -134,21 +135,25 @@ def test_mp4_mode_transcodes(tmp_path):
     assert Scene.open(out).n_frames == N_FRAMES
 
 
-def test_video_whose_header_lies_is_decoded_instead_of_linked(tmp_path, monkeypatch):
-    # The studio set's AVIs announce 428 frames and decode 426; a linked copy would make the
-    # scene promise frames that do not exist. Simulated here: our MJPG files have honest headers.
+def test_video_whose_header_lies_is_linked_and_read_to_its_real_length(tmp_path):
+    # The studio set's AVIs announce 428 frames and decode 426: the scene reader counts the
+    # decodable frames, so the importer links such files like any other and says so.
     cams = rig(1)
     src = _studio(tmp_path, cams, masks=False)
-    monkeypatch.setattr(media, "_honest_header", lambda path: (False, f"{path}: header lies"))
+    lie_about_frame_count(src / "videos" / "cam1" / "video.avi", N_FRAMES + 2)
+    lie_about_frame_count(src / "videos" / "cam1" / "background.avi", 7)
     out = tmp_path / "scene"
     scene = import_scene("opencv", src, out, units="mm", link=True)
-    assert not (out / "videos").exists()
+    assert (out / "videos" / "cam1.mp4").is_symlink() and not (out / "images").exists()
+    assert (out / "background" / "cam1.mp4").is_symlink()
+    assert scene["n_frames"] == N_FRAMES
+    assert sum("announces" in w for w in scene["warnings"]) == 2  # video and plate
+    opened = Scene.open(out)
+    assert opened.n_frames == N_FRAMES and len(opened.warnings) == 1
     decoded = decode_all(src / "videos" / "cam1" / "video.avi")
-    assert len(decoded) == N_FRAMES
-    assert np.array_equal(cv2.imread(str(out / "images" / "cam1" / "000003.png")), decoded[3])
-    assert (out / "background" / "cam1.png").is_file()
-    assert sum("header lies" in w for w in scene["warnings"]) == 2  # video and plate
-    assert Scene.open(out).n_frames == N_FRAMES
+    last = opened.frame("cam1", N_FRAMES - 1)
+    assert np.array_equal(last, cv2.cvtColor(decoded[-1], cv2.COLOR_BGR2RGB))
+    assert opened.background("cam1").shape[0] == 5  # all five frames that decode, not seven
 
 
 def test_yaml_spellings_rotation_matrix_size_tags_and_units_tag(tmp_path):

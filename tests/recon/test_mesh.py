@@ -7,7 +7,13 @@ from checks import EmptyResultError
 from recon.config import CarvingConfig, MeshingConfig
 from recon.grid import VoxelGrid
 from recon.hull import reconstruct
-from recon.mesh import clean_mesh, sample_points, signed_distance_image, vertex_normals
+from recon.mesh import (
+    clean_mesh,
+    sample_points,
+    signed_distance_image,
+    snap_to_zero_level,
+    vertex_normals,
+)
 from recon.raster import silhouette
 from tests.recon.rigs import box, masks_of, ring, sphere
 
@@ -90,7 +96,7 @@ def test_smooth_field_beats_the_binary_grid():
 
     smooth, binary = error(hull.vertices, hull.faces), error(bv, bf.astype(np.int64))
     # one voxel is ~9 px here: the binary surface is off by up to half of it (4.7% measured);
-    # the field's error is what marching cubes cuts off the box's sharp edges (1.8% measured)
+    # the field's error is what the faces cut off the box's sharp edges (1.3% measured, snapped)
     assert smooth < 0.02 and smooth * 2 < binary
 
 
@@ -183,3 +189,108 @@ def test_isotropic_remeshing_reaches_the_edge_length(sphere_hull):
     # pymeshlab's remesher splits edges above 4/3 and collapses below 4/5 of the target
     assert 0.04 < np.median(length) < 0.06
     assert trimesh.Trimesh(h.vertices, h.faces, process=False).volume > 0
+
+
+def _box_hull_distance(cameras, corners, points):
+    """Signed distance (m, > 0 inside) of points to the exact visual hull of a convex polyhedron:
+    per camera the distance of the projection to the convex silhouette polygon, times depth / f
+    (as the fused field measures it), min over cameras."""
+    from scipy.spatial import ConvexHull
+
+    out = np.full(len(points), np.inf)
+    for cam in cameras:
+        uv = cam.project(corners)
+        poly = uv[ConvexHull(uv).vertices]  # counter-clockwise in (u, v)
+        q, depth = cam.project_with_depth(points)
+        inside = np.ones(len(q), bool)
+        d_in = np.full(len(q), np.inf)
+        d_out = np.full(len(q), np.inf)
+        for a, b in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+            e = b - a
+            d_in = np.minimum(d_in, (q - a) @ np.array([-e[1], e[0]]) / np.linalg.norm(e))
+            inside &= (q - a) @ np.array([-e[1], e[0]]) >= 0
+            s = np.clip((q - a) @ e / (e @ e), 0, 1)
+            d_out = np.minimum(d_out, np.linalg.norm(q - a - s[:, None] * e, axis=1))
+        out = np.minimum(out, np.where(inside, d_in, -d_out) * depth / cam.K[0, 0])
+    return out
+
+
+def test_snapping_puts_a_box_hull_on_its_analytic_visual_hull():
+    """A box's visual hull is all creases (silhouette edges meeting): linear interpolation of the
+    min of distances between voxel centres cuts them, inward; snapping puts the vertices on the
+    hull, to the masks' pixel quantisation."""
+    cams = ring(8, 640, 480)
+    v, f = box(extents=(0.5, 0.37, 0.83))
+    masks = masks_of(cams, v, f)
+    grid = VoxelGrid.from_volume([-0.6, -0.6, 0.2], [0.6, 0.6, 1.4], 32)  # 37.5 mm voxels
+    d, err, hulls = {}, {}, {}
+    for snap in (0, 2):
+        h = hulls[snap] = reconstruct(
+            cams, masks, grid, meshing=MeshingConfig(snap_iterations=snap, n_points=10)
+        )
+        d[snap] = _box_hull_distance(cams, v, h.vertices)
+        err[snap] = np.mean(
+            [np.count_nonzero(silhouette(c, h.vertices, h.faces) ^ m) / m.sum()
+             for c, m in zip(cams, masks, strict=True)]
+        )
+    px = 3.4 / cams[0].K[0, 0]  # one pixel at the far side of the box (3.4 m): 5.0 mm
+    # without snapping the known bias is one-sided: crease vertices inside, by a sixth of a voxel
+    # at the 95th percentile (6.1 mm measured), while nothing lies outside by a pixel
+    assert np.quantile(d[0], 0.95) > grid.spacing / 8 and d[0].min() > -px
+    # snapped: on the hull of the pixel-quantised masks, which is within a pixel of the analytic
+    # one (staircase outlines, 3.5 mm measured), and the crease bias is gone
+    assert np.abs(d[2]).max() < px
+    assert np.quantile(d[2], 0.95) < 0.5 * px
+    # the reprojection follows (2.1% -> 0.6% measured): fewer than half the flipped pixels
+    assert err[2] < 0.5 * err[0] and err[2] < 0.01
+    # same topology, and no face turned over by the moves
+    assert np.array_equal(hulls[0].faces, hulls[2].faces)
+
+    def face_normals(h):
+        a, b, c = (h.vertices[h.faces[:, i]] for i in range(3))
+        return np.cross(b - a, c - a)
+
+    assert np.all(np.sum(face_normals(hulls[0]) * face_normals(hulls[2]), axis=1) > 0)
+
+
+def test_snap_to_zero_level_solves_along_the_normal_within_the_step_bound():
+    rng = np.random.default_rng(3)
+    centre, radius, step = np.array([0.1, -0.2, 0.3]), 0.5, 0.05
+
+    def field(p):  # a sphere's signed distance, > 0 inside, -inf past a plane (unseen)
+        out = radius - np.linalg.norm(p - centre, axis=1)
+        return np.where(p[:, 0] > 0.55, -np.inf, out)
+
+    dirs = rng.normal(size=(2000, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    offset = rng.uniform(-0.03, 0.03, 2000)  # within the step bound of the surface
+    offset[:100] = 0.2  # far outside: can only move by the bound
+    pts = centre + (radius + offset)[:, None] * dirs
+    tilt = rng.normal(size=(2000, 3)) * 0.3  # normals up to ~30 degrees off the gradient
+    normals = dirs + tilt - np.sum(tilt * dirs, axis=1, keepdims=True) * dirs
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normals[100:110] = 0.0  # no normal: left in place
+    out = snap_to_zero_level(pts, normals, field, max_step=step, iterations=3)
+    moved = out - pts
+    along = np.sum(moved * normals, axis=1)
+    assert np.allclose(moved, along[:, None] * normals, atol=1e-12)  # along the normal only
+    assert np.all(np.abs(along) <= step + 1e-12)
+    assert np.allclose(out[100:110], pts[100:110])
+    unseen = pts[:, 0] > 0.55
+    assert np.allclose(out[unseen], pts[unseen])
+    # the accuracy check leaves out the points whose root lies past the unseen plane
+    ok = (np.arange(2000) >= 110) & (pts[:, 0] < 0.45)
+    # a sphere's distance is smooth: the steps reach the convergence bound (a thousandth of the
+    # step bound, 50 um here) even along normals tilted by 45 degrees
+    assert np.abs(field(out[ok])).max() <= 1e-3 * step
+    assert np.median(np.abs(field(out[ok]))) < 1e-5  # most end far below it (1.4 um measured)
+    far = np.arange(2000) < 100
+    assert np.allclose(np.abs(along[far & ~unseen]), step)
+    with pytest.raises(ValueError, match="max_step"):
+        snap_to_zero_level(pts, normals, field, max_step=0.0)
+
+
+def test_meshing_config_validates_snap_iterations():
+    with pytest.raises(ValueError, match="snap_iterations"):
+        MeshingConfig(snap_iterations=-1)
+    assert MeshingConfig().snap_iterations > 0  # on by default (cheap: bench_recon.py)

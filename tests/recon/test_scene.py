@@ -9,6 +9,7 @@ from recon.calibration import write_calibration
 from recon.fileio import write_png
 from recon.scene import Scene
 from tests.recon.rigs import masks_of, plate_texture, ring, sphere, write_scene
+from tests.recon.test_import_helpers import frame_image, lie_about_frame_count, write_video
 
 
 def _colour(cams, n_frames, seed=0):
@@ -169,3 +170,58 @@ def test_video_plate_frames_are_spaced_and_bounded(tmp_path, cams):
     assert frames.shape == (4, 48, 64, 3)  # frames 0, 3, 6, 9
     # lossy codec: each kept frame is the right one (mean error in grey levels)
     assert np.abs(frames[1].astype(int) - np.roll(plate, 3, axis=0)).mean() < 8
+
+
+def _avi_scene(tmp_path, cams, n_frames):
+    """A scene whose videos are MJPG AVIs under videos/<cam>.mp4 (as ``import --link`` names
+    them); frame t is ``frame_image(t)``."""
+    root = write_scene(tmp_path / "s", cams, _masks(cams, n_frames))
+    (root / "scene.json").unlink()
+    for c in cams:
+        _avi(root / "videos" / f"{c.name}.mp4", n_frames)
+    return root
+
+
+def _avi(path, n_frames):
+    write_video(path.with_suffix(".avi"), 64, 48, n_frames).rename(path)
+    return path
+
+
+def _which_frame(img, n_frames):
+    """Index of the written frame closest to ``img`` (RGB), and its mean absolute error."""
+    errs = [np.abs(img.astype(int) - frame_image(64, 48, t)[..., ::-1]).mean() for t in range(n_frames)]
+    return int(np.argmin(errs)), min(errs)
+
+
+def test_video_whose_header_announces_missing_frames_is_read_to_its_real_length(tmp_path, cams):
+    root = _avi_scene(tmp_path, cams, 6)
+    for c in cams:
+        lie_about_frame_count(root / "videos" / f"{c.name}.mp4", 8)  # 428 for 426 in the studio
+    scene = Scene.open(root)
+    assert scene.n_frames == 6
+    assert len(scene.warnings) == 2 and "announces 8 frames but 6 decode" in scene.warnings[0]
+    # every frame is the one written, in any order: MJPG leaves 7-8 grey levels of mean error
+    # on these sharp gradients, neighbouring frames differ by about 30
+    for t in (5, 0, 2, 4, 3):
+        which, err = _which_frame(scene.frame("cam01", t), 6)
+        assert which == t and err < 12
+    with pytest.raises(InputError, match="frame 6 out of range"):
+        scene.frame("cam00", 6)
+
+
+def test_honest_videos_have_no_warning_and_skips_read_the_right_frames(tmp_path, cams):
+    root = _avi_scene(tmp_path, cams, 6)
+    scene = Scene.open(root)
+    assert scene.n_frames == 6 and scene.warnings == []
+    # every other frame (what a worker of a two-process pool gets): decoded forward, not sought
+    for t in (0, 2, 4, 5):
+        which, err = _which_frame(scene.frame("cam00", t), 6)
+        assert which == t and err < 12  # as above
+
+
+def test_cameras_whose_videos_decode_different_counts_are_refused(tmp_path, cams):
+    root = _avi_scene(tmp_path, cams, 6)
+    _avi(root / "videos" / "cam01.mp4", 5)
+    lie_about_frame_count(root / "videos" / "cam01.mp4", 6)  # the header agrees, the data not
+    with pytest.raises(InputError, match=r"camera 'cam01' has 5 frames .* has 6; .*header announces 6"):
+        Scene.open(root)

@@ -132,3 +132,17 @@ def test_config_validation_names_the_parameter():
         SegmentationConfig(shadow_ratio=(0.9, 0.5))
     with pytest.raises(ValueError, match="method"):
         SegmentationConfig(method="grabcut")
+
+
+def test_plate_model_statistics_are_the_per_pixel_mean_and_floored_deviation():
+    rng = np.random.default_rng(3)
+    frames = rng.integers(0, 256, size=(7, 5, 6, 3), dtype=np.uint8)
+    frames[:, 0, 0] = 128  # a pixel that never changes: deviation floored at min_std
+    model = PlateModel.from_frames(frames, min_std=3.0)
+    f = frames.astype(np.float64)
+    # float32 storage of float64 sums: within 1e-4 grey levels of the exact statistics
+    assert np.allclose(model.mean, f.mean(axis=0), atol=1e-4)
+    assert np.allclose(model.std, np.maximum(f.std(axis=0), 3.0), atol=1e-4)
+    assert np.all(model.std[0, 0] == 3.0)
+    with pytest.raises(ValueError, match="plate frames"):
+        PlateModel.from_frames(frames.astype(np.float32))
