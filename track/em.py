@@ -116,7 +116,8 @@ class Tracker:
         if not np.array_equal(b.vertex[self._own], np.arange(len(x0))):
             raise RuntimeError("Tracker: blending entries are not one own patch per vertex")
         # Candidates: every (vertex, predicting patch) entry, or the own predictions only.
-        self._cand = np.arange(len(b.vertex)) if cfg.neighbor_predictions else self._own
+        # (a slice keeps every entry without copying the per-iteration arrays)
+        self._cand = slice(None) if cfg.neighbor_predictions else self._own
         self._cand_vertex = b.vertex[self._cand]
         # Per entry (v, k): the reference offset x0(v) - c0_k and normal n0(v) as the two
         # columns of a (n, 3, 2) stack, so one batched product rotates both each iteration.

@@ -116,8 +116,8 @@ class CandidateSearch:
         nearest_only : bool
             Keep only each observation's nearest compatible candidate (deterministic mode).
         """
-        if self._idx is None or np.max(np.sum(
-                (cand_positions - self._queried_at) ** 2, axis=1)) > self.requery**2:
+        moved = cand_positions - self._queried_at if self._idx is not None else None
+        if moved is None or np.einsum("ij,ij->i", moved, moved).max() > self.requery**2:
             self._query(cand_positions)
         m, idx = len(self.points), self._idx
         # Per axis with take: (M, k) gathers instead of (M, k, 3) temporaries, 3x faster.
