@@ -4,12 +4,32 @@ pycpd's deformable CPD, plus the ablation table of the tracker's options.
 Observations: the dancer truth sampled to ``--points`` noisy points with normals per frame
 (2 mm noise); the reference is the truth's frame 0 (same vertex order, so the vertex error is
 the distance to the same truth vertex). Wall and CPU seconds are both reported (the machine may
-be shared; CPU time is less sensitive to other load). The degraded variant adds 30% outliers (half uniform in
-the volume, half a floor slab like carved shadows) and removes the left forearm's points for a
-third of the sequence (an occluder). Every method starts frame t from its own frame t-1 result.
+be shared; CPU time is less sensitive to other load). Every method starts frame t from its own
+frame t-1 result.
+
+The ablation runs every variant of ``ABLATION`` on up to four observation sets (``--ablation-data``):
+
+- ``truth_points``: the truth-sampled points above;
+- ``truth_points_outliers``: the same plus point-level degradations: 30% outliers (half uniform
+  in the volume, half a floor slab like carved shadows) and the left forearm's points removed
+  for the middle third of the sequence;
+- ``hull_clean``: the dancer rendered by data_synth (``--hull-cameras`` on a ring,
+  ``--hull-size``), segmented from the videos and clean plates and carved by the pipeline's
+  recon stage (default preset, ``segmentation.method = "plate"``): the visual-hull points the
+  product really tracks;
+- ``hull_degraded``: the same rendered with ``--hull-degrade`` (default cast shadows at full
+  strength, which the segmentation's shadow test no longer rejects, and pillars hiding a
+  shoulder and upper arm in a quarter of the views).
+
+On the hulls the reference is frame 0's hull decimated as the track stage does
+(``SequenceConfig.reference_vertices``), the outlier box is the recon grid's box, and the vertex
+error is scored as ``mvtrack eval`` does: each tracked vertex stands for its nearest truth vertex
+at frame 0. Rendered scenes and recon runs live in ``--work DIR`` (reused when their parameters
+match, whatever the code) or a temporary directory. Variants run in ``--jobs`` processes.
 
 Usage: ``python bench/bench_track.py [--frames 60] [--peer-frames 6] [--cpd-frames 2]
-[--no-ablation] [--no-peers]``; prints one JSON object.
+[--no-ablation] [--no-peers] [--ablation-data truth_points,hull_degraded] [--work DIR]``;
+prints one JSON object.
 
 ``--hull-run RUN`` instead tracks a pipeline run's visual-hull points (``RUN/recon``, scene with
 ``gt/`` from run.json) twice: with frame 0's hull as the reference, and with the frame
@@ -21,23 +41,33 @@ frame 0); it prints the silhouette error (against ``RUN/silhouettes``) and the v
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from data_synth.body import body_mesh  # noqa: E402
 from data_synth.scenes import make_scene  # noqa: E402
 from data_synth.skeleton import JOINT_INDEX  # noqa: E402
+from eval import geometry  # noqa: E402
+from eval.config import EvalConfig  # noqa: E402
 from tests.track.synth import add_outliers, sample_points  # noqa: E402
 from track import Reference, TrackConfig, Tracker  # noqa: E402
 
 NOISE = 0.002  # metres
+FAR = 0.03  # metres: an observation this far from the truth surface is false geometry
 
 
 def observations(scene, n_points: int, *, degraded: bool):
@@ -74,19 +104,60 @@ def summarise(per_frame, seconds, cpu_seconds, height):
     }
 
 
-def run_ours(scene, obs, config, frames):
-    tracker = Tracker(Reference(scene.vertices[0], scene.faces), config, bounds=scene.volume)
-    motions, per_frame, iters = None, [], []
+@dataclasses.dataclass(frozen=True)
+class Dataset:
+    """One observation sequence and what the tracking of it is scored against.
+
+    ``observations``: per frame (points (M, 3), normals (M, 3)), metres, world.
+    ``truth_vertices`` (T, Vt, 3) float64 and ``truth_faces`` (Ft, 3) int64: the ground truth.
+    ``bounds``: the box of the EM's outlier component (metres, world).
+    """
+
+    name: str
+    reference: Reference
+    observations: list
+    truth_vertices: np.ndarray
+    truth_faces: np.ndarray
+    height: float
+    bounds: tuple
+
+
+def truth_dataset(name, scene, obs) -> Dataset:
+    """Truth-sampled points tracked from the truth's frame 0 (vertex i is truth vertex i)."""
+    return Dataset(name, Reference(scene.vertices[0], scene.faces), obs, scene.vertices, scene.faces,
+                   scene.height, scene.volume)
+
+
+def track_dataset(ds: Dataset, config: TrackConfig) -> dict:
+    """Track every frame (warm start from the previous one) and score the vertices.
+
+    Vertex correspondence as ``mvtrack eval`` makes it (``EvalConfig.correspondence``): the
+    identity when the reference is the truth, else each tracked vertex's nearest truth vertex at
+    frame 0.
+    """
+    tracker = Tracker(ds.reference, config, bounds=ds.bounds)
+    motions, verts, iters, outliers = None, [], [], []
     t0, c0 = time.perf_counter(), time.process_time()
-    for t in range(frames):
-        r = tracker.track_frame(*obs[t], motions)
+    for points, normals in ds.observations:
+        r = tracker.track_frame(points, normals, motions)
         motions = r.motions
-        per_frame.append(errors(r.vertices, scene.vertices[t]))
+        verts.append(r.vertices)
         iters.append(r.iterations)
-    out = summarise(per_frame, time.perf_counter() - t0, time.process_time() - c0,
-                    scene.height)
+        outliers.append(r.outlier_fraction)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    tracked = np.stack(verts)
+    index, _ = geometry.vertex_correspondence(tracked[0], ds.reference.faces, ds.truth_vertices[0],
+                                              ds.truth_faces, method=EvalConfig().correspondence)
+    err = geometry.vertex_errors(tracked, ds.truth_vertices[:len(tracked)], index)  # (T, V) metres
+    out = summarise(np.column_stack([err.mean(axis=1), err.max(axis=1)]), wall, cpu, ds.height)
+    out["frame0_mean_error_m"] = round(float(err[0].mean()), 5)  # the reference's own error
     out["mean_iterations"] = round(float(np.mean(iters)), 2)
+    out["mean_outlier_fraction"] = round(float(np.mean(outliers)), 3)
     return out
+
+
+def run_ours(scene, obs, config, frames):
+    return track_dataset(truth_dataset("truth_points", scene, obs[:frames]), config)
 
 
 def run_nricp(scene, obs, frames):
@@ -132,10 +203,124 @@ ABLATION = {  # each row changes one option of the default (see docs/tracking.md
     "neighbor_predictions=False": {"neighbor_predictions": False},
     "mode=deterministic": {"mode": "deterministic"},
 }
+# which of the paper and the authors' code each value of the three disputed options follows
+CHOICES = {
+    "priors": {"paper": "paper (area priors)", "uniform": "code (uniform)"},
+    "data_scaling": {"inv_sigma2": "paper (1/sigma^2)", "constant": "code (constant)"},
+    "match_on": {"blended": "paper (x(v))", "patch": "code (x_k(v))"},
+}
+DATASETS = ("truth_points", "truth_points_outliers", "hull_clean", "hull_degraded")
+
+
+def describe(config: TrackConfig) -> dict:
+    """The table columns that say what a variant is."""
+    return {"mode": config.mode, "neighbour_predictions": "on" if config.neighbor_predictions else "off",
+            **{k: v[getattr(config, k)] for k, v in CHOICES.items()}}
+
+
+def reconstruct(root: Path, truth, *, degrade: str | None, cameras: int, size: tuple[int, int]) -> Path:
+    """Render the dancer (data_synth) and carve it (the pipeline's recon stage); the run directory.
+
+    A ``root`` holding a finished run made with the same parameters is reused.
+    """
+    from data_synth.rigs import ring_rig
+    from data_synth.writer import write_scene
+    from mvtrack.config import load_config
+    from mvtrack.pipeline import run_pipeline
+
+    params = {"scene": "dancer", "seed": 0, "frames": truth.n_frames, "degrade": degrade,
+              "cameras": cameras, "size": list(size), "segmentation": "plate", "preset": "default"}
+    scene, run, stamp = root / "scene", root / "run", root / "bench_params.json"
+    if stamp.is_file() and json.loads(stamp.read_text()) == params:
+        return run
+    shutil.rmtree(root, ignore_errors=True)
+    rig = ring_rig(cameras, width=size[0], height=size[1], volume=truth.volume)
+    write_scene(scene, truth, rig, degrade=degrade, formats=("mp4",), seed=0, workers=2)
+    cfg = load_config(preset="default")  # segmentation from the videos: the shadows reach the masks
+    cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="plate"))
+    run_pipeline(scene, run, cfg, stages=("recon",), workers=2)
+    stamp.write_text(json.dumps(params))
+    return run
+
+
+def hull_dataset(name: str, run: Path, truth) -> Dataset:
+    """A recon run's hull points, tracked from frame 0's hull decimated as the track stage does."""
+    from mvtrack.track_stage import SequenceConfig
+    from recon.layout import RunLayout
+    from recon.meshio import read_mesh, read_points
+    from track.reference import reference_from_mesh
+
+    layout = RunLayout(run)
+    ref = reference_from_mesh(*read_mesh(layout.recon_mesh(0)),
+                              target_vertices=SequenceConfig().reference_vertices)
+    obs = [read_points(layout.recon_points(t)) for t in range(truth.n_frames)]
+    grid = json.loads((run / "run.json").read_text())["recon"]["grid"]  # as mvtrack.stages._recon_box
+    lo = np.asarray(grid["origin"], dtype=float) - 0.5 * grid["spacing"]
+    hi = lo + grid["spacing"] * np.asarray(grid["shape"], dtype=float)
+    return Dataset(name, ref, obs, truth.vertices, truth.faces, truth.height, (lo, hi))
+
+
+def describe_data(ds: Dataset) -> dict:
+    """How far the observations are from the truth: false geometry, unseen parts, the reference."""
+    far, unseen, floor, n = [], [], [], []
+    for t, (points, _) in enumerate(ds.observations):
+        d = geometry.point_mesh_distance(points, ds.truth_vertices[t], ds.truth_faces)
+        gap, _ = cKDTree(points).query(ds.truth_vertices[t])
+        far.append(np.mean(d > FAR))
+        unseen.append(np.mean(gap > FAR))
+        floor.append(np.mean(points[:, 2] < FAR))
+        n.append(len(points))
+    ref = geometry.point_mesh_distance(ds.reference.vertices, ds.truth_vertices[0], ds.truth_faces)
+    return {"dataset": ds.name, "points_per_frame": int(np.mean(n)),
+            "points_far_from_truth_pct": round(100 * float(np.mean(far)), 1),
+            "points_far_from_truth_max_pct": round(100 * float(np.max(far)), 1),
+            "points_below_3cm_pct": round(100 * float(np.mean(floor)), 1),
+            "truth_vertices_unseen_pct": round(100 * float(np.mean(unseen)), 1),
+            "truth_vertices_unseen_max_pct": round(100 * float(np.max(unseen)), 1),
+            "reference_vertices": len(ds.reference.vertices),
+            "reference_to_truth_mean_mm": round(1000 * float(ref.mean()), 1),
+            "reference_to_truth_max_mm": round(1000 * float(ref.max()), 1)}
+
+
+def run_ablation(datasets: list[Dataset], jobs: int) -> dict:
+    """Every variant on every dataset: ``{(dataset, variant): summary}``."""
+    tasks = [(ds, name) for ds in datasets for name in ABLATION]
+    if jobs == 1:
+        return {(ds.name, v): track_dataset(ds, TrackConfig(**ABLATION[v])) for ds, v in tasks}
+    with ProcessPoolExecutor(jobs, mp_context=get_context("spawn")) as pool:
+        futures = {(ds.name, v): pool.submit(track_dataset, ds, TrackConfig(**ABLATION[v])) for ds, v in tasks}
+        out = {}
+        for key, fut in futures.items():
+            out[key] = fut.result()
+            print(*key, json.dumps(out[key]), file=sys.stderr, flush=True)
+    return out
+
+
+def ablation_tables(datasets: list[Dataset], results: dict) -> dict:
+    """The summary table (one row per variant) and one detail table per dataset."""
+    summary = []
+    for v, kw in ABLATION.items():
+        row = {"variant": v, **describe(TrackConfig(**kw))}
+        for ds in datasets:
+            row[f"{ds.name}_mean_pct_height"] = results[ds.name, v]["mean_error_pct_height"]
+        summary.append(row)
+    tables = {"ablation": summary, "ablation_data": [describe_data(ds) for ds in datasets]}
+    for ds in datasets:
+        tables[f"ablation_{ds.name}"] = [{"variant": v, **results[ds.name, v]} for v in ABLATION]
+    return tables
+
+
+def code_version() -> dict:
+    """The commit and whether the packages the ablation exercises had uncommitted changes."""
+    def git(*a):
+        return subprocess.run(["git", *a], cwd=Path(__file__).resolve().parents[1], capture_output=True,
+                              text=True).stdout
+    return {"commit": git("rev-parse", "--short", "HEAD").strip(),
+            "uncommitted": sorted({ln[3:].split("/")[0] for ln in
+                                   git("status", "--porcelain", "track", "recon", "data_synth").splitlines()})}
 
 
 def run_hull(run_dir: str, reference_vertices: int) -> dict:
-    from eval import geometry
     from eval.silhouette import frame_scores
     from recon.calibration import read_calibration
     from recon.fileio import read_mask
@@ -202,15 +387,28 @@ def main() -> int:
                     help="first frames run by pycpd (about 150 s per frame at 5k x 10k)")
     ap.add_argument("--no-ablation", action="store_true")
     ap.add_argument("--no-peers", action="store_true")
+    ap.add_argument("--ablation-data", default=",".join(DATASETS),
+                    help=f"comma-separated observation sets of the ablation, from {', '.join(DATASETS)}")
+    ap.add_argument("--hull-cameras", type=int, default=8)
+    ap.add_argument("--hull-size", default="640x480", help="WxH of the rendered views")
+    ap.add_argument("--hull-degrade", default="shadows=1,occluders=0.25",
+                    help="data_synth degradations of hull_degraded")
+    ap.add_argument("--work", metavar="DIR", help="keep the rendered scenes and recon runs here; reused "
+                    "when their parameters match, even if recon/ or data_synth/ changed since")
+    ap.add_argument("--jobs", type=int, default=2, help="processes running ablation variants")
     ap.add_argument("--hull-run", metavar="RUN", help="track a pipeline run's hull points instead")
     ap.add_argument("--reference-vertices", type=int, default=3000, help="with --hull-run")
     args = ap.parse_args()
     if args.hull_run:
         print(json.dumps(run_hull(args.hull_run, args.reference_vertices), indent=1))
         return 0
+    wanted = [d for d in args.ablation_data.split(",") if d]
+    if set(wanted) - set(DATASETS):
+        ap.error(f"--ablation-data: unknown {sorted(set(wanted) - set(DATASETS))}; choose from {DATASETS}")
+    size = tuple(int(x) for x in args.hull_size.split("x"))
 
     scene = make_scene("dancer", n_frames=args.frames, seed=0)
-    result = {"load_average_1min_at_start": round(os.getloadavg()[0], 2),
+    result = {"load_average_1min_at_start": round(os.getloadavg()[0], 2), "code": code_version(),
               "scene": "dancer", "frames": args.frames, "points_per_frame": args.points,
               "vertices": int(scene.vertices.shape[1]), "height_m": round(scene.height, 3),
               "noise_m": NOISE, "default_config": None}
@@ -228,15 +426,28 @@ def main() -> int:
         n_cpd = min(args.cpd_frames, n)
         result["cpd_subset_frames"] = n_cpd
         result["pycpd_deformable"] = run_cpd(scene, clean, n_cpd)
-    if not args.no_ablation:
-        degraded = observations(scene, args.points, degraded=True)
-        table = {}
-        for name, kw in ABLATION.items():
-            c = TrackConfig(**kw)
-            table[name] = {"clean": run_ours(scene, clean, c, args.frames),
-                           "degraded": run_ours(scene, degraded, c, args.frames)}
-            print(name, json.dumps(table[name]), file=sys.stderr, flush=True)
-        result["ablation"] = table
+    if not args.no_ablation and wanted:
+        work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_track_"))
+        try:
+            datasets = []
+            for name in wanted:
+                if name == "truth_points":
+                    datasets.append(truth_dataset(name, scene, clean))
+                elif name == "truth_points_outliers":
+                    datasets.append(truth_dataset(name, scene, observations(scene, args.points, degraded=True)))
+                else:
+                    degrade = args.hull_degrade if name == "hull_degraded" else None
+                    t0 = time.perf_counter()
+                    run = reconstruct(work / name, scene, degrade=degrade, cameras=args.hull_cameras, size=size)
+                    datasets.append(hull_dataset(name, run, scene))
+                    result[f"{name}_setup"] = {
+                        "cameras": args.hull_cameras, "size": args.hull_size, "degrade": degrade or "none",
+                        "recon": "default preset, segmentation from videos + clean plates",
+                        "synth_and_recon_s": round(time.perf_counter() - t0, 1)}
+            result.update(ablation_tables(datasets, run_ablation(datasets, args.jobs)))
+        finally:
+            if not args.work:
+                shutil.rmtree(work, ignore_errors=True)
     result["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result, indent=1))
     return 0
