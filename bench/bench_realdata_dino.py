@@ -9,7 +9,7 @@ asks >= 99%), false positives and silhouette error (|rendered XOR mask| / |mask|
 where the missed pixels lie (share within 1, 2, 4 px of the silhouette's outline).
 
 Variants (``--variants``): the exact visual hull with the marching cubes vertices as they come
-(``snap_iterations=0``), the same snapped onto the continuous fused distance (the default
+(``snap_iterations=0``), the same snapped onto the continuous fused distance (``snap_iterations=2``,
 ``MeshingConfig``), and with a one-pixel silhouette tolerance (``CarvingConfig.tolerance_px=1``):
 the reference silhouettes disagree with the calibration by about a pixel, and most of what the
 exact hull misses is not reachable by any hull of these masks. ``--explain`` measures that per
@@ -80,8 +80,8 @@ def black_plate_scene(scene: Path, out: Path) -> Path:
 
 VARIANTS = {
     "exact": ({"tolerance_px": 0.0}, {"snap_iterations": 0}),
-    "exact_snapped": ({"tolerance_px": 0.0}, {}),
-    "tolerance_1px_snapped": ({"tolerance_px": 1.0}, {}),
+    "exact_snapped": ({"tolerance_px": 0.0}, {"snap_iterations": 2}),
+    "tolerance_1px_snapped": ({"tolerance_px": 1.0}, {"snap_iterations": 2}),
 }
 
 

@@ -197,7 +197,8 @@ class MeshingConfig:
         After marching cubes, each vertex moves along its normal (at most one voxel) onto the
         zero level of the continuous fused distance, with this many root-finding steps:
         linear interpolation between voxel centres puts the surface slightly inside the hull
-        at curved and cornered outlines (docs/recon.md). 0 keeps the marching cubes vertices.
+        at curved and cornered outlines (docs/recon.md). 0 (default) keeps the marching cubes
+        vertices: the exact hull bulges more and the tracker follows it less well (docs/recon.md).
     min_component_faces : int
         Connected components with fewer faces are removed (floaters).
     decimate_faces : int or None
@@ -211,7 +212,7 @@ class MeshingConfig:
     """
 
     band: int = 2
-    snap_iterations: int = 2
+    snap_iterations: int = 0
     min_component_faces: int = 100
     decimate_faces: int | None = None
     remesh_edge: float | None = None

@@ -293,4 +293,4 @@ def test_snap_to_zero_level_solves_along_the_normal_within_the_step_bound():
 def test_meshing_config_validates_snap_iterations():
     with pytest.raises(ValueError, match="snap_iterations"):
         MeshingConfig(snap_iterations=-1)
-    assert MeshingConfig().snap_iterations > 0  # on by default (cheap: bench_recon.py)
+    assert MeshingConfig().snap_iterations == 0  # off by default: it costs the tracker accuracy (docs/recon.md)
