@@ -47,6 +47,8 @@ def add_parser(subparsers, parents):
         "--preset", choices=PRESETS, default="default", help="config preset (default: default)"
     )
     p.add_argument("--config", metavar="FILE", help="TOML/JSON config overriding the preset")
+    p.add_argument("--force", action="store_true",
+                   help="recompute recon/ (and every later stage) when it was made with a different config")
     p.add_argument(
         "--resolution", type=int, metavar="N", help="voxels along the longest side of the volume"
     )
@@ -131,7 +133,7 @@ def run(args) -> int:
     already = sum(frame_done(args.run, t) for t in frames)
     with RunDir(args.run) as rd:
         section = recon_stage(rd, args.scene, cfg, frames=frames, workers=args.workers,
-                              scheduler=args.scheduler)
+                              scheduler=args.scheduler, force=args.force)
     records = [section["frames"][f"{t:06d}"] for t in frames]
     empty = [r for r in records if r["status"] == "empty"]
     if not args.quiet:

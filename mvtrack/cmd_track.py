@@ -26,6 +26,8 @@ def add_parser(sub, parents):
                        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="run directory holding recon/")
     p.add_argument("--config", help="TOML/JSON config file (sections [track], [sequence], [refine])")
+    p.add_argument("--force", action="store_true",
+                   help="recompute track/ (and eval/) when they were made with a different config")
     p.add_argument("--preset", choices=("fast", "default", "quality"), help="base preset (default: default)")
     p.add_argument("--reference", help="'frame0' (default) or the path of a template mesh")
     p.add_argument("--reference-vertices", type=int, help="vertex count of the decimated frame-0 reference")
@@ -57,7 +59,7 @@ def run(args) -> int:
         raise InputError(f"{args.run}: no such run directory")
     cfg = resolve(args)
     with RunDir(args.run) as rd:
-        result = track_stage(rd, cfg)
+        result = track_stage(rd, cfg, force=args.force)
     if not args.quiet:
         recs = result["frames"].values()
         bad = [k for k, r in result["frames"].items() if r["status"] in ("no_data", "diverged")]

@@ -7,29 +7,21 @@ the first changed stage and of every stage after it are deleted and recomputed.
 
 from __future__ import annotations
 
-import shutil
 import time
 from pathlib import Path
 
 from checks import InputError
 from mvtrack.config import PipelineConfig
 from mvtrack.rundir import RunDir
-from mvtrack.stages import eval_stage, recon_stage, track_stage
+from mvtrack.stages import STAGE_SECTIONS, STAGES, eval_stage, recon_stage, remove_outputs, track_stage
 from recon.scene import Scene
 
 __all__ = ["STAGES", "run_pipeline", "changed_stage"]
 
-STAGES = ("recon", "track", "eval")
-# config sections each stage depends on, and the run sub-directories it owns
-_SECTIONS = {"recon": ("segmentation", "carving", "meshing"), "track": ("track", "sequence", "refine"),
-             "eval": ("eval",)}
-_OUTPUTS = {"recon": ("silhouettes", "recon"), "track": ("track", "track_em"), "eval": ("eval",)}
-
-
 def changed_stage(saved: dict, current: dict) -> str | None:
     """The first stage whose config sections differ between two config dicts, else None."""
     for stage in STAGES:
-        if any(saved.get(s) != current.get(s) for s in _SECTIONS[stage]):
+        if any(saved.get(s) != current.get(s) for s in STAGE_SECTIONS[stage]):
             return stage
     return None
 
@@ -48,9 +40,7 @@ def _pin_config(rd: RunDir, cfg: PipelineConfig, force: bool) -> None:
         raise InputError(f"{rd.root}: made with a different config (sections {', '.join(diff)} differ); "
                          "use another run directory, or --force to recompute from the "
                          f"{stage} stage on")
-    for later in STAGES[STAGES.index(stage):]:
-        for sub in _OUTPUTS[later]:
-            shutil.rmtree(rd.root / sub, ignore_errors=True)
+    remove_outputs(rd, stage)
     rd.update(config=current, forced={"from_stage": stage, "sections": diff})
 
 
@@ -78,9 +68,9 @@ def run_pipeline(scene_dir: str | Path, run_dir: str | Path, cfg: PipelineConfig
                 continue
             t0 = time.perf_counter()
             if stage == "recon":
-                out["recon"] = recon_stage(rd, scene_dir, cfg, workers=workers, scheduler=scheduler)
+                out["recon"] = recon_stage(rd, scene_dir, cfg, workers=workers, scheduler=scheduler, force=force)
             elif stage == "track":
-                out["track"] = track_stage(rd, cfg, fps=fps)
+                out["track"] = track_stage(rd, cfg, fps=fps, force=force)
             else:
                 out["eval"] = eval_stage(rd, cfg, scene_dir=scene_dir)
             out["seconds"][stage] = round(time.perf_counter() - t0, 3)

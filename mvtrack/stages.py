@@ -4,12 +4,14 @@
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from pathlib import Path
 
 import numpy as np
 
-from checks import config_to_dict
+from checks import InputError, config_to_dict
 from eval.evaluate import evaluate_run
 from mvtrack.config import PipelineConfig
 from mvtrack.progress import progress
@@ -18,7 +20,45 @@ from mvtrack.track_stage import run_track_stage
 from recon.frames import ReconJob, make_grid, run_frames
 from recon.scene import Scene
 
-__all__ = ["recon_stage", "track_stage", "eval_stage"]
+__all__ = ["STAGES", "STAGE_OUTPUTS", "STAGE_SECTIONS", "recon_stage", "remove_outputs", "track_stage", "eval_stage"]
+
+STAGES = ("recon", "track", "eval")
+# config sections each stage depends on, and the run sub-directories it owns
+STAGE_SECTIONS = {"recon": ("segmentation", "carving", "meshing"), "track": ("track", "sequence", "refine"),
+                  "eval": ("eval",)}
+STAGE_OUTPUTS = {"recon": ("silhouettes", "recon"), "track": ("track", "track_em"), "eval": ("eval",)}
+
+
+def _section_config(cfg: PipelineConfig, stage: str) -> dict:
+    # through JSON, as run.json holds it (tuples become lists)
+    return json.loads(json.dumps({s: config_to_dict(getattr(cfg, s)) for s in STAGE_SECTIONS[stage]}))
+
+
+def _check_resume(rd: RunDir, cfg: PipelineConfig, stage: str, force: bool) -> dict:
+    """The stage's config sections; refuses to resume outputs made with other ones.
+
+    A stage resumes frame by frame, so outputs of another config would be mixed in silently.
+    With ``force`` they are removed, with every later stage's, and the stage recomputes.
+    """
+    current = _section_config(cfg, stage)
+    previous = rd.state().get(stage, {}).get("config")
+    made = any((rd.root / sub).exists() for sub in STAGE_OUTPUTS[stage])
+    if previous is None or previous == current or not made:
+        return current
+    diff = sorted(s for s in current if previous.get(s) != current[s])
+    if not force:
+        raise InputError(f"{rd.root}: its {stage} outputs were made with a different config "
+                         f"(sections {', '.join(diff)} differ); use --force to recompute them, "
+                         "or another run directory")
+    remove_outputs(rd, stage)
+    return current
+
+
+def remove_outputs(rd: RunDir, stage: str) -> None:
+    """Delete the run sub-directories of ``stage`` and of every later stage."""
+    for later in STAGES[STAGES.index(stage):]:
+        for sub in STAGE_OUTPUTS[later]:
+            shutil.rmtree(rd.root / sub, ignore_errors=True)
 
 
 def _bar(desc: str, unit: str = "frame"):
@@ -26,12 +66,14 @@ def _bar(desc: str, unit: str = "frame"):
 
 
 def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frames: list[int] | None = None,
-                workers: int | None = None, scheduler: str | None = None) -> dict:
+                workers: int | None = None, scheduler: str | None = None, force: bool = False) -> dict:
     """Silhouettes, visual hulls and observations of every frame (skips finished frames).
 
     Returns the ``run.json`` ``recon`` section; frames whose hull is empty have status ``empty``.
+    Outputs made with another recon config are refused, or recomputed with ``force``.
     """
     t0 = time.perf_counter()
+    stage_config = _check_resume(rd, cfg, "recon", force)
     scene = Scene.open(scene_dir)
     try:
         frames = list(range(scene.n_frames)) if frames is None else frames
@@ -42,14 +84,14 @@ def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frame
     job = ReconJob(str(Path(scene_dir).resolve()), str(rd.root.resolve()), grid,
                    cfg.segmentation, cfg.carving, cfg.meshing)
     results = run_frames(job, frames, workers=workers, scheduler=scheduler, progress=_bar("recon"))
-    previous = rd.state().get("recon", {}).get("frames", {})
+    previous = rd.state().get("recon", {}).get("frames", {}) if rd.state().get("recon", {}).get(
+        "config") == stage_config else {}
     per_frame = dict(previous)
     for r in results:  # a skipped frame keeps the record of the run that made it
         key = f"{r['frame']:06d}"
         if r["status"] != "skipped" or key not in per_frame:
             per_frame[key] = r
-    section = {"config": {"segmentation": config_to_dict(cfg.segmentation), "carving": config_to_dict(cfg.carving),
-                          "meshing": config_to_dict(cfg.meshing)},
+    section = {"config": stage_config,
                "grid": grid.to_dict(), "scheduler": scheduler, "seconds": round(time.perf_counter() - t0, 3),
                "scene_warnings": scene_warnings, "frames": per_frame}
     rd.update(scene=job.scene_dir, versions=versions(), recon=section)
@@ -65,17 +107,18 @@ def _recon_box(rd: RunDir):
     return lo, lo + grid["spacing"] * np.asarray(grid["shape"], dtype=float)
 
 
-def track_stage(rd: RunDir, cfg: PipelineConfig, *, fps: float | None = None) -> dict:
+def track_stage(rd: RunDir, cfg: PipelineConfig, *, fps: float | None = None, force: bool = False) -> dict:
     """Track the reference through run/recon (resumes after the last complete frame).
 
     The outlier component of the EM is spread over the recon grid's box (the scene's volume of
     interest), not over each frame's points: outliers must not enlarge their own support.
+    Outputs made with another track config are refused, or recomputed with ``force``.
     """
     t0 = time.perf_counter()
+    stage_config = _check_resume(rd, cfg, "track", force)
     result = run_track_stage(rd.root, cfg.track, cfg.sequence, progress=progress, fps=fps, refine=cfg.refine,
                              bounds=_recon_box(rd))
-    section = {"config": {"track": config_to_dict(cfg.track), "sequence": config_to_dict(cfg.sequence),
-                          "refine": config_to_dict(cfg.refine)},
+    section = {"config": stage_config,
                "seconds": round(time.perf_counter() - t0, 3), **result}
     rd.update(versions=versions(), track=section)
     return section

@@ -117,3 +117,23 @@ def test_backward_pass_follows_the_data(tmp_path):
         # within a third of the 2 cm step: EM stops with a few mm of lag; starting the backward
         # pass from the wrong pose would leave a whole step (2 cm) or more
         assert np.linalg.norm(v.mean(0) - verts[t].mean(0)) < 7e-3
+
+
+def test_track_stage_refuses_to_resume_with_another_config_unless_forced(tmp_path):
+    """Resuming frame by frame with changed options would mix two configs' frames silently."""
+    from mvtrack.config import PipelineConfig
+    from mvtrack.rundir import RunDir
+    from mvtrack.stages import track_stage
+
+    verts, faces = _sphere_sequence(n_frames=3)
+    _write_recon(tmp_path, verts, faces)
+    cfg = PipelineConfig.from_dict({"track": {"max_iters": 5}})
+    with RunDir(tmp_path) as rd:
+        first = track_stage(rd, cfg)
+        assert track_stage(rd, cfg)["frames"]["000002"]["status"] == "skipped"  # same config: resumes
+        other = PipelineConfig.from_dict({"track": {"max_iters": 5, "patch_size": 2}})
+        with pytest.raises(InputError, match="track outputs were made with a different config .*track"):
+            track_stage(rd, other)
+        again = track_stage(rd, other, force=True)
+    assert all(r["status"] == "ok" for r in again["frames"].values())  # recomputed, none skipped
+    assert again["reference"]["patches"] > first["reference"]["patches"]  # smaller patches: more of them
