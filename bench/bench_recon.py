@@ -126,6 +126,24 @@ def open3d_carve(cams, masks, grid: VoxelGrid):
     return occ, seconds
 
 
+
+def fastest(repeat: int, run, *args, **kwargs):
+    """(wall seconds, result) of the fastest of ``repeat`` calls of ``run(*args, **kwargs)``: the
+    least disturbed by other jobs."""
+    runs = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        result = run(*args, **kwargs)
+        runs.append((time.perf_counter() - t0, result))
+    return min(runs, key=lambda r: r[0])
+
+
+def worst_silhouette_error(cams, masks, hull) -> float:
+    """The largest |rendered XOR mask| / |mask| over the cameras."""
+    return max(np.count_nonzero(silhouette(c, hull.vertices, hull.faces) ^ m) / m.sum()
+               for c, m in zip(cams, masks, strict=True))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -181,12 +199,8 @@ def main() -> int:
         no_snap = MeshingConfig(snap_iterations=0)
         repeat = args.repeat if res <= 128 else 1
         for t in frames:
-            runs = []  # the fastest of `repeat` runs: least disturbed by other jobs
-            for _ in range(repeat):
-                t0 = time.perf_counter()
-                hull = reconstruct(cams, masks[t], grid, carving=carving, meshing=meshing, frame=t)
-                runs.append((time.perf_counter() - t0, hull))
-            wall, hull = min(runs, key=lambda r: r[0])
+            wall, hull = fastest(repeat, reconstruct, cams, masks[t], grid, carving=carving, meshing=meshing,
+                                 frame=t)
             acc["ours_s"].append(wall)
             for k in ("carve", "mesh", "points"):
                 acc[f"{k}_s"].append(hull.seconds[k])
@@ -197,27 +211,13 @@ def main() -> int:
             acc["iou_voxels"].append(iou(hull.occupancy, gt))
             acc["iou_mesh"].append(iou(voxelize(hull.vertices, hull.faces, grid), gt))
             acc["iou_open3d"].append(iou(occ_o3d, gt))
-            acc["sil_err_max"].append(
-                max(
-                    np.count_nonzero(silhouette(c, hull.vertices, hull.faces) ^ m) / m.sum()
-                    for c, m in zip(cams, masks[t], strict=True)
-                )
-            )
+            acc["sil_err_max"].append(worst_silhouette_error(cams, masks[t], hull))
             acc["hull_to_truth_mm"].append(1000 * cKDTree(dense[t]).query(hull.points)[0].mean())
-            runs = []
-            for _ in range(repeat):
-                t0 = time.perf_counter()
-                plain = reconstruct(cams, masks[t], grid, carving=carving, meshing=no_snap, frame=t)
-                runs.append((time.perf_counter() - t0, plain))
-            wall, plain = min(runs, key=lambda r: r[0])
+            wall, plain = fastest(repeat, reconstruct, cams, masks[t], grid, carving=carving, meshing=no_snap,
+                                  frame=t)
             acc["ours_s_no_snap"].append(wall)
             acc["iou_mesh_no_snap"].append(iou(voxelize(plain.vertices, plain.faces, grid), gt))
-            acc["sil_err_max_no_snap"].append(
-                max(
-                    np.count_nonzero(silhouette(c, plain.vertices, plain.faces) ^ m) / m.sum()
-                    for c, m in zip(cams, masks[t], strict=True)
-                )
-            )
+            acc["sil_err_max_no_snap"].append(worst_silhouette_error(cams, masks[t], plain))
         row = {
             "resolution": res,
             "volume": vol_name,

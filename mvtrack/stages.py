@@ -84,9 +84,8 @@ def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frame
     job = ReconJob(str(Path(scene_dir).resolve()), str(rd.root.resolve()), grid,
                    cfg.segmentation, cfg.carving, cfg.meshing)
     results = run_frames(job, frames, workers=workers, scheduler=scheduler, progress=_bar("recon"))
-    previous = rd.state().get("recon", {}).get("frames", {}) if rd.state().get("recon", {}).get(
-        "config") == stage_config else {}
-    per_frame = dict(previous)
+    saved = rd.state().get("recon", {})
+    per_frame = dict(saved.get("frames", {})) if saved.get("config") == stage_config else {}
     for r in results:  # a skipped frame keeps the record of the run that made it
         key = f"{r['frame']:06d}"
         if r["status"] != "skipped" or key not in per_frame:

@@ -21,6 +21,13 @@ def _check_int(value, name: str, *, minimum: int) -> None:
         raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
 
 
+def _check_fraction(value, name: str, *, allow_zero: bool) -> None:
+    is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not is_number or not 0 <= value <= 1 or (value == 0 and not allow_zero):
+        interval = "[0, 1]" if allow_zero else "(0, 1]"
+        raise ValueError(f"{name}: expected a number in {interval}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class SegmentationConfig:
     """How colour frames become silhouettes.
@@ -106,12 +113,8 @@ class SegmentationConfig:
         for name in ("consistency", "consistency_recarve"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected a bool, got {getattr(self, name)!r}")
-        c = self.consistency_min_coverage
-        if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0 < c <= 1:
-            raise ValueError(f"consistency_min_coverage: expected a number in (0, 1], got {c!r}")
-        c = self.consistency_min_share
-        if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0 <= c <= 1:
-            raise ValueError(f"consistency_min_share: expected a number in [0, 1], got {c!r}")
+        _check_fraction(self.consistency_min_coverage, "consistency_min_coverage", allow_zero=False)
+        _check_fraction(self.consistency_min_share, "consistency_min_share", allow_zero=True)
 
 
 @dataclass(frozen=True)

@@ -207,12 +207,11 @@ class Tracker:
             n_iter += 1
             rotated = motions.rotations[b.patch] @ self._entry_frame0
             pos = rotated[:, :, 0] + motions.centres[b.patch]  # x_k(v), Eq. 1
-            own_pos = pos[self._own]
             if cfg.match_on == "blended":
                 match = np.stack([np.bincount(b.vertex, weights=pos[:, a] * b.weight,
                                               minlength=len(x0)) for a in range(3)], axis=1)
             else:
-                match = own_pos
+                match = pos[self._own]
             if post is not None and not deterministic:  # sigma after the previous M-step
                 d2 = np.sum((points[post.obs] - match[post.vertex]) ** 2, axis=1)
                 sw = post.weight.sum()
