@@ -25,14 +25,19 @@ links): ``segmentation.method = "plate"`` then keeps pixels whose RMS colour exc
 ``color_threshold * min_std`` grey levels (the shadow test never fires on a black plate),
 followed by the usual morphology and hole filling. Two thresholds by default: the config's
 default 5 (15 grey levels), and 8 (24 grey levels): the backdrop is dark grey cloth, not black,
-and its lit folds pass 15 grey levels in some views. Our masks are also compared with the
+and its lit folds pass 15 grey levels in some views. Each threshold alone and then refined by
+GrabCut (``segmentation.refine = "grabcut"``, ``recon/segment.py``; ``--refines``): in view
+dinoSR0006 a lit fold of the backdrop touches the top of the dino at 24 grey levels, which the
+consistency filter below cannot drop (one component with the dino); the cut follows the strong
+edge between the bright plaster and the dim cloth. Our masks are also compared with the
 reference ones (IoU per camera), raw and after the reference recipe's own post-processing
 (dilate 10 px, erode 7 px: the reference silhouettes are 3 px fatter than the object by design,
 which alone costs about 3% of IoU). Last, our masks as ``mvtrack recon`` scores them: after its
 multi-view consistency filter (``recon/consistency.py``: mask components the first hull does not
 explain are dropped; ``--no-consistency`` skips it).
 
-Usage: ``python bench/bench_realdata_dino.py [DATA] [--resolution 150] [--work DIR] [--explain]``
+Usage: ``python bench/bench_realdata_dino.py [DATA] [--resolution 150] [--work DIR] [--explain]
+[--thresholds 5 8] [--refines none grabcut]``
 (DATA default: ``../shared/realdata/middlebury-dino-sparse-ring`` relative to the repo root).
 Prints one JSON object.
 """
@@ -199,6 +204,8 @@ def main() -> None:
     ap.add_argument("--work", help="work directory (kept)")
     ap.add_argument("--thresholds", type=float, nargs="+", default=[5.0, 8.0],
                     help="segmentation color_threshold values to run (x min_std = grey levels)")
+    ap.add_argument("--refines", nargs="+", default=["none", "grabcut"], choices=["none", "grabcut"],
+                    help="segmentation.refine values to run with every threshold")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS),
                     help="carving/meshing variants scored on the reference silhouettes")
     ap.add_argument("--ours-variants", nargs="+", default=["exact_snapped", "tolerance_1px_snapped"],
@@ -227,15 +234,17 @@ def main() -> None:
 
     black = Scene.open(black_plate_scene(scene_dir, work / "scene_black_plate"))
     ours_results = {}
-    for threshold in args.thresholds:
+    for threshold, refine in [(t, r) for t in args.thresholds for r in args.refines]:
         t0 = time.perf_counter()
-        seg = Segmenter(black, SegmentationConfig(method="plate", color_threshold=threshold))
+        seg = Segmenter(black, SegmentationConfig(method="plate", color_threshold=threshold, refine=refine))
         ours = [seg.mask(c.name, 0) for c in cams]
         t_seg = time.perf_counter() - t0
         ious = [float((a & b).sum() / (a | b).sum()) for a, b in zip(ours, reference, strict=True)]
         post = [middlebury_post(a) for a in ours]
         ious_post = [float((a & b).sum() / (a | b).sum()) for a, b in zip(post, reference, strict=True)]
         key = f"color_threshold {threshold:g} ({threshold * SegmentationConfig().min_std:g} grey levels)"
+        if refine != "none":
+            key += f", refine {refine}"
         ours_results[key] = {
             "segmentation_s": round(t_seg, 2),
             "iou_vs_reference_masks": {"min": round(min(ious), 4), "mean": round(float(np.mean(ious)), 4)},

@@ -15,6 +15,9 @@ none). Measures:
   and against the reference masks; a plot (``bench/out/realdata_studio_silhouette_error.png``);
 - drift: the slope of the per-frame error (mean over cameras) over the sequence, per 100 frames
   (least squares), and the error of the first and last tenth of the frames;
+- the same for the EM meshes without the per-frame surface detail (``track/detail.py``, on by
+  default: each output mesh offset onto its frame's hull), tracked again from the same recon
+  with ``mvtrack track --no-surface-detail``;
 - the same error for the tracker's reference mesh left unmoved (how far the subject itself
   strays from frame 0's pose: what a tracker that followed nothing would score);
 - seconds per frame per stage: per frame in a worker (``s_per_frame``), stage wall time over
@@ -161,6 +164,28 @@ def errors_of_unmoved_reference(run: Path, scene) -> np.ndarray:
     return err
 
 
+def track_without_detail(run: Path, out: Path, preset: str) -> float:
+    """Track and evaluate again in ``out`` (recon and silhouettes linked from ``run``) with the
+    surface detail off; the seconds of that track stage."""
+    from mvtrack.cli import main as cli
+    from recon.fileio import read_json, write_json
+
+    if out.exists():
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    for name in ("recon", "silhouettes"):
+        os.symlink(run / name, out / name)
+    meta = read_json(run / "run.json")
+    write_json(out / "run.json", {k: v for k, v in meta.items() if k not in ("track", "eval")})
+    t0 = time.perf_counter()
+    if cli(["track", str(out), "-q", "--preset", preset, "--no-surface-detail", "--force"]) != 0:
+        raise SystemExit("track --no-surface-detail failed")
+    seconds = time.perf_counter() - t0
+    if cli(["eval", str(out), "-q", "--no-video"]) != 0:
+        raise SystemExit("eval of the EM-only run failed")
+    return seconds
+
+
 def errors_from_csv(path: Path, n_frames: int, cameras: list[str]) -> np.ndarray:
     """(T, C) silhouette error of an eval CSV (NaN where absent)."""
     from eval.io import read_silhouette_csv
@@ -228,15 +253,21 @@ def plot(frames_src, curves: dict, path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(curves), figsize=(6 * len(curves), 3.6), sharey=True)
-    for ax, (name, (err, cams)) in zip(np.atleast_1d(axes), curves.items(), strict=True):
+    ncols = min(3, len(curves))
+    nrows = -(-len(curves) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(6 * ncols, 3.4 * nrows), sharey=True, squeeze=False)
+    axes = axes.ravel()
+    for ax in axes[len(curves):]:
+        ax.set_visible(False)
+    for ax, (name, (err, cams)) in zip(axes, curves.items()):
         for i, c in enumerate(cams):
             ax.plot(frames_src, 100 * err[:, i], lw=0.9, label=c)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("frame")
         ax.grid(alpha=0.3)
-    np.atleast_1d(axes)[0].set_ylabel("silhouette error (% of mask)")
-    np.atleast_1d(axes)[0].legend(fontsize=7)
+    for ax in axes[::ncols]:
+        ax.set_ylabel("silhouette error (% of mask)")
+    axes[0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -301,8 +332,13 @@ def main() -> None:
     track_ref = errors_vs_reference(run, "track", scene)
     hull_ref = errors_vs_reference(run, "recon", scene)
     unmoved = errors_of_unmoved_reference(run, scene)
+    run_em = work / f"run_{args.preset}_every{args.every}_em_only"
+    t_em = track_without_detail(run, run_em, args.preset)
+    em_ours = errors_from_csv(run_em / "eval" / "silhouette_error.csv", n, cams)
+    em_ref = errors_vs_reference(run_em, "track", scene)
     plot(frames_src, {"visual hulls vs our silhouettes": (hull_ours, cams),
                       "tracked mesh vs our silhouettes": (track_ours, cams),
+                      "EM meshes (no surface detail) vs our silhouettes": (em_ours, cams),
                       "reference mesh left unmoved vs our silhouettes": (unmoved, cams),
                       "tracked mesh vs reference masks": (track_ref, cams)},
          PLOT, f"uu-sitting-person, {n} frames (every {args.every}), preset {args.preset}")
@@ -344,6 +380,10 @@ def main() -> None:
         "hull_vs_reference_masks": drift(hull_ref, frames_src),
         "tracked_vs_reference_masks": drift(track_ref, frames_src),
         "unmoved_reference_vs_our_silhouettes": drift(unmoved, frames_src),
+        "em_only_no_surface_detail": {"track_s_per_frame": round(t_em / n, 3),
+                                      "tracked_vs_our_silhouettes": drift(em_ours, frames_src),
+                                      "tracked_vs_reference_masks": drift(em_ref, frames_src),
+                                      "per_camera_vs_our_silhouettes": per_camera(em_ours, cams)},
         "tracked_per_camera_vs_our_silhouettes": per_camera(track_ours, cams),
         "tracked_per_camera_vs_reference_masks": per_camera(track_ref, cams),
         "track_flagged_frames": sum(r.get("status") in ("no_data", "diverged") for r in tracked.values()),

@@ -29,7 +29,8 @@ def add_parser(sub, parents):
                        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scene", help="scene directory (calibration.json + videos or images)")
     p.add_argument("run", help="run directory (created; reused to resume)")
-    p.add_argument("--config", help="TOML/JSON file with [segmentation] [carving] [meshing] [track] [sequence] [eval]")
+    p.add_argument("--config", help="TOML/JSON file with [segmentation] [carving] [meshing] [track] [sequence] "
+                   "[refine] [detail] [eval]")
     p.add_argument("--preset", choices=PRESETS, help="base preset (default: default)")
     p.add_argument("--force", action="store_true", help="accept a config that differs from the run's")
     p.add_argument("--workers", type=int, help="local processes for recon (default: all cores)")
@@ -37,6 +38,9 @@ def add_parser(sub, parents):
     p.add_argument("--stages", default=",".join(STAGES), help="comma-separated subset of recon,track,eval")
     p.add_argument("--refine-silhouettes", action="store_true",
                    help="after EM, pull the mesh onto the input silhouettes (sets [refine] enabled = true)")
+    p.add_argument("--no-surface-detail", action="store_true",
+                   help="write the EM meshes as they are, not offset onto each frame's hull "
+                   "(sets [detail] enabled = false)")
     p.add_argument("--floor-z", type=float, metavar="Z",
                    help="clip the volume at this floor height (metres, world z); "
                    "default: z = 0 when scene.json says up = z")
@@ -54,6 +58,7 @@ def run(args) -> int:
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
     cfg = load_config_with(args.config, args.preset, {
         "refine": {"enabled": True if args.refine_silhouettes else None},
+        "detail": {"enabled": False if args.no_surface_detail else None},
         "carving": {"floor_z": args.floor_z, "tolerance_px": args.tolerance_px},
     }, what="run options")
     out = run_pipeline(args.scene, args.run, cfg, force=args.force, workers=args.workers,

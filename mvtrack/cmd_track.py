@@ -15,6 +15,7 @@ EXAMPLES = """examples:
   mvtrack track runs/dancer --reference body.obj    a template mesh, fitted to frame 0 first
   mvtrack track runs/dancer --patch-size 3 --max-iters 20
   mvtrack track runs/dancer --refine-silhouettes     pull each frame onto the silhouettes after EM
+  mvtrack track runs/dancer --no-surface-detail --force   the EM meshes without the per-frame detail
 Rerunning continues after the last complete frame.
 """
 
@@ -25,7 +26,7 @@ def add_parser(sub, parents):
                        "run/recon with the probabilistic patch-based EM of Cagniart, Boyer and Ilic (2010).",
                        epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run", help="run directory holding recon/")
-    p.add_argument("--config", help="TOML/JSON config file (sections [track], [sequence], [refine])")
+    p.add_argument("--config", help="TOML/JSON config file (sections [track], [sequence], [refine], [detail])")
     p.add_argument("--force", action="store_true",
                    help="recompute track/ (and eval/) when they were made with a different config")
     p.add_argument("--preset", choices=("fast", "default", "quality"), help="base preset (default: default)")
@@ -37,6 +38,9 @@ def add_parser(sub, parents):
     p.add_argument("--refine-silhouettes", action="store_true",
                    help="after each frame's EM, fit the mesh to the input silhouettes ([refine] section; "
                    "the EM meshes are kept in RUN/track_em/)")
+    p.add_argument("--no-surface-detail", action="store_true",
+                   help="write the EM (or refined) meshes as they are; by default each is offset along its "
+                   "normals onto its frame's hull ([detail] section; the next frame starts from the motions)")
     p.set_defaults(func=run)
     return p
 
@@ -47,6 +51,7 @@ def resolve(args):
         "track": {"patch_size": args.patch_size, "max_iters": args.max_iters, "mode": args.mode},
         "sequence": {"reference": args.reference, "reference_vertices": args.reference_vertices},
         "refine": {"enabled": True if args.refine_silhouettes else None},
+        "detail": {"enabled": False if args.no_surface_detail else None},
     }, what="track options")
     ref = cfg.sequence.reference
     if ref not in ("frame0", "auto") and not Path(ref).is_file():

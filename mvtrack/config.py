@@ -1,7 +1,7 @@
 """The pipeline's configuration: one section per stage, loaded from TOML or JSON presets.
 
 A config file has one table per stage (``[segmentation]``, ``[carving]``, ``[meshing]``,
-``[track]``, ``[sequence]``, ``[refine]``, ``[eval]``); every key is an option of that stage's
+``[track]``, ``[sequence]``, ``[refine]``, ``[detail]``, ``[eval]``); every key is an option of that stage's
 frozen config dataclass, and
 missing keys take the dataclass defaults. Presets (``fast``, ``default``, ``quality``) are such
 files shipped in ``mvtrack/presets/``. The resolved config is saved in ``run.json`` with every run.
@@ -22,6 +22,7 @@ from eval.config import EvalConfig
 from mvtrack.track_stage import SequenceConfig
 from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 from track.config import TrackConfig
+from track.detail import DetailConfig
 from track.refine import RefineConfig
 
 __all__ = ["PipelineConfig", "PRESETS", "load_config", "load_config_with", "preset_text"]
@@ -39,6 +40,7 @@ class PipelineConfig:
     track: TrackConfig = dataclasses.field(default_factory=TrackConfig)
     sequence: SequenceConfig = dataclasses.field(default_factory=SequenceConfig)
     refine: RefineConfig = dataclasses.field(default_factory=RefineConfig)
+    detail: DetailConfig = dataclasses.field(default_factory=DetailConfig)
     eval: EvalConfig = dataclasses.field(default_factory=EvalConfig)
 
     def to_dict(self) -> dict[str, Any]:

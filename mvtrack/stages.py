@@ -24,7 +24,7 @@ __all__ = ["STAGES", "STAGE_OUTPUTS", "STAGE_SECTIONS", "recon_stage", "remove_o
 
 STAGES = ("recon", "track", "eval")
 # config sections each stage depends on, and the run sub-directories it owns
-STAGE_SECTIONS = {"recon": ("segmentation", "carving", "meshing"), "track": ("track", "sequence", "refine"),
+STAGE_SECTIONS = {"recon": ("segmentation", "carving", "meshing"), "track": ("track", "sequence", "refine", "detail"),
                   "eval": ("eval",)}
 STAGE_OUTPUTS = {"recon": ("silhouettes", "recon"), "track": ("track", "track_em"), "eval": ("eval",)}
 
@@ -116,7 +116,7 @@ def track_stage(rd: RunDir, cfg: PipelineConfig, *, fps: float | None = None, fo
     t0 = time.perf_counter()
     stage_config = _check_resume(rd, cfg, "track", force)
     result = run_track_stage(rd.root, cfg.track, cfg.sequence, progress=progress, fps=fps, refine=cfg.refine,
-                             bounds=_recon_box(rd))
+                             detail=cfg.detail, bounds=_recon_box(rd))
     section = {"config": stage_config,
                "seconds": round(time.perf_counter() - t0, 3), **result}
     rd.update(versions=versions(), track=section)

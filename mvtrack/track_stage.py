@@ -39,8 +39,9 @@ from recon.meshio import read_mesh, read_points, write_mesh
 from recon.raster import rasterize
 from track.config import TrackConfig
 from track.deform import Motions
+from track.detail import DetailConfig, SurfaceDetail
 from track.em import Tracker
-from track.mesh import Reference
+from track.mesh import Reference, vertex_normals
 from track.refine import RefineConfig, refine_silhouettes
 
 __all__ = ["SequenceConfig", "run_track_stage", "recon_frames"]
@@ -202,9 +203,19 @@ def _refine(sil: _Silhouettes, tracker: Tracker, motions: Motions, t: int, cfg: 
     return res.motions, rec
 
 
+def _detail(layout: RunLayout, t: int, vertices: np.ndarray, step: SurfaceDetail) -> tuple[np.ndarray, dict]:
+    """One frame's surface detail onto its hull mesh; the vertices and the frame record's ``detail``."""
+    t0 = time.perf_counter()
+    hull_v, hull_f = read_mesh(layout.recon_mesh(t))
+    out = step(vertices, hull_v, vertex_normals(hull_v, hull_f))
+    moved = np.linalg.norm(out - vertices, axis=1)
+    return out, {"mean_offset_m": round(float(moved.mean()), 6), "max_offset_m": round(float(moved.max()), 6),
+                 "seconds": round(time.perf_counter() - t0, 4)}
+
+
 def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfig, *,
                     progress: Callable | None = None, fps: float | None = None,
-                    refine: RefineConfig | None = None,
+                    refine: RefineConfig | None = None, detail: DetailConfig | None = None,
                     bounds: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """Track every recon frame of a run; resumes from the last complete frame.
 
@@ -224,6 +235,9 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     refine : RefineConfig, optional
         Silhouette refinement after each frame's EM when ``enabled`` (off by default); the
         refined motions start the next frame when ``seed_next_frame``.
+    detail : DetailConfig, optional
+        Per-frame surface detail onto the frame's hull when ``enabled`` (the default); the
+        output meshes carry it, the next frame starts from the motions without it.
 
     Returns
     -------
@@ -250,17 +264,21 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     tracker = Tracker(ref, track, bounds=bounds)
     refine = refine or RefineConfig()
     sil = _Silhouettes(layout) if refine.enabled else None
+    detail = detail if detail is not None else DetailConfig()
+    detail_step = SurfaceDetail(ref.faces, len(ref.vertices), tracker.mean_edge, config=detail) \
+        if detail.enabled else None
     good = tracker.rest_motions()
     rigidity_history: list[float] = []
     records: dict[str, dict] = {}
     order = tracking_order(frames, start)
     backward_from = start - 1 if start > frames[0] else None
     start_motions = None
+    held = start_held = None  # the last good frame's output vertices (detail included), held by hard frames
     bar = progress(order, total=len(order), desc="track") if progress else order
     for t in bar:
         key = f"{t:06d}"
         if t == backward_from:  # the backward pass starts from the reference frame's pose
-            good = start_motions
+            good, held = start_motions, start_held
         mesh_path = layout.track_mesh(t)
         if mesh_path.is_file() and _state_path(layout, t).is_file():
             st = load_npz(_state_path(layout, t))
@@ -269,10 +287,11 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                     good = Motions(st["em_rotations"], st["em_centres"])
                 else:
                     good = Motions(st["rotations"], st["centres"])
+                held = st["vertices"]
                 rigidity_history.append(float(st["energy_rigidity"]))
             records[key] = {"status": "skipped", "was": str(st["status"].item())}
             if t == start:
-                start_motions = good
+                start_motions, start_held = good, held
             continue
         t0 = time.perf_counter()
         obs = _load_observations(layout, t)
@@ -311,6 +330,12 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                 if refine.seed_next_frame:
                     good = motions
         vertices = tracker.vertices_of(motions)
+        if status == "ok":
+            if detail_step is not None:
+                vertices, rec["detail"] = _detail(layout, t, vertices, detail_step)
+            held = vertices
+        elif held is not None:
+            vertices = held
         save_npz(_state_path(layout, t), rotations=motions.rotations, centres=motions.centres,
                  vertices=vertices, status=np.array(status),
                  energy_rigidity=np.array(float(np.sum(rec.get("energy_rigidity", np.nan)))), **extra)
@@ -318,7 +343,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         rec.update(status=status, seconds=round(time.perf_counter() - t0, 4))
         records[key] = rec
         if t == start:
-            start_motions = good
+            start_motions, start_held = good, held
         if status != "ok":
             why = rec.get("reason", "no observations")
             log.warning("frame %d: %s (%s); holding the last good pose", t, status, why)

@@ -14,6 +14,7 @@ from checks import check_positive
 __all__ = ["SegmentationConfig", "CarvingConfig", "MeshingConfig"]
 
 SEGMENTATION_METHODS = ("auto", "plate", "mog2", "given")
+SEGMENTATION_REFINES = ("none", "grabcut")
 
 
 def _check_int(value, name: str, *, minimum: int) -> None:
@@ -56,6 +57,28 @@ class SegmentationConfig:
         Background holes inside the silhouette smaller than this (pixels) are filled.
     min_blob_area : int
         Foreground components smaller than this (pixels) are removed.
+    refine : {"none", "grabcut"}
+        ``grabcut`` (``plate`` only): after the threshold and its clean-up, an edge- and
+        colour-aware cut (OpenCV GrabCut, initialised from the mask) removes dim regions the
+        threshold let through that are attached to the subject across a strong edge (a lit fold
+        of a dark backdrop touching a bright subject), which no component filter can drop
+        (docs/recon.md). Off (``none``) by default; other methods with ``grabcut`` raise
+        ``InputError``.
+    refine_core_factor : float
+        Sure foreground of the cut: mask pixels whose colour distance exceeds this multiple
+        (> 1) of ``color_threshold``, eroded by 3 px; they keep their label whatever the cut.
+    refine_band : int
+        Pixels (>= 1) around the mask the cut may add to the silhouette (probable background,
+        where the background colour model samples the surroundings); beyond them, sure
+        background. Wider bands can keep a large dim region (docs/recon.md).
+    refine_iterations : int
+        GrabCut iterations (>= 1: colour model re-estimation and graph cut).
+    refine_min_radius, refine_min_area : int
+        The cut decides which regions are subject, the threshold where their outline is: the
+        threshold mask loses a region the cut rejects only where that region contains a disk of
+        ``refine_min_radius`` px (>= 1; opening, plus its fringe within that radius) and the
+        region has at least ``refine_min_area`` pixels. The cut alone shaves a pixel or two off
+        dim outlines and thin dim parts, which shrinks the hull seen by every other camera.
     mog2_var_threshold : float
         MOG2 ``varThreshold`` (squared Mahalanobis distance).
     mog2_train_repeats : int
@@ -87,6 +110,12 @@ class SegmentationConfig:
     close_radius: int = 2
     max_hole_area: int = 400
     min_blob_area: int = 150
+    refine: str = "none"
+    refine_core_factor: float = 3.0
+    refine_band: int = 10
+    refine_iterations: int = 5
+    refine_min_radius: int = 3
+    refine_min_area: int = 400
     mog2_var_threshold: float = 25.0
     mog2_train_repeats: int = 20
     consistency: bool = True
@@ -110,6 +139,19 @@ class SegmentationConfig:
         for name in ("open_radius", "close_radius", "max_hole_area", "min_blob_area"):
             _check_int(getattr(self, name), name, minimum=0)
         _check_int(self.mog2_train_repeats, "mog2_train_repeats", minimum=1)
+        if self.refine not in SEGMENTATION_REFINES:
+            raise ValueError(f"refine: expected one of {SEGMENTATION_REFINES}, got {self.refine!r}")
+        is_number = isinstance(self.refine_core_factor, (int, float)) and not isinstance(
+            self.refine_core_factor, bool
+        )
+        if not is_number or not 1 < self.refine_core_factor < math.inf:
+            raise ValueError(
+                f"refine_core_factor: expected a finite number > 1, got {self.refine_core_factor!r}"
+            )
+        _check_int(self.refine_band, "refine_band", minimum=1)
+        _check_int(self.refine_iterations, "refine_iterations", minimum=1)
+        _check_int(self.refine_min_radius, "refine_min_radius", minimum=1)
+        _check_int(self.refine_min_area, "refine_min_area", minimum=0)
         for name in ("consistency", "consistency_recarve"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected a bool, got {getattr(self, name)!r}")

@@ -8,6 +8,16 @@ a cast **shadow**, not foreground, when it is the background colour dimmed: its 
 ``|I - r B| / |B|`` is at most ``shadow_chroma``. Then: opening and closing, filling holes
 smaller than ``max_hole_area``, removing blobs smaller than ``min_blob_area``.
 
+Optional refinement (``refine="grabcut"``, plate model only): a threshold lets through dim
+background that differs from the plate (a lit fold of a dark backdrop cloth) and, when that
+region touches the subject, no component filter can separate them. OpenCV GrabCut, initialised
+with the mask (sure foreground: the eroded pixels far above the threshold; probable foreground:
+the mask; probable background: a band around it; sure background: the rest), re-labels the
+uncertain pixels with colour models of both sides and a contrast-sensitive smoothness term, so
+its cut follows the strong edge between the subject and the dim region. The cut only decides
+regions: the mask loses what the cut rejects where that is thick (contains a disk of
+``refine_min_radius``) and large (``refine_min_area``); the pixels the cut adds are kept.
+
 MOG2 (``method="mog2"``) learns a Gaussian mixture per pixel from the plate frames and is then
 frozen (``learningRate=0``): a subtractor that keeps learning absorbs a subject who stands still.
 """
@@ -26,6 +36,8 @@ __all__ = [
     "PlateModel",
     "plate_foreground",
     "clean_mask",
+    "plate_distance",
+    "grabcut_refine",
     "Mog2Model",
     "Segmenter",
     "resolve_method",
@@ -83,9 +95,7 @@ def plate_foreground(image: np.ndarray, model: PlateModel, config: SegmentationC
     img = check_array(image, "image", shape=model.mean.shape, dtype=np.float32)
     B = model.mean
     # squared RMS distance in deviations, compared squared (no square root per pixel)
-    z = (img - B) / model.std
-    dist2 = np.einsum("hwc,hwc->hw", z, z)
-    cand = dist2 > np.float32(3.0 * config.color_threshold**2)
+    cand = _distance2(img, model) > np.float32(3.0 * config.color_threshold**2)
     shadow = np.zeros_like(cand)
     # the shadow test only on the candidates (a few % of the pixels)
     idx = np.flatnonzero(cand)
@@ -100,6 +110,19 @@ def plate_foreground(image: np.ndarray, model: PlateModel, config: SegmentationC
         is_shadow = (ratio >= lo) & (ratio <= hi) & (chroma2 <= np.float32(config.shadow_chroma**2))
         shadow.reshape(-1)[idx[is_shadow]] = True
     return cand & ~shadow, shadow
+
+
+def _distance2(img: np.ndarray, model: PlateModel) -> np.ndarray:
+    """(H, W) float32 sum over channels of squared differences to the mean, in deviations."""
+    z = (img - model.mean) / model.std
+    return np.einsum("hwc,hwc->hw", z, z)
+
+
+def plate_distance(image: np.ndarray, model: PlateModel) -> np.ndarray:
+    """(H, W) float32 RMS colour distance of an (H, W, 3) uint8 RGB frame to the plate, in
+    per-pixel deviations (what ``color_threshold`` is compared with)."""
+    img = check_array(image, "image", shape=model.mean.shape, dtype=np.float32)
+    return np.sqrt(_distance2(img, model) / np.float32(3.0))
 
 
 def _disk(radius: int) -> np.ndarray:
@@ -130,6 +153,65 @@ def clean_mask(mask: np.ndarray, config: SegmentationConfig) -> np.ndarray:
         if small.size:
             m[np.isin(lab, small)] = 0
     return m > 0
+
+
+_CORE_ERODE_PX = 3  # outline pixels mix subject and background: never sure foreground
+
+
+def grabcut_refine(image: np.ndarray, mask: np.ndarray, core: np.ndarray, config: SegmentationConfig):
+    """Edge- and colour-aware refinement of a threshold mask (OpenCV GrabCut, see module doc).
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        RGB frame.
+    mask : (H, W) bool
+        The cleaned threshold mask (probable foreground).
+    core : (H, W) bool
+        Pixels far from the background (sure foreground once inside ``mask`` and eroded).
+    config : SegmentationConfig
+        ``refine_band``, ``refine_iterations``, ``refine_min_radius``, ``refine_min_area``.
+
+    Returns
+    -------
+    (H, W) bool
+        The refined mask (not cleaned again); ``mask`` itself when it is empty or leaves no
+        background (nothing to learn a colour model from).
+    """
+    img = check_array(image, "image", shape=(None, None, 3), dtype=np.uint8)
+    m = check_array(mask, "mask", shape=img.shape[:2], dtype=bool)
+    c = check_array(core, "core", shape=img.shape[:2], dtype=bool)
+    band = cv2.dilate(m.astype(np.uint8), _disk(config.refine_band)) > 0
+    if not m.any() or band.all():
+        return m
+    # GrabCut on the band's bounding box plus one band of sure background: the background model
+    # is learned near the subject (a whole frame of far background swamps the few colours that
+    # matter, such as the backdrop next to the subject; measured in docs/recon.md), and faster
+    ys, xs = np.nonzero(band)
+    pad = config.refine_band
+    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, m.shape[0])
+    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, m.shape[1])
+    crop = (slice(y0, y1), slice(x0, x1))
+    labels = np.full((y1 - y0, x1 - x0), cv2.GC_BGD, np.uint8)
+    labels[band[crop]] = cv2.GC_PR_BGD
+    labels[m[crop]] = cv2.GC_PR_FGD
+    sure = cv2.erode((c & m).astype(np.uint8), _disk(_CORE_ERODE_PX)) > 0
+    labels[sure[crop]] = cv2.GC_FGD
+    bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
+    bgr = np.ascontiguousarray(img[crop][..., ::-1])
+    cv2.grabCut(bgr, labels, None, bgd, fgd, config.refine_iterations, cv2.GC_INIT_WITH_MASK)
+    cut = np.zeros_like(m)
+    cut[crop] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
+    # only thick, large rejected regions leave the mask: the cut shaves dim outlines and thin
+    # dim parts (a pixel lost in one view is volume lost in all), the threshold keeps them
+    rejected = (m & ~cut).astype(np.uint8)
+    disk = _disk(config.refine_min_radius)
+    thick = cv2.morphologyEx(rejected, cv2.MORPH_OPEN, disk)
+    _, lab, stats, _ = cv2.connectedComponentsWithStats(thick, connectivity=8)
+    large = np.nonzero(stats[:, cv2.CC_STAT_AREA] >= config.refine_min_area)[0]
+    thick = np.isin(lab, large[large > 0]).astype(np.uint8)
+    removed = (cv2.dilate(thick, disk) > 0) & (rejected > 0)
+    return (m & ~removed) | cut
 
 
 class Mog2Model:
@@ -168,6 +250,11 @@ def resolve_method(config: SegmentationConfig, scene) -> str:
         method = "given" if scene.has_masks else "plate"
     if method == "given" and not scene.has_masks:
         raise InputError(f"{scene.root}: segmentation 'given' needs masks/<camera>/NNNNNN.png")
+    if config.refine != "none" and method != "plate":
+        raise InputError(
+            f"{scene.root}: segmentation refine={config.refine!r} needs method 'plate' "
+            f"(the colour distance to the plate marks its sure foreground), not {method!r}"
+        )
     if method in ("plate", "mog2"):
         if not scene.has_background:
             raise InputError(
@@ -212,8 +299,10 @@ class Segmenter:
             return self.scene.given_mask(camera, t)
         image = self.scene.frame(camera, t)
         model = self._model(camera)
-        if self.method == "plate":
-            raw = plate_foreground(image, model, self.config)[0]
-        else:
-            raw = model.foreground(image)
-        return clean_mask(raw, self.config)
+        if self.method != "plate":
+            return clean_mask(model.foreground(image), self.config)
+        mask = clean_mask(plate_foreground(image, model, self.config)[0], self.config)
+        if self.config.refine == "grabcut":
+            core = plate_distance(image, model) > self.config.refine_core_factor * self.config.color_threshold
+            mask = clean_mask(grabcut_refine(image, mask, core, self.config), self.config)
+        return mask

@@ -137,3 +137,32 @@ def test_track_stage_refuses_to_resume_with_another_config_unless_forced(tmp_pat
         again = track_stage(rd, other, force=True)
     assert all(r["status"] == "ok" for r in again["frames"].values())  # recomputed, none skipped
     assert again["reference"]["patches"] > first["reference"]["patches"]  # smaller patches: more of them
+
+
+def test_surface_detail_shapes_the_output_only(tmp_path):
+    """The detail moves the written meshes onto each frame's hull; the motions (the next frame's
+    start) are the EM's, bit for bit, so the detail cannot accumulate over the sequence."""
+    from recon.fileio import load_npz
+    from track.detail import DetailConfig
+
+    verts, faces = _sphere_sequence(n_frames=4)
+    runs = {}
+    for name, detail in (("plain", DetailConfig(enabled=False)), ("detail", DetailConfig())):
+        lay = _write_recon(tmp_path / name, verts, faces)
+        for t in range(1, 4):  # hull meshes 1 cm larger than the points the EM fits
+            s = trimesh.creation.icosphere(subdivisions=5, radius=0.31)
+            write_mesh(lay.recon_mesh(t), np.asarray(s.vertices) + verts[t].mean(0), np.asarray(s.faces))
+        out = run_track_stage(lay.root, TRACK, SEQ, detail=detail)
+        runs[name] = (lay, out)
+    lay_p, _ = runs["plain"]
+    lay_d, out_d = runs["detail"]
+    for t in range(1, 4):
+        sp, sd = (load_npz(lay.root / "track" / "state" / f"{t:06d}.npz") for lay in (lay_p, lay_d))
+        assert np.array_equal(sp["rotations"], sd["rotations"]) and np.array_equal(sp["centres"], sd["centres"])
+        v_p, _ = read_mesh(lay_p.track_mesh(t))
+        v_d, _ = read_mesh(lay_d.track_mesh(t))
+        r_p = np.linalg.norm(v_p - verts[t].mean(0), axis=1)
+        r_d = np.linalg.norm(v_d - verts[t].mean(0), axis=1)
+        # EM on the 0.30 m points: within 2 mm of 0.30; detail onto the 0.31 m hull: within 2 mm of it
+        assert abs(np.median(r_p) - 0.30) < 2e-3 and abs(np.median(r_d) - 0.31) < 2e-3
+        assert out_d["frames"][f"{t:06d}"]["detail"]["mean_offset_m"] > 5e-3
