@@ -39,7 +39,7 @@ from recon.meshio import read_mesh, read_points, write_mesh
 from recon.raster import rasterize
 from track.config import TrackConfig
 from track.deform import Motions
-from track.detail import DetailConfig, SurfaceDetail
+from track.detail import DetailConfig, SurfaceDetail, carry_offsets
 from track.em import Tracker
 from track.mesh import Reference, vertex_normals
 from track.refine import RefineConfig, refine_silhouettes
@@ -203,11 +203,12 @@ def _refine(sil: _Silhouettes, tracker: Tracker, motions: Motions, t: int, cfg: 
     return res.motions, rec
 
 
-def _detail(layout: RunLayout, t: int, vertices: np.ndarray, step: SurfaceDetail) -> tuple[np.ndarray, dict]:
+def _detail(layout: RunLayout, t: int, vertices: np.ndarray, step: SurfaceDetail, prior: np.ndarray | None
+            ) -> tuple[np.ndarray, dict]:
     """One frame's surface detail onto its hull mesh; the vertices and the frame record's ``detail``."""
     t0 = time.perf_counter()
     hull_v, hull_f = read_mesh(layout.recon_mesh(t))
-    out = step(vertices, hull_v, vertex_normals(hull_v, hull_f))
+    out = step(vertices, hull_v, vertex_normals(hull_v, hull_f), prior=prior)
     moved = np.linalg.norm(out - vertices, axis=1)
     return out, {"mean_offset_m": round(float(moved.mean()), 6), "max_offset_m": round(float(moved.max()), 6),
                  "seconds": round(time.perf_counter() - t0, 4)}
@@ -274,11 +275,12 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     backward_from = start - 1 if start > frames[0] else None
     start_motions = None
     held = start_held = None  # the last good frame's output vertices (detail included), held by hard frames
+    carried = start_carried = None  # the last good frame's detail displacements and patch rotations
     bar = progress(order, total=len(order), desc="track") if progress else order
     for t in bar:
         key = f"{t:06d}"
         if t == backward_from:  # the backward pass starts from the reference frame's pose
-            good, held = start_motions, start_held
+            good, held, carried = start_motions, start_held, start_carried
         mesh_path = layout.track_mesh(t)
         if mesh_path.is_file() and _state_path(layout, t).is_file():
             st = load_npz(_state_path(layout, t))
@@ -288,10 +290,11 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                 else:
                     good = Motions(st["rotations"], st["centres"])
                 held = st["vertices"]
+                carried = (st["detail_offsets"], st["rotations"]) if "detail_offsets" in st else None
                 rigidity_history.append(float(st["energy_rigidity"]))
             records[key] = {"status": "skipped", "was": str(st["status"].item())}
             if t == start:
-                start_motions, start_held = good, held
+                start_motions, start_held, start_carried = good, held, carried
             continue
         t0 = time.perf_counter()
         obs = _load_observations(layout, t)
@@ -332,7 +335,13 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         vertices = tracker.vertices_of(motions)
         if status == "ok":
             if detail_step is not None:
-                vertices, rec["detail"] = _detail(layout, t, vertices, detail_step)
+                prior = None if carried is None else carry_offsets(
+                    carried[0], carried[1], motions.rotations, tracker.patches.labels.astype(np.int64))
+                em_vertices = vertices
+                vertices, rec["detail"] = _detail(layout, t, em_vertices, detail_step, prior)
+                if detail.temporal_weight > 0:  # the next frame's prior (and the resume's)
+                    carried = (vertices - em_vertices, motions.rotations)
+                    extra["detail_offsets"] = carried[0]
             held = vertices
         elif held is not None:
             vertices = held
@@ -343,7 +352,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         rec.update(status=status, seconds=round(time.perf_counter() - t0, 4))
         records[key] = rec
         if t == start:
-            start_motions, start_held = good, held
+            start_motions, start_held, start_carried = good, held, carried
         if status != "ok":
             why = rec.get("reason", "no observations")
             log.warning("frame %d: %s (%s); holding the last good pose", t, status, why)

@@ -7,15 +7,22 @@ cameras, and a rubber mask or clothing changes shape. Measured on the 4-camera s
 (docs/tracking.md): the EM mesh of frame 420 lies 4.4 mm from that frame's hull on average
 (0.9 mm in frame 0) and its silhouette error is 5.0% against the hull's 1.8%.
 
-This step offsets each vertex along its normal onto the hull's surface, by least squares over
-point-to-plane rows from both sides, within ``max_distance``: each vertex towards the plane of
-its nearest hull vertex whose normal agrees, and each hull vertex pulling its nearest compatible
-mesh vertex (so hull parts the mesh does not cover yet attract it too). The offsets are
-smoothed over the mesh by a graph Laplacian (vertices without a match take their neighbours'
-offsets) and the step is repeated ``iterations`` times.
+This step displaces each output vertex by a 3-vector d_i, least squares over point-to-plane rows
+from both sides, within ``max_distance``:
 
-It changes the output mesh only: the next frame starts from the patch motions, so what it adds
-cannot accumulate over the sequence, and the faces are the reference's.
+- each mesh vertex towards the plane of its nearest hull vertex whose normal agrees;
+- each hull vertex pulling its nearest compatible mesh vertex towards its own plane (a mesh
+  vertex takes the mean of its rows), so hull parts the mesh does not cover yet attract it; the
+  hull normals differ from the vertex normal there, so features that turned (a head, a snout)
+  are moved along the surface too, not only along the normal;
+- a graph-Laplacian term on the displacements (``smoothness``);
+- a temporal term (``temporal_weight``) tying d_i to the previous frame's displacement carried
+  by the rotation of the vertex's patch (in the first frame it damps each round's step):
+  without it each frame's detail comes from its own hull alone, and the sequence jitters.
+
+Matches, normals and rows are recomputed ``iterations`` times. The step changes the output mesh
+only: the next frame's EM starts from the patch motions, so nothing it adds enters the
+tracking, and the faces are the reference's.
 """
 
 from __future__ import annotations
@@ -30,10 +37,11 @@ from scipy.spatial import cKDTree
 from checks import check_array, check_positive
 from track.mesh import edges_of, mean_edge_length, vertex_normals
 
-__all__ = ["DetailConfig", "SurfaceDetail", "surface_detail"]
+__all__ = ["DetailConfig", "SurfaceDetail", "carry_offsets", "surface_detail"]
 
-_NEIGHBOURS = 8  # hull vertices examined per mesh vertex for a compatible normal
-_TIE = 1e-6  # keeps (W + lambda L) definite on components without any match (offset 0 there)
+_NEIGHBOURS = 8  # candidates examined per query for a compatible normal
+_TIE = 1e-3  # keeps the system definite (and CG quick) where nothing matches: far from any
+# match a displacement fades over ~sqrt(smoothness / _TIE) = 10 edges
 
 
 @dataclass(frozen=True)
@@ -44,25 +52,39 @@ class DetailConfig:
     ----------
     enabled : bool
         Apply it to every tracked frame (the default). Measured on the 60-frame dancer (8
-        cameras): silhouette error 5.3% -> 2.3%, distance to the true surface 5.6 -> 4.8 mm,
-        vertex error unchanged, 0.9 mm more frame-to-frame jitter (docs/tracking.md).
+        cameras), against the EM meshes: silhouette error 5.3% -> 1.2%, distance to the true
+        surface 5.6 -> 4.3 mm, vertex error 19.3 -> 18.8 mm, frame-to-frame jitter 2 mm more;
+        on the 4-camera studio the tracked silhouette error stays flat (docs/tracking.md).
     iterations : int
-        Match-and-offset rounds (normals and matches are recomputed each round).
+        Match-and-displace rounds (normals and matches are recomputed each round).
     smoothness : float
         Weight of the Laplacian term against the unit data term per matched vertex: larger keeps
-        the offsets smoother (fewer single-vertex spikes), smaller follows the hull closer.
+        the displacements smoother, smaller follows the hull closer.
     max_distance : float
         A hull vertex farther than this (multiples of the mesh's mean edge length) is no match;
-        also the largest offset per round.
+        also the largest displacement per round.
     normal_threshold : float
         A hull vertex and a mesh vertex match when their normals' dot product exceeds this.
+    temporal_weight : float
+        Weight of the previous frame's displacement (carried by the patch rotation) against
+        the unit data term; 0 (the default) makes every frame independent. 2 removes the extra
+        jitter on the dancer but doubles its silhouette error, and on the studio the carried
+        displacements drift along the surface (silhouette error +0.25% per 100 frames instead
+        of +0.06%).
+    tangential_weight : float
+        Weight of a term against each round's displacement along the surface (orthogonal to
+        the vertex normal), which point-to-plane rows constrain only weakly: free (0, the
+        default) it follows turned features best and slides about from frame to frame; on the
+        dancer 0.2 takes 0.8 mm off the jitter and adds 0.5 points of silhouette error.
     """
 
     enabled: bool = True
-    iterations: int = 2
+    iterations: int = 4
     smoothness: float = 0.1
-    max_distance: float = 1.0
+    max_distance: float = 2.0
     normal_threshold: float = 0.5
+    temporal_weight: float = 0.0
+    tangential_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -71,6 +93,8 @@ class DetailConfig:
             raise ValueError(f"iterations: expected an integer >= 1, got {self.iterations!r}")
         check_positive(self.smoothness, "smoothness")
         check_positive(self.max_distance, "max_distance")
+        check_positive(self.temporal_weight, "temporal_weight", allow_zero=True)
+        check_positive(self.tangential_weight, "tangential_weight", allow_zero=True)
         if not 0.0 < self.normal_threshold < 1.0:
             raise ValueError(f"normal_threshold: expected a cosine in (0, 1), got {self.normal_threshold!r}")
 
@@ -81,6 +105,31 @@ def _laplacian(faces: np.ndarray, n: int) -> sp.csr_matrix:
     adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     adj = (adj + adj.T).tocsr()
     return (sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj).tocsr()
+
+
+def carry_offsets(offsets: np.ndarray, rotations_from: np.ndarray, rotations_to: np.ndarray,
+                  labels: np.ndarray) -> np.ndarray:
+    """Carry per-vertex displacements from one frame to the next by their patches' rotations.
+
+    Parameters
+    ----------
+    offsets : (V, 3) float64
+        Displacements of the previous frame (world).
+    rotations_from, rotations_to : (P, 3, 3) float64
+        The patch rotations of the previous and of the current frame.
+    labels : (V,) int64
+        Each vertex's patch.
+
+    Returns
+    -------
+    (V, 3) float64
+        ``R_k(to) R_k(from)^T d`` per vertex.
+    """
+    d = check_array(offsets, "offsets", shape=(None, 3))
+    r0 = check_array(rotations_from, "rotations_from", shape=(None, 3, 3))
+    r1 = check_array(rotations_to, "rotations_to", shape=r0.shape)
+    k = check_array(labels, "labels", shape=(d.shape[0],), dtype=np.int64)
+    return np.einsum("vij,vkj,vk->vi", r1[k], r0[k], d)
 
 
 class SurfaceDetail:
@@ -106,57 +155,90 @@ class SurfaceDetail:
         check_positive(mean_edge, "mean_edge")
         self.n = int(n_vertices)
         self.reach = self.config.max_distance * float(mean_edge)
-        self.smooth = (self.config.smoothness * _laplacian(self.faces, self.n)
-                       + _TIE * sp.identity(self.n)).tocsr()
+        fixed = self.config.temporal_weight + _TIE
+        lap = _laplacian(self.faces, self.n)
+        self.base = (self.config.smoothness * sp.kron(lap, sp.identity(3))
+                     + fixed * sp.identity(3 * self.n)).tocsr()
 
-    def __call__(self, vertices: np.ndarray, target_vertices: np.ndarray,
-                 target_normals: np.ndarray) -> np.ndarray:
-        """The displaced (V, 3) float64 vertices (see ``surface_detail``)."""
+    def __call__(self, vertices: np.ndarray, target_vertices: np.ndarray, target_normals: np.ndarray,
+                 *, prior: np.ndarray | None = None) -> np.ndarray:
+        """The displaced vertices.
+
+        Parameters
+        ----------
+        vertices : (V, 3) float64
+        target_vertices : (N, 3) float64
+            The frame's hull mesh vertices (dense: rows use the nearest one's plane).
+        target_normals : (N, 3) float64
+            Their outward unit normals.
+        prior : (V, 3) float64, optional
+            The previous frame's displacements carried to this one (``carry_offsets``). Without
+            it (the first frame) the temporal term damps each round's step instead.
+
+        Returns
+        -------
+        (V, 3) float64
+        """
         v = check_array(vertices, "vertices", shape=(self.n, 3))
         p = check_array(target_vertices, "target_vertices", shape=(None, 3))
         nrm = check_array(target_normals, "target_normals", shape=(p.shape[0], 3))
         if len(p) == 0:
             raise ValueError("target_vertices: the target surface has no vertices")
-        return self._run(v, p, nrm)
+        if prior is not None:
+            prior = check_array(prior, "prior", shape=(self.n, 3))
+        return self._run(v, p, nrm, prior)
 
-    def _run(self, v: np.ndarray, p: np.ndarray, nrm: np.ndarray) -> np.ndarray:
+    def _run(self, v: np.ndarray, p: np.ndarray, nrm: np.ndarray, prior: np.ndarray | None) -> np.ndarray:
         cfg, n = self.config, self.n
         hull_tree = cKDTree(p)
         x = v.copy()
         for _ in range(cfg.iterations):
             normals = vertex_normals(x, self.faces)
-            # rows (c, b): the plane of hull point y is reached from vertex i by the offset s
-            # along the vertex normal when c s = b, c = n_y . n_i, b = n_y . (y - x_i)
+            # a row (i, m, b, w): w (m . d_i - b)^2, the plane (point y, normal m) reached from x_i
             hit, j = _nearest_compatible(x, normals, hull_tree, nrm, self.reach, cfg.normal_threshold)
-            c = np.where(hit, np.einsum("vc,vc->v", nrm[j], normals), 0.0)
-            b = np.where(hit, np.einsum("vc,vc->v", p[j] - x, nrm[j]), 0.0)
-            diag, rhs = c * c, c * b
-            # and from the hull's side: each hull vertex pulls its nearest compatible mesh
-            # vertex, so hull parts the mesh does not reach yet still attract it; a mesh vertex
-            # takes the mean of its hull rows (there are ~N/V of them) to weigh both sides alike
+            i1, m1 = np.nonzero(hit)[0], nrm[j[hit]]
+            b1 = np.einsum("vc,vc->v", p[j[hit]] - x[hit], m1)
             hit2, i = _nearest_compatible(p, nrm, cKDTree(x), normals, self.reach, cfg.normal_threshold)
-            i, q, qn = i[hit2], p[hit2], nrm[hit2]
-            c2 = np.einsum("yc,yc->y", qn, normals[i])
-            b2 = np.einsum("yc,yc->y", q - x[i], qn)
-            count = np.maximum(np.bincount(i, minlength=n), 1)
-            diag = diag + np.bincount(i, c2 * c2, minlength=n) / count
-            rhs = rhs + np.bincount(i, c2 * b2, minlength=n) / count
-            offset = _solve_spd(sp.diags(diag) + self.smooth, rhs, diag + self.smooth.diagonal())
-            x = x + np.clip(offset, -self.reach, self.reach)[:, None] * normals
+            i2, m2 = i[hit2], nrm[hit2]
+            b2 = np.einsum("yc,yc->y", p[hit2] - x[i2], m2)
+            w2 = 1.0 / np.bincount(i2, minlength=n)[i2]  # a vertex's hull rows weigh one in all
+            rows = np.concatenate([i1, i2])
+            m = np.concatenate([m1, m2])
+            w = np.concatenate([np.ones(len(i1)), w2])
+            b = np.concatenate([b1, b2])
+            wm = w[:, None] * m
+            blocks = np.zeros((n, 3, 3))
+            rhs = np.zeros((n, 3))
+            for r in range(3):
+                rhs[:, r] = np.bincount(rows, wm[:, r] * b, minlength=n)
+                for c in range(3):
+                    blocks[:, r, c] = np.bincount(rows, wm[:, r] * m[:, c], minlength=n)
+            if prior is not None:  # the total displacement near the prior (else: a damped step)
+                rhs += cfg.temporal_weight * (prior - (x - v))
+            if cfg.tangential_weight > 0:
+                blocks += cfg.tangential_weight * (np.eye(3) - normals[:, :, None] * normals[:, None, :])
+            d = self._solve(blocks, rhs)
+            length = np.linalg.norm(d, axis=1, keepdims=True)
+            x = x + d * np.minimum(1.0, self.reach / np.maximum(length, 1e-12))
         return x
 
-
-def _solve_spd(a: sp.spmatrix, b: np.ndarray, diagonal: np.ndarray) -> np.ndarray:
-    """Jacobi-preconditioned conjugate gradients (the matrix is SPD and diagonally dominant
-    where matched: ~10x faster than a sparse LU here); LU if CG does not converge."""
-    inv = 1.0 / np.maximum(diagonal, _TIE)
-    x, info = spla.cg(a, b, rtol=1e-8, atol=0.0, maxiter=500, M=sp.diags(inv))
-    return x if info == 0 else spla.spsolve(a.tocsc(), b)
+    def _solve(self, blocks: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """(V, 3) solution of (blockdiag(blocks) + base) d = rhs by Jacobi-preconditioned
+        conjugate gradients (SPD, well conditioned with the temporal term: ~10x faster than a
+        sparse LU here); the LU if CG does not converge."""
+        n = self.n
+        a = (sp.bsr_matrix((blocks, np.arange(n), np.arange(n + 1)), shape=(3 * n, 3 * n)) + self.base).tocsr()
+        inv = 1.0 / np.maximum(a.diagonal(), _TIE)
+        d, info = spla.cg(a, rhs.ravel(), rtol=1e-4, atol=0.0, maxiter=500, M=sp.diags(inv))
+        if info != 0:
+            d = spla.spsolve(a.tocsc(), rhs.ravel())
+        return d.reshape(n, 3)
 
 
 def surface_detail(vertices: np.ndarray, faces: np.ndarray, target_vertices: np.ndarray,
-                   target_normals: np.ndarray, *, config: DetailConfig | None = None) -> np.ndarray:
-    """Offset a mesh's vertices along their normals onto a target surface.
+                   target_normals: np.ndarray, *, config: DetailConfig | None = None,
+                   prior: np.ndarray | None = None) -> np.ndarray:
+    """Displace a mesh's vertices onto a target surface (one frame; see the module doc).
 
     Parameters
     ----------
@@ -165,11 +247,12 @@ def surface_detail(vertices: np.ndarray, faces: np.ndarray, target_vertices: np.
     faces : (F, 3) int64
         Its faces (unchanged by this step).
     target_vertices : (N, 3) float64
-        Vertices of the frame's visual hull mesh (dense: the point-to-plane distance is taken to
-        the nearest one).
+        Vertices of the frame's visual hull mesh.
     target_normals : (N, 3) float64
         Their outward unit normals.
     config : DetailConfig, optional
+    prior : (V, 3) float64, optional
+        The previous frame's displacements carried to this frame (``carry_offsets``).
 
     Returns
     -------
@@ -180,7 +263,8 @@ def surface_detail(vertices: np.ndarray, faces: np.ndarray, target_vertices: np.
     f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
     if f.size and (f.min() < 0 or f.max() >= len(v)):
         raise ValueError(f"faces: indices must lie in [0, {len(v)})")
-    return SurfaceDetail(f, len(v), mean_edge_length(v, f), config=config)(v, target_vertices, target_normals)
+    step = SurfaceDetail(f, len(v), mean_edge_length(v, f), config=config)
+    return step(v, target_vertices, target_normals, prior=prior)
 
 
 def _nearest_compatible(x, normals, tree: cKDTree, tree_normals, reach: float, cos_min: float):

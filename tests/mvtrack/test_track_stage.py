@@ -139,30 +139,65 @@ def test_track_stage_refuses_to_resume_with_another_config_unless_forced(tmp_pat
     assert again["reference"]["patches"] > first["reference"]["patches"]  # smaller patches: more of them
 
 
+def _larger_hulls(lay, verts, radius=0.31):
+    """Hull meshes of frames >= 1 replaced by spheres 1 cm larger than the points the EM fits."""
+    for t in range(1, len(verts)):
+        s = trimesh.creation.icosphere(subdivisions=5, radius=radius)
+        write_mesh(lay.recon_mesh(t), np.asarray(s.vertices) + verts[t].mean(0), np.asarray(s.faces))
+
+
 def test_surface_detail_shapes_the_output_only(tmp_path):
     """The detail moves the written meshes onto each frame's hull; the motions (the next frame's
-    start) are the EM's, bit for bit, so the detail cannot accumulate over the sequence."""
+    start) are the EM's, bit for bit, so the detail cannot enter the tracking."""
     from recon.fileio import load_npz
     from track.detail import DetailConfig
 
-    verts, faces = _sphere_sequence(n_frames=4)
+    n = 6
+    verts, faces = _sphere_sequence(n_frames=n)
     runs = {}
-    for name, detail in (("plain", DetailConfig(enabled=False)), ("detail", DetailConfig())):
+    for name, detail in (("plain", DetailConfig(enabled=False)), ("detail", DetailConfig()),
+                         ("temporal", DetailConfig(temporal_weight=2.0))):
         lay = _write_recon(tmp_path / name, verts, faces)
-        for t in range(1, 4):  # hull meshes 1 cm larger than the points the EM fits
-            s = trimesh.creation.icosphere(subdivisions=5, radius=0.31)
-            write_mesh(lay.recon_mesh(t), np.asarray(s.vertices) + verts[t].mean(0), np.asarray(s.faces))
-        out = run_track_stage(lay.root, TRACK, SEQ, detail=detail)
-        runs[name] = (lay, out)
-    lay_p, _ = runs["plain"]
-    lay_d, out_d = runs["detail"]
-    for t in range(1, 4):
-        sp, sd = (load_npz(lay.root / "track" / "state" / f"{t:06d}.npz") for lay in (lay_p, lay_d))
-        assert np.array_equal(sp["rotations"], sd["rotations"]) and np.array_equal(sp["centres"], sd["centres"])
-        v_p, _ = read_mesh(lay_p.track_mesh(t))
-        v_d, _ = read_mesh(lay_d.track_mesh(t))
-        r_p = np.linalg.norm(v_p - verts[t].mean(0), axis=1)
-        r_d = np.linalg.norm(v_d - verts[t].mean(0), axis=1)
-        # EM on the 0.30 m points: within 2 mm of 0.30; detail onto the 0.31 m hull: within 2 mm of it
-        assert abs(np.median(r_p) - 0.30) < 2e-3 and abs(np.median(r_d) - 0.31) < 2e-3
-        assert out_d["frames"][f"{t:06d}"]["detail"]["mean_offset_m"] > 5e-3
+        _larger_hulls(lay, verts)
+        runs[name] = (lay, run_track_stage(lay.root, TRACK, SEQ, detail=detail))
+    radius = {name: [] for name in runs}
+    for t in range(1, n):
+        states = {k: load_npz(lay.root / "track" / "state" / f"{t:06d}.npz") for k, (lay, _) in runs.items()}
+        for k in ("detail", "temporal"):
+            assert np.array_equal(states["plain"]["rotations"], states[k]["rotations"])
+            assert np.array_equal(states["plain"]["centres"], states[k]["centres"])
+            assert runs[k][1]["frames"][f"{t:06d}"]["detail"]["mean_offset_m"] > 3e-3
+        for k, (lay, _) in runs.items():
+            v, _ = read_mesh(lay.track_mesh(t))
+            radius[k].append(np.median(np.linalg.norm(v - verts[t].mean(0), axis=1)))
+    # EM on the 0.30 m points; the detail onto the 0.31 m hulls in every frame (1.5 mm: a
+    # fifth of the 1 cm offset, well above the sphere's 0.3 mm chord sag)
+    assert np.all(np.abs(np.array(radius["plain"]) - 0.30) < 2e-3)
+    assert np.all(np.abs(np.array(radius["detail"]) - 0.31) < 1.5e-3)
+    # with the temporal term the 1 cm jump at frame 1 is followed over a few frames (about half
+    # the remaining gap per frame), never overshooting: within 1.5 mm by frame 5
+    r = np.array(radius["temporal"])
+    assert np.all(np.diff(r) > 0) and r[0] < 0.307 and r[-1] < 0.31 + 1e-3 and abs(r[-1] - 0.31) < 1.5e-3
+
+
+def test_surface_detail_resumes_with_its_temporal_state(tmp_path):
+    """A run stopped after frame 2 and resumed writes the same frames 3-4 as one that ran
+    through: the carried displacements come back from the frame states."""
+    from track.detail import DetailConfig
+
+    temporal = DetailConfig(temporal_weight=2.0)
+    verts, faces = _sphere_sequence(n_frames=5)
+    full = _write_recon(tmp_path / "full", verts, faces)
+    part = _write_recon(tmp_path / "part", verts, faces)
+    for lay in (full, part):
+        _larger_hulls(lay, verts)
+    run_track_stage(full.root, TRACK, SEQ, detail=temporal)
+    run_track_stage(part.root, TRACK, SEQ, detail=temporal)
+    for t in (3, 4):  # as if the first run had stopped after frame 2
+        part.track_mesh(t).unlink()
+    out = run_track_stage(part.root, TRACK, SEQ, detail=temporal)
+    assert out["frames"]["000002"]["status"] == "skipped" and out["frames"]["000003"]["status"] == "ok"
+    for t in (3, 4):
+        a, _ = read_mesh(full.track_mesh(t))
+        b, _ = read_mesh(part.track_mesh(t))
+        assert np.abs(a - b).max() < 1e-6  # metres (float32 PLY)

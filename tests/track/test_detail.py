@@ -6,65 +6,113 @@ import numpy as np
 import pytest
 import trimesh
 
-from track.detail import DetailConfig, surface_detail
-from track.mesh import vertex_normals
+from track.detail import DetailConfig, SurfaceDetail, carry_offsets, surface_detail
+from track.mesh import mean_edge_length, vertex_normals
+
+CENTRE = np.array([0.0, 0.0, 1.0])
+CONVERGED = DetailConfig(iterations=12)
+TEMPORAL = DetailConfig(temporal_weight=2.0)
 
 
-def _sphere(radius, subdivisions, centre=(0.0, 0.0, 1.0)):
+def _sphere(radius, subdivisions, centre=CENTRE):
     s = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
     return np.asarray(s.vertices) + centre, np.asarray(s.faces, dtype=np.int64)
 
 
-def _target(radius, centre=(0.0, 0.0, 1.0)):
+def _target(radius, centre=CENTRE):
     v, f = _sphere(radius, 5, centre)  # ~10k vertices, 2.5 cm edges at 0.32 m: dense like a hull
     return v, vertex_normals(v, f)
 
 
-def test_mesh_is_pulled_onto_a_larger_sphere():
-    v, f = _sphere(0.30, 3)  # mean edge ~5 cm: the 2 cm gap is within max_distance (1 edge)
-    tv, tn = _target(0.32)
-    out = surface_detail(v, f, tv, tn)
-    r = np.linalg.norm(out - [0, 0, 1.0], axis=1)
+def _radius(x):
+    return np.linalg.norm(x - CENTRE, axis=1)
+
+
+@pytest.mark.parametrize("target_radius", [0.32, 0.285])
+def test_mesh_is_pulled_onto_a_concentric_sphere(target_radius):
+    v, f = _sphere(0.30, 3)  # mean edge ~5 cm: the 1.5-2 cm gap is within max_distance
+    tv, tn = _target(target_radius)
+    out = surface_detail(v, f, tv, tn, config=CONVERGED)
     # point-to-plane onto a sphere tessellated at 2.5 cm: the chord sag is 0.3 mm; 1 mm is
-    # well below the 20 mm gap closed
-    assert np.abs(r - 0.32).max() < 1e-3
+    # well below the 15-20 mm gap closed
+    assert np.abs(_radius(out) - target_radius).max() < 1e-3
     assert out.shape == v.shape and out.dtype == np.float64
 
 
-def test_mesh_is_pulled_in_onto_a_smaller_sphere():
+def test_default_rounds_close_most_of_the_gap():
     v, f = _sphere(0.30, 3)
-    tv, tn = _target(0.285)
-    out = surface_detail(v, f, tv, tn)
-    r = np.linalg.norm(out - [0, 0, 1.0], axis=1)
-    assert np.abs(r - 0.285).max() < 1e-3
+    tv, tn = _target(0.32)
+    assert np.abs(_radius(surface_detail(v, f, tv, tn)) - 0.32).max() < 1e-3
+    # with the temporal term and no prior (a first frame) each round's step is damped: 4 rounds
+    # (weight 2 against ~2 rows per vertex) close about 1 - 2^-4 of the gap
+    assert np.mean(_radius(surface_detail(v, f, tv, tn, config=TEMPORAL)) - 0.30) > 0.9 * 0.02
 
 
-def test_offsets_are_along_the_normals():
+def test_tangential_weight_keeps_displacements_radial_between_concentric_spheres():
     v, f = _sphere(0.30, 3)
     tv, tn = _target(0.31)
-    out = surface_detail(v, f, tv, tn)
-    d = out - v
-    radial = np.einsum("ij,ij->i", d, vertex_normals(v, f))
-    tangential = np.linalg.norm(d - radial[:, None] * vertex_normals(v, f), axis=1)
+    # free, the displacements slide up to ~3 mm along the surface (the rows hardly see it)
+    d = surface_detail(v, f, tv, tn, config=DetailConfig(iterations=12, tangential_weight=1.0)) - v
+    n = vertex_normals(v, f)
+    radial = np.einsum("ij,ij->i", d, n)
+    tangential = np.linalg.norm(d - radial[:, None] * n, axis=1)
     assert tangential.max() < 1e-3  # metres; radial moves are 10 mm
+
+
+def test_a_turned_feature_is_followed_along_the_surface():
+    """An ellipsoid turned by 6 degrees about its short axis: its tips must move sideways,
+    which no offset along the normals can do (at the tip the normal points along the axis)."""
+    def ellipsoid(subdiv, angle):
+        v, f = _sphere(1.0, subdiv, centre=np.zeros(3))
+        v = v * [0.4, 0.12, 0.12]
+        c, s = np.cos(angle), np.sin(angle)
+        return v @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T + CENTRE, f
+    v, f = ellipsoid(3, 0.0)
+    tv, tf = ellipsoid(5, np.radians(6.0))
+    tip = int(np.argmax(v[:, 0]))
+    truth_tip = tv[int(np.argmax((tv - CENTRE) @ [np.cos(np.radians(6)), np.sin(np.radians(6)), 0]))]
+    out = surface_detail(v, f, tv, vertex_normals(tv, tf), config=CONVERGED)
+    before = np.linalg.norm(v[tip] - truth_tip)  # 4.2 cm: the tip swings 0.4 m x 0.105 rad
+    after = np.linalg.norm(out[tip] - truth_tip)
+    # the tip's normal is x: a normal offset cannot move it in y at all. The hull rows pull it
+    # sideways part of the way (8 mm of the 42; the Laplacian and the reach of 2 edges hold it):
+    # a turned snout or ear is followed in part, the rest is the EM's job
+    assert out[tip, 1] - v[tip, 1] > 5e-3 and after < 0.9 * before
 
 
 def test_far_target_leaves_the_mesh_in_place():
     v, f = _sphere(0.30, 3)
-    tv, tn = _target(0.30, centre=(2.0, 0.0, 1.0))  # 2 m away: beyond max_distance everywhere
+    tv, tn = _target(0.30, centre=CENTRE + [2.0, 0.0, 0.0])  # 2 m away: beyond max_distance
     out = surface_detail(v, f, tv, tn)
     assert np.abs(out - v).max() < 1e-9
 
 
-def test_vertices_without_a_match_follow_their_neighbours():
+def test_the_prior_holds_the_detail_where_the_hull_says_nothing():
+    v, f = _sphere(0.30, 3)
+    prior = 0.01 * vertex_normals(v, f)  # last frame's 1 cm of detail, carried here
+    tv, tn = _target(0.30, centre=CENTRE + [2.0, 0.0, 0.0])  # no match anywhere this frame
+    out = surface_detail(v, f, tv, tn, prior=prior, config=TEMPORAL)
+    assert np.abs(out - (v + prior)).max() < 1e-4  # metres: held, up to the Laplacian's pull
+
+
+def test_the_prior_is_balanced_against_the_data():
+    v, f = _sphere(0.30, 3)
+    tv, tn = _target(0.32)
+    out = surface_detail(v, f, tv, tn, prior=np.zeros_like(v), config=TEMPORAL)  # last frame: none
+    r = np.median(_radius(out))
+    # temporal weight 2 against ~2 unit rows: about half-way from 0.30 to 0.32
+    assert 0.305 < r < 0.315
+
+
+def test_without_the_temporal_term_unmatched_vertices_follow_their_neighbours():
     v, f = _sphere(0.30, 3)
     tv, tn = _target(0.32)
     keep = tv[:, 2] > 1.0 - 0.15  # the target lacks the bottom cap
-    out = surface_detail(v, f, tv[keep], tn[keep])
-    r = np.linalg.norm(out - [0, 0, 1.0], axis=1)
+    cfg = DetailConfig(iterations=12, temporal_weight=0.0, smoothness=0.3)
+    out = surface_detail(v, f, tv[keep], tn[keep], config=cfg)
     bottom = v[:, 2] < 1.0 - 0.29
     # the uncovered cap is carried outward by the Laplacian (not left at 0.30 with a step)
-    assert r[bottom].min() > 0.305
+    assert _radius(out)[bottom].min() > 0.305
 
 
 def test_smoothness_limits_a_single_vertex_spike():
@@ -73,17 +121,36 @@ def test_smoothness_limits_a_single_vertex_spike():
     i = int(np.argmax(v[:, 2]))  # top vertex: a 2 cm bump in the target right above it
     bump = np.linalg.norm(tv - v[i], axis=1) < 0.02
     tv = tv.copy()
-    tv[bump] += (tv[bump] - [0, 0, 1.0]) * (0.02 / 0.30)
-    out_smooth = surface_detail(v, f, tv, tn, config=DetailConfig(smoothness=10.0))
-    out_sharp = surface_detail(v, f, tv, tn, config=DetailConfig(smoothness=0.01))
-    rise = lambda o: np.linalg.norm(o[i] - [0, 0, 1.0]) - 0.30  # noqa: E731
-    assert rise(out_sharp) > 0.015 and rise(out_smooth) < 0.5 * rise(out_sharp)
+    tv[bump] += (tv[bump] - CENTRE) * (0.02 / 0.30)
+    smooth = surface_detail(v, f, tv, tn, config=DetailConfig(iterations=12, smoothness=10.0))
+    sharp = surface_detail(v, f, tv, tn, config=DetailConfig(iterations=12, smoothness=0.001))
+    rise = lambda o: np.linalg.norm(o[i] - CENTRE) - 0.30  # noqa: E731
+    assert rise(sharp) > 0.01 and rise(smooth) < 0.5 * rise(sharp)
+
+
+def test_class_and_function_agree():
+    v, f = _sphere(0.30, 3)
+    tv, tn = _target(0.31)
+    step = SurfaceDetail(f, len(v), mean_edge_length(v, f))
+    assert np.allclose(step(v, tv, tn), surface_detail(v, f, tv, tn), atol=1e-9)
+
+
+def test_carry_offsets_rotates_with_the_patch():
+    rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 degrees about z
+    r0 = np.stack([np.eye(3), np.eye(3)])
+    r1 = np.stack([rz, np.eye(3)])
+    d = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    out = carry_offsets(d, r0, r1, np.array([0, 1]))
+    assert np.allclose(out, [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="labels"):
+        carry_offsets(d, r0, r1, np.array([0]))
 
 
 @pytest.mark.parametrize("kw, match", [
     ({"iterations": 0}, "iterations"), ({"iterations": 1.5}, "iterations"),
     ({"smoothness": -1.0}, "smoothness"), ({"max_distance": 0.0}, "max_distance"),
     ({"normal_threshold": 1.0}, "normal_threshold"), ({"enabled": "yes"}, "enabled"),
+    ({"temporal_weight": -0.5}, "temporal_weight"), ({"tangential_weight": -1.0}, "tangential_weight"),
 ])
 def test_bad_config_is_refused(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -101,3 +168,5 @@ def test_bad_input_is_refused():
         surface_detail(v, f + len(v), tv, tn)
     with pytest.raises(ValueError, match="vertices"):
         surface_detail(v[:, :2], f, tv, tn)
+    with pytest.raises(ValueError, match="prior"):
+        surface_detail(v, f, tv, tn, prior=np.zeros((3, 3)))
