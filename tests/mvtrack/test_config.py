@@ -56,6 +56,8 @@ def test_track_flags_override_the_config_and_reference_choices(tmp_path):
                                       "--refine-silhouettes"])
     cfg = resolve(args)
     assert cfg.sequence.reference == "auto" and cfg.track.patch_size == 3 and cfg.refine.enabled
+    assert cfg.detail.enabled  # the surface detail is on unless turned off
+    assert not resolve(build_parser().parse_args(["track", str(tmp_path), "--no-surface-detail"])).detail.enabled
     args = build_parser().parse_args(["track", str(tmp_path), "--reference", str(tmp_path / "none.obj")])
     with pytest.raises(InputError, match="none.obj: no such mesh file"):
         resolve(args)
