@@ -40,6 +40,9 @@ from track.mesh import edges_of, mean_edge_length, vertex_normals
 __all__ = ["DetailConfig", "SurfaceDetail", "carry_offsets", "surface_detail"]
 
 _NEIGHBOURS = 8  # candidates examined per query for a compatible normal
+# ... per hull vertex (the hull has several times the mesh's vertices: 4 cost 0.01 point of
+# silhouette error on the studio's frame 420 and a third of the query time)
+_HULL_NEIGHBOURS = 4
 _TIE = 1e-3  # keeps the system definite (and CG quick) where nothing matches: far from any
 # match a displacement fades over ~sqrt(smoothness / _TIE) = 10 edges
 
@@ -159,6 +162,7 @@ class SurfaceDetail:
         lap = _laplacian(self.faces, self.n)
         self.base = (self.config.smoothness * sp.kron(lap, sp.identity(3))
                      + fixed * sp.identity(3 * self.n)).tocsr()
+        self.base_blocks = (self.config.smoothness * lap.diagonal() + fixed)[:, None, None] * np.eye(3)
 
     def __call__(self, vertices: np.ndarray, target_vertices: np.ndarray, target_normals: np.ndarray,
                  *, prior: np.ndarray | None = None) -> np.ndarray:
@@ -198,7 +202,8 @@ class SurfaceDetail:
             hit, j = _nearest_compatible(x, normals, hull_tree, nrm, self.reach, cfg.normal_threshold)
             i1, m1 = np.nonzero(hit)[0], nrm[j[hit]]
             b1 = np.einsum("vc,vc->v", p[j[hit]] - x[hit], m1)
-            hit2, i = _nearest_compatible(p, nrm, cKDTree(x), normals, self.reach, cfg.normal_threshold)
+            hit2, i = _nearest_compatible(p, nrm, cKDTree(x), normals, self.reach, cfg.normal_threshold,
+                                          k=_HULL_NEIGHBOURS, workers=-1)
             i2, m2 = i[hit2], nrm[hit2]
             b2 = np.einsum("yc,yc->y", p[hit2] - x[i2], m2)
             w2 = 1.0 / np.bincount(i2, minlength=n)[i2]  # a vertex's hull rows weigh one in all
@@ -223,13 +228,15 @@ class SurfaceDetail:
         return x
 
     def _solve(self, blocks: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """(V, 3) solution of (blockdiag(blocks) + base) d = rhs by Jacobi-preconditioned
-        conjugate gradients (SPD, well conditioned with the temporal term: ~10x faster than a
-        sparse LU here); the LU if CG does not converge."""
+        """(V, 3) solution of (blockdiag(blocks) + base) d = rhs by block-Jacobi-preconditioned
+        conjugate gradients (SPD; several times faster than a sparse LU here); the LU if CG
+        does not converge."""
         n = self.n
         a = (sp.bsr_matrix((blocks, np.arange(n), np.arange(n + 1)), shape=(3 * n, 3 * n)) + self.base).tocsr()
-        inv = 1.0 / np.maximum(a.diagonal(), _TIE)
-        d, info = spla.cg(a, rhs.ravel(), rtol=1e-4, atol=0.0, maxiter=500, M=sp.diags(inv))
+        # block-Jacobi: the inverse of each vertex's 3x3 diagonal block (rows couple x, y, z)
+        inv = sp.bsr_matrix((np.linalg.inv(blocks + self.base_blocks), np.arange(n), np.arange(n + 1)),
+                            shape=(3 * n, 3 * n)).tocsr()
+        d, info = spla.cg(a, rhs.ravel(), rtol=1e-4, atol=0.0, maxiter=500, M=inv)
         if info != 0:
             d = spla.spsolve(a.tocsc(), rhs.ravel())
         return d.reshape(n, 3)
@@ -267,12 +274,14 @@ def surface_detail(vertices: np.ndarray, faces: np.ndarray, target_vertices: np.
     return step(v, target_vertices, target_normals, prior=prior)
 
 
-def _nearest_compatible(x, normals, tree: cKDTree, tree_normals, reach: float, cos_min: float):
-    """For each point of ``x`` (with ``normals``), the nearest tree point within ``reach``
-    whose normal agrees (dot product above ``cos_min``): (Q,) bool found, (Q,) int index."""
+def _nearest_compatible(x, normals, tree: cKDTree, tree_normals, reach: float, cos_min: float, *,
+                        k: int = _NEIGHBOURS, workers: int = 1):
+    """For each point of ``x`` (with ``normals``), the nearest of its ``k`` nearest tree points
+    within ``reach`` whose normal agrees (dot product above ``cos_min``): (Q,) bool found,
+    (Q,) int index."""
     n = len(x)
-    k = min(_NEIGHBOURS, tree.n)
-    dist, idx = tree.query(x, k=k, distance_upper_bound=reach)
+    k = min(k, tree.n)
+    dist, idx = tree.query(x, k=k, distance_upper_bound=reach, workers=workers)
     dist, idx = dist.reshape(n, k), idx.reshape(n, k)
     found = np.isfinite(dist)
     idx = np.where(found, idx, 0)
