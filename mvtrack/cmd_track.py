@@ -39,8 +39,8 @@ def add_parser(sub, parents):
                    help="after each frame's EM, fit the mesh to the input silhouettes ([refine] section; "
                    "the EM meshes are kept in RUN/track_em/)")
     p.add_argument("--no-surface-detail", action="store_true",
-                   help="write the EM (or refined) meshes as they are; by default each is offset along its "
-                   "normals onto its frame's hull ([detail] section; the next frame starts from the motions)")
+                   help="write the EM (or refined) meshes as they are; by default each is displaced onto its "
+                   "frame's hull ([detail] section; the next frame starts from the motions)")
     p.set_defaults(func=run)
     return p
 
