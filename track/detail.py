@@ -16,9 +16,12 @@ from both sides, within ``max_distance``:
   hull normals differ from the vertex normal there, so features that turned (a head, a snout)
   are moved along the surface too, not only along the normal;
 - a graph-Laplacian term on the displacements (``smoothness``);
-- a temporal term (``temporal_weight``) tying d_i to the previous frame's displacement carried
-  by the rotation of the vertex's patch (in the first frame it damps each round's step):
-  without it each frame's detail comes from its own hull alone, and the sequence jitters.
+- optional, off by default: a temporal term (``temporal_weight``) tying d_i to the previous
+  frame's displacement carried by the rotation of the vertex's patch (in a first frame it damps
+  each round's step), and a term against displacement along the surface
+  (``tangential_weight``). Without them each frame's detail comes from its own hull alone and
+  the sequence jitters a little more, but with the temporal term the carried displacements
+  drift along the surface (measured in docs/tracking.md).
 
 Matches, normals and rows are recomputed ``iterations`` times. The step changes the output mesh
 only: the next frame's EM starts from the patch motions, so nothing it adds enters the
