@@ -18,6 +18,7 @@ __all__ = [
     "InputError",
     "EmptyResultError",
     "check_array",
+    "check_int",
     "check_positive",
     "config_to_dict",
     "config_from_dict",
@@ -110,6 +111,12 @@ def check_positive(value: float, name: str, *, allow_zero: bool = False) -> None
     if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name}: expected a finite number {bound}, got {value!r}")
+
+
+def check_int(value, name: str, *, minimum: int) -> None:
+    """Raise ValueError naming ``name`` unless ``value`` is an int (not a bool) >= ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
 
 
 C = TypeVar("C")

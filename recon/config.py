@@ -9,17 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from checks import check_positive
+from checks import check_int, check_positive
 
 __all__ = ["SegmentationConfig", "CarvingConfig", "MeshingConfig"]
 
 SEGMENTATION_METHODS = ("auto", "plate", "mog2", "given")
 SEGMENTATION_REFINES = ("none", "grabcut")
-
-
-def _check_int(value, name: str, *, minimum: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
 
 
 def _check_fraction(value, name: str, *, allow_zero: bool) -> None:
@@ -137,8 +132,8 @@ class SegmentationConfig:
             )
         object.__setattr__(self, "shadow_ratio", (float(lo_hi[0]), float(lo_hi[1])))
         for name in ("open_radius", "close_radius", "max_hole_area", "min_blob_area"):
-            _check_int(getattr(self, name), name, minimum=0)
-        _check_int(self.mog2_train_repeats, "mog2_train_repeats", minimum=1)
+            check_int(getattr(self, name), name, minimum=0)
+        check_int(self.mog2_train_repeats, "mog2_train_repeats", minimum=1)
         if self.refine not in SEGMENTATION_REFINES:
             raise ValueError(f"refine: expected one of {SEGMENTATION_REFINES}, got {self.refine!r}")
         is_number = isinstance(self.refine_core_factor, (int, float)) and not isinstance(
@@ -148,10 +143,10 @@ class SegmentationConfig:
             raise ValueError(
                 f"refine_core_factor: expected a finite number > 1, got {self.refine_core_factor!r}"
             )
-        _check_int(self.refine_band, "refine_band", minimum=1)
-        _check_int(self.refine_iterations, "refine_iterations", minimum=1)
-        _check_int(self.refine_min_radius, "refine_min_radius", minimum=1)
-        _check_int(self.refine_min_area, "refine_min_area", minimum=0)
+        check_int(self.refine_band, "refine_band", minimum=1)
+        check_int(self.refine_iterations, "refine_iterations", minimum=1)
+        check_int(self.refine_min_radius, "refine_min_radius", minimum=1)
+        check_int(self.refine_min_area, "refine_min_area", minimum=0)
         for name in ("consistency", "consistency_recarve"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: expected a bool, got {getattr(self, name)!r}")
@@ -210,10 +205,10 @@ class CarvingConfig:
     max_memory_gb: float = 4.0
 
     def __post_init__(self) -> None:
-        _check_int(self.resolution, "resolution", minimum=4)
-        _check_int(self.octree_levels, "octree_levels", minimum=1)
-        _check_int(self.max_outside, "max_outside", minimum=0)
-        _check_int(self.min_views, "min_views", minimum=1)
+        check_int(self.resolution, "resolution", minimum=4)
+        check_int(self.octree_levels, "octree_levels", minimum=1)
+        check_int(self.max_outside, "max_outside", minimum=0)
+        check_int(self.min_views, "min_views", minimum=1)
         if not isinstance(self.octree, bool):
             raise ValueError(f"octree: expected a bool, got {self.octree!r}")
         if not isinstance(self.lookup_table, bool):
@@ -265,12 +260,12 @@ class MeshingConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        _check_int(self.band, "band", minimum=1)
-        _check_int(self.snap_iterations, "snap_iterations", minimum=0)
-        _check_int(self.min_component_faces, "min_component_faces", minimum=0)
-        _check_int(self.n_points, "n_points", minimum=1)
-        _check_int(self.seed, "seed", minimum=0)
+        check_int(self.band, "band", minimum=1)
+        check_int(self.snap_iterations, "snap_iterations", minimum=0)
+        check_int(self.min_component_faces, "min_component_faces", minimum=0)
+        check_int(self.n_points, "n_points", minimum=1)
+        check_int(self.seed, "seed", minimum=0)
         if self.decimate_faces is not None:
-            _check_int(self.decimate_faces, "decimate_faces", minimum=4)
+            check_int(self.decimate_faces, "decimate_faces", minimum=4)
         if self.remesh_edge is not None:
             check_positive(self.remesh_edge, "remesh_edge")

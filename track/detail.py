@@ -37,7 +37,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.spatial import cKDTree
 
-from checks import check_array, check_positive
+from checks import check_array, check_int, check_positive
 from track.mesh import edges_of, mean_edge_length, vertex_normals
 
 __all__ = ["DetailConfig", "SurfaceDetail", "carry_offsets", "surface_detail"]
@@ -95,8 +95,7 @@ class DetailConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
             raise ValueError(f"enabled: expected true or false, got {self.enabled!r}")
-        if isinstance(self.iterations, bool) or not isinstance(self.iterations, int) or self.iterations < 1:
-            raise ValueError(f"iterations: expected an integer >= 1, got {self.iterations!r}")
+        check_int(self.iterations, "iterations", minimum=1)
         check_positive(self.smoothness, "smoothness")
         check_positive(self.max_distance, "max_distance")
         check_positive(self.temporal_weight, "temporal_weight", allow_zero=True)
