@@ -35,10 +35,11 @@ def main() -> None:
     ap.add_argument("--keep", help="work directory to keep (default: a temporary one)")
     args = ap.parse_args()
 
+    from mvtrack.data_synth.rigs import ring_rig
+    from mvtrack.data_synth.scenes import make_scene
+    from mvtrack.data_synth.writer import write_scene
+
     import mvtrack.track_stage as ts
-    from data_synth.rigs import ring_rig
-    from data_synth.scenes import make_scene
-    from data_synth.writer import write_scene
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
 

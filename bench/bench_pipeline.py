@@ -51,10 +51,11 @@ def main() -> None:
     args = ap.parse_args()
     w, h = (int(x) for x in args.size.split("x"))
 
-    from data_synth.rigs import ring_rig
-    from data_synth.scenes import make_scene
-    from data_synth.writer import write_scene
-    from eval.evaluate import evaluate_run
+    from mvtrack.data_synth.rigs import ring_rig
+    from mvtrack.data_synth.scenes import make_scene
+    from mvtrack.data_synth.writer import write_scene
+    from mvtrack.eval.evaluate import evaluate_run
+
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
 

@@ -57,7 +57,7 @@ def synth(source: str, out: Path, *, frames: int, cameras: int, degrade: str | N
 
 
 def truth_motion(scene: Path, frames: int) -> dict:
-    from recon.meshio import read_mesh
+    from mvtrack.recon.meshio import read_mesh
 
     v = np.stack([read_mesh(scene / "gt" / "meshes" / f"{t:06d}.ply")[0] for t in range(frames)])
     step = np.linalg.norm(np.diff(v, axis=0), axis=2)
@@ -104,7 +104,8 @@ def main() -> None:
     ap.add_argument("--only", choices=("crane", "dancer"), help="one subject only")
     args = ap.parse_args()
 
-    from eval.evaluate import evaluate_run
+    from mvtrack.eval.evaluate import evaluate_run
+
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
 

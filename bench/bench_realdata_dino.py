@@ -70,8 +70,8 @@ def import_scene(data: Path, scene: Path) -> None:
 
 def black_plate_scene(scene: Path, out: Path) -> Path:
     """``scene`` without masks, plus an all-black plate per camera (symbolic links otherwise)."""
-    from recon.calibration import read_calibration
-    from recon.fileio import write_png
+    from mvtrack.recon.calibration import read_calibration
+    from mvtrack.recon.fileio import write_png
 
     if out.exists():
         shutil.rmtree(out)
@@ -93,12 +93,11 @@ VARIANTS = {
 def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, explain=False) -> dict:
     """Volume, carving, meshing and per-camera reprojection scores of one set of masks."""
     import scipy.ndimage as ndi
-
-    from recon.config import CarvingConfig, MeshingConfig
-    from recon.grid import VoxelGrid
-    from recon.hull import reconstruct
-    from recon.raster import silhouette
-    from recon.volume import volume_from_silhouettes
+    from mvtrack.recon.config import CarvingConfig, MeshingConfig
+    from mvtrack.recon.grid import VoxelGrid
+    from mvtrack.recon.hull import reconstruct
+    from mvtrack.recon.raster import silhouette
+    from mvtrack.recon.volume import volume_from_silhouettes
 
     t0 = time.perf_counter()
     lo, hi = volume_from_silhouettes(cameras, masks, margin=0.005)
@@ -147,8 +146,8 @@ def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, 
 
 def explain_misses(cameras, masks, cam, miss, lo, hi, steps: int = 1600) -> dict:
     """Whether any hull of these masks could cover ``cam``'s missed pixels (see module doc)."""
-    from recon.carve import project_points
-    from recon.mesh import _bilinear, signed_distance_image
+    from mvtrack.recon.carve import project_points
+    from mvtrack.recon.mesh import _bilinear, signed_distance_image
 
     if not miss.any():
         return {"missed_reachable_pct": None, "dilation_needed_px_median": None}
@@ -175,11 +174,11 @@ def explain_misses(cameras, masks, cam, miss, lo, hi, steps: int = 1600) -> dict
 def consistency_cleaned(cameras, masks, resolution: int, carving_kw=None) -> tuple[list[np.ndarray], int]:
     """Masks without the components the hull does not explain, as ``mvtrack recon`` does
     (``segmentation.consistency``, ``recon/consistency.py``); and the pixels dropped."""
-    from recon.config import CarvingConfig
-    from recon.consistency import consistent_masks
-    from recon.grid import VoxelGrid
-    from recon.hull import reconstruct
-    from recon.volume import volume_from_silhouettes
+    from mvtrack.recon.config import CarvingConfig
+    from mvtrack.recon.consistency import consistent_masks
+    from mvtrack.recon.grid import VoxelGrid
+    from mvtrack.recon.hull import reconstruct
+    from mvtrack.recon.volume import volume_from_silhouettes
 
     lo, hi = volume_from_silhouettes(cameras, masks, margin=0.005)
     grid = VoxelGrid.from_volume(lo, hi, resolution)
@@ -216,9 +215,9 @@ def main() -> None:
                     help="per camera, how many missed pixels any hull of the masks could cover (~1 min)")
     args = ap.parse_args()
 
-    from recon.config import SegmentationConfig
-    from recon.scene import Scene
-    from recon.segment import Segmenter
+    from mvtrack.recon.config import SegmentationConfig
+    from mvtrack.recon.scene import Scene
+    from mvtrack.recon.segment import Segmenter
 
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_dino_", dir="/tmp"))
     scene_dir = work / "scene"

@@ -79,8 +79,8 @@ def subset_scene(scene: Path, out: Path, every: int) -> list[int]:
     Image frames and masks are symbolic links; frames of videos are decoded to PNG (only the
     subset's); calibration and plates are linked.
     """
-    from recon.fileio import read_json, write_json, write_png
-    from recon.scene import Scene
+    from mvtrack.recon.fileio import read_json, write_json, write_png
+    from mvtrack.recon.scene import Scene
 
     meta = read_json(scene / "scene.json")
     frames = list(range(0, meta["n_frames"], every))
@@ -108,8 +108,8 @@ def subset_scene(scene: Path, out: Path, every: int) -> list[int]:
 
 
 def iou_per_camera(run: Path, scene, frames_src: list[int]) -> list[dict]:
-    from recon.fileio import read_mask
-    from recon.layout import RunLayout
+    from mvtrack.recon.fileio import read_mask
+    from mvtrack.recon.layout import RunLayout
 
     lay = RunLayout(run)
     rows = []
@@ -128,8 +128,8 @@ def iou_per_camera(run: Path, scene, frames_src: list[int]) -> list[dict]:
 
 def errors_vs_reference(run: Path, what: str, scene) -> np.ndarray:
     """(T, C) silhouette error of ``run/<what>/NNNNNN.ply`` against the reference masks."""
-    from recon.meshio import read_mesh
-    from recon.raster import silhouette
+    from mvtrack.recon.meshio import read_mesh
+    from mvtrack.recon.raster import silhouette
 
     err = np.full((scene.n_frames, len(scene.cameras)), np.nan)
     for t in range(scene.n_frames):
@@ -148,10 +148,10 @@ def errors_of_unmoved_reference(run: Path, scene) -> np.ndarray:
     """(T, C) silhouette error of the tracker's reference mesh left where it is (frame 0's
     pose) against our silhouettes of every frame: how much the subject itself moves away
     from frame 0, the error a tracker that followed nothing would have."""
-    from recon.fileio import read_mask
-    from recon.layout import RunLayout
-    from recon.meshio import read_mesh
-    from recon.raster import silhouette
+    from mvtrack.recon.fileio import read_mask
+    from mvtrack.recon.layout import RunLayout
+    from mvtrack.recon.meshio import read_mesh
+    from mvtrack.recon.raster import silhouette
 
     v, f = read_mesh(run / "track" / "reference.ply")
     lay = RunLayout(run)
@@ -167,8 +167,9 @@ def errors_of_unmoved_reference(run: Path, scene) -> np.ndarray:
 def track_without_detail(run: Path, out: Path, preset: str) -> float:
     """Track and evaluate again in ``out`` (recon and silhouettes linked from ``run``) with the
     surface detail off; the seconds of that track stage."""
+    from mvtrack.recon.fileio import read_json, write_json
+
     from mvtrack.cli import main as cli
-    from recon.fileio import read_json, write_json
 
     if out.exists():
         shutil.rmtree(out)
@@ -188,7 +189,7 @@ def track_without_detail(run: Path, out: Path, preset: str) -> float:
 
 def errors_from_csv(path: Path, n_frames: int, cameras: list[str]) -> np.ndarray:
     """(T, C) silhouette error of an eval CSV (NaN where absent)."""
-    from eval.io import read_silhouette_csv
+    from mvtrack.eval.io import read_silhouette_csv
 
     err = np.full((n_frames, len(cameras)), np.nan)
     for r in read_silhouette_csv(path):
@@ -215,11 +216,11 @@ def distortion_check(scene, *, resolution: int = 128, frames=(0,)) -> dict:
     """Carve the reference masks of ``frames`` (k1 = -0.42 lenses), mesh, rasterise through the
     same cameras: per camera, the % of each reference mask the hull covers (and its error).
     Control: the same with the distortion dropped from the cameras (what ignoring it costs)."""
-    from recon.config import CarvingConfig
-    from recon.grid import VoxelGrid
-    from recon.hull import reconstruct
-    from recon.raster import silhouette
-    from recon.volume import volume_from_silhouettes
+    from mvtrack.recon.config import CarvingConfig
+    from mvtrack.recon.grid import VoxelGrid
+    from mvtrack.recon.hull import reconstruct
+    from mvtrack.recon.raster import silhouette
+    from mvtrack.recon.volume import volume_from_silhouettes
 
     out = {}
     for name, floor, cams in (
@@ -290,11 +291,12 @@ def main() -> None:
                     help="octree carving instead of the per-rig lookup table")
     args = ap.parse_args()
 
-    from eval.evaluate import evaluate_run
+    from mvtrack.eval.evaluate import evaluate_run
+    from mvtrack.recon.scene import Scene
+
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
     from mvtrack.summary import stage_timings
-    from recon.scene import Scene
 
     load_start = round(os.getloadavg()[0], 2)
     data = Path(args.data).resolve()

@@ -33,16 +33,15 @@ import platform
 import time
 
 import numpy as np
+from mvtrack.data_synth.rigs import ring_rig
+from mvtrack.data_synth.scenes import make_scene
+from mvtrack.recon.carve import VoxelLUT, carve_full
+from mvtrack.recon.config import CarvingConfig, MeshingConfig
+from mvtrack.recon.grid import VoxelGrid
+from mvtrack.recon.hull import reconstruct
+from mvtrack.recon.mesh import sample_points, vertex_normals
+from mvtrack.recon.raster import silhouette
 from scipy.spatial import cKDTree
-
-from data_synth.rigs import ring_rig
-from data_synth.scenes import make_scene
-from recon.carve import VoxelLUT, carve_full
-from recon.config import CarvingConfig, MeshingConfig
-from recon.grid import VoxelGrid
-from recon.hull import reconstruct
-from recon.mesh import sample_points, vertex_normals
-from recon.raster import silhouette
 
 
 def voxelize(vertices, faces, grid: VoxelGrid) -> np.ndarray:

@@ -23,12 +23,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from data_synth.rigs import ring_rig  # noqa: E402
-from data_synth.scenes import make_scene  # noqa: E402
-from recon.raster import rasterize, silhouette  # noqa: E402
+from mvtrack.data_synth.rigs import ring_rig  # noqa: E402
+from mvtrack.data_synth.scenes import make_scene  # noqa: E402
+from mvtrack.recon.raster import rasterize, silhouette  # noqa: E402
+from mvtrack.track import Reference, Tracker  # noqa: E402
+from mvtrack.track.refine import RefineConfig, refine_silhouettes  # noqa: E402
+
 from tests.track.synth import sample_points  # noqa: E402
-from track import Reference, Tracker  # noqa: E402
-from track.refine import RefineConfig, refine_silhouettes  # noqa: E402
 
 
 def face_ids(camera, vertices, faces):

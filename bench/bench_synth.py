@@ -18,9 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from data_synth.rigs import ring_rig
-from data_synth.scenes import make_scene
-from data_synth.writer import write_scene
+from mvtrack.data_synth.rigs import ring_rig
+from mvtrack.data_synth.scenes import make_scene
+from mvtrack.data_synth.writer import write_scene
 
 DEGRADED = "shadows=0.6,occluders=0.25,mask_noise=0.3,mask_holes=0.5,calib_jitter=1,compression=0.3"
 TARGET_S = 60.0

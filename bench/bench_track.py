@@ -58,13 +58,14 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from data_synth.body import body_mesh  # noqa: E402
-from data_synth.scenes import make_scene  # noqa: E402
-from data_synth.skeleton import JOINT_INDEX  # noqa: E402
-from eval import geometry  # noqa: E402
-from eval.config import EvalConfig  # noqa: E402
+from mvtrack.data_synth.body import body_mesh  # noqa: E402
+from mvtrack.data_synth.scenes import make_scene  # noqa: E402
+from mvtrack.data_synth.skeleton import JOINT_INDEX  # noqa: E402
+from mvtrack.eval import geometry  # noqa: E402
+from mvtrack.eval.config import EvalConfig  # noqa: E402
+from mvtrack.track import Reference, TrackConfig, Tracker  # noqa: E402
+
 from tests.track.synth import add_outliers, sample_points  # noqa: E402
-from track import Reference, TrackConfig, Tracker  # noqa: E402
 
 NOISE = 0.002  # metres
 FAR = 0.03  # metres: an observation this far from the truth surface is false geometry
@@ -223,8 +224,9 @@ def reconstruct(root: Path, truth, *, degrade: str | None, cameras: int, size: t
 
     A ``root`` holding a finished run made with the same parameters is reused.
     """
-    from data_synth.rigs import ring_rig
-    from data_synth.writer import write_scene
+    from mvtrack.data_synth.rigs import ring_rig
+    from mvtrack.data_synth.writer import write_scene
+
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
 
@@ -245,10 +247,11 @@ def reconstruct(root: Path, truth, *, degrade: str | None, cameras: int, size: t
 
 def hull_dataset(name: str, run: Path, truth) -> Dataset:
     """A recon run's hull points, tracked from frame 0's hull decimated as the track stage does."""
+    from mvtrack.recon.layout import RunLayout
+    from mvtrack.recon.meshio import read_mesh, read_points
+    from mvtrack.track.reference import reference_from_mesh
+
     from mvtrack.track_stage import SequenceConfig
-    from recon.layout import RunLayout
-    from recon.meshio import read_mesh, read_points
-    from track.reference import reference_from_mesh
 
     layout = RunLayout(run)
     ref = reference_from_mesh(*read_mesh(layout.recon_mesh(0)),
@@ -321,11 +324,11 @@ def code_version() -> dict:
 
 
 def run_hull(run_dir: str, reference_vertices: int) -> dict:
-    from eval.silhouette import frame_scores
-    from recon.calibration import read_calibration
-    from recon.fileio import read_mask
-    from recon.meshio import read_mesh, read_points
-    from track.reference import choose_reference_frame, reference_from_mesh
+    from mvtrack.eval.silhouette import frame_scores
+    from mvtrack.recon.calibration import read_calibration
+    from mvtrack.recon.fileio import read_mask
+    from mvtrack.recon.meshio import read_mesh, read_points
+    from mvtrack.track.reference import choose_reference_frame, reference_from_mesh
 
     run = Path(run_dir)
     scene = Path(json.loads((run / "run.json").read_text())["scene"])
@@ -414,7 +417,7 @@ def main() -> int:
               "noise_m": NOISE, "default_config": None}
     clean = observations(scene, args.points, degraded=False)
     cfg = TrackConfig()
-    from checks import config_to_dict
+    from mvtrack.checks import config_to_dict
     result["default_config"] = config_to_dict(cfg)
     ours = run_ours(scene, clean, cfg, args.frames)
     result["ours"] = ours

@@ -13,9 +13,8 @@ import functools
 
 import numpy as np
 import pymeshlab
+from mvtrack.data_synth.skeleton import JOINT_INDEX, JOINTS, REST_JOINTS
 from skimage.measure import marching_cubes
-
-from data_synth.skeleton import JOINT_INDEX, JOINTS, REST_JOINTS
 
 __all__ = ["BodyMesh", "body_mesh", "skin"]
 

@@ -24,10 +24,9 @@ from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
-
-from checks import check_array
-from recon.camera import Camera
-from recon.raster import silhouette
+from mvtrack.checks import check_array
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.raster import silhouette
 
 __all__ = ["Degradations", "parse_degradations", "shadow_region", "apply_shadow", "Occluder",
            "make_occluder", "apply_occluder_image", "apply_occluder_mask", "mask_noise", "mask_holes",

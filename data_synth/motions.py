@@ -10,8 +10,7 @@ angles by a few degrees and the tempo by a few percent.
 from __future__ import annotations
 
 import numpy as np
-
-from data_synth.skeleton import JOINTS, Pose
+from mvtrack.data_synth.skeleton import JOINTS, Pose
 
 __all__ = ["DANCE", "DRIBBLE", "DRIBBLE_PERIOD", "TWIRL", "motion_keys", "timed_keys"]
 

@@ -14,10 +14,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from checks import check_array
-from recon.camera import Camera
-from recon.raster import Fragments, rasterize
+from mvtrack.checks import check_array
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.raster import Fragments, rasterize
 
 __all__ = ["Light", "WALL_RADIUS", "pixel_grid", "background_plate", "studio", "shade_objects", "render_view",
            "object_albedo"]

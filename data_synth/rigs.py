@@ -9,9 +9,8 @@ is framed fully in every view.
 from __future__ import annotations
 
 import numpy as np
-
-from checks import check_array, check_positive
-from recon.camera import Camera, look_at_rotation
+from mvtrack.checks import check_array, check_positive
+from mvtrack.recon.camera import Camera, look_at_rotation
 
 __all__ = ["ring_rig", "dome_rig", "DEFAULT_VOLUME"]
 

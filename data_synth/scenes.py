@@ -10,11 +10,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-
-from checks import check_array, check_positive
-from data_synth import motions, shapes
-from data_synth.body import body_mesh, skin
-from data_synth.skeleton import JOINT_INDEX, REST_JOINTS, forward_kinematics, interpolate_poses, rotation_xyz
+from mvtrack.checks import check_array, check_positive
+from mvtrack.data_synth import motions, shapes
+from mvtrack.data_synth.body import body_mesh, skin
+from mvtrack.data_synth.skeleton import JOINT_INDEX, REST_JOINTS, forward_kinematics, interpolate_poses, rotation_xyz
 
 __all__ = ["SceneTruth", "make_scene", "SCENES", "scene_from_sequence"]
 

@@ -18,16 +18,15 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
-from checks import InputError
-from data_synth import degrade as dg
-from data_synth.render import Light, render_view, studio
-from data_synth.scenes import SceneTruth
-from recon.calibration import write_calibration
-from recon.camera import Camera
-from recon.fileio import atomic_path, write_json, write_png
-from recon.layout import SceneLayout
-from recon.meshio import write_mesh
+from mvtrack.checks import InputError
+from mvtrack.data_synth import degrade as dg
+from mvtrack.data_synth.render import Light, render_view, studio
+from mvtrack.data_synth.scenes import SceneTruth
+from mvtrack.recon.calibration import write_calibration
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.fileio import atomic_path, write_json, write_png
+from mvtrack.recon.layout import SceneLayout
+from mvtrack.recon.meshio import write_mesh
 
 __all__ = ["write_scene", "FORMATS"]
 

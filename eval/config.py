@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from checks import check_positive
+from mvtrack.checks import check_positive
 
 __all__ = ["EvalConfig", "CORRESPONDENCES", "VIDEO_FORMATS"]
 

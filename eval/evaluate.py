@@ -13,17 +13,16 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
-
-from checks import InputError, config_to_dict
-from eval import geometry, io, overlay, plots, report
-from eval.config import EvalConfig
-from eval.silhouette import SilhouetteTable, compare_masks
-from eval.stats import summary
-from recon.fileio import write_json, write_png
-from recon.layout import RunLayout, SceneLayout
-from recon.meshio import read_mesh
-from recon.raster import silhouette
-from recon.scene import Scene
+from mvtrack.checks import InputError, config_to_dict
+from mvtrack.eval import geometry, io, overlay, plots, report
+from mvtrack.eval.config import EvalConfig
+from mvtrack.eval.silhouette import SilhouetteTable, compare_masks
+from mvtrack.eval.stats import summary
+from mvtrack.recon.fileio import write_json, write_png
+from mvtrack.recon.layout import RunLayout, SceneLayout
+from mvtrack.recon.meshio import read_mesh
+from mvtrack.recon.raster import silhouette
+from mvtrack.recon.scene import Scene
 
 __all__ = ["output_dir", "evaluate_run"]
 

@@ -10,10 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from mvtrack.checks import check_array
+from mvtrack.eval.config import CORRESPONDENCES
 from scipy.spatial import cKDTree
-
-from checks import check_array
-from eval.config import CORRESPONDENCES
 
 __all__ = [
     "subject_height",

@@ -17,12 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from checks import InputError
-from eval.silhouette import SilhouetteTable
-from recon.camera import Camera
-from recon.fileio import atomic_path, read_json, read_mask
-from recon.layout import RunLayout, SceneLayout, frame_name
+from mvtrack.checks import InputError
+from mvtrack.eval.silhouette import SilhouetteTable
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.fileio import atomic_path, read_json, read_mask
+from mvtrack.recon.layout import RunLayout, SceneLayout, frame_name
 
 __all__ = [
     "WHATS",

@@ -17,12 +17,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
-from checks import check_array
-from eval.silhouette import MaskScore, compare_masks
-from recon.camera import Camera
-from recon.fileio import atomic_path
-from recon.raster import rasterize
+from mvtrack.checks import check_array
+from mvtrack.eval.silhouette import MaskScore, compare_masks
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.fileio import atomic_path
+from mvtrack.recon.raster import rasterize
 
 __all__ = [
     "crop_box",

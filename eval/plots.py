@@ -11,9 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
-
-from eval.silhouette import SilhouetteTable  # noqa: E402
-from recon.fileio import atomic_path  # noqa: E402
+from mvtrack.eval.silhouette import SilhouetteTable  # noqa: E402
+from mvtrack.recon.fileio import atomic_path  # noqa: E402
 
 __all__ = ["plot_silhouette_error", "plot_vertex_error", "plot_histograms"]
 

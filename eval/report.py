@@ -6,7 +6,7 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
-from recon.fileio import atomic_path
+from mvtrack.recon.fileio import atomic_path
 
 __all__ = ["write_report"]
 

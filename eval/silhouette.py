@@ -16,11 +16,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-
-from checks import check_array
-from eval.stats import summary
-from recon.camera import Camera
-from recon.raster import silhouette
+from mvtrack.checks import check_array
+from mvtrack.eval.stats import summary
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.raster import silhouette
 
 __all__ = ["MaskScore", "SilhouetteTable", "compare_masks", "frame_scores"]
 

@@ -12,7 +12,7 @@ import importlib
 import logging
 import sys
 
-from checks import MvtrackError
+from mvtrack.checks import MvtrackError
 
 # Registered command modules, in --help order.
 COMMANDS: tuple[str, ...] = (

@@ -11,13 +11,13 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from checks import InputError
+from mvtrack.checks import InputError
 from mvtrack.cmd_synth import parse_resolution
 from mvtrack.config import load_config
 from mvtrack.pipeline import run_pipeline
 from mvtrack.progress import progress
+from mvtrack.recon.fileio import read_json, write_json
 from mvtrack.summary import pipeline_summary
-from recon.fileio import read_json, write_json
 
 EXAMPLES = """examples:
   mvtrack demo                  writes demo_run/scene and demo_run/run
@@ -54,9 +54,9 @@ def demo_config():
 def synth_demo_scene(scene_dir: Path, *, frames: int, cameras: int, size: tuple[int, int],
                      workers: int | None) -> None:
     """Write the demo scene, unless a complete one with the same parameters exists."""
-    from data_synth.rigs import ring_rig
-    from data_synth.scenes import make_scene
-    from data_synth.writer import default_workers, write_scene
+    from mvtrack.data_synth.rigs import ring_rig
+    from mvtrack.data_synth.scenes import make_scene
+    from mvtrack.data_synth.writer import default_workers, write_scene
 
     params = {"scene": "dancer", "n_frames": frames, "cameras": cameras, "size": list(size), "degrade": DEGRADE}
     stamp = scene_dir / "demo.json"  # written after the scene is complete

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from checks import InputError
-from eval.config import CORRESPONDENCES
-from eval.io import WHATS
+from mvtrack.checks import InputError
 from mvtrack.config import load_config_with
+from mvtrack.eval.config import CORRESPONDENCES
+from mvtrack.eval.io import WHATS
 from mvtrack.rundir import RunDir
 from mvtrack.stages import eval_stage
 

@@ -6,10 +6,10 @@ import argparse
 import logging
 import re
 
-from checks import InputError
+from mvtrack.checks import InputError
 from mvtrack.progress import progress
-from recon.importers import FORMATS, import_scene
-from recon.importers.base import UNITS
+from mvtrack.recon.importers import FORMATS, import_scene
+from mvtrack.recon.importers.base import UNITS
 
 log = logging.getLogger("mvtrack.import")
 

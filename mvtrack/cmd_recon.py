@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from checks import InputError, MvtrackError
+from mvtrack.checks import InputError, MvtrackError
 from mvtrack.config import PRESETS, load_config_with
+from mvtrack.recon.config import SEGMENTATION_METHODS
+from mvtrack.recon.frames import frame_done
+from mvtrack.recon.scene import Scene
 from mvtrack.rundir import RunDir
 from mvtrack.stages import recon_stage
-from recon.config import SEGMENTATION_METHODS
-from recon.frames import frame_done
-from recon.scene import Scene
 
 EPILOG = """examples:
   mvtrack recon scenes/dancer runs/dancer                      all frames, 128^3, local processes

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from checks import InputError
+from mvtrack.checks import InputError
 from mvtrack.config import PRESETS, load_config_with
 from mvtrack.pipeline import STAGES, run_pipeline
 from mvtrack.summary import pipeline_summary

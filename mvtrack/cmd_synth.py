@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from checks import InputError
+from mvtrack.checks import InputError
 
 EPILOG = """examples:
   mvtrack synth --list                              the built-in scenes
@@ -72,10 +72,10 @@ def parse_resolution(text: str) -> tuple[int, int]:
 
 
 def run(args) -> int:
-    from data_synth.degrade import parse_degradations
-    from data_synth.rigs import dome_rig, ring_rig
-    from data_synth.scenes import SCENES, make_scene, scene_from_sequence
-    from data_synth.writer import default_workers, write_scene
+    from mvtrack.data_synth.degrade import parse_degradations
+    from mvtrack.data_synth.rigs import dome_rig, ring_rig
+    from mvtrack.data_synth.scenes import SCENES, make_scene, scene_from_sequence
+    from mvtrack.data_synth.writer import default_workers, write_scene
     from mvtrack.progress import progress
 
     if args.list:
@@ -130,7 +130,7 @@ def run(args) -> int:
 
 
 def _load_sequence(path: Path, *, fps: float, up: str, scale: float, n_frames, scene_from_sequence):
-    from recon.fileio import load_npz
+    from mvtrack.recon.fileio import load_npz
 
     data = load_npz(path)
     for key in ("vertices", "faces"):

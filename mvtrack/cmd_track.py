@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from checks import InputError
+from mvtrack.checks import InputError
 from mvtrack.config import load_config_with
 from mvtrack.rundir import RunDir
 from mvtrack.stages import track_stage

@@ -17,13 +17,13 @@ from typing import Any
 
 import tomllib
 
-from checks import InputError, config_from_dict, config_to_dict
-from eval.config import EvalConfig
+from mvtrack.checks import InputError, config_from_dict, config_to_dict
+from mvtrack.eval.config import EvalConfig
+from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from mvtrack.track.config import TrackConfig
+from mvtrack.track.detail import DetailConfig
+from mvtrack.track.refine import RefineConfig
 from mvtrack.track_stage import SequenceConfig
-from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
-from track.config import TrackConfig
-from track.detail import DetailConfig
-from track.refine import RefineConfig
 
 __all__ = ["PipelineConfig", "PRESETS", "load_config", "load_config_with", "preset_text"]
 

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from checks import InputError, check_array
-from recon.fileio import atomic_path
+from mvtrack.checks import InputError, check_array
+from mvtrack.recon.fileio import atomic_path
 
 __all__ = ["write_pc2", "read_pc2", "write_glb", "read_glb_frames"]
 

@@ -10,11 +10,11 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from checks import InputError
+from mvtrack.checks import InputError
 from mvtrack.config import PipelineConfig
+from mvtrack.recon.scene import Scene
 from mvtrack.rundir import RunDir
 from mvtrack.stages import STAGE_SECTIONS, STAGES, eval_stage, recon_stage, remove_outputs, track_stage
-from recon.scene import Scene
 
 __all__ = ["STAGES", "run_pipeline", "changed_stage"]
 

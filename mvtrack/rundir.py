@@ -14,9 +14,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from checks import MvtrackError
-from recon.fileio import read_json, write_json
-from recon.layout import RunLayout
+from mvtrack.checks import MvtrackError
+from mvtrack.recon.fileio import read_json, write_json
+from mvtrack.recon.layout import RunLayout
 
 __all__ = ["RunDir", "RunLockedError", "versions"]
 

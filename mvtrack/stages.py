@@ -11,14 +11,14 @@ from pathlib import Path
 
 import numpy as np
 
-from checks import InputError, config_to_dict
-from eval.evaluate import evaluate_run
+from mvtrack.checks import InputError, config_to_dict
 from mvtrack.config import PipelineConfig
+from mvtrack.eval.evaluate import evaluate_run
 from mvtrack.progress import progress
+from mvtrack.recon.frames import ReconJob, make_grid, run_frames
+from mvtrack.recon.scene import Scene
 from mvtrack.rundir import RunDir, versions
 from mvtrack.track_stage import run_track_stage
-from recon.frames import ReconJob, make_grid, run_frames
-from recon.scene import Scene
 
 __all__ = ["STAGES", "STAGE_OUTPUTS", "STAGE_SECTIONS", "recon_stage", "remove_outputs", "track_stage", "eval_stage"]
 

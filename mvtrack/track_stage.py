@@ -30,19 +30,19 @@ from pathlib import Path
 
 import numpy as np
 
-from checks import EmptyResultError, InputError, check_positive
+from mvtrack.checks import EmptyResultError, InputError, check_positive
 from mvtrack.exports import write_glb, write_pc2
-from recon.calibration import read_calibration
-from recon.fileio import load_npz, read_json, read_mask, save_npz, write_json
-from recon.layout import RunLayout, SceneLayout, frame_name
-from recon.meshio import read_mesh, read_points, write_mesh
-from recon.raster import rasterize
-from track.config import TrackConfig
-from track.deform import Motions
-from track.detail import DetailConfig, SurfaceDetail, carry_offsets
-from track.em import Tracker
-from track.mesh import Reference, vertex_normals
-from track.refine import RefineConfig, refine_silhouettes
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.fileio import load_npz, read_json, read_mask, save_npz, write_json
+from mvtrack.recon.layout import RunLayout, SceneLayout, frame_name
+from mvtrack.recon.meshio import read_mesh, read_points, write_mesh
+from mvtrack.recon.raster import rasterize
+from mvtrack.track.config import TrackConfig
+from mvtrack.track.deform import Motions
+from mvtrack.track.detail import DetailConfig, SurfaceDetail, carry_offsets
+from mvtrack.track.em import Tracker
+from mvtrack.track.mesh import Reference, vertex_normals
+from mvtrack.track.refine import RefineConfig, refine_silhouettes
 
 __all__ = ["SequenceConfig", "run_track_stage", "recon_frames"]
 
@@ -101,7 +101,7 @@ _MAX_CANDIDATES = 60  # hulls examined by the "auto" reference choice (evenly sp
 
 def _pick_reference_frame(layout: RunLayout, frames: list[int]) -> tuple[int, dict]:
     """The frame whose hull becomes the reference, and why (run.json record)."""
-    from track.reference import choose_reference_frame
+    from mvtrack.track.reference import choose_reference_frame
 
     with_mesh = [t for t in frames if layout.recon_mesh(t).is_file()]
     if not with_mesh:
@@ -118,7 +118,7 @@ def _build_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int]) 
 
     Returns the reference and its record (``frame``: where tracking starts).
     """
-    from track.reference import reference_from_mesh, template_reference
+    from mvtrack.track.reference import reference_from_mesh, template_reference
 
     saved, meta_path = layout.track_dir / "reference.ply", layout.track_dir / "reference.json"
     if saved.is_file() and meta_path.is_file():
@@ -172,7 +172,7 @@ class _Silhouettes:
     """The scene's cameras and the run's input silhouettes, for the refinement."""
 
     def __init__(self, layout: RunLayout) -> None:
-        from eval.io import resolve_scene
+        from mvtrack.eval.io import resolve_scene
 
         self.layout = layout
         scene = resolve_scene(layout.root, None)

@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from checks import InputError
-from recon.camera import Camera
-from recon.fileio import write_json
+from mvtrack.checks import InputError
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.fileio import write_json
 
 __all__ = ["read_calibration", "write_calibration", "cameras_to_dict", "cameras_from_dict"]
 

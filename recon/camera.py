@@ -9,8 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from checks import check_array
+from mvtrack.checks import check_array
 
 __all__ = ["Camera", "distort_normalized", "look_at_rotation"]
 

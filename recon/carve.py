@@ -21,11 +21,10 @@ import functools
 
 import cv2
 import numpy as np
-
-from checks import check_array
-from recon.camera import Camera, distort_normalized
-from recon.config import CarvingConfig
-from recon.grid import VoxelGrid, check_memory
+from mvtrack.checks import check_array
+from mvtrack.recon.camera import Camera, distort_normalized
+from mvtrack.recon.config import CarvingConfig
+from mvtrack.recon.grid import VoxelGrid, check_memory
 
 __all__ = [
     "carve",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from checks import check_int, check_positive
+from mvtrack.checks import check_int, check_positive
 
 __all__ = ["SegmentationConfig", "CarvingConfig", "MeshingConfig"]
 

@@ -20,11 +20,10 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
-from checks import check_array
-from recon.camera import Camera
-from recon.carve import project_points
-from recon.grid import VoxelGrid
+from mvtrack.checks import check_array
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.carve import project_points
+from mvtrack.recon.grid import VoxelGrid
 
 __all__ = ["ConsistencyReport", "hull_footprint", "consistent_masks"]
 

@@ -18,8 +18,7 @@ from typing import Any
 
 import cv2
 import numpy as np
-
-from checks import InputError
+from mvtrack.checks import InputError
 
 __all__ = ["atomic_path", "write_json", "read_json", "write_png", "read_png", "read_mask",
            "save_npz", "load_npz"]

@@ -17,19 +17,18 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from checks import EmptyResultError, InputError
-from recon.carve import VoxelLUT
-from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
-from recon.consistency import consistent_masks
-from recon.fileio import read_mask, write_png
-from recon.grid import VoxelGrid, check_volume_seen
-from recon.hull import reconstruct
-from recon.layout import RunLayout
-from recon.meshio import write_mesh, write_points
-from recon.scene import Scene
-from recon.segment import Segmenter
-from recon.volume import sample_frames, volume_from_silhouettes
+from mvtrack.checks import EmptyResultError, InputError
+from mvtrack.recon.carve import VoxelLUT
+from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from mvtrack.recon.consistency import consistent_masks
+from mvtrack.recon.fileio import read_mask, write_png
+from mvtrack.recon.grid import VoxelGrid, check_volume_seen
+from mvtrack.recon.hull import reconstruct
+from mvtrack.recon.layout import RunLayout
+from mvtrack.recon.meshio import write_mesh, write_points
+from mvtrack.recon.scene import Scene
+from mvtrack.recon.segment import Segmenter
+from mvtrack.recon.volume import sample_frames, volume_from_silhouettes
 
 __all__ = ["ReconJob", "make_grid", "reconstruct_frame", "frame_done", "run_frames"]
 

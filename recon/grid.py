@@ -13,9 +13,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from checks import InputError, MvtrackError, check_array
-from recon.camera import Camera
+from mvtrack.checks import InputError, MvtrackError, check_array
+from mvtrack.recon.camera import Camera
 
 __all__ = ["VoxelGrid", "volume_from_cameras", "check_memory"]
 

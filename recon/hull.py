@@ -6,12 +6,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from recon.camera import Camera
-from recon.carve import VoxelLUT, carve
-from recon.config import CarvingConfig, MeshingConfig
-from recon.grid import VoxelGrid
-from recon.mesh import (
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.carve import VoxelLUT, carve
+from mvtrack.recon.config import CarvingConfig, MeshingConfig
+from mvtrack.recon.grid import VoxelGrid
+from mvtrack.recon.mesh import (
     clean_mesh,
     dilate_silhouettes,
     hull_surface,

@@ -20,15 +20,14 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import scipy.ndimage as ndi
+from mvtrack.checks import EmptyResultError, check_array, check_positive
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.carve import NEAR, project_points
+from mvtrack.recon.config import MeshingConfig
+from mvtrack.recon.grid import VoxelGrid
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from skimage.measure import marching_cubes
-
-from checks import EmptyResultError, check_array, check_positive
-from recon.camera import Camera
-from recon.carve import NEAR, project_points
-from recon.config import MeshingConfig
-from recon.grid import VoxelGrid
 
 __all__ = [
     "signed_distance_image",

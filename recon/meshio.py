@@ -10,9 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-
-from checks import InputError, check_array
-from recon.fileio import atomic_path
+from mvtrack.checks import InputError, check_array
+from mvtrack.recon.fileio import atomic_path
 
 __all__ = ["read_mesh", "write_mesh", "read_points", "write_points"]
 

@@ -14,9 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from checks import check_array
-from recon.camera import Camera
+from mvtrack.checks import check_array
+from mvtrack.recon.camera import Camera
 
 __all__ = ["Fragments", "rasterize", "silhouette", "NEAR"]
 

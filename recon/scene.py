@@ -18,13 +18,12 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
-from checks import InputError
-from recon.calibration import read_calibration
-from recon.camera import Camera
-from recon.fileio import read_json, read_mask, read_png
-from recon.layout import SceneLayout
-from recon.meshio import read_mesh
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.fileio import read_json, read_mask, read_png
+from mvtrack.recon.layout import SceneLayout
+from mvtrack.recon.meshio import read_mesh
 
 __all__ = ["Scene"]
 

@@ -28,9 +28,8 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-
-from checks import InputError, check_array
-from recon.config import SegmentationConfig
+from mvtrack.checks import InputError, check_array
+from mvtrack.recon.config import SegmentationConfig
 
 __all__ = [
     "PlateModel",

@@ -22,12 +22,11 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import scipy.ndimage as ndi
-
-from checks import EmptyResultError, InputError, check_array
-from recon.camera import Camera
-from recon.carve import NEAR, carve, project_points
-from recon.config import CarvingConfig
-from recon.grid import VoxelGrid
+from mvtrack.checks import EmptyResultError, InputError, check_array
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.carve import NEAR, carve, project_points
+from mvtrack.recon.config import CarvingConfig
+from mvtrack.recon.grid import VoxelGrid
 
 __all__ = ["common_view", "volume_from_silhouettes", "union_masks", "sample_frames"]
 

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-
-from recon.camera import Camera, look_at_rotation
+from mvtrack.recon.camera import Camera, look_at_rotation
 
 
 def make_camera(eye, target=(0.0, 0.0, 1.0), *, name="cam", width=320, height=240, f=300.0,

@@ -24,10 +24,19 @@ def _imports(path: Path) -> set[str]:
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            names |= {a.name.split(".")[0] for a in node.names}
+            names |= {_package(a.name) for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
-            names.add(node.module.split(".")[0])
+            names.add(_package(node.module))
     return names & OURS
+
+
+def _package(module: str) -> str:
+    """``mvtrack.recon.camera`` -> ``recon``; ``mvtrack.cli`` -> ``mvtrack``; bare top-level names
+    (``recon.camera``) keep their first part, and are rejected by the test below."""
+    parts = module.split(".")
+    if parts[0] == "mvtrack" and len(parts) > 1 and parts[1] in OURS - {"mvtrack"}:
+        return parts[1]
+    return parts[0]
 
 
 @pytest.mark.parametrize("package", sorted(ALLOWED))
@@ -49,3 +58,21 @@ def test_no_pickles_on_user_files():
                 if needle in text:
                     hits.append(f"{path.relative_to(ROOT)}: {needle}")
     assert not hits
+
+
+def test_imports_go_through_the_mvtrack_namespace():
+    """``recon``, ``track``, ``eval`` and ``checks`` are other distributions on PyPI: our code
+    imports them only as ``mvtrack.recon`` etc. (DESIGN.md section 1)."""
+    bare = []
+    for path in sorted(ROOT.rglob("*.py")):
+        if ".venv" in path.parts or ".git" in path.parts:
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            mods = []
+            if isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                mods = [node.module]
+            bare += [f"{path.relative_to(ROOT)}: {m}" for m in mods if m.split(".")[0] in OURS - {"mvtrack"}]
+    assert not bare, bare

@@ -5,9 +5,9 @@ sequence, one frame at a time), ``track_sequence`` (a generator over frames), ``
 ``Reference`` and the reference builders in ``track.reference``.
 """
 
-from track.config import TrackConfig
-from track.deform import Motions
-from track.em import FrameResult, Tracker, track_sequence
-from track.mesh import Reference
+from mvtrack.track.config import TrackConfig
+from mvtrack.track.deform import Motions
+from mvtrack.track.em import FrameResult, Tracker, track_sequence
+from mvtrack.track.mesh import Reference
 
 __all__ = ["FrameResult", "Motions", "Reference", "TrackConfig", "Tracker", "track_sequence"]

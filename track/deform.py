@@ -11,9 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from checks import check_array
-from track.patches import Patches
+from mvtrack.checks import check_array
+from mvtrack.track.patches import Patches
 
 __all__ = [
     "Blending",

@@ -35,10 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from mvtrack.checks import check_array, check_int, check_positive
+from mvtrack.track.mesh import edges_of, mean_edge_length, vertex_normals
 from scipy.spatial import cKDTree
-
-from checks import check_array, check_int, check_positive
-from track.mesh import edges_of, mean_edge_length, vertex_normals
 
 __all__ = ["DetailConfig", "SurfaceDetail", "carry_offsets", "surface_detail"]
 

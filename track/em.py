@@ -8,20 +8,19 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
-
-from checks import EmptyResultError, check_array
-from track.config import TrackConfig
-from track.deform import (
+from mvtrack.checks import EmptyResultError, check_array
+from mvtrack.track.config import TrackConfig
+from mvtrack.track.deform import (
     Motions,
     blend_vertices,
     blending_weights,
     rigidity_terms,
 )
-from track.estep import CandidateSearch, hard_assign, posteriors
-from track.mesh import Reference, mean_edge_length, vertex_normals
-from track.mstep import GaussNewton
-from track.patches import grow_patches
+from mvtrack.track.estep import CandidateSearch, hard_assign, posteriors
+from mvtrack.track.mesh import Reference, mean_edge_length, vertex_normals
+from mvtrack.track.mstep import GaussNewton
+from mvtrack.track.patches import grow_patches
+from scipy.spatial import cKDTree
 
 __all__ = ["FrameResult", "Tracker", "track_sequence"]
 

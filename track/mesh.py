@@ -9,8 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from checks import check_array
+from mvtrack.checks import check_array
 
 __all__ = ["Reference", "edges_of", "mean_edge_length", "vertex_normals"]
 

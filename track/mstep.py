@@ -18,10 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from mvtrack.track.deform import Motions, RigidityTerms, rotations_from_axis_angle
+from mvtrack.track.patches import Patches
 from scipy.sparse.linalg import splu
-
-from track.deform import Motions, RigidityTerms, rotations_from_axis_angle
-from track.patches import Patches
 
 __all__ = ["GaussNewton", "StepResult"]
 

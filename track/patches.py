@@ -14,10 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from mvtrack.checks import check_array
+from mvtrack.track.mesh import edges_of
 from scipy.sparse import csgraph
-
-from checks import check_array
-from track.mesh import edges_of
 
 __all__ = ["Patches", "grow_patches"]
 

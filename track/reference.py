@@ -10,13 +10,12 @@ from dataclasses import dataclass
 import numpy as np
 import pymeshlab
 import scipy.sparse as sp
+from mvtrack.checks import check_array
+from mvtrack.track.config import TrackConfig
+from mvtrack.track.em import Tracker
+from mvtrack.track.mesh import Reference, edges_of
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
-
-from checks import check_array
-from track.config import TrackConfig
-from track.em import Tracker
-from track.mesh import Reference, edges_of
 
 __all__ = ["HullStats", "align_similarity", "check_manifold", "choose_reference_frame", "decimate",
            "fit_template", "hull_stats", "reference_from_mesh", "template_reference"]

@@ -39,11 +39,10 @@ from typing import Protocol, runtime_checkable
 import cv2
 import numpy as np
 import scipy.sparse as sp
-
-from checks import EmptyResultError, check_array, check_positive
-from track.deform import Motions
-from track.em import Tracker
-from track.mesh import vertex_normals
+from mvtrack.checks import EmptyResultError, check_array, check_positive
+from mvtrack.track.deform import Motions
+from mvtrack.track.em import Tracker
+from mvtrack.track.mesh import vertex_normals
 
 __all__ = ["RefineConfig", "RefineResult", "SilhouetteCamera", "refine_silhouettes",
            "signed_distance"]

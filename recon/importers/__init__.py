@@ -12,10 +12,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from checks import InputError
-from recon.importers import colmap, middlebury, nerf, opencv, pmat
-from recon.importers.base import ParsedSource
-from recon.importers.writer import write_scene
+from mvtrack.checks import InputError
+from mvtrack.recon.importers import colmap, middlebury, nerf, opencv, pmat
+from mvtrack.recon.importers.base import ParsedSource
+from mvtrack.recon.importers.writer import write_scene
 
 __all__ = ["Format", "FORMATS", "read_source", "import_scene"]
 

@@ -15,8 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-from checks import InputError
+from mvtrack.checks import InputError
 
 __all__ = [
     "UNITS",

@@ -29,10 +29,9 @@ from typing import Any
 
 import cv2
 import numpy as np
-
-from checks import InputError
-from recon.fileio import atomic_path, read_mask, write_png
-from recon.importers.base import (
+from mvtrack.checks import InputError
+from mvtrack.recon.fileio import atomic_path, read_mask, write_png
+from mvtrack.recon.importers.base import (
     IMAGE_EXTS,
     VIDEO_EXTS,
     CameraRecord,
@@ -41,7 +40,7 @@ from recon.importers.base import (
     natural_key,
     trailing_number,
 )
-from recon.layout import SceneLayout
+from mvtrack.recon.layout import SceneLayout
 
 __all__ = [
     "find_rig_media",

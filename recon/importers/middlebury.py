@@ -13,9 +13,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
-from checks import InputError
-from recon.importers.base import (
+from mvtrack.checks import InputError
+from mvtrack.recon.importers.base import (
     CameraRecord,
     MediaSource,
     ParsedSource,

@@ -23,10 +23,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from checks import InputError
-from recon.fileio import read_json
-from recon.importers.base import (
+from mvtrack.checks import InputError
+from mvtrack.recon.fileio import read_json
+from mvtrack.recon.importers.base import (
     IMAGE_EXTS,
     CameraRecord,
     MediaSource,
@@ -34,7 +33,7 @@ from recon.importers.base import (
     as_rotation,
     sanitize_name,
 )
-from recon.importers.media import media_size
+from mvtrack.recon.importers.media import media_size
 
 __all__ = ["DESCRIPTION", "read_nerf", "OPENGL_TO_OPENCV"]
 

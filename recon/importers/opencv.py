@@ -26,10 +26,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
-from checks import InputError
-from recon.importers.base import CameraRecord, ParsedSource, as_rotation, natural_key
-from recon.importers.media import find_rig_media
+from mvtrack.checks import InputError
+from mvtrack.recon.importers.base import CameraRecord, ParsedSource, as_rotation, natural_key
+from mvtrack.recon.importers.media import find_rig_media
 
 __all__ = ["DESCRIPTION", "read_opencv", "read_opencv_file"]
 

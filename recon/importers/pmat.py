@@ -18,16 +18,15 @@ from pathlib import Path
 
 import numpy as np
 import scipy.linalg
-
-from checks import InputError, check_array
-from recon.importers.base import (
+from mvtrack.checks import InputError, check_array
+from mvtrack.recon.importers.base import (
     CameraRecord,
     ParsedSource,
     is_float,
     natural_key,
     parse_floats,
 )
-from recon.importers.media import find_rig_media
+from mvtrack.recon.importers.media import find_rig_media
 
 __all__ = ["DESCRIPTION", "decompose_projection", "read_pmat"]
 

@@ -13,13 +13,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from checks import InputError
-from recon.calibration import read_calibration, write_calibration
-from recon.camera import Camera
-from recon.fileio import write_json
-from recon.importers.base import UNITS, CameraRecord, ParsedSource
-from recon.importers.media import (
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import read_calibration, write_calibration
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.fileio import write_json
+from mvtrack.recon.importers.base import UNITS, CameraRecord, ParsedSource
+from mvtrack.recon.importers.media import (
     bring_background,
     bring_frames,
     bring_masks,
@@ -28,7 +27,7 @@ from recon.importers.media import (
     media_size,
     video_fps,
 )
-from recon.layout import SceneLayout
+from mvtrack.recon.layout import SceneLayout
 
 __all__ = ["resolve_units", "build_cameras", "write_scene"]
 

@@ -2,8 +2,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-
-from checks import check_array, check_positive, config_from_dict, config_to_dict
+from mvtrack.checks import check_array, check_positive, config_from_dict, config_to_dict
 
 
 def test_check_array_converts_and_checks():

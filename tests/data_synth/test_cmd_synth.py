@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from mvtrack.data_synth.scenes import SCENES
+from mvtrack.data_synth.shapes import icosphere
+from mvtrack.recon.meshio import read_mesh
 
-from data_synth.scenes import SCENES
-from data_synth.shapes import icosphere
 from mvtrack.cli import main
-from recon.meshio import read_mesh
 
 TINY = ["--cameras", "2", "--frames", "2", "--resolution", "80x60", "--format", "png",
         "--workers", "1", "-q"]

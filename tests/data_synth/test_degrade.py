@@ -5,11 +5,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-
-from data_synth import degrade as dg
-from data_synth.render import Light, render_view, studio
-from data_synth.rigs import ring_rig
-from data_synth.scenes import make_scene
+from mvtrack.data_synth import degrade as dg
+from mvtrack.data_synth.render import Light, render_view, studio
+from mvtrack.data_synth.rigs import ring_rig
+from mvtrack.data_synth.scenes import make_scene
 
 
 @pytest.fixture(scope="module")

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from mvtrack.data_synth.render import background_plate, render_view, studio
+from mvtrack.data_synth.shapes import icosphere
+from mvtrack.recon.raster import silhouette
 
-from data_synth.render import background_plate, render_view, studio
-from data_synth.shapes import icosphere
-from recon.raster import silhouette
 from tests.conftest import make_camera
 
 

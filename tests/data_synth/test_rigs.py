@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from data_synth.rigs import dome_rig, ring_rig
-from data_synth.scenes import make_scene
+from mvtrack.data_synth.rigs import dome_rig, ring_rig
+from mvtrack.data_synth.scenes import make_scene
 
 VOLUME = (np.array([-0.9, -0.8, -0.1]), np.array([1.0, 0.4, 2.1]))
 

@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from mvtrack.data_synth.body import body_mesh
+from mvtrack.data_synth.scenes import SCENES, make_scene
+from mvtrack.data_synth.skeleton import JOINT_INDEX
 from scipy.spatial import cKDTree
-
-from data_synth.body import body_mesh
-from data_synth.scenes import SCENES, make_scene
-from data_synth.skeleton import JOINT_INDEX
 
 FRAMES = 12
 
@@ -105,8 +104,8 @@ def test_unknown_scene_and_bad_frames():
 
 
 def test_scene_from_sequence_y_up_components_and_errors():
-    from data_synth.scenes import scene_from_sequence
-    from data_synth.shapes import icosphere
+    from mvtrack.data_synth.scenes import scene_from_sequence
+    from mvtrack.data_synth.shapes import icosphere
 
     v, f = icosphere(0.2, subdivisions=1)
     two = np.concatenate([v, v + [1.0, 0.0, 0.0]])  # two spheres side by side (y up data)

@@ -8,15 +8,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-
-from checks import InputError
-from data_synth.rigs import ring_rig
-from data_synth.scenes import make_scene
-from data_synth.writer import write_scene
-from recon.calibration import read_calibration
-from recon.fileio import read_mask, read_png
-from recon.meshio import read_mesh
-from recon.raster import silhouette
+from mvtrack.checks import InputError
+from mvtrack.data_synth.rigs import ring_rig
+from mvtrack.data_synth.scenes import make_scene
+from mvtrack.data_synth.writer import write_scene
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.fileio import read_mask, read_png
+from mvtrack.recon.meshio import read_mesh
+from mvtrack.recon.raster import silhouette
 
 T, CAMS = 3, ("cam00", "cam01")
 

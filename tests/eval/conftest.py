@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from mvtrack.recon.calibration import write_calibration
+from mvtrack.recon.fileio import write_json, write_png
+from mvtrack.recon.layout import RunLayout, SceneLayout
+from mvtrack.recon.meshio import write_mesh
+from mvtrack.recon.raster import silhouette
 
-from recon.calibration import write_calibration
-from recon.fileio import write_json, write_png
-from recon.layout import RunLayout, SceneLayout
-from recon.meshio import write_mesh
-from recon.raster import silhouette
 from tests.conftest import make_camera, sphere
 
 N_FRAMES = 5

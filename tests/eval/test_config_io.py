@@ -1,12 +1,11 @@
 import numpy as np
 import pytest
-
-from checks import InputError, config_from_dict, config_to_dict
-from eval.config import EvalConfig
-from eval.io import mesh_frames, read_silhouette_csv, resolve_scene, write_silhouette_csv
-from eval.silhouette import MaskScore, SilhouetteTable
-from eval.stats import summary
-from recon.fileio import write_json
+from mvtrack.checks import InputError, config_from_dict, config_to_dict
+from mvtrack.eval.config import EvalConfig
+from mvtrack.eval.io import mesh_frames, read_silhouette_csv, resolve_scene, write_silhouette_csv
+from mvtrack.eval.silhouette import MaskScore, SilhouetteTable
+from mvtrack.eval.stats import summary
+from mvtrack.recon.fileio import write_json
 
 
 def test_config_round_trips_and_names_bad_parameters():

@@ -6,13 +6,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.eval.config import EvalConfig
+from mvtrack.eval.evaluate import evaluate_run
+from mvtrack.eval.io import read_silhouette_csv
+from mvtrack.eval.silhouette import frame_scores
+from mvtrack.recon.fileio import read_png
 
-from checks import InputError
-from eval.config import EvalConfig
-from eval.evaluate import evaluate_run
-from eval.io import read_silhouette_csv
-from eval.silhouette import frame_scores
-from recon.fileio import read_png
 from tests.eval.conftest import N_FRAMES, TRACK_OFFSET
 
 
@@ -28,7 +28,7 @@ def test_csv_matches_direct_scores(tiny, track_metrics):
     assert len(rows) == N_FRAMES * len(cams)
     by_key = {(r["frame"], r["camera"]): r for r in rows}
     for t in range(N_FRAMES):
-        from recon.raster import silhouette
+        from mvtrack.recon.raster import silhouette
 
         masks = [silhouette(c, truth[t], f) for c in cams]
         for c, s in zip(cams, frame_scores(cams, truth[t] + TRACK_OFFSET, f, masks), strict=True):
@@ -130,7 +130,8 @@ def _facet_depth(v, f, centre, r):
 
 
 def test_recon_meshes_of_changing_topology_get_surface_metrics_only(tiny, tmp_path):
-    from recon.meshio import write_mesh, write_points
+    from mvtrack.recon.meshio import write_mesh, write_points
+
     from tests.conftest import sphere
 
     scene, run, cams, truth, f = tiny

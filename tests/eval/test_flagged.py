@@ -1,5 +1,5 @@
-from eval.io import flagged_frames
-from recon.fileio import write_json
+from mvtrack.eval.io import flagged_frames
+from mvtrack.recon.fileio import write_json
 
 
 def test_flagged_frames_come_from_run_json(tmp_path):

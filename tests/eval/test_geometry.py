@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
+from mvtrack.eval import geometry as g
 
-from eval import geometry as g
 from tests.conftest import sphere
 
 

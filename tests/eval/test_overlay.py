@@ -1,8 +1,7 @@
 import cv2
 import numpy as np
 import pytest
-
-from eval.overlay import (
+from mvtrack.eval.overlay import (
     FN_RGB,
     FP_RGB,
     OUTLINE_RGB,
@@ -12,8 +11,9 @@ from eval.overlay import (
     draw_caption,
     overlay_frame,
 )
-from eval.silhouette import compare_masks
-from recon.raster import silhouette
+from mvtrack.eval.silhouette import compare_masks
+from mvtrack.recon.raster import silhouette
+
 from tests.conftest import make_camera, sphere
 
 

@@ -3,10 +3,9 @@ import subprocess
 
 import numpy as np
 import pytest
-
-from eval.config import EvalConfig
-from eval.evaluate import evaluate_run
-from recon.fileio import read_png
+from mvtrack.eval.config import EvalConfig
+from mvtrack.eval.evaluate import evaluate_run
+from mvtrack.recon.fileio import read_png
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 # matplotlib's tab10 line colours of the first cameras: pixels of these colours are plot lines

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
+from mvtrack.eval.silhouette import SilhouetteTable, compare_masks, frame_scores
+from mvtrack.recon.raster import silhouette
 
-from eval.silhouette import SilhouetteTable, compare_masks, frame_scores
-from recon.raster import silhouette
 from tests.conftest import make_camera, sphere
 
 DIST = (-0.25, 0.06, 0.001, -0.0015, 0.0)  # a strong barrel distortion, as wide lenses have
@@ -98,7 +98,7 @@ def test_error_grows_with_translation():
 
 
 def test_table_summary_names_worst_pair_and_skips_undefined():
-    from eval.silhouette import MaskScore
+    from mvtrack.eval.silhouette import MaskScore
 
     def sc(e):
         return MaskScore(e, 1, 1, 0.5, 0 if np.isnan(e) else 10, 10)
@@ -117,8 +117,8 @@ def test_table_summary_names_worst_pair_and_skips_undefined():
 def test_dancer_against_its_own_masks_through_png_files(tmp_path):
     # the synthetic dancer (5k vertices, arms and legs thinner than a few pixels at this size)
     # against its exact masks stored as PNG and read back: rasterisation and file I/O only
-    from data_synth.scenes import make_scene
-    from recon.fileio import read_mask, write_png
+    from mvtrack.data_synth.scenes import make_scene
+    from mvtrack.recon.fileio import read_mask, write_png
 
     truth = make_scene("dancer", n_frames=2)
     cams = _ring(n=4, size=(200, 150), f=150.0)

@@ -1,8 +1,8 @@
 import json
 
 import pytest
+from mvtrack.checks import InputError
 
-from checks import InputError
 from mvtrack.cli import main
 from mvtrack.config import PRESETS, PipelineConfig, load_config
 

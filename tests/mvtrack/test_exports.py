@@ -3,8 +3,8 @@ import struct
 
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
 
-from checks import InputError
 from mvtrack.exports import read_glb_frames, read_pc2, write_glb, write_pc2
 from tests.conftest import sphere
 

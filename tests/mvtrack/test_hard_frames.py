@@ -2,12 +2,12 @@
 the subject is gone from every camera. Both are flagged, neither is fatal."""
 
 import numpy as np
+from mvtrack.eval.io import flagged_frames
+from mvtrack.recon.fileio import write_png
+from mvtrack.recon.layout import SceneLayout
+from mvtrack.recon.meshio import read_mesh
 
-from eval.io import flagged_frames
 from mvtrack.pipeline import run_pipeline
-from recon.fileio import write_png
-from recon.layout import SceneLayout
-from recon.meshio import read_mesh
 from tests.mvtrack.test_pipeline_smoke import tiny_config, write_tiny_scene
 
 

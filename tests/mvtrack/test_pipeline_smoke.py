@@ -8,13 +8,13 @@ import json
 
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.fileio import load_npz
+from mvtrack.recon.meshio import read_mesh
 
-from checks import InputError
 from mvtrack.config import load_config
 from mvtrack.exports import read_glb_frames, read_pc2
 from mvtrack.pipeline import run_pipeline
-from recon.fileio import load_npz
-from recon.meshio import read_mesh
 
 N_FRAMES = 5
 
@@ -31,9 +31,9 @@ def tiny_config():
 
 
 def write_tiny_scene(path, *, n_frames=N_FRAMES, degrade=None):
-    from data_synth.rigs import ring_rig
-    from data_synth.scenes import make_scene
-    from data_synth.writer import write_scene
+    from mvtrack.data_synth.rigs import ring_rig
+    from mvtrack.data_synth.scenes import make_scene
+    from mvtrack.data_synth.writer import write_scene
 
     truth = make_scene("dancer", n_frames=n_frames, seed=0)
     rig = ring_rig(4, width=160, height=120, volume=truth.volume)

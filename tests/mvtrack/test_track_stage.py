@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
+from mvtrack.checks import InputError
+from mvtrack.recon.layout import RunLayout
+from mvtrack.recon.meshio import read_mesh, write_mesh, write_points
+from mvtrack.track.config import TrackConfig
 
-from checks import InputError
 from mvtrack.track_stage import SequenceConfig, run_track_stage
-from recon.layout import RunLayout
-from recon.meshio import read_mesh, write_mesh, write_points
-from track.config import TrackConfig
 
 
 def _sphere_sequence(n_frames=6, step=0.02):
@@ -149,8 +149,8 @@ def _larger_hulls(lay, verts, radius=0.31):
 def test_surface_detail_shapes_the_output_only(tmp_path):
     """The detail moves the written meshes onto each frame's hull; the motions (the next frame's
     start) are the EM's, bit for bit, so the detail cannot enter the tracking."""
-    from recon.fileio import load_npz
-    from track.detail import DetailConfig
+    from mvtrack.recon.fileio import load_npz
+    from mvtrack.track.detail import DetailConfig
 
     n = 6
     verts, faces = _sphere_sequence(n_frames=n)
@@ -183,7 +183,7 @@ def test_surface_detail_shapes_the_output_only(tmp_path):
 def test_surface_detail_resumes_with_its_temporal_state(tmp_path):
     """A run stopped after frame 2 and resumed writes the same frames 3-4 as one that ran
     through: the carried displacements come back from the frame states."""
-    from track.detail import DetailConfig
+    from mvtrack.track.detail import DetailConfig
 
     temporal = DetailConfig(temporal_weight=2.0)
     verts, faces = _sphere_sequence(n_frames=5)

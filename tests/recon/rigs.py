@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import trimesh
-
-from recon.camera import Camera, look_at_rotation
-from recon.raster import silhouette
+from mvtrack.recon.camera import Camera, look_at_rotation
+from mvtrack.recon.raster import silhouette
 
 
 def ring(
@@ -86,10 +85,9 @@ def write_scene(
     from pathlib import Path
 
     import cv2
-
-    from recon.calibration import write_calibration
-    from recon.fileio import write_png
-    from recon.layout import SceneLayout
+    from mvtrack.recon.calibration import write_calibration
+    from mvtrack.recon.fileio import write_png
+    from mvtrack.recon.layout import SceneLayout
 
     root = Path(root)
     lay = SceneLayout(root)

@@ -2,9 +2,9 @@ import json
 
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import read_calibration, write_calibration
 
-from checks import InputError
-from recon.calibration import read_calibration, write_calibration
 from tests.conftest import make_camera
 
 

@@ -1,8 +1,8 @@
 import cv2
 import numpy as np
 import pytest
+from mvtrack.recon.camera import Camera, look_at_rotation
 
-from recon.camera import Camera, look_at_rotation
 from tests.conftest import make_camera
 
 

@@ -1,12 +1,12 @@
 import cv2
 import numpy as np
 import pytest
+from mvtrack.checks import MvtrackError
+from mvtrack.recon.carve import VoxelLUT, carve, carve_full, carve_octree, distortion_limit, project_points
+from mvtrack.recon.config import CarvingConfig
+from mvtrack.recon.grid import VoxelGrid, volume_from_cameras
+from mvtrack.recon.mesh import dilate_silhouettes
 
-from checks import MvtrackError
-from recon.carve import VoxelLUT, carve, carve_full, carve_octree, distortion_limit, project_points
-from recon.config import CarvingConfig
-from recon.grid import VoxelGrid, volume_from_cameras
-from recon.mesh import dilate_silhouettes
 from tests.recon.rigs import masks_of, ring, sphere
 
 
@@ -135,8 +135,9 @@ def test_strong_barrel_distortion_fold_is_unseen_and_octree_still_exact():
 
 
 def test_volume_seen_by_no_camera_is_refused():
-    from checks import InputError
-    from recon.grid import check_volume_seen
+    from mvtrack.checks import InputError
+    from mvtrack.recon.grid import check_volume_seen
+
     from tests.conftest import make_camera
 
     cams = [make_camera((3.0 * np.cos(a), 3.0 * np.sin(a), 1.5), name=f"c{i}")
@@ -171,8 +172,8 @@ def test_tolerance_restores_coverage_under_a_one_pixel_calibration_error():
     sphere by about one pixel's footprint."""
     import dataclasses
 
-    from recon.hull import reconstruct
-    from recon.raster import silhouette
+    from mvtrack.recon.hull import reconstruct
+    from mvtrack.recon.raster import silhouette
 
     true = ring(8, 320, 240)
     masks = masks_of(true, *sphere(radius=0.4))

@@ -1,14 +1,14 @@
 import cv2
 import numpy as np
 import pytest
+from mvtrack.recon.carve import carve
+from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from mvtrack.recon.consistency import consistent_masks, hull_footprint
+from mvtrack.recon.fileio import read_mask
+from mvtrack.recon.frames import ReconJob, make_grid, run_frames
+from mvtrack.recon.grid import VoxelGrid
+from mvtrack.recon.scene import Scene
 
-from recon.carve import carve
-from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
-from recon.consistency import consistent_masks, hull_footprint
-from recon.fileio import read_mask
-from recon.frames import ReconJob, make_grid, run_frames
-from recon.grid import VoxelGrid
-from recon.scene import Scene
 from tests.recon.rigs import masks_of, plate_texture, ring, sphere, write_scene
 
 SUBJECT = dict(center=(0.0, 0.0, 0.8), radius=0.35)

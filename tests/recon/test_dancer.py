@@ -4,20 +4,20 @@ import dataclasses
 
 import numpy as np
 import pytest
+from mvtrack.data_synth.degrade import shadow_region
+from mvtrack.data_synth.render import Light, studio
+from mvtrack.data_synth.rigs import ring_rig
+from mvtrack.data_synth.scenes import make_scene
+from mvtrack.data_synth.writer import write_scene
+from mvtrack.recon.config import SegmentationConfig
+from mvtrack.recon.grid import VoxelGrid
+from mvtrack.recon.hull import reconstruct
+from mvtrack.recon.raster import silhouette
+from mvtrack.recon.scene import Scene
+from mvtrack.recon.segment import Segmenter
 from scipy.spatial import cKDTree
 from trimesh.triangles import closest_point
 
-from data_synth.degrade import shadow_region
-from data_synth.render import Light, studio
-from data_synth.rigs import ring_rig
-from data_synth.scenes import make_scene
-from data_synth.writer import write_scene
-from recon.config import SegmentationConfig
-from recon.grid import VoxelGrid
-from recon.hull import reconstruct
-from recon.raster import silhouette
-from recon.scene import Scene
-from recon.segment import Segmenter
 from tests.recon.rigs import masks_of
 
 FRAMES = (0, 9)  # two different poses (arms apart / crossing)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.fileio import atomic_path, load_npz, read_json, read_mask, read_png, save_npz, write_json, write_png
+from mvtrack.recon.meshio import read_mesh, read_points, write_mesh, write_points
 
-from checks import InputError
-from recon.fileio import atomic_path, load_npz, read_json, read_mask, read_png, save_npz, write_json, write_png
-from recon.meshio import read_mesh, read_points, write_mesh, write_points
 from tests.conftest import sphere
 
 

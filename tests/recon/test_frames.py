@@ -2,15 +2,15 @@ import json
 
 import numpy as np
 import pytest
+from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from mvtrack.recon.fileio import read_mask
+from mvtrack.recon.frames import ReconJob, make_grid, run_frames
+from mvtrack.recon.grid import VoxelGrid
+from mvtrack.recon.hull import reconstruct
+from mvtrack.recon.meshio import read_mesh, read_points
+from mvtrack.recon.scene import Scene
 
 from mvtrack.cli import main
-from recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
-from recon.fileio import read_mask
-from recon.frames import ReconJob, make_grid, run_frames
-from recon.grid import VoxelGrid
-from recon.hull import reconstruct
-from recon.meshio import read_mesh, read_points
-from recon.scene import Scene
 from tests.recon.rigs import masks_of, ring, sphere, write_scene
 
 N_FRAMES = 3

@@ -9,10 +9,9 @@ import json
 import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from checks import InputError
-from recon.calibration import read_calibration
-from recon.meshio import read_mesh, read_points, write_mesh
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.meshio import read_mesh, read_points, write_mesh
 
 FUZZ = settings(derandomize=True, max_examples=150, deadline=2000,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -116,8 +115,7 @@ def _calibration_text(n_cams: int) -> str:
                              max_size=7))
 def test_scene_loader_any_tree(tmp_path_factory, files):
     import cv2
-
-    from recon.scene import Scene
+    from mvtrack.recon.scene import Scene
 
     root = tmp_path_factory.mktemp("scene")
     for rel, content in files.items():

@@ -1,10 +1,10 @@
 import json
 
 import numpy as np
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.importers import FORMATS
 
 from mvtrack.cli import main
-from recon.calibration import read_calibration
-from recon.importers import FORMATS
 from tests.recon.test_import_helpers import assert_same_camera, frame_image, rig, write_png
 
 

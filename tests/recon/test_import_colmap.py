@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.importers import import_scene
+from mvtrack.recon.importers.colmap import quaternion_to_rotation
 from scipy.spatial.transform import Rotation
 
-from checks import InputError
-from recon.calibration import read_calibration
-from recon.importers import import_scene
-from recon.importers.colmap import quaternion_to_rotation
 from tests.recon.test_import_helpers import (
     PIXEL_TOL,
     assert_same_camera,

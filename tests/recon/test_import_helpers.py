@@ -7,8 +7,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
-from recon.camera import Camera, look_at_rotation
+from mvtrack.recon.camera import Camera, look_at_rotation
 
 # Why 1e-9: every format stores at least 16 significant digits in these fixtures (or exact
 # Rodrigues/quaternion round trips), so only float rounding separates import from truth.

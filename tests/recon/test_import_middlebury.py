@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.fileio import read_mask
+from mvtrack.recon.importers import import_scene
+from mvtrack.recon.scene import Scene
 
-from checks import InputError
-from recon.calibration import read_calibration
-from recon.fileio import read_mask
-from recon.importers import import_scene
-from recon.scene import Scene
 from tests.recon.test_import_helpers import assert_same_camera, frame_image, rig, write_png
 
 

@@ -3,10 +3,10 @@ import math
 
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.importers import import_scene
 
-from checks import InputError
-from recon.calibration import read_calibration
-from recon.importers import import_scene
 from tests.recon.test_import_helpers import (
     PIXEL_TOL,
     assert_same_camera,

@@ -4,13 +4,13 @@ import os
 import cv2
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.fileio import read_mask
+from mvtrack.recon.importers import import_scene
+from mvtrack.recon.importers.opencv import read_opencv_file
+from mvtrack.recon.scene import Scene
 
-from checks import InputError
-from recon.calibration import read_calibration
-from recon.fileio import read_mask
-from recon.importers import import_scene
-from recon.importers.opencv import read_opencv_file
-from recon.scene import Scene
 from tests.recon.test_import_helpers import (
     PIXEL_TOL,
     assert_same_camera,

@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import read_calibration
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.importers import import_scene
+from mvtrack.recon.importers.pmat import decompose_projection
 
-from checks import InputError
-from recon.calibration import read_calibration
-from recon.camera import Camera
-from recon.importers import import_scene
-from recon.importers.pmat import decompose_projection
 from tests.recon.test_import_helpers import (
     PARAM_TOL,
     assert_same_camera,

@@ -1,20 +1,20 @@
 import numpy as np
 import pytest
 import trimesh
-from scipy.spatial import cKDTree
-
-from checks import EmptyResultError
-from recon.config import CarvingConfig, MeshingConfig
-from recon.grid import VoxelGrid
-from recon.hull import reconstruct
-from recon.mesh import (
+from mvtrack.checks import EmptyResultError
+from mvtrack.recon.config import CarvingConfig, MeshingConfig
+from mvtrack.recon.grid import VoxelGrid
+from mvtrack.recon.hull import reconstruct
+from mvtrack.recon.mesh import (
     clean_mesh,
     sample_points,
     signed_distance_image,
     snap_to_zero_level,
     vertex_normals,
 )
-from recon.raster import silhouette
+from mvtrack.recon.raster import silhouette
+from scipy.spatial import cKDTree
+
 from tests.recon.rigs import box, masks_of, ring, sphere
 
 CENTRE = np.array([0.0, 0.0, 0.8])

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
+from mvtrack.recon.raster import rasterize, silhouette
 
-from recon.raster import rasterize, silhouette
 from tests.conftest import make_camera, sphere
 
 

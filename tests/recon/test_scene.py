@@ -3,11 +3,11 @@ import shutil
 
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.calibration import write_calibration
+from mvtrack.recon.fileio import write_png
+from mvtrack.recon.scene import Scene
 
-from checks import InputError
-from recon.calibration import write_calibration
-from recon.fileio import write_png
-from recon.scene import Scene
 from tests.recon.rigs import masks_of, plate_texture, ring, sphere, write_scene
 from tests.recon.test_import_helpers import frame_image, lie_about_frame_count, write_video
 

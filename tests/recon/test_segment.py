@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
+from mvtrack.checks import InputError
+from mvtrack.recon.config import SegmentationConfig
+from mvtrack.recon.scene import Scene
+from mvtrack.recon.segment import PlateModel, Segmenter, clean_mask, plate_foreground
 
-from checks import InputError
-from recon.config import SegmentationConfig
-from recon.scene import Scene
-from recon.segment import PlateModel, Segmenter, clean_mask, plate_foreground
 from tests.recon.rigs import masks_of, plate_texture, ring, sphere, write_scene
 
 LIGHT = np.array([0.5, 0.3, -1.0])  # direction of the light: shadows fall along it onto z = 0

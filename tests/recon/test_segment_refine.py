@@ -12,10 +12,9 @@ from types import SimpleNamespace
 import cv2
 import numpy as np
 import pytest
-
-from checks import InputError
-from recon.config import SegmentationConfig
-from recon.segment import (
+from mvtrack.checks import InputError
+from mvtrack.recon.config import SegmentationConfig
+from mvtrack.recon.segment import (
     PlateModel,
     Segmenter,
     clean_mask,

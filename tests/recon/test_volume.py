@@ -7,13 +7,13 @@ import json
 
 import numpy as np
 import pytest
+from mvtrack.checks import EmptyResultError
+from mvtrack.recon.grid import VoxelGrid
+from mvtrack.recon.hull import reconstruct
+from mvtrack.recon.raster import silhouette
+from mvtrack.recon.volume import common_view, volume_from_silhouettes
 
-from checks import EmptyResultError
 from mvtrack.cli import main
-from recon.grid import VoxelGrid
-from recon.hull import reconstruct
-from recon.raster import silhouette
-from recon.volume import common_view, volume_from_silhouettes
 from tests.conftest import make_camera, sphere
 from tests.recon.rigs import masks_of as rig_masks
 from tests.recon.rigs import ring as rig_ring

@@ -5,9 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-
-from track.detail import DetailConfig, SurfaceDetail, carry_offsets, surface_detail
-from track.mesh import mean_edge_length, vertex_normals
+from mvtrack.track.detail import DetailConfig, SurfaceDetail, carry_offsets, surface_detail
+from mvtrack.track.mesh import mean_edge_length, vertex_normals
 
 CENTRE = np.array([0.0, 0.0, 1.0])
 CONVERGED = DetailConfig(iterations=12)

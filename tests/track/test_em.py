@@ -6,15 +6,15 @@ import dataclasses
 
 import numpy as np
 import pytest
+from mvtrack.checks import EmptyResultError, config_from_dict, config_to_dict
+from mvtrack.data_synth.body import body_mesh
+from mvtrack.data_synth.scenes import make_scene
+from mvtrack.data_synth.skeleton import JOINT_INDEX
+from mvtrack.track import FrameResult, Reference, TrackConfig, Tracker, track_sequence
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from checks import EmptyResultError, config_from_dict, config_to_dict
-from data_synth.body import body_mesh
-from data_synth.scenes import make_scene
-from data_synth.skeleton import JOINT_INDEX
 from tests.track.synth import add_outliers, sample_points
-from track import FrameResult, Reference, TrackConfig, Tracker, track_sequence
 
 NOISE = 0.002  # metres: a good visual hull's point noise
 

@@ -6,10 +6,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import trimesh
-from scipy.sparse import csgraph
-from scipy.spatial.transform import Rotation
-
-from track.deform import (
+from mvtrack.track.deform import (
     Motions,
     blend_normals,
     blend_vertices,
@@ -18,8 +15,10 @@ from track.deform import (
     rigidity_terms,
     rotations_from_axis_angle,
 )
-from track.mesh import edges_of, vertex_normals
-from track.patches import grow_patches
+from mvtrack.track.mesh import edges_of, vertex_normals
+from mvtrack.track.patches import grow_patches
+from scipy.sparse import csgraph
+from scipy.spatial.transform import Rotation
 
 
 def two_spheres():

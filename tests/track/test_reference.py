@@ -5,11 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from scipy.spatial.transform import Rotation
-
-from tests.track.synth import sample_points
-from track.mesh import Reference, edges_of
-from track.reference import (
+from mvtrack.track.mesh import Reference, edges_of
+from mvtrack.track.reference import (
     align_similarity,
     choose_reference_frame,
     decimate,
@@ -17,6 +14,9 @@ from track.reference import (
     hull_stats,
     reference_from_mesh,
 )
+from scipy.spatial.transform import Rotation
+
+from tests.track.synth import sample_points
 
 
 def sphere(subdivisions, radius=0.5):

@@ -12,16 +12,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from mvtrack.checks import EmptyResultError, config_from_dict, config_to_dict
+from mvtrack.data_synth.degrade import apply_occluder_mask, make_occluder, mask_noise
+from mvtrack.data_synth.rigs import ring_rig
+from mvtrack.data_synth.scenes import make_scene
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.raster import rasterize, silhouette
+from mvtrack.track import Motions, Reference, Tracker
+from mvtrack.track.refine import RefineConfig, SilhouetteCamera, refine_silhouettes, signed_distance
 
-from checks import EmptyResultError, config_from_dict, config_to_dict
-from data_synth.degrade import apply_occluder_mask, make_occluder, mask_noise
-from data_synth.rigs import ring_rig
-from data_synth.scenes import make_scene
-from recon.camera import Camera
-from recon.raster import rasterize, silhouette
 from tests.track.synth import sample_points
-from track import Motions, Reference, Tracker
-from track.refine import RefineConfig, SilhouetteCamera, refine_silhouettes, signed_distance
 
 FRAMES = (10, 25)
 
@@ -184,11 +184,12 @@ def test_track_stage_refines_keeps_the_em_meshes_and_eval_reads_both(tmp_path):
     frame with the refined motions (4 cameras 160x120, 3 frames: the smoke test's scene)."""
     import dataclasses
 
-    from eval.io import mesh_dir, mesh_frames
+    from mvtrack.eval.io import mesh_dir, mesh_frames
+    from mvtrack.recon.fileio import load_npz
+    from mvtrack.recon.layout import RunLayout
+    from mvtrack.recon.meshio import read_mesh
+
     from mvtrack.pipeline import run_pipeline
-    from recon.fileio import load_npz
-    from recon.layout import RunLayout
-    from recon.meshio import read_mesh
     from tests.mvtrack.test_pipeline_smoke import tiny_config, write_tiny_scene
 
     write_tiny_scene(tmp_path / "scene", n_frames=3)
