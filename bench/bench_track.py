@@ -196,27 +196,17 @@ def run_cpd(scene, obs, frames):
                     scene.height)
 
 
-ABLATION = {  # each row changes one option of the default (see docs/tracking.md)
-    "default": {},
-    "priors=uniform": {"priors": "uniform"},
-    "data_scaling=inv_sigma2": {"data_scaling": "inv_sigma2"},
-    "match_on=patch": {"match_on": "patch"},
-    "neighbor_predictions=False": {"neighbor_predictions": False},
-    "mode=deterministic": {"mode": "deterministic"},
-}
-# which of the paper and the authors' code each value of the three disputed options follows
-CHOICES = {
-    "priors": {"paper": "paper (area priors)", "uniform": "code (uniform)"},
-    "data_scaling": {"inv_sigma2": "paper (1/sigma^2)", "constant": "code (constant)"},
-    "match_on": {"blended": "paper (x(v))", "patch": "code (x_k(v))"},
-}
+# the variants of the paper/code differences, no neighbour predictions and the deterministic
+# mode were measured and left off (their rows stay in docs/tracking.md); options that remain in
+# TrackConfig can be ablated here by adding a row
+ABLATION = {"default": {}}
 DATASETS = ("truth_points", "truth_points_outliers", "hull_clean", "hull_degraded")
 
 
 def describe(config: TrackConfig) -> dict:
-    """The table columns that say what a variant is."""
-    return {"mode": config.mode, "neighbour_predictions": "on" if config.neighbor_predictions else "off",
-            **{k: v[getattr(config, k)] for k, v in CHOICES.items()}}
+    """The table columns that say what a variant is (the options it changes)."""
+    default = TrackConfig()
+    return {k: v for k, v in dataclasses.asdict(config).items() if getattr(default, k) != v}
 
 
 def reconstruct(root: Path, truth, *, degrade: str | None, cameras: int, size: tuple[int, int]) -> Path:

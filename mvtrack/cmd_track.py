@@ -34,7 +34,6 @@ def add_parser(sub, parents):
     p.add_argument("--reference-vertices", type=int, help="vertex count of the decimated frame-0 reference")
     p.add_argument("--patch-size", type=int, help="maximal patch radius S in edge hops (default 4)")
     p.add_argument("--max-iters", type=int, help="maximal EM iterations per frame (default 30)")
-    p.add_argument("--mode", choices=("probabilistic", "deterministic"), help="EM (default) or the ICP-like baseline")
     p.add_argument("--refine-silhouettes", action="store_true",
                    help="after each frame's EM, fit the mesh to the input silhouettes ([refine] section; "
                    "the EM meshes are kept in RUN/track_em/)")
@@ -48,7 +47,7 @@ def add_parser(sub, parents):
 def resolve(args):
     """The pipeline config of a command line, track options applied (preset < file < flags)."""
     cfg = load_config_with(args.config, args.preset, {
-        "track": {"patch_size": args.patch_size, "max_iters": args.max_iters, "mode": args.mode},
+        "track": {"patch_size": args.patch_size, "max_iters": args.max_iters},
         "sequence": {"reference": args.reference, "reference_vertices": args.reference_vertices},
         "refine": {"enabled": True if args.refine_silhouettes else None},
         "detail": {"enabled": False if args.no_surface_detail else None},

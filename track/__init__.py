@@ -1,7 +1,9 @@
 """The probabilistic patch-based EM mesh tracker (Cagniart, Boyer, Ilic, ECCV 2010).
 
-Pure arrays in, arrays out: knows nothing of cameras or files. Entry points: ``Tracker`` (one
-sequence, one frame at a time), ``track_sequence`` (a generator over frames), ``TrackConfig``,
+Pure arrays in, arrays out: knows nothing of cameras or files. Entry points:
+``SequenceTracker`` (a whole sequence: reference frame, order, guards and recovery, refinement,
+surface detail; ``step`` one frame at a time, its ``SequenceState`` saved and resumed),
+``Tracker`` (the per-frame EM), ``track_sequence`` (the bare EM over frames), ``TrackConfig``,
 ``Reference`` and the reference builders in ``track.reference``.
 """
 
@@ -9,5 +11,16 @@ from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
 from mvtrack.track.em import FrameResult, Tracker, track_sequence
 from mvtrack.track.mesh import Reference
+from mvtrack.track.sequence import (
+    FrameOutcome,
+    FrameStatus,
+    SequenceConfig,
+    SequenceState,
+    SequenceTracker,
+    Silhouettes,
+    build_reference,
+)
 
-__all__ = ["FrameResult", "Motions", "Reference", "TrackConfig", "Tracker", "track_sequence"]
+__all__ = ["FrameOutcome", "FrameResult", "FrameStatus", "Motions", "Reference", "SequenceConfig",
+           "SequenceState", "SequenceTracker", "Silhouettes", "TrackConfig", "Tracker", "build_reference",
+           "track_sequence"]

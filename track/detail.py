@@ -15,13 +15,11 @@ from both sides, within ``max_distance``:
   vertex takes the mean of its rows), so hull parts the mesh does not cover yet attract it; the
   hull normals differ from the vertex normal there, so features that turned (a head, a snout)
   are moved along the surface too, not only along the normal;
-- a graph-Laplacian term on the displacements (``smoothness``);
-- optional, off by default: a temporal term (``temporal_weight``) tying d_i to the previous
-  frame's displacement carried by the rotation of the vertex's patch (in a first frame it damps
-  each round's step), and a term against displacement along the surface
-  (``tangential_weight``). Without them each frame's detail comes from its own hull alone and
-  the sequence jitters a little more, but with the temporal term the carried displacements
-  drift along the surface (measured in docs/tracking.md).
+- a graph-Laplacian term on the displacements (``smoothness``).
+
+A temporal term (the previous frame's displacement carried by the patch rotation) and a term
+against displacement along the surface were measured and left off (docs/tracking.md: the
+carried displacements drift along the surface; the tangential term costs silhouette fit).
 
 Matches, normals and rows are recomputed ``iterations`` times. The step changes the output mesh
 only: the next frame's EM starts from the patch motions, so nothing it adds enters the
@@ -39,7 +37,7 @@ from mvtrack.checks import check_array, check_int, check_positive
 from mvtrack.track.mesh import edges_of, mean_edge_length, vertex_normals
 from scipy.spatial import cKDTree
 
-__all__ = ["DetailConfig", "SurfaceDetail", "carry_offsets", "surface_detail"]
+__all__ = ["DetailConfig", "SurfaceDetail", "surface_detail"]
 
 _NEIGHBOURS = 8  # candidates examined per query for a compatible normal
 # ... per hull vertex (the hull has several times the mesh's vertices: 4 cost 0.01 point of
@@ -70,17 +68,6 @@ class DetailConfig:
         also the largest displacement per round.
     normal_threshold : float
         A hull vertex and a mesh vertex match when their normals' dot product exceeds this.
-    temporal_weight : float
-        Weight of the previous frame's displacement (carried by the patch rotation) against
-        the unit data term; 0 (the default) makes every frame independent. 2 removes the extra
-        jitter on the dancer but doubles its silhouette error, and on the studio the carried
-        displacements drift along the surface (silhouette error +0.25% per 100 frames instead
-        of +0.06%).
-    tangential_weight : float
-        Weight of a term against each round's displacement along the surface (orthogonal to
-        the vertex normal), which point-to-plane rows constrain only weakly: free (0, the
-        default) it follows turned features best and slides about from frame to frame; on the
-        dancer 0.2 takes 0.8 mm off the jitter and adds 0.5 points of silhouette error.
     """
 
     enabled: bool = True
@@ -88,8 +75,6 @@ class DetailConfig:
     smoothness: float = 0.1
     max_distance: float = 2.0
     normal_threshold: float = 0.5
-    temporal_weight: float = 0.0
-    tangential_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
@@ -97,8 +82,6 @@ class DetailConfig:
         check_int(self.iterations, "iterations", minimum=1)
         check_positive(self.smoothness, "smoothness")
         check_positive(self.max_distance, "max_distance")
-        check_positive(self.temporal_weight, "temporal_weight", allow_zero=True)
-        check_positive(self.tangential_weight, "tangential_weight", allow_zero=True)
         if not 0.0 < self.normal_threshold < 1.0:
             raise ValueError(f"normal_threshold: expected a cosine in (0, 1), got {self.normal_threshold!r}")
 
@@ -109,31 +92,6 @@ def _laplacian(faces: np.ndarray, n: int) -> sp.csr_matrix:
     adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     adj = (adj + adj.T).tocsr()
     return (sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj).tocsr()
-
-
-def carry_offsets(offsets: np.ndarray, rotations_from: np.ndarray, rotations_to: np.ndarray,
-                  labels: np.ndarray) -> np.ndarray:
-    """Carry per-vertex displacements from one frame to the next by their patches' rotations.
-
-    Parameters
-    ----------
-    offsets : (V, 3) float64
-        Displacements of the previous frame (world).
-    rotations_from, rotations_to : (P, 3, 3) float64
-        The patch rotations of the previous and of the current frame.
-    labels : (V,) int64
-        Each vertex's patch.
-
-    Returns
-    -------
-    (V, 3) float64
-        ``R_k(to) R_k(from)^T d`` per vertex.
-    """
-    d = check_array(offsets, "offsets", shape=(None, 3))
-    r0 = check_array(rotations_from, "rotations_from", shape=(None, 3, 3))
-    r1 = check_array(rotations_to, "rotations_to", shape=r0.shape)
-    k = check_array(labels, "labels", shape=(d.shape[0],), dtype=np.int64)
-    return np.einsum("vij,vkj,vk->vi", r1[k], r0[k], d)
 
 
 class SurfaceDetail:
@@ -159,14 +117,14 @@ class SurfaceDetail:
         check_positive(mean_edge, "mean_edge")
         self.n = int(n_vertices)
         self.reach = self.config.max_distance * float(mean_edge)
-        fixed = self.config.temporal_weight + _TIE
+        fixed = _TIE
         lap = _laplacian(self.faces, self.n)
         self.base = (self.config.smoothness * sp.kron(lap, sp.identity(3))
                      + fixed * sp.identity(3 * self.n)).tocsr()
         self.base_blocks = (self.config.smoothness * lap.diagonal() + fixed)[:, None, None] * np.eye(3)
 
-    def __call__(self, vertices: np.ndarray, target_vertices: np.ndarray, target_normals: np.ndarray,
-                 *, prior: np.ndarray | None = None) -> np.ndarray:
+    def __call__(self, vertices: np.ndarray, target_vertices: np.ndarray, target_normals: np.ndarray
+                 ) -> np.ndarray:
         """The displaced vertices.
 
         Parameters
@@ -176,9 +134,6 @@ class SurfaceDetail:
             The frame's hull mesh vertices (dense: rows use the nearest one's plane).
         target_normals : (N, 3) float64
             Their outward unit normals.
-        prior : (V, 3) float64, optional
-            The previous frame's displacements carried to this one (``carry_offsets``). Without
-            it (the first frame) the temporal term damps each round's step instead.
 
         Returns
         -------
@@ -189,11 +144,9 @@ class SurfaceDetail:
         nrm = check_array(target_normals, "target_normals", shape=(p.shape[0], 3))
         if len(p) == 0:
             raise ValueError("target_vertices: the target surface has no vertices")
-        if prior is not None:
-            prior = check_array(prior, "prior", shape=(self.n, 3))
-        return self._run(v, p, nrm, prior)
+        return self._run(v, p, nrm)
 
-    def _run(self, v: np.ndarray, p: np.ndarray, nrm: np.ndarray, prior: np.ndarray | None) -> np.ndarray:
+    def _run(self, v: np.ndarray, p: np.ndarray, nrm: np.ndarray) -> np.ndarray:
         cfg, n = self.config, self.n
         hull_tree = cKDTree(p)
         x = v.copy()
@@ -219,10 +172,6 @@ class SurfaceDetail:
                 rhs[:, r] = np.bincount(rows, wm[:, r] * b, minlength=n)
                 for c in range(3):
                     blocks[:, r, c] = np.bincount(rows, wm[:, r] * m[:, c], minlength=n)
-            if prior is not None:  # the total displacement near the prior (else: a damped step)
-                rhs += cfg.temporal_weight * (prior - (x - v))
-            if cfg.tangential_weight > 0:
-                blocks += cfg.tangential_weight * (np.eye(3) - normals[:, :, None] * normals[:, None, :])
             d = self._solve(blocks, rhs)
             length = np.linalg.norm(d, axis=1, keepdims=True)
             x = x + d * np.minimum(1.0, self.reach / np.maximum(length, 1e-12))
@@ -244,8 +193,7 @@ class SurfaceDetail:
 
 
 def surface_detail(vertices: np.ndarray, faces: np.ndarray, target_vertices: np.ndarray,
-                   target_normals: np.ndarray, *, config: DetailConfig | None = None,
-                   prior: np.ndarray | None = None) -> np.ndarray:
+                   target_normals: np.ndarray, *, config: DetailConfig | None = None) -> np.ndarray:
     """Displace a mesh's vertices onto a target surface (one frame; see the module doc).
 
     Parameters
@@ -259,8 +207,6 @@ def surface_detail(vertices: np.ndarray, faces: np.ndarray, target_vertices: np.
     target_normals : (N, 3) float64
         Their outward unit normals.
     config : DetailConfig, optional
-    prior : (V, 3) float64, optional
-        The previous frame's displacements carried to this frame (``carry_offsets``).
 
     Returns
     -------
@@ -272,7 +218,7 @@ def surface_detail(vertices: np.ndarray, faces: np.ndarray, target_vertices: np.
     if f.size and (f.min() < 0 or f.max() >= len(v)):
         raise ValueError(f"faces: indices must lie in [0, {len(v)})")
     step = SurfaceDetail(f, len(v), mean_edge_length(v, f), config=config)
-    return step(v, target_vertices, target_normals, prior=prior)
+    return step(v, target_vertices, target_normals)
 
 
 def _nearest_compatible(x, normals, tree: cKDTree, tree_normals, reach: float, cos_min: float, *,

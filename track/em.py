@@ -16,7 +16,7 @@ from mvtrack.track.deform import (
     blending_weights,
     rigidity_terms,
 )
-from mvtrack.track.estep import CandidateSearch, hard_assign, posteriors
+from mvtrack.track.estep import CandidateSearch, posteriors
 from mvtrack.track.mesh import Reference, mean_edge_length, vertex_normals
 from mvtrack.track.mstep import GaussNewton
 from mvtrack.track.patches import grow_patches
@@ -114,10 +114,9 @@ class Tracker:
         self._own = np.flatnonzero(b.own)  # entries predicting a vertex by its own patch
         if not np.array_equal(b.vertex[self._own], np.arange(len(x0))):
             raise RuntimeError("Tracker: blending entries are not one own patch per vertex")
-        # Candidates: every (vertex, predicting patch) entry, or the own predictions only.
-        # (a slice keeps every entry without copying the per-iteration arrays)
-        self._cand = slice(None) if cfg.neighbor_predictions else self._own
-        self._cand_vertex = b.vertex[self._cand]
+        # Candidates: every (vertex, predicting patch) entry (a vertex as predicted by its own
+        # patch and by each neighbour: the paper's key mechanism).
+        self._cand_vertex = b.vertex
         # Per entry (v, k): the reference offset x0(v) - c0_k and normal n0(v) as the two
         # columns of a (n, 3, 2) stack, so one batched product rotates both each iteration.
         self._entry_frame0 = np.stack([x0[b.vertex] - self.patches.centres[b.patch],
@@ -184,7 +183,6 @@ class Tracker:
     def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions) -> FrameResult:
         cfg, me = self.config, self.mean_edge
         x0, b = self.reference.vertices, self.blending
-        deterministic = cfg.mode == "deterministic"
         sigma0 = cfg.sigma0 * me
         sigma = sigma0
         if self.bounds is not None:
@@ -206,33 +204,21 @@ class Tracker:
             n_iter += 1
             rotated = motions.rotations[b.patch] @ self._entry_frame0
             pos = rotated[:, :, 0] + motions.centres[b.patch]  # x_k(v), Eq. 1
-            if cfg.match_on == "blended":
-                match = np.stack([np.bincount(b.vertex, weights=pos[:, a] * b.weight,
-                                              minlength=len(x0)) for a in range(3)], axis=1)
-            else:
-                match = pos[self._own]
-            if post is not None and not deterministic:  # sigma after the previous M-step
+            # Eq. 7's Gaussians are centred on the blended vertices x(v)
+            match = np.stack([np.bincount(b.vertex, weights=pos[:, a] * b.weight,
+                                          minlength=len(x0)) for a in range(3)], axis=1)
+            if post is not None:  # sigma after the previous M-step
                 d2 = np.sum((points[post.obs] - match[post.vertex]) ** 2, axis=1)
                 sw = post.weight.sum()
                 if sw > 0:
                     sigma = float(np.sqrt(np.sum(post.weight * d2) / (3.0 * sw)))
                 sigma = min(max(sigma, cfg.sigma_min * me), sigma0)
-            cands = search.find(pos[self._cand], rotated[self._cand, :, 1],
-                                radius=cfg.search_sigmas * sigma,
-                                nearest_only=deterministic)
-            if deterministic:
-                post = hard_assign(cands)
-            else:
-                post = posteriors(
-                    cands, points, match, sigma, priors=cfg.priors,
-                    log_patch_priors=self._log_priors, outlier_density=outlier_density,
-                    outlier_weight=cfg.outlier_weight)
-            scale = cfg.data_weight
-            if cfg.data_scaling == "inv_sigma2" and not deterministic:
-                scale *= (cfg.sigma_ref * me / sigma) ** 2
+            cands = search.find(pos, rotated[:, :, 1], radius=cfg.search_sigmas * sigma)
+            post = posteriors(cands, points, match, sigma, log_patch_priors=self._log_priors,
+                              outlier_density=outlier_density)
             step = self.solver.step(
                 motions, points[post.obs], post.patch, post.vertex, post.weight,
-                data_scale=scale, rigidity_scale=cfg.rigidity_weight)
+                data_scale=cfg.data_weight, rigidity_scale=cfg.rigidity_weight)
             motions = step.motions
             if step.max_move < cfg.convergence * me:
                 converged = True

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["CandidateSearch", "Candidates", "Posteriors", "hard_assign", "posteriors"]
+__all__ = ["CandidateSearch", "Candidates", "Posteriors", "posteriors"]
 
 
 @dataclass(frozen=True)
@@ -104,8 +104,7 @@ class CandidateSearch:
         self._queried_at = cand_positions.copy()
         self.n_queries += 1
 
-    def find(self, cand_positions: np.ndarray, cand_normals: np.ndarray, *, radius: float,
-             nearest_only: bool = False) -> Candidates:
+    def find(self, cand_positions: np.ndarray, cand_normals: np.ndarray, *, radius: float) -> Candidates:
         """Candidates within ``radius`` (metres) at the current predictions.
 
         Parameters
@@ -113,8 +112,6 @@ class CandidateSearch:
         cand_positions, cand_normals : (n_c, 3) float64
             Predicted positions x_l(v) and normals R_l n0(v) of every candidate.
         radius : float
-        nearest_only : bool
-            Keep only each observation's nearest compatible candidate (deterministic mode).
         """
         moved = cand_positions - self._queried_at if self._idx is not None else None
         if moved is None or np.einsum("ij,ij->i", moved, moved).max() > self.requery**2:
@@ -129,12 +126,6 @@ class CandidateSearch:
             d2 += diff * diff
             dot += cand_normals[:, a].take(idx) * self.normals[:, a:a + 1]
         valid = self._found & (d2 <= radius**2) & (dot > self.normal_threshold)
-        if nearest_only:
-            d2 = np.where(valid, d2, np.inf)
-            col = np.argmin(d2, axis=1)
-            rows = np.flatnonzero(valid[np.arange(m), col])
-            c = idx[rows, col[rows]]
-            return Candidates(rows.astype(np.int64), self.cand_patch[c], self.cand_vertex[c], m)
         patch = np.where(valid, self._idx_patch, self.n_patches)  # n_patches = none
         # One sort by (patch, distance): the first entry of each patch run is its nearest.
         key = patch + 0.5 * np.minimum(d2 / radius**2, 1.0)
@@ -153,42 +144,30 @@ def posteriors(
     match_positions: np.ndarray,
     sigma: float,
     *,
-    priors: str,
-    log_patch_priors: np.ndarray | None = None,
-    outlier_density: float = 0.0,
-    outlier_weight: float = 0.0,
+    log_patch_priors: np.ndarray,
+    outlier_density: float,
 ) -> Posteriors:
     """Posteriors of the (observation, patch) pairs and of the outlier component (Eq. 8).
+
+    Pi_k N(y | x, sigma) against ``outlier_density`` (Pi_out / box volume).
 
     Parameters
     ----------
     cands : Candidates
     points : (M, 3) float64
     match_positions : (V, 3) float64
-        Where the Gaussian of Eq. 7 is centred for each vertex: the blended x(v) or the own
-        patch's prediction x_k(v).
+        Where the Gaussian of Eq. 7 is centred for each vertex (the blended x(v)).
     sigma : float
         Metres.
-    priors : {"paper", "uniform"}
-        ``paper``: Pi_k N(y | x, sigma) against ``outlier_density`` (Pi_out / box volume), with
-        ``log_patch_priors`` (P,) the log Pi_k. ``uniform``: exp(-d^2 / 2 sigma^2) against the
-        constant ``outlier_weight``.
+    log_patch_priors : (P,) float64
+        log Pi_k.
+    outlier_density : float
+        Pi_out / volume of the scene box, per cubic metre.
     """
     d2 = np.sum((points[cands.obs] - match_positions[cands.vertex]) ** 2, axis=1)
-    if priors == "paper":
-        log_norm = -1.5 * np.log(2.0 * np.pi * sigma**2)
-        g = np.exp(log_patch_priors[cands.patch] + log_norm - d2 / (2.0 * sigma**2))
-        floor = outlier_density
-    else:
-        g = np.exp(-d2 / (2.0 * sigma**2))
-        floor = outlier_weight
+    log_norm = -1.5 * np.log(2.0 * np.pi * sigma**2)
+    g = np.exp(log_patch_priors[cands.patch] + log_norm - d2 / (2.0 * sigma**2))
+    floor = outlier_density
     denom = np.bincount(cands.obs, weights=g, minlength=cands.n_obs) + floor
     weight = g / denom[cands.obs]
     return Posteriors(cands.obs, cands.patch, cands.vertex, weight, floor / denom)
-
-
-def hard_assign(cands: Candidates) -> Posteriors:
-    """Deterministic assignments: weight 1 on each observation's nearest compatible candidate."""
-    outlier = np.ones(cands.n_obs)
-    outlier[cands.obs] = 0.0
-    return Posteriors(cands.obs, cands.patch, cands.vertex, np.ones(len(cands.obs)), outlier)

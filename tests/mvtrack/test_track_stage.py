@@ -155,18 +155,16 @@ def test_surface_detail_shapes_the_output_only(tmp_path):
     n = 6
     verts, faces = _sphere_sequence(n_frames=n)
     runs = {}
-    for name, detail in (("plain", DetailConfig(enabled=False)), ("detail", DetailConfig()),
-                         ("temporal", DetailConfig(temporal_weight=2.0))):
+    for name, detail in (("plain", DetailConfig(enabled=False)), ("detail", DetailConfig())):
         lay = _write_recon(tmp_path / name, verts, faces)
         _larger_hulls(lay, verts)
         runs[name] = (lay, run_track_stage(lay.root, TRACK, SEQ, detail=detail))
     radius = {name: [] for name in runs}
     for t in range(1, n):
         states = {k: load_npz(lay.root / "track" / "state" / f"{t:06d}.npz") for k, (lay, _) in runs.items()}
-        for k in ("detail", "temporal"):
-            assert np.array_equal(states["plain"]["rotations"], states[k]["rotations"])
-            assert np.array_equal(states["plain"]["centres"], states[k]["centres"])
-            assert runs[k][1]["frames"][f"{t:06d}"]["detail"]["mean_offset_m"] > 3e-3
+        assert np.array_equal(states["plain"]["rotations"], states["detail"]["rotations"])
+        assert np.array_equal(states["plain"]["centres"], states["detail"]["centres"])
+        assert runs["detail"][1]["frames"][f"{t:06d}"]["detail"]["mean_offset_m"] > 3e-3
         for k, (lay, _) in runs.items():
             v, _ = read_mesh(lay.track_mesh(t))
             radius[k].append(np.median(np.linalg.norm(v - verts[t].mean(0), axis=1)))
@@ -174,18 +172,14 @@ def test_surface_detail_shapes_the_output_only(tmp_path):
     # fifth of the 1 cm offset, well above the sphere's 0.3 mm chord sag)
     assert np.all(np.abs(np.array(radius["plain"]) - 0.30) < 2e-3)
     assert np.all(np.abs(np.array(radius["detail"]) - 0.31) < 1.5e-3)
-    # with the temporal term the 1 cm jump at frame 1 is followed over a few frames (about half
-    # the remaining gap per frame), never overshooting: within 1.5 mm by frame 5
-    r = np.array(radius["temporal"])
-    assert np.all(np.diff(r) > 0) and r[0] < 0.307 and r[-1] < 0.31 + 1e-3 and abs(r[-1] - 0.31) < 1.5e-3
 
 
-def test_surface_detail_resumes_with_its_temporal_state(tmp_path):
+def test_a_resumed_run_writes_what_a_run_through_writes(tmp_path):
     """A run stopped after frame 2 and resumed writes the same frames 3-4 as one that ran
-    through: the carried displacements come back from the frame states."""
+    through: the tracker's state comes back from the frame states."""
     from mvtrack.track.detail import DetailConfig
 
-    temporal = DetailConfig(temporal_weight=2.0)
+    temporal = DetailConfig()
     verts, faces = _sphere_sequence(n_frames=5)
     full = _write_recon(tmp_path / "full", verts, faces)
     part = _write_recon(tmp_path / "part", verts, faces)
@@ -201,3 +195,23 @@ def test_surface_detail_resumes_with_its_temporal_state(tmp_path):
         a, _ = read_mesh(full.track_mesh(t))
         b, _ = read_mesh(part.track_mesh(t))
         assert np.abs(a - b).max() < 1e-6  # metres (float32 PLY)
+
+
+def test_sequence_tracker_on_arrays_reproduces_the_stage(tmp_path):
+    """The stage is load -> SequenceTracker.step -> save: the same tracker fed the same arrays
+    from Python gives the very vertices and statuses the stage wrote (float32 PLY: 1e-6 m)."""
+    from mvtrack.recon.meshio import read_points
+    from mvtrack.track import SequenceTracker
+    from mvtrack.track.mesh import Reference
+
+    verts, faces = _sphere_sequence(n_frames=5)
+    lay = _write_recon(tmp_path, verts, faces, skip=(), garbage=(3,))
+    out = run_track_stage(tmp_path, TRACK, SEQ)
+    ref = Reference(*read_mesh(lay.track_dir / "reference.ply"))
+    st = SequenceTracker(ref, range(5), track=TRACK, sequence=SEQ)
+    for t in st.order:
+        p, n = read_points(lay.recon_points(t))
+        o = st.step(p, n, frame=t, hull=read_mesh(lay.recon_mesh(t)))
+        assert o.status.value == out["frames"][f"{t:06d}"]["status"]
+        v, _ = read_mesh(lay.track_mesh(t))
+        assert np.abs(o.vertices - v).max() < 1e-6

@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from mvtrack.track.detail import DetailConfig, SurfaceDetail, carry_offsets, surface_detail
+from mvtrack.track.detail import DetailConfig, SurfaceDetail, surface_detail
 from mvtrack.track.mesh import mean_edge_length, vertex_normals
 
 CENTRE = np.array([0.0, 0.0, 1.0])
 CONVERGED = DetailConfig(iterations=12)
-TEMPORAL = DetailConfig(temporal_weight=2.0)
 
 
 def _sphere(radius, subdivisions, centre=CENTRE):
@@ -42,20 +41,6 @@ def test_default_rounds_close_most_of_the_gap():
     v, f = _sphere(0.30, 3)
     tv, tn = _target(0.32)
     assert np.abs(_radius(surface_detail(v, f, tv, tn)) - 0.32).max() < 1e-3
-    # with the temporal term and no prior (a first frame) each round's step is damped: 4 rounds
-    # (weight 2 against ~2 rows per vertex) close about 1 - 2^-4 of the gap
-    assert np.mean(_radius(surface_detail(v, f, tv, tn, config=TEMPORAL)) - 0.30) > 0.9 * 0.02
-
-
-def test_tangential_weight_keeps_displacements_radial_between_concentric_spheres():
-    v, f = _sphere(0.30, 3)
-    tv, tn = _target(0.31)
-    # free, the displacements slide up to ~3 mm along the surface (the rows hardly see it)
-    d = surface_detail(v, f, tv, tn, config=DetailConfig(iterations=12, tangential_weight=1.0)) - v
-    n = vertex_normals(v, f)
-    radial = np.einsum("ij,ij->i", d, n)
-    tangential = np.linalg.norm(d - radial[:, None] * n, axis=1)
-    assert tangential.max() < 1e-3  # metres; radial moves are 10 mm
 
 
 def test_a_turned_feature_is_followed_along_the_surface():
@@ -86,28 +71,11 @@ def test_far_target_leaves_the_mesh_in_place():
     assert np.abs(out - v).max() < 1e-9
 
 
-def test_the_prior_holds_the_detail_where_the_hull_says_nothing():
-    v, f = _sphere(0.30, 3)
-    prior = 0.01 * vertex_normals(v, f)  # last frame's 1 cm of detail, carried here
-    tv, tn = _target(0.30, centre=CENTRE + [2.0, 0.0, 0.0])  # no match anywhere this frame
-    out = surface_detail(v, f, tv, tn, prior=prior, config=TEMPORAL)
-    assert np.abs(out - (v + prior)).max() < 1e-4  # metres: held, up to the Laplacian's pull
-
-
-def test_the_prior_is_balanced_against_the_data():
-    v, f = _sphere(0.30, 3)
-    tv, tn = _target(0.32)
-    out = surface_detail(v, f, tv, tn, prior=np.zeros_like(v), config=TEMPORAL)  # last frame: none
-    r = np.median(_radius(out))
-    # temporal weight 2 against ~2 unit rows: about half-way from 0.30 to 0.32
-    assert 0.305 < r < 0.315
-
-
-def test_without_the_temporal_term_unmatched_vertices_follow_their_neighbours():
+def test_unmatched_vertices_follow_their_neighbours():
     v, f = _sphere(0.30, 3)
     tv, tn = _target(0.32)
     keep = tv[:, 2] > 1.0 - 0.15  # the target lacks the bottom cap
-    cfg = DetailConfig(iterations=12, temporal_weight=0.0, smoothness=0.3)
+    cfg = DetailConfig(iterations=12, smoothness=0.3)
     out = surface_detail(v, f, tv[keep], tn[keep], config=cfg)
     bottom = v[:, 2] < 1.0 - 0.29
     # the uncovered cap is carried outward by the Laplacian (not left at 0.30 with a step)
@@ -134,22 +102,10 @@ def test_class_and_function_agree():
     assert np.allclose(step(v, tv, tn), surface_detail(v, f, tv, tn), atol=1e-9)
 
 
-def test_carry_offsets_rotates_with_the_patch():
-    rz = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 degrees about z
-    r0 = np.stack([np.eye(3), np.eye(3)])
-    r1 = np.stack([rz, np.eye(3)])
-    d = np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
-    out = carry_offsets(d, r0, r1, np.array([0, 1]))
-    assert np.allclose(out, [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-    with pytest.raises(ValueError, match="labels"):
-        carry_offsets(d, r0, r1, np.array([0]))
-
-
 @pytest.mark.parametrize("kw, match", [
     ({"iterations": 0}, "iterations"), ({"iterations": 1.5}, "iterations"),
     ({"smoothness": -1.0}, "smoothness"), ({"max_distance": 0.0}, "max_distance"),
     ({"normal_threshold": 1.0}, "normal_threshold"), ({"enabled": "yes"}, "enabled"),
-    ({"temporal_weight": -0.5}, "temporal_weight"), ({"tangential_weight": -1.0}, "tangential_weight"),
 ])
 def test_bad_config_is_refused(kw, match):
     with pytest.raises(ValueError, match=match):
@@ -167,5 +123,3 @@ def test_bad_input_is_refused():
         surface_detail(v, f + len(v), tv, tn)
     with pytest.raises(ValueError, match="vertices"):
         surface_detail(v[:, :2], f, tv, tn)
-    with pytest.raises(ValueError, match="prior"):
-        surface_detail(v, f, tv, tn, prior=np.zeros((3, 3)))

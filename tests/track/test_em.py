@@ -174,26 +174,15 @@ def test_bad_input_is_refused(dancer):
 
 
 def test_config_validation_and_round_trip():
-    cfg = TrackConfig(priors="uniform", mode="deterministic", patch_size=3)
+    cfg = TrackConfig(patch_size=3, sigma0=5.0)
     assert config_from_dict(TrackConfig, config_to_dict(cfg)) == cfg
-    for bad in ({"patch_size": 0}, {"priors": "magic"}, {"normal_threshold": 1.5},
-                {"sigma_min": 10.0}, {"outlier_proportion": 1.0}, {"data_weight": -1.0},
-                {"neighbor_predictions": "yes"}):
+    for bad in ({"patch_size": 0}, {"normal_threshold": 1.5},
+                {"sigma_min": 10.0}, {"outlier_proportion": 1.0}, {"data_weight": -1.0}):
         (name,) = bad
         with pytest.raises(ValueError, match=name):
             dataclasses.replace(cfg, **bad)
-
-
-@pytest.mark.parametrize("option", [
-    {"priors": "uniform"}, {"data_scaling": "inv_sigma2"}, {"match_on": "patch"},
-    {"neighbor_predictions": False}, {"mode": "deterministic"}])
-def test_every_option_tracks_a_small_motion(option):
-    b = body_mesh()
-    moved = b.vertices + np.array([0.01, -0.015, 0.005])  # 1.9 cm, about one edge
-    pts, nrm = sample_points(moved, b.faces, 8000, noise=NOISE, seed=5)
-    res = Tracker(Reference(b.vertices, b.faces), TrackConfig(**option)).track_frame(pts, nrm)
-    # every variant closes most of the gap: mean error under a third of the motion
-    assert np.linalg.norm(res.vertices - moved, axis=1).mean() < 0.006
-    if option.get("mode") == "deterministic":
-        assert res.sigma == pytest.approx(TrackConfig().sigma0 * Tracker(
-            Reference(b.vertices, b.faces)).mean_edge)  # fixed sigma
+    # the variants measured and left off (docs/tracking.md) are not options any more
+    for gone in ("priors", "data_scaling", "match_on", "neighbor_predictions", "mode", "sigma_ref",
+                 "outlier_weight"):
+        with pytest.raises(TypeError):
+            TrackConfig(**{gone: None})
