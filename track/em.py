@@ -145,7 +145,8 @@ class Tracker:
                               self.blending)
 
     def track_frame(
-        self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None
+        self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None, *,
+        sigma0: float | None = None,
     ) -> FrameResult:
         """Fit the mesh to one frame's observations by EM.
 
@@ -157,6 +158,9 @@ class Tracker:
             Their outward normals (normalised here).
         init_motions : Motions, optional
             Starting motions (the previous frame's); the rest pose by default.
+        sigma0 : float, optional
+            Initial sigma of this frame in meanEdge (default ``config.sigma0``): larger reaches
+            farther (``SequenceTracker``'s recovery of a hard frame).
 
         Returns
         -------
@@ -178,12 +182,14 @@ class Tracker:
         if motions.rotations.shape[0] != self.n_patches:
             raise ValueError(f"init_motions: expected {self.n_patches} patches, "
                              f"got {motions.rotations.shape[0]}")
-        return self._em(points, normals, motions)
+        if sigma0 is not None and not sigma0 > self.config.sigma_min:
+            raise ValueError(f"sigma0: expected a value > sigma_min ({self.config.sigma_min}), got {sigma0!r}")
+        return self._em(points, normals, motions, self.config.sigma0 if sigma0 is None else float(sigma0))
 
-    def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions) -> FrameResult:
+    def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions, sigma0: float) -> FrameResult:
         cfg, me = self.config, self.mean_edge
         x0, b = self.reference.vertices, self.blending
-        sigma0 = cfg.sigma0 * me
+        sigma0 = sigma0 * me
         sigma = sigma0
         if self.bounds is not None:
             lo, hi = self.bounds

@@ -9,7 +9,9 @@ user reproduces what ``mvtrack track`` writes from arrays alone:
 - what a frame starts from, what is carried to the next one (``SequenceState``, a small
   dataclass of arrays that round-trips through ``.npz``: a killed run resumes from the state
   saved with its last complete frame);
-- the guards on a hard frame and what happens then (``FrameStatus``);
+- the motion prediction each frame may start from, the coarse patch level solved first, the
+  test that tells a diverged fit from a large legitimate deformation, and the recovery of a
+  hard frame before its pose is held (``FrameStatus``);
 - the silhouette refinement and the per-frame surface detail of the output mesh.
 
 Pure arrays in, arrays out: cameras, silhouettes and hull meshes are handed in by the caller.
@@ -25,11 +27,12 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
 from mvtrack.track.config import TrackConfig
-from mvtrack.track.deform import Motions
+from mvtrack.track.deform import Motions, rotations_from_axis_angle
 from mvtrack.track.detail import DetailConfig, SurfaceDetail
 from mvtrack.track.em import FrameResult, Tracker
 from mvtrack.track.mesh import Reference, vertex_normals
 from mvtrack.track.refine import Rasterize, RefineConfig, SilhouetteCamera, refine_silhouettes
+from scipy.spatial import cKDTree
 
 __all__ = ["FrameOutcome", "FrameStatus", "SequenceConfig", "SequenceState", "SequenceTracker",
            "Silhouettes", "build_reference", "tracking_order"]
@@ -52,15 +55,13 @@ class SequenceConfig:
     reference_vertices : int
         Target vertex count of the decimated reference.
     max_outlier_fraction : float
-        A frame whose mean outlier posterior exceeds this is flagged ``diverged``.
-    max_rigidity_jump : float
-        ... or whose rigidity energy exceeds this many times the median of the good frames so far.
+        A fit whose mean outlier posterior exceeds this is a failed fit whatever the recent
+        frames did (the relative test of a hard frame is in ``SequenceTracker``).
     """
 
     reference: str = "frame0"
     reference_vertices: int = 5000
     max_outlier_fraction: float = 0.6
-    max_rigidity_jump: float = 25.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.reference, str) or not self.reference:
@@ -69,15 +70,14 @@ class SequenceConfig:
                 or self.reference_vertices < 100:
             raise ValueError(f"reference_vertices: expected an integer >= 100, got {self.reference_vertices!r}")
         check_positive(self.max_outlier_fraction, "max_outlier_fraction")
-        check_positive(self.max_rigidity_jump, "max_rigidity_jump")
 
 
 class FrameStatus(str, enum.Enum):
     """What became of a frame (the value is what run.json records)."""
 
-    OK = "ok"  #: tracked; its pose starts the next frame
+    OK = "ok"  #: tracked (perhaps after a recovery); its pose starts the next frame
     NO_DATA = "no_data"  #: no observations: the last good pose is held
-    DIVERGED = "diverged"  #: the fit failed the guards: the last good pose is held
+    DIVERGED = "diverged"  #: every recovery attempt failed the test: the last good pose is held
 
 
 def tracking_order(frames: Sequence[int], start: int) -> list[int]:
@@ -172,6 +172,22 @@ class Silhouettes:
     rasterize: Rasterize
 
 
+# The hard-frame test and the recovery (docs/tracking.md, "Real motion"). Constants, not
+# options: one setting serves every sequence benchmarked.
+_WINDOW = 10  # accepted frames the test compares a fit with
+_OUTLIER_RISE = 0.10  # hard: outlier share above the window's median by more than this ...
+_SUPPORT_RISE = 0.05  # ... or share of unsupported patches above the window's median by this
+_SUPPORT_REACH = 2.0  # meanEdge: a vertex is supported when an observation lies this close
+_PREDICTION_DAMPING = 0.7  # of the constant-velocity extrapolation, per frame
+_COARSE_SIZE = 2  # the coarse level's patch radius in multiples of S (about 1/4 of the patches)
+_COARSE_SIGMA0 = 2.0  # its sigma0 in multiples of the fine sigma0 (a reach of 8 meanEdge)
+_RECOVERY_SIGMA0 = 2.5  # the "larger sigma0" attempt, in multiples of sigma0
+_STALE = 2  # after this many held frames the window no longer tells what is normal
+
+# ablation names for the benchmark (bench/bench_realmotion.py); not product options
+PARTS = ("prediction", "coarse_to_fine", "recovery")
+
+
 def _opt(a: np.ndarray | None, shape: tuple) -> np.ndarray:
     return np.zeros((0,) + shape[1:]) if a is None else a
 
@@ -183,34 +199,43 @@ class SequenceState:
     Attributes
     ----------
     rotations, centres : (P, 3, 3), (P, 3) float64
-        The motions the next frame starts from (the last good frame's).
+        The motions of the last good frame (the next frame starts from them or from the
+        prediction).
+    prev_rotations, prev_centres : (P, 3, 3), (P, 3) float64 or None
+        The good frame before it (the motion prediction's velocity), None at the start.
+    steps : int
+        Frames between those two good frames (the velocity is per frame).
+    held_run : int
+        Consecutive frames just before the next one that held the pose (no data or failed).
     held : (V, 3) float64 or None
         The last good frame's output vertices, written for a frame that holds.
-    rigidity : (n,) float64
-        Rigidity energies (square metres) of the good frames so far.
+    window : (n, 2) float64
+        Outlier share and unsupported-patch share of the last accepted frames (n <= 10).
     start : SequenceState or None
         The state after the reference frame (the backward pass starts from it).
     """
 
     rotations: np.ndarray
     centres: np.ndarray
+    prev_rotations: np.ndarray | None = None
+    prev_centres: np.ndarray | None = None
+    steps: int = 1
+    held_run: int = 0
     held: np.ndarray | None = None
-    rigidity: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    window: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
     start: SequenceState | None = None
 
     @property
     def motions(self) -> Motions:
         return Motions(self.rotations, self.centres)
 
-    def copy(self) -> SequenceState:
-        return SequenceState(self.rotations.copy(), self.centres.copy(),
-                             None if self.held is None else self.held.copy(), self.rigidity.copy(),
-                             None if self.start is None else self.start.copy())
-
     def to_arrays(self, prefix: str = "state_") -> dict[str, np.ndarray]:
         """Flat arrays for ``np.savez`` (no pickled objects); ``from_arrays`` reads them back."""
         out = {f"{prefix}rotations": self.rotations, f"{prefix}centres": self.centres,
-               f"{prefix}held": _opt(self.held, (0, 3)), f"{prefix}rigidity": self.rigidity}
+               f"{prefix}prev_rotations": _opt(self.prev_rotations, (0, 3, 3)),
+               f"{prefix}prev_centres": _opt(self.prev_centres, (0, 3)),
+               f"{prefix}counts": np.array([self.steps, self.held_run], dtype=np.int64),
+               f"{prefix}held": _opt(self.held, (0, 3)), f"{prefix}window": self.window}
         if self.start is not None:
             out.update(self.start.to_arrays(prefix + "start_"))
         return out
@@ -218,12 +243,15 @@ class SequenceState:
     @classmethod
     def from_arrays(cls, arrays, prefix: str = "state_") -> SequenceState:
         """The state saved by ``to_arrays`` (a mapping such as a loaded ``.npz``)."""
-        held = np.asarray(arrays[f"{prefix}held"], dtype=np.float64)
+        def get(name):
+            a = np.asarray(arrays[prefix + name], dtype=np.float64)
+            return a if len(a) else None
+
         start = cls.from_arrays(arrays, prefix + "start_") if f"{prefix}start_rotations" in arrays else None
-        return cls(np.asarray(arrays[f"{prefix}rotations"], dtype=np.float64),
-                   np.asarray(arrays[f"{prefix}centres"], dtype=np.float64),
-                   held if len(held) else None,
-                   np.asarray(arrays[f"{prefix}rigidity"], dtype=np.float64), start)
+        steps, held_run = (int(x) for x in np.asarray(arrays[f"{prefix}counts"]))
+        return cls(get("rotations"), get("centres"), get("prev_rotations"), get("prev_centres"), steps,
+                   held_run, get("held"), np.asarray(arrays[f"{prefix}window"], dtype=np.float64).reshape(-1, 2),
+                   start)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -241,9 +269,11 @@ class FrameOutcome:
     em_motions : Motions
         The EM's motions before refinement (equal to ``motions`` without refinement).
     em : FrameResult or None
-        The EM's result (None without observations).
+        The accepted EM result (None without observations).
     record : dict
-        JSON-ready statistics for run.json (sigma, iterations, energies, refine, detail, reason).
+        JSON-ready statistics for run.json: sigma, iterations, energies, ``unsupported`` (share
+        of patches without data), ``start`` (``previous`` or ``prediction``), ``recovery``
+        (the attempts of a hard frame), ``reason`` (why a frame was hard), refine, detail.
     """
 
     frame: int
@@ -264,8 +294,57 @@ def _stats(errors: np.ndarray) -> dict:
     return {"median": float(np.nanmedian(errors)), "max": float(np.nanmax(errors))}
 
 
+def _axis_angle(r: np.ndarray) -> np.ndarray:
+    """(P, 3) axis-angle vectors of (P, 3, 3) rotations of less than pi."""
+    cos = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos)
+    v = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], axis=1)
+    s = np.sin(theta)
+    scale = np.where(s > 1e-8, theta / (2.0 * np.maximum(s, 1e-300)), 0.5)
+    return v * scale[:, None]
+
+
+def _patch_fit(patches, x_from: np.ndarray, x_to: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per patch, the rigid motion (Kabsch) taking its vertices ``x_from`` to ``x_to``:
+    (P, 3, 3) rotations and the (P, 3) means of both point sets."""
+    lab, p = patches.labels, patches.n_patches
+    n = np.bincount(lab, minlength=p).astype(np.float64)[:, None]
+
+    def mean(x):
+        return np.stack([np.bincount(lab, weights=x[:, a], minlength=p) for a in range(3)], axis=1) / n
+
+    mf, mt = mean(x_from), mean(x_to)
+    a, b = x_from - mf[lab], x_to - mt[lab]
+    h = np.stack([np.bincount(lab, weights=b[:, i] * a[:, j], minlength=p)
+                  for i in range(3) for j in range(3)], axis=1).reshape(p, 3, 3)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(u @ vt))
+    u[:, :, 2] *= d[:, None]
+    return u @ vt, mf, mt
+
+
 class SequenceTracker:
     """Tracks one reference through a sequence, frame by frame, in ``order``.
+
+    Per frame (docs/tracking.md, "Real motion"):
+
+    1. **Start**: the last good pose, or a damped constant-velocity prediction of every patch's
+       motion (rotation by ``0.7 x`` the axis-angle of R(t-1) R(t-2)^T per frame, centre likewise),
+       whichever lies closer to the observations.
+    2. **Coarse to fine**: the EM on a coarse patch level (patch radius 2 S, about a quarter of
+       the patches, sigma0 doubled) moves the start; each fine patch takes the rigid motion of
+       its vertices under that coarse step, then the fine EM runs.
+    3. **Test**: a fit is hard when its outlier share or its share of patches without data
+       nearby (no observation within 2 meanEdge of most of its vertices) rises above the
+       median of the last 10 accepted frames by 0.10 or 0.05, or its outlier share exceeds
+       ``max_outlier_fraction``. A large deformation that the fit follows keeps both low; a
+       fit that lost a limb does not. After two held frames the window is stale and only the
+       absolute bound applies.
+    4. **Recovery** of a hard frame: the other start, a larger sigma0 (2.5x), and a re-fit from
+       the reference placed on the observations' centroid, each coarse to fine; the best fit
+       (least outlier + unsupported share) is kept if it passes the test, else the frame holds
+       the last good pose (``DIVERGED``). Every hard frame runs the recovery, so no frame
+       starts from a held pose without one.
 
     Parameters
     ----------
@@ -279,6 +358,8 @@ class SequenceTracker:
         detail (on by default).
     bounds : ((3,), (3,)) float64, optional
         The scene's box, support of the EM's outlier component (see ``Tracker``).
+    ablate : iterable of str, optional
+        Parts switched off for the benchmark's ablation rows (``PARTS``); not a product option.
 
     Attributes
     ----------
@@ -293,28 +374,33 @@ class SequenceTracker:
     def __init__(self, reference: Reference, frames: Sequence[int], *, start: int | None = None,
                  track: TrackConfig | None = None, sequence: SequenceConfig | None = None,
                  refine: RefineConfig | None = None, detail: DetailConfig | None = None,
-                 bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+                 bounds: tuple[np.ndarray, np.ndarray] | None = None, ablate=()) -> None:
         frames = list(frames)
         if not frames:
             raise ValueError("frames: expected at least one frame")
         start = frames[0] if start is None else start
         if start not in frames:
             raise ValueError(f"start: frame {start} is not one of the sequence's frames")
+        self.ablate = frozenset(ablate)
+        if self.ablate - set(PARTS):
+            raise ValueError(f"ablate: unknown parts {sorted(self.ablate - set(PARTS))}; choose from {PARTS}")
         self.frames, self.start = frames, start
         self.sequence = sequence or SequenceConfig()
         self.refine = refine or RefineConfig()
         self.detail = detail if detail is not None else DetailConfig()
+        track = track or TrackConfig()
         self.tracker = Tracker(reference, track, bounds=bounds)
+        self.coarse = None
+        if "coarse_to_fine" not in self.ablate:
+            self.coarse = Tracker(reference, dataclasses.replace(track, patch_size=_COARSE_SIZE * track.patch_size),
+                                  bounds=bounds)
         self.reference = reference
         self.order = tracking_order(frames, start)
         self._backward_from = start - 1 if start > frames[0] else None
         self._detail = SurfaceDetail(reference.faces, len(reference.vertices), self.tracker.mean_edge,
                                      config=self.detail) if self.detail.enabled else None
-        self.state = SequenceState(*self._rest())
-
-    def _rest(self) -> tuple[np.ndarray, np.ndarray]:
-        m = self.tracker.rest_motions()
-        return m.rotations, m.centres
+        rest = self.tracker.rest_motions()
+        self.state = SequenceState(rest.rotations, rest.centres)
 
     @property
     def needs_silhouettes(self) -> bool:
@@ -349,32 +435,26 @@ class SequenceTracker:
         if frame not in self.frames:
             raise ValueError(f"frame: {frame} is not one of the sequence's frames")
         if frame == self._backward_from:  # the backward pass starts from the reference frame's pose
-            st = self.state.start
-            self.state = SequenceState(st.rotations, st.centres, st.held, self.state.rigidity, st)
+            self.state = dataclasses.replace(self.state.start, start=self.state.start)
         st = self.state
         good = st.motions
         res = None
         rec: dict = {}
-        if points is None or len(points) == 0:
-            status, motions = FrameStatus.NO_DATA, good
-        else:
+        status = FrameStatus.NO_DATA
+        if points is not None and len(points):
             try:
-                res = self.tracker.track_frame(points, normals, good)
+                res, quality, rec = self._fit(points, normals)
             except EmptyResultError:
                 res = None
-            if res is None:
-                status, motions = FrameStatus.NO_DATA, good
-            else:
-                status, motions, reason = self._judge(res)
-                rec = {"sigma": float(res.sigma), "iterations": int(res.iterations),
-                       "converged": bool(res.converged), "outlier_fraction": float(res.outlier_fraction),
-                       "energy_data": float(np.sum(res.energy_data)),
-                       "energy_rigidity": float(np.sum(res.energy_rigidity))}
-                if reason:
-                    rec["reason"] = reason
-        em_motions = motions
-        next_motions = motions if status is FrameStatus.OK else good
-        if status is FrameStatus.OK and self.refine.enabled:
+            if res is not None:
+                status = FrameStatus.DIVERGED if rec.get("reason") else FrameStatus.OK
+                rec.update(sigma=float(res.sigma), iterations=int(res.iterations), converged=bool(res.converged),
+                           outlier_fraction=float(res.outlier_fraction), energy_data=float(res.energy_data),
+                           energy_rigidity=float(res.energy_rigidity), unsupported=round(float(quality[1]), 4))
+        ok = status is FrameStatus.OK
+        motions = res.motions if ok else good
+        em_motions, next_motions = motions, motions
+        if ok and self.refine.enabled:
             if silhouettes is None:
                 raise ValueError("silhouettes: refinement is on; the frame's cameras and masks are needed")
             motions, rec["refine"] = self._refine(motions, silhouettes)
@@ -382,34 +462,124 @@ class SequenceTracker:
                 next_motions = motions
         vertices = self.tracker.vertices_of(motions)
         held = st.held
-        if status is FrameStatus.OK:
+        if ok:
             if self._detail is not None:
                 if hull is None:
                     raise ValueError("hull: the surface detail is on; the frame's hull mesh is needed")
                 vertices, rec["detail"] = self._surface_detail(vertices, hull)
             held = vertices
-        elif held is not None:
-            vertices = held
-        rigidity = st.rigidity
-        if status is FrameStatus.OK:
-            rigidity = np.append(rigidity, rec["energy_rigidity"])
-        self.state = SequenceState(next_motions.rotations, next_motions.centres, held, rigidity, st.start)
+            window = np.concatenate([st.window, [quality]])[-_WINDOW:]
+            self.state = SequenceState(next_motions.rotations, next_motions.centres, st.rotations, st.centres,
+                                       st.held_run + 1, 0, held, window, st.start)
+        else:
+            if held is not None:
+                vertices = held
+            self.state = dataclasses.replace(st, held_run=st.held_run + 1)
         if frame == self.start:
-            self.state.start = SequenceState(self.state.rotations, self.state.centres, self.state.held,
-                                             np.zeros(0))
-        return FrameOutcome(frame, status, vertices, motions, em_motions, res, rec)
+            self.state.start = dataclasses.replace(self.state, start=None)
+        return FrameOutcome(frame, status, vertices, motions, em_motions, res if ok else None, rec)
 
-    def _judge(self, res: FrameResult) -> tuple[FrameStatus, Motions, str]:
-        seq, good = self.sequence, self.state.motions
-        hist = self.state.rigidity
-        med = float(np.median(hist)) if len(hist) >= 3 else None
-        if res.outlier_fraction > seq.max_outlier_fraction:
-            return (FrameStatus.DIVERGED, good,
-                    f"outlier fraction {res.outlier_fraction:.2f} > {seq.max_outlier_fraction}")
-        if med is not None and res.energy_rigidity > seq.max_rigidity_jump * max(med, 1e-12):
-            return (FrameStatus.DIVERGED, good,
-                    f"rigidity energy {res.energy_rigidity:.3g} > {seq.max_rigidity_jump} x median")
-        return FrameStatus.OK, res.motions, ""
+    # -- one frame's fit: start, coarse to fine, test, recovery ------------------------------
+
+    def _prediction(self) -> Motions | None:
+        st = self.state
+        if "prediction" in self.ablate or st.prev_rotations is None:
+            return None
+        ahead = _PREDICTION_DAMPING * (st.held_run + 1) / st.steps  # frames to extrapolate, damped
+        w = _axis_angle(st.rotations @ st.prev_rotations.transpose(0, 2, 1))
+        rot = rotations_from_axis_angle(ahead * w) @ st.rotations
+        return Motions(rot, st.centres + ahead * (st.centres - st.prev_centres))
+
+    def _distance_score(self, motions: Motions, tree: cKDTree, points: np.ndarray) -> float:
+        """Symmetric mean distance (truncated at sigma0) between a pose and the observations."""
+        cap = self.tracker.config.sigma0 * self.tracker.mean_edge
+        v = self.tracker.vertices_of(motions)
+        d_v, _ = tree.query(v, distance_upper_bound=cap, workers=-1)
+        d_p, _ = cKDTree(v).query(points, distance_upper_bound=cap, workers=-1)
+        return float(np.minimum(d_v, cap).mean() + np.minimum(d_p, cap).mean())
+
+    def _unsupported(self, vertices: np.ndarray, tree: cKDTree) -> float:
+        """Share of patches most of whose vertices have no observation within reach."""
+        reach = _SUPPORT_REACH * self.tracker.mean_edge
+        d, _ = tree.query(vertices, distance_upper_bound=reach, workers=-1)
+        p = self.tracker.patches
+        far = np.bincount(p.labels, weights=~np.isfinite(d), minlength=p.n_patches) / p.sizes
+        return float(np.mean(far > 0.5))
+
+    def _em(self, points, normals, start: Motions, sigma0: float | None = None) -> FrameResult:
+        """Coarse level first (when on), then the fine EM from the coarse-moved start."""
+        fine_sigma0 = self.tracker.config.sigma0 if sigma0 is None else sigma0
+        if self.coarse is not None:
+            x_start = self.tracker.vertices_of(start)
+            c_start = self._coarse_from(x_start)
+            c_res = self.coarse.track_frame(points, normals, c_start, sigma0=_COARSE_SIGMA0 * fine_sigma0)
+            # each fine patch moves as its vertices do under the coarse step
+            r, m_from, m_to = _patch_fit(self.tracker.patches, self.coarse.vertices_of(c_start), c_res.vertices)
+            start = Motions(r @ start.rotations,
+                            np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
+        return self.tracker.track_frame(points, normals, start, sigma0=sigma0)
+
+    def _coarse_from(self, vertices: np.ndarray) -> Motions:
+        """Coarse patch motions that best place each coarse patch's reference vertices onto
+        ``vertices`` (Kabsch per coarse patch)."""
+        r, _, m_to = _patch_fit(self.coarse.patches, self.reference.vertices, vertices)
+        return Motions(r, m_to)
+
+    def _hard(self, quality: tuple[float, float]) -> str:
+        outlier, unsupported = quality
+        seq, st = self.sequence, self.state
+        if outlier > seq.max_outlier_fraction:
+            return f"outlier fraction {outlier:.2f} > {seq.max_outlier_fraction}"
+        if len(st.window) >= 3 and st.held_run < _STALE:
+            med_o, med_u = np.median(st.window, axis=0)
+            if outlier > med_o + _OUTLIER_RISE:
+                return f"outlier fraction {outlier:.2f} > recent median {med_o:.2f} + {_OUTLIER_RISE}"
+            if unsupported > med_u + _SUPPORT_RISE:
+                return f"patches without data {unsupported:.2f} > recent median {med_u:.2f} + {_SUPPORT_RISE}"
+        return ""
+
+    def _fit(self, points, normals) -> tuple[FrameResult, tuple[float, float], dict]:
+        points = np.asarray(points, dtype=np.float64)
+        tree = cKDTree(points)
+        good, pred = self.state.motions, self._prediction()
+        starts = {"previous": good}
+        if pred is not None:
+            starts["prediction"] = pred
+        scores = {k: self._distance_score(m, tree, points) for k, m in starts.items()}
+        first = min(scores, key=scores.get)
+        rec: dict = {"start": first}
+
+        def attempt(start: Motions, sigma0=None):
+            res = self._em(points, normals, start, sigma0)
+            return res, (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
+
+        res, quality = attempt(starts[first])
+        reason = self._hard(quality)
+        if not reason or "recovery" in self.ablate:
+            if reason:
+                rec["reason"] = reason
+            return res, quality, rec
+        tried = [(first, res, quality, reason)]
+        centroid = points.mean(axis=0) - self.reference.vertices.mean(axis=0)
+        rest = self.tracker.rest_motions()
+        ladder = [(k, lambda k=k: attempt(starts[k])) for k in starts if k != first]
+        ladder += [("sigma0", lambda: attempt(starts[first], _RECOVERY_SIGMA0 * self.tracker.config.sigma0)),
+                   ("reference", lambda: attempt(Motions(rest.rotations, rest.centres + centroid),
+                                                 _RECOVERY_SIGMA0 * self.tracker.config.sigma0))]
+        for name, run in ladder:
+            r, q = run()
+            why = self._hard(q)
+            tried.append((name, r, q, why))
+            if not why:
+                break
+        best = min(tried, key=lambda a: (bool(a[3]), a[2][0] + a[2][1]))
+        rec["recovery"] = {"tried": [a[0] for a in tried], "kept": best[0],
+                           "scores": [round(a[2][0] + a[2][1], 4) for a in tried]}
+        if best[3]:
+            rec["reason"] = best[3]
+        else:
+            rec["first_attempt"] = reason
+        return best[1], best[2], rec
 
     def _refine(self, motions: Motions, sil: Silhouettes) -> tuple[Motions, dict]:
         t0 = time.perf_counter()
