@@ -8,9 +8,9 @@ Per camera: **coverage** (% of the silhouette's pixels inside the reprojected hu
 asks >= 99%), false positives and silhouette error (|rendered XOR mask| / |mask|), IoU, and
 where the missed pixels lie (share within 1, 2, 4 px of the silhouette's outline).
 
-Variants (``--variants``): the exact visual hull with the marching cubes vertices as they come
-(``snap_iterations=0``), the same snapped onto the continuous fused distance (``snap_iterations=2``,
-``MeshingConfig``), and with a one-pixel silhouette tolerance (``CarvingConfig.tolerance_px=1``):
+Variants (``--variants``): the exact visual hull, and with a one-pixel (and 1.5 px) silhouette
+tolerance (``CarvingConfig.tolerance_px``; snapping the vertices onto the continuous fused
+distance, measured here before, left the product: docs/recon.md):
 the reference silhouettes disagree with the calibration by about a pixel, and most of what the
 exact hull misses is not reachable by any hull of these masks. ``--explain`` measures that per
 camera: for every missed pixel, points along its ray (inside the volume) are tested against
@@ -84,9 +84,9 @@ def black_plate_scene(scene: Path, out: Path) -> Path:
 
 
 VARIANTS = {
-    "exact": ({"tolerance_px": 0.0}, {"snap_iterations": 0}),
-    "exact_snapped": ({"tolerance_px": 0.0}, {"snap_iterations": 2}),
-    "tolerance_1px_snapped": ({"tolerance_px": 1.0}, {"snap_iterations": 2}),
+    "exact": ({"tolerance_px": 0.0}, {}),
+    "tolerance_1px": ({"tolerance_px": 1.0}, {}),
+    "tolerance_1.5px": ({"tolerance_px": 1.5}, {}),
 }
 
 
@@ -126,7 +126,7 @@ def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, 
     cov = np.array([r["coverage_pct"] for r in rows])
     pts = grid.world_from_voxel(np.argwhere(hull.occupancy).astype(float))
     return {
-        "carving": {"tolerance_px": carving.tolerance_px}, "meshing": {"snap_iterations": meshing.snap_iterations},
+        "carving": {"tolerance_px": carving.tolerance_px},
         "volume_min": [round(float(x), 4) for x in lo], "volume_max": [round(float(x), 4) for x in hi],
         "hull_min": [round(float(x), 4) for x in pts.min(0)], "hull_max": [round(float(x), 4) for x in pts.max(0)],
         "grid": list(grid.shape), "voxel_mm": round(1000 * grid.spacing, 3),
@@ -207,7 +207,7 @@ def main() -> None:
                     help="segmentation.refine values to run with every threshold")
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS),
                     help="carving/meshing variants scored on the reference silhouettes")
-    ap.add_argument("--ours-variants", nargs="+", default=["exact_snapped", "tolerance_1px_snapped"],
+    ap.add_argument("--ours-variants", nargs="+", default=["exact", "tolerance_1px"],
                     choices=list(VARIANTS), help="variants scored on our own segmentation")
     ap.add_argument("--no-consistency", dest="consistency", action="store_false",
                     help="skip scoring our masks after the pipeline's multi-view consistency filter")
@@ -229,7 +229,7 @@ def main() -> None:
     for name in args.variants:
         carving_kw, meshing_kw = VARIANTS[name]
         ref_results[name] = score(cams, reference, args.resolution, carving_kw=carving_kw, meshing_kw=meshing_kw,
-                                  explain=args.explain and name == "exact_snapped")
+                                  explain=args.explain and name == "exact")
 
     black = Scene.open(black_plate_scene(scene_dir, work / "scene_black_plate"))
     ours_results = {}
@@ -265,8 +265,7 @@ def main() -> None:
     print(json.dumps({
         "setup": f"Middlebury dinoSparseRing, 16 cameras 640x480, {args.resolution} voxels along the "
                  "longest side of the volume computed from the silhouettes, recon.hull.reconstruct "
-                 "(octree carving, fused signed distance, marching cubes, vertices snapped onto the "
-                 "field unless snap_iterations is 0), mesh rasterised back",
+                 "(octree carving, fused signed distance, marching cubes), mesh rasterised back",
         "target": "coverage >= 99% of every camera's silhouette",
         "reference_silhouettes": ref_results,
         "our_segmentation_black_plate": ours_results,

@@ -5,10 +5,9 @@ The synthetic dancer (data_synth) seen by 8 cameras at 640x480 on a ring; exact 
 volume (``scene``: the scene's tight box, as ``mvtrack recon`` uses; ``cube``: the cube around
 it, so that 128 means 128³ voxels) and frame:
 
-- ours: ``recon.hull.reconstruct`` (octree carving + fused signed distance + marching cubes +
-  vertices snapped onto the field + cleanup + normals + 10k oriented points, no decimation),
-  wall time per frame; the same without snapping (``snap_iterations=0``: ``*_no_snap``) for
-  what snapping costs and gains;
+- ours: ``recon.hull.FrameReconstructor`` (what ``mvtrack recon`` computes: octree carving +
+  fused signed distance + marching cubes + cleanup + normals + 10k oriented points, no
+  decimation, the consistency step), wall time per frame;
 - Open3D: ``VoxelGrid.create_dense`` + ``carve_silhouette`` per camera on the same masks and the
   same voxel grid, wall time per frame;
 - IoU against the truth voxelised on the same grid (voxel centres inside the true mesh): our
@@ -38,7 +37,7 @@ from mvtrack.data_synth.scenes import make_scene
 from mvtrack.recon.carve import VoxelLUT, carve_full
 from mvtrack.recon.config import CarvingConfig, MeshingConfig
 from mvtrack.recon.grid import VoxelGrid
-from mvtrack.recon.hull import reconstruct
+from mvtrack.recon.hull import FrameReconstructor
 from mvtrack.recon.mesh import sample_points, vertex_normals
 from mvtrack.recon.raster import silhouette
 from scipy.spatial import cKDTree
@@ -176,7 +175,12 @@ def main() -> int:
     for res, (vol_name, volume) in itertools.product(args.resolutions, volumes.items()):
         grid = VoxelGrid.from_volume(*volume, res)
         carving, meshing = CarvingConfig(resolution=res), MeshingConfig()
-        reconstruct(cams, masks[frames[0]], grid, carving=carving, meshing=meshing)  # warm-up
+        rec = FrameReconstructor(cams, grid, carving=carving, meshing=meshing)
+
+        def ours(ms, t, rec=rec):
+            return rec(ms, frame=t).hull
+
+        ours(masks[frames[0]], frames[0])  # warm-up
         acc = {
             k: []
             for k in (
@@ -190,16 +194,11 @@ def main() -> int:
                 "iou_open3d",
                 "sil_err_max",
                 "hull_to_truth_mm",
-                "ours_s_no_snap",
-                "iou_mesh_no_snap",
-                "sil_err_max_no_snap",
             )
         }
-        no_snap = MeshingConfig(snap_iterations=0)
         repeat = args.repeat if res <= 128 else 1
         for t in frames:
-            wall, hull = fastest(repeat, reconstruct, cams, masks[t], grid, carving=carving, meshing=meshing,
-                                 frame=t)
+            wall, hull = fastest(repeat, ours, masks[t], t)
             acc["ours_s"].append(wall)
             for k in ("carve", "mesh", "points"):
                 acc[f"{k}_s"].append(hull.seconds[k])
@@ -212,11 +211,6 @@ def main() -> int:
             acc["iou_open3d"].append(iou(occ_o3d, gt))
             acc["sil_err_max"].append(worst_silhouette_error(cams, masks[t], hull))
             acc["hull_to_truth_mm"].append(1000 * cKDTree(dense[t]).query(hull.points)[0].mean())
-            wall, plain = fastest(repeat, reconstruct, cams, masks[t], grid, carving=carving, meshing=no_snap,
-                                  frame=t)
-            acc["ours_s_no_snap"].append(wall)
-            acc["iou_mesh_no_snap"].append(iou(voxelize(plain.vertices, plain.faces, grid), gt))
-            acc["sil_err_max_no_snap"].append(worst_silhouette_error(cams, masks[t], plain))
         row = {
             "resolution": res,
             "volume": vol_name,
@@ -243,7 +237,6 @@ def main() -> int:
         "target_s_per_frame_128": 0.3,
         "meets_time_target": None if at128 is None else at128["ours_s"] <= 0.3,
         "iou_higher_than_open3d": all(r["iou_mesh"] > r["iou_open3d"] for r in rows),
-        "snapping_iou_not_worse": all(r["iou_mesh"] >= r["iou_mesh_no_snap"] - 1e-4 for r in rows),
         "cpu": platform.processor() or platform.machine(),
         "load_average_at_start": load,  # other jobs on the machine inflate the times
         "results": rows,

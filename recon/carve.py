@@ -157,7 +157,8 @@ def carve(
         Silhouettes, one per camera (True = foreground).
     grid : VoxelGrid
     config : CarvingConfig, optional
-        ``octree``, ``max_outside``, ``min_views``, ``max_memory_gb`` are used here.
+        ``max_outside``, ``min_views``, ``max_memory_gb`` are used here. Carving is
+        coarse-to-fine (``carve_octree``: the voxels of ``carve_full``, fewer projections).
     lut : VoxelLUT, optional
         A lookup table built for these cameras and this grid (used instead of projecting).
 
@@ -179,18 +180,7 @@ def carve(
     )
     if lut is not None:
         return lut.carve(masks, max_outside=config.max_outside, min_views=config.min_views)
-    if config.octree:
-        return carve_octree(
-            cameras,
-            masks,
-            grid,
-            max_outside=config.max_outside,
-            min_views=config.min_views,
-            levels=config.octree_levels,
-        )
-    return carve_full(
-        cameras, masks, grid, max_outside=config.max_outside, min_views=config.min_views
-    )
+    return carve_octree(cameras, masks, grid, max_outside=config.max_outside, min_views=config.min_views)
 
 
 def _decide(flat_pixels_per_cam, padded, n_cams, max_outside, min_views):

@@ -76,24 +76,19 @@ class SegmentationConfig:
         dim outlines and thin dim parts, which shrinks the hull seen by every other camera.
     mog2_var_threshold : float
         MOG2 ``varThreshold`` (squared Mahalanobis distance).
-    mog2_train_repeats : int
-        Times the plate frames are fed to MOG2 during training (a single plate image needs
-        several passes for the mixture to settle).
     consistency : bool
         Multi-view consistency (``recon.consistency``, any method, given masks included):
         after carving, drop from each camera's mask the connected components the visual hull
         does not explain (objects missing from one camera's plate, lights that differ between
-        plate and video). The cleaned masks are the run's silhouettes (what eval compares with).
+        plate and video), and carve again when a dropped component had supported voxels
+        (phantom volume where its cone crossed the others). The cleaned masks are the run's
+        silhouettes (what eval compares with).
     consistency_min_coverage : float
         A component is kept when at least this fraction (0, 1] of its pixels lies in the
         hull's reprojected footprint ...
     consistency_min_share : float
         ... or when it holds at least this fraction [0, 1] of that footprint (a hull that lost
         parts because another camera missed them still projects into the true silhouette).
-    consistency_recarve : bool
-        Carve and mesh again from the cleaned masks when a dropped component had supported some
-        voxels (phantom volume where its cone crossed the others); otherwise the hull is the
-        same with or without the dropped components and is kept.
     """
 
     method: str = "auto"
@@ -112,11 +107,9 @@ class SegmentationConfig:
     refine_min_radius: int = 3
     refine_min_area: int = 400
     mog2_var_threshold: float = 25.0
-    mog2_train_repeats: int = 20
     consistency: bool = True
     consistency_min_coverage: float = 0.5
     consistency_min_share: float = 0.05
-    consistency_recarve: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in SEGMENTATION_METHODS:
@@ -133,7 +126,6 @@ class SegmentationConfig:
         object.__setattr__(self, "shadow_ratio", (float(lo_hi[0]), float(lo_hi[1])))
         for name in ("open_radius", "close_radius", "max_hole_area", "min_blob_area"):
             check_int(getattr(self, name), name, minimum=0)
-        check_int(self.mog2_train_repeats, "mog2_train_repeats", minimum=1)
         if self.refine not in SEGMENTATION_REFINES:
             raise ValueError(f"refine: expected one of {SEGMENTATION_REFINES}, got {self.refine!r}")
         is_number = isinstance(self.refine_core_factor, (int, float)) and not isinstance(
@@ -147,9 +139,8 @@ class SegmentationConfig:
         check_int(self.refine_iterations, "refine_iterations", minimum=1)
         check_int(self.refine_min_radius, "refine_min_radius", minimum=1)
         check_int(self.refine_min_area, "refine_min_area", minimum=0)
-        for name in ("consistency", "consistency_recarve"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name}: expected a bool, got {getattr(self, name)!r}")
+        if not isinstance(self.consistency, bool):
+            raise ValueError(f"consistency: expected a bool, got {self.consistency!r}")
         _check_fraction(self.consistency_min_coverage, "consistency_min_coverage", allow_zero=False)
         _check_fraction(self.consistency_min_share, "consistency_min_share", allow_zero=True)
 
@@ -162,10 +153,6 @@ class CarvingConfig:
     ----------
     resolution : int
         Voxels along the longest side of the volume of interest (cubic voxels).
-    octree : bool
-        Coarse-to-fine carving (same voxels as the full grid, fewer projections).
-    octree_levels : int
-        Coarsest cells are ``2**octree_levels`` voxels wide.
     max_outside : int
         k-of-n voting: a voxel is carved when it projects outside the silhouette in more than
         this many of the cameras that see it (0 = classic visual hull).
@@ -194,8 +181,6 @@ class CarvingConfig:
     """
 
     resolution: int = 128
-    octree: bool = True
-    octree_levels: int = 3
     max_outside: int = 0
     min_views: int = 2
     tolerance_px: float = 0.0
@@ -206,11 +191,8 @@ class CarvingConfig:
 
     def __post_init__(self) -> None:
         check_int(self.resolution, "resolution", minimum=4)
-        check_int(self.octree_levels, "octree_levels", minimum=1)
         check_int(self.max_outside, "max_outside", minimum=0)
         check_int(self.min_views, "min_views", minimum=1)
-        if not isinstance(self.octree, bool):
-            raise ValueError(f"octree: expected a bool, got {self.octree!r}")
         if not isinstance(self.lookup_table, bool):
             raise ValueError(f"lookup_table: expected a bool, got {self.lookup_table!r}")
         check_positive(self.margin, "margin", allow_zero=True)
@@ -233,12 +215,6 @@ class MeshingConfig:
     band : int
         The fused signed distance is evaluated on voxels within this many voxels of the carved
         boundary; farther voxels take ``+-(band + 1)`` voxels (only their sign matters there).
-    snap_iterations : int
-        After marching cubes, each vertex moves along its normal (at most one voxel) onto the
-        zero level of the continuous fused distance, with this many root-finding steps:
-        linear interpolation between voxel centres puts the surface slightly inside the hull
-        at curved and cornered outlines (docs/recon.md). 0 (default) keeps the marching cubes
-        vertices: the exact hull bulges more and the tracker follows it less well (docs/recon.md).
     min_component_faces : int
         Connected components with fewer faces are removed (floaters).
     decimate_faces : int or None
@@ -252,7 +228,6 @@ class MeshingConfig:
     """
 
     band: int = 2
-    snap_iterations: int = 0
     min_component_faces: int = 100
     decimate_faces: int | None = None
     remesh_edge: float | None = None
@@ -261,7 +236,6 @@ class MeshingConfig:
 
     def __post_init__(self) -> None:
         check_int(self.band, "band", minimum=1)
-        check_int(self.snap_iterations, "snap_iterations", minimum=0)
         check_int(self.min_component_faces, "min_component_faces", minimum=0)
         check_int(self.n_points, "n_points", minimum=1)
         check_int(self.seed, "seed", minimum=0)

@@ -1,9 +1,9 @@
 """Per-frame reconstruction jobs on a ``concurrent.futures`` executor (local processes or Dask).
 
-A job reads frame ``t`` of a scene, segments (or passes through) the silhouettes, carves and
-meshes, drops the mask components the hull does not explain (``recon.consistency``), and
-writes ``run/silhouettes/<camera>/NNNNNN.png``, ``run/recon/NNNNNN.points.ply`` and
-``run/recon/NNNNNN.ply``. Frames are independent and deterministic (the point
+A job reads frame ``t`` of a scene, segments (or passes through) the silhouettes, calls the
+frame's ``recon.hull.FrameReconstructor`` (carving, meshing, the empty-camera and consistency
+policy: the same result as on arrays), and writes ``run/silhouettes/<camera>/NNNNNN.png``,
+``run/recon/NNNNNN.points.ply`` and ``run/recon/NNNNNN.ply``. Frames are independent and deterministic (the point
 sampling is seeded by ``(meshing.seed, t)``), so a local pool and a Dask cluster give identical
 files. Every write is atomic, so an existing output is a complete one and a rerun skips it.
 """
@@ -18,12 +18,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError
-from mvtrack.recon.carve import VoxelLUT
 from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
-from mvtrack.recon.consistency import consistent_masks
 from mvtrack.recon.fileio import read_mask, write_png
 from mvtrack.recon.grid import VoxelGrid, check_volume_seen
-from mvtrack.recon.hull import reconstruct
+from mvtrack.recon.hull import FrameReconstructor, empty_cameras
 from mvtrack.recon.layout import RunLayout
 from mvtrack.recon.meshio import write_mesh, write_points
 from mvtrack.recon.scene import Scene
@@ -91,8 +89,8 @@ def frame_done(run_dir: str, frame: int) -> bool:
     return lay.recon_mesh(frame).is_file() and lay.recon_points(frame).is_file()
 
 
-# Per-process state: workers keep the scene (open videos), the background models and the lookup
-# table between the frames they are given.
+# Per-process state: workers keep the scene (open videos), the background models and the frame
+# reconstructor (with its lookup table) between the frames they are given.
 _STATE: dict = {}
 
 
@@ -102,13 +100,12 @@ def _worker_state(job: ReconJob):
         scene = Scene.open(job.scene_dir)
         _STATE.clear()
         _STATE.update(key=key, scene=scene, segmenter=Segmenter(scene, job.segmentation))
-    lut = None
-    if job.carving.lookup_table:
-        lut_key = (job.scene_dir, tuple(job.grid.origin), job.grid.spacing, job.grid.shape)
-        if _STATE.get("lut_key") != lut_key:
-            _STATE.update(lut_key=lut_key, lut=VoxelLUT(_STATE["scene"].cameras, job.grid))
-        lut = _STATE["lut"]
-    return _STATE["scene"], _STATE["segmenter"], lut
+    rec_key = (tuple(job.grid.origin), job.grid.spacing, job.grid.shape, repr(job.carving), repr(job.meshing))
+    if _STATE.get("rec_key") != rec_key:
+        _STATE.update(rec_key=rec_key, reconstructor=FrameReconstructor(
+            _STATE["scene"].cameras, job.grid, segmentation=job.segmentation, carving=job.carving,
+            meshing=job.meshing))
+    return _STATE["scene"], _STATE["segmenter"], _STATE["reconstructor"]
 
 
 def _silhouettes(job: ReconJob, scene: Scene, segmenter: Segmenter, frame: int):
@@ -138,11 +135,9 @@ def _write_silhouettes(job: ReconJob, scene: Scene, frame: int, masks, on_disk: 
 def reconstruct_frame(job: ReconJob, frame: int) -> dict:
     """Reconstruct one frame and write its outputs (skipped when they already exist).
 
-    Segments each camera (or reads back the silhouettes a previous run wrote), carves and
-    meshes, and with ``segmentation.consistency`` drops the mask components the hull does not
-    explain (``recon.consistency``; carving again when they had supported voxels). The
-    silhouettes written are the final ones, then the points, then the mesh (which marks the
-    frame done).
+    Segments each camera (or reads back the silhouettes a previous run wrote), calls the
+    frame's ``FrameReconstructor`` (``recon.hull``: every decision is there) and writes the
+    final silhouettes, then the points, then the mesh (which marks the frame done).
 
     Returns
     -------
@@ -155,57 +150,24 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
     if frame_done(job.run_dir, frame):
         return {"frame": frame, "status": "skipped"}
     t0, cpu0 = time.perf_counter(), time.process_time()
-    scene, segmenter, lut = _worker_state(job)
+    scene, segmenter, reconstructor = _worker_state(job)
     masks, on_disk = _silhouettes(job, scene, segmenter, frame)
-    # A camera with an empty silhouette while others see the subject has lost it (segmentation
-    # failure, occlusion): it would carve everything away, so this frame it carves nothing.
-    empty = [c.name for c, m in zip(scene.cameras, masks) if not m.any()]
-    carve_masks = masks
-    if empty and len(empty) < len(masks):
-        carve_masks = [np.ones_like(m) if not m.any() else m for m in masks]
     t1 = time.perf_counter()
     lay = RunLayout(job.run_dir)
-
-    def hull_of(ms):
-        return reconstruct(scene.cameras, ms, job.grid, carving=job.carving, meshing=job.meshing,
-                           frame=frame, lut=lut)
-
     try:
-        hull = hull_of(carve_masks)
+        result = reconstructor(masks, frame=frame)
     except EmptyResultError as exc:
         _write_silhouettes(job, scene, frame, masks, on_disk, set())
         # an empty point file tells the tracker "no observations" (it holds the last pose)
         write_points(lay.recon_points(frame), np.zeros((0, 3)), np.zeros((0, 3)))
-        return {"frame": frame, "status": "empty", "message": str(exc), "empty_silhouettes": empty}
-    seconds = {"segment": t1 - t0, **hull.seconds}
-    dropped, recarved = {}, False
-    if job.segmentation.consistency:
-        t2 = time.perf_counter()
-        raw = masks
-        masks, reports = consistent_masks(
-            scene.cameras, raw, hull.occupancy, job.grid,
-            min_coverage=job.segmentation.consistency_min_coverage,
-            min_share=job.segmentation.consistency_min_share, skip=frozenset(empty),
-        )
-        dropped = {k: {"components": r.components, "pixels": r.pixels} for k, r in reports.items()}
-        seconds["consistency"] = time.perf_counter() - t2
-        if job.segmentation.consistency_recarve and any(r.supported for r in reports.values()):
-            carve_masks = [np.ones_like(m) if c.name in empty else m for c, m in zip(scene.cameras, masks)]
-            try:
-                hull2 = hull_of(carve_masks)
-            except EmptyResultError:
-                # the dropped parts were all the hull had: keep the first hull and its masks
-                hull2, masks, dropped = None, raw, {}
-            if hull2 is not None:
-                hull, recarved = hull2, True
-                for k, v in hull2.seconds.items():
-                    seconds[k] += v
+        return {"frame": frame, "status": "empty", "message": str(exc),
+                "empty_silhouettes": list(empty_cameras(scene.cameras, masks))}
+    hull = result.hull
+    seconds = {"segment": t1 - t0, **result.seconds}
     t3 = time.perf_counter()
-    _write_silhouettes(job, scene, frame, masks, on_disk, set(dropped))
+    _write_silhouettes(job, scene, frame, result.masks, on_disk, set(result.dropped))
     write_points(lay.recon_points(frame), hull.points, hull.point_normals)
-    write_mesh(
-        lay.recon_mesh(frame), hull.vertices, hull.faces, normals=hull.normals
-    )  # last: marks done
+    write_mesh(lay.recon_mesh(frame), hull.vertices, hull.faces, normals=hull.normals)  # last: marks done
     seconds["write"] = time.perf_counter() - t3
     return {
         "frame": frame,
@@ -214,9 +176,9 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
         "cpu_seconds": round(time.process_time() - cpu0, 4),
         "vertices": int(len(hull.vertices)),
         "faces": int(len(hull.faces)),
-        "empty_silhouettes": empty,
-        "dropped": dropped,
-        "recarved": recarved,
+        "empty_silhouettes": list(result.empty_cameras),
+        "dropped": {k: {"components": r.components, "pixels": r.pixels} for k, r in result.dropped.items()},
+        "recarved": result.recarved,
         "voxels": int(hull.occupancy.sum()),
     }
 

@@ -1,4 +1,12 @@
-"""One frame's reconstruction on arrays: silhouettes -> carved voxels -> mesh -> oriented points."""
+"""One frame's reconstruction on arrays: silhouettes -> carved voxels -> mesh -> oriented points.
+
+``FrameReconstructor`` is what ``mvtrack recon`` computes for a frame (``recon/frames.py`` only
+reads the silhouettes, calls it and writes its result): the frame's policy — a camera whose
+silhouette is empty while others see the subject carves nothing, and the multi-view
+consistency step (``recon.consistency``) drops the mask components the hull does not explain
+and carves again when they had made volume. ``reconstruct`` is its single step: the hull of
+the masks as given.
+"""
 
 from __future__ import annotations
 
@@ -6,9 +14,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from mvtrack.checks import EmptyResultError
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.carve import VoxelLUT, carve
-from mvtrack.recon.config import CarvingConfig, MeshingConfig
+from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+from mvtrack.recon.consistency import ConsistencyReport, consistent_masks
 from mvtrack.recon.grid import VoxelGrid
 from mvtrack.recon.mesh import (
     clean_mesh,
@@ -19,7 +29,7 @@ from mvtrack.recon.mesh import (
     vertex_normals,
 )
 
-__all__ = ["Hull", "reconstruct"]
+__all__ = ["Hull", "reconstruct", "FrameReconstruction", "FrameReconstructor"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,7 +114,6 @@ def reconstruct(
         max_outside=carving.max_outside,
         min_views=carving.min_views,
         tolerance_px=carving.tolerance_px,
-        snap_iterations=meshing.snap_iterations,
     )
     v, f = clean_mesh(v, f, min_component_faces=meshing.min_component_faces)
     v, f = simplify(v, f, meshing)
@@ -114,3 +123,142 @@ def reconstruct(
     pts, pn = sample_points(v, f, n, meshing.n_points, rng)
     t3 = time.perf_counter()
     return Hull(v, f, n, pts, pn, occ, grid, {"carve": t1 - t0, "mesh": t2 - t1, "points": t3 - t2})
+
+
+@dataclass(frozen=True, eq=False)
+class FrameReconstruction:
+    """What ``FrameReconstructor`` made of one frame.
+
+    Attributes
+    ----------
+    hull : Hull
+        The final hull (after the consistency re-carve, when there was one).
+    masks : list of C (H_c, W_c) bool
+        The frame's silhouettes after the consistency step (the run's ``silhouettes/``).
+    empty_cameras : tuple of str
+        Cameras whose input silhouette was empty (they carved nothing this frame).
+    dropped : dict
+        Camera name -> ``ConsistencyReport`` of what the consistency step removed.
+    recarved : bool
+        The hull was carved again from the cleaned masks.
+    seconds : dict
+        Wall time of each step (``carve``, ``mesh``, ``points``, summed over both carves;
+        ``consistency``).
+    """
+
+    hull: Hull
+    masks: list
+    empty_cameras: tuple
+    dropped: dict
+    recarved: bool
+    seconds: dict = field(default_factory=dict)
+
+
+def empty_cameras(cameras: list[Camera], masks) -> tuple[str, ...]:
+    """Names of the cameras whose silhouette has no foreground pixel."""
+    if len(masks) != len(cameras):
+        raise ValueError(f"masks: expected one per camera ({len(cameras)}), got {len(masks)}")
+    return tuple(c.name for c, m in zip(cameras, masks, strict=True) if not np.any(m))
+
+
+class FrameReconstructor:
+    """Silhouettes of a frame in, hull mesh and oriented points out: what ``mvtrack recon`` computes.
+
+    Policy (docs/recon.md): a camera whose silhouette is empty while others see something has
+    lost the subject (segmentation failure, occlusion) and carves nothing this frame; with
+    ``segmentation.consistency`` the mask components the hull does not explain are dropped
+    (``recon.consistency.consistent_masks``) and, when a dropped component had supported some
+    voxels, the frame is carved and meshed again from the cleaned masks (if nothing is left
+    then, the first hull and the masks as given are kept).
+
+    Parameters
+    ----------
+    cameras : list of C Camera
+    grid : VoxelGrid
+        Volume of interest and voxel size (``recon.frames.make_grid`` for a scene).
+    segmentation : SegmentationConfig, optional
+        Only the ``consistency*`` options are used here (segmenting is ``recon.segment``'s).
+    carving, meshing : configs, optional
+        With ``carving.lookup_table`` the table is built on the first frame and reused.
+    """
+
+    def __init__(
+        self,
+        cameras: list[Camera],
+        grid: VoxelGrid,
+        *,
+        segmentation: SegmentationConfig | None = None,
+        carving: CarvingConfig | None = None,
+        meshing: MeshingConfig | None = None,
+    ):
+        if not isinstance(grid, VoxelGrid):
+            raise TypeError(f"grid: expected a VoxelGrid, got {type(grid).__name__}")
+        self.cameras = list(cameras)
+        self.grid = grid
+        self.segmentation = segmentation or SegmentationConfig()
+        self.carving = carving or CarvingConfig()
+        self.meshing = meshing or MeshingConfig()
+        self._lut: VoxelLUT | None = None
+
+    @property
+    def lut(self) -> VoxelLUT | None:
+        """The rig's lookup table (built on first use) when ``carving.lookup_table``, else None."""
+        if self.carving.lookup_table and self._lut is None:
+            self._lut = VoxelLUT(self.cameras, self.grid)
+        return self._lut
+
+    def _hull(self, masks, frame: int) -> Hull:
+        return reconstruct(self.cameras, masks, self.grid, carving=self.carving, meshing=self.meshing,
+                           frame=frame, lut=self.lut)
+
+    def __call__(self, masks, *, frame: int = 0) -> FrameReconstruction:
+        """Reconstruct one frame.
+
+        Parameters
+        ----------
+        masks : sequence of C (H_c, W_c) bool
+            The frame's silhouettes, in camera order.
+        frame : int
+            Frame index (seeds the point sampling with ``meshing.seed``).
+
+        Returns
+        -------
+        FrameReconstruction
+
+        Raises
+        ------
+        EmptyResultError
+            The hull is empty (every silhouette empty, or nothing inside all of them).
+        """
+        masks = [np.asarray(m) for m in masks]
+        empty = empty_cameras(self.cameras, masks)
+        # every camera empty: nothing is replaced, and the carve finds the hull empty
+        lost = frozenset(empty) if len(empty) < len(masks) else frozenset()
+
+        def carving_masks(ms):
+            return [np.ones_like(m) if c.name in lost else m for c, m in zip(self.cameras, ms, strict=True)]
+
+        hull = self._hull(carving_masks(masks), frame)
+        seconds = dict(hull.seconds)
+        dropped: dict[str, ConsistencyReport] = {}
+        recarved, final = False, masks
+        if self.segmentation.consistency:
+            t0 = time.perf_counter()
+            cleaned, dropped = consistent_masks(
+                self.cameras, masks, hull.occupancy, self.grid,
+                min_coverage=self.segmentation.consistency_min_coverage,
+                min_share=self.segmentation.consistency_min_share, skip=frozenset(empty),
+            )
+            seconds["consistency"] = time.perf_counter() - t0
+            final = cleaned
+            if any(r.supported for r in dropped.values()):
+                try:
+                    again = self._hull(carving_masks(cleaned), frame)
+                except EmptyResultError:
+                    # the dropped parts were all the hull had: keep the first hull and its masks
+                    final, dropped = masks, {}
+                else:
+                    hull, recarved = again, True
+                    for k, v in again.seconds.items():
+                        seconds[k] += v
+        return FrameReconstruction(hull, final, empty, dropped, recarved, seconds)

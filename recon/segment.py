@@ -198,6 +198,9 @@ def grabcut_refine(image: np.ndarray, mask: np.ndarray, core: np.ndarray, config
     labels[sure[crop]] = cv2.GC_FGD
     bgd, fgd = np.zeros((1, 65)), np.zeros((1, 65))
     bgr = np.ascontiguousarray(img[crop][..., ::-1])
+    # GrabCut's mixtures start from k-means on OpenCV's global RNG: seeded, the cut of a frame
+    # does not depend on what ran before it in the process (worker pools gave different masks)
+    cv2.setRNGSeed(0)
     cv2.grabCut(bgr, labels, None, bgd, fgd, config.refine_iterations, cv2.GC_INIT_WITH_MASK)
     cut = np.zeros_like(m)
     cut[crop] = (labels == cv2.GC_FGD) | (labels == cv2.GC_PR_FGD)
@@ -213,6 +216,12 @@ def grabcut_refine(image: np.ndarray, mask: np.ndarray, core: np.ndarray, config
     return (m & ~removed) | cut
 
 
+# passes over the plate frames while training MOG2 (a single plate image needs several for the
+# mixture to settle); it was an option: 1 and 20 passes give the same masks on the rendered
+# dancer, so it left the config (docs/recon.md)
+_MOG2_TRAIN_REPEATS = 20
+
+
 class Mog2Model:
     """OpenCV MOG2 trained on plate frames, then frozen.
 
@@ -225,14 +234,14 @@ class Mog2Model:
 
     def __init__(self, frames: np.ndarray, config: SegmentationConfig):
         f = check_array(frames, "plate frames", shape=(None, None, None, 3), dtype=np.uint8)
-        n_train = f.shape[0] * config.mog2_train_repeats
+        n_train = f.shape[0] * _MOG2_TRAIN_REPEATS
         self.sub = cv2.createBackgroundSubtractorMOG2(
             history=n_train, varThreshold=config.mog2_var_threshold, detectShadows=True
         )
         self.sub.setVarMin(config.min_std**2)
         self.sub.setVarInit(max(config.min_std**2, 15.0))
         self.sub.setShadowThreshold(config.shadow_ratio[0])
-        for _ in range(config.mog2_train_repeats):
+        for _ in range(_MOG2_TRAIN_REPEATS):
             for img in f:
                 self.sub.apply(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
 

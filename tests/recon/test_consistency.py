@@ -117,8 +117,8 @@ def test_validation_names_the_parameter(three_views):
         consistent_masks(cams, clean, occ, grid, min_share=-0.1)
     with pytest.raises(ValueError, match="consistency_min_share"):
         SegmentationConfig(consistency_min_share=2)
-    with pytest.raises(ValueError, match="consistency_recarve"):
-        SegmentationConfig(consistency_recarve="yes")
+    with pytest.raises(ValueError, match="consistency"):
+        SegmentationConfig(consistency="yes")
 
 
 # ------------------------------------------------------------------ through the frame jobs

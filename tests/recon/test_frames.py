@@ -209,8 +209,41 @@ def test_consistency_recarves_when_a_dropped_blob_had_made_volume(tmp_path):
     assert rec["recarved"] and rec["dropped"]["cam00"]["components"] == 1
     assert np.array_equal(sil, clean[0])
     assert rec["voxels"] == ref["voxels"] and np.array_equal(f, f_ref) and np.allclose(v, v_ref)
-    kept, sil, _ = run("no_recarve", consistency_recarve=False)
-    assert not kept["recarved"] and np.array_equal(sil, clean[0])  # silhouettes cleaned all the same
-    assert kept["voxels"] > ref["voxels"]  # but the hull keeps the phantom
     raw, sil, _ = run("off", consistency=False)
     assert np.array_equal(sil, dirty[0]) and raw["dropped"] == {}
+    assert raw["voxels"] > ref["voxels"]  # without the step the hull keeps the phantom
+
+
+def test_cli_recon_writes_exactly_what_the_frame_reconstructor_computes(tmp_path):
+    """``mvtrack recon`` on a rendered dancer (plate segmentation from the videos, floor shadows:
+    the consistency step has blobs to judge) and ``FrameReconstructor`` on the segmenter's masks
+    give the same silhouettes, meshes and points (PLY stores vertex positions as float32)."""
+    from mvtrack.recon.hull import FrameReconstructor
+    from mvtrack.recon.segment import Segmenter
+
+    scene_dir, run_dir = tmp_path / "scene", tmp_path / "run"
+    assert main(["synth", "dancer", str(scene_dir), "-q", "--frames", "2", "--cameras", "4",
+                 "--resolution", "160x120", "--format", "png", "--degrade", "shadows=0.6",
+                 "--workers", "1"]) == 0
+    (scene_dir / "masks").rename(tmp_path / "given")  # segment the colour frames, not given masks
+    seg = SegmentationConfig(method="plate")
+    carving, meshing = CarvingConfig(resolution=40), MeshingConfig(n_points=800)
+    config = tmp_path / "recon.toml"
+    config.write_text('[segmentation]\nmethod = "plate"\n[carving]\nresolution = 40\n[meshing]\nn_points = 800\n')
+    assert main(["recon", str(scene_dir), str(run_dir), "-q", "--config", str(config), "--workers", "1"]) == 0
+    scene = Scene.open(scene_dir)
+    grid = make_grid(scene, carving, segmentation=seg)
+    assert json.loads((run_dir / "run.json").read_text())["recon"]["grid"] == grid.to_dict()
+    segmenter = Segmenter(scene, seg)
+    reconstructor = FrameReconstructor(scene.cameras, grid, segmentation=seg, carving=carving, meshing=meshing)
+    for t in range(2):
+        result = reconstructor([segmenter.mask(c.name, t) for c in scene.cameras], frame=t)
+        v, f, n = read_mesh(run_dir / "recon" / f"{t:06d}.ply", with_normals=True)
+        p, pn = read_points(run_dir / "recon" / f"{t:06d}.points.ply")
+        hull = result.hull
+        assert np.array_equal(f, hull.faces)
+        assert np.array_equal(v, hull.vertices.astype(np.float32))
+        assert np.array_equal(p, hull.points) and np.array_equal(pn, hull.point_normals)
+        for c, m in zip(scene.cameras, result.masks, strict=True):
+            sil = read_mask(run_dir / "silhouettes" / c.name / f"{t:06d}.png", shape=(c.height, c.width))
+            assert np.array_equal(sil, m)

@@ -9,7 +9,6 @@ from mvtrack.recon.mesh import (
     clean_mesh,
     sample_points,
     signed_distance_image,
-    snap_to_zero_level,
     vertex_normals,
 )
 from mvtrack.recon.raster import silhouette
@@ -215,82 +214,22 @@ def _box_hull_distance(cameras, corners, points):
     return out
 
 
-def test_snapping_puts_a_box_hull_on_its_analytic_visual_hull():
+def test_box_hull_lies_on_its_analytic_visual_hull_to_a_fraction_of_a_voxel():
     """A box's visual hull is all creases (silhouette edges meeting): linear interpolation of the
-    min of distances between voxel centres cuts them, inward; snapping puts the vertices on the
-    hull, to the masks' pixel quantisation."""
+    min of distances between voxel centres cuts them, inward, by a fraction of a voxel; nothing
+    lies outside by a pixel (snapping the vertices onto the continuous field removed that bias
+    but cost the tracker: measured and left out, docs/recon.md)."""
     cams = ring(8, 640, 480)
     v, f = box(extents=(0.5, 0.37, 0.83))
     masks = masks_of(cams, v, f)
     grid = VoxelGrid.from_volume([-0.6, -0.6, 0.2], [0.6, 0.6, 1.4], 32)  # 37.5 mm voxels
-    d, err, hulls = {}, {}, {}
-    for snap in (0, 2):
-        h = hulls[snap] = reconstruct(
-            cams, masks, grid, meshing=MeshingConfig(snap_iterations=snap, n_points=10)
-        )
-        d[snap] = _box_hull_distance(cams, v, h.vertices)
-        err[snap] = np.mean(
-            [np.count_nonzero(silhouette(c, h.vertices, h.faces) ^ m) / m.sum()
-             for c, m in zip(cams, masks, strict=True)]
-        )
+    h = reconstruct(cams, masks, grid, meshing=MeshingConfig(n_points=10))
+    d = _box_hull_distance(cams, v, h.vertices)
     px = 3.4 / cams[0].K[0, 0]  # one pixel at the far side of the box (3.4 m): 5.0 mm
-    # without snapping the known bias is one-sided: crease vertices inside, by a sixth of a voxel
-    # at the 95th percentile (6.1 mm measured), while nothing lies outside by a pixel
-    assert np.quantile(d[0], 0.95) > grid.spacing / 8 and d[0].min() > -px
-    # snapped: on the hull of the pixel-quantised masks, which is within a pixel of the analytic
-    # one (staircase outlines, 3.5 mm measured), and the crease bias is gone
-    assert np.abs(d[2]).max() < px
-    assert np.quantile(d[2], 0.95) < 0.5 * px
-    # the reprojection follows (2.1% -> 0.6% measured): fewer than half the flipped pixels
-    assert err[2] < 0.5 * err[0] and err[2] < 0.01
-    # same topology, and no face turned over by the moves
-    assert np.array_equal(hulls[0].faces, hulls[2].faces)
-
-    def face_normals(h):
-        a, b, c = (h.vertices[h.faces[:, i]] for i in range(3))
-        return np.cross(b - a, c - a)
-
-    assert np.all(np.sum(face_normals(hulls[0]) * face_normals(hulls[2]), axis=1) > 0)
-
-
-def test_snap_to_zero_level_solves_along_the_normal_within_the_step_bound():
-    rng = np.random.default_rng(3)
-    centre, radius, step = np.array([0.1, -0.2, 0.3]), 0.5, 0.05
-
-    def field(p):  # a sphere's signed distance, > 0 inside, -inf past a plane (unseen)
-        out = radius - np.linalg.norm(p - centre, axis=1)
-        return np.where(p[:, 0] > 0.55, -np.inf, out)
-
-    dirs = rng.normal(size=(2000, 3))
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    offset = rng.uniform(-0.03, 0.03, 2000)  # within the step bound of the surface
-    offset[:100] = 0.2  # far outside: can only move by the bound
-    pts = centre + (radius + offset)[:, None] * dirs
-    tilt = rng.normal(size=(2000, 3)) * 0.3  # normals up to ~30 degrees off the gradient
-    normals = dirs + tilt - np.sum(tilt * dirs, axis=1, keepdims=True) * dirs
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    normals[100:110] = 0.0  # no normal: left in place
-    out = snap_to_zero_level(pts, normals, field, max_step=step, iterations=3)
-    moved = out - pts
-    along = np.sum(moved * normals, axis=1)
-    assert np.allclose(moved, along[:, None] * normals, atol=1e-12)  # along the normal only
-    assert np.all(np.abs(along) <= step + 1e-12)
-    assert np.allclose(out[100:110], pts[100:110])
-    unseen = pts[:, 0] > 0.55
-    assert np.allclose(out[unseen], pts[unseen])
-    # the accuracy check leaves out the points whose root lies past the unseen plane
-    ok = (np.arange(2000) >= 110) & (pts[:, 0] < 0.45)
-    # a sphere's distance is smooth: the steps reach the convergence bound (a thousandth of the
-    # step bound, 50 um here) even along normals tilted by 45 degrees
-    assert np.abs(field(out[ok])).max() <= 1e-3 * step
-    assert np.median(np.abs(field(out[ok]))) < 1e-5  # most end far below it (1.4 um measured)
-    far = np.arange(2000) < 100
-    assert np.allclose(np.abs(along[far & ~unseen]), step)
-    with pytest.raises(ValueError, match="max_step"):
-        snap_to_zero_level(pts, normals, field, max_step=0.0)
-
-
-def test_meshing_config_validates_snap_iterations():
-    with pytest.raises(ValueError, match="snap_iterations"):
-        MeshingConfig(snap_iterations=-1)
-    assert MeshingConfig().snap_iterations == 0  # off by default: it costs the tracker accuracy (docs/recon.md)
+    # one-sided: crease vertices inside, 6.1 mm at the 95th percentile measured (a sixth of a
+    # voxel), at most a third of a voxel; nothing outside by a pixel
+    assert grid.spacing / 8 < np.quantile(d, 0.95) < grid.spacing / 3
+    assert d.min() > -px
+    err = np.mean([np.count_nonzero(silhouette(c, h.vertices, h.faces) ^ m) / m.sum()
+                   for c, m in zip(cams, masks, strict=True)])
+    assert err < 0.03  # 2.1% of the silhouette area measured
