@@ -146,12 +146,12 @@ def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, 
 
 def explain_misses(cameras, masks, cam, miss, lo, hi, steps: int = 1600) -> dict:
     """Whether any hull of these masks could cover ``cam``'s missed pixels (see module doc)."""
+    from mvtrack.geometry import mask_signed_distance, sample_bilinear
     from mvtrack.recon.carve import project_points
-    from mvtrack.recon.mesh import _bilinear, signed_distance_image
 
     if not miss.any():
         return {"missed_reachable_pct": None, "dilation_needed_px_median": None}
-    others = [(c, signed_distance_image(m)) for c, m in zip(cameras, masks, strict=True) if c.name != cam.name]
+    others = [(c, mask_signed_distance(m)) for c, m in zip(cameras, masks, strict=True) if c.name != cam.name]
     uv = np.argwhere(miss)[:, ::-1].astype(float)
     origin, direction = cam.pixel_rays(uv)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
@@ -163,7 +163,7 @@ def explain_misses(cameras, masks, cam, miss, lo, hi, steps: int = 1600) -> dict
         for c, dimg in others:
             u, v, z = project_points(c, p[:, 0], p[:, 1], p[:, 2])
             seen = (z > 0) & (u >= 0) & (u <= c.width - 1) & (v >= 0) & (v <= c.height - 1)
-            worst[seen] = np.maximum(worst[seen], -_bilinear(dimg, u[seen], v[seen]))
+            worst[seen] = np.maximum(worst[seen], -sample_bilinear(dimg, np.stack([u[seen], v[seen]], axis=-1)))
         in_volume = np.all((p >= lo) & (p <= hi), axis=1)
         need = np.minimum(need, np.where(in_volume, worst, np.inf))
     return {"missed_reachable_pct": round(100 * float((need <= 0).mean()), 1),

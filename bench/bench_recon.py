@@ -35,11 +35,12 @@ import time
 import numpy as np
 from mvtrack.data_synth.rigs import ring_rig
 from mvtrack.data_synth.scenes import make_scene
+from mvtrack.geometry import vertex_normals
 from mvtrack.recon.carve import VoxelLUT, carve_full
 from mvtrack.recon.config import CarvingConfig, MeshingConfig
 from mvtrack.recon.grid import VoxelGrid
 from mvtrack.recon.hull import reconstruct
-from mvtrack.recon.mesh import sample_points, vertex_normals
+from mvtrack.recon.mesh import sample_points
 from mvtrack.recon.raster import silhouette
 from scipy.spatial import cKDTree
 

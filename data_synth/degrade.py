@@ -25,6 +25,7 @@ from dataclasses import dataclass, fields
 import cv2
 import numpy as np
 from mvtrack.checks import check_array
+from mvtrack.geometry import rotations_from_axis_angle
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.raster import silhouette
 
@@ -187,17 +188,12 @@ def mask_holes(mask: np.ndarray, strength: float, rng: np.random.Generator) -> n
 
 
 # ------------------------------------------------------------------------------ calibration
-def _rodrigues(w: np.ndarray) -> np.ndarray:
-    R, _ = cv2.Rodrigues(w.reshape(3, 1))
-    return R
-
-
 def jitter_camera(camera: Camera, strength: float, rng: np.random.Generator) -> Camera:
     """A perturbed copy: rotation ``strength`` deg, centre ``strength`` cm, focal ``strength`` %."""
     if strength == 0:
         return camera
     w = np.radians(strength) * rng.standard_normal(3) / np.sqrt(3)
-    R = _rodrigues(w) @ camera.R
+    R = rotations_from_axis_angle(w[None])[0] @ camera.R
     centre = camera.center + 0.01 * strength * rng.standard_normal(3) / np.sqrt(3)
     K = camera.K.copy()
     K[0, 0] *= 1 + 0.01 * strength * rng.standard_normal()

@@ -16,23 +16,17 @@ import numpy as np
 from mvtrack.checks import InputError, config_to_dict
 from mvtrack.eval import geometry, io, overlay, plots, report
 from mvtrack.eval.config import EvalConfig
+from mvtrack.eval.metrics import FrameSeries, GroundTruthMetrics, SequenceMetrics, write_metrics
 from mvtrack.eval.silhouette import SilhouetteTable, compare_masks
-from mvtrack.eval.stats import summary
-from mvtrack.recon.fileio import write_json, write_png
+from mvtrack.recon.fileio import write_png
 from mvtrack.recon.layout import RunLayout, SceneLayout
 from mvtrack.recon.meshio import read_mesh
 from mvtrack.recon.raster import silhouette
 from mvtrack.recon.scene import Scene
 
-__all__ = ["output_dir", "evaluate_run"]
+__all__ = ["evaluate_run"]
 
 _DEFAULT_FPS = 25.0
-
-
-def output_dir(run_root: str | Path, what: str) -> Path:
-    """``run/eval`` for ``track``, ``run/eval/<what>`` for ``recon`` and ``gt``."""
-    base = RunLayout(run_root).eval_dir
-    return base if what == "track" else base / what
 
 
 def _identity(it: Iterable, **_kw) -> Iterable:
@@ -48,10 +42,11 @@ def _load_meshes(directory: Path, frames: list[int], progress) -> list[tuple[np.
     return [read_mesh(directory / f"{f:06d}.ply") for f in progress(frames, desc="reading meshes", unit="frame")]
 
 
-def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalConfig, progress) -> dict | None:
+def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalConfig, progress
+                  ) -> GroundTruthMetrics | None:
     """Vertex, surface and jitter metrics against scene/gt/meshes (None without ground truth)."""
     layout = SceneLayout(scene)
-    gt_dir = layout.gt_mesh(0).parent
+    gt_dir = layout.gt_meshes_dir
     if not gt_dir.is_dir():
         return None
     missing = [f for f in frames if not layout.gt_mesh(f).is_file()]
@@ -63,41 +58,20 @@ def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalCo
     # the subject's height is the truth's frame-0 z extent, whatever frames are evaluated
     first = truth[0][0] if frames[0] == 0 or not layout.gt_mesh(0).is_file() else read_mesh(layout.gt_mesh(0))[0]
     height = geometry.subject_height(first)
-    pct = cfg.percentile
-    out: dict = {"subject_height_m": height, "correspondence": None}
+    series: list[FrameSeries] = []
+    jitter = None
     fixed = all(m[1].shape == meshes[0][1].shape and np.array_equal(m[1], meshes[0][1]) for m in meshes)
-    per_frame_vertex = None
     if fixed:
-        index, used = geometry.vertex_correspondence(
+        index, correspondence = geometry.vertex_correspondence(
             meshes[0][0], meshes[0][1], truth[0][0], truth[0][1], method=cfg.correspondence
         )
         tracked = np.stack([m[0] for m in meshes])
         true_v = np.stack([t[0] for t in truth])
-        errors = geometry.vertex_errors(tracked, true_v, index)
-        per_frame_vertex = errors
-        out["correspondence"] = used
-        out["vertex_error_m"] = summary(errors, percentile=pct)
-        out["vertex_error_frac_height"] = summary(errors / height, percentile=pct)
-        per_frame = errors.mean(axis=1)
-        out["per_frame_mean_vertex_error_m"] = per_frame.tolist()
-        worst = int(np.argmax(per_frame))
-        out["worst_vertex_frame"] = {"frame": frames[worst], "mean_m": float(per_frame[worst])}
-        consecutive = len(frames) >= 3 and np.all(np.diff(frames) == 1)
-        if consecutive:
-            j = geometry.jitter(tracked, true_v, index)
-            out["jitter"] = {
-                "unit": "m per frame^2",
-                "tracked_mean": float(j.tracked.mean()),
-                "truth_mean": float(j.truth.mean()),
-                "excess_mean": float(j.excess.mean()),
-                "per_frame_tracked": j.tracked.tolist(),
-                "per_frame_truth": j.truth.tolist(),
-                "per_frame_excess": j.excess.tolist(),
-            }
-        else:
-            out["jitter"] = None  # acceleration needs three consecutive frames
+        series.append(FrameSeries("vertex_error", geometry.vertex_errors(tracked, true_v, index), worst="vertex"))
+        if len(frames) >= 3 and np.all(np.diff(frames) == 1):  # acceleration: three consecutive frames
+            jitter = geometry.jitter(tracked, true_v, index)
     else:
-        out["correspondence"] = "none (topology changes between frames)"
+        correspondence = "none (topology changes between frames)"
     sym, haus = [], []
     for t, frame in enumerate(progress(frames, desc="surface distance", unit="frame")):
         rng = np.random.default_rng([cfg.seed, frame])
@@ -111,13 +85,9 @@ def _ground_truth(frames: list[int], meshes, scene: Path, what: str, cfg: EvalCo
         )
         sym.append(sd.symmetric_mean)
         haus.append(sd.hausdorff)
-    sym, haus = np.array(sym), np.array(haus)
-    out["surface_distance_m"] = summary(sym, percentile=pct)
-    out["surface_distance_frac_height"] = summary(sym / height, percentile=pct)
-    out["hausdorff_m"] = summary(haus, percentile=pct)
-    out["per_frame_surface_distance_m"] = sym.tolist()
-    out["_arrays"] = {"vertex_errors": per_frame_vertex, "surface": sym}
-    return out
+    series.append(FrameSeries("surface_distance", np.array(sym)))
+    series.append(FrameSeries("hausdorff", np.array(haus), relative=False, per_frame=False))
+    return GroundTruthMetrics(height, correspondence, tuple(series), jitter)
 
 
 def _score_frames(cameras, frames, meshes, masks, image, cfg, out_dir, fps, sheet_frames, progress):
@@ -164,30 +134,20 @@ def _score_frames(cameras, frames, meshes, masks, image, cfg, out_dir, fps, shee
     return scores, tiles, shown, videos
 
 
-def _write_figures(out_dir: Path, table, gt, gt_arrays, frames, cfg: EvalConfig, what: str) -> dict:
+def _write_figures(out_dir: Path, table, gt: GroundTruthMetrics | None, frames, cfg: EvalConfig, what: str) -> dict:
     """The plots; returns {caption: file name} in report order."""
     figures = {"Silhouette error per camera over time": "silhouette_error.png"}
     plots.plot_silhouette_error(table, out_dir / "silhouette_error.png", title=what)
     if gt:
         figures["Error against the ground truth over time"] = "vertex_error.png"
-        j = gt.get("jitter")
-        plots.plot_vertex_error(
-            np.asarray(frames),
-            gt_arrays["vertex_errors"],
-            gt["subject_height_m"],
-            out_dir / "vertex_error.png",
-            surface_m=gt_arrays["surface"],
-            percentile=cfg.percentile,
-            jitter_frames=np.asarray(frames[1:-1]) if j else None,
-            jitter_tracked=np.asarray(j["per_frame_tracked"]) if j else None,
-            jitter_truth=np.asarray(j["per_frame_truth"]) if j else None,
-        )
+        plots.plot_vertex_error(np.asarray(frames), gt, out_dir / "vertex_error.png", percentile=cfg.percentile)
     figures["Error distributions"] = "histogram.png"
+    vertex = gt.get("vertex_error") if gt else None
     plots.plot_histograms(
         table.error,
         out_dir / "histogram.png",
-        vertex_errors_m=gt_arrays["vertex_errors"] if gt else None,
-        height_m=gt["subject_height_m"] if gt else None,
+        vertex_errors_m=vertex.values if vertex else None,
+        height_m=gt.subject_height_m if gt else None,
     )
     return figures
 
@@ -253,7 +213,8 @@ def evaluate_run(
     frames = io.mesh_frames(src_dir)
     masks = io.find_mask_source(run_root, scene, cameras)
     meshes = _load_meshes(src_dir, frames, progress)
-    out_dir = output_dir(run_root, what)
+    layout = RunLayout(run_root)
+    out_dir = layout.eval_output(what)
     out_dir.mkdir(parents=True, exist_ok=True)
     fps = cfg.fps or scene_data.fps or _DEFAULT_FPS
 
@@ -269,9 +230,11 @@ def evaluate_run(
         scene_data.close()
 
     table = SilhouetteTable.from_scores(frames, [c.name for c in cameras], scores)
-    sil = table.summary(percentile=cfg.percentile)
-    sil["fp_px"] = summary(table.fp_px, percentile=cfg.percentile)
-    sil["fn_px"] = summary(table.fn_px, percentile=cfg.percentile)
+    metrics = SequenceMetrics(
+        what=what, run=str(run_root), scene=str(scene), mesh_dir=str(src_dir),
+        mask_source=f"{masks.kind} ({masks.root})", frames=frames, config=config_to_dict(cfg), silhouette=table,
+    )
+    sil = metrics.silhouette_summary()
     if sil["error"]["n"] == 0:
         raise InputError(f"{masks.root}: every input silhouette is empty; the error is undefined")
     # the worst frame joins the contact sheet, so the sheet always shows the biggest failure
@@ -288,11 +251,11 @@ def evaluate_run(
         scene_data.close()
         sheet_frames = sorted(sheet_frames + [worst["frame"]])
 
-    gt = _ground_truth(frames, meshes, scene, what, cfg, progress)
-    gt_arrays = gt.pop("_arrays") if gt else None
+    metrics.ground_truth = gt = _ground_truth(frames, meshes, scene, what, cfg, progress)
+    metrics.flagged_frames = io.flagged_frames(run_root)
 
-    io.write_silhouette_csv(out_dir / "silhouette_error.csv", table)
-    figures = _write_figures(out_dir, table, gt, gt_arrays, frames, cfg, what)
+    io.write_silhouette_csv(layout.silhouette_csv(what), table)
+    figures = _write_figures(out_dir, table, gt, frames, cfg, what)
     crops = {cam: overlay.crop_box(m) for cam, m in shown.items()}
     _write_contact_sheet(out_dir, table, tiles, crops, frames, sheet_frames, worst["frame"], cfg)
 
@@ -300,30 +263,16 @@ def evaluate_run(
         "silhouette_error.csv (frame, camera, error, fp_px, fn_px, iou)": "silhouette_error.csv",
         "metrics.json": "metrics.json",
     }
-    metrics = {
-        "what": what,
-        "run": str(run_root),
-        "scene": str(scene),
-        "mesh_dir": str(src_dir),
-        "mask_source": f"{masks.kind} ({masks.root})",
-        "n_frames": len(frames),
-        "frames": [frames[0], frames[-1]],
-        "cameras": list(table.cameras),
-        "config": config_to_dict(cfg),
-        "silhouette": sil,
-        "ground_truth": gt,
-        "flagged_frames": io.flagged_frames(run_root),
-        "outputs": {
-            "csv": "silhouette_error.csv",
-            "figures": list(figures.values()),
-            "contact_sheet": "contact_sheet.png",
-            "videos": videos,
-            "report": "report.html",
-        },
+    metrics.outputs = {
+        "csv": "silhouette_error.csv",
+        "figures": list(figures.values()),
+        "contact_sheet": "contact_sheet.png",
+        "videos": videos,
+        "report": "report.html",
     }
     report.write_report(
-        out_dir / "report.html",
-        metrics,
+        layout.report(what),
+        metrics.to_json(),
         figures=figures,
         contact_sheet="contact_sheet.png",
         videos=videos,
@@ -335,7 +284,7 @@ def evaluate_run(
             "wireframe": overlay.WIRE_RGB,
         },
     )
-    metrics["seconds"] = time.perf_counter() - t_start
-    write_json(out_dir / "metrics.json", metrics)
-    metrics["output_dir"] = str(out_dir)
-    return metrics
+    metrics.seconds = time.perf_counter() - t_start
+    out = write_metrics(layout.metrics_json(what), metrics)
+    out["output_dir"] = str(out_dir)
+    return out

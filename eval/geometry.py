@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from mvtrack.checks import check_array
 from mvtrack.eval.config import CORRESPONDENCES
+from mvtrack.geometry import face_areas
 from scipy.spatial import cKDTree
 
 __all__ = [
@@ -147,7 +148,7 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, n: int, *, rng: np.r
     """
     v, f = _mesh(vertices, faces, "mesh")
     tri = v[f]
-    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = face_areas(v, f)
     total = area.sum()
     if not total > 0:
         raise ValueError("mesh: zero surface area, cannot sample")

@@ -20,7 +20,7 @@ import numpy as np
 from mvtrack.checks import InputError
 from mvtrack.eval.silhouette import SilhouetteTable
 from mvtrack.recon.camera import Camera
-from mvtrack.recon.fileio import atomic_path, read_json, read_mask
+from mvtrack.recon.fileio import atomic_path, read_mask
 from mvtrack.recon.layout import RunLayout, SceneLayout, frame_name
 
 __all__ = [
@@ -32,6 +32,7 @@ __all__ = [
     "find_mask_source",
     "write_silhouette_csv",
     "read_silhouette_csv",
+    "flagged_frames",
 ]
 
 WHATS = ("track", "recon", "gt", "track_em")  # track_em: the EM meshes before silhouette refinement
@@ -51,8 +52,7 @@ def resolve_scene(run_root: str | Path, scene: str | Path | None) -> Path:
     """
     run_root = Path(run_root)
     if scene is None:
-        run_json = RunLayout(run_root).run_json
-        recorded = read_json(run_json).get("scene") if run_json.is_file() else None
+        recorded = RunLayout(run_root).record().scene
         if not recorded:
             raise InputError(f"{run_root}: no scene recorded in run.json; pass --scene SCENE")
         scene = Path(recorded)
@@ -69,11 +69,8 @@ def mesh_dir(run_root: str | Path, scene_root: str | Path, what: str) -> Path:
     if what not in WHATS:
         raise ValueError(f"what: expected one of {WHATS}, got {what!r}")
     if what == "gt":
-        return SceneLayout(scene_root).gt_mesh(0).parent
-    run = RunLayout(run_root)
-    if what == "track_em":
-        return run.root / "track_em"
-    return run.track_dir if what == "track" else run.recon_mesh(0).parent
+        return SceneLayout(scene_root).gt_meshes_dir
+    return RunLayout(run_root).mesh_dir(what)
 
 
 def mesh_frames(directory: str | Path) -> list[int]:
@@ -124,10 +121,11 @@ def find_mask_source(run_root: str | Path, scene_root: str | Path, cameras: Sequ
     InputError
         No source covers all cameras.
     """
+    scene = SceneLayout(scene_root)
     candidates = [
-        (Path(run_root) / "silhouettes", "run silhouettes"),
-        (Path(scene_root) / "masks", "scene masks"),
-        (Path(scene_root) / "gt" / "masks", "ground-truth masks"),
+        (RunLayout(run_root).silhouettes_dir, "run silhouettes"),
+        (scene.masks_dir, "scene masks"),
+        (scene.gt_masks_dir, "ground-truth masks"),
     ]
     for root, kind in candidates:
         if all((root / c.name).is_dir() for c in cameras):
@@ -177,29 +175,27 @@ def read_silhouette_csv(path: str | Path) -> list[dict]:
 
 
 FLAGGED = {"recon": ("empty",), "track": ("no_data", "diverged")}
+_DEFAULT_REASON = {"empty": "empty visual hull", "no_data": "no observations: last good pose held"}
 
 
 def flagged_frames(run_root: str | Path) -> list[dict]:
-    """Frames the stages flagged in ``run.json`` (empty hull, no observations, divergence).
+    """Frames the stages flagged in ``run.json`` (empty hull, no observations, divergence, an
+    empty silhouette in some camera), from ``RunRecord`` (a resumed frame keeps its status).
 
     Returns
     -------
     list of dict
         ``frame``, ``stage``, ``status``, ``reason`` — sorted by frame; empty without run.json.
     """
-    path = RunLayout(run_root).run_json
-    if not path.is_file():
-        return []
-    state = read_json(path)
+    record = RunLayout(run_root).record()
     out = []
     for stage, bad in FLAGGED.items():
-        for key, rec in (state.get(stage) or {}).get("frames", {}).items():
-            if isinstance(rec, dict) and rec.get("empty_silhouettes") and rec.get("status") == "done":
-                cams = ", ".join(rec["empty_silhouettes"])
-                out.append({"frame": int(key), "stage": stage, "status": "empty_silhouette",
-                            "reason": f"empty silhouette in {cams}: camera ignored in this frame"})
-            if isinstance(rec, dict) and rec.get("status") in bad:
-                default = {"empty": "empty visual hull", "no_data": "no observations: last good pose held"}
-                reason = rec.get("reason") or rec.get("message") or default.get(rec["status"], "")
-                out.append({"frame": int(key), "stage": stage, "status": rec["status"], "reason": reason})
+        for f in record.frames(stage):
+            if f.empty_silhouettes and f.status == "done":
+                out.append({"frame": f.frame, "stage": stage, "status": "empty_silhouette",
+                            "reason": f"empty silhouette in {', '.join(f.empty_silhouettes)}: camera ignored "
+                                      "in this frame"})
+            if f.status in bad:
+                out.append({"frame": f.frame, "stage": stage, "status": f.status,
+                            "reason": f.reason or _DEFAULT_REASON.get(f.status, "")})
     return sorted(out, key=lambda r: (r["frame"], r["stage"]))

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 from mvtrack.checks import check_array
 from mvtrack.eval.silhouette import MaskScore, compare_masks
+from mvtrack.geometry import mesh_edges
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.fileio import atomic_path
 from mvtrack.recon.raster import rasterize
@@ -44,15 +45,6 @@ _WIRE_ALPHA = 0.45
 _SHIFT = 4  # sub-pixel bits for cv2 line drawing
 
 _FOURCC = {"mp4": "mp4v", "webm": "VP80"}
-
-
-def _edges_of(faces: np.ndarray) -> np.ndarray:
-    """(E, 2) int64 unique undirected edges of (F, 3) faces."""
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    lo, hi = e.min(axis=1), e.max(axis=1)
-    n = int(hi.max()) + 1
-    key = np.unique(lo * n + hi)  # 1-D unique is much faster than unique(axis=0)
-    return np.stack([key // n, key % n], axis=1)
 
 
 def _label(img: np.ndarray, text: str, org: tuple[int, int], scale: float) -> None:
@@ -107,7 +99,7 @@ def overlay_frame(
         visible = np.unique(frags.face[frags.face >= 0])
         if visible.size:
             f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
-            edges = _edges_of(f[visible])
+            edges = mesh_edges(f[visible])
             uv = camera.project(check_array(vertices, "vertices", shape=(None, 3)))
             seg = uv[edges]  # (E, 2, 2)
             pts = np.rint(seg * (1 << _SHIFT)).astype(np.int32)

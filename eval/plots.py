@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
+from mvtrack.eval.metrics import GroundTruthMetrics  # noqa: E402
 from mvtrack.eval.silhouette import SilhouetteTable  # noqa: E402
 from mvtrack.recon.fileio import atomic_path  # noqa: E402
 
@@ -81,34 +82,30 @@ def plot_silhouette_error(table: SilhouetteTable, path: str | Path, *, title: st
 
 def plot_vertex_error(
     frames: np.ndarray,
-    errors_m: np.ndarray,
-    height_m: float,
+    gt: GroundTruthMetrics,
     path: str | Path,
     *,
-    surface_m: np.ndarray | None = None,
-    jitter_frames: np.ndarray | None = None,
-    jitter_tracked: np.ndarray | None = None,
-    jitter_truth: np.ndarray | None = None,
     percentile: float = 95.0,
 ) -> None:
     """Ground-truth error over time: per-vertex error (mean, percentile, max), surface distance,
-    and the tracked vs true acceleration (jitter) in a second panel when given.
+    and the tracked vs true acceleration (jitter) in a second panel when there is one.
 
     Parameters
     ----------
     frames : (T,) int64
-    errors_m : (T, V) float64 or None
-        Per-vertex error in metres (``None`` when there is no vertex correspondence).
-    height_m : float
-        Subject height (metres): the right axis shows % of it.
+    gt : GroundTruthMetrics
+        Its ``vertex_error`` (T, V) and ``surface_distance`` (T,) series (metres) and its jitter
+        (metres per frame², on the inner frames); the right axis shows % of the subject height.
     path : str or Path
-    surface_m : (T,) float64, optional
-        Symmetric mean surface distance per frame (metres).
-    jitter_frames : (T-2,) int64, optional
-    jitter_tracked, jitter_truth : (T-2,) float64, optional
-        Mean acceleration magnitude (metres per frame²).
     percentile : float
     """
+    vertex, surface = gt.get("vertex_error"), gt.get("surface_distance")
+    errors_m = None if vertex is None else vertex.values
+    surface_m = None if surface is None else surface.values
+    height_m = gt.subject_height_m
+    j = gt.jitter
+    jitter_frames = np.asarray(frames)[1:-1] if j is not None else None
+    jitter_tracked, jitter_truth = (j.tracked, j.truth) if j is not None else (None, None)
     with_jitter = jitter_frames is not None and jitter_frames.size > 0
     fig, axes = plt.subplots(
         2 if with_jitter else 1,

@@ -58,7 +58,7 @@ class RunDir:
         self.layout = RunLayout(root)
         self.root = self.layout.root
         self.root.mkdir(parents=True, exist_ok=True)
-        self._lock_path = self.root / ".lock"
+        self._lock_path = self.layout.lock
         self._fd = os.open(self._lock_path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

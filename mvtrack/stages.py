@@ -9,24 +9,22 @@ import shutil
 import time
 from pathlib import Path
 
-import numpy as np
-
 from mvtrack.checks import InputError, config_to_dict
 from mvtrack.config import PipelineConfig
 from mvtrack.eval.evaluate import evaluate_run
 from mvtrack.progress import progress
 from mvtrack.recon.frames import ReconJob, make_grid, run_frames
+from mvtrack.recon.layout import RunLayout
 from mvtrack.recon.scene import Scene
 from mvtrack.rundir import RunDir, versions
 from mvtrack.track_stage import run_track_stage
 
-__all__ = ["STAGES", "STAGE_OUTPUTS", "STAGE_SECTIONS", "recon_stage", "remove_outputs", "track_stage", "eval_stage"]
+__all__ = ["STAGES", "STAGE_SECTIONS", "recon_stage", "remove_outputs", "track_stage", "eval_stage"]
 
-STAGES = ("recon", "track", "eval")
-# config sections each stage depends on, and the run sub-directories it owns
+STAGES = RunLayout.STAGES
+# config sections each stage depends on (the run sub-directories it owns: RunLayout.stage_dirs)
 STAGE_SECTIONS = {"recon": ("segmentation", "carving", "meshing"), "track": ("track", "sequence", "refine", "detail"),
                   "eval": ("eval",)}
-STAGE_OUTPUTS = {"recon": ("silhouettes", "recon"), "track": ("track", "track_em"), "eval": ("eval",)}
 
 
 def _section_config(cfg: PipelineConfig, stage: str) -> dict:
@@ -41,8 +39,8 @@ def _check_resume(rd: RunDir, cfg: PipelineConfig, stage: str, force: bool) -> d
     With ``force`` they are removed, with every later stage's, and the stage recomputes.
     """
     current = _section_config(cfg, stage)
-    previous = rd.state().get(stage, {}).get("config")
-    made = any((rd.root / sub).exists() for sub in STAGE_OUTPUTS[stage])
+    previous = rd.layout.record().stage_config(stage)
+    made = any(d.exists() for d in rd.layout.stage_dirs(stage))
     if previous is None or previous == current or not made:
         return current
     diff = sorted(s for s in current if previous.get(s) != current[s])
@@ -57,8 +55,8 @@ def _check_resume(rd: RunDir, cfg: PipelineConfig, stage: str, force: bool) -> d
 def remove_outputs(rd: RunDir, stage: str) -> None:
     """Delete the run sub-directories of ``stage`` and of every later stage."""
     for later in STAGES[STAGES.index(stage):]:
-        for sub in STAGE_OUTPUTS[later]:
-            shutil.rmtree(rd.root / sub, ignore_errors=True)
+        for d in rd.layout.stage_dirs(later):
+            shutil.rmtree(d, ignore_errors=True)
 
 
 def _bar(desc: str, unit: str = "frame"):
@@ -97,15 +95,6 @@ def recon_stage(rd: RunDir, scene_dir: str | Path, cfg: PipelineConfig, *, frame
     return section
 
 
-def _recon_box(rd: RunDir):
-    """The recon grid's box from run.json (the scene's volume of interest), or None."""
-    grid = rd.state().get("recon", {}).get("grid")
-    if not grid:
-        return None
-    lo = np.asarray(grid["origin"], dtype=float) - 0.5 * grid["spacing"]
-    return lo, lo + grid["spacing"] * np.asarray(grid["shape"], dtype=float)
-
-
 def track_stage(rd: RunDir, cfg: PipelineConfig, *, fps: float | None = None, force: bool = False) -> dict:
     """Track the reference through run/recon (resumes after the last complete frame).
 
@@ -116,7 +105,7 @@ def track_stage(rd: RunDir, cfg: PipelineConfig, *, fps: float | None = None, fo
     t0 = time.perf_counter()
     stage_config = _check_resume(rd, cfg, "track", force)
     result = run_track_stage(rd.root, cfg.track, cfg.sequence, progress=progress, fps=fps, refine=cfg.refine,
-                             detail=cfg.detail, bounds=_recon_box(rd))
+                             detail=cfg.detail, bounds=rd.layout.record().recon_box())
     section = {"config": stage_config,
                "seconds": round(time.perf_counter() - t0, 3), **result}
     rd.update(versions=versions(), track=section)
@@ -128,5 +117,5 @@ def eval_stage(rd: RunDir, cfg: PipelineConfig, *, scene_dir: str | Path | None 
     t0 = time.perf_counter()
     metrics = evaluate_run(rd.root, scene=scene_dir, what=what, config=cfg.eval, progress=progress)
     rd.update(eval={what: {"config": config_to_dict(cfg.eval), "seconds": round(time.perf_counter() - t0, 3),
-                           "metrics": str(Path(metrics["output_dir"]) / "metrics.json")}})
+                           "metrics": str(rd.layout.metrics_json(what))}})
     return metrics

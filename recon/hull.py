@@ -6,6 +6,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from mvtrack.geometry import vertex_normals
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.carve import VoxelLUT, carve
 from mvtrack.recon.config import CarvingConfig, MeshingConfig
@@ -16,7 +17,6 @@ from mvtrack.recon.mesh import (
     hull_surface,
     sample_points,
     simplify,
-    vertex_normals,
 )
 
 __all__ = ["Hull", "reconstruct"]

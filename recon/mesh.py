@@ -17,10 +17,10 @@ every distance image by that many pixels (a hull tolerant to calibration error).
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import scipy.ndimage as ndi
 from mvtrack.checks import EmptyResultError, check_array, check_positive
+from mvtrack.geometry import face_areas, face_normals, mask_signed_distance, sample_bilinear, vertex_normals
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.carve import NEAR, project_points
 from mvtrack.recon.config import MeshingConfig
@@ -30,71 +30,14 @@ from scipy.sparse.csgraph import connected_components
 from skimage.measure import marching_cubes
 
 __all__ = [
-    "signed_distance_image",
     "fused_distance",
     "hull_surface",
     "snap_to_zero_level",
     "dilate_silhouettes",
     "clean_mesh",
-    "vertex_normals",
     "simplify",
     "sample_points",
 ]
-
-
-def signed_distance_image(mask: np.ndarray, *, margin: int | None = None) -> np.ndarray:
-    """(H, W) float32 signed distance to the silhouette boundary, in pixels.
-
-    Positive inside, negative outside; pixels next to the boundary get +-0.5 so that the zero
-    crossing lies on the pixel edge. Parts of the image border are not boundaries.
-
-    Parameters
-    ----------
-    mask : (H, W) bool
-    margin : int, optional
-        Only distances up to ``margin`` pixels are needed: the transform runs on the
-        silhouette's bounding box grown by ``margin + 1`` (exact there, as the nearest pixel of
-        the other class always lies inside it) and farther pixels get ``-(margin + 0.5)``.
-    """
-    m = check_array(mask, "mask", shape=(None, None), dtype=bool)
-    H, W = m.shape
-    rows = np.flatnonzero(m.any(axis=1))
-    if rows.size == 0:
-        return np.full(m.shape, -1e6, dtype=np.float32)
-    if m.all():
-        return np.full(m.shape, 1e6, dtype=np.float32)
-    if margin is None:
-        return _signed_distance(m)
-    cols = np.flatnonzero(m.any(axis=0))
-    g = int(margin) + 1
-    r0, r1 = max(rows[0] - g, 0), min(rows[-1] + g + 1, H)
-    c0, c1 = max(cols[0] - g, 0), min(cols[-1] + g + 1, W)
-    out = np.full(m.shape, -(margin + 0.5), dtype=np.float32)
-    out[r0:r1, c0:c1] = _signed_distance(m[r0:r1, c0:c1])
-    return out
-
-
-def _signed_distance(m: np.ndarray) -> np.ndarray:
-    u8 = m.astype(np.uint8)
-    if u8.all():  # a crop inside the silhouette: no boundary within reach
-        return np.full(m.shape, 1e6, dtype=np.float32)
-    d_in = cv2.distanceTransform(u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    d_out = cv2.distanceTransform(1 - u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return np.where(m, d_in - 0.5, 0.5 - d_out).astype(np.float32)
-
-
-def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    H, W = img.shape
-    u = np.clip(u, 0, W - 1)
-    v = np.clip(v, 0, H - 1)
-    u0 = np.minimum(np.floor(u).astype(np.int64), W - 2)
-    v0 = np.minimum(np.floor(v).astype(np.int64), H - 2)
-    du, dv = u - u0, v - v0
-    flat = img.ravel()
-    i = v0 * W + u0
-    top = flat[i] * (1 - du) + flat[i + 1] * du
-    bot = flat[i + W] * (1 - du) + flat[i + W + 1] * du
-    return top * (1 - dv) + bot * dv
 
 
 def fused_distance(
@@ -113,7 +56,7 @@ def fused_distance(
     ----------
     cameras : list of C Camera
     distance_images : list of C (H_c, W_c) float32
-        ``signed_distance_image`` of each camera's silhouette (pixels).
+        ``geometry.mask_signed_distance`` of each camera's silhouette (pixels).
     x, y, z : (N,) float64
         World coordinates of the points (metres).
     max_outside, min_views : int
@@ -131,7 +74,7 @@ def fused_distance(
             ui, vi = np.rint(u), np.rint(v)
             seen = (depth > NEAR) & (ui >= 0) & (ui < cam.width) & (vi >= 0) & (vi < cam.height)
         focal = 0.5 * (cam.K[0, 0] + cam.K[1, 1])
-        per_cam[c, seen] = _bilinear(dimg, u[seen], v[seen]) * depth[seen] / focal
+        per_cam[c, seen] = sample_bilinear(dimg, np.stack([u[seen], v[seen]], axis=-1)) * depth[seen] / focal
     n_seen = np.count_nonzero(np.isfinite(per_cam), axis=0)
     k = min(max_outside, len(cameras) - 1)
     fused = np.partition(per_cam, k, axis=0)[k] if k else per_cam.min(axis=0)
@@ -252,10 +195,6 @@ def _undo_flips(before: np.ndarray, after: np.ndarray, faces: np.ndarray, rounds
     """``after`` with the vertices of faces that turned over (sliver faces on creases, ~0.03%
     on the dino) put back where they were ``before``, so every face keeps its orientation."""
 
-    def face_normals(v, f):
-        a = v[f[:, 0]]
-        return np.cross(v[f[:, 1]] - a, v[f[:, 2]] - a)
-
     n0 = face_normals(before, faces)
     out = after.copy()
     check = np.arange(len(faces))
@@ -276,12 +215,12 @@ def _distance_images(cameras, masks, pts, clamp: float, tolerance_px: float) -> 
     from ``pts``."""
     dimgs = []
     for cam, m in zip(cameras, masks, strict=True):
-        # pixels farther than the clamp distance only need their sign (see signed_distance_image)
+        # pixels farther than the clamp distance only need their sign (see geometry.mask_signed_distance)
         depth = project_points(cam, pts[:, 0], pts[:, 1], pts[:, 2])[2]
         z_min = depth.min() if depth.size else 0.0
         focal = max(cam.K[0, 0], cam.K[1, 1])
         margin = int(np.ceil(clamp * focal / z_min + tolerance_px)) + 2 if z_min > NEAR else None
-        dimgs.append(signed_distance_image(m, margin=margin) + np.float32(tolerance_px))
+        dimgs.append(mask_signed_distance(m, margin=margin) + np.float32(tolerance_px))
     return dimgs
 
 
@@ -307,7 +246,7 @@ def dilate_silhouettes(masks, tolerance_px: float) -> list[np.ndarray]:
         if tolerance_px < 0.5:
             out.append(m)
             continue
-        d = signed_distance_image(m, margin=int(np.ceil(tolerance_px)) + 1)
+        d = mask_signed_distance(m, margin=int(np.ceil(tolerance_px)) + 1)
         out.append(d > -tolerance_px)
     return out
 
@@ -428,7 +367,7 @@ def clean_mesh(
     v = check_array(vertices, "vertices", shape=(None, 3))
     f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
     distinct = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    area = face_areas(v, f)
     f = f[distinct & (area > min_area)]
     if len(f) and min_component_faces > 1:
         rows = np.concatenate([f[:, 0], f[:, 1]])
@@ -449,19 +388,6 @@ def clean_mesh(
     remap = np.full(len(v), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return v[used], remap[f]
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(V, 3) float64 unit area-weighted vertex normals (outward for outward-wound faces)."""
-    v = check_array(vertices, "vertices", shape=(None, 3))
-    f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length = 2 * area
-    n = np.zeros_like(v)
-    for a in range(3):
-        for corner in range(3):
-            n[:, a] += np.bincount(f[:, corner], weights=fn[:, a], minlength=len(v))
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return n / np.where(length > 0, length, 1.0)
 
 
 def simplify(vertices: np.ndarray, faces: np.ndarray, config: MeshingConfig):
@@ -522,7 +448,7 @@ def sample_points(
     v = check_array(vertices, "vertices", shape=(None, 3))
     f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
     nv = check_array(normals, "normals", shape=v.shape)
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    area = face_areas(v, f)
     cdf = np.cumsum(area)
     tri = np.minimum(np.searchsorted(cdf, rng.random(n) * cdf[-1], side="right"), len(f) - 1)
     r1 = np.sqrt(rng.random(n))

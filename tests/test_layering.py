@@ -1,6 +1,6 @@
 """The dependency direction of DESIGN.md §1, checked on the source: mvtrack -> {data_synth,
-recon, track, eval}; data_synth -> recon; eval -> recon; track -> nothing of ours but checks;
-checks -> nothing of ours; nothing imports mvtrack."""
+recon, track, eval}; data_synth -> recon; eval -> recon; track -> nothing of ours but checks
+and geometry; geometry -> checks only; checks -> nothing of ours; nothing imports mvtrack."""
 
 import ast
 from pathlib import Path
@@ -8,13 +8,14 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OURS = {"mvtrack", "recon", "track", "eval", "data_synth", "checks"}
+OURS = {"mvtrack", "recon", "track", "eval", "data_synth", "checks", "geometry"}
 ALLOWED = {
-    "mvtrack": {"mvtrack", "recon", "track", "eval", "data_synth", "checks"},
-    "data_synth": {"data_synth", "recon", "checks"},
-    "eval": {"eval", "recon", "checks"},
-    "recon": {"recon", "checks"},
-    "track": {"track", "checks"},
+    "mvtrack": {"mvtrack", "recon", "track", "eval", "data_synth", "checks", "geometry"},
+    "data_synth": {"data_synth", "recon", "checks", "geometry"},
+    "eval": {"eval", "recon", "checks", "geometry"},
+    "recon": {"recon", "checks", "geometry"},
+    "track": {"track", "checks", "geometry"},
+    "geometry": {"geometry", "checks"},
     "checks": {"checks"},
 }
 

@@ -23,7 +23,6 @@ __all__ = [
     "predict",
     "rigidity_energy",
     "rigidity_terms",
-    "rotations_from_axis_angle",
 ]
 
 
@@ -76,30 +75,6 @@ class Blending:
     patch: np.ndarray
     weight: np.ndarray
     own: np.ndarray
-
-
-def rotations_from_axis_angle(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: exp([w]x) for axis-angle vectors.
-
-    Parameters
-    ----------
-    w : (P, 3) float64
-        Axis times angle (radians).
-
-    Returns
-    -------
-    (P, 3, 3) float64
-    """
-    theta = np.linalg.norm(w, axis=1)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    # sin(t)/t and (1-cos t)/t^2 with their Taylor limits near 0
-    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(theta) / safe)
-    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(theta)) / safe**2)
-    k = np.zeros((len(w), 3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    k[:, 1, 0], k[:, 2, 0], k[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    return np.eye(3)[None] + a[:, None, None] * k + b[:, None, None] * (k @ k)
 
 
 def blending_weights(

@@ -36,7 +36,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from mvtrack.checks import check_array, check_int, check_positive
-from mvtrack.track.mesh import edges_of, mean_edge_length, vertex_normals
+from mvtrack.geometry import mesh_edges, vertex_normals
+from mvtrack.track.mesh import mean_edge_length
 from scipy.spatial import cKDTree
 
 __all__ = ["DetailConfig", "SurfaceDetail", "carry_offsets", "surface_detail"]
@@ -105,7 +106,7 @@ class DetailConfig:
 
 def _laplacian(faces: np.ndarray, n: int) -> sp.csr_matrix:
     """(n, n) graph Laplacian (degree minus adjacency) of the mesh's edges."""
-    e = edges_of(faces)
+    e = mesh_edges(faces)
     adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     adj = (adj + adj.T).tocsr()
     return (sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj).tocsr()

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, check_array
+from mvtrack.geometry import face_areas, nearest_rotation, vertex_normals
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import (
     Motions,
@@ -17,7 +18,7 @@ from mvtrack.track.deform import (
     rigidity_terms,
 )
 from mvtrack.track.estep import CandidateSearch, hard_assign, posteriors
-from mvtrack.track.mesh import Reference, mean_edge_length, vertex_normals
+from mvtrack.track.mesh import Reference, mean_edge_length
 from mvtrack.track.mstep import GaussNewton
 from mvtrack.track.patches import grow_patches
 from scipy.spatial import cKDTree
@@ -60,13 +61,6 @@ class FrameResult:
     outlier_fraction: float
     energy_data: float
     energy_rigidity: float
-
-
-def _orthonormalise(r: np.ndarray) -> np.ndarray:
-    u, _, vt = np.linalg.svd(r)
-    fix = np.linalg.det(u @ vt) < 0
-    u[fix, :, -1] *= -1
-    return u @ vt
 
 
 class Tracker:
@@ -123,8 +117,7 @@ class Tracker:
         self._entry_frame0 = np.stack([x0[b.vertex] - self.patches.centres[b.patch],
                                        self.normals0[b.vertex]], axis=2)
         # Pi_k of the paper: patch areas (a third of each incident face) times (1 - Pi_out).
-        v0, v1, v2 = (x0[faces[:, j]] for j in range(3))
-        farea = 0.5 * np.linalg.norm(np.cross(v1 - v0, v2 - v0), axis=1)
+        farea = face_areas(x0, faces)
         varea = sum(np.bincount(faces[:, j], weights=farea / 3.0, minlength=len(x0))
                     for j in range(3))
         parea = np.bincount(self.patches.labels, weights=varea, minlength=self.patches.n_patches)
@@ -237,7 +230,7 @@ class Tracker:
             if step.max_move < cfg.convergence * me:
                 converged = True
                 break
-        motions = Motions(_orthonormalise(motions.rotations), motions.centres)
+        motions = Motions(nearest_rotation(motions.rotations), motions.centres)
         vertices = self.vertices_of(motions)
         return FrameResult(
             vertices=vertices,

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from mvtrack.track.deform import Motions, RigidityTerms, rotations_from_axis_angle
+from mvtrack.geometry import rigid_damping, rotations_from_axis_angle, skew
+from mvtrack.track.deform import Motions, RigidityTerms
 from mvtrack.track.patches import Patches
 from scipy.sparse.linalg import splu
 
@@ -47,13 +48,6 @@ class StepResult:
     energy_rigidity: float
 
 
-def _skew(a: np.ndarray) -> np.ndarray:
-    k = np.zeros(a.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -a[..., 2], a[..., 1], -a[..., 0]
-    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = a[..., 2], -a[..., 1], a[..., 0]
-    return k
-
-
 def _cross_of(n: np.ndarray) -> np.ndarray:
     """sum w a x b from N = sum w a b^T, for (n, 3, 3) N."""
     return np.stack([n[:, 1, 2] - n[:, 2, 1], n[:, 2, 0] - n[:, 0, 2], n[:, 0, 1] - n[:, 1, 0]],
@@ -66,8 +60,8 @@ def _blocks(w: np.ndarray, a: np.ndarray, b: np.ndarray, m: np.ndarray) -> np.nd
     out = np.zeros((len(w), 6, 6))
     eye = np.eye(3)
     out[:, :3, :3] = np.trace(m, axis1=1, axis2=2)[:, None, None] * eye - m.transpose(0, 2, 1)
-    out[:, :3, 3:] = _skew(a)
-    out[:, 3:, :3] = -_skew(b)
+    out[:, :3, 3:] = skew(a)
+    out[:, 3:, :3] = -skew(b)
     out[:, 3:, 3:] = w[:, None, None] * eye
     return out
 
@@ -125,11 +119,7 @@ class GaussNewton:
             (np.ones(2 * n_pairs), (np.concatenate([pairs[:, 0], pairs[:, 1]]),
                                     np.arange(2 * n_pairs))), shape=(p, 2 * n_pairs))
         # Damping diagonal (P, 6): n_k * [rms_k^2 (rotation), 1 (translation)].
-        sizes = patches.sizes.astype(np.float64)
-        rms2 = np.bincount(patches.labels, weights=np.sum(self.offsets0**2, axis=1),
-                           minlength=p) / sizes
-        self._damp = damping * sizes[:, None] * np.concatenate(
-            [np.repeat(np.maximum(rms2, 1e-12)[:, None], 3, axis=1), np.ones((p, 3))], axis=1)
+        self._damp = rigid_damping(self.offsets0, patches.labels, p, scale=damping)
         # Sparse pattern: diag blocks, upper (k, l) blocks, lower (l, k) blocks, each 6x6.
         bi, bj = np.meshgrid(np.arange(6), np.arange(6), indexing="ij")
         bi, bj = bi.ravel(), bj.ravel()

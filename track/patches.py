@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from mvtrack.checks import check_array
-from mvtrack.track.mesh import edges_of
+from mvtrack.geometry import mesh_edges
 from scipy.sparse import csgraph
 
 __all__ = ["Patches", "grow_patches"]
@@ -102,7 +102,7 @@ def grow_patches(vertices: np.ndarray, faces: np.ndarray, *, size: int = 4) -> P
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
         raise ValueError(f"size: expected an int >= 1, got {size!r}")
     n = len(vertices)
-    edges = edges_of(faces)
+    edges = mesh_edges(faces)
     hops = _graph(n, edges, np.ones(len(edges)))
 
     # Seeding: one bounded BFS per patch (a loop over patches, not vertices).

@@ -11,9 +11,10 @@ import numpy as np
 import pymeshlab
 import scipy.sparse as sp
 from mvtrack.checks import check_array
+from mvtrack.geometry import mesh_edges
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.em import Tracker
-from mvtrack.track.mesh import Reference, edges_of
+from mvtrack.track.mesh import Reference
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
@@ -206,7 +207,7 @@ def hull_stats(vertices: np.ndarray, faces: np.ndarray) -> HullStats:
     if len(faces) == 0:
         raise ValueError("hull_stats: mesh has no faces")
     used = np.unique(faces)
-    edges = edges_of(faces)
+    edges = mesh_edges(faces)
     g = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])),
                       shape=(len(vertices), len(vertices)))
     _, labels = csgraph.connected_components(g, directed=False)

@@ -6,7 +6,7 @@ per patch as in the M-step (axis-angle about the moved centre, translation). Per
 iteration the current mesh is rasterised (a ``rasterize`` callable returning per-pixel face
 indices: ``track`` knows no camera model or rasteriser, the caller hands them in), and two
 kinds of scalar pixel residuals are formed from signed distance fields of the silhouettes
-(``cv2.distanceTransform`` on the mask and its inverse, negative inside):
+(``geometry.mask_signed_distance`` negated: negative inside):
 
 - rim: vertices on the contour generator (normal near-perpendicular to the viewing ray) that
   project onto the rendered silhouette's boundary, where the surface seen just inside belongs
@@ -40,12 +40,11 @@ import cv2
 import numpy as np
 import scipy.sparse as sp
 from mvtrack.checks import EmptyResultError, check_array, check_positive
+from mvtrack.geometry import mask_signed_distance, nearest_rotation, rigid_damping, sample_bilinear, vertex_normals
 from mvtrack.track.deform import Motions
 from mvtrack.track.em import Tracker
-from mvtrack.track.mesh import vertex_normals
 
-__all__ = ["RefineConfig", "RefineResult", "SilhouetteCamera", "refine_silhouettes",
-           "signed_distance"]
+__all__ = ["RefineConfig", "RefineResult", "SilhouetteCamera", "refine_silhouettes"]
 
 _NEAR = 1e-3  # metres: vertices closer than this to the camera plane are ignored
 _ROBUST = ("huber", "tukey")
@@ -226,26 +225,6 @@ class RefineResult:
     accepted: int
 
 
-def signed_distance(mask: np.ndarray) -> np.ndarray:
-    """Signed Euclidean distance to a silhouette's boundary, negative inside.
-
-    Parameters
-    ----------
-    mask : (H, W) bool
-
-    Returns
-    -------
-    (H, W) float32
-        Pixels; the boundary (zero level) lies halfway between a foreground and a background
-        pixel centre, so foreground pixels next to the background read -0.5 and their
-        background neighbours +0.5.
-    """
-    m8 = mask.astype(np.uint8)
-    d_out = cv2.distanceTransform(1 - m8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    d_in = cv2.distanceTransform(m8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return np.where(mask, 0.5 - d_in, d_out - 0.5).astype(np.float32)
-
-
 def _smooth(mask: np.ndarray, sigma: float) -> np.ndarray:
     """The mask blurred by a Gaussian of ``sigma`` pixels and thresholded at 1/2."""
     if sigma == 0:
@@ -262,19 +241,6 @@ def _boundary_noise(mask: np.ndarray, smoothed: np.ndarray) -> float:
     return float(np.count_nonzero(mask ^ smoothed)) / boundary if boundary else 0.0
 
 
-def _sample(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a float32 image at (n, 2) pixel positions (edge values beyond)."""
-    if len(uv) == 0:
-        return np.zeros(0)
-    n = len(uv)
-    cols = 1024  # remap wants maps of fewer than 32767 rows and columns
-    m = np.zeros((-(-n // cols) * cols, 2), np.float32)
-    m[:n] = uv
-    m = m.reshape(-1, cols, 2)
-    out = cv2.remap(image, m[..., 0], m[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(-1)[:n].astype(np.float64)
-
-
 def _crossings(phi: np.ndarray, s: np.ndarray, centre: np.ndarray, slope_min: float) -> np.ndarray:
     """Per row, the upward zero crossing of ``phi`` (n, S) sampled at ``s`` (S,) nearest to
     ``centre`` (n,) with slope >= ``slope_min``, linearly interpolated; NaN if none."""
@@ -287,12 +253,6 @@ def _crossings(phi: np.ndarray, s: np.ndarray, centre: np.ndarray, slope_min: fl
     j = np.argmin(dist, axis=1)
     rows = np.arange(len(phi))
     return np.where(np.isfinite(dist[rows, j]), pos[rows, j], np.nan)
-
-
-def _orthonormal(r: np.ndarray) -> np.ndarray:
-    """Nearest rotations of (P, 3, 3) matrices (rounding drift over many steps)."""
-    u, _, vt = np.linalg.svd(r)
-    return u @ vt  # det stays +1: the inputs are rotations up to rounding
 
 
 def _projection_jacobian(camera: SilhouetteCamera, x: np.ndarray, h: float) -> np.ndarray:
@@ -339,7 +299,7 @@ class _Problem:
         self.masks = masks
         self.area = np.array([float(np.count_nonzero(m)) for m in masks])
         self.smoothed = [_smooth(m, cfg.mask_smoothing) for m in masks]
-        self.sdf = [signed_distance(m) if a > 0 else None for m, a in zip(self.smoothed, self.area)]
+        self.sdf = [-mask_signed_distance(m) if a > 0 else None for m, a in zip(self.smoothed, self.area)]
         self.noise = noise = np.array([_boundary_noise(m, ms) for m, ms in zip(masks, self.smoothed)])
         self.noise_weight = 1.0 / (1.0 + (noise / cfg.noise_scale) ** 2) if cfg.noise_scale > 0 \
             else np.ones(len(masks))
@@ -348,12 +308,7 @@ class _Problem:
         self.h = 1e-3 * tracker.mean_edge
         x0, p = tracker.reference.vertices, tracker.patches
         self.offsets0 = x0 - p.centres[p.labels]
-        sizes = p.sizes.astype(np.float64)
-        rms2 = np.bincount(p.labels, weights=np.sum(self.offsets0**2, axis=1),
-                           minlength=p.n_patches) / sizes
-        self.damp_unit = sizes[:, None] * np.concatenate(
-            [np.repeat(np.maximum(rms2, 1e-12)[:, None], 3, axis=1), np.ones((p.n_patches, 3))],
-            axis=1)
+        self.damp_unit = rigid_damping(self.offsets0, p.labels, p.n_patches)
 
     def _visible(self, vertex: np.ndarray, uv: np.ndarray, m: np.ndarray,
                  face_patch: np.ndarray) -> np.ndarray:
@@ -413,10 +368,10 @@ class _Problem:
             return None, error
         pad = int(np.ceil(2 * cfg.rim_band + 4))
         r0, c0 = max(rows_any[0] - pad, 0), max(cols_any[0] - pad, 0)
-        sdf_r = signed_distance(rendered_s[r0:rows_any[-1] + pad + 1, c0:cols_any[-1] + pad + 1])
+        sdf_r = -mask_signed_distance(rendered_s[r0:rows_any[-1] + pad + 1, c0:cols_any[-1] + pad + 1])
         origin = np.array([c0, r0], dtype=np.float64)
-        phi_in = _sample(sdf_in, uv)
-        phi_r = _sample(sdf_r, uv - origin)
+        phi_in = sample_bilinear(sdf_in, uv)
+        phi_r = sample_bilinear(sdf_r, uv - origin)
         rim = np.flatnonzero(valid & (np.abs(cos) < cfg.rim_cosine) & (np.abs(phi_r) < cfg.rim_band))
         jac_rim = _projection_jacobian(cam, x[rim], self.h)
         m = np.einsum("nij,nj->ni", jac_rim, n[rim])  # the projected normal
@@ -434,11 +389,11 @@ class _Problem:
         nr = len(rim)
         short = self.s[np.abs(self.s) <= cfg.rim_band + 1.5]
         line = uv[rim, None, :] + short[None, :, None] * m[:, None, :] - origin
-        phi_r_line = _sample(sdf_r, line.reshape(-1, 2)).reshape(nr, -1)
+        phi_r_line = sample_bilinear(sdf_r, line.reshape(-1, 2)).reshape(nr, -1)
         s_r = _crossings(phi_r_line, short, np.zeros(nr), 0.0)
         s_r = np.where(np.abs(s_r) <= cfg.rim_band + 1.0, s_r, np.nan)
         line = uv[rim, None, :] + self.s[None, :, None] * m[:, None, :]
-        phi_in_line = _sample(sdf_in, line.reshape(-1, 2)).reshape(nr, -1)
+        phi_in_line = sample_bilinear(sdf_in, line.reshape(-1, 2)).reshape(nr, -1)
         s_i = _crossings(phi_in_line, self.s, np.nan_to_num(s_r), cfg.edge_agreement)
         target = uv[rim] + np.nan_to_num(s_i)[:, None] * m
         at_border = (target[:, 0] < 1) | (target[:, 0] > W - 2) | (target[:, 1] < 1) \
@@ -447,8 +402,8 @@ class _Problem:
         d2[:nr] = m
         # outside: back into the input silhouette along its distance gradient
         uo = uv[out]
-        gx = _sample(sdf_in, uo + [0.5, 0.0]) - _sample(sdf_in, uo - [0.5, 0.0])
-        gy = _sample(sdf_in, uo + [0.0, 0.5]) - _sample(sdf_in, uo - [0.0, 0.5])
+        gx = sample_bilinear(sdf_in, uo + [0.5, 0.0]) - sample_bilinear(sdf_in, uo - [0.5, 0.0])
+        gy = sample_bilinear(sdf_in, uo + [0.0, 0.5]) - sample_bilinear(sdf_in, uo - [0.0, 0.5])
         g = np.stack([gx, gy], axis=1)
         gl = np.linalg.norm(g, axis=1)
         d2[nr:] = g / np.maximum(gl, 1e-12)[:, None]
@@ -501,7 +456,7 @@ class _Problem:
                              np.ones(v), data_scale=cfg.anchor_weight,
                              rigidity_scale=cfg.rigidity_weight, extra_blocks=blocks,
                              extra_grad=grad)
-        new = Motions(_orthonormal(res.motions.rotations), res.motions.centres)
+        new = Motions(nearest_rotation(res.motions.rotations), res.motions.centres)
         return new, res.max_move
 
 

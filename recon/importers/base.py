@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from mvtrack.checks import InputError
+from mvtrack.geometry import nearest_rotation
 
 __all__ = [
     "UNITS",
@@ -172,8 +173,7 @@ def as_rotation(R: np.ndarray, where: str) -> np.ndarray:
             f"{where}: not a rotation matrix (|R R^T - I| = {err:.2e}, det = {det:.4f})"
         )
     if err > 1e-12:
-        u, _, vt = np.linalg.svd(R)
-        R = u @ vt
+        R = nearest_rotation(R)
     return R
 
 

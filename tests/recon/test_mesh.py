@@ -2,15 +2,14 @@ import numpy as np
 import pytest
 import trimesh
 from mvtrack.checks import EmptyResultError
+from mvtrack.geometry import vertex_normals
 from mvtrack.recon.config import CarvingConfig, MeshingConfig
 from mvtrack.recon.grid import VoxelGrid
 from mvtrack.recon.hull import reconstruct
 from mvtrack.recon.mesh import (
     clean_mesh,
     sample_points,
-    signed_distance_image,
     snap_to_zero_level,
-    vertex_normals,
 )
 from mvtrack.recon.raster import silhouette
 from scipy.spatial import cKDTree
@@ -27,25 +26,6 @@ def sphere_hull():
     masks = masks_of(cams, v, f)
     grid = VoxelGrid.from_volume([-0.6, -0.6, 0.2], [0.6, 0.6, 1.4], 48)
     return cams, masks, grid, reconstruct(cams, masks, grid, meshing=MeshingConfig(n_points=3000))
-
-
-def test_signed_distance_image_crosses_zero_on_pixel_edges():
-    mask = np.zeros((20, 30), bool)
-    mask[5:15, 10:20] = True
-    d = signed_distance_image(mask)
-    assert d[10, 10] == pytest.approx(0.5) and d[10, 9] == pytest.approx(-0.5)
-    assert d[10, 14] == pytest.approx(4.5) and d[10, 3] == pytest.approx(-6.5)
-    assert np.array_equal(d > 0, mask)
-
-
-def test_cropped_signed_distance_is_exact_within_the_margin():
-    cams = ring(1, 320, 240)
-    mask = masks_of(cams, *sphere(radius=0.3))[0]
-    full = signed_distance_image(mask)
-    crop = signed_distance_image(mask, margin=12)
-    near = full >= -12
-    assert np.allclose(crop[near], full[near], atol=1e-4)  # same transform, float32 rounding
-    assert np.all(crop[~near] <= -12) and np.all(crop[~near] >= full[~near] - 1e-4)
 
 
 def test_sphere_hull_is_closed_outward_and_sub_voxel_accurate(sphere_hull):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import trimesh
+from mvtrack.geometry import mesh_edges, rotations_from_axis_angle, vertex_normals
 from mvtrack.track.deform import (
     Motions,
     blend_normals,
@@ -13,9 +14,7 @@ from mvtrack.track.deform import (
     blending_weights,
     rigidity_energy,
     rigidity_terms,
-    rotations_from_axis_angle,
 )
-from mvtrack.track.mesh import edges_of, vertex_normals
 from mvtrack.track.patches import grow_patches
 from scipy.sparse import csgraph
 from scipy.spatial.transform import Rotation
@@ -45,7 +44,7 @@ def test_patch_invariants(size):
     assert p.labels.shape == (n,) and p.labels.min() == 0 and p.labels.max() == p.n_patches - 1
     assert np.array_equal(np.sort(p.members), np.arange(n))
     assert np.all(p.labels[p.members[p.members_ptr[:-1]]] == np.arange(p.n_patches))
-    edges = edges_of(f)
+    edges = mesh_edges(f)
     for k in range(p.n_patches):
         verts = p.members[p.members_ptr[k]:p.members_ptr[k + 1]]
         # never two components

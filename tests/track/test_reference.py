@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from mvtrack.track.mesh import Reference, edges_of
+from mvtrack.geometry import mesh_edges
+from mvtrack.track.mesh import Reference
 from mvtrack.track.reference import (
     align_similarity,
     choose_reference_frame,
@@ -31,7 +32,7 @@ def test_decimation_hits_the_target_and_stays_closed():
     # still a closed 2-manifold on the sphere: every edge in exactly two faces, radius kept
     e = np.sort(np.concatenate([df[:, [0, 1]], df[:, [1, 2]], df[:, [2, 0]]]), axis=1)
     _, counts = np.unique(e, axis=0, return_counts=True)
-    assert np.all(counts == 2) and len(edges_of(df)) == len(counts)
+    assert np.all(counts == 2) and len(mesh_edges(df)) == len(counts)
     assert np.allclose(np.linalg.norm(dv, axis=1), 0.5, atol=0.01)  # 1 cm on a 0.5 m sphere
     small = reference_from_mesh(dv, df, target_vertices=5000)
     assert np.array_equal(small.vertices, dv)  # already small enough: untouched

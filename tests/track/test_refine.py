@@ -19,7 +19,7 @@ from mvtrack.data_synth.scenes import make_scene
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.raster import rasterize, silhouette
 from mvtrack.track import Motions, Reference, Tracker
-from mvtrack.track.refine import RefineConfig, SilhouetteCamera, refine_silhouettes, signed_distance
+from mvtrack.track.refine import RefineConfig, SilhouetteCamera, refine_silhouettes
 
 from tests.track.synth import sample_points
 
@@ -73,16 +73,6 @@ def mean_vertex_error(vertices: np.ndarray, truth: np.ndarray) -> float:
 def test_recon_camera_satisfies_the_protocol(setup):
     _, _, cameras = setup
     assert isinstance(cameras[0], Camera) and isinstance(cameras[0], SilhouetteCamera)
-
-
-def test_signed_distance_has_its_zero_level_on_the_boundary():
-    mask = np.zeros((40, 60), bool)
-    mask[10:30, 20:45] = True
-    sdf = signed_distance(mask)
-    # the boundary lies half a pixel beyond the outermost foreground pixel centres
-    assert sdf[20, 20] == pytest.approx(-0.5) and sdf[20, 19] == pytest.approx(0.5)
-    assert sdf[20, 32] == pytest.approx(-9.5, abs=1e-3)  # the bottom edge (row 29.5) is nearest
-    assert sdf[20, 0] == pytest.approx(19.5, abs=1e-3)
 
 
 def test_refinement_lowers_the_silhouette_error_of_tracked_frames(setup):

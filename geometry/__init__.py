@@ -1,0 +1,24 @@
+"""Geometry primitives shared by recon, track, eval and data_synth, each written once.
+
+A leaf package: it imports nothing of ours but ``checks``, so the tracker (which may not depend
+on ``recon``) and the reconstruction use the very same normals, edges, rotations and image
+sampling. Pure functions on arrays; shapes in the docstrings use the project's symbols
+(``V`` vertices, ``F`` faces, ``P`` patches, ``H, W`` image size).
+"""
+
+from mvtrack.geometry.image import mask_signed_distance, sample_bilinear
+from mvtrack.geometry.mesh import face_areas, face_normals, mesh_edges, vertex_normals
+from mvtrack.geometry.rigid import nearest_rotation, rigid_damping, rotations_from_axis_angle, skew
+
+__all__ = [
+    "vertex_normals",
+    "face_normals",
+    "face_areas",
+    "mesh_edges",
+    "mask_signed_distance",
+    "sample_bilinear",
+    "skew",
+    "rotations_from_axis_angle",
+    "nearest_rotation",
+    "rigid_damping",
+]
