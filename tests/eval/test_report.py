@@ -1,3 +1,4 @@
+import os
 import shutil
 import subprocess
 
@@ -37,11 +38,32 @@ def _plot_pixels(img):
     return int(np.count_nonzero(d.min(axis=2) <= 12))
 
 
-@pytest.mark.skipif(
-    CHROMIUM is None,
-    reason="Chromium not installed (Debian package 'chromium'); the report's browser rendering is not checked here",
-)
+# .ci/run sets MVTRACK_REQUIRE_CHROMIUM=1: there a missing browser is a failure, not a skip
+REQUIRE_CHROMIUM = os.environ.get("MVTRACK_REQUIRE_CHROMIUM", "") not in ("", "0")
+
+
+def _need_chromium():
+    if CHROMIUM is not None:
+        return
+    msg = "Chromium not installed (Debian package 'chromium'); the report's browser rendering is not checked"
+    if REQUIRE_CHROMIUM:
+        pytest.fail(f"MVTRACK_REQUIRE_CHROMIUM=1 but {msg}")
+    pytest.skip(msg)
+
+
+def test_missing_chromium_fails_when_required(monkeypatch):
+    """The CI switch really turns the skip into a failure (the browser hidden from the check)."""
+    monkeypatch.setitem(globals(), "CHROMIUM", None)
+    monkeypatch.setitem(globals(), "REQUIRE_CHROMIUM", True)
+    with pytest.raises(pytest.fail.Exception, match="MVTRACK_REQUIRE_CHROMIUM"):
+        _need_chromium()
+    monkeypatch.setitem(globals(), "REQUIRE_CHROMIUM", False)
+    with pytest.raises(pytest.skip.Exception):
+        _need_chromium()
+
+
 def test_report_renders_with_its_plots_in_headless_chromium(tiny, tmp_path):
+    _need_chromium()
     scene, run, *_ = tiny
     m = evaluate_run(run.root, config=EvalConfig(overlay_videos=False, surface_samples=200))
     report_dir = tmp_path / "report"

@@ -1,5 +1,7 @@
 """Hard frames through the whole pipeline: an empty silhouette in one camera, and a frame where
-the subject is gone from every camera. Both are flagged, neither is fatal."""
+the subject is gone from every camera, in the middle of the smoke scene's arm swing. Both are
+flagged, neither is fatal, and tracking recovers after them: the sequence still beats the
+reference left unmoved (``tests/mvtrack/controls.py``)."""
 
 import numpy as np
 from mvtrack.eval.io import flagged_frames
@@ -8,33 +10,47 @@ from mvtrack.recon.layout import SceneLayout
 from mvtrack.recon.meshio import read_mesh
 
 from mvtrack.pipeline import run_pipeline
-from tests.mvtrack.test_pipeline_smoke import tiny_config, write_tiny_scene
+from tests.mvtrack.controls import run_metrics, unmoved_reference_metrics
+from tests.mvtrack.test_pipeline_smoke import N_FRAMES, tiny_config, write_tiny_scene
+
+GONE, ONE_LOST = 4, 5  # mid-swing: the hands move ~15 cm per frame here
 
 
 def test_empty_silhouettes_are_flagged_not_fatal(tmp_path):
-    write_tiny_scene(tmp_path / "scene", n_frames=5)
+    write_tiny_scene(tmp_path / "scene", n_frames=N_FRAMES)
     lay = SceneLayout(tmp_path / "scene")
     empty = np.zeros((120, 160), bool)
-    for cam in ("cam00", "cam01", "cam02", "cam03"):  # frame 2: the subject left every view
-        write_png(lay.mask(cam, 2), empty)
-    write_png(lay.mask("cam01", 3), empty)  # frame 3: one camera lost the subject
+    for cam in ("cam00", "cam01", "cam02", "cam03"):  # the subject left every view
+        write_png(lay.mask(cam, GONE), empty)
+    write_png(lay.mask("cam01", ONE_LOST), empty)  # one camera lost the subject
     out = run_pipeline(tmp_path / "scene", tmp_path / "run", tiny_config(), workers=1)
     rec, trk = out["recon"]["frames"], out["track"]["frames"]
-    assert rec["000002"]["status"] == "empty" and trk["000002"]["status"] == "no_data"
-    assert rec["000003"]["status"] == "done" and rec["000003"]["empty_silhouettes"] == ["cam01"]
-    assert trk["000003"]["status"] == "ok" and trk["000004"]["status"] == "ok"
+    g, o = f"{GONE:06d}", f"{ONE_LOST:06d}"
+    assert rec[g]["status"] == "empty" and trk[g]["status"] == "no_data"
+    assert rec[o]["status"] == "done" and rec[o]["empty_silhouettes"] == ["cam01"]
+    assert all(trk[f"{t:06d}"]["status"] == "ok" for t in range(ONE_LOST, N_FRAMES))
     # the last good pose is held through the empty frame: that of the frame tracked just before
     # it (tracking runs forward from the reference frame, then backward)
     start = out["track"]["reference"]["frame"]
-    before = 1 if start < 2 else 3
+    before = GONE - 1 if start < GONE else GONE + 1
     v_before, _ = read_mesh(tmp_path / "run" / "track" / f"{before:06d}.ply")
-    v2, _ = read_mesh(tmp_path / "run" / "track" / "000002.ply")
-    assert np.abs(v2 - v_before).max() < 1e-6
+    v_gone, _ = read_mesh(tmp_path / "run" / "track" / f"{GONE:06d}.ply")
+    assert np.abs(v_gone - v_before).max() < 1e-6
     flags = {(r["frame"], r["status"]) for r in flagged_frames(tmp_path / "run")}
-    assert flags == {(2, "empty"), (2, "no_data"), (3, "empty_silhouette")}
+    assert flags == {(GONE, "empty"), (GONE, "no_data"), (ONE_LOST, "empty_silhouette")}
     assert "Flagged frames" in (tmp_path / "run" / "eval" / "report.html").read_text()
-    # ignoring the camera keeps the frame-3 hull: the error there stays within the smoke bound
-    assert out["eval"]["silhouette"]["error"]["median"] < 0.25
+
+    # tracking picks the motion up again after the gap: over the frames after it, the vertex
+    # error is at most half the unmoved reference's (same margin as the smoke test), and the
+    # median silhouette error too (ignoring the camera keeps the hull of the one-lost frame)
+    m = run_metrics(tmp_path / "run")
+    ctl = unmoved_reference_metrics(tmp_path / "run", tmp_path / "control")
+    after = slice(ONE_LOST, N_FRAMES)
+    err = np.mean(m["ground_truth"]["per_frame_mean_vertex_error_m"][after])
+    ctl_err = np.mean(ctl["ground_truth"]["per_frame_mean_vertex_error_m"][after])
+    assert err <= 0.5 * ctl_err, (err, ctl_err)
+    sil, ctl_sil = m["silhouette"]["error"]["median"], ctl["silhouette"]["error"]["median"]
+    assert sil <= 0.5 * ctl_sil and sil < 0.10, (sil, ctl_sil)
 
 
 def test_scene_reader_warnings_are_recorded_in_run_json(tmp_path):

@@ -1,10 +1,16 @@
 """End-to-end smoke test: the whole pipeline on a tiny synthetic scene (4 cameras, 160x120,
-5 frames, coarse grid), asserting real properties of what it writes."""
+12 frames, coarse grid), asserting real properties of what it writes.
+
+The scene moves for real: the dancer at half its frame rate (12.5 fps, 0.88 s) swings both arms
+from the side to crossed in front of the chest; the hands travel ~1 m, the 90th percentile of the
+vertices 0.43 m (about ten 4.5 cm voxels) by the last frame. The accuracy test compares the
+tracked result with the reference mesh left unmoved (``tests/mvtrack/controls.py``), so a
+tracker that returns the rest pose fails it.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
@@ -15,8 +21,10 @@ from mvtrack.recon.meshio import read_mesh
 from mvtrack.config import load_config
 from mvtrack.exports import read_glb_frames, read_pc2
 from mvtrack.pipeline import run_pipeline
+from tests.mvtrack.controls import run_metrics, unmoved_reference_metrics
 
-N_FRAMES = 5
+N_FRAMES = 12
+MOTION_FPS = 12.5  # every other frame of the 25 fps dance: real motion in a few frames
 
 
 def tiny_config():
@@ -30,12 +38,12 @@ def tiny_config():
     )
 
 
-def write_tiny_scene(path, *, n_frames=N_FRAMES, degrade=None):
+def write_tiny_scene(path, *, n_frames=N_FRAMES, degrade=None, fps=MOTION_FPS):
     from mvtrack.data_synth.rigs import ring_rig
     from mvtrack.data_synth.scenes import make_scene
     from mvtrack.data_synth.writer import write_scene
 
-    truth = make_scene("dancer", n_frames=n_frames, seed=0)
+    truth = make_scene("dancer", n_frames=n_frames, seed=0, fps=fps)
     rig = ring_rig(4, width=160, height=120, volume=truth.volume)
     write_scene(path, truth, rig, degrade=degrade, formats=("png",), seed=0, workers=1)
     return truth
@@ -71,15 +79,39 @@ def test_sequence_exports_agree(tiny_run):
     assert np.abs(ply_v - V[-1]).max() < 1e-5
 
 
-def test_errors_are_bounded(tiny_run):
+def test_scene_moves_several_voxels(tiny_run):
+    _, truth, out = tiny_run
+    voxel = max(out["recon"]["grid"]["spacing"], 1e-9)
+    moved = np.linalg.norm(truth.vertices[-1] - truth.vertices[0], axis=1)
+    # what makes the control below meaningful: limbs move many voxels, not a fraction of one
+    assert np.percentile(moved, 90) > 5 * voxel, (np.percentile(moved, 90), voxel)
+
+
+def test_tracking_beats_the_unmoved_reference(tiny_run):
+    """Tracked vs the reference left unmoved (measured at this commit: vertex error 3.3 vs 11.4 cm,
+    median silhouette error 3.6% vs 36%; a tracker that returns the rest pose scores the control).
+
+    Margins: the tracked vertex error at most half the control's, and 3 cm (two thirds of a voxel)
+    below it; the same factor of two on the median silhouette error. A tracker that follows
+    the arms only part of the way fails them; one that follows them passes with room to spare.
+    """
     root, truth, _ = tiny_run
-    m = json.loads((root / "run" / "eval" / "metrics.json").read_text())
-    # at 160x120 one pixel is ~1.5 cm on the subject and the 48^3 grid has 4 cm voxels: a hull
-    # this coarse and a tracked mesh over it still overlap the silhouettes to within 25%
-    assert m["silhouette"]["error"]["median"] < 0.25
-    # tracked vertices within 5% of the subject's height of the truth (1.75 m -> 9 cm), i.e.
-    # about two voxels: a gross tracking failure (lost limb, flipped frame) exceeds it
-    assert m["ground_truth"]["vertex_error_m"]["mean"] < 0.05 * truth.height
+    m = run_metrics(root / "run")
+    ctl = unmoved_reference_metrics(root / "run", root / "control")
+    err, ctl_err = m["ground_truth"]["vertex_error_m"]["mean"], ctl["ground_truth"]["vertex_error_m"]["mean"]
+    assert err <= 0.5 * ctl_err and err <= ctl_err - 0.03, (err, ctl_err)
+    # the frames where the arms are far from the rest pose (the control's worst frame) too
+    worst = int(np.argmax(ctl["ground_truth"]["per_frame_mean_vertex_error_m"]))
+    assert m["ground_truth"]["per_frame_mean_vertex_error_m"][worst] <= \
+        0.5 * ctl["ground_truth"]["per_frame_mean_vertex_error_m"][worst]
+    sil, ctl_sil = m["silhouette"]["error"]["median"], ctl["silhouette"]["error"]["median"]
+    assert sil <= 0.5 * ctl_sil, (sil, ctl_sil)
+    # absolute bounds, independent of the control: at 160x120 one pixel is ~1.5 cm on the subject
+    # and the 48^3 grid has 4.5 cm voxels; the tracked mesh overlaps the silhouettes to 10% (a
+    # pixel of outline error is ~5%) and its vertices are within 5% of the subject's height of
+    # the truth (9 cm, two voxels): a lost limb or a flipped frame exceeds either
+    assert sil < 0.10
+    assert err < 0.05 * truth.height
 
 
 def test_rerun_resumes_and_changes_nothing(tiny_run):
