@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from mvtrack.checks import InputError
-from mvtrack.config import PRESETS, load_config_with
+from mvtrack.config import PRESETS, load_config_with, user_options
 from mvtrack.pipeline import STAGES, run_pipeline
 from mvtrack.summary import pipeline_summary
 
@@ -43,9 +43,11 @@ def add_parser(sub, parents):
                    "(sets [detail] enabled = false)")
     p.add_argument("--floor-z", type=float, metavar="Z",
                    help="clip the volume at this floor height (metres, world z); "
-                   "default: z = 0 when scene.json says up = z")
+                   "default: chosen from the data (z = 0 when scene.json says up = z or the "
+                   "cameras' up is +z with the origin below them; run.json 'auto' says which)")
     p.add_argument("--tolerance-px", type=float, metavar="PX",
-                   help="silhouette tolerance in pixels for carving (sets [carving] tolerance_px)")
+                   help="silhouette tolerance in pixels for carving (sets [carving] tolerance_px; "
+                   "default: 1 for imported rigs, 0 for synthetic scenes)")
     p.set_defaults(func=run)
     return p
 
@@ -56,13 +58,15 @@ def run(args) -> int:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers must be >= 1, got {args.workers}")
     stages = tuple(s.strip() for s in args.stages.split(",") if s.strip())
-    cfg = load_config_with(args.config, args.preset, {
+    flags = {
         "refine": {"enabled": True if args.refine_silhouettes else None},
         "detail": {"enabled": False if args.no_surface_detail else None},
         "carving": {"floor_z": args.floor_z, "tolerance_px": args.tolerance_px},
-    }, what="run options")
+    }
+    cfg = load_config_with(args.config, args.preset, flags, what="run options")
+    # floor, lookup table, tolerance and segmentation method: from the data unless set here
     out = run_pipeline(args.scene, args.run, cfg, force=args.force, workers=args.workers,
-                       scheduler=args.scheduler, stages=stages)
+                       scheduler=args.scheduler, stages=stages, fixed=user_options(args.config, flags))
     if not args.quiet:
         print(pipeline_summary(out))
     return 0

@@ -19,13 +19,15 @@ import tomllib
 
 from mvtrack.checks import InputError, config_from_dict, config_to_dict
 from mvtrack.eval.config import EvalConfig
+from mvtrack.recon.auto import AUTO_OPTIONS, choose_recon_settings
 from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.detail import DetailConfig
 from mvtrack.track.refine import RefineConfig
 from mvtrack.track_stage import SequenceConfig
 
-__all__ = ["PipelineConfig", "PRESETS", "load_config", "load_config_with", "preset_text"]
+__all__ = ["PipelineConfig", "PRESETS", "AUTO_OPTIONS", "load_config", "load_config_with", "preset_text",
+           "user_options", "choose_from_data"]
 
 PRESETS = ("fast", "default", "quality")
 
@@ -129,3 +131,49 @@ def load_config_with(path: str | Path | None, preset: str | None, overrides: dic
     except ValueError as exc:
         raise InputError(f"{what}: {exc}") from None
     return cfg
+
+
+def user_options(path: str | Path | None, overrides: dict[str, dict[str, Any]] | None = None) -> frozenset[str]:
+    """``"section.option"`` names a config file and command-line flags set (presets excluded).
+
+    The data-chosen options (``AUTO_OPTIONS``) among them stay as the user set them.
+    """
+    names: set[str] = set()
+    if path is not None and Path(path).is_file():
+        user = _parse(Path(path).read_text(encoding="utf-8"), str(path), Path(path).suffix.lower())
+        names |= {f"{s}.{k}" for s, values in user.items() if isinstance(values, dict) for k in values}
+    for section, opts in (overrides or {}).items():
+        names |= {f"{section}.{k}" for k, v in opts.items() if v is not None}
+    return frozenset(names)
+
+
+def choose_from_data(cfg: PipelineConfig, scene, *, options=AUTO_OPTIONS, fixed=frozenset()
+                     ) -> tuple[PipelineConfig, dict[str, dict[str, Any]]]:
+    """``cfg`` with the options the user left unset chosen from the scene (``recon.auto``).
+
+    An option is chosen when it is in ``options``, not in ``fixed`` (set in a file or by a flag,
+    see ``user_options``) and still at its stage default (``segmentation.method``: ``"auto"``),
+    so a value set in Python code is kept too.
+
+    Returns
+    -------
+    cfg : PipelineConfig
+    record : dict
+        ``"section.option"`` -> ``{"value", "reason"}`` for every option of ``AUTO_OPTIONS``
+        (``"set by the user"`` for the kept ones); saved in ``run.json`` as ``"auto"``.
+    """
+    defaults = PipelineConfig()
+    free = []
+    for name in options:
+        section, opt = name.split(".")
+        if name not in fixed and getattr(getattr(cfg, section), opt) == getattr(getattr(defaults, section), opt):
+            free.append(name)
+    seg, carv, choices = choose_recon_settings(scene, cfg.segmentation, cfg.carving, options=free)
+    out = dataclasses.replace(cfg, segmentation=seg, carving=carv)
+    record = {}
+    for name in AUTO_OPTIONS:
+        section, opt = name.split(".")
+        value = getattr(getattr(out, section), opt)
+        reason = choices[name].reason if name in choices else "set by the user"
+        record[name] = {"value": value, "reason": reason}
+    return out, record

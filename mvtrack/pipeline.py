@@ -3,6 +3,11 @@
 The resolved config is saved in ``run.json`` on the first run. A later run with a different
 config is refused (it would mix results of two configs) unless ``force``: then the outputs of
 the first changed stage and of every stage after it are deleted and recomputed.
+
+Four recon options are chosen from the scene unless the user set them (``recon.auto``: the
+floor from the calibration's up axis, the lookup table from distortion and memory, a 1 px
+tolerance for imported real rigs, plate segmentation when an imported scene has plates); the
+choices and their reasons are saved in ``run.json`` as ``"auto"``.
 """
 
 from __future__ import annotations
@@ -11,7 +16,7 @@ import time
 from pathlib import Path
 
 from mvtrack.checks import InputError
-from mvtrack.config import PipelineConfig
+from mvtrack.config import AUTO_OPTIONS, PipelineConfig, choose_from_data
 from mvtrack.recon.scene import Scene
 from mvtrack.rundir import RunDir
 from mvtrack.stages import STAGE_SECTIONS, STAGES, eval_stage, recon_stage, remove_outputs, track_stage
@@ -46,8 +51,16 @@ def _pin_config(rd: RunDir, cfg: PipelineConfig, force: bool) -> None:
 
 def run_pipeline(scene_dir: str | Path, run_dir: str | Path, cfg: PipelineConfig, *, force: bool = False,
                  workers: int | None = None, scheduler: str | None = None,
-                 stages: tuple[str, ...] = STAGES) -> dict:
+                 stages: tuple[str, ...] = STAGES, auto=AUTO_OPTIONS, fixed=frozenset()) -> dict:
     """Run the stages on a scene; a rerun continues where the previous one stopped.
+
+    Parameters
+    ----------
+    auto : collection of str
+        Options the data may choose (``config.AUTO_OPTIONS``) when still at their defaults;
+        ``()`` runs ``cfg`` exactly as given.
+    fixed : collection of str
+        Options the user set (``config.user_options``): kept even at their default value.
 
     Returns
     -------
@@ -58,11 +71,15 @@ def run_pipeline(scene_dir: str | Path, run_dir: str | Path, cfg: PipelineConfig
     if unknown:
         raise InputError(f"stages: unknown {sorted(unknown)}; choose from {STAGES}")
     scene = Scene.open(scene_dir)
-    fps = scene.fps
-    scene.close()
-    out: dict = {"seconds": {}}
+    try:
+        fps = scene.fps
+        cfg, chosen = choose_from_data(cfg, scene, options=auto, fixed=fixed)
+    finally:
+        scene.close()
+    out: dict = {"seconds": {}, "auto": chosen}
     with RunDir(run_dir) as rd:
         _pin_config(rd, cfg, force)
+        rd.update(auto=chosen)
         for stage in STAGES:
             if stage not in stages:
                 continue

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from mvtrack.cmd_eval import format_summary
 
-__all__ = ["pipeline_summary", "stage_timings"]
+__all__ = ["auto_summary", "pipeline_summary", "stage_timings"]
 
 
 def stage_timings(out: dict) -> dict[str, dict]:
@@ -29,8 +29,19 @@ def stage_timings(out: dict) -> dict[str, dict]:
     return rows
 
 
+def auto_summary(chosen: dict) -> list[str]:
+    """One line per data-chosen option: ``carving.floor_z = 0.0 (why)``; user-set ones left out."""
+    return [f"  {name} = {rec['value']!r} ({rec['reason']})" for name, rec in chosen.items()
+            if rec["reason"] != "set by the user"]
+
+
 def pipeline_summary(out: dict) -> str:
-    lines = ["", f"{'stage':<8}{'frames':>8}{'s/frame':>10}{'wall s':>10}   (frames computed in this run)"]
+    lines = []
+    if out.get("auto"):
+        chosen = auto_summary(out["auto"])
+        if chosen:
+            lines += ["chosen from the data (set them in a config file or by flag to override):", *chosen]
+    lines += ["", f"{'stage':<8}{'frames':>8}{'s/frame':>10}{'wall s':>10}   (frames computed in this run)"]
     for stage, row in stage_timings(out).items():
         spf = "-" if row["s_per_frame"] is None else f"{row['s_per_frame']:.3f}"
         wall = "-" if row["wall_s"] is None else f"{row['wall_s']:.1f}"

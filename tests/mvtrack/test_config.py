@@ -77,3 +77,34 @@ def test_recon_and_run_tolerance_flag_reaches_the_carving_config(tmp_path):
     args = build_parser().parse_args(["recon", str(tmp_path), str(tmp_path / "run"), "--tolerance-px", "-1"])
     with pytest.raises(InputError, match="tolerance_px"):
         _configs(args)
+
+
+def test_user_options_are_what_a_file_and_flags_set(tmp_path):
+    from mvtrack.config import user_options
+
+    p = tmp_path / "c.toml"
+    p.write_text("[carving]\ntolerance_px = 0.0\nresolution = 64\n")
+    names = user_options(p, {"carving": {"floor_z": None, "lookup_table": False}})
+    assert names == {"carving.tolerance_px", "carving.resolution", "carving.lookup_table"}
+
+
+def test_data_chooses_only_what_the_user_left_unset():
+    from types import SimpleNamespace
+
+    from mvtrack.config import AUTO_OPTIONS, choose_from_data
+    from tests.recon.test_auto import IMPORTED, ring
+
+    scene = SimpleNamespace(cameras=ring(dist=(-0.4, 0, 0, 0, 0)), meta=IMPORTED, n_frames=100,
+                            has_masks=True, has_background=True, has_frames=True)
+    cfg, rec = choose_from_data(load_config(), scene)
+    assert (cfg.segmentation.method, cfg.carving.floor_z, cfg.carving.lookup_table, cfg.carving.tolerance_px) \
+        == ("plate", 0.0, True, 1.0)
+    assert set(rec) == set(AUTO_OPTIONS) and all(r["reason"] != "set by the user" for r in rec.values())
+    # a flag or file value (even the default 0) is kept; so is a non-default value set in code
+    cfg, rec = choose_from_data(load_config().replace("carving", floor_z=0.5), scene,
+                                fixed={"carving.tolerance_px"})
+    assert cfg.carving.tolerance_px == 0.0 and cfg.carving.floor_z == 0.5
+    assert rec["carving.tolerance_px"]["reason"] == rec["carving.floor_z"]["reason"] == "set by the user"
+    # and nothing is chosen when asked not to
+    same, _ = choose_from_data(load_config(), scene, options=())
+    assert same == load_config()

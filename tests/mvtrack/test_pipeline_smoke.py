@@ -11,6 +11,7 @@ tracker that returns the rest pose fails it.
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -77,6 +78,16 @@ def test_sequence_exports_agree(tiny_run):
     assert np.abs(frames - V).max() < 1e-5 and np.array_equal(faces, seq["faces"])
     ply_v, _ = read_mesh(d / f"{N_FRAMES - 1:06d}.ply")
     assert np.abs(ply_v - V[-1]).max() < 1e-5
+
+
+def test_recon_settings_chosen_from_the_data_are_recorded(tiny_run):
+    root, _, out = tiny_run
+    state = json.loads((root / "run" / "run.json").read_text())
+    auto = state["auto"]
+    # a synthetic z-up scene with its rendered masks and no lens distortion, 12 frames
+    assert auto["carving.floor_z"]["value"] == 0.0 and "up" in auto["carving.floor_z"]["reason"]
+    assert auto["segmentation.method"]["value"] == "given" and auto["carving.tolerance_px"]["value"] == 0.0
+    assert state["config"]["carving"]["floor_z"] == 0.0 and state["config"]["segmentation"]["method"] == "given"
 
 
 def test_scene_moves_several_voxels(tiny_run):
