@@ -1,0 +1,100 @@
+"""Headline records of the benches whose JSON has no ``"headline"`` key, read from the JSON's own
+numbers (nothing typed in here). One function per bench name; ``bench/run_all.py`` calls
+``HEADLINES[name](result)`` and falls back to "no headline" when a name is missing or its keys
+changed. A new bench adds a ``"headline"`` key (``bench.common.headline``) instead.
+"""
+
+from __future__ import annotations
+
+from bench.common import headline
+
+
+def _track(d: dict) -> dict:
+    rows = [{"method": "ours", "value": d["ours"]["mean_error_pct_height"],
+             "s_per_frame": d["ours"]["seconds_per_frame"], "frames": f"0-{d['frames'] - 1}"}]
+    for key, label, n in (("ours_on_peer_subset", "ours (peer frames)", "peer_subset_frames"),
+                          ("ours_without_normals", "ours without normals", None),
+                          ("nricp_amberg", "trimesh nricp_amberg", "peer_subset_frames"),
+                          ("pycpd_deformable", "pycpd deformable", "cpd_subset_frames")):
+        if key in d:
+            r = d[key]
+            frames = r.get("frames_used") or (f"0-{d[n] - 1}" if n else f"0-{d['frames'] - 1}")
+            rows.append({"method": label, "value": r["mean_error_pct_height"], "s_per_frame": r["seconds_per_frame"],
+                         "frames": frames})
+    ctl = [{"method": "reference left unmoved", "value": d["unmoved"]["mean_error_pct_height"]}] \
+        if "unmoved" in d else []
+    return headline(f"tracking truth-sampled points with normals, dancer ({d['points_per_frame']} points)",
+                    "mean vertex error, % of height", rows, ctl)
+
+
+def _pipeline(d: dict) -> dict:
+    rows, ctl = [], []
+    for r in d["results"]:
+        spf = sum(r[f"{s}_s_per_frame"] for s in ("recon", "track", "eval"))
+        rows.append({"method": f"ours, {r['scene']}", "value": r["tracked_sil_error_median_pct"],
+                     "s_per_frame": round(spf, 3), "frames": f"0-{r['frames'] - 1}",
+                     "vertex_error_pct_height": r["vertex_error_mean_pct_height"]})
+        ctl.append({"method": f"hull, {r['scene']}", "value": r["hull_sil_error_median_pct"]})
+        for key, label in (("unmoved_sil_error_median_pct", "reference left unmoved"),
+                           ("unmoved_detail_sil_error_median_pct", "reference unmoved + surface detail")):
+            if key in r:
+                ctl.append({"method": f"{label}, {r['scene']}", "value": r[key]})
+    return headline(d["setup"], "median silhouette error, %", rows, ctl)
+
+
+def _recon(d: dict) -> dict:
+    r = next(r for r in d["results"] if r["resolution"] == 128 and r["volume"] == "scene")
+    return headline(f"{d['setup']}; 128 voxels", "IoU of the hull with the truth (voxels)",
+                    [{"method": "ours", "value": r["iou_mesh"], "s_per_frame": r["ours_s"]},
+                     {"method": "Open3D carve_silhouette", "value": r["iou_open3d"], "s_per_frame": r["open3d_s"]}])
+
+
+def _studio(d: dict) -> dict:
+    spf = sum(d["s_per_frame"].values())
+    em = d["em_only_no_surface_detail"]["tracked_vs_our_silhouettes"]["mean_pct"]
+    ctl = [{"method": "hulls", "value": d["hull_vs_our_silhouettes"]["mean_pct"]},
+           {"method": "EM meshes (no surface detail)", "value": em},
+           {"method": "reference left unmoved", "value": d["unmoved_reference_vs_our_silhouettes"]["mean_pct"]}]
+    if "unmoved_reference_with_detail_vs_our_silhouettes" in d:
+        ctl.append({"method": "reference unmoved + surface detail",
+                    "value": d["unmoved_reference_with_detail_vs_our_silhouettes"]["mean_pct"]})
+    return headline(f"real 4-camera studio video, {d['frames']} frames", "mean silhouette error vs our silhouettes, %",
+                    [{"method": "ours", "value": d["tracked_vs_our_silhouettes"]["mean_pct"],
+                      "s_per_frame": round(spf, 3), "frames": f"0-{d['frames'] - 1}"}], ctl)
+
+
+def _crane(d: dict) -> dict:
+    rows = [{"method": f"ours, {r['scene']}", "value": r["vertex_error_mean_pct_height"],
+             "s_per_frame": round(r["recon_s_per_frame"] + r["track_s_per_frame"] + r["eval_s_per_frame"], 3),
+             "frames": f"{r['frames']} frames"} for r in d["results"]]
+    return headline(d["setup"].split(";")[0], "mean vertex error, % of height", rows)
+
+
+def _dino(d: dict) -> dict:
+    rows = [{"method": f"ours, {k}", "value": v["coverage_min_pct"], "s_per_frame": v.get("recon_s")}
+            for k, v in d["reference_silhouettes"].items() if isinstance(v, dict) and "coverage_min_pct" in v]
+    return headline("Middlebury dino, 16 views, reference silhouettes", "worst camera's silhouette coverage, %", rows)
+
+
+def _refine(d: dict) -> dict:
+    rows = [{"method": f"ours, {r['sequence']}", "value": round(100 * r["sil_err_median"], 2)} for r in d["table"]]
+    rows[-1]["s_per_frame"] = d["refine_s_per_frame_mean"]
+    return headline(d["setup"], "median silhouette error, %", rows)
+
+
+def _synth(d: dict) -> dict:
+    rows = [{"method": f"ours, {v['variant']}", "value": v["total_s"], "frames": d["frames"],
+             "s_per_frame": round(v["total_s"] / d["frames"], 3)} for v in d["variants"]]
+    return headline(f"rendering {d['scene']}, {d['cameras']} cameras {d['resolution']}", "total seconds", rows)
+
+
+def _long(d: dict) -> dict:
+    return headline(f"{d['frames']} frames, {d['cameras']} cameras {d['image']}, grid {d['grid']}",
+                    "memory growth, MB per 100 frames",
+                    [{"method": "ours", "value": d["rss_slope_mb_per_100_frames"],
+                      "s_per_frame": round(d["recon_s_per_frame"] + d["track_s_per_frame"], 3)}])
+
+
+HEADLINES = {"bench_track": _track, "bench_pipeline": _pipeline, "bench_recon": _recon,
+             "bench_realdata_studio": _studio, "bench_realdata_crane": _crane, "bench_realdata_dino": _dino,
+             "bench_refine": _refine, "bench_synth": _synth, "bench_long": _long}
