@@ -24,12 +24,16 @@ COMMANDS: tuple[str, ...] = (
     "demo",
     "config",
     "import",
+    "export",
+    "view",
 )
 
 EPILOG = """examples:
   mvtrack demo                          synthesise the built-in scene and run everything
   mvtrack synth dancer scenes/dancer    write a synthetic scene directory
   mvtrack run scenes/dancer runs/dancer recon -> track -> eval in one go
+  mvtrack view runs/dancer              cameras, videos, hulls and the coloured mesh in Rerun
+  mvtrack export runs/dancer            USD (mesh + cameras + colours) for Blender/Houdini/Maya
   mvtrack <command> --help              options of one command
 """
 

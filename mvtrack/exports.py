@@ -1,4 +1,4 @@
-"""Exports of a tracked sequence that other tools open: PC2 point cache and animated glTF.
+"""Exports of a tracked sequence that other tools open: PC2 point cache, animated glTF, USD, PLY.
 
 - ``sequence.pc2`` + ``reference.obj``: Blender's Mesh Cache modifier (format PC2), Maya and
   Houdini read it. Little-endian: ``char[12] "POINTCACHE2\\0"``, ``int32 version = 1``,
@@ -6,21 +6,33 @@
   then ``n_samples * n_points * 3`` float32 positions, frame after frame.
 - ``sequence.glb``: binary glTF 2.0, one mesh whose frame-0 vertices are the base and every later
   frame a morph target (position displacements); a STEP animation of the morph weights plays the
-  frames at the sequence's fps. World z-up is rotated to glTF's y-up by the root node.
+  frames at the sequence's fps. World z-up is rotated to glTF's y-up by the root node. With
+  colours, a ``COLOR_0`` vertex attribute (linear RGB, as glTF specifies).
+- ``sequence.usdc`` (``write_usd``, needs ``usd-core``): one ``UsdGeomMesh`` with the fixed faces
+  and time-sampled points (time code = frame number, ``timeCodesPerSecond`` = fps), the cameras
+  as ``UsdGeomCamera`` (OpenCV axes converted to USD's: looking down -z, +y up), metres
+  (``metersPerUnit = 1``) and ``upAxis = "Z"`` in the stage metadata; colours as
+  ``primvars:displayColor`` (static) and ``primvars:mvtrack:frameColor`` (time-sampled), linear.
+- ``write_colour_ply``: one mesh with uint8 sRGB vertex colours (``red green blue alpha``).
 """
 
 from __future__ import annotations
 
 import json
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from mvtrack.checks import InputError, check_array
-from mvtrack.recon.fileio import atomic_path
+from mvtrack.checks import InputError, check_array, check_positive
+from mvtrack.recon.colour import SequenceColour, frame_colour, sequence_colour, to_uint8
+from mvtrack.recon.fileio import atomic_path, load_npz, save_npz
+from mvtrack.recon.layout import RunLayout
 
-__all__ = ["write_pc2", "read_pc2", "write_glb", "read_glb_frames"]
+__all__ = ["write_pc2", "read_pc2", "write_glb", "read_glb_frames", "write_usd", "usd_camera_attributes",
+           "write_colour_ply", "USD_SENSOR_WIDTH", "read_glb_colours", "RunSequence", "parse_frame_range",
+           "load_run_sequence", "run_colour"]
 
 _PC2_MAGIC = b"POINTCACHE2\0"
 _PC2_HEADER = struct.Struct("<12siiffi")
@@ -62,7 +74,8 @@ def _pad4(b: bytes, fill: bytes = b"\0") -> bytes:
     return b + fill * (-len(b) % 4)
 
 
-def write_glb(path: str | Path, vertices: np.ndarray, faces: np.ndarray, *, fps: float = 25.0) -> None:
+def write_glb(path: str | Path, vertices: np.ndarray, faces: np.ndarray, *, fps: float = 25.0,
+              colours: np.ndarray | None = None) -> None:
     """Write an animated binary glTF (morph target per frame), atomically.
 
     Parameters
@@ -73,10 +86,14 @@ def write_glb(path: str | Path, vertices: np.ndarray, faces: np.ndarray, *, fps:
         The fixed faces, counter-clockwise from outside.
     fps : float
         Playback rate of the animation.
+    colours : (V, 3) float, optional
+        Linear RGB in [0, 1] per vertex (``COLOR_0``), the same in every frame.
     """
     v = check_array(vertices, "vertices", shape=(None, None, 3)).astype("<f4")
     f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
     T, V, _ = v.shape
+    if colours is not None:
+        colours = np.clip(check_array(colours, "colours", shape=(V, 3)), 0.0, 1.0).astype("<f4")
     if f.size and (f.min() < 0 or f.max() >= V):
         raise ValueError(f"faces: indices must lie in [0, {V})")
     chunks: list[bytes] = []
@@ -103,6 +120,8 @@ def write_glb(path: str | Path, vertices: np.ndarray, faces: np.ndarray, *, fps:
     targets = [{"POSITION": add((v[t] - base).astype("<f4"), target=34962, comp=5126, typ="VEC3", minmax=True)}
                for t in range(1, T)]
     primitive = {"attributes": {"POSITION": pos}, "indices": idx, "mode": 4}
+    if colours is not None:
+        primitive["attributes"]["COLOR_0"] = add(colours, target=34962, comp=5126, typ="VEC3")
     mesh: dict = {"primitives": [primitive], "name": "tracked"}
     doc: dict = {
         "asset": {"version": "2.0", "generator": "mvtrack"},
@@ -137,12 +156,11 @@ def write_glb(path: str | Path, vertices: np.ndarray, faces: np.ndarray, *, fps:
             fh.write(struct.pack("<I4s", len(binary), b"BIN\0") + binary)
 
 
-def read_glb_frames(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Decode a ``write_glb`` file: per-frame positions ``(T, V, 3)`` float32 and faces ``(F, 3)``.
-
-    A minimal reader for our own files (tests and round trips), following the glTF spec.
-    """
+def _read_glb(path: str | Path):
+    """The JSON document of a ``write_glb`` file and an accessor decoder."""
     data = Path(path).read_bytes()
+    if len(data) < 28:
+        raise InputError(f"{path}: not a glTF 2.0 binary")
     magic, version, total = struct.unpack_from("<4sII", data)
     if magic != b"glTF" or version != 2 or total != len(data):
         raise InputError(f"{path}: not a glTF 2.0 binary")
@@ -159,7 +177,284 @@ def read_glb_frames(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         arr = np.frombuffer(binary, dt, count=acc["count"] * width, offset=view["byteOffset"])
         return arr.reshape(acc["count"], width) if width > 1 else arr
 
+    return doc, get
+
+
+def read_glb_frames(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Decode a ``write_glb`` file: per-frame positions ``(T, V, 3)`` float32 and faces ``(F, 3)``.
+
+    A minimal reader for our own files (tests and round trips), following the glTF spec.
+    """
+    doc, get = _read_glb(path)
     prim = doc["meshes"][0]["primitives"][0]
     base = get(prim["attributes"]["POSITION"])
     frames = [base] + [base + get(t["POSITION"]) for t in prim.get("targets", [])]
     return np.stack(frames), get(prim["indices"]).reshape(-1, 3).astype(np.int64)
+
+
+def read_glb_colours(path: str | Path) -> np.ndarray | None:
+    """``(V, 3)`` float32 linear ``COLOR_0`` of a ``write_glb`` file, or None without colours."""
+    doc, get = _read_glb(path)
+    attrs = doc["meshes"][0]["primitives"][0]["attributes"]
+    return get(attrs["COLOR_0"]) if "COLOR_0" in attrs else None
+
+
+def write_colour_ply(path: str | Path, vertices: np.ndarray, faces: np.ndarray, colours: np.ndarray) -> None:
+    """Write one mesh with per-vertex colours as binary PLY, atomically, vertex order kept.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+        Metres, world frame (stored float32).
+    faces : (F, 3) int64
+    colours : (V, 3) uint8
+        sRGB, stored as ``red green blue`` (+ ``alpha`` = 255) uchar properties.
+    """
+    import trimesh
+
+    v = check_array(vertices, "vertices", shape=(None, 3))
+    f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+    c = check_array(colours, "colours", shape=(v.shape[0], 3), dtype=None)
+    if c.dtype != np.uint8:
+        raise ValueError(f"colours: expected uint8 sRGB, got {c.dtype}")
+    mesh = trimesh.Trimesh(v, f, process=False, validate=False,
+                           vertex_colors=np.concatenate([c, np.full((len(c), 1), 255, np.uint8)], axis=1))
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(mesh.export(file_type="ply"))
+
+
+# ------------------------------------------------------------------------------------------ USD
+USD_SENSOR_WIDTH = 0.36  # a 36 mm filmback, in USD's tenths of a scene unit (metres here)
+_USD_FROM_OPENCV = np.diag([1.0, -1.0, -1.0])  # x right; y down -> up; z forward -> back
+
+
+def usd_camera_attributes(camera) -> dict:
+    """The ``UsdGeomCamera`` attributes and pose of a ``recon.camera.Camera``.
+
+    USD's camera has square-pixel pinhole intrinsics: the filmback is ``USD_SENSOR_WIDTH`` wide,
+    ``focalLength = fx * width_px_pitch``, the vertical aperture carries ``fy`` (non-square
+    pixels), and the aperture offsets the principal point relative to the image centre
+    (``(W - 1) / 2``, since our integer pixel coordinates are pixel centres). USD looks down -z
+    with +y up, OpenCV down +z with +y down: ``world_from_usd = world_from_opencv @ diag(1, -1, -1)``.
+    Distortion has no USD attribute: ``mvtrack:distortion`` keeps the OpenCV coefficients.
+
+    Returns
+    -------
+    dict
+        ``focalLength, horizontalAperture, verticalAperture, horizontalApertureOffset,
+        verticalApertureOffset`` (floats) and ``world_from_camera`` (4, 4) float64 (column vectors).
+    """
+    K = camera.K
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    pitch = USD_SENSOR_WIDTH / camera.width  # filmback units per pixel, horizontally
+    focal = fx * pitch
+    v_pitch = focal / fy  # vertical filmback units per pixel
+    m = np.eye(4)
+    m[:3, :3] = camera.R.T @ _USD_FROM_OPENCV
+    m[:3, 3] = camera.center
+    return {
+        "focalLength": float(focal),
+        "horizontalAperture": float(USD_SENSOR_WIDTH),
+        "verticalAperture": float(camera.height * v_pitch),
+        # the window centre sits at -offset of the optical axis: u right, v down -> film y up
+        "horizontalApertureOffset": float(-(cx - (camera.width - 1) / 2) * pitch),
+        "verticalApertureOffset": float((cy - (camera.height - 1) / 2) * v_pitch),
+        "world_from_camera": m,
+    }
+
+
+def _usd_name(name: str) -> str:
+    from pxr import Tf
+
+    return Tf.MakeValidIdentifier(name)
+
+
+def write_usd(path: str | Path, vertices: np.ndarray, faces: np.ndarray, *, frames: np.ndarray, fps: float,
+              cameras: list | None = None, albedo: np.ndarray | None = None,
+              colours: np.ndarray | None = None) -> None:
+    """Write the tracked sequence as a USD stage, atomically (``.usdc`` binary or ``.usda`` text).
+
+    Parameters
+    ----------
+    vertices : (T, V, 3) float
+        Positions per frame, metres, world frame z up (stored float32, as USD points are).
+    faces : (F, 3) int64
+        The fixed faces, counter-clockwise from outside (USD's rightHanded orientation).
+    frames : (T,) int
+        Frame numbers: the time codes of the samples.
+    fps : float
+        ``timeCodesPerSecond`` and ``framesPerSecond`` of the stage.
+    cameras : list of Camera, optional
+        Written as ``/World/cameras/<name>`` (see ``usd_camera_attributes``).
+    albedo : (V, 3) float, optional
+        Static linear RGB in [0, 1]: ``primvars:displayColor`` (vertex interpolation).
+    colours : (T, V, 3) float, optional
+        Per-frame linear RGB: ``primvars:mvtrack:frameColor``, time-sampled.
+    """
+    from pxr import Gf, Sdf, Usd, UsdGeom, Vt
+
+    v = check_array(vertices, "vertices", shape=(None, None, 3)).astype(np.float32)
+    f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+    fr = check_array(frames, "frames", shape=(v.shape[0],), dtype=np.int64)
+    check_positive(fps, "fps")
+    T, V, _ = v.shape
+    if T == 0:
+        raise ValueError("vertices: no frames")
+    if f.size and (f.min() < 0 or f.max() >= V):
+        raise ValueError(f"faces: indices must lie in [0, {V})")
+    path = Path(path)
+    if path.suffix not in (".usd", ".usdc", ".usda"):
+        raise ValueError(f"path: expected a .usd, .usdc or .usda file, got {path.name!r}")
+    with atomic_path(path) as tmp:
+        stage = Usd.Stage.CreateNew(str(tmp))  # the temp name keeps the suffix: USD picks the same format
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+        UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+        stage.SetTimeCodesPerSecond(float(fps))
+        stage.SetFramesPerSecond(float(fps))
+        stage.SetStartTimeCode(float(fr[0]))
+        stage.SetEndTimeCode(float(fr[-1]))
+        world = UsdGeom.Xform.Define(stage, "/World")
+        stage.SetDefaultPrim(world.GetPrim())
+        mesh = UsdGeom.Mesh.Define(stage, "/World/tracked")
+        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+        mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(f), 3, np.int32)))
+        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(f.astype(np.int32).ravel()))
+        points, extent = mesh.CreatePointsAttr(), mesh.CreateExtentAttr()
+        for t in range(T):
+            code = Usd.TimeCode(float(fr[t]))
+            points.Set(Vt.Vec3fArray.FromNumpy(v[t]), code)
+            extent.Set(Vt.Vec3fArray.FromNumpy(np.stack([v[t].min(axis=0), v[t].max(axis=0)])), code)
+        if albedo is not None:
+            a = np.clip(check_array(albedo, "albedo", shape=(V, 3)), 0, 1).astype(np.float32)
+            mesh.CreateDisplayColorPrimvar(UsdGeom.Tokens.vertex).Set(Vt.Vec3fArray.FromNumpy(a))
+        if colours is not None:
+            c = np.clip(check_array(colours, "colours", shape=(T, V, 3)), 0, 1).astype(np.float32)
+            pv = UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("mvtrack:frameColor", Sdf.ValueTypeNames.Color3fArray,
+                                                         UsdGeom.Tokens.vertex)
+            for t in range(T):
+                pv.Set(Vt.Vec3fArray.FromNumpy(c[t]), Usd.TimeCode(float(fr[t])))
+        if cameras:
+            UsdGeom.Scope.Define(stage, "/World/cameras")
+            for cam in cameras:
+                a = usd_camera_attributes(cam)
+                ucam = UsdGeom.Camera.Define(stage, f"/World/cameras/{_usd_name(cam.name)}")
+                ucam.CreateProjectionAttr(UsdGeom.Tokens.perspective)
+                for key in ("focalLength", "horizontalAperture", "verticalAperture", "horizontalApertureOffset",
+                            "verticalApertureOffset"):
+                    ucam.GetPrim().GetAttribute(key).Set(a[key])
+                ucam.CreateClippingRangeAttr(Gf.Vec2f(0.01, 1000.0))
+                # Gf matrices act on row vectors: store the transpose of our column-vector matrix
+                ucam.AddTransformOp().Set(Gf.Matrix4d(a["world_from_camera"].T.tolist()))
+                prim = ucam.GetPrim()
+                prim.CreateAttribute("mvtrack:distortion", Sdf.ValueTypeNames.DoubleArray).Set(
+                    Vt.DoubleArray([float(x) for x in cam.dist]))
+                prim.CreateAttribute("mvtrack:imageSize", Sdf.ValueTypeNames.Int2).Set(
+                    Gf.Vec2i(cam.width, cam.height))
+                prim.CreateAttribute("mvtrack:name", Sdf.ValueTypeNames.String).Set(cam.name)
+        stage.GetRootLayer().Save()
+        del stage
+
+
+# ------------------------------------------------------------------- a run directory's sequence
+@dataclass(frozen=True)
+class RunSequence:
+    """The tracked sequence of a run (``track/sequence.npz``), possibly a sub-range of frames.
+
+    Attributes
+    ----------
+    vertices : (T, V, 3) float64
+        Metres, world frame.
+    faces : (F, 3) int64
+    frames : (T,) int64
+        Frame numbers.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    frames: np.ndarray
+
+
+def parse_frame_range(text: str | None) -> tuple[int | None, int | None]:
+    """``"A:B"`` -> ``(A, B)``: frames ``A <= t < B`` (either side may be empty); None -> all."""
+    if text is None:
+        return None, None
+    parts = text.split(":")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        lo, hi = (int(p) if p.strip() else None for p in parts)
+    except ValueError:
+        raise InputError(f"--frames: expected A:B (frames A <= t < B, either may be empty), got {text!r}") from None
+    if lo is not None and hi is not None and hi <= lo:
+        raise InputError(f"--frames {text}: the range is empty (B must be greater than A)")
+    return lo, hi
+
+
+def load_run_sequence(run_root: str | Path, frame_range: tuple[int | None, int | None] = (None, None)) -> RunSequence:
+    """Read ``RUN/track/sequence.npz`` and keep the frames in ``frame_range`` (``[A, B)``).
+
+    Raises
+    ------
+    InputError
+        No tracked sequence (the track stage has not finished), or no frame in the range.
+    """
+    path = RunLayout(run_root).track_dir / "sequence.npz"
+    if not path.is_file():
+        raise InputError(f"{path}: no tracked sequence; run `mvtrack track {run_root}` first")
+    data = load_npz(path)
+    frames = data["frames"].astype(np.int64)
+    lo, hi = frame_range
+    keep = np.ones(len(frames), bool)
+    if lo is not None:
+        keep &= frames >= lo
+    if hi is not None:
+        keep &= frames < hi
+    if not keep.any():
+        raise InputError(f"{path}: no tracked frame in [{lo}, {hi}); the run has frames {frames[0]}-{frames[-1]}")
+    return RunSequence(data["vertices"][keep].astype(np.float64), data["faces"].astype(np.int64), frames[keep])
+
+
+def run_colour(run_root: str | Path, seq: RunSequence, scene, *, bar=None) -> SequenceColour:
+    """Per-vertex colours of a run's tracked sequence from the scene's colour frames, cached.
+
+    Loads each frame's images (and the run's silhouettes, when every camera has them) and calls
+    ``recon.colour.frame_colour``; the result is kept in ``RUN/export/colour.npz`` and reused
+    while ``track/sequence.npz`` is not newer and the frames are the same.
+
+    Parameters
+    ----------
+    seq : RunSequence
+    scene : recon.scene.Scene
+        The run's scene (cameras and colour frames).
+    bar : tqdm, optional
+        Advanced once per frame.
+    """
+    from mvtrack.eval.io import find_mask_source
+
+    layout = RunLayout(run_root)
+    cache = layout.root / "export" / "colour.npz"
+    source = layout.track_dir / "sequence.npz"
+    if cache.is_file() and cache.stat().st_mtime >= source.stat().st_mtime:
+        c = load_npz(cache)
+        if np.array_equal(c["frames"], seq.frames) and c["albedo"].shape == (seq.vertices.shape[1], 3):
+            if bar is not None:
+                bar.update(len(seq.frames))
+            return SequenceColour(c["colours"] / 255.0, c["albedo"] / 255.0, c["seen"])
+    if not scene.has_frames:
+        raise InputError(f"{scene.root}: no colour frames (videos/ or images/) to colour the mesh from")
+    try:
+        masks = find_mask_source(run_root, scene.root, scene.cameras)
+    except InputError:
+        masks = None
+    per_frame = []
+    for t, verts in zip(seq.frames, seq.vertices):
+        images = [scene.frame(cam.name, int(t)) for cam in scene.cameras]
+        m = None if masks is None else [masks.read(cam, int(t)) for cam in scene.cameras]
+        per_frame.append(frame_colour(scene.cameras, images, verts, seq.faces, masks=m))
+        if bar is not None:
+            bar.update()
+    result = sequence_colour(per_frame, seq.faces)
+    colours, albedo = to_uint8(result.colours), to_uint8(result.albedo)
+    save_npz(cache, colours=colours, albedo=albedo, seen=result.seen, frames=seq.frames)
+    # the 8-bit values, so a first export and one from the cache write the same colours
+    return SequenceColour(colours / 255.0, albedo / 255.0, result.seen)

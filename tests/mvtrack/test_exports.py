@@ -58,3 +58,174 @@ def test_glb_loads_in_trimesh(tmp_path):
     scene = trimesh.load(tmp_path / "s.glb", process=False)
     (mesh,) = scene.geometry.values()
     assert len(mesh.faces) == len(f) and len(mesh.vertices) == V.shape[1]
+
+
+# ------------------------------------------------------------- mvtrack export on a run directory
+N_FRAMES = 3
+
+
+def make_truth_run(root):
+    """A synthetic scene (4 cameras, 160x120, PNG frames) and a run directory whose tracked
+    sequence, hulls and silhouettes are the scene's truth: the export and viewer tests check
+    what is written and read back, not tracking accuracy (the smoke test does that)."""
+    import shutil
+
+    from mvtrack.data_synth.rigs import ring_rig
+    from mvtrack.data_synth.scenes import make_scene
+    from mvtrack.data_synth.writer import write_scene
+    from mvtrack.recon.fileio import save_npz, write_json
+    from mvtrack.recon.meshio import write_mesh
+
+    truth = make_scene("dancer", n_frames=N_FRAMES, seed=0)
+    rig = ring_rig(4, width=160, height=120, volume=truth.volume)
+    write_scene(root / "scene", truth, rig, formats=("png",), seed=0, workers=1)
+    run = root / "run"
+    (run / "track").mkdir(parents=True)
+    save_npz(run / "track" / "sequence.npz", vertices=truth.vertices.astype(np.float32), faces=truth.faces,
+             patch_labels=np.zeros(truth.vertices.shape[1], np.int64), frames=np.arange(N_FRAMES))
+    rows = ["frame,camera,error,fp_px,fn_px,iou"]
+    for t in range(N_FRAMES):
+        write_mesh(run / "recon" / f"{t:06d}.ply", truth.vertices[t], truth.faces)
+        for i, cam in enumerate(rig):
+            rows.append(f"{t},{cam.name},{0.01 * (t + i):.8f},1,2,0.9")
+    for cam in rig:
+        shutil.copytree(root / "scene" / "gt" / "masks" / cam.name, run / "silhouettes" / cam.name)
+    (run / "eval").mkdir()
+    (run / "eval" / "silhouette_error.csv").write_text("\n".join(rows) + "\n")
+    write_json(run / "run.json", {"scene": str(root / "scene")})
+    return truth, rig, run
+
+
+@pytest.fixture(scope="module")
+def truth_run(tmp_path_factory):
+    return make_truth_run(tmp_path_factory.mktemp("export"))
+
+
+@pytest.fixture(scope="module")
+def exported(truth_run):
+    from mvtrack.cli import main
+
+    truth, rig, run = truth_run
+    assert main(["export", str(run), "--format", "usd", "glb", "ply", "-q"]) == 0
+    return truth, rig, run
+
+
+def _project_through_usd(ucam, points):
+    """Pixels of world points through a UsdGeomCamera's own frustum (Gf), our pixel convention."""
+    from pxr import Usd
+
+    frustum = ucam.GetCamera(Usd.TimeCode.Default()).frustum
+    m = np.array(frustum.ComputeViewMatrix()) @ np.array(frustum.ComputeProjectionMatrix())
+    h = np.c_[points, np.ones(len(points))] @ m  # Gf: row vectors
+    ndc = h[:, :2] / h[:, 3:4]
+    w, hgt = ucam.GetPrim().GetAttribute("mvtrack:imageSize").Get()
+    # NDC [-1, 1] spans the image edges; integer pixel coordinates are pixel centres
+    return np.c_[(ndc[:, 0] + 1) / 2 * w - 0.5, (1 - ndc[:, 1]) / 2 * hgt - 0.5]
+
+
+def test_usd_mesh_matches_sequence(exported):
+    from mvtrack.recon.fileio import load_npz
+    from pxr import Usd, UsdGeom
+
+    truth, rig, run = exported
+    seq = load_npz(run / "track" / "sequence.npz")
+    stage = Usd.Stage.Open(str(run / "export" / "sequence.usdc"))
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    assert stage.GetTimeCodesPerSecond() == truth.fps and stage.GetFramesPerSecond() == truth.fps
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (0, N_FRAMES - 1)
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/tracked"))
+    assert np.all(np.array(mesh.GetFaceVertexCountsAttr().Get()) == 3)
+    assert np.array_equal(np.array(mesh.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3), seq["faces"])
+    assert mesh.GetPointsAttr().GetTimeSamples() == list(range(N_FRAMES))
+    for t in range(N_FRAMES):
+        pts = np.array(mesh.GetPointsAttr().Get(Usd.TimeCode(t)))
+        # both float32: 1 um is far below float32's 0.1 um resolution at 2 m, so this is exact storage
+        assert np.abs(pts - seq["vertices"][t]).max() < 1e-6
+    # between samples USD interpolates linearly: half way is the mean of the two frames
+    mid = np.array(mesh.GetPointsAttr().Get(Usd.TimeCode(0.5)))
+    assert np.abs(mid - 0.5 * (seq["vertices"][0] + seq["vertices"][1])).max() < 1e-6
+
+
+def test_usd_cameras_project_like_ours(exported):
+    """The cameras are checked through USD's own projection (Gf.Frustum), not our formulas: the
+    mesh's vertices land on the same pixels within 1e-3 px (float32 lens attributes), and the
+    camera sits at our camera centre within 1 um."""
+    from pxr import Usd, UsdGeom
+
+    truth, rig, run = exported
+    stage = Usd.Stage.Open(str(run / "export" / "sequence.usdc"))
+    for cam in rig:
+        ucam = UsdGeom.Camera(stage.GetPrimAtPath(f"/World/cameras/{cam.name}"))
+        assert ucam, cam.name
+        uv = _project_through_usd(ucam, truth.vertices[0])
+        assert np.abs(uv - cam.project(truth.vertices[0])).max() < 1e-3
+        m = np.array(ucam.ComputeLocalToWorldTransform(Usd.TimeCode.Default()))
+        assert np.abs(m[3, :3] - cam.center).max() < 1e-6
+        # USD cameras look down their -z: towards the subject
+        forward = -m[2, :3]
+        to_subject = truth.vertices[0].mean(axis=0) - cam.center
+        assert forward @ to_subject / np.linalg.norm(to_subject) > 0.95
+        assert list(ucam.GetPrim().GetAttribute("mvtrack:distortion").Get()) == list(cam.dist)
+
+
+def test_usd_glb_ply_carry_the_colours(exported):
+    import trimesh
+    from mvtrack.recon.colour import srgb_to_linear
+    from mvtrack.recon.fileio import load_npz
+    from pxr import Usd, UsdGeom
+
+    from mvtrack.exports import read_glb_colours
+
+    truth, rig, run = exported
+    c = load_npz(run / "export" / "colour.npz")
+    V = truth.vertices.shape[1]
+    assert c["colours"].shape == (N_FRAMES, V, 3) and c["albedo"].shape == (V, 3)
+    # at 160x120 the limbs are 2-3 px wide and the 1-px rim of every view is left out: 4 cameras
+    # still colour more than half of the vertex-frames (the 8-camera 320x240 demo: 90%)
+    assert c["colours"].dtype == np.uint8 and c["seen"].mean() > 0.5
+    linear = srgb_to_linear(c["albedo"] / 255.0)
+    stage = Usd.Stage.Open(str(run / "export" / "sequence.usdc"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/tracked"))
+    display = mesh.GetDisplayColorPrimvar()
+    assert display.GetInterpolation() == UsdGeom.Tokens.vertex
+    assert np.abs(np.array(display.Get()) - linear).max() < 1e-6  # float32 storage of [0, 1]
+    frame_colour = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("mvtrack:frameColor")
+    assert np.abs(np.array(frame_colour.Get(Usd.TimeCode(2))) - srgb_to_linear(c["colours"][2] / 255.0)).max() < 1e-6
+    assert np.abs(read_glb_colours(run / "export" / "sequence.glb") - linear).max() < 1e-6
+    for t in range(N_FRAMES):
+        ply = trimesh.load(run / "export" / "ply" / f"{t:06d}.ply", process=False)
+        assert np.abs(np.asarray(ply.vertices) - truth.vertices[t]).max() < 1e-6  # order kept
+        assert np.array_equal(np.asarray(ply.visual.vertex_colors)[:, :3], c["colours"][t])
+    albedo = trimesh.load(run / "export" / "albedo.ply", process=False)
+    assert np.array_equal(np.asarray(albedo.visual.vertex_colors)[:, :3], c["albedo"])
+
+
+def test_colour_cache_is_reused_and_frames_select(exported, tmp_path):
+    from pxr import Usd, UsdGeom
+
+    from mvtrack.cli import main
+
+    truth, rig, run = exported
+    cache = run / "export" / "colour.npz"
+    before = cache.stat().st_mtime_ns
+    assert main(["export", str(run), "--format", "glb", "-q"]) == 0
+    assert cache.stat().st_mtime_ns == before  # same frames, sequence unchanged: not recomputed
+    assert main(["export", str(run), "--frames", "1:3", "--no-colour", "--out", str(tmp_path), "-q"]) == 0
+    stage = Usd.Stage.Open(str(tmp_path / "sequence.usdc"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/tracked"))
+    assert mesh.GetPointsAttr().GetTimeSamples() == [1.0, 2.0]
+    assert not mesh.GetDisplayColorPrimvar().HasValue()
+
+
+def test_export_errors_name_the_problem(truth_run, tmp_path, capsys):
+    from mvtrack.cli import main
+
+    _, _, run = truth_run
+    assert main(["export", str(run), "--frames", "5:2"]) == 2
+    assert "--frames 5:2" in capsys.readouterr().err
+    assert main(["export", str(run), "--frames", "7:9"]) == 2
+    assert "no tracked frame in [7, 9)" in capsys.readouterr().err
+    (tmp_path / "empty_run").mkdir()
+    assert main(["export", str(tmp_path / "empty_run")]) == 2
+    assert "sequence.npz: no tracked sequence" in capsys.readouterr().err
