@@ -367,11 +367,14 @@ class RunSequence:
     faces : (F, 3) int64
     frames : (T,) int64
         Frame numbers.
+    complete : bool
+        Every tracked frame (no ``--frames`` range left some out).
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     frames: np.ndarray
+    complete: bool = True
 
 
 def parse_frame_range(text: str | None) -> tuple[int | None, int | None]:
@@ -411,15 +414,17 @@ def load_run_sequence(run_root: str | Path, frame_range: tuple[int | None, int |
         keep &= frames < hi
     if not keep.any():
         raise InputError(f"{path}: no tracked frame in [{lo}, {hi}); the run has frames {frames[0]}-{frames[-1]}")
-    return RunSequence(data["vertices"][keep].astype(np.float64), data["faces"].astype(np.int64), frames[keep])
+    return RunSequence(data["vertices"][keep].astype(np.float64), data["faces"].astype(np.int64), frames[keep],
+                       complete=bool(keep.all()))
 
 
 def run_colour(run_root: str | Path, seq: RunSequence, scene, *, bar=None) -> SequenceColour:
     """Per-vertex colours of a run's tracked sequence from the scene's colour frames, cached.
 
     Loads each frame's images (and the run's silhouettes, when every camera has them) and calls
-    ``recon.colour.frame_colour``; the result is kept in ``RUN/export/colour.npz`` and reused
-    while ``track/sequence.npz`` is not newer and the frames are the same.
+    ``recon.colour.frame_colour``; the result is kept in ``RUN/export/colour.npz`` (for a
+    sub-range of frames ``colour.AAAAAA-BBBBBB.npz``, first and last frame) and reused while
+    ``track/sequence.npz`` is not newer and the frames are the same.
 
     Parameters
     ----------
@@ -432,7 +437,8 @@ def run_colour(run_root: str | Path, seq: RunSequence, scene, *, bar=None) -> Se
     from mvtrack.eval.io import find_mask_source
 
     layout = RunLayout(run_root)
-    cache = layout.root / "export" / "colour.npz"
+    name = "colour.npz" if seq.complete else f"colour.{seq.frames[0]:06d}-{seq.frames[-1]:06d}.npz"
+    cache = layout.root / "export" / name
     source = layout.track_dir / "sequence.npz"
     if cache.is_file() and cache.stat().st_mtime >= source.stat().st_mtime:
         c = load_npz(cache)
