@@ -50,9 +50,10 @@ def test_entities_and_frames(recording):
         base = f"/world/cameras/{cam.name}"
         assert "Transform3D:translation" in cols[base]
         assert "Pinhole:image_from_camera" in cols[f"{base}/image"]
-        assert sorted(f for f, _ in cols[f"{base}/image"]["EncodedImage:blob"]) == list(range(N_FRAMES))
-        assert sorted(f for f, _ in cols[f"{base}/image/silhouette"]["SegmentationImage:buffer"]) == list(range(N_FRAMES))
-        assert sorted(f for f, _ in cols[f"/silhouette_error/{cam.name}"]["Scalars:scalars"]) == list(range(N_FRAMES))
+        every = list(range(N_FRAMES))
+        assert sorted(f for f, _ in cols[f"{base}/image"]["EncodedImage:blob"]) == every
+        assert sorted(f for f, _ in cols[f"{base}/image/silhouette"]["SegmentationImage:buffer"]) == every
+        assert sorted(f for f, _ in cols[f"/silhouette_error/{cam.name}"]["Scalars:scalars"]) == every
     for entity in ("/world/hull", "/world/tracked", "/world/truth"):
         assert sorted(f for f, _ in cols[entity]["Mesh3D:vertex_positions"]) == list(range(N_FRAMES)), entity
     # --frames 1:3 keeps exactly frames 1 and 2 everywhere
