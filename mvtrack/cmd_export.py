@@ -2,7 +2,7 @@
 
 The colour of each vertex is the visibility-weighted median over the cameras that see it
 (``recon.colour``), per frame and as one static colour; it is computed from the scene's colour
-frames once and cached in ``RUN/export/colour.npz``. See docs/export.md.
+frames once and cached in ``RUN/export/colour.npz``. See docs/view.md.
 """
 
 from __future__ import annotations
