@@ -65,6 +65,11 @@ def run(args) -> int:
     run_root = Path(args.run)
     if not run_root.is_dir():
         raise InputError(f"{run_root}: no such run directory")
+    if "usd" in args.format:
+        try:
+            import pxr  # noqa: F401
+        except ModuleNotFoundError:
+            raise InputError("--format usd needs the USD library: pip install 'mvtrack[usd]'") from None
     seq = load_run_sequence(run_root, parse_frame_range(args.frames))
     scene = Scene.open(resolve_scene(run_root, args.scene))
     out = Path(args.out) if args.out else run_root / "export"

@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import rerun as rr  # the `view` extra; `make test` installs it through the `test` extra
 
 from tests.mvtrack.test_exports import N_FRAMES, make_truth_run
-
-rr = pytest.importorskip("rerun")  # the `view` extra; `make test` installs it through the `test` extra
 
 
 @pytest.fixture(scope="module")
