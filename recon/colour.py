@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from mvtrack.checks import check_array
+from mvtrack.geometry import vertex_normals
 from mvtrack.recon.camera import Camera
-from mvtrack.recon.mesh import vertex_normals
 from mvtrack.recon.raster import rasterize
 
 __all__ = ["ViewSamples", "FrameColour", "view_samples", "frame_colour", "weighted_median", "static_colour",
