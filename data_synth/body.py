@@ -14,6 +14,7 @@ import functools
 import numpy as np
 import pymeshlab
 from mvtrack.data_synth.skeleton import JOINT_INDEX, JOINTS, REST_JOINTS
+from mvtrack.geometry import vertex_adjacency
 from skimage.measure import marching_cubes
 
 __all__ = ["BodyMesh", "body_mesh", "skin"]
@@ -155,12 +156,7 @@ def _remesh(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 def _vertex_adjacency_mean(values: np.ndarray, faces: np.ndarray, n_vertices: int, iterations: int) -> np.ndarray:
-    import scipy.sparse as sp
-
-    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    e = np.concatenate([e, e[:, ::-1]])
-    A = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n_vertices, n_vertices))
-    A.data[:] = 1.0
+    A = vertex_adjacency(faces, n_vertices)
     deg = np.asarray(A.sum(axis=1)).ravel()
     for _ in range(iterations):
         values = 0.5 * values + 0.5 * (A @ values) / deg[:, None]

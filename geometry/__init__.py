@@ -7,7 +7,7 @@ sampling. Pure functions on arrays; shapes in the docstrings use the project's s
 """
 
 from mvtrack.geometry.image import mask_signed_distance, sample_bilinear
-from mvtrack.geometry.mesh import face_areas, face_normals, mesh_edges, vertex_normals
+from mvtrack.geometry.mesh import face_areas, face_normals, mesh_edges, vertex_adjacency, vertex_normals
 from mvtrack.geometry.rigid import nearest_rotation, rigid_damping, rotations_from_axis_angle, skew
 
 __all__ = [
@@ -15,6 +15,7 @@ __all__ = [
     "face_normals",
     "face_areas",
     "mesh_edges",
+    "vertex_adjacency",
     "mask_signed_distance",
     "sample_bilinear",
     "skew",

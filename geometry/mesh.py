@@ -1,11 +1,12 @@
-"""Triangle-mesh primitives: face normals and areas, vertex normals, the edge list."""
+"""Triangle-mesh primitives: face normals and areas, vertex normals, the edge list and graph."""
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from mvtrack.checks import check_array
 
-__all__ = ["face_normals", "face_areas", "vertex_normals", "mesh_edges"]
+__all__ = ["face_normals", "face_areas", "vertex_normals", "mesh_edges", "vertex_adjacency"]
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -73,3 +74,17 @@ def mesh_edges(faces: np.ndarray) -> np.ndarray:
     n = int(hi.max()) + 1
     key = np.unique(lo * n + hi)  # 1-D unique: much faster than unique(axis=0), same order
     return np.stack([key // n, key % n], axis=1)
+
+
+def vertex_adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """(V, V) symmetric 0/1 adjacency of the mesh's edge graph (canonical CSR: sorted indices).
+
+    Parameters
+    ----------
+    faces : (F, 3) int64
+    n_vertices : int
+        V (vertices in no face are rows of zeros).
+    """
+    e = mesh_edges(faces)
+    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n_vertices, n_vertices))
+    return (adj + adj.T).tocsr()

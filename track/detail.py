@@ -36,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from mvtrack.checks import check_array, check_int, check_positive
-from mvtrack.geometry import mesh_edges, vertex_normals
+from mvtrack.geometry import vertex_adjacency, vertex_normals
 from mvtrack.track.mesh import mean_edge_length
 from scipy.spatial import cKDTree
 
@@ -106,9 +106,7 @@ class DetailConfig:
 
 def _laplacian(faces: np.ndarray, n: int) -> sp.csr_matrix:
     """(n, n) graph Laplacian (degree minus adjacency) of the mesh's edges."""
-    e = mesh_edges(faces)
-    adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
-    adj = (adj + adj.T).tocsr()
+    adj = vertex_adjacency(faces, n)
     return (sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj).tocsr()
 
 

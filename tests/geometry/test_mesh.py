@@ -4,7 +4,7 @@ edges and areas are known in closed form."""
 import numpy as np
 import pytest
 import trimesh
-from mvtrack.geometry import face_areas, face_normals, mesh_edges, vertex_normals
+from mvtrack.geometry import face_areas, face_normals, mesh_edges, vertex_adjacency, vertex_normals
 
 
 def sphere(subdivisions=3):
@@ -54,3 +54,12 @@ def test_cube_areas_normals_and_edges():
     # Euler characteristic of a closed genus-0 surface: V - E + F = 2
     assert len(v) - len(e) + len(f) == 2
     assert mesh_edges(np.zeros((0, 3), np.int64)).shape == (0, 2)
+
+
+def test_vertex_adjacency_of_a_tetrahedron():
+    """Every pair of a tetrahedron's 4 vertices is an edge: adjacency = ones minus identity."""
+    f = np.array([[0, 1, 2], [0, 3, 1], [1, 3, 2], [0, 2, 3]])
+    a = vertex_adjacency(f, 5)  # vertex 4 is in no face
+    want = np.zeros((5, 5))
+    want[:4, :4] = 1 - np.eye(4)
+    assert np.array_equal(a.toarray(), want) and a.has_sorted_indices
