@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 from mvtrack.recon.fileio import read_json
+from mvtrack.recon.grid import VoxelGrid
 
 __all__ = ["frame_name", "SceneLayout", "RunLayout", "RunRecord", "FrameStatus"]
 
@@ -259,12 +260,13 @@ class RunRecord:
         return (self.state.get(stage) or {}).get("config")
 
     def recon_box(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The recon grid's box (world metres, the scene's volume of interest), or None."""
+        """The recon grid's box ``(volume_min, volume_max)`` (world metres, the scene's volume of
+        interest), or None."""
         grid = (self.state.get("recon") or {}).get("grid")
         if not grid:
             return None
-        lo = np.asarray(grid["origin"], dtype=float) - 0.5 * grid["spacing"]
-        return lo, lo + grid["spacing"] * np.asarray(grid["shape"], dtype=float)
+        g = VoxelGrid(np.asarray(grid["origin"], dtype=float), grid["spacing"], tuple(grid["shape"]))
+        return g.volume_min, g.volume_max  # the box a library user passes: (grid.volume_min, grid.volume_max)
 
     def frames(self, stage: str) -> list[FrameStatus]:
         """Per-frame statuses of ``stage`` (``"recon"`` or ``"track"``), sorted by frame."""
