@@ -45,6 +45,11 @@ def test_overlay_colours_false_positives_and_negatives(shifted):
     assert np.all(out[far] == 50)
     # the rendered outline is drawn
     assert np.count_nonzero(np.all(np.abs(out.astype(int) - OUTLINE_RGB) < 40, axis=2)) > 50
+    # geometry, not the rasteriser: the input is the sphere moved 8 cm along world +y; seen
+    # from +x looking at -x with z up, image right (+u) is world +y. So the false negatives
+    # (input only) lie on the +u side of the rendered disk and the false positives on its -u side
+    uc = np.nonzero(rendered)[1].mean()
+    assert np.nonzero(fn)[1].mean() > uc + 5 and np.nonzero(fp)[1].mean() < uc - 5
 
 
 def test_wireframe_marks_the_inside_only(shifted):
@@ -61,8 +66,21 @@ def test_wireframe_marks_the_inside_only(shifted):
 
 def test_overlay_without_image_draws_on_the_mask(shifted):
     cam, v, f, observed, _ = shifted
-    out, *_ = overlay_frame(cam, v, f, observed, wireframe=False)
+    out, _, rendered = overlay_frame(cam, v, f, observed, wireframe=False)
     assert out.shape == (120, 160, 3) and out.dtype == np.uint8
+    k = np.ones((7, 7), np.uint8)
+    # the input silhouette in light grey (110), the rest dark (35), away from outline and tints
+    far = cv2.dilate((rendered | observed).astype(np.uint8), k) == 0
+    core = cv2.erode((rendered & observed).astype(np.uint8), k) > 0
+    assert far.sum() > 1000 and core.sum() > 500
+    assert np.all(out[far] == 35) and np.all(out[core] == 110)
+    # the disagreements tinted over those greys (false negatives over 110, false positives over
+    # 35) where the outline drawn along the rendered edge does not lie below them
+    fp, fn = rendered & ~observed, observed & ~rendered
+    tint = 0.8
+    for sel, rgb, grey in ((fp, FP_RGB, 35), (fn, FN_RGB, 110)):
+        want = (tint * np.array(rgb) + (1 - tint) * grey).astype(np.uint8)
+        assert np.mean(np.all(np.abs(out[sel].astype(int) - want) <= 1, axis=1)) > 0.3
 
 
 def test_video_round_trip_and_atomicity(tmp_path, shifted):
@@ -87,9 +105,21 @@ def test_video_round_trip_and_atomicity(tmp_path, shifted):
 
 
 def test_contact_sheet_layout():
-    tiles = {(c, t): np.full((60, 80, 3), 10 * t, np.uint8) for c in ("a", "b") for t in (0, 5)}
-    sheet = contact_sheet(tiles, ["a", "b"], [0, 5], width=120, notes={("a", 0): "1.0%"})
-    assert sheet.shape[2] == 3 and sheet.shape[0] >= 2 * 90 and sheet.shape[1] >= 2 * 120
+    # tiles of known flat colours: where each lands is the layout (row = camera, column = frame)
+    value = {("a", 0): 60, ("a", 5): 120, ("b", 5): 200}  # ("b", 0) missing
+    tiles = {k: np.full((60, 80, 3), g, np.uint8) for k, g in value.items()}
+    sheet = contact_sheet(tiles, ["a", "b"], [0, 5], width=120, notes={("a", 5): "1.0%"})
+    th, left, top, gap = 90, 90, 28, 4  # 60x80 scaled to width 120; the sheet's margins
+    assert sheet.shape == (top + 2 * (th + gap), left + 2 * (120 + gap), 3)
+
+    def tile(row, col):
+        y, x = top + row * (th + gap), left + col * (120 + gap)
+        return sheet[y:y + th, x:x + 120]
+
+    assert np.all(tile(0, 0) == 60) and np.all(tile(1, 1) == 200)
+    assert np.all(tile(1, 0) == 24)  # a missing pair stays the sheet's dark background
+    noted = tile(0, 1)
+    assert np.any(noted[-20:, :60] != 120) and np.all(noted[:60] == 120)  # the note, bottom left only
     with pytest.raises(ValueError, match="no overlay"):
         contact_sheet({}, ["a"], [0])
 

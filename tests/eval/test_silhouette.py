@@ -1,7 +1,11 @@
+"""eval.silhouette against references that do not come from the rasteriser it scores with:
+analytic sphere outlines (the rim circle projected through the lens model and filled by
+OpenCV), and meshes filled triangle by triangle by OpenCV."""
+
+import cv2
 import numpy as np
 import pytest
 from mvtrack.eval.silhouette import SilhouetteTable, compare_masks, frame_scores
-from mvtrack.recon.raster import silhouette
 
 from tests.conftest import make_camera, sphere
 
@@ -49,15 +53,68 @@ def test_compare_masks_rejects_mismatched_shape():
         compare_masks(np.zeros((8, 8), bool), np.zeros((8, 9), bool))
 
 
-def test_truth_against_its_own_exact_masks_is_below_half_a_percent():
-    # the input masks are the exact silhouettes of the same mesh (distortion in half the
-    # cameras): the only possible difference is rasterisation, so 0.5% is generous
+SHIFT = 4  # cv2.fillPoly fixed-point bits: 1/16 px vertex precision
+
+
+def _fill(cam, polygons):
+    """(H, W) bool: OpenCV's fill of pixel-coordinate polygons (a rasteriser that is not ours).
+    OpenCV puts integer coordinates at pixel centres, as our convention does."""
+    img = np.zeros((cam.height, cam.width), np.uint8)
+    pts = [np.round(np.asarray(p) * (1 << SHIFT)).astype(np.int32) for p in polygons]
+    cv2.fillPoly(img, pts, 1, lineType=cv2.LINE_8, shift=SHIFT)
+    return img.astype(bool)
+
+
+def _inside(cam, outline):
+    """(H, W) bool: pixel centres inside a closed outline (matplotlib's exact point-in-polygon
+    test, a code path independent of ours)."""
+    from matplotlib.path import Path
+
+    vv, uu = np.mgrid[0:cam.height, 0:cam.width]
+    centres = np.stack([uu.ravel(), vv.ravel()], axis=1).astype(float)
+    return Path(outline).contains_points(centres).reshape(cam.height, cam.width)
+
+
+def _sphere_outline(cam, centre, radius, n=720):
+    """(n, 2) pixels of a sphere's outline: its rim circle (where the view rays graze it)
+    through the camera's lens model. The distortion maps the image one to one, so the
+    distorted outline is the outline of the distorted silhouette."""
+    o = cam.center
+    d = o - centre
+    dist = np.linalg.norm(d)
+    axis = d / dist
+    c_rim = centre + (radius**2 / dist**2) * d
+    r_rim = radius * np.sqrt(dist**2 - radius**2) / dist
+    e1 = np.cross(axis, [0.0, 0.0, 1.0] if abs(axis[2]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis, e1)
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)[:, None]
+    return cam.project(c_rim + r_rim * (np.cos(a) * e1 + np.sin(a) * e2))
+
+
+def _band_fraction(mask):
+    """Pixels within one pixel of the mask's outline, as a fraction of the mask: where two
+    correct rasterisations (pixel-centre rules, polygon vs circle) may disagree."""
+    k = np.ones((3, 3), np.uint8)
+    m = mask.astype(np.uint8)
+    band = cv2.dilate(m, k) != cv2.erode(m, k)
+    return band.sum() / mask.sum()
+
+
+def test_sphere_against_its_analytic_outline_through_distorted_lenses():
+    # the input masks: pixel centres inside the sphere's analytic outline (distortion in half
+    # the cameras). The rendered icosphere is inscribed in the sphere (chord sag at 4
+    # subdivisions: 0.2% of the radius, ~0.05 px here) and both test pixel centres, so they may
+    # differ only at the pixels whose centres fall in that thin ring: bounded by a tenth of the
+    # one-pixel outline band (0.3 px of ring width), and nearly all misses, not extras
     cams = _ring()
-    v, f = sphere(0.4, center=(0.1, -0.05, 1.0), subdivisions=3)
-    masks = [silhouette(c, v, f) for c in cams]
-    scores = frame_scores(cams, v, f, masks)
-    assert all(s.input_px > 1000 for s in scores)  # the subject is well inside every view
-    assert max(s.error for s in scores) <= 0.005
+    centre, rho = np.array([0.1, -0.05, 1.0]), 0.4
+    v, f = sphere(rho, center=tuple(centre), subdivisions=4)
+    masks = [_inside(c, _sphere_outline(c, centre, rho)) for c in cams]
+    for c, m, s in zip(cams, masks, frame_scores(cams, v, f, masks)):
+        assert s.input_px > 1000  # the subject is well inside every view
+        assert s.error <= 0.1 * _band_fraction(m), (c.name, s.error, _band_fraction(m))
+        assert s.fp_px <= 2  # the inscribed polygon is smaller: misses, not extras
 
 
 @pytest.mark.parametrize("r2_over_r", [0.8, 0.9, 1.1, 1.25])
@@ -86,15 +143,18 @@ def test_sphere_against_drawn_circle_gives_analytic_error(r2_over_r):
 
 def test_error_grows_with_translation():
     cams = _ring()
-    v, f = sphere(0.4, center=(0.0, 0.0, 1.0), subdivisions=3)
-    masks = [silhouette(c, v, f) for c in cams]
+    centre, rho = np.array([0.0, 0.0, 1.0]), 0.4
+    v, f = sphere(rho, center=tuple(centre), subdivisions=4)
+    masks = [_inside(c, _sphere_outline(c, centre, rho)) for c in cams]
     direction = np.array([1.0, 0.5, 0.3]) / np.linalg.norm([1.0, 0.5, 0.3])
-    shifts = [0.0, 0.01, 0.02, 0.04, 0.08, 0.16]  # metres
+    shifts = [0.0, 0.02, 0.04, 0.08, 0.16]  # metres; 2 cm is ~1.3 px at this scale
     errors = np.array([[s.error for s in frame_scores(cams, v + d * direction, f, masks)] for d in shifts])
-    assert errors[0].max() == 0.0
-    # every camera sees a non-decreasing error, the mean over cameras grows strictly
-    assert np.all(np.diff(errors, axis=0) >= 0)
+    assert errors[0].max() < 0.01  # the chord-sag ring alone (see the test above)
+    # every camera sees a non-decreasing error (up to that ring), the mean grows strictly
+    assert np.all(np.diff(errors, axis=0) >= -0.01)
     assert np.all(np.diff(errors.mean(axis=1)) > 0)
+    # a shift by the sphere's whole radius leaves about a third of the disk uncovered or more
+    assert errors[-1].mean() > 0.25
 
 
 def test_table_summary_names_worst_pair_and_skips_undefined():
@@ -114,20 +174,31 @@ def test_table_summary_names_worst_pair_and_skips_undefined():
     assert len(list(table.rows())) == 4
 
 
-def test_dancer_against_its_own_masks_through_png_files(tmp_path):
-    # the synthetic dancer (5k vertices, arms and legs thinner than a few pixels at this size)
-    # against its exact masks stored as PNG and read back: rasterisation and file I/O only
+def test_dancer_against_opencv_filled_triangles_through_png_files(tmp_path):
+    # the synthetic dancer (5k vertices, arms and legs a few pixels thick at this size) against
+    # masks made by another rasteriser, OpenCV filling every projected triangle, stored as PNG
+    # and read back. Triangles here are ~1 px, so their straight edges follow the distorted
+    # outline to well under a pixel: the two may disagree only in the one-pixel outline band,
+    # never in a limb's interior or by a missing part
     from mvtrack.data_synth.scenes import make_scene
     from mvtrack.recon.fileio import read_mask, write_png
 
     truth = make_scene("dancer", n_frames=2)
     cams = _ring(n=4, size=(200, 150), f=150.0)
+    k = np.ones((3, 3), np.uint8)
     for t in range(truth.n_frames):
+        v = truth.vertices[t]
         masks = []
         for c in cams:
             path = tmp_path / f"{c.name}_{t}.png"
-            write_png(path, silhouette(c, truth.vertices[t], truth.faces))
+            write_png(path, _fill(c, list(c.project(v)[truth.faces])))
             masks.append(read_mask(path, shape=(c.height, c.width)))
-        scores = frame_scores(cams, truth.vertices[t], truth.faces, masks)
-        assert all(s.input_px > 500 for s in scores)
-        assert max(s.error for s in scores) <= 0.005
+        for c, m, s in zip(cams, masks, frame_scores(cams, v, truth.faces, masks)):
+            assert s.input_px > 500
+            assert s.error <= _band_fraction(m), (c.name, s.error)
+            # every disagreeing pixel lies on the reference's outline band
+            band = cv2.dilate(m.astype(np.uint8), k) != cv2.erode(m.astype(np.uint8), k)
+            from mvtrack.recon.raster import silhouette  # only to locate the disagreeing pixels
+
+            rendered = silhouette(c, v, truth.faces)
+            assert not np.any((rendered ^ m) & ~band), c.name

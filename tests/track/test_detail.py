@@ -1,4 +1,5 @@
-"""Per-frame surface detail (track.detail): smoke, shapes, bad input, correctness on spheres."""
+"""Per-frame surface detail (track.detail) against known truth: concentric spheres (the target
+radius), a turned ellipsoid (the turned tip), a far target (no motion); bad input."""
 
 from __future__ import annotations
 
@@ -127,11 +128,14 @@ def test_smoothness_limits_a_single_vertex_spike():
     assert rise(sharp) > 0.01 and rise(smooth) < 0.5 * rise(sharp)
 
 
-def test_class_and_function_agree():
+def test_the_reusable_step_lands_on_each_frames_own_sphere():
+    """``SurfaceDetail`` keeps the mesh's Laplacian between frames: each call must still follow
+    that call's target alone (known truth: the target radius), not the previous frame's."""
     v, f = _sphere(0.30, 3)
-    tv, tn = _target(0.31)
-    step = SurfaceDetail(f, len(v), mean_edge_length(v, f))
-    assert np.allclose(step(v, tv, tn), surface_detail(v, f, tv, tn), atol=1e-9)
+    step = SurfaceDetail(f, len(v), mean_edge_length(v, f), config=CONVERGED)
+    for radius in (0.32, 0.285, 0.31):
+        out = step(v, *_target(radius))
+        assert np.abs(_radius(out) - radius).max() < 1e-3  # the chord sag bound of the test above
 
 
 def test_carry_offsets_rotates_with_the_patch():
