@@ -1,4 +1,10 @@
-"""Fuzzing the readers of user files: any input loads or raises the project's own error type.
+"""Fuzzing the readers of user files: any input loads or raises the project's own error type,
+and whatever loads satisfies what the rest of the pipeline assumes of it (checked here on the
+parsed values, independently of the reader's own checks): cameras with a positive image size,
+an upper-triangular K with positive focal lengths, a rotation R, finite t and 5 distortion
+coefficients, unique names; meshes with finite (V, 3) float64 vertices and (F, 3) int64 faces
+indexing them; point clouds with finite points and unit normals; scenes whose frames have the
+calibration's size.
 
 Hypothesis runs with a fixed seed (derandomize) and a bounded example count, so the suite is
 deterministic and quick; a hang would trip the per-example deadline.
@@ -23,6 +29,34 @@ json_values = st.recursive(
     max_leaves=20,
 )
 
+def assert_valid_cameras(cams):
+    assert len(cams) >= 1
+    names = [c.name for c in cams]
+    assert len(set(names)) == len(names) and all(isinstance(n, str) and n and "/" not in n for n in names)
+    for c in cams:
+        assert isinstance(c.width, int) and isinstance(c.height, int) and c.width > 0 and c.height > 0
+        K, R, t, d = (np.asarray(x, dtype=float) for x in (c.K, c.R, c.t, c.dist))
+        assert K.shape == (3, 3) and R.shape == (3, 3) and t.shape == (3,) and d.shape == (5,)
+        assert np.all(np.isfinite(K)) and np.all(np.isfinite(R)) and np.all(np.isfinite(t)) and np.all(np.isfinite(d))
+        assert K[0, 0] > 0 and K[1, 1] > 0 and K[1, 0] == 0 and np.allclose(K[2], [0, 0, 1])
+        assert np.abs(R @ R.T - np.eye(3)).max() < 1e-5 and np.linalg.det(R) > 0
+        # a point 1 m in front of the camera projects to a finite pixel
+        ahead = c.center + R[2]
+        assert np.all(np.isfinite(c.project(ahead[None])))
+
+
+def assert_valid_mesh(v, f):
+    assert v.ndim == 2 and v.shape[1] == 3 and v.dtype == np.float64 and np.all(np.isfinite(v))
+    assert f.ndim == 2 and f.shape[1] == 3 and f.dtype == np.int64
+    assert f.size == 0 or (f.min() >= 0 and f.max() < len(v))
+
+
+def assert_valid_points(p, n):
+    assert p.shape == n.shape and p.ndim == 2 and p.shape[1] == 3
+    assert np.all(np.isfinite(p)) and np.all(np.isfinite(n))
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-3)
+
+
 GOOD = {"name": "cam00", "width": 64, "height": 48, "K": [[50, 0, 31.5], [0, 50, 23.5], [0, 0, 1]],
         "dist": [0, 0, 0, 0, 0], "R": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "t": [0, 0, 2]}
 
@@ -33,9 +67,10 @@ def test_calibration_any_json(tmp_path_factory, doc):
     p = tmp_path_factory.mktemp("c") / "calibration.json"
     p.write_text(json.dumps(doc))
     try:
-        read_calibration(p)
+        cams = read_calibration(p)
     except InputError:
-        pass
+        return
+    assert_valid_cameras(cams)
 
 
 @FUZZ
@@ -48,7 +83,10 @@ def test_calibration_one_mutated_field(tmp_path_factory, field, value):
         cams = read_calibration(p)
     except InputError:
         return
-    assert np.all(np.isfinite(cams[0].K))  # whatever loads is a valid camera
+    assert_valid_cameras(cams)
+    if field != "name":  # the unmutated fields come through as written
+        for key in set(GOOD) - {field, "name", "dist"}:
+            assert np.allclose(np.asarray(getattr(cams[0], key), float), np.asarray(GOOD[key], float))
 
 
 @FUZZ
@@ -57,9 +95,22 @@ def test_calibration_any_bytes(tmp_path_factory, data):
     p = tmp_path_factory.mktemp("c") / "calibration.json"
     p.write_bytes(data)
     try:
-        read_calibration(p)
+        cams = read_calibration(p)
     except InputError:
-        pass
+        return
+    assert_valid_cameras(cams)
+
+
+def test_calibration_checks_catch_a_bad_camera():
+    """The validity checks above can fail: a reflection for R is not a rotation."""
+    from types import SimpleNamespace
+
+    import pytest
+
+    bad = SimpleNamespace(name="c", width=4, height=4, K=np.eye(3), R=np.diag([1.0, 1.0, -1.0]),
+                          t=np.zeros(3), dist=np.zeros(5), center=np.zeros(3), project=lambda x: x[:, :2])
+    with pytest.raises(AssertionError):
+        assert_valid_cameras([bad])
 
 
 def _ply_bytes(tmp_path) -> bytes:
@@ -80,11 +131,14 @@ def test_mesh_reader_corrupted_ply(tmp_path_factory, cut, flips):
             data[pos] = byte
     p = tmp / "bad.ply"
     p.write_bytes(bytes(data[: len(data) - cut]))
-    for reader in (read_mesh, read_points):
-        try:
-            reader(p)
-        except InputError:
-            pass
+    try:
+        assert_valid_mesh(*read_mesh(p))
+    except InputError:
+        pass
+    try:
+        assert_valid_points(*read_points(p))
+    except InputError:
+        pass
 
 
 @FUZZ
@@ -93,9 +147,10 @@ def test_mesh_reader_any_text(tmp_path_factory, text):
     p = tmp_path_factory.mktemp("m") / "x.ply"
     p.write_text("ply\n" + text)
     try:
-        read_mesh(p)
+        v, f = read_mesh(p)
     except InputError:
-        pass
+        return
+    assert_valid_mesh(v, f)
 
 
 # --- the scene-directory loader: random trees of plausible names with random contents ---------
@@ -133,10 +188,13 @@ def test_scene_loader_any_tree(tmp_path_factory, files):
         scene = Scene.open(root)
     except InputError:
         return
-    try:  # whatever opens must read its first frame or fail with our error
+    try:  # whatever opens has valid cameras, and reads its first frame at their size or fails with our error
+        assert_valid_cameras(scene.cameras)
+        assert scene.n_frames >= 1
         for cam in scene.cameras:
             if scene.has_frames:
-                scene.frame(cam.name, 0)
+                img = scene.frame(cam.name, 0)
+                assert img.shape == (cam.height, cam.width, 3) and img.dtype == np.uint8
     except InputError:
         pass
     finally:

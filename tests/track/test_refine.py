@@ -16,10 +16,9 @@ from mvtrack.checks import EmptyResultError, config_from_dict, config_to_dict
 from mvtrack.data_synth.degrade import apply_occluder_mask, make_occluder, mask_noise
 from mvtrack.data_synth.rigs import ring_rig
 from mvtrack.data_synth.scenes import make_scene
-from mvtrack.recon.camera import Camera
 from mvtrack.recon.raster import rasterize, silhouette
 from mvtrack.track import Motions, Reference, Tracker
-from mvtrack.track.refine import RefineConfig, SilhouetteCamera, refine_silhouettes, signed_distance
+from mvtrack.track.refine import RefineConfig, refine_silhouettes, signed_distance
 
 from tests.track.synth import sample_points
 
@@ -68,11 +67,6 @@ def silhouette_errors(cameras, vertices, faces, masks) -> np.ndarray:
 
 def mean_vertex_error(vertices: np.ndarray, truth: np.ndarray) -> float:
     return float(np.linalg.norm(vertices - truth, axis=1).mean())
-
-
-def test_recon_camera_satisfies_the_protocol(setup):
-    _, _, cameras = setup
-    assert isinstance(cameras[0], Camera) and isinstance(cameras[0], SilhouetteCamera)
 
 
 def test_signed_distance_has_its_zero_level_on_the_boundary():
@@ -181,12 +175,15 @@ def test_bad_inputs_are_refused(setup):
 def test_track_stage_refines_keeps_the_em_meshes_and_eval_reads_both(tmp_path):
     """The pipeline wiring: ``[refine] enabled`` in the track stage writes the refined meshes to
     track/, the EM meshes to track_em/, per-frame before/after statistics, and seeds the next
-    frame with the refined motions (4 cameras 160x120, 3 frames: the smoke test's scene)."""
+    frame with the refined motions (4 cameras 160x120, 3 frames: the smoke test's scene; the
+    surface detail off, so track/ holds the refinement's own result)."""
     import dataclasses
 
     from mvtrack.eval.io import mesh_dir, mesh_frames
-    from mvtrack.recon.fileio import load_npz
-    from mvtrack.recon.layout import RunLayout
+    from mvtrack.eval.silhouette import compare_masks
+    from mvtrack.recon.calibration import read_calibration
+    from mvtrack.recon.fileio import load_npz, read_mask
+    from mvtrack.recon.layout import RunLayout, SceneLayout
     from mvtrack.recon.meshio import read_mesh
 
     from mvtrack.pipeline import run_pipeline
@@ -194,20 +191,34 @@ def test_track_stage_refines_keeps_the_em_meshes_and_eval_reads_both(tmp_path):
 
     write_tiny_scene(tmp_path / "scene", n_frames=3)
     cfg = tiny_config()
-    cfg = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine, enabled=True))
+    cfg = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine, enabled=True),
+                              detail=dataclasses.replace(cfg.detail, enabled=False))
     out = run_pipeline(tmp_path / "scene", tmp_path / "run", cfg, workers=1, stages=("recon", "track"))
     frames = out["track"]["frames"]
     lay = RunLayout(tmp_path / "run")
+    cams = read_calibration(SceneLayout(tmp_path / "scene").calibration)
     assert mesh_frames(mesh_dir(lay.root, tmp_path / "scene", "track_em")) == [0, 1, 2]
+
+    def errors(v, f, t):  # eval's measure against the run's silhouettes, not the refinement's own
+        return np.array([compare_masks(silhouette(c, v, f), read_mask(lay.silhouette(c.name, t),
+                                                                     shape=(c.height, c.width))).error
+                         for c in cams])
+
+    total_em = total_refined = 0.0
     for t in range(3):
         rec = frames[f"{t:06d}"]["refine"]
-        before, after = rec["silhouette_error_before"], rec["silhouette_error_after"]
-        # refinement never keeps a step that raises the (weighted) error; medians follow here
-        assert after["median"] <= before["median"] and set(rec["camera_weights"]) == {
-            "cam00", "cam01", "cam02", "cam03"}
+        assert set(rec["camera_weights"]) == {"cam00", "cam01", "cam02", "cam03"}
         v_ref, f_ref = read_mesh(lay.track_mesh(t))
         v_em, f_em = read_mesh(lay.root / "track_em" / f"{t:06d}.ply")
-        assert np.array_equal(f_ref, f_em) and v_ref.shape == v_em.shape
+        assert np.array_equal(f_ref, f_em)
+        e_em, e_ref = errors(v_em, f_em, t), errors(v_ref, f_ref, t)
+        # the files hold what the record says (float32 PLY vs float64 in the stage: a pixel or so)
+        assert np.median(e_ref) == pytest.approx(rec["silhouette_error_after"]["median"], abs=0.01)
+        assert np.median(e_em) == pytest.approx(rec["silhouette_error_before"]["median"], abs=0.01)
+        assert np.median(e_ref) <= np.median(e_em) + 1e-9
+        total_em, total_refined = total_em + e_em.sum(), total_refined + e_ref.sum()
         st = load_npz(lay.track_dir / "state" / f"{t:06d}.npz")
         assert np.allclose(st["vertices"], v_ref, atol=1e-5) and "em_rotations" in st
+    # the refinement did something: the refined meshes fit the silhouettes better overall
+    assert total_refined < total_em, (total_refined, total_em)
     assert out["track"]["config"]["refine"]["enabled"] is True
