@@ -5,10 +5,10 @@ The synthetic dancer (data_synth) seen by 8 cameras at 640x480 on a ring; exact 
 volume (``scene``: the scene's tight box, as ``mvtrack recon`` uses; ``cube``: the cube around
 it, so that 128 means 128³ voxels) and frame:
 
-- ours: ``recon.hull.reconstruct`` (octree carving + fused signed distance + marching cubes +
-  vertices snapped onto the field + cleanup + normals + 10k oriented points, no decimation),
-  wall time per frame; the same without snapping (``snap_iterations=0``: ``*_no_snap``) for
-  what snapping costs and gains;
+- ours: ``recon.hull.reconstruct`` with the default ``MeshingConfig`` (octree carving + fused
+  signed distance + marching cubes + cleanup + normals + 10k oriented points, no decimation,
+  no snapping), wall time per frame; the same with the vertices snapped onto the field
+  (``snap_iterations=2``, off by default: ``*_snapped``) for what snapping costs and gains;
 - Open3D: ``VoxelGrid.create_dense`` + ``carve_silhouette`` per camera on the same masks and the
   same voxel grid, wall time per frame;
 - IoU against the truth voxelised on the same grid (voxel centres inside the true mesh): our
@@ -190,12 +190,13 @@ def main() -> int:
                 "iou_open3d",
                 "sil_err_max",
                 "hull_to_truth_mm",
-                "ours_s_no_snap",
-                "iou_mesh_no_snap",
-                "sil_err_max_no_snap",
+                "ours_s_snapped",
+                "iou_mesh_snapped",
+                "sil_err_max_snapped",
             )
         }
-        no_snap = MeshingConfig(snap_iterations=0)
+        snapped = MeshingConfig(snap_iterations=2)
+        assert snapped != meshing, "the snapped variant must differ from the default"
         repeat = args.repeat if res <= 128 else 1
         for t in frames:
             wall, hull = fastest(repeat, reconstruct, cams, masks[t], grid, carving=carving, meshing=meshing,
@@ -212,11 +213,11 @@ def main() -> int:
             acc["iou_open3d"].append(iou(occ_o3d, gt))
             acc["sil_err_max"].append(worst_silhouette_error(cams, masks[t], hull))
             acc["hull_to_truth_mm"].append(1000 * cKDTree(dense[t]).query(hull.points)[0].mean())
-            wall, plain = fastest(repeat, reconstruct, cams, masks[t], grid, carving=carving, meshing=no_snap,
-                                  frame=t)
-            acc["ours_s_no_snap"].append(wall)
-            acc["iou_mesh_no_snap"].append(iou(voxelize(plain.vertices, plain.faces, grid), gt))
-            acc["sil_err_max_no_snap"].append(worst_silhouette_error(cams, masks[t], plain))
+            wall, snap = fastest(repeat, reconstruct, cams, masks[t], grid, carving=carving, meshing=snapped,
+                                 frame=t)
+            acc["ours_s_snapped"].append(wall)
+            acc["iou_mesh_snapped"].append(iou(voxelize(snap.vertices, snap.faces, grid), gt))
+            acc["sil_err_max_snapped"].append(worst_silhouette_error(cams, masks[t], snap))
         row = {
             "resolution": res,
             "volume": vol_name,
@@ -243,7 +244,9 @@ def main() -> int:
         "target_s_per_frame_128": 0.3,
         "meets_time_target": None if at128 is None else at128["ours_s"] <= 0.3,
         "iou_higher_than_open3d": all(r["iou_mesh"] > r["iou_open3d"] for r in rows),
-        "snapping_iou_not_worse": all(r["iou_mesh"] >= r["iou_mesh_no_snap"] - 1e-4 for r in rows),
+        # measured, not asserted: snapping is off by default for the tracker's sake (docs/recon.md)
+        "snapping_iou_gain_max": max(r["iou_mesh_snapped"] - r["iou_mesh"] for r in rows),
+        "snapping_sil_err_change_max": max(r["sil_err_max_snapped"] - r["sil_err_max"] for r in rows),
         "cpu": platform.processor() or platform.machine(),
         "load_average_at_start": load,  # other jobs on the machine inflate the times
         "results": rows,

@@ -1,8 +1,11 @@
 """``mvtrack demo [OUT]``: synthesise the built-in scene and run the whole pipeline on it.
 
-The scene is the dancer with floor shadows, filmed by a ring of cameras and written as videos
-with clean plates; the pipeline segments those videos itself (the given masks are not used), so
-the demo exercises every stage a user's footage would. Sized to take about a minute on 2 cores.
+The scene is the dancer with full-strength floor shadows (darker than the segmentation's shadow
+test rejects, so some become false floor geometry), filmed by 8 cameras at 640x480 and written
+as videos with clean plates; the pipeline segments those videos itself (the given masks are not
+used), so the demo exercises every stage a user's footage would. 80 frames (3.2 s) cover the
+dance's hard part: the arms swing in, cross in front of the chest (frames 40-60) and uncross.
+The default preset, as ``mvtrack run`` uses it. About 3 minutes on 2 cores (README).
 """
 
 from __future__ import annotations
@@ -21,34 +24,45 @@ from mvtrack.summary import pipeline_summary
 
 EXAMPLES = """examples:
   mvtrack demo                  writes demo_run/scene and demo_run/run
-  mvtrack demo /tmp/demo --frames 60 --cameras 8 --resolution 640x480
+  mvtrack demo /tmp/demo --frames 30 --resolution 320x240   quicker, stops before the arms cross
 Run again to reuse the scene and resume the run.
 """
 
-DEGRADE = "shadows=0.6"
+DEGRADE = "shadows=1"  # full strength: the shadow test no longer rejects them all
+FRAMES = 80  # 3.2 s at 25 fps: arms crossed from 1.6 s to 2.4 s, uncrossed by 3.2 s
+CROSSING = (40, 60)  # frames with the arms crossed in front of the chest
 
 
 def add_parser(sub, parents):
     p = sub.add_parser("demo", parents=parents, help="synthesise the built-in dancer and run everything on it",
                        description=__doc__, epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("out", nargs="?", default="demo_run", help="output directory (default demo_run)")
-    p.add_argument("--frames", type=int, default=30, help="frames (default 30)")
+    p.add_argument("--frames", type=int, default=FRAMES,
+                   help=f"frames (default {FRAMES}: through the arm crossing, frames {CROSSING[0]}-{CROSSING[1]})")
     p.add_argument("--cameras", type=int, default=8, help="cameras on a ring (default 8)")
-    p.add_argument("--resolution", default="320x240", help="WxH of every camera (default 320x240)")
+    p.add_argument("--resolution", default="640x480", help="WxH of every camera (default 640x480)")
     p.add_argument("--workers", type=int, help="local processes (default: all cores)")
     p.set_defaults(func=run)
     return p
 
 
 def demo_config():
-    """The demo's pipeline config: the fast preset, segmentation from the videos and clean plates."""
-    cfg = load_config(preset="fast")
-    return dataclasses.replace(
-        cfg,
-        segmentation=dataclasses.replace(cfg.segmentation, method="plate"),
-        carving=dataclasses.replace(cfg.carving, resolution=96),
-        sequence=dataclasses.replace(cfg.sequence, reference_vertices=3000),
-    )
+    """The demo's pipeline config: the default preset, segmentation from the videos and plates
+    (the only change: the synthetic scene's own masks would otherwise be used)."""
+    cfg = load_config(preset="default")
+    return dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="plate"))
+
+
+def demo_header(frames: int, cameras: int, size: tuple[int, int]) -> str:
+    """What the demo ran, printed above the pipeline summary."""
+    covers = (f"covers the arm crossing (frames {CROSSING[0]}-{CROSSING[1]})" if frames > CROSSING[1]
+              else f"stops at frame {frames - 1}, before the arms uncross (frames {CROSSING[0]}-{CROSSING[1]} "
+              f"crossed; {FRAMES} frames cover it)")
+    return (f"demo: dancer, frames 0-{frames - 1}, {cameras} cameras {size[0]}x{size[1]}, {DEGRADE}, "
+            f"default preset, segmentation from the videos and plates; {covers}.\n"
+            "The silhouette error below is against our own segmentation, which keeps much of the "
+            "full-strength floor shadows\nas foreground (false positives below the feet; the hull is "
+            "clipped at the floor): judge the mesh by the ground-truth rows.")
 
 
 def synth_demo_scene(scene_dir: Path, *, frames: int, cameras: int, size: tuple[int, int],
@@ -88,5 +102,6 @@ def run(args) -> int:
     synth_demo_scene(scene_dir, frames=args.frames, cameras=args.cameras, size=size, workers=args.workers)
     result = run_pipeline(scene_dir, run_dir, demo_config(), workers=args.workers)
     if not args.quiet:
+        print(demo_header(args.frames, args.cameras, size))
         print(pipeline_summary(result))
     return 0
