@@ -6,6 +6,9 @@ each drawn with the project's rasteriser (flat grey / vertex colours, lit by the
 and cropped to the subject.
 
 Usage: ``python bench/readme_picture.py [RUN] [--camera cam01] [--frame 15] [--out docs/img/result.png]``
+
+The committed picture: ``mvtrack demo demo640 --resolution 640x480`` (30 frames, 8 cameras),
+``mvtrack export demo640/run``, then ``python bench/readme_picture.py demo640/run``.
 """
 
 from __future__ import annotations
