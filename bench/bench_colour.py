@@ -21,13 +21,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from mvtrack.data_synth.render import Light, render_view, shade_objects
 from mvtrack.data_synth.rigs import ring_rig
 from mvtrack.data_synth.scenes import make_scene
-from mvtrack.exports import write_glb, write_usd
 from mvtrack.recon import colour as col
 from mvtrack.recon.raster import Fragments
+
+from mvtrack.exports import write_glb, write_usd
 
 
 def renderer_colour(truth, cam, t):

@@ -17,15 +17,15 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-
 from mvtrack.eval.io import resolve_scene
-from mvtrack.exports import load_run_sequence, run_colour
 from mvtrack.recon.fileio import write_png
 from mvtrack.recon.layout import RunLayout
 from mvtrack.recon.mesh import vertex_normals
 from mvtrack.recon.meshio import read_mesh
 from mvtrack.recon.raster import rasterize
 from mvtrack.recon.scene import Scene
+
+from mvtrack.exports import load_run_sequence, run_colour
 
 
 def draw(cam, vertices, faces, colours, background):
