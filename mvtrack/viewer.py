@@ -7,7 +7,8 @@ Entities, on the ``frame`` timeline (sequence = frame number):
   ``world/cameras/<cam>/image``, its ``Pinhole`` (OpenCV axes, RDF) with the video frame
   (JPEG-encoded) and, at ``.../image/silhouette``, the input silhouette (``SegmentationImage``).
 - ``world/hull``: the frame's visual hull (``recon/NNNNNN.ply``).
-- ``world/tracked``: the tracked mesh, faces logged once (static), points and vertex colours per frame.
+- ``world/tracked``: the tracked mesh, faces logged once (static), points, normals and vertex
+  colours per frame.
 - ``world/truth``: the ground-truth mesh, when the scene has ``gt/meshes``.
 - ``silhouette_error/<cam>``: the tracked mesh's silhouette error in percent
   (``eval/silhouette_error.csv``), one time series per camera.
@@ -91,6 +92,7 @@ def record_run(rec, run_root: str | Path, scene, *, seq: RunSequence | None, hul
     import rerun as rr
 
     from mvtrack.eval.io import find_mask_source
+    from mvtrack.recon.mesh import vertex_normals
     from mvtrack.recon.meshio import read_mesh
 
     layout = RunLayout(run_root)
@@ -152,11 +154,12 @@ def record_run(rec, run_root: str | Path, scene, *, seq: RunSequence | None, hul
             if (t, cam.name) in errors and np.isfinite(errors[(t, cam.name)]):
                 log(f"silhouette_error/{cam.name}", rr.Scalars(100.0 * errors[(t, cam.name)]))
         if t in hulls:
-            hv, hf = read_mesh(layout.recon_mesh(t))
+            hv, hf, hn = read_mesh(layout.recon_mesh(t), with_normals=True)
             log("world/hull", rr.Mesh3D(vertex_positions=hv.astype(np.float32), triangle_indices=hf.astype(np.uint32),
-                                        albedo_factor=[120, 170, 255, 90]))
+                                        vertex_normals=hn.astype(np.float32), albedo_factor=[120, 170, 255, 90]))
         if seq is not None:
-            fields = {"vertex_positions": seq.vertices[i].astype(np.float32)}
+            fields = {"vertex_positions": seq.vertices[i].astype(np.float32),
+                      "vertex_normals": vertex_normals(seq.vertices[i], seq.faces).astype(np.float32)}
             if colours is not None:
                 fields["vertex_colors"] = to_uint8(colours.colours[i])
             log("world/tracked", rr.Mesh3D.from_fields(**fields))
