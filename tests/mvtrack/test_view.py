@@ -105,3 +105,19 @@ def test_logged_cameras_project_like_ours(recording):
         x = (pts - C) @ world_from_cam  # world_from_cam^T (p - C): camera coordinates
         uv = (x @ K.T)[:, :2] / x[:, 2:3]
         assert np.abs(uv - (cam.project(pts) + 0.5)).max() < 1e-3
+
+
+def test_a_run_without_track_or_eval_shows_the_hulls(recording, capsys):
+    import shutil
+
+    from mvtrack.cli import main
+
+    truth, rig, run, root = recording
+    bare = root / "recon_only"
+    shutil.copytree(run, bare, ignore=shutil.ignore_patterns("track", "eval", "export"))
+    assert main(["view", str(bare), "--save", str(root / "bare.rrd")]) == 0
+    out = capsys.readouterr().out
+    assert "no silhouette error series" in out and "eval/silhouette_error.csv missing" in out
+    cols = _columns(root / "bare.rrd")
+    assert "/world/tracked" not in cols
+    assert sorted(f for f, _ in cols["/world/hull"]["Mesh3D:vertex_positions"]) == list(range(N_FRAMES))
