@@ -10,17 +10,17 @@ sub-voxel accuracy since ``D_c`` is interpolated bilinearly. It is evaluated onl
 voxels around the carved boundary; elsewhere only its sign matters and it is clamped.
 
 Marching cubes interpolates the field linearly between voxel centres, which cuts the creases
-and curved outlines of a min of distances (inward); ``snap_to_zero_level`` then moves every
-vertex along its normal onto the zero level of the continuous field. ``tolerance_px`` raises
-every distance image by that many pixels (a hull tolerant to calibration error).
+and curved outlines of a min of distances slightly inward (snapping the vertices onto the
+continuous field was measured and left out: docs/recon.md). ``tolerance_px`` raises every
+distance image by that many pixels (a hull tolerant to calibration error).
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 import scipy.ndimage as ndi
 from mvtrack.checks import EmptyResultError, check_array, check_positive
+from mvtrack.geometry import face_areas, mask_signed_distance, sample_bilinear
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.carve import NEAR, project_points
 from mvtrack.recon.config import MeshingConfig
@@ -30,71 +30,13 @@ from scipy.sparse.csgraph import connected_components
 from skimage.measure import marching_cubes
 
 __all__ = [
-    "signed_distance_image",
     "fused_distance",
     "hull_surface",
-    "snap_to_zero_level",
     "dilate_silhouettes",
     "clean_mesh",
-    "vertex_normals",
     "simplify",
     "sample_points",
 ]
-
-
-def signed_distance_image(mask: np.ndarray, *, margin: int | None = None) -> np.ndarray:
-    """(H, W) float32 signed distance to the silhouette boundary, in pixels.
-
-    Positive inside, negative outside; pixels next to the boundary get +-0.5 so that the zero
-    crossing lies on the pixel edge. Parts of the image border are not boundaries.
-
-    Parameters
-    ----------
-    mask : (H, W) bool
-    margin : int, optional
-        Only distances up to ``margin`` pixels are needed: the transform runs on the
-        silhouette's bounding box grown by ``margin + 1`` (exact there, as the nearest pixel of
-        the other class always lies inside it) and farther pixels get ``-(margin + 0.5)``.
-    """
-    m = check_array(mask, "mask", shape=(None, None), dtype=bool)
-    H, W = m.shape
-    rows = np.flatnonzero(m.any(axis=1))
-    if rows.size == 0:
-        return np.full(m.shape, -1e6, dtype=np.float32)
-    if m.all():
-        return np.full(m.shape, 1e6, dtype=np.float32)
-    if margin is None:
-        return _signed_distance(m)
-    cols = np.flatnonzero(m.any(axis=0))
-    g = int(margin) + 1
-    r0, r1 = max(rows[0] - g, 0), min(rows[-1] + g + 1, H)
-    c0, c1 = max(cols[0] - g, 0), min(cols[-1] + g + 1, W)
-    out = np.full(m.shape, -(margin + 0.5), dtype=np.float32)
-    out[r0:r1, c0:c1] = _signed_distance(m[r0:r1, c0:c1])
-    return out
-
-
-def _signed_distance(m: np.ndarray) -> np.ndarray:
-    u8 = m.astype(np.uint8)
-    if u8.all():  # a crop inside the silhouette: no boundary within reach
-        return np.full(m.shape, 1e6, dtype=np.float32)
-    d_in = cv2.distanceTransform(u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    d_out = cv2.distanceTransform(1 - u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return np.where(m, d_in - 0.5, 0.5 - d_out).astype(np.float32)
-
-
-def _bilinear(img: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    H, W = img.shape
-    u = np.clip(u, 0, W - 1)
-    v = np.clip(v, 0, H - 1)
-    u0 = np.minimum(np.floor(u).astype(np.int64), W - 2)
-    v0 = np.minimum(np.floor(v).astype(np.int64), H - 2)
-    du, dv = u - u0, v - v0
-    flat = img.ravel()
-    i = v0 * W + u0
-    top = flat[i] * (1 - du) + flat[i + 1] * du
-    bot = flat[i + W] * (1 - du) + flat[i + W + 1] * du
-    return top * (1 - dv) + bot * dv
 
 
 def fused_distance(
@@ -113,7 +55,7 @@ def fused_distance(
     ----------
     cameras : list of C Camera
     distance_images : list of C (H_c, W_c) float32
-        ``signed_distance_image`` of each camera's silhouette (pixels).
+        ``geometry.mask_signed_distance`` of each camera's silhouette (pixels).
     x, y, z : (N,) float64
         World coordinates of the points (metres).
     max_outside, min_views : int
@@ -131,7 +73,7 @@ def fused_distance(
             ui, vi = np.rint(u), np.rint(v)
             seen = (depth > NEAR) & (ui >= 0) & (ui < cam.width) & (vi >= 0) & (vi < cam.height)
         focal = 0.5 * (cam.K[0, 0] + cam.K[1, 1])
-        per_cam[c, seen] = _bilinear(dimg, u[seen], v[seen]) * depth[seen] / focal
+        per_cam[c, seen] = sample_bilinear(dimg, np.stack([u[seen], v[seen]], axis=-1)) * depth[seen] / focal
     n_seen = np.count_nonzero(np.isfinite(per_cam), axis=0)
     k = min(max_outside, len(cameras) - 1)
     fused = np.partition(per_cam, k, axis=0)[k] if k else per_cam.min(axis=0)
@@ -145,11 +87,10 @@ def hull_surface(
     grid: VoxelGrid,
     occupancy: np.ndarray,
     *,
-    band: int = 2,
-    max_outside: int = 0,
-    min_views: int = 1,
-    tolerance_px: float = 0.0,
-    snap_iterations: int = 2,
+    band: int,
+    max_outside: int,
+    min_views: int,
+    tolerance_px: float,
 ):
     """Marching cubes on the fused signed distance around the carved ``occupancy``.
 
@@ -163,10 +104,8 @@ def hull_surface(
     band : int
         Voxels of the band around the carved boundary where the field is evaluated.
     max_outside, min_views, tolerance_px
-        As in ``CarvingConfig``: every distance image is raised by ``tolerance_px`` pixels.
-    snap_iterations : int
-        Root-finding steps that move every vertex along its normal onto the zero level of the
-        continuous fused distance (``snap_to_zero_level``); 0 keeps the marching cubes vertices.
+        As in ``CarvingConfig`` (no defaults here: ``recon.hull`` passes the run's config);
+        every distance image is raised by ``tolerance_px`` pixels.
 
     Returns
     -------
@@ -182,8 +121,6 @@ def hull_surface(
     """
     occ = check_array(occupancy, "occupancy", shape=grid.shape, dtype=bool)
     check_positive(tolerance_px, "tolerance_px", allow_zero=True)
-    if isinstance(snap_iterations, bool) or not isinstance(snap_iterations, int) or snap_iterations < 0:
-        raise ValueError(f"snap_iterations: expected an integer >= 0, got {snap_iterations!r}")
     idx = np.argwhere(occ)
     if idx.size == 0:
         raise EmptyResultError("visual hull is empty: no voxel is inside every silhouette")
@@ -224,51 +161,7 @@ def hull_surface(
         raise EmptyResultError("visual hull has no surface (the fused distance never crosses zero)")
     vertices = grid.world_from_voxel(verts.astype(np.float64) + lo)
     faces = faces.astype(np.int64)
-    if snap_iterations:
-        box_lo, box_hi = grid.volume_min, grid.volume_max
-
-        def surface_field(p):
-            f = fused_distance(
-                cameras, dimgs, p[:, 0], p[:, 1], p[:, 2],
-                max_outside=max_outside, min_views=min_views,
-            )
-            # the volume's faces cut the hull as in the grid above
-            return np.minimum(f, np.minimum(p - box_lo, box_hi - p).min(axis=1))
-
-        snapped = snap_to_zero_level(
-            vertices,
-            vertex_normals(vertices, faces),
-            surface_field,
-            max_step=grid.spacing,
-            iterations=snap_iterations,
-        )
-        # at the cut's rim (a kink of the min) the root finder may stop a hair past the face
-        snapped = np.clip(snapped, box_lo, box_hi)
-        vertices = _undo_flips(vertices, snapped, faces)
     return vertices, faces
-
-
-def _undo_flips(before: np.ndarray, after: np.ndarray, faces: np.ndarray, rounds: int = 3):
-    """``after`` with the vertices of faces that turned over (sliver faces on creases, ~0.03%
-    on the dino) put back where they were ``before``, so every face keeps its orientation."""
-
-    def face_normals(v, f):
-        a = v[f[:, 0]]
-        return np.cross(v[f[:, 1]] - a, v[f[:, 2]] - a)
-
-    n0 = face_normals(before, faces)
-    out = after.copy()
-    check = np.arange(len(faces))
-    for _ in range(rounds):
-        turned = np.einsum("ij,ij->i", face_normals(out, faces[check]), n0[check]) <= 0
-        turned &= np.any(n0[check] != 0, axis=1)  # a face of zero area had no orientation
-        if not turned.any():
-            break
-        back = np.zeros(len(out), dtype=bool)
-        back[faces[check[turned]].ravel()] = True
-        out[back] = before[back]
-        check = np.flatnonzero(back[faces].any(axis=1))  # only these faces changed
-    return out
 
 
 def _distance_images(cameras, masks, pts, clamp: float, tolerance_px: float) -> list[np.ndarray]:
@@ -276,12 +169,12 @@ def _distance_images(cameras, masks, pts, clamp: float, tolerance_px: float) -> 
     from ``pts``."""
     dimgs = []
     for cam, m in zip(cameras, masks, strict=True):
-        # pixels farther than the clamp distance only need their sign (see signed_distance_image)
+        # pixels farther than the clamp distance only need their sign (see geometry.mask_signed_distance)
         depth = project_points(cam, pts[:, 0], pts[:, 1], pts[:, 2])[2]
         z_min = depth.min() if depth.size else 0.0
         focal = max(cam.K[0, 0], cam.K[1, 1])
         margin = int(np.ceil(clamp * focal / z_min + tolerance_px)) + 2 if z_min > NEAR else None
-        dimgs.append(signed_distance_image(m, margin=margin) + np.float32(tolerance_px))
+        dimgs.append(mask_signed_distance(m, margin=margin) + np.float32(tolerance_px))
     return dimgs
 
 
@@ -307,94 +200,9 @@ def dilate_silhouettes(masks, tolerance_px: float) -> list[np.ndarray]:
         if tolerance_px < 0.5:
             out.append(m)
             continue
-        d = signed_distance_image(m, margin=int(np.ceil(tolerance_px)) + 1)
+        d = mask_signed_distance(m, margin=int(np.ceil(tolerance_px)) + 1)
         out.append(d > -tolerance_px)
     return out
-
-
-def snap_to_zero_level(
-    vertices: np.ndarray,
-    normals: np.ndarray,
-    field,
-    *,
-    max_step: float,
-    iterations: int = 2,
-) -> np.ndarray:
-    """Move each vertex along its normal onto the zero level of ``field``.
-
-    Marching cubes places a vertex where the field, interpolated linearly between two voxel
-    centres, crosses zero; where the field is concave (a min over cameras at creases, the
-    distance to a curved outline) that interpolation lies below it and the vertex comes out
-    inside, elsewhere it errs either way (about 0.1 voxel on the dino). Per vertex this
-    solves ``field(x + s n) = 0`` for ``|s| <= max_step``: first a step of ``field(x)`` (the
-    field is a distance: slope -1 along an outward normal), then secant steps, false position
-    once the root is bracketed; a vertex stops once ``|field| <= 0.001 max_step``. It ends at
-    the evaluated point of smallest ``|field|`` (never worse than where it started); topology
-    is unchanged.
-
-    Parameters
-    ----------
-    vertices : (V, 3) float64
-        Positions (metres, world).
-    normals : (V, 3) float64
-        Unit outward normals; zero rows are left in place.
-    field : callable
-        ``(N, 3) float64 -> (N,) float64`` signed distance (metres, > 0 inside).
-    max_step : float
-        Largest displacement (metres), about one voxel.
-    iterations : int
-        Field evaluations after the first.
-
-    Returns
-    -------
-    (V, 3) float64
-        Snapped positions.
-    """
-    v = check_array(vertices, "vertices", shape=(None, 3))
-    n = check_array(normals, "normals", shape=v.shape)
-    if not max_step > 0:
-        raise ValueError(f"max_step: expected a positive length, got {max_step!r}")
-
-    def g(i, s):
-        out = np.asarray(field(v[i] + s[:, None] * n[i]), dtype=np.float64)
-        return np.where(np.isfinite(out), out, -2 * max_step)  # unseen counts as outside
-
-    s = np.zeros(len(v))
-    g0 = np.asarray(field(v), dtype=np.float64)
-    ok = np.isfinite(g0) & (np.abs(n).sum(axis=1) > 0)  # no surface to find off the cameras
-    gs = np.where(ok, g0, 0.0)
-    best_s, best_g = s.copy(), gs.copy()
-    # the bracket: the latest evaluated points inside (field > 0) and outside
-    s_in = np.where(gs > 0, s, np.nan)
-    g_in = np.where(gs > 0, gs, np.nan)
-    s_out = np.where(gs <= 0, s, np.nan)
-    g_out = np.where(gs <= 0, gs, np.nan)
-    slope = np.full(len(v), -1.0)
-    done = 1e-3 * max_step  # converged (far below a pixel): not evaluated again
-    for _ in range(iterations):
-        i = np.flatnonzero(ok & (np.abs(best_g) > done))
-        if i.size == 0:
-            break
-        with np.errstate(divide="ignore", invalid="ignore"):
-            false_position = s_in[i] - g_in[i] * (s_out[i] - s_in[i]) / (g_out[i] - g_in[i])
-        bracketed = np.isfinite(s_in[i]) & np.isfinite(s_out[i])
-        nxt = np.where(bracketed, false_position, s[i] - gs[i] / slope[i])
-        nxt = np.where(np.isfinite(nxt), np.clip(nxt, -max_step, max_step), s[i])
-        gn = g(i, nxt)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            secant = (gn - gs[i]) / (nxt - s[i])
-        # a distance falls outward at a rate near 1 (the cosine of the normal's tilt): bound it
-        slope[i] = np.where(np.isfinite(secant), np.clip(secant, -4.0, -0.25), slope[i])
-        inside = gn > 0
-        s_in[i] = np.where(inside, nxt, s_in[i])
-        g_in[i] = np.where(inside, gn, g_in[i])
-        s_out[i] = np.where(~inside, nxt, s_out[i])
-        g_out[i] = np.where(~inside, gn, g_out[i])
-        better = np.abs(gn) < np.abs(best_g[i])
-        best_s[i] = np.where(better, nxt, best_s[i])
-        best_g[i] = np.where(better, gn, best_g[i])
-        s[i], gs[i] = nxt, gn
-    return v + best_s[:, None] * n
 
 
 def clean_mesh(
@@ -428,7 +236,7 @@ def clean_mesh(
     v = check_array(vertices, "vertices", shape=(None, 3))
     f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
     distinct = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    area = face_areas(v, f)
     f = f[distinct & (area > min_area)]
     if len(f) and min_component_faces > 1:
         rows = np.concatenate([f[:, 0], f[:, 1]])
@@ -449,19 +257,6 @@ def clean_mesh(
     remap = np.full(len(v), -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
     return v[used], remap[f]
-
-
-def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(V, 3) float64 unit area-weighted vertex normals (outward for outward-wound faces)."""
-    v = check_array(vertices, "vertices", shape=(None, 3))
-    f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
-    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # length = 2 * area
-    n = np.zeros_like(v)
-    for a in range(3):
-        for corner in range(3):
-            n[:, a] += np.bincount(f[:, corner], weights=fn[:, a], minlength=len(v))
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return n / np.where(length > 0, length, 1.0)
 
 
 def simplify(vertices: np.ndarray, faces: np.ndarray, config: MeshingConfig):
@@ -522,7 +317,7 @@ def sample_points(
     v = check_array(vertices, "vertices", shape=(None, 3))
     f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
     nv = check_array(normals, "normals", shape=v.shape)
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    area = face_areas(v, f)
     cdf = np.cumsum(area)
     tri = np.minimum(np.searchsorted(cdf, rng.random(n) * cdf[-1], side="right"), len(f) - 1)
     r1 = np.sqrt(rng.random(n))
