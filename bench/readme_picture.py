@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 from mvtrack.eval.io import resolve_scene
+from mvtrack.geometry import vertex_normals
 from mvtrack.recon.fileio import write_png
 from mvtrack.recon.layout import RunLayout
-from mvtrack.recon.mesh import vertex_normals
 from mvtrack.recon.meshio import read_mesh
 from mvtrack.recon.raster import rasterize
 from mvtrack.recon.scene import Scene

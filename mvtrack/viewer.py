@@ -92,7 +92,7 @@ def record_run(rec, run_root: str | Path, scene, *, seq: RunSequence | None, hul
     import rerun as rr
 
     from mvtrack.eval.io import find_mask_source
-    from mvtrack.recon.mesh import vertex_normals
+    from mvtrack.geometry import vertex_normals
     from mvtrack.recon.meshio import read_mesh
 
     layout = RunLayout(run_root)

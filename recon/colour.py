@@ -29,8 +29,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from mvtrack.checks import check_array
+from mvtrack.geometry import mesh_edges, sample_bilinear, vertex_normals
 from mvtrack.recon.camera import Camera
-from mvtrack.recon.mesh import vertex_normals
 from mvtrack.recon.raster import rasterize
 
 __all__ = ["ViewSamples", "FrameColour", "view_samples", "frame_colour", "weighted_median", "static_colour",
@@ -92,7 +92,7 @@ def _as_unit_rgb(image: np.ndarray, camera: Camera) -> np.ndarray:
     img = check_array(image, f"image of camera {camera.name!r}", shape=(camera.height, camera.width, 3), dtype=None)
     if img.dtype != np.uint8:
         raise ValueError(f"image of camera {camera.name!r}: expected uint8 RGB, got {img.dtype}")
-    return img.astype(np.float32) / np.float32(255.0)
+    return img.astype(np.float64) / 255.0
 
 
 def view_samples(camera: Camera, image: np.ndarray, vertices: np.ndarray, faces: np.ndarray, *,
@@ -147,9 +147,8 @@ def view_samples(camera: Camera, image: np.ndarray, vertices: np.ndarray, faces:
     visible &= cos >= min_cos
     idx, cos = idx[visible], cos[visible]
     if idx.size:
-        maps = uv[idx].astype(np.float32).reshape(-1, 1, 2)
-        sampled = cv2.remap(rgb, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        colour[idx] = sampled.reshape(-1, 3)
+        for ch in range(3):
+            colour[idx, ch] = sample_bilinear(rgb[:, :, ch], uv[idx])
         weight[idx] = cos
     return ViewSamples(colour, weight)
 
@@ -270,7 +269,7 @@ def fill_unseen(colours: np.ndarray, faces: np.ndarray, *, default: float = 0.5)
     """
     c = check_array(colours, "colours", shape=(None, 3), finite=False, copy=True)
     f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    e = mesh_edges(f)
     e = np.concatenate([e, e[:, ::-1]])  # both directions
     known = np.all(np.isfinite(c), axis=1)
     while not known.all():
