@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import code_version, headline
 from mvtrack.data_synth.render import Light, render_view, shade_objects
 from mvtrack.data_synth.rigs import ring_rig
 from mvtrack.data_synth.scenes import make_scene
@@ -97,13 +98,23 @@ def main() -> None:
         write_glb(Path(tmp) / "s.glb", truth.vertices, truth.faces, fps=truth.fps,
                   colours=col.srgb_to_linear(seq.albedo))
         glb_s = time.perf_counter() - w0
+    ours, naive = summary(np.concatenate(ours_err)), summary(np.concatenate(naive_err))
+    static = summary(levels(seq.albedo, exp_static, seen))
     print(json.dumps({
+        "code": code_version(),
+        "headline": headline(
+            f"colour from the videos, dancer {args.frames} frames, 8 cameras {args.width}x{args.height}",
+            "median colour error vs the renderer's texture x shading, 8-bit levels",
+            [{"method": "ours, per frame", "value": ours["median"], "s_per_frame": round(float(np.mean(walls)), 3),
+              "frames": f"0-{args.frames - 1}"},
+             {"method": "ours, static albedo", "value": static["median"]}],
+            [{"method": "median over every camera, no visibility", "value": naive["median"]}]),
         "scene": "dancer", "frames": args.frames, "cameras": len(rig), "image_size": [args.width, args.height],
         "vertices": int(truth.vertices.shape[1]),
         "colour_error_levels": [
-            {"what": "per-frame colour (ours)", **summary(np.concatenate(ours_err))},
-            {"what": "per-frame, no visibility (control)", **summary(np.concatenate(naive_err))},
-            {"what": "static albedo (ours)", **summary(levels(seq.albedo, exp_static, seen))},
+            {"what": "per-frame colour (ours)", **ours},
+            {"what": "per-frame, no visibility (control)", **naive},
+            {"what": "static albedo (ours)", **static},
         ],
         "vertices_seen_fraction_mean": round(float(np.mean(coverage)), 4),
         "frame_colour_seconds_per_frame": {"wall_mean": round(float(np.mean(walls)), 3),
