@@ -15,6 +15,12 @@ name               what it changes (nothing else)
                    degrees, centre ``strength`` cm, focal ``strength`` % (standard deviations)
 ``compression``    JPEG round trip of the colour frames at quality ``95 - 85 * strength``
                    (the blocking and ringing of a low-bit-rate video)
+``clutter``        the clean plate (and so every frame's background) blends by ``strength``
+                   towards multi-coloured blotches about 0.3 m across (``render.studio``)
+``camouflage``     a fraction ``strength`` of the subject's texture takes the plate's own
+                   colours (``render.object_albedo``; the cluttered palette with ``clutter``)
+``view_miss``      in a fraction ``strength`` of the frames, one random camera's given mask
+                   loses a disk of a limb (0.12 m across at the limb's depth)
 =================  =========================================================================
 """
 
@@ -30,7 +36,7 @@ from mvtrack.recon.raster import silhouette
 
 __all__ = ["Degradations", "parse_degradations", "shadow_region", "apply_shadow", "Occluder",
            "make_occluder", "apply_occluder_image", "apply_occluder_mask", "mask_noise", "mask_holes",
-           "jitter_camera", "compress"]
+           "jitter_camera", "compress", "ViewMiss", "view_miss", "apply_view_miss"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +49,9 @@ class Degradations:
     mask_holes: float = 0.0
     calib_jitter: float = 0.0
     compression: float = 0.0
+    clutter: float = 0.0
+    camouflage: float = 0.0
+    view_miss: float = 0.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -215,3 +224,47 @@ def compress(image: np.ndarray, strength: float) -> np.ndarray:
     if not ok:
         raise RuntimeError("compress: cv2.imencode failed")
     return cv2.imdecode(buf, cv2.IMREAD_COLOR)
+
+
+# ------------------------------------------------------------------------------ view misses
+@dataclass(frozen=True)
+class ViewMiss:
+    """One frame's segmentation miss: camera ``camera`` loses the disk of radius ``radius_m``
+    (metres, at the limb's depth) around the world point ``centre`` from its given mask."""
+
+    camera: int
+    centre: tuple[float, float, float]
+    radius_m: float = 0.06
+
+
+def view_miss(vertices: np.ndarray, n_cameras: int, strength: float, seed: int, frame: int) -> ViewMiss | None:
+    """The miss of ``frame`` (or None): with probability ``strength`` a random camera and a random
+    limb point — a vertex among the 30% farthest from the body's vertical axis through its
+    centroid, or below 40% of its height (arms, hands, legs, feet).
+
+    The draw depends on ``(seed, frame)`` only, so every camera's render job agrees on it.
+    """
+    if strength <= 0:
+        return None
+    rng = np.random.default_rng([int(seed), 97, int(frame)])
+    if rng.random() >= strength:
+        return None
+    v = check_array(vertices, "vertices", shape=(None, 3))
+    axis = np.linalg.norm(v[:, :2] - v[:, :2].mean(axis=0), axis=1)
+    z = v[:, 2]
+    limb = (axis >= np.quantile(axis, 0.7)) | (z <= z.min() + 0.4 * (z.max() - z.min()))
+    pick = rng.choice(np.flatnonzero(limb))
+    return ViewMiss(int(rng.integers(n_cameras)), tuple(float(x) for x in v[pick]))
+
+
+def apply_view_miss(mask: np.ndarray, camera: Camera, miss: ViewMiss) -> np.ndarray:
+    """The given mask without the pixels within ``miss.radius_m`` (at the point's depth) of the
+    projected centre (never adds any)."""
+    (uv,), (depth,) = camera.project_with_depth(np.asarray([miss.centre], dtype=np.float64))
+    out = mask.copy()
+    if depth <= 0:
+        return out
+    r = miss.radius_m * camera.K[0, 0] / depth
+    disk = np.zeros(mask.shape, np.uint8)
+    cv2.circle(disk, (int(round(uv[0])), int(round(uv[1]))), max(int(round(r)), 1), 1, thickness=-1)
+    return out & ~(disk > 0)

@@ -18,8 +18,8 @@ from mvtrack.checks import check_array
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.raster import Fragments, rasterize
 
-__all__ = ["Light", "WALL_RADIUS", "pixel_grid", "background_plate", "studio", "shade_objects", "render_view",
-           "object_albedo"]
+__all__ = ["Light", "WALL_RADIUS", "CLUTTER_PALETTE", "PLAIN_PLATE_COLOURS", "pixel_grid", "background_plate",
+           "studio", "shade_objects", "render_view", "object_albedo", "plate_colours"]
 
 WALL_RADIUS = 6.0  # metres
 _PALETTE = np.array([  # base colours per object id (RGB in [0, 1]); cycled
@@ -29,6 +29,28 @@ _PALETTE = np.array([  # base colours per object id (RGB in [0, 1]); cycled
     [0.45, 0.75, 0.35],
     [0.80, 0.30, 0.55],
 ])
+
+
+# the cluttered plate's blotch colours (RGB in [0, 1]): a multi-coloured studio wall and floor
+CLUTTER_PALETTE = np.array([
+    [0.20, 0.52, 0.55],  # teal
+    [0.80, 0.64, 0.22],  # mustard
+    [0.62, 0.30, 0.24],  # brick
+    [0.28, 0.32, 0.56],  # slate blue
+    [0.46, 0.52, 0.26],  # olive
+    [0.80, 0.78, 0.70],  # off-white
+])
+# the plain plate's own colours: the warm wall panels and the grey floor, at their mean brightness
+PLAIN_PLATE_COLOURS = np.array([
+    [0.59, 0.55, 0.47],
+    [0.51, 0.49, 0.46],
+])
+
+
+def plate_colours(clutter: float) -> np.ndarray:
+    """(K, 3) RGB in [0, 1]: the colours of the plate ``studio(..., clutter=clutter)`` paints
+    (what ``camouflage`` draws the subject's texture from)."""
+    return CLUTTER_PALETTE if clutter > 0 else PLAIN_PLATE_COLOURS
 
 
 @dataclass(frozen=True)
@@ -77,12 +99,12 @@ def _hash_noise(p: np.ndarray, scale: float, seed: int) -> np.ndarray:
     return out
 
 
-def background_plate(camera: Camera, *, seed: int = 0) -> np.ndarray:
+def background_plate(camera: Camera, *, seed: int = 0, clutter: float = 0.0) -> np.ndarray:
     """The empty studio seen by ``camera``: (H, W, 3) uint8 RGB (see ``studio``)."""
-    return studio(camera, seed=seed)[0]
+    return studio(camera, seed=seed, clutter=clutter)[0]
 
 
-def studio(camera: Camera, *, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def studio(camera: Camera, *, seed: int = 0, clutter: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The empty studio seen by ``camera``: textured floor and back wall.
 
     Parameters
@@ -90,6 +112,10 @@ def studio(camera: Camera, *, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     camera : Camera
     seed : int
         Shifts the procedural noise (same seed, same plate).
+    clutter : float
+        In [0, 1]: blend towards a cluttered, multi-coloured plate — blotches about 0.3 m
+        across (value noise quantised into ``CLUTTER_PALETTE``) on the wall and the floor.
+        0 = the plain studio.
 
     Returns
     -------
@@ -124,17 +150,38 @@ def studio(camera: Camera, *, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
                 * np.array([0.95, 0.88, 0.75]))
     # floor darkens with distance (soft studio falloff)
     fall = 1.0 / (1.0 + 0.02 * np.linalg.norm(p[:, :2], axis=1) ** 2)
-    rgb = np.where(floor[:, None], floor_rgb * fall[:, None], wall_rgb)
+    rgb = np.where(floor[:, None], floor_rgb, wall_rgb)
+    if clutter > 0:
+        blotch = _hash_noise(p, 0.3, seed + 5)
+        # value noise is bell-shaped: spread it before quantising so every colour appears
+        idx = np.clip(((blotch - 0.2) / 0.6 * len(CLUTTER_PALETTE)).astype(np.int64), 0, len(CLUTTER_PALETTE) - 1)
+        blotched = CLUTTER_PALETTE[idx] * (0.88 + 0.12 * n2)[:, None]
+        rgb = (1.0 - clutter) * rgb + clutter * blotched
+    rgb = np.where(floor[:, None], rgb * fall[:, None], rgb)
     img = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
     return img.reshape(camera.height, camera.width, 3), floor.reshape(camera.height, camera.width)
 
 
+def _camouflage_level(fraction: float, seed: int) -> float:
+    """The value-noise level below which a fraction ``fraction`` of space lies (the noise at
+    20 000 fixed points: its quantile), so the patch pattern covers about that share."""
+    if fraction <= 0:
+        return -1.0
+    if fraction >= 1:
+        return 2.0
+    pts = np.random.default_rng(12345).uniform(-1.0, 1.0, size=(20_000, 3)) + [0.0, 0.0, 1.0]
+    return float(np.quantile(_hash_noise(pts, 0.07, seed + 11), fraction))
+
+
 def object_albedo(rest_points: np.ndarray, object_id: np.ndarray, *, bodies: tuple[int, ...] = (),
-                  seed: int = 0) -> np.ndarray:
+                  seed: int = 0, camouflage: float = 0.0, camouflage_colours: np.ndarray | None = None) -> np.ndarray:
     """Solid texture: (N, 3) float64 RGB in [0, 1] at rest-pose points of objects ``object_id``.
 
     Objects listed in ``bodies`` get skin, shirt and trousers by rest height; every object
-    carries stripes and noise at a few centimetres, so the surface is trackable.
+    carries stripes and noise at a few centimetres, so the surface is trackable. With
+    ``camouflage`` = S > 0 about a fraction S of every object's surface (patches about 7 cm
+    across, value noise below its S-quantile) takes colours of ``camouflage_colours`` (the
+    plate's own, ``plate_colours``; patches of about 15 cm each), with a little noise.
     """
     base = _PALETTE[object_id % len(_PALETTE)].copy()
     z = rest_points[:, 2]
@@ -146,12 +193,20 @@ def object_albedo(rest_points: np.ndarray, object_id: np.ndarray, *, bodies: tup
     base[trousers] = [0.30, 0.28, 0.35]
     stripes = 0.5 + 0.5 * np.sin(rest_points @ np.array([41.0, 23.0, 57.0]))
     n = _hash_noise(rest_points, 0.03, seed + 7)
-    return np.clip(base * (0.70 + 0.18 * stripes + 0.25 * n)[:, None], 0.0, 1.0)
+    albedo = np.clip(base * (0.70 + 0.18 * stripes + 0.25 * n)[:, None], 0.0, 1.0)
+    if camouflage > 0:
+        colours = PLAIN_PLATE_COLOURS if camouflage_colours is None else np.asarray(camouflage_colours, float)
+        patch = _hash_noise(rest_points, 0.07, seed + 11) < _camouflage_level(camouflage, seed)
+        pick = _hash_noise(rest_points, 0.15, seed + 13)
+        idx = np.clip(((pick - 0.2) / 0.6 * len(colours)).astype(np.int64), 0, len(colours) - 1)
+        albedo[patch] = np.clip(colours[idx[patch]] * (0.95 + 0.1 * n[patch])[:, None], 0.0, 1.0)
+    return albedo
 
 
 def shade_objects(camera: Camera, fragments: Fragments, vertices: np.ndarray, faces: np.ndarray,
                   rest_vertices: np.ndarray, object_id: np.ndarray, *, light: Light = Light(),
-                  bodies: tuple[int, ...] = (), seed: int = 0) -> np.ndarray:
+                  bodies: tuple[int, ...] = (), seed: int = 0, camouflage: float = 0.0,
+                  camouflage_colours: np.ndarray | None = None) -> np.ndarray:
     """Shaded colour of the covered pixels.
 
     Parameters
@@ -165,6 +220,8 @@ def shade_objects(camera: Camera, fragments: Fragments, vertices: np.ndarray, fa
     object_id : (V,) int64
     bodies : tuple of int
         Object ids textured as clothed bodies.
+    camouflage, camouflage_colours
+        As in ``object_albedo``.
 
     Returns
     -------
@@ -176,7 +233,8 @@ def shade_objects(camera: Camera, fragments: Fragments, vertices: np.ndarray, fa
     bary = fragments.bary[cov]
     tri = faces[fidx]
     rest = np.einsum("nk,nkc->nc", bary, rest_vertices[tri])
-    albedo = object_albedo(rest, object_id[tri[:, 0]], bodies=bodies, seed=seed)
+    albedo = object_albedo(rest, object_id[tri[:, 0]], bodies=bodies, seed=seed, camouflage=camouflage,
+                           camouflage_colours=camouflage_colours)
     v = vertices[tri]
     n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
@@ -190,7 +248,8 @@ def shade_objects(camera: Camera, fragments: Fragments, vertices: np.ndarray, fa
 
 def render_view(camera: Camera, vertices: np.ndarray, faces: np.ndarray, rest_vertices: np.ndarray,
                 object_id: np.ndarray, background: np.ndarray, *, light: Light = Light(),
-                bodies: tuple[int, ...] = (), seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                bodies: tuple[int, ...] = (), seed: int = 0, camouflage: float = 0.0,
+                camouflage_colours: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Colour frame and exact silhouette of one frame in one camera.
 
     Parameters
@@ -206,6 +265,8 @@ def render_view(camera: Camera, vertices: np.ndarray, faces: np.ndarray, rest_ve
         The clean plate (``background_plate``).
     bodies : tuple of int
         Object ids textured as clothed bodies (``SceneTruth.bodies``).
+    camouflage, camouflage_colours
+        As in ``object_albedo``: a fraction of the texture in the plate's colours.
 
     Returns
     -------
@@ -222,6 +283,7 @@ def render_view(camera: Camera, vertices: np.ndarray, faces: np.ndarray, rest_ve
     mask = frags.mask
     if mask.any():
         rgb = shade_objects(camera, frags, v, np.asarray(faces, np.int64), r, np.asarray(object_id, np.int64),
-                            light=light, bodies=bodies, seed=seed)
+                            light=light, bodies=bodies, seed=seed, camouflage=camouflage,
+                            camouflage_colours=camouflage_colours)
         img[mask] = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
     return img, mask

@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 from mvtrack.checks import InputError
 from mvtrack.data_synth import degrade as dg
-from mvtrack.data_synth.render import Light, render_view, studio
+from mvtrack.data_synth.render import Light, plate_colours, render_view, studio
 from mvtrack.data_synth.scenes import SceneTruth
 from mvtrack.recon.calibration import write_calibration
 from mvtrack.recon.camera import Camera
@@ -46,7 +46,8 @@ def _camera_job(job: dict) -> dict:
     deg: dg.Degradations = job["degrade"]
     layout = SceneLayout(job["out_dir"])
     seed, ci = job["seed"], job["index"]
-    plate, floor = studio(cam, seed=seed)
+    plate, floor = studio(cam, seed=seed, clutter=deg.clutter)
+    colours = plate_colours(deg.clutter)
     rest = truth.vertices[0]
     light = _LIGHT.unit()
     occ = None
@@ -68,7 +69,8 @@ def _camera_job(job: dict) -> dict:
                 raise OSError(f"{layout.video(cam.name)}: cv2.VideoWriter (mp4v) could not be opened")
         for t in range(truth.n_frames):
             img, mask = render_view(cam, truth.vertices[t], truth.faces, rest, truth.object_id, plate,
-                                    light=_LIGHT, bodies=truth.bodies, seed=seed)
+                                    light=_LIGHT, bodies=truth.bodies, seed=seed, camouflage=deg.camouflage,
+                                    camouflage_colours=colours)
             if deg.shadows > 0:
                 shadow = dg.shadow_region(cam, truth.vertices[t], truth.faces, light)
                 img = dg.apply_shadow(img, shadow, floor, mask, deg.shadows)
@@ -80,6 +82,9 @@ def _camera_job(job: dict) -> dict:
                 given = dg.mask_noise(given, deg.mask_noise, noise_rng)
             if deg.mask_holes > 0:
                 given = dg.mask_holes(given, deg.mask_holes, holes_rng)
+            miss = dg.view_miss(truth.vertices[t], job["n_cameras"], deg.view_miss, seed, t)
+            if miss is not None and miss.camera == ci:
+                given = dg.apply_view_miss(given, cam, miss)
             img = dg.compress(img, deg.compression)
             if writer is not None:
                 writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
@@ -172,7 +177,7 @@ def write_scene(out_dir: str | Path, truth: SceneTruth, cameras: list[Camera], *
     n_occ = int(np.ceil(deg.occluders * len(cameras))) if deg.occluders > 0 else 0
     occluded = set(occ_rng.choice(len(cameras), size=n_occ, replace=False).tolist()) if n_occ else set()
     jobs = [dict(camera=c, truth=truth, degrade=deg, out_dir=str(layout.root), seed=int(seed), index=i,
-                 formats=formats, occluded=i in occluded) for i, c in enumerate(cameras)]
+                 formats=formats, occluded=i in occluded, n_cameras=len(cameras)) for i, c in enumerate(cameras)]
     wrap = progress or (lambda it: it)
     if workers == 1 or len(jobs) == 1:
         results = list(wrap(map(_camera_job, jobs)))

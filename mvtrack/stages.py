@@ -26,7 +26,7 @@ STAGES = ("recon", "track", "eval")
 # config sections each stage depends on, and the run sub-directories it owns
 STAGE_SECTIONS = {"recon": ("segmentation", "carving", "meshing"), "track": ("track", "sequence", "refine", "detail"),
                   "eval": ("eval",)}
-STAGE_OUTPUTS = {"recon": ("silhouettes", "recon"), "track": ("track", "track_em"), "eval": ("eval",)}
+STAGE_OUTPUTS = {"recon": ("silhouettes", "foreground", "recon"), "track": ("track", "track_em"), "eval": ("eval",)}
 
 
 def _section_config(cfg: PipelineConfig, stage: str) -> dict:

@@ -15,6 +15,7 @@ __all__ = ["SegmentationConfig", "CarvingConfig", "MeshingConfig"]
 
 SEGMENTATION_METHODS = ("auto", "plate", "mog2", "given")
 SEGMENTATION_REFINES = ("none", "grabcut")
+CARVING_METHODS = ("exact", "probabilistic")
 
 
 def _check_fraction(value, name: str, *, allow_zero: bool) -> None:
@@ -153,9 +154,21 @@ class CarvingConfig:
     ----------
     resolution : int
         Voxels along the longest side of the volume of interest (cubic voxels).
+    method : {"exact", "probabilistic"}
+        ``exact``: the visual hull of the binary silhouettes (with the ``max_outside``
+        tolerance). ``probabilistic``: occupancy fusion of per-pixel foreground probabilities
+        (``recon.fusion``, Franco & Boyer 2005): a view whose pixels are ambiguous (camouflage)
+        is outvoted instead of carving the subject away for every view; the surface is at
+        posterior 0.5. Needs colour frames and the plate model for real probabilities (other
+        segmentations give 0/1 ones: then it equals ``exact``).
+    false_negative, false_positive : float
+        Sensor priors of the probabilistic fusion, the same for every view: the probability
+        that the subject's pixel reads as background, and that an empty voxel's pixel reads as
+        foreground (near the subject usually because another voxel on the ray is occupied, so
+        foreground votes weigh little). In (0, 1), ``false_negative < 1 - false_positive``.
     max_outside : int
-        k-of-n voting: a voxel is carved when it projects outside the silhouette in more than
-        this many of the cameras that see it (0 = classic visual hull).
+        k-of-n tolerance of the exact hull: a voxel is carved when it projects outside the
+        silhouette in more than this many of the cameras that see it (0 = classic visual hull).
     min_views : int
         A voxel seen (in front of the camera and inside the image) by fewer cameras is carved.
     tolerance_px : float
@@ -181,6 +194,9 @@ class CarvingConfig:
     """
 
     resolution: int = 128
+    method: str = "exact"
+    false_negative: float = 0.0001
+    false_positive: float = 0.5
     max_outside: int = 0
     min_views: int = 2
     tolerance_px: float = 0.0
@@ -191,6 +207,13 @@ class CarvingConfig:
 
     def __post_init__(self) -> None:
         check_int(self.resolution, "resolution", minimum=4)
+        if self.method not in CARVING_METHODS:
+            raise ValueError(f"method: expected one of {CARVING_METHODS}, got {self.method!r}")
+        _check_fraction(self.false_negative, "false_negative", allow_zero=False)
+        _check_fraction(self.false_positive, "false_positive", allow_zero=False)
+        if not self.false_negative < 1 - self.false_positive:
+            raise ValueError(f"false_negative, false_positive: expected false_negative < 1 - false_positive, "
+                             f"got {self.false_negative!r} and {self.false_positive!r}")
         check_int(self.max_outside, "max_outside", minimum=0)
         check_int(self.min_views, "min_views", minimum=1)
         if not isinstance(self.lookup_table, bool):

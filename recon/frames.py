@@ -2,10 +2,12 @@
 
 A job reads frame ``t`` of a scene, segments (or passes through) the silhouettes, calls the
 frame's ``recon.hull.FrameReconstructor`` (carving, meshing, the empty-camera and consistency
-policy: the same result as on arrays), and writes ``run/silhouettes/<camera>/NNNNNN.png``,
-``run/recon/NNNNNN.points.ply`` and ``run/recon/NNNNNN.ply``. Frames are independent and deterministic (the point
-sampling is seeded by ``(meshing.seed, t)``), so a local pool and a Dask cluster give identical
-files. Every write is atomic, so an existing output is a complete one and a rerun skips it.
+policy: the same result as on arrays), and writes ``run/silhouettes/<camera>/NNNNNN.png``
+(with ``carving.method = "probabilistic"`` also ``run/foreground/<camera>/NNNNNN.png``, the
+foreground probability as uint8), ``run/recon/NNNNNN.points.ply`` and ``run/recon/NNNNNN.ply``.
+Frames are independent and deterministic (the point sampling is seeded by
+``(meshing.seed, t)``), so a local pool and a Dask cluster give identical files. Every write is
+atomic, so an existing output is a complete one and a rerun skips it.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError
 from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
-from mvtrack.recon.fileio import read_mask, write_png
+from mvtrack.recon.fileio import read_mask, read_png, write_png
 from mvtrack.recon.grid import VoxelGrid, check_volume_seen
 from mvtrack.recon.hull import FrameReconstructor, empty_cameras
 from mvtrack.recon.layout import RunLayout
@@ -109,25 +111,45 @@ def _worker_state(job: ReconJob):
 
 
 def _silhouettes(job: ReconJob, scene: Scene, segmenter: Segmenter, frame: int):
-    """Each camera's mask of ``frame``: read back when a previous run wrote it, else segmented.
+    """Each camera's mask of ``frame`` (and, for the probabilistic fusion, its foreground
+    probability): read back when a previous run wrote them, else segmented.
 
-    Returns the masks and the names of the cameras read back (not to be written again).
+    Returns the masks, the probabilities (None for the exact hull) and the names of the cameras
+    read back (not to be written again).
     """
     lay = RunLayout(job.run_dir)
-    masks, on_disk = [], set()
+    fused = job.carving.method == "probabilistic"
+    masks, probs, on_disk = [], [], set()
     for cam in scene.cameras:
-        path = lay.silhouette(cam.name, frame)
-        if path.is_file():
+        path, ppath = lay.silhouette(cam.name, frame), lay.foreground(cam.name, frame)
+        if path.is_file() and (not fused or ppath.is_file()):
             masks.append(read_mask(path, shape=(cam.height, cam.width)))
+            if fused:
+                probs.append(_read_probability(ppath, (cam.height, cam.width)))
             on_disk.add(cam.name)
+        elif fused:
+            m, p = segmenter.mask_and_probability(cam.name, frame)
+            masks.append(m)
+            probs.append(p)
         else:
             masks.append(segmenter.mask(cam.name, frame))
-    return masks, on_disk
+    return masks, (probs if fused else None), on_disk
 
 
-def _write_silhouettes(job: ReconJob, scene: Scene, frame: int, masks, on_disk: set, changed: set) -> None:
+def _read_probability(path, shape) -> np.ndarray:
+    img = read_png(path, gray=True)
+    if img.shape != tuple(shape):
+        raise InputError(f"{path}: probability image has size {img.shape[1]}x{img.shape[0]}, "
+                         f"expected {shape[1]}x{shape[0]}")
+    return (img.astype(np.float32) / 255.0).astype(np.float32)
+
+
+def _write_silhouettes(job: ReconJob, scene: Scene, frame: int, masks, on_disk: set, changed: set,
+                       probs=None) -> None:
     lay = RunLayout(job.run_dir)
-    for cam, m in zip(scene.cameras, masks, strict=True):
+    for i, (cam, m) in enumerate(zip(scene.cameras, masks, strict=True)):
+        if probs is not None and cam.name not in on_disk:  # before the silhouette: it marks both done
+            write_png(lay.foreground(cam.name, frame), np.rint(probs[i] * 255.0).astype(np.uint8))
         if cam.name not in on_disk or cam.name in changed:
             write_png(lay.silhouette(cam.name, frame), m)
 
@@ -151,13 +173,13 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
         return {"frame": frame, "status": "skipped"}
     t0, cpu0 = time.perf_counter(), time.process_time()
     scene, segmenter, reconstructor = _worker_state(job)
-    masks, on_disk = _silhouettes(job, scene, segmenter, frame)
+    masks, probs, on_disk = _silhouettes(job, scene, segmenter, frame)
     t1 = time.perf_counter()
     lay = RunLayout(job.run_dir)
     try:
-        result = reconstructor(masks, frame=frame)
+        result = reconstructor(masks, probabilities=probs, frame=frame)
     except EmptyResultError as exc:
-        _write_silhouettes(job, scene, frame, masks, on_disk, set())
+        _write_silhouettes(job, scene, frame, masks, on_disk, set(), probs)
         # an empty point file tells the tracker "no observations" (it holds the last pose)
         write_points(lay.recon_points(frame), np.zeros((0, 3)), np.zeros((0, 3)))
         return {"frame": frame, "status": "empty", "message": str(exc),
@@ -165,7 +187,7 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
     hull = result.hull
     seconds = {"segment": t1 - t0, **result.seconds}
     t3 = time.perf_counter()
-    _write_silhouettes(job, scene, frame, result.masks, on_disk, set(result.dropped))
+    _write_silhouettes(job, scene, frame, result.masks, on_disk, set(result.dropped), probs)
     write_points(lay.recon_points(frame), hull.points, hull.point_normals)
     write_mesh(lay.recon_mesh(frame), hull.vertices, hull.faces, normals=hull.normals)  # last: marks done
     seconds["write"] = time.perf_counter() - t3

@@ -19,6 +19,7 @@ from mvtrack.recon.camera import Camera
 from mvtrack.recon.carve import VoxelLUT, carve
 from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 from mvtrack.recon.consistency import ConsistencyReport, consistent_masks
+from mvtrack.recon.fusion import repaired_masks
 from mvtrack.recon.grid import VoxelGrid
 from mvtrack.recon.mesh import (
     clean_mesh,
@@ -141,6 +142,9 @@ class FrameReconstruction:
         Camera name -> ``ConsistencyReport`` of what the consistency step removed.
     recarved : bool
         The hull was carved again from the cleaned masks.
+    carved_masks : list of C (H_c, W_c) bool
+        What the hull was carved from: ``masks`` with empty cameras all foreground, and with
+        ``carving.method = "probabilistic"`` the pixels the occupancy posterior repaired.
     seconds : dict
         Wall time of each step (``carve``, ``mesh``, ``points``, summed over both carves;
         ``consistency``).
@@ -151,6 +155,7 @@ class FrameReconstruction:
     empty_cameras: tuple
     dropped: dict
     recarved: bool
+    carved_masks: list
     seconds: dict = field(default_factory=dict)
 
 
@@ -166,6 +171,8 @@ class FrameReconstructor:
 
     Policy (docs/recon.md): a camera whose silhouette is empty while others see something has
     lost the subject (segmentation failure, occlusion) and carves nothing this frame; with
+    ``carving.method = "probabilistic"`` the masks are first repaired by the occupancy
+    posterior of the foreground probabilities (``recon.fusion``); with
     ``segmentation.consistency`` the mask components the hull does not explain are dropped
     (``recon.consistency.consistent_masks``) and, when a dropped component had supported some
     voxels, the frame is carved and meshed again from the cleaned masks (if nothing is left
@@ -211,13 +218,17 @@ class FrameReconstructor:
         return reconstruct(self.cameras, masks, self.grid, carving=self.carving, meshing=self.meshing,
                            frame=frame, lut=self.lut)
 
-    def __call__(self, masks, *, frame: int = 0) -> FrameReconstruction:
+    def __call__(self, masks, *, probabilities=None, frame: int = 0) -> FrameReconstruction:
         """Reconstruct one frame.
 
         Parameters
         ----------
         masks : sequence of C (H_c, W_c) bool
             The frame's silhouettes, in camera order.
+        probabilities : sequence of C (H_c, W_c) float, optional
+            Foreground probabilities in [0, 1] (``recon.foreground``), used by
+            ``carving.method = "probabilistic"``; without them the masks count as 0/1
+            probabilities (and the result is the exact hull's).
         frame : int
             Frame index (seeds the point sampling with ``meshing.seed``).
 
@@ -235,11 +246,22 @@ class FrameReconstructor:
         # every camera empty: nothing is replaced, and the carve finds the hull empty
         lost = frozenset(empty) if len(empty) < len(masks) else frozenset()
 
-        def carving_masks(ms):
+        # without probabilities the masks are 0/1 ones, and the fusion's result is the exact hull
+        probabilistic = self.carving.method == "probabilistic" and probabilities is not None
+        seconds: dict[str, float] = {}
+
+        def carving_masks(ms, probs):
+            if probabilistic:
+                t0 = time.perf_counter()
+                ones = [np.ones(m.shape, np.float32) if c.name in lost else p
+                        for c, m, p in zip(self.cameras, ms, probs, strict=True)]
+                ms = repaired_masks(self.cameras, ms, ones, self.grid, self.carving, lut=self.lut)[0]
+                seconds["fusion"] = seconds.get("fusion", 0.0) + time.perf_counter() - t0
             return [np.ones_like(m) if c.name in lost else m for c, m in zip(self.cameras, ms, strict=True)]
 
-        hull = self._hull(carving_masks(masks), frame)
-        seconds = dict(hull.seconds)
+        carved = carving_masks(masks, probabilities)
+        hull = self._hull(carved, frame)
+        seconds.update(hull.seconds)
         dropped: dict[str, ConsistencyReport] = {}
         recarved, final = False, masks
         if self.segmentation.consistency:
@@ -252,13 +274,18 @@ class FrameReconstructor:
             seconds["consistency"] = time.perf_counter() - t0
             final = cleaned
             if any(r.supported for r in dropped.values()):
+                probs = probabilities
+                if probabilistic:  # what the step dropped is not foreground for the fusion either
+                    probs = [np.where(m & ~c, 0.0, p).astype(np.float32)
+                             for m, c, p in zip(masks, cleaned, probabilities, strict=True)]
                 try:
-                    again = self._hull(carving_masks(cleaned), frame)
+                    again_masks = carving_masks(cleaned, probs)
+                    again = self._hull(again_masks, frame)
                 except EmptyResultError:
                     # the dropped parts were all the hull had: keep the first hull and its masks
                     final, dropped = masks, {}
                 else:
-                    hull, recarved = again, True
+                    hull, recarved, carved = again, True, again_masks
                     for k, v in again.seconds.items():
                         seconds[k] += v
-        return FrameReconstruction(hull, final, empty, dropped, recarved, seconds)
+        return FrameReconstruction(hull, final, empty, dropped, recarved, carved, seconds)

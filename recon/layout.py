@@ -75,6 +75,10 @@ class RunLayout:
     def silhouette(self, camera: str, frame: int) -> Path:
         return self.root / "silhouettes" / camera / frame_name(frame)
 
+    def foreground(self, camera: str, frame: int) -> Path:
+        """Foreground probability of a frame (uint8 PNG, 255 = 1), beside the silhouettes."""
+        return self.root / "foreground" / camera / frame_name(frame)
+
     def recon_mesh(self, frame: int) -> Path:
         return self.root / "recon" / frame_name(frame, ".ply")
 

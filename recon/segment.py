@@ -30,6 +30,7 @@ import cv2
 import numpy as np
 from mvtrack.checks import InputError, check_array
 from mvtrack.recon.config import SegmentationConfig
+from mvtrack.recon.foreground import foreground_probability
 
 __all__ = [
     "PlateModel",
@@ -305,7 +306,25 @@ class Segmenter:
         """(H, W) bool silhouette of ``camera`` at frame ``t``."""
         if self.method == "given":
             return self.scene.given_mask(camera, t)
+        return self._mask(camera, self.scene.frame(camera, t))
+
+    def mask_and_probability(self, camera: str, t: int) -> tuple[np.ndarray, np.ndarray]:
+        """The silhouette and the (H, W) float32 foreground probability of ``camera`` at frame
+        ``t`` (``recon.foreground``, plate method; the other methods have no colour model and
+        give the mask as 0/1), decoding the frame once. The probability is quantised to
+        multiples of 1/255, as ``run/foreground/`` stores it, so a resumed frame reads back what
+        a fresh one computes."""
+        if self.method == "given":
+            m = self.scene.given_mask(camera, t)
+            return m, m.astype(np.float32)
         image = self.scene.frame(camera, t)
+        m = self._mask(camera, image)
+        if self.method != "plate":
+            return m, m.astype(np.float32)
+        p = foreground_probability(image, self._model(camera), m, self.config)
+        return m, (np.rint(p * 255.0) / 255.0).astype(np.float32)
+
+    def _mask(self, camera: str, image: np.ndarray) -> np.ndarray:
         model = self._model(camera)
         if self.method != "plate":
             return clean_mask(model.foreground(image), self.config)

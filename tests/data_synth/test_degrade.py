@@ -96,3 +96,62 @@ def test_parse_degradations():
         dg.parse_degradations({"mask_noise": 1.5})
     with pytest.raises(ValueError, match="number"):
         dg.parse_degradations("shadows=lots")
+
+
+def test_clutter_changes_the_plate_only_and_the_plain_plate_is_unchanged(view):
+    s, cam, plate, floor, img, mask = view
+    cluttered, floor2 = studio(cam, clutter=1.0)
+    assert np.array_equal(floor, floor2) and np.array_equal(studio(cam, clutter=0.0)[0], plate)
+    # multi-coloured: the hue spread over the plate is far larger than the plain studio's
+    from mvtrack.data_synth.render import CLUTTER_PALETTE
+
+    def nearest(img_):
+        d = np.linalg.norm(img_.reshape(-1, 1, 3) / 255.0 - CLUTTER_PALETTE[None], axis=2)
+        return np.bincount(d.argmin(axis=1), minlength=len(CLUTTER_PALETTE)) / d.shape[0]
+
+    share = nearest(cluttered)
+    assert (share > 0.03).sum() >= 5  # at least five of the six colours cover 3% of the image each
+    # the subject renders the same over either plate
+    img2, mask2 = render_view(cam, s.vertices[2], s.faces, s.vertices[0], s.object_id, cluttered)
+    assert np.array_equal(mask2, mask) and np.array_equal(img2[mask], img[mask])
+
+
+@pytest.mark.parametrize("strength", [0.3, 0.6])
+def test_camouflage_paints_about_that_share_of_the_subject_in_plate_colours(view, strength):
+    from mvtrack.data_synth.render import CLUTTER_PALETTE, object_albedo
+
+    s = view[0]
+    rest = s.vertices[0]
+    plain = object_albedo(rest, s.object_id, bodies=s.bodies)
+    camo = object_albedo(rest, s.object_id, bodies=s.bodies, camouflage=strength, camouflage_colours=CLUTTER_PALETTE)
+    changed = np.any(plain != camo, axis=1)
+    # the share of the rest-pose vertices (the surface, about uniformly sampled): within 0.05
+    assert abs(changed.mean() - strength) < 0.05
+    # the changed ones are the palette's colours within the +-5% noise
+    d = np.linalg.norm(camo[changed, None] - CLUTTER_PALETTE[None], axis=2).min(axis=1)
+    assert np.all(d < 0.05 * np.sqrt(3))
+    # seeded: the same call, the same texture; nothing without camouflage
+    assert np.array_equal(camo, object_albedo(rest, s.object_id, bodies=s.bodies, camouflage=strength,
+                                              camouflage_colours=CLUTTER_PALETTE))
+
+
+def test_view_miss_removes_a_limb_disk_from_one_camera_in_that_share_of_frames(view):
+    s = view[0]
+    cams = ring_rig(4, width=200, height=150, volume=s.volume)
+    draws = [dg.view_miss(s.vertices[0], 4, 0.5, seed=3, frame=t) for t in range(200)]
+    hit = [d for d in draws if d is not None]
+    # in about half of the frames (binomial, 4 standard deviations of 200 draws: +-0.14)
+    assert abs(len(hit) / 200 - 0.5) < 0.14
+    assert {d.camera for d in hit} == {0, 1, 2, 3}
+    assert dg.view_miss(s.vertices[0], 4, 0.5, seed=3, frame=7) == draws[7]  # seeded by (seed, frame)
+    assert dg.view_miss(s.vertices[0], 4, 0.0, seed=3, frame=7) is None
+    miss = next(d for d in hit if d.camera == 1)
+    mask = render_view(cams[1], s.vertices[0], s.faces, s.vertices[0], s.object_id, studio(cams[1])[0])[1]
+    out = dg.apply_view_miss(mask, cams[1], miss)
+    removed = mask & ~out
+    assert np.all(out <= mask) and removed.sum() > 0
+    # a disk of 0.06 m radius at the point's depth: the removed pixels lie within it
+    (uv,), (depth,) = cams[1].project_with_depth(np.asarray([miss.centre]))
+    r_px = 0.06 * cams[1].K[0, 0] / depth
+    ys, xs = np.nonzero(removed)
+    assert np.hypot(xs - uv[0], ys - uv[1]).max() <= r_px + 1.0

@@ -214,22 +214,27 @@ def test_consistency_recarves_when_a_dropped_blob_had_made_volume(tmp_path):
     assert raw["voxels"] > ref["voxels"]  # without the step the hull keeps the phantom
 
 
-def test_cli_recon_writes_exactly_what_the_frame_reconstructor_computes(tmp_path):
-    """``mvtrack recon`` on a rendered dancer (plate segmentation from the videos, floor shadows:
-    the consistency step has blobs to judge) and ``FrameReconstructor`` on the segmenter's masks
-    give the same silhouettes, meshes and points (PLY stores vertex positions as float32)."""
+@pytest.mark.parametrize("method", ["exact", "probabilistic"])
+def test_cli_recon_writes_exactly_what_the_frame_reconstructor_computes(tmp_path, method):
+    """``mvtrack recon`` on a rendered dancer (plate segmentation from the frames, floor shadows
+    over a cluttered plate, a camouflaged subject: the consistency step has blobs to judge, the
+    fusion ambiguous pixels) and ``FrameReconstructor`` on the segmenter's masks (and
+    probabilities) give the same silhouettes, meshes and points (PLY stores vertex positions as
+    float32); the probabilistic run writes the probabilities beside the silhouettes."""
+    from mvtrack.recon.fileio import read_png
     from mvtrack.recon.hull import FrameReconstructor
     from mvtrack.recon.segment import Segmenter
 
     scene_dir, run_dir = tmp_path / "scene", tmp_path / "run"
     assert main(["synth", "dancer", str(scene_dir), "-q", "--frames", "2", "--cameras", "4",
-                 "--resolution", "160x120", "--format", "png", "--degrade", "shadows=0.6",
-                 "--workers", "1"]) == 0
+                 "--resolution", "160x120", "--format", "png", "--degrade",
+                 "shadows=0.6,clutter=1,camouflage=0.3", "--workers", "1"]) == 0
     (scene_dir / "masks").rename(tmp_path / "given")  # segment the colour frames, not given masks
     seg = SegmentationConfig(method="plate")
-    carving, meshing = CarvingConfig(resolution=40), MeshingConfig(n_points=800)
+    carving, meshing = CarvingConfig(resolution=40, method=method), MeshingConfig(n_points=800)
     config = tmp_path / "recon.toml"
-    config.write_text('[segmentation]\nmethod = "plate"\n[carving]\nresolution = 40\n[meshing]\nn_points = 800\n')
+    config.write_text(f'[segmentation]\nmethod = "plate"\n[carving]\nresolution = 40\nmethod = "{method}"\n'
+                      '[meshing]\nn_points = 800\n')
     assert main(["recon", str(scene_dir), str(run_dir), "-q", "--config", str(config), "--workers", "1"]) == 0
     scene = Scene.open(scene_dir)
     grid = make_grid(scene, carving, segmentation=seg)
@@ -237,13 +242,19 @@ def test_cli_recon_writes_exactly_what_the_frame_reconstructor_computes(tmp_path
     segmenter = Segmenter(scene, seg)
     reconstructor = FrameReconstructor(scene.cameras, grid, segmentation=seg, carving=carving, meshing=meshing)
     for t in range(2):
-        result = reconstructor([segmenter.mask(c.name, t) for c in scene.cameras], frame=t)
+        pairs = [segmenter.mask_and_probability(c.name, t) for c in scene.cameras]
+        probs = [p for _, p in pairs] if method == "probabilistic" else None
+        result = reconstructor([m for m, _ in pairs], probabilities=probs, frame=t)
         v, f, n = read_mesh(run_dir / "recon" / f"{t:06d}.ply", with_normals=True)
         p, pn = read_points(run_dir / "recon" / f"{t:06d}.points.ply")
         hull = result.hull
         assert np.array_equal(f, hull.faces)
         assert np.array_equal(v, hull.vertices.astype(np.float32))
         assert np.array_equal(p, hull.points) and np.array_equal(pn, hull.point_normals)
-        for c, m in zip(scene.cameras, result.masks, strict=True):
+        for i, (c, m) in enumerate(zip(scene.cameras, result.masks, strict=True)):
             sil = read_mask(run_dir / "silhouettes" / c.name / f"{t:06d}.png", shape=(c.height, c.width))
             assert np.array_equal(sil, m)
+            written = run_dir / "foreground" / c.name / f"{t:06d}.png"
+            assert written.is_file() == (method == "probabilistic")
+            if probs is not None:
+                assert np.array_equal(read_png(written, gray=True), np.rint(probs[i] * 255).astype(np.uint8))

@@ -61,12 +61,15 @@ MESHING_CASES = {
     "seed": {"seed": 1},
 }
 SAME_RESULT = {"lookup_table", "max_memory_gb"}
+# shown in tests/recon/test_fusion.py: the method keeps what one view's ambiguous miss carves
+# away (test_an_ambiguous_miss_...), each prior changes the hull (test_weaker_priors_...)
+FUSION = {"method", "false_negative", "false_positive"}
 
 
 def test_every_option_has_a_case():
     names = lambda cls: {f.name for f in dataclasses.fields(cls)}  # noqa: E731
     assert names(SegmentationConfig) == set(SEGMENTATION_CASES) | set(REFINE_CASES) | {"refine"} | CONSISTENCY
-    assert names(CarvingConfig) == set(CARVING_CASES) | SAME_RESULT | {"min_views"}
+    assert names(CarvingConfig) == set(CARVING_CASES) | SAME_RESULT | {"min_views"} | FUSION
     assert names(MeshingConfig) == set(MESHING_CASES)
 
 

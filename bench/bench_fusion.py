@@ -1,0 +1,147 @@
+"""Occupancy fusion vs the exact hull on camouflaged subjects (issue 16).
+
+Synthesises the dancer (8 cameras on a ring, 640x480, mp4 videos, frames from the first) clean
+(plain plate, no degradation: the pipeline bench's dancer) and over a cluttered, multi-coloured
+plate with floor shadows at camouflage 0, 0.3 and 0.6 (``data_synth``: ``clutter=1``,
+``shadows=0.6``, ``camouflage=S``). Each frame is segmented from the videos and plates
+(``segmentation.method = "plate"``; the thresholded masks and the foreground probabilities,
+``recon.foreground``), then reconstructed by ``recon.hull.FrameReconstructor`` (what
+``mvtrack recon`` computes, 128 voxels along the scene's longest side) with
+``carving.method = "exact"`` and ``"probabilistic"`` (``recon.fusion``). Per scene and method:
+
+- segmentation per view against ``gt/masks``: false negatives and false positives as % of the
+  true silhouette area (mean over frames, then the worst view);
+- hull silhouette error against ``gt/masks`` (|rendered XOR truth| / |truth|, per view and frame),
+  hull false negatives and false positives (% of the true silhouette area): mean over views and
+  frames, and the worst view's mean;
+- volume IoU of the hull mesh against the true mesh, both voxelised on the recon grid;
+- seconds per frame (wall and CPU of this process): the probabilities, and the reconstruction.
+
+Usage: ``python bench/bench_fusion.py [--frames 20] [--camouflage 0 0.3 0.6] [--work DIR]``.
+Prints one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from bench_recon import iou, voxelize
+
+
+def score_scene(root: Path, methods, frames: int, resolution: int) -> dict:
+    from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+    from mvtrack.recon.frames import make_grid
+    from mvtrack.recon.hull import FrameReconstructor
+    from mvtrack.recon.raster import silhouette
+    from mvtrack.recon.scene import Scene
+    from mvtrack.recon.segment import Segmenter
+
+    scene = Scene.open(root)
+    seg = SegmentationConfig(method="plate")
+    grid = make_grid(scene, CarvingConfig(resolution=resolution), segmentation=seg)
+    segmenter = Segmenter(scene, seg)
+    recs = {m: FrameReconstructor(scene.cameras, grid, segmentation=seg,
+                                  carving=CarvingConfig(resolution=resolution, method=m), meshing=MeshingConfig())
+            for m in methods}
+    n_cam = len(scene.cameras)
+    seg_fn, seg_fp = np.zeros((frames, n_cam)), np.zeros((frames, n_cam))
+    out = {m: {"err": np.zeros((frames, n_cam)), "fn": np.zeros((frames, n_cam)), "fp": np.zeros((frames, n_cam)),
+               "iou": [], "wall": [], "cpu": []} for m in methods}
+    prob_wall, prob_cpu = [], []
+    for t in range(frames):
+        w0, c0 = time.perf_counter(), time.process_time()
+        pairs = [segmenter.mask_and_probability(c.name, t) for c in scene.cameras]
+        prob_wall.append(time.perf_counter() - w0)
+        prob_cpu.append(time.process_time() - c0)
+        masks, probs = [p[0] for p in pairs], [p[1] for p in pairs]
+        gts = [scene.gt_mask(c.name, t) for c in scene.cameras]
+        for c, (m, g) in enumerate(zip(masks, gts, strict=True)):
+            seg_fn[t, c] = (g & ~m).sum() / g.sum()
+            seg_fp[t, c] = (m & ~g).sum() / g.sum()
+        v_true, f_true = scene.gt_mesh(t)
+        truth = voxelize(v_true, f_true, grid)
+        for m in methods:
+            w0, c0 = time.perf_counter(), time.process_time()
+            hull = recs[m](masks, probabilities=probs, frame=t).hull
+            out[m]["wall"].append(time.perf_counter() - w0)
+            out[m]["cpu"].append(time.process_time() - c0)
+            for c, (cam, g) in enumerate(zip(scene.cameras, gts, strict=True)):
+                r = silhouette(cam, hull.vertices, hull.faces)
+                out[m]["err"][t, c] = (r ^ g).sum() / g.sum()
+                out[m]["fn"][t, c] = (g & ~r).sum() / g.sum()
+                out[m]["fp"][t, c] = (r & ~g).sum() / g.sum()
+            out[m]["iou"].append(iou(voxelize(hull.vertices, hull.faces, grid), truth))
+    pct = lambda x: round(100 * float(x), 2)  # noqa: E731
+    row = {
+        "frames": frames, "grid": list(grid.shape), "voxel_mm": round(1000 * grid.spacing, 1),
+        "segmentation_fn_pct_per_view": [pct(x) for x in seg_fn.mean(0)],
+        "segmentation_fp_pct_per_view": [pct(x) for x in seg_fp.mean(0)],
+        "segmentation_fn_pct_worst_view": pct(seg_fn.mean(0).max()),
+        "segmentation_fp_pct_worst_view": pct(seg_fp.mean(0).max()),
+        "probabilities_s_per_frame": round(float(np.mean(prob_wall)), 3),
+        "probabilities_cpu_s_per_frame": round(float(np.mean(prob_cpu)), 3),
+    }
+    for m in methods:
+        o = out[m]
+        row[m] = {
+            "hull_sil_error_pct_mean": pct(o["err"].mean()),
+            "hull_sil_error_pct_median_frame": pct(np.median(o["err"].mean(1))),
+            "hull_sil_error_pct_worst_view": pct(o["err"].mean(0).max()),
+            "hull_fn_pct_mean": pct(o["fn"].mean()), "hull_fn_pct_worst_view": pct(o["fn"].mean(0).max()),
+            "hull_fp_pct_mean": pct(o["fp"].mean()), "hull_fp_pct_worst_view": pct(o["fp"].mean(0).max()),
+            "hull_sil_error_pct_per_view": [pct(x) for x in o["err"].mean(0)],
+            "volume_iou_mean": round(float(np.mean(o["iou"])), 4), "volume_iou_min": round(float(np.min(o["iou"])), 4),
+            "recon_s_per_frame": round(float(np.mean(o["wall"])), 3),
+            "recon_cpu_s_per_frame": round(float(np.mean(o["cpu"])), 3),
+        }
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--camouflage", type=float, nargs="+", default=[0.0, 0.3, 0.6])
+    ap.add_argument("--resolution", type=int, default=128)
+    ap.add_argument("--no-clean", dest="clean", action="store_false", help="skip the clean dancer")
+    ap.add_argument("--work", help="work directory (kept)")
+    args = ap.parse_args()
+
+    from mvtrack.data_synth.rigs import ring_rig
+    from mvtrack.data_synth.scenes import make_scene
+    from mvtrack.data_synth.writer import write_scene
+
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_fusion_"))
+    work.mkdir(parents=True, exist_ok=True)
+    truth = make_scene("dancer", n_frames=args.frames, seed=0)
+    cams = ring_rig(8, width=640, height=480, volume=truth.volume)
+    scenes = ({"dancer_clean": ""} if args.clean else {}) | {
+        f"dancer_clutter_shadows_camouflage{s:g}": f"shadows=0.6,clutter=1,camouflage={s:g}" for s in args.camouflage}
+    methods = ("exact", "probabilistic")
+    load = round(os.getloadavg()[0], 2)
+    results = {}
+    for name, degrade in scenes.items():
+        root = work / name
+        t0 = time.perf_counter()
+        write_scene(root, truth, cams, degrade=degrade or None, formats=("mp4",), seed=0, workers=2)
+        synth_s = time.perf_counter() - t0
+        shutil.rmtree(root / "masks", ignore_errors=True)  # segment the videos, not given masks
+        results[name] = {"degrade": degrade or "none", "synth_s": round(synth_s, 1),
+                         **score_scene(root, methods, args.frames, args.resolution)}
+    print(json.dumps({
+        "setup": f"dancer, {args.frames} frames from the first, 8 cameras 640x480 ring, mp4 videos, plate "
+                 f"segmentation, FrameReconstructor at {args.resolution} voxels, exact vs probabilistic fusion",
+        "load_average_at_start": load, "work_dir": str(work) if args.work else None, "results": results,
+    }, indent=2))
+    if not args.work:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+"""Per-pixel foreground probability from the plate model, the shadow model and the subject's colours.
+
+The binary plate test (``recon.segment``) says *foreground* when a pixel's colour is more than
+``color_threshold`` deviations from the plate; a subject the colour of the wall behind it is
+then simply missing, and a visual hull carves it away for every camera. The probability keeps
+what the colours say about such pixels, for the occupancy fusion (``recon.fusion``). Per pixel,
+two likelihoods of its RGB colour ``I`` (densities per grey level³):
+
+- background: the plate's per-pixel Gaussian (mean ``B``, deviation ``s`` from the plate frames,
+  floored at ``min_std``) with a **noise scale** ``k`` estimated on the frame itself: the
+  squared distances ``z² = Σ_c ((I_c − B_c) / s_c)²`` of the pixels far from the mask follow a
+  chi-square with 3 degrees of freedom when the model is right, so ``k² = median(z²) / 2.366``
+  (its median), kept in [1, 4²] — video compression and sensor noise above the plate's own;
+  mixed 1:1 with the **shadow** model: the plate's colour dimmed, ``r B`` with ``r`` uniform in
+  ``shadow_ratio``, plus a Gaussian across that line (the noise, and half of ``shadow_chroma``
+  as chromaticity spread) — the noise-aware counterpart of ``recon.segment``'s shadow test;
+- foreground: the **subject's colours in this frame**, a 16³-bin RGB histogram of the confident
+  pixels (the binary mask eroded by 2 px: the outline mixes subject and plate), mixed 9:1 with
+  a uniform density over the RGB cube (colours the confident pixels do not show).
+
+``p = L_f / (L_f + L_b)`` (equal priors). A camouflaged patch over a plate of another colour is
+confident foreground and teaches the histogram its colour; where the same colour lies over a
+plate that shares it, both models explain the pixel and ``p`` is no longer ~0 (the plate alone
+would say background). Far from the mask (outside its bounding box grown by a quarter of its
+size and 16 px) the probability is not computed: it is 0 there.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from mvtrack.checks import check_array
+from mvtrack.recon.config import SegmentationConfig
+
+__all__ = ["foreground_probability", "noise_scale"]
+
+_CHI2_3_MEDIAN = 2.366  # median of a chi-square with 3 degrees of freedom
+_BINS = 16  # histogram bins per channel (16 grey levels each)
+_UNIFORM_SHARE = 0.1  # of the subject's colour density: colours the confident pixels do not show
+_ERODE_PX = 2
+
+
+def noise_scale(z2: np.ndarray, background: np.ndarray) -> float:
+    """Noise scale ``k`` (>= 1, <= 4) of the plate model on a frame: ``sqrt(median(z²) / 2.366)``
+    over the ``background`` pixels; 1 when there are fewer than 100 of them."""
+    vals = z2[background]
+    if vals.size < 100:
+        return 1.0
+    return float(np.clip(np.sqrt(np.median(vals) / _CHI2_3_MEDIAN), 1.0, 4.0))
+
+
+def _crop(mask: np.ndarray) -> tuple[slice, slice] | None:
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return None
+    H, W = mask.shape
+    gr = (rows[-1] - rows[0]) // 4 + 16
+    gc = (cols[-1] - cols[0]) // 4 + 16
+    return (slice(max(rows[0] - gr, 0), min(rows[-1] + gr + 1, H)),
+            slice(max(cols[0] - gc, 0), min(cols[-1] + gc + 1, W)))
+
+
+def foreground_probability(image: np.ndarray, model, mask: np.ndarray,
+                           config: SegmentationConfig) -> np.ndarray:
+    """(H, W) float32 probability in [0, 1] that each pixel shows the subject (see module doc).
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        RGB frame.
+    model : recon.segment.PlateModel
+        The camera's plate statistics.
+    mask : (H, W) bool
+        The binary silhouette of this frame (``Segmenter.mask``): its eroded pixels are the
+        confident foreground the subject's colour model is learned from.
+    config : SegmentationConfig
+        ``shadow_ratio``, ``shadow_chroma`` (the shadow model).
+
+    Returns
+    -------
+    (H, W) float32
+        0 where the binary mask is empty or far from it.
+    """
+    img = check_array(image, "image", shape=model.mean.shape, dtype=np.uint8)
+    m = check_array(mask, "mask", shape=img.shape[:2], dtype=bool)
+    out = np.zeros(m.shape, np.float32)
+    box = _crop(m)
+    if box is None:
+        return out
+    x = img[box].astype(np.float32)
+    B, s = model.mean[box], model.std[box]
+    mk = m[box]
+    z2 = np.einsum("hwc,hwc->hw", (x - B) / s, (x - B) / s)
+    # the noise scale from the pixels of the crop away from the subject (3 px off the mask)
+    near = cv2.dilate(mk.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    k = noise_scale(z2, ~near)
+    log_b = -0.5 * z2 / k**2 - np.log(s).sum(axis=2) - 3.0 * np.log(k) - 1.5 * np.log(2 * np.pi)
+    # cast shadow: the plate's colour dimmed by r in shadow_ratio (uniform), plus the noise and a
+    # chromaticity spread of half shadow_chroma across the line r B: the 2-D Gaussian of the
+    # residual off the line times the density 1 / ((hi - lo) |B|) along it
+    bb = np.einsum("hwc,hwc->hw", B, B) + 1e-6
+    norm = np.sqrt(bb)
+    lo, hi = config.shadow_ratio
+    ratio = np.clip(np.einsum("hwc,hwc->hw", x, B) / bb, lo, hi)
+    res = x - ratio[..., None] * B
+    var = (k * s.mean(axis=2)) ** 2 + (0.5 * config.shadow_chroma * ratio * norm) ** 2
+    log_sh = (-0.5 * np.einsum("hwc,hwc->hw", res, res) / var - np.log(2 * np.pi * var)
+              - np.log((hi - lo) * norm))
+    log_b = np.logaddexp(log_b, log_sh) - np.log(2.0)  # plate or shadowed plate, equal odds
+    # the subject's colours in this frame
+    core = cv2.erode(mk.astype(np.uint8), np.ones((2 * _ERODE_PX + 1,) * 2, np.uint8)) > 0
+    if not core.any():
+        core = mk
+    idx = (img[box] // (256 // _BINS)).astype(np.int64)
+    flat = (idx[..., 0] * _BINS + idx[..., 1]) * _BINS + idx[..., 2]
+    hist = np.bincount(flat[core], minlength=_BINS**3).astype(np.float64)
+    density = hist / (hist.sum() * (256 // _BINS) ** 3)  # per grey level³
+    log_f = np.log((1 - _UNIFORM_SHARE) * density[flat] + _UNIFORM_SHARE / 256.0**3)
+    out[box] = (1.0 / (1.0 + np.exp(np.clip(log_b - log_f, -60, 60)))).astype(np.float32)
+    return out

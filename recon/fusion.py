@@ -1,0 +1,170 @@
+"""Occupancy fusion of per-pixel foreground probabilities (Franco & Boyer, ICCV 2005).
+
+A visual hull is an intersection: a part of the subject that one camera's binary mask misses is
+carved away for every camera. Here each camera votes with the foreground probability ``p_c`` of
+the pixel a voxel centre projects to (``recon.foreground``), through a sensor model with a
+false-negative prior ``fn`` (the subject's pixel reads as background) and a false-positive prior
+``fp`` (an empty voxel's pixel reads as foreground — near the subject mostly because another
+voxel on the same ray is occupied, so foreground votes weigh little). The voxel's log-odds of
+occupancy (equal priors) is the sum over the cameras that see it of
+
+    l_c = log[(p_c (1 - fn) + (1 - p_c) fn) / (p_c fp + (1 - p_c)(1 - fp))],
+
+and the voxel is occupied when it is > 0 (posterior 0.5). A camera whose pixel is confident
+background (``p_c`` below ``veto_level``) carves whatever the others say; an ambiguous pixel
+(a camouflaged patch: the plate and the subject's colours both explain it) is outvoted.
+
+Octree-accelerated as the exact hull: no voxel whose pixel is below the veto level in some
+camera can be occupied, so the exact octree carve of the masks ``p >= veto_level`` (or the
+binary mask) bounds the posterior's support, and the log-odds is evaluated on those voxels only.
+
+Surface at posterior 0.5 through the existing meshing: each camera's mask is *repaired* with the
+ambiguous pixels onto which occupied voxels that camera outvoted project (their footprint, less
+one-pixel slivers: an outline pixel mixing subject and plate is no miss), and the exact hull of
+the repaired masks is meshed as usual (fused signed distance, marching cubes). Where no pixel is
+ambiguous the repaired masks are the masks and the hull is the exact one.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from mvtrack.checks import check_array
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.carve import NEAR, VoxelLUT, carve, project_points
+from mvtrack.recon.config import CarvingConfig
+from mvtrack.recon.grid import VoxelGrid
+
+__all__ = ["log_likelihood_ratio", "veto_level", "occupancy_log_odds", "repaired_masks"]
+
+
+def log_likelihood_ratio(p: np.ndarray, *, false_negative: float, false_positive: float) -> np.ndarray:
+    """Per-view log-likelihood ratio ``l_c`` of occupied vs empty for foreground probability ``p``.
+
+    Parameters
+    ----------
+    p : array of float in [0, 1]
+    false_negative, false_positive : float
+        Sensor priors in (0, 1), ``false_negative + false_positive < 1``.
+
+    Returns
+    -------
+    array of float64, the shape of ``p``
+    """
+    p = np.asarray(p, dtype=np.float64)
+    fn, fp = float(false_negative), float(false_positive)
+    return np.log((p * (1 - fn) + (1 - p) * fn) / (p * fp + (1 - p) * (1 - fp)))
+
+
+def veto_level(n_cameras: int, *, false_negative: float, false_positive: float) -> float:
+    """The probability below which one camera's vote makes a voxel empty even when the
+    ``n_cameras - 1`` others are certain of foreground (``p = 1``): the root of
+    ``l(p) = -(n_cameras - 1) l(1)``; 0 when no probability vetoes."""
+    fn, fp = float(false_negative), float(false_positive)
+    a = np.exp(-(n_cameras - 1) * np.log((1 - fn) / fp))
+    den = (1 - 2 * fn) - a * (2 * fp - 1)
+    p = (a * (1 - fp) - fn) / den if den > 0 else 0.0
+    return float(np.clip(p, 0.0, 1.0))
+
+
+def _pixels(camera: Camera, xyz) -> np.ndarray:
+    u, v, d = project_points(camera, *xyz)
+    with np.errstate(invalid="ignore"):
+        ui, vi = np.rint(u), np.rint(v)
+        seen = (d > NEAR) & (ui >= 0) & (ui < camera.width) & (vi >= 0) & (vi < camera.height)
+    flat = np.full(u.shape, -1, dtype=np.int64)
+    flat[seen] = vi[seen].astype(np.int64) * camera.width + ui[seen].astype(np.int64)
+    return flat
+
+
+def occupancy_log_odds(cameras: list[Camera], probabilities, grid: VoxelGrid, ijk: np.ndarray, *,
+                       false_negative, false_positive) -> np.ndarray:
+    """(N,) float64 log-odds of occupancy of the voxels ``ijk`` (N, 3) int64 (module doc).
+
+    ``false_negative`` and ``false_positive`` are scalars or one value per camera. Cameras that
+    do not see a voxel centre do not vote.
+    """
+    n = len(cameras)
+    fns = np.broadcast_to(np.asarray(false_negative, dtype=np.float64), (n,))
+    fps = np.broadcast_to(np.asarray(false_positive, dtype=np.float64), (n,))
+    xyz = tuple(grid.origin[a] + grid.spacing * ijk[:, a].astype(np.float64) for a in range(3))
+    total = np.zeros(len(ijk))
+    for cam, prob, fn, fp in zip(cameras, probabilities, fns, fps, strict=True):
+        flat = _pixels(cam, xyz)
+        seen = flat >= 0
+        total[seen] += log_likelihood_ratio(np.asarray(prob).ravel()[flat[seen]], false_negative=fn,
+                                            false_positive=fp)
+    return total
+
+
+def _footprint(camera: Camera, xyz, spacing: float) -> np.ndarray:
+    foot = np.zeros((camera.height, camera.width), np.uint8)
+    u, v, depth = project_points(camera, *xyz)
+    with np.errstate(invalid="ignore"):
+        ui, vi = np.rint(u), np.rint(v)
+        ok = (depth > NEAR) & (ui >= 0) & (ui < camera.width) & (vi >= 0) & (vi < camera.height)
+    if not ok.any():
+        return foot > 0
+    foot[vi[ok].astype(np.int64), ui[ok].astype(np.int64)] = 1
+    focal = max(camera.K[0, 0], camera.K[1, 1])
+    radius = int(np.ceil(0.5 * np.sqrt(3.0) * spacing * focal / depth[ok].min()))
+    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    return cv2.dilate(foot, disk) > 0
+
+
+def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid, carving: CarvingConfig, *,
+                   lut: VoxelLUT | None = None):
+    """Masks repaired by the occupancy posterior, and the posterior's occupied voxels.
+
+    Parameters
+    ----------
+    cameras : list of C Camera
+    masks : sequence of C (H_c, W_c) bool
+        Binary silhouettes (the thresholded segmentation).
+    probabilities : sequence of C (H_c, W_c) float
+        Foreground probabilities in [0, 1] (``recon.foreground``).
+    grid : VoxelGrid
+    carving : CarvingConfig
+        ``false_negative``, ``false_positive``, ``min_views``, ``max_memory_gb``.
+    lut : VoxelLUT, optional
+
+    Returns
+    -------
+    masks : list of C (H_c, W_c) bool
+        Each mask with the ambiguous pixels its camera was outvoted on.
+    occupied : (nx, ny, nz) bool
+        Voxels of posterior > 0.5.
+    """
+    if not (len(masks) == len(probabilities) == len(cameras)):
+        raise ValueError(f"masks, probabilities: expected one per camera ({len(cameras)}), "
+                         f"got {len(masks)} and {len(probabilities)}")
+    fn, fp = carving.false_negative, carving.false_positive
+    level = veto_level(len(cameras), false_negative=fn, false_positive=fp)
+    ms, ps = [], []
+    for cam, m, p in zip(cameras, masks, probabilities, strict=True):
+        ms.append(check_array(m, f"masks[{cam.name}]", shape=(cam.height, cam.width), dtype=bool))
+        ps.append(check_array(p, f"probabilities[{cam.name}]", shape=(cam.height, cam.width)))
+    support = [m | (p >= level) for m, p in zip(ms, ps, strict=True)]
+    bound = CarvingConfig(min_views=carving.min_views, max_memory_gb=carving.max_memory_gb)
+    loose = carve(cameras, support, grid, bound, lut=lut)
+    ijk = np.argwhere(loose)
+    occupied = np.zeros(grid.shape, dtype=bool)
+    if ijk.size == 0:
+        return [m.copy() for m in ms], occupied
+    odds = occupancy_log_odds(cameras, ps, grid, ijk, false_negative=fn, false_positive=fp)
+    keep = ijk[odds > 0]
+    occupied[keep[:, 0], keep[:, 1], keep[:, 2]] = True
+    xyz_all = tuple(grid.origin[a] + grid.spacing * keep[:, a].astype(np.float64) for a in range(3))
+    out = []
+    sliver = np.ones((3, 3), np.uint8)
+    for cam, m, sup in zip(cameras, ms, support, strict=True):
+        flat = _pixels(cam, xyz_all)
+        outvoted = (flat >= 0) & ~m.ravel()[np.maximum(flat, 0)]
+        if not outvoted.any():
+            out.append(m.copy())
+            continue
+        xyz = tuple(c[outvoted] for c in xyz_all)
+        add = (_footprint(cam, xyz, grid.spacing) & sup & ~m).astype(np.uint8)
+        add = cv2.morphologyEx(add, cv2.MORPH_OPEN, sliver) > 0
+        out.append(m | add)
+    return out, occupied
