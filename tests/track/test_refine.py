@@ -16,6 +16,7 @@ from mvtrack.checks import EmptyResultError, config_from_dict, config_to_dict
 from mvtrack.data_synth.degrade import apply_occluder_mask, make_occluder, mask_noise
 from mvtrack.data_synth.rigs import ring_rig
 from mvtrack.data_synth.scenes import make_scene
+from mvtrack.recon.camera import Camera
 from mvtrack.recon.raster import rasterize, silhouette
 from mvtrack.track import Motions, Reference, Tracker
 from mvtrack.track.refine import RefineConfig, SilhouetteCamera, refine_silhouettes
