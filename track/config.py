@@ -77,6 +77,10 @@ class TrackConfig:
     neighbor_predictions : bool
         Candidates of patch k include its neighbours' predictions of its vertices (the paper's
         key mechanism); ``False`` keeps only k's own prediction (ablation).
+    appearance_weight : float
+        Weight of the appearance anchors (``track.anchors``: optical flow at the visible
+        vertices as a robust reprojection term) against the unit rigidity term; 0 is the
+        paper's geometry-only tracker.
     mode : {"probabilistic", "deterministic"}
         ``deterministic``: ICP-like baseline, each observation hard-assigned to its nearest
         compatible candidate within ``search_sigmas * sigma0``, sigma fixed, no outlier model.
@@ -103,6 +107,7 @@ class TrackConfig:
     data_scaling: str = "constant"
     match_on: str = "blended"
     neighbor_predictions: bool = True
+    appearance_weight: float = 0.0
     mode: str = "probabilistic"
 
     def __post_init__(self) -> None:
@@ -113,7 +118,7 @@ class TrackConfig:
         for name in ("blend_width", "sigma0", "sigma_min", "sigma_ref", "convergence", "search_sigmas",
                      "outlier_weight", "data_weight", "rigidity_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}")
-        for name in ("bbox_margin", "damping", "requery"):
+        for name in ("bbox_margin", "damping", "requery", "appearance_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}", allow_zero=True)
         if not -1.0 <= self.normal_threshold < 1.0:
             raise ValueError(

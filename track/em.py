@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, check_array
+from mvtrack.track.anchors import Anchors, anchor_term
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import (
     Motions,
@@ -146,7 +147,8 @@ class Tracker:
                               self.blending)
 
     def track_frame(
-        self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None
+        self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None,
+        *, anchors: Anchors | None = None,
     ) -> FrameResult:
         """Fit the mesh to one frame's observations by EM.
 
@@ -158,6 +160,9 @@ class Tracker:
             Their outward normals (normalised here).
         init_motions : Motions, optional
             Starting motions (the previous frame's); the rest pose by default.
+        anchors : Anchors, optional
+            Appearance constraints (``track.anchors``), weighted by ``appearance_weight``;
+            ignored when that is 0.
 
         Returns
         -------
@@ -179,9 +184,21 @@ class Tracker:
         if motions.rotations.shape[0] != self.n_patches:
             raise ValueError(f"init_motions: expected {self.n_patches} patches, "
                              f"got {motions.rotations.shape[0]}")
-        return self._em(points, normals, motions)
+        if anchors is not None:
+            anchors.check_vertices(len(self.reference.vertices))
+            if self.config.appearance_weight == 0 or len(anchors) == 0:
+                anchors = None
+        return self._em(points, normals, motions, anchors)
 
-    def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions) -> FrameResult:
+    def own_predictions(self, motions: Motions) -> np.ndarray:
+        """(V, 3) float64 each vertex's prediction by its own patch, x_k(v) (Eq. 1): the
+        positions an ``Anchors.origin`` refers to."""
+        rot = motions.rotations[self.blending.patch[self._own]]
+        return (np.einsum("nij,nj->ni", rot, self._entry_frame0[self._own, :, 0])
+                + motions.centres[self.blending.patch[self._own]])
+
+    def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions,
+            anchors: Anchors | None = None) -> FrameResult:
         cfg, me = self.config, self.mean_edge
         x0, b = self.reference.vertices, self.blending
         deterministic = cfg.mode == "deterministic"
@@ -230,9 +247,16 @@ class Tracker:
             scale = cfg.data_weight
             if cfg.data_scaling == "inv_sigma2" and not deterministic:
                 scale *= (cfg.sigma_ref * me / sigma) ** 2
+            extra = None
+            if anchors is not None:
+                extra = anchor_term(anchors, pos[self._own], rotated[self._own, :, 0],
+                                    self.patches.labels, self.n_patches,
+                                    weight=cfg.appearance_weight)
             step = self.solver.step(
                 motions, points[post.obs], post.patch, post.vertex, post.weight,
-                data_scale=scale, rigidity_scale=cfg.rigidity_weight)
+                data_scale=scale, rigidity_scale=cfg.rigidity_weight,
+                extra_blocks=None if extra is None else extra.blocks,
+                extra_grad=None if extra is None else extra.grad)
             motions = step.motions
             if step.max_move < cfg.convergence * me:
                 converged = True

@@ -1,0 +1,165 @@
+"""Appearance anchoring on the synthetic dancer: the EM with and without optical-flow anchors.
+
+The dancer (8 cameras on a ring, 640x480, ``--frames`` frames, rendered to mp4 by data_synth) is
+reconstructed by the recon stage from its exact silhouettes (``[segmentation] method = "given"``
+on the scene's masks, which data_synth writes equal to gt/masks), so what is measured is the
+tracker, not the segmentation. The reference is frame 0's hull decimated as the track stage
+does; each frame starts from the previous frame's motions. With ``appearance_weight`` w > 0,
+frame t gets the flow from frame t-1 to t at the previous EM mesh's visible vertices
+(``recon.flow.vertex_flow``) as anchors (``track.anchors``).
+
+Per weight: vertex error (each tracked vertex stands for its nearest truth vertex at frame 0, as
+``mvtrack eval`` does) mean / p95 / worst frame in cm and % of height, the first and last tenth
+of the frames, jitter (mean |second difference|, ratio to the truth's), silhouette error of
+the EM meshes against the exact masks (median over cameras and frames), and seconds per frame
+of the EM and of the flow (wall and CPU). Prints one JSON object; ``--out`` also writes it.
+
+Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,2] [--preset medium]
+[--work DIR] [--out bench/out/bench_appearance.json]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int]) -> Path:
+    """Render the dancer and reconstruct it from its given (exact) masks; reused if present."""
+    from mvtrack.data_synth.rigs import ring_rig
+    from mvtrack.data_synth.scenes import make_scene
+    from mvtrack.data_synth.writer import write_scene
+
+    from mvtrack.config import load_config
+    from mvtrack.pipeline import run_pipeline
+
+    tag = f"dancer_{frames}f_{cameras}c_{size[0]}x{size[1]}"
+    scene, run = work / tag / "scene", work / tag / "run"
+    if not (run / "recon" / f"{frames - 1:06d}.ply").is_file():
+        truth = make_scene("dancer", n_frames=frames, seed=0)
+        rig = ring_rig(cameras, width=size[0], height=size[1], volume=truth.volume)
+        write_scene(scene, truth, rig, formats=("mp4",), seed=0, workers=1)
+        cfg = load_config(preset="default")
+        cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="given"))
+        run_pipeline(scene, run, cfg, stages=("recon",), workers=1)
+    return work / tag
+
+
+def _track(root: Path, weight: float, preset: str) -> dict:
+    from mvtrack.eval.geometry import subject_height, vertex_correspondence
+    from mvtrack.recon.flow import vertex_flow
+    from mvtrack.recon.layout import RunLayout
+    from mvtrack.recon.meshio import read_mesh, read_points
+    from mvtrack.recon.raster import silhouette
+    from mvtrack.recon.scene import Scene
+    from mvtrack.track.anchors import Anchors
+    from mvtrack.track.config import TrackConfig
+    from mvtrack.track.em import Tracker
+    from mvtrack.track.mesh import vertex_normals
+    from mvtrack.track.reference import reference_from_mesh
+
+    scene = Scene.open(root / "scene")
+    layout = RunLayout(root / "run")
+    n = scene.n_frames
+    ref = reference_from_mesh(*read_mesh(layout.recon_mesh(0)), target_vertices=5000)
+    tracker = Tracker(ref, TrackConfig(appearance_weight=weight))
+    motions = tracker.rest_motions()
+    images = [scene.frame(c.name, 0) for c in scene.cameras]
+    out, em_s, flow_s, em_cpu, flow_cpu, rows = [], [], [], [], [], []
+    for t in range(n):
+        pts, nrm = read_points(layout.recon_points(t))
+        anchors = None
+        if t > 0:
+            new_images = [scene.frame(c.name, t) for c in scene.cameras]
+            if weight > 0:
+                t0, c0 = time.perf_counter(), time.process_time()
+                prev = tracker.vertices_of(motions)
+                fl = vertex_flow(scene.cameras, images, new_images, prev, ref.faces,
+                                 normals=vertex_normals(prev, ref.faces), preset=preset)
+                anchors = Anchors(vertex=fl.vertex, origin=tracker.own_predictions(motions)[fl.vertex],
+                                  jacobian=fl.jacobian, target=fl.flow, weight=fl.confidence)
+                flow_s.append(time.perf_counter() - t0)
+                flow_cpu.append(time.process_time() - c0)
+                rows.append(len(fl))
+            images = new_images
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = tracker.track_frame(pts, nrm, motions, anchors=anchors)
+        em_s.append(time.perf_counter() - t0)
+        em_cpu.append(time.process_time() - c0)
+        motions = res.motions
+        out.append(res.vertices)
+    tracked = np.stack(out)
+    truth = np.stack([np.asarray(scene.gt_mesh(t)[0], float) for t in range(n)])
+    tf = np.asarray(scene.gt_mesh(0)[1], np.int64)
+    index, _ = vertex_correspondence(tracked[0], ref.faces, truth[0], tf, method="nearest")
+    err = np.linalg.norm(tracked - truth[:, index], axis=2)  # (T, V) m
+    per_frame = err.mean(axis=1)
+    height = subject_height(truth[0])
+    tenth = max(1, n // 10)
+    acc = lambda x: np.linalg.norm(x[2:] - 2 * x[1:-1] + x[:-2], axis=2).mean()  # noqa: E731
+    sil = []
+    for t in range(0, n, max(1, n // 12)):
+        for c in scene.cameras:
+            m = scene.gt_mask(c.name, t)
+            r = silhouette(c, tracked[t], ref.faces)
+            sil.append(np.sum(r ^ m) / max(m.sum(), 1))
+    pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
+    return {
+        "appearance_weight": weight,
+        "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
+        "vertex_error_mean_pct_height": pct(per_frame.mean()),
+        "vertex_error_p95_pct_height": pct(np.percentile(err, 95)),
+        "worst_frame_pct_height": pct(per_frame.max()),
+        "first_tenth_pct_height": pct(per_frame[:tenth].mean()),
+        "last_tenth_pct_height": pct(per_frame[-tenth:].mean()),
+        "last_over_first": round(float(per_frame[-tenth:].mean() / per_frame[:tenth].mean()), 3),
+        "jitter_mm_per_frame2": round(1000 * float(acc(tracked)), 3),
+        "jitter_ratio_to_truth": round(float(acc(tracked) / acc(truth[:, index])), 3),
+        "silhouette_error_median_pct": round(100 * float(np.median(sil)), 3),
+        "em_s_per_frame": round(float(np.mean(em_s)), 4),
+        "em_cpu_s_per_frame": round(float(np.mean(em_cpu)), 4),
+        "flow_s_per_frame": round(float(np.mean(flow_s)), 4) if flow_s else 0.0,
+        "flow_cpu_s_per_frame": round(float(np.mean(flow_cpu)), 4) if flow_cpu else 0.0,
+        "anchor_rows_per_frame": int(np.mean(rows)) if rows else 0,
+        "per_frame_error_pct_height": [pct(x) for x in per_frame],
+        "subject_height_m": round(height, 4),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--cameras", type=int, default=8)
+    ap.add_argument("--size", default="640x480")
+    ap.add_argument("--weights", default="0,1,3")
+    ap.add_argument("--preset", default="medium", help="DIS preset of the flow")
+    ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
+    ap.add_argument("--out", help="also write the JSON here")
+    args = ap.parse_args()
+    size = tuple(int(x) for x in args.size.split("x"))
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_appearance_"))
+    try:
+        root = _scene(work, args.frames, args.cameras, size)
+        rows = [_track(root, float(w), args.preset) for w in args.weights.split(",")]
+    finally:
+        if not args.work:
+            shutil.rmtree(work, ignore_errors=True)
+    result = {"setup": f"dancer, {args.cameras} cameras {size[0]}x{size[1]}, {args.frames} frames, "
+                       f"exact silhouettes (given masks), reference = frame 0 hull decimated to 5k, "
+                       f"EM only (no surface detail, no refinement), DIS preset {args.preset}",
+              "results": rows}
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,141 @@
+"""Optical flow at visible vertices (recon.flow) on synthetic images with a known shift."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+from mvtrack.recon.camera import Camera, look_at_rotation
+from mvtrack.recon.flow import dense_flow, projection_jacobian, vertex_flow, visible_vertices
+
+W, H = 320, 240
+
+
+def texture(seed=0, size=(H, W)):
+    """A band-limited random texture (blobs of a few pixels, as a cloth print), uint8 RGB."""
+    rng = np.random.default_rng(seed)
+    g = cv2.GaussianBlur(rng.random(size).astype(np.float32), (0, 0), 1.5)
+    g = (g - g.min()) / (g.max() - g.min())
+    return np.repeat((255 * g).astype(np.uint8)[:, :, None], 3, axis=2)
+
+
+def shifted(img, du, dv):
+    """The image content moved by (du, dv) pixels (sub-pixel: bilinear)."""
+    m = np.array([[1.0, 0.0, du], [0.0, 1.0, dv]])
+    return cv2.warpAffine(img, m, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REFLECT)
+
+
+def down_camera(name="cam00", height=2.0):
+    """A camera above the origin looking down (-z), f = 300 px: 1 px = 6.7 mm at 2 m."""
+    eye = np.array([0.0, 0.0, height])
+    r = look_at_rotation(eye, np.zeros(3), up=(0.0, 1.0, 0.0))
+    k = np.array([[300.0, 0, (W - 1) / 2], [0, 300.0, (H - 1) / 2], [0, 0, 1]])
+    return Camera(name, W, H, k, np.zeros(5), r, -r @ eye)
+
+
+def square(half, z, n=21):
+    """A square grid mesh at height z facing +z (towards the camera above)."""
+    xs = np.linspace(-half, half, n)
+    x, y = np.meshgrid(xs, xs, indexing="ij")
+    v = np.column_stack([x.ravel(), y.ravel(), np.full(n * n, z)])
+    i = np.arange(n - 1)
+    a = (i[:, None] * n + i[None, :]).ravel()
+    f = np.concatenate([np.column_stack([a, a + n, a + 1]), np.column_stack([a + 1, a + n, a + n + 1])])
+    return v, f.astype(np.int64)
+
+
+def test_dense_flow_recovers_a_subpixel_shift():
+    img = texture()
+    flow = dense_flow(img, shifted(img, 2.3, -1.7))
+    inner = flow[20:-20, 20:-20].reshape(-1, 2)
+    # DIS on a well-textured image: the median within 0.05 px of the true shift
+    assert np.allclose(np.median(inner, axis=0), [2.3, -1.7], atol=0.05)
+    assert np.percentile(np.linalg.norm(inner - [2.3, -1.7], axis=1), 90) < 0.2
+
+
+def test_vertex_flow_measures_the_shift_at_the_visible_vertices():
+    cam = down_camera()
+    v, f = square(0.25, 0.0)  # 0.5 m square: about 75 px across at 2 m
+    img = texture(1)
+    fl = vertex_flow([cam], [img], [shifted(img, 3.0, 2.0)], v, f,
+                     normals=np.tile([0.0, 0.0, 1.0], (len(v), 1)))
+    assert len(fl) > 0.6 * len(v)  # all but the border rows (within 2 px of the outline)
+    assert np.all(fl.camera == 0)
+    err = np.linalg.norm(fl.flow - [3.0, 2.0], axis=1)
+    assert np.median(err) < 0.1 and err.max() < 0.5  # pixels
+    assert np.median(fl.confidence) > 0.8
+    assert np.allclose(fl.pixel, cam.project(v[fl.vertex]))
+    # Jacobian of a camera looking straight down at 2 m: |du/dx| = |dv/dy| = f / z = 150 px/m
+    j = fl.jacobian[np.argmin(np.linalg.norm(v[fl.vertex, :2], axis=1))]
+    assert np.allclose(np.abs(j[:, :2]), [[150.0, 0.0], [0.0, 150.0]], atol=0.5)
+
+
+def test_projection_jacobian_matches_the_pinhole_derivative():
+    cam = down_camera()
+    rng = np.random.default_rng(0)
+    p = rng.uniform(-0.3, 0.3, (50, 3))
+    j = projection_jacobian(cam, p)
+    q = cam.to_camera(p)
+    z = q[:, 2]
+    fx = cam.K[0, 0]
+    analytic = np.zeros((50, 2, 3))
+    analytic[:, 0, 0] = analytic[:, 1, 1] = fx / z
+    analytic[:, :, 2] = -fx * q[:, :2] / z[:, None] ** 2
+    assert np.allclose(j, analytic @ cam.R, atol=1e-3)  # px/m, against ~150
+
+
+def test_occluded_and_border_vertices_are_not_visible():
+    cam = down_camera()
+    far_v, far_f = square(0.4, 0.0, n=41)
+    near_v, near_f = square(0.1, 0.5, n=11)
+    v = np.concatenate([far_v, near_v])
+    f = np.concatenate([far_f, near_f + len(far_v)])
+    seen = visible_vertices(cam, v, f)
+    uv = cam.project(v)
+    near_uv = cam.project(near_v)
+    lo, hi = near_uv.min(axis=0), near_uv.max(axis=0)
+    far_seen, far_uv = seen[:len(far_v)], uv[:len(far_v)]
+    behind = np.all((far_uv > lo + 1) & (far_uv < hi - 1), axis=1)
+    clear = np.all((far_uv < lo - 4) | (far_uv > hi + 4), axis=1) & \
+        np.all(np.abs(far_v[:, :2]) < 0.37, axis=1)  # 4+ px from the outline of either square
+    assert behind.sum() > 10 and not far_seen[behind].any()
+    assert clear.sum() > 100 and far_seen[clear].all()
+    assert seen[len(far_v):][np.all(np.abs(near_v[:, :2]) < 0.08, axis=1)].all()
+    # the outline of the far square is within 2 px of its silhouette: left out
+    outline = np.any(np.abs(far_v[:, :2]) > 0.399, axis=1)
+    assert not far_seen[outline].any()
+    # seen from below (normals up, the camera looking at their back): grazing/back faces left out
+    assert not visible_vertices(cam, v, f, normals=np.tile([0.0, 0.0, -1.0], (len(v), 1))).any()
+
+
+def test_forward_backward_check_drops_or_discounts_inconsistent_flow():
+    cam = down_camera()
+    v, f = square(0.25, 0.0)
+    img = texture(2)
+    after = shifted(img, 2.0, 0.0)
+    # the right half of the square's image is replaced by an unrelated texture (disocclusion)
+    after[:, W // 2 + 5:] = texture(3)[:, W // 2 + 5:]
+    fl = vertex_flow([cam], [img], [after], v, f)
+    right = fl.pixel[:, 0] > W // 2 + 15
+    left = fl.pixel[:, 0] < W // 2 - 15
+    assert left.sum() > 50
+    assert np.median(fl.confidence[left]) > 0.8
+    # rows that survive on the right have low confidence on the whole (most are dropped)
+    kept_right = right.sum()
+    total_right = np.sum(cam.project(v)[:, 0] > W // 2 + 15)
+    assert kept_right < 0.5 * total_right or np.median(fl.confidence[right]) < 0.3
+
+
+def test_bad_input_names_the_camera_and_parameter():
+    cam = down_camera("side")
+    v, f = square(0.25, 0.0)
+    img = texture()
+    with pytest.raises(ValueError, match="one image per camera"):
+        vertex_flow([cam], [img, img], [img], v, f)
+    with pytest.raises(ValueError, match="'side'"):
+        vertex_flow([cam], [img[:100]], [img[:100]], v, f)
+    with pytest.raises(ValueError, match="preset"):
+        vertex_flow([cam], [img], [img], v, f, preset="slow")
+    with pytest.raises(ValueError, match="image0"):
+        dense_flow(img.astype(np.float32), img)
