@@ -14,7 +14,7 @@ of the frames, jitter (mean |second difference|, ratio to the truth's), silhouet
 the EM meshes against the exact masks (median over cameras and frames), and seconds per frame
 of the EM and of the flow (wall and CPU). Prints one JSON object; ``--out`` also writes it.
 
-Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,2] [--preset medium]
+Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,2] [--method lk]
 [--work DIR] [--out bench/out/bench_appearance.json]``
 """
 
@@ -52,9 +52,9 @@ def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int]) -> Path
     return work / tag
 
 
-def _track(root: Path, weight: float, preset: str) -> dict:
+def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) -> dict:
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
-    from mvtrack.recon.flow import vertex_flow
+    from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
     from mvtrack.recon.layout import RunLayout
     from mvtrack.recon.meshio import read_mesh, read_points
     from mvtrack.recon.raster import silhouette
@@ -72,23 +72,30 @@ def _track(root: Path, weight: float, preset: str) -> dict:
     tracker = Tracker(ref, TrackConfig(appearance_weight=weight))
     motions = tracker.rest_motions()
     images = [scene.frame(c.name, 0) for c in scene.cameras]
+    masks = [scene.given_mask(c.name, 0) for c in scene.cameras] if blank else None
+    point_tracks = PointTracks(len(scene.cameras), len(ref.vertices)) if tracks else None
     out, em_s, flow_s, em_cpu, flow_cpu, rows = [], [], [], [], [], []
     for t in range(n):
         pts, nrm = read_points(layout.recon_points(t))
         anchors = None
         if t > 0:
             new_images = [scene.frame(c.name, t) for c in scene.cameras]
+            new_masks = [scene.given_mask(c.name, t) for c in scene.cameras] if blank else None
             if weight > 0:
                 t0, c0 = time.perf_counter(), time.process_time()
                 prev = tracker.vertices_of(motions)
-                fl = vertex_flow(scene.cameras, images, new_images, prev, ref.faces,
-                                 normals=vertex_normals(prev, ref.faces), preset=preset)
-                anchors = Anchors(vertex=fl.vertex, origin=tracker.own_predictions(motions)[fl.vertex],
-                                  jacobian=fl.jacobian, target=fl.flow, weight=fl.confidence)
+                kw = dict(normals=vertex_normals(prev, ref.faces), masks0=masks, masks1=new_masks,
+                          method=method)
+                fl = (point_tracks.step if tracks else vertex_flow)(
+                    scene.cameras, images, new_images, prev, ref.faces, **kw)
+                origin = tracker.own_predictions(motions)[fl.vertex]
+                jac, target = anchor_arrays(fl, scene.cameras, origin)
+                anchors = Anchors(vertex=fl.vertex, origin=origin, jacobian=jac, target=target,
+                                  weight=fl.confidence)
                 flow_s.append(time.perf_counter() - t0)
                 flow_cpu.append(time.process_time() - c0)
                 rows.append(len(fl))
-            images = new_images
+            images, masks = new_images, new_masks
         t0, c0 = time.perf_counter(), time.process_time()
         res = tracker.track_frame(pts, nrm, motions, anchors=anchors)
         em_s.append(time.perf_counter() - t0)
@@ -112,7 +119,8 @@ def _track(root: Path, weight: float, preset: str) -> dict:
             sil.append(np.sum(r ^ m) / max(m.sum(), 1))
     pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
     return {
-        "appearance_weight": weight,
+        "appearance_weight": weight, "flow": method, "background_blanked": blank,
+        "point_tracks": tracks,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
         "vertex_error_mean_pct_height": pct(per_frame.mean()),
         "vertex_error_p95_pct_height": pct(np.percentile(err, 95)),
@@ -139,7 +147,10 @@ def main() -> None:
     ap.add_argument("--cameras", type=int, default=8)
     ap.add_argument("--size", default="640x480")
     ap.add_argument("--weights", default="0,1,3")
-    ap.add_argument("--preset", default="medium", help="DIS preset of the flow")
+    ap.add_argument("--method", default="lk", help="flow: lk or dis")
+    ap.add_argument("--no-blank", action="store_true", help="keep the background in the flow")
+    ap.add_argument("--no-tracks", action="store_true",
+                    help="measure the flow at the previous mesh's projections (relative anchors)")
     ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
@@ -147,13 +158,14 @@ def main() -> None:
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_appearance_"))
     try:
         root = _scene(work, args.frames, args.cameras, size)
-        rows = [_track(root, float(w), args.preset) for w in args.weights.split(",")]
+        rows = [_track(root, float(w), args.method, not args.no_blank, not args.no_tracks)
+                for w in args.weights.split(",")]
     finally:
         if not args.work:
             shutil.rmtree(work, ignore_errors=True)
     result = {"setup": f"dancer, {args.cameras} cameras {size[0]}x{size[1]}, {args.frames} frames, "
                        f"exact silhouettes (given masks), reference = frame 0 hull decimated to 5k, "
-                       f"EM only (no surface detail, no refinement), DIS preset {args.preset}",
+                       f"EM only (no surface detail, no refinement), flow {args.method}",
               "results": rows}
     text = json.dumps(result, indent=2)
     print(text)

@@ -1,7 +1,7 @@
 """2D motion evidence for the tracker: optical flow at the projections of a mesh's visible vertices.
 
-Between two consecutive colour frames of a camera, dense optical flow (OpenCV's DIS, computed
-both ways) is sampled at the pixel of each vertex the camera sees; a forward-backward check
+Between two consecutive colour frames of a camera, optical flow (pyramidal Lucas-Kanade, or
+OpenCV's dense DIS, both ways) is measured at the pixel of each vertex the camera sees; a forward-backward check
 (the backward flow at the flowed pixel must bring it back) gives each sample a confidence. The
 tracker (``track.anchors``) turns these rows into a robust reprojection term of its M-step:
 the vertex must move so that its projection moves by the measured flow, through the
@@ -24,7 +24,8 @@ from mvtrack.checks import check_array, check_positive
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.raster import rasterize
 
-__all__ = ["VertexFlow", "dense_flow", "projection_jacobian", "vertex_flow", "visible_vertices"]
+__all__ = ["PointTracks", "VertexFlow", "anchor_arrays", "dense_flow", "projection_jacobian",
+           "vertex_flow", "visible_vertices"]
 
 
 @dataclass(frozen=True)
@@ -66,26 +67,19 @@ def _gray(image: np.ndarray, name: str) -> np.ndarray:
     return img
 
 
-_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST,
-            "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
-            "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
-
-
-def _flow_pair(g0: np.ndarray, g1: np.ndarray, preset: str) -> tuple[np.ndarray, np.ndarray]:
-    """Forward and backward DIS flow of two grey images."""
-    dis = cv2.DISOpticalFlow_create(_PRESETS[preset])
+def _flow_pair(g0: np.ndarray, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward and backward DIS flow (medium preset) of two grey images."""
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
     return dis.calc(g0, g1, None), dis.calc(g1, g0, None)
 
 
-def dense_flow(image0: np.ndarray, image1: np.ndarray, *, preset: str = "medium") -> np.ndarray:
-    """Dense optical flow from ``image0`` to ``image1`` (OpenCV DIS).
+def dense_flow(image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+    """Dense optical flow from ``image0`` to ``image1`` (OpenCV DIS, medium preset).
 
     Parameters
     ----------
     image0, image1 : (H, W, 3) or (H, W) uint8
         Two frames of one camera (RGB or grey).
-    preset : {"ultrafast", "fast", "medium"}
-        OpenCV's DIS preset (speed against accuracy).
 
     Returns
     -------
@@ -96,13 +90,7 @@ def dense_flow(image0: np.ndarray, image1: np.ndarray, *, preset: str = "medium"
     g0, g1 = _gray(image0, "image0"), _gray(image1, "image1")
     if g0.shape != g1.shape:
         raise ValueError(f"image1: expected the shape of image0 {g0.shape}, got {g1.shape}")
-    _check_preset(preset)
-    return cv2.DISOpticalFlow_create(_PRESETS[preset]).calc(g0, g1, None)
-
-
-def _check_preset(preset: str) -> None:
-    if preset not in _PRESETS:
-        raise ValueError(f"preset: expected one of {sorted(_PRESETS)}, got {preset!r}")
+    return cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(g0, g1, None)
 
 
 def _sample(field: np.ndarray, uv: np.ndarray) -> np.ndarray:
@@ -197,11 +185,41 @@ def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
     return ok
 
 
+_LK_WINDOW = 7  # pixels: the least biased window on the dancer (docs/tracking.md, appearance)
+_LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
+
+
+def _sparse_pair(g0: np.ndarray, g1: np.ndarray, uv: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pyramidal Lucas-Kanade at (n, 2) pixels: displacement, forward-backward error, found."""
+    p0 = uv.astype(np.float32)[:, None]
+    kw = dict(winSize=(_LK_WINDOW, _LK_WINDOW), maxLevel=3, criteria=_LK_CRITERIA)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(g0, g1, p0, None, **kw)
+    pb, st2, _ = cv2.calcOpticalFlowPyrLK(g1, g0, p1, None, **kw)
+    d = (p1[:, 0] - p0[:, 0]).astype(np.float64)
+    fb = np.linalg.norm((pb[:, 0] - p0[:, 0]).astype(np.float64), axis=1)
+    return d, fb, (st1[:, 0] == 1) & (st2[:, 0] == 1)
+
+
+def _dense_pair(g0: np.ndarray, g1: np.ndarray, uv: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """DIS flow both ways sampled at (n, 2) pixels: displacement, forward-backward error, found."""
+    fwd, bwd = _flow_pair(g0, g1)
+    d = _sample(fwd, uv)
+    fb = np.linalg.norm(d + _sample(bwd, uv + d), axis=1)
+    return d, fb, np.ones(len(uv), bool)
+
+
+def _blank(gray: np.ndarray, mask: np.ndarray | None, fill: int) -> np.ndarray:
+    return gray if mask is None else np.where(mask, gray, np.uint8(fill))
+
+
 def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
                 images1: Sequence[np.ndarray], vertices: np.ndarray, faces: np.ndarray, *,
-                normals: np.ndarray | None = None, fb_tolerance: float = 0.5,
-                max_fb_error: float = 2.0, margin: int = 24, preset: str = "medium"
-                ) -> VertexFlow:
+                normals: np.ndarray | None = None, masks0: Sequence[np.ndarray] | None = None,
+                masks1: Sequence[np.ndarray] | None = None, method: str = "lk",
+                start: np.ndarray | None = None, fb_tolerance: float = 0.5,
+                max_fb_error: float = 2.0, margin: int = 24) -> VertexFlow:
     """Optical flow at the projections of the visible vertices, in every camera.
 
     Parameters
@@ -214,6 +232,17 @@ def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
     faces : (F, 3) int64
     normals : (V, 3) float64, optional
         Its outward vertex normals (see ``visible_vertices``).
+    masks0, masks1 : sequences of C (H, W) bool, optional
+        The silhouettes of the two frames; with them the background is blanked before the flow,
+        so the static background cannot pull the flow of thin limbs towards zero.
+    method : {"lk", "dis"}
+        ``lk``: pyramidal Lucas-Kanade (7x7 window) at the samples; ``dis``: OpenCV's dense
+        DIS flow (medium preset) sampled there. DIS is less noisy but underestimates the
+        dancer's motions by 20-30% (smoothing across the limbs' outlines); LK by about 5%
+        (measured, docs/tracking.md), and a bias accumulates frame after frame.
+    start : (C, V, 2) float64, optional
+        Where to measure the flow of each visible vertex in each camera (pixels; NaN: at the
+        vertex's projection, the default for every vertex): the points of ``PointTracks``.
     fb_tolerance : float
         Forward-backward error (pixels) at which the confidence is 1/e.
     max_fb_error : float
@@ -221,22 +250,27 @@ def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
     margin : int
         The flow is computed on the box around the visible vertices' pixels grown by this
         (pixels): motions larger than it are not measured.
-    preset : {"ultrafast", "fast", "medium"}
-        OpenCV's DIS preset.
 
     Returns
     -------
     VertexFlow
         Rows sorted by camera, then vertex.
     """
-    if not (len(cameras) == len(images0) == len(images1)):
-        raise ValueError(f"images0, images1: expected one image per camera ({len(cameras)}), "
+    n_cam = len(cameras)
+    if not (n_cam == len(images0) == len(images1)):
+        raise ValueError(f"images0, images1: expected one image per camera ({n_cam}), "
                          f"got {len(images0)} and {len(images1)}")
+    if (masks0 is None) != (masks1 is None) or (masks0 is not None and not
+                                                 n_cam == len(masks0) == len(masks1)):
+        raise ValueError(f"masks0, masks1: expected both or neither, one mask per camera ({n_cam})")
+    if method not in ("lk", "dis"):
+        raise ValueError(f"method: expected 'lk' or 'dis', got {method!r}")
     check_positive(fb_tolerance, "fb_tolerance")
     check_positive(max_fb_error, "max_fb_error")
-    _check_preset(preset)
     v = check_array(vertices, "vertices", shape=(None, 3))
     f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+    if start is not None:
+        start = check_array(start, "start", shape=(n_cam, len(v), 2), finite=False)
     rows = []
     for c, (cam, im0, im1) in enumerate(zip(cameras, images0, images1)):
         g0, g1 = _gray(im0, f"images0[{c}] ({cam.name})"), _gray(im1, f"images1[{c}] ({cam.name})")
@@ -247,17 +281,25 @@ def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
         if len(seen) == 0:
             continue
         uv = cam.project(v[seen])
+        if start is not None:
+            given = start[c, seen]
+            ok = np.all(np.isfinite(given), axis=1)
+            uv[ok] = given[ok]
         # Flow on the box around the samples only (the subject is a fraction of the image),
         # grown by ``margin`` px so motions up to that size stay inside the crop.
+        uv = np.clip(uv, 0, (cam.width - 1, cam.height - 1))
         lo = np.maximum(np.floor(uv.min(axis=0)) - margin, 0).astype(int)
         hi = np.minimum(np.ceil(uv.max(axis=0)) + margin + 1, (cam.width, cam.height)).astype(int)
         crop = np.s_[lo[1]:hi[1], lo[0]:hi[0]]
-        fwd, bwd = _flow_pair(np.ascontiguousarray(g0[crop]), np.ascontiguousarray(g1[crop]), preset)
-        local = uv - lo
-        d = _sample(fwd, local)
-        back = _sample(bwd, local + d)
-        fb = np.linalg.norm(d + back, axis=1)
-        keep = fb <= max_fb_error
+        g0, g1 = g0[crop], g1[crop]
+        if masks0 is not None:
+            m0 = _mask(masks0[c], cam, "masks0")[crop]
+            m1 = _mask(masks1[c], cam, "masks1")[crop]
+            fill = int(np.median(g0[m0])) if m0.any() else 128
+            g0, g1 = _blank(g0, m0, fill), _blank(g1, m1, fill)
+        g0, g1 = np.ascontiguousarray(g0), np.ascontiguousarray(g1)
+        d, fb, found = (_sparse_pair if method == "lk" else _dense_pair)(g0, g1, uv - lo)
+        keep = found & (fb <= max_fb_error)
         seen, uv, d, fb = seen[keep], uv[keep], d[keep], fb[keep]
         rows.append((seen, np.full(len(seen), c), uv, d, projection_jacobian(cam, v[seen]),
                      np.exp(-(fb / fb_tolerance) ** 2)))
@@ -266,3 +308,96 @@ def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
                           np.zeros((0, 2)), np.zeros((0, 2, 3)), np.zeros(0))
     cols = [np.concatenate(x) for x in zip(*rows)]
     return VertexFlow(cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:])
+
+
+def _mask(mask: np.ndarray, cam: Camera, name: str) -> np.ndarray:
+    m = np.asarray(mask)
+    if m.shape != (cam.height, cam.width) or m.dtype != bool:
+        raise ValueError(f"{name}: camera {cam.name!r}: expected a ({cam.height}, {cam.width}) bool "
+                         f"mask, got {m.shape} {m.dtype}")
+    return m
+
+
+class PointTracks:
+    """2D tracks of the vertices' material points, one per (camera, vertex), carried by the flow.
+
+    Re-measuring the flow each frame at the projection of the latest mesh makes every anchor
+    relative: whatever the tracker got wrong at frame t-1 stays, and errors add up. A track
+    instead starts where a vertex is first seen and then follows the image content, so its
+    point is where that material point is now, whatever the mesh did: an absolute target
+    (measured on the dancer: with exact targets, relative anchors end at 1.05% of height after
+    30 frames, absolute ones at 0.73%, geometry alone 1.21%). A track ends when its vertex is
+    no longer seen, when the forward-backward check drops it, or when it is more than
+    ``max_offset`` pixels from its vertex's projection (it slid onto something else); the vertex
+    gets a new track at its projection when next seen.
+
+    Parameters
+    ----------
+    n_cameras, n_vertices : int
+    max_offset : float
+        Pixels; see above.
+
+    Attributes
+    ----------
+    points : (C, V, 2) float64
+        Each track's point in the last frame (pixels), NaN where there is no track.
+    age : (C, V) int64
+        Frames each track has been followed (0: no track).
+    """
+
+    def __init__(self, n_cameras: int, n_vertices: int, *, max_offset: float = 4.0) -> None:
+        check_positive(max_offset, "max_offset")
+        self.points = np.full((n_cameras, n_vertices, 2), np.nan)
+        self.age = np.zeros((n_cameras, n_vertices), np.int64)
+        self.max_offset = float(max_offset)
+
+    def step(self, cameras: Sequence[Camera], images0: Sequence[np.ndarray],
+             images1: Sequence[np.ndarray], vertices: np.ndarray, faces: np.ndarray,
+             **kwargs) -> VertexFlow:
+        """Carry the tracks from frame t-1 to frame t; the rows of the tracks that survive.
+
+        ``vertices`` is the mesh at frame t-1; the other arguments are ``vertex_flow``'s. The
+        returned rows' ``pixel`` is each track's point at t-1, ``pixel + flow`` its point at t.
+        """
+        v = check_array(vertices, "vertices", shape=(self.points.shape[1], 3))
+        start = self.points.copy()
+        for c, cam in enumerate(cameras):
+            far = np.linalg.norm(start[c] - cam.project(v), axis=1) > self.max_offset
+            start[c, far] = np.nan  # (NaN distances compare False: no track stays no track)
+        fl = vertex_flow(cameras, images0, images1, v, faces, start=start, **kwargs)
+        fresh = ~np.all(np.isfinite(start[fl.camera, fl.vertex]), axis=1)
+        age = np.where(fresh, 0, self.age[fl.camera, fl.vertex]) + 1
+        self.points[:] = np.nan
+        self.age[:] = 0
+        self.points[fl.camera, fl.vertex] = fl.pixel + fl.flow
+        self.age[fl.camera, fl.vertex] = age
+        return fl
+
+
+def anchor_arrays(flow: VertexFlow, cameras: Sequence[Camera], origin: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The rows as linearised reprojection constraints of points ``origin`` (``track.Anchors``).
+
+    Parameters
+    ----------
+    flow : VertexFlow
+    cameras : sequence of C Camera
+    origin : (n, 3) float64
+        Per row, the world point (metres) the tracker moves to make the row's camera see it at
+        ``pixel + flow`` (the vertex's own-patch prediction at frame t-1).
+
+    Returns
+    -------
+    jacobian : (n, 2, 3) float64
+        Of each row's projection at ``origin``, pixels per metre.
+    target : (n, 2) float64
+        ``pixel + flow - project(origin)``, pixels: the displacement its projection must make.
+    """
+    o = check_array(origin, "origin", shape=(len(flow), 3))
+    jac = np.zeros((len(flow), 2, 3))
+    target = np.zeros((len(flow), 2))
+    for c in np.unique(flow.camera):
+        rows = flow.camera == c
+        jac[rows] = projection_jacobian(cameras[c], o[rows])
+        target[rows] = flow.pixel[rows] + flow.flow[rows] - cameras[c].project(o[rows])
+    return jac, target

@@ -135,7 +135,11 @@ def test_bad_input_names_the_camera_and_parameter():
         vertex_flow([cam], [img, img], [img], v, f)
     with pytest.raises(ValueError, match="'side'"):
         vertex_flow([cam], [img[:100]], [img[:100]], v, f)
-    with pytest.raises(ValueError, match="preset"):
-        vertex_flow([cam], [img], [img], v, f, preset="slow")
+    with pytest.raises(ValueError, match="method"):
+        vertex_flow([cam], [img], [img], v, f, method="slow")
+    with pytest.raises(ValueError, match="masks1"):
+        vertex_flow([cam], [img], [img], v, f, masks0=[np.ones((H, W), bool)])
+    with pytest.raises(ValueError, match="'side'"):
+        vertex_flow([cam], [img], [img], v, f, masks0=[np.ones((H, W))], masks1=[np.ones((H, W))])
     with pytest.raises(ValueError, match="image0"):
         dense_flow(img.astype(np.float32), img)
