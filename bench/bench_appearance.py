@@ -54,6 +54,7 @@ def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int]) -> Path
 
 def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) -> dict:
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
+    from mvtrack.geometry import vertex_normals
     from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
     from mvtrack.recon.layout import RunLayout
     from mvtrack.recon.meshio import read_mesh, read_points
@@ -62,7 +63,6 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
     from mvtrack.track.anchors import Anchors
     from mvtrack.track.config import TrackConfig
     from mvtrack.track.em import Tracker
-    from mvtrack.track.mesh import vertex_normals
     from mvtrack.track.reference import reference_from_mesh
 
     scene = Scene.open(root / "scene")

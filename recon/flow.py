@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from mvtrack.checks import check_array, check_positive
+from mvtrack.geometry import sample_bilinear
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.raster import rasterize
 
@@ -94,11 +95,8 @@ def dense_flow(image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
 
 
 def _sample(field: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear samples of an (H, W, 2) field at (n, 2) pixels (integer = pixel centre)."""
-    m = uv.astype(np.float32)
-    out = cv2.remap(field, m[:, None, 0].copy(), m[:, None, 1].copy(), cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_REPLICATE)
-    return out[:, 0].astype(np.float64)
+    """Bilinear samples of an (H, W, 2) flow field at (n, 2) pixels (integer = pixel centre)."""
+    return np.stack([sample_bilinear(field[:, :, k], uv) for k in range(2)], axis=1)
 
 
 def projection_jacobian(camera: Camera, points_in_world: np.ndarray, *, step: float = 1e-4

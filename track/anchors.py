@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from mvtrack.checks import check_array
+from mvtrack.geometry import skew
 
 __all__ = ["HUBER_PX", "Anchors", "AnchorTerm", "anchor_term"]
 
@@ -113,13 +114,6 @@ class AnchorTerm:
     inlier_fraction: float
 
 
-def _skew(a: np.ndarray) -> np.ndarray:
-    k = np.zeros(a.shape[:-1] + (3, 3))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -a[..., 2], a[..., 1], -a[..., 0]
-    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = a[..., 2], -a[..., 1], a[..., 0]
-    return k
-
-
 def anchor_term(anchors: Anchors, positions: np.ndarray, offsets: np.ndarray,
                 labels: np.ndarray, n_patches: int, *, weight: float) -> AnchorTerm:
     """Gauss-Newton blocks and gradient of the anchor term at the current motions.
@@ -155,7 +149,7 @@ def anchor_term(anchors: Anchors, positions: np.ndarray, offsets: np.ndarray,
     w_irls = w * huber
     v = anchors.vertex
     # d r / d[w; t] = J [-[q]x, I]: (n, 2, 6)
-    g = np.concatenate([-_skew(offsets[v]), np.broadcast_to(np.eye(3), (len(v), 3, 3))], axis=2)
+    g = np.concatenate([-skew(offsets[v]), np.broadcast_to(np.eye(3), (len(v), 3, 3))], axis=2)
     a = anchors.jacobian @ g
     blk = np.einsum("n,nai,naj->nij", w_irls, a, a)
     grd = np.einsum("n,nai,na->ni", w_irls, a, r)

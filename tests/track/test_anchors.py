@@ -13,9 +13,10 @@ import dataclasses
 import numpy as np
 import pytest
 import trimesh
+from mvtrack.geometry import rotations_from_axis_angle
 from mvtrack.track import Reference, TrackConfig, Tracker
 from mvtrack.track.anchors import HUBER_PX, Anchors, anchor_term
-from mvtrack.track.deform import Motions, rotations_from_axis_angle
+from mvtrack.track.deform import Motions
 from scipy.spatial.transform import Rotation
 
 from tests.track.synth import sample_points
