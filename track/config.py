@@ -51,6 +51,10 @@ class TrackConfig:
         Weight of the rigidity term (Eq. 4).
     damping : float
         Levenberg damping per patch, per vertex of the patch (keeps patches without data still).
+    appearance_weight : float
+        Weight of the appearance anchors (``track.anchors``: optical flow at the visible
+        vertices as a robust reprojection term) against the unit rigidity term; 0 is the
+        paper's geometry-only tracker.
 
     The variants where the paper and the authors' code differ (uniform priors, a 1/sigma^2 data
     term, Eq. 7 on x_k(v)), candidates without the neighbours' predictions and the ICP-like
@@ -72,6 +76,7 @@ class TrackConfig:
     data_weight: float = 5.0
     rigidity_weight: float = 1.0
     damping: float = 1e-3
+    appearance_weight: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("patch_size", "max_iters", "max_candidates"):
@@ -81,7 +86,7 @@ class TrackConfig:
         for name in ("blend_width", "sigma0", "sigma_min", "convergence", "search_sigmas",
                      "data_weight", "rigidity_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}")
-        for name in ("bbox_margin", "damping", "requery"):
+        for name in ("bbox_margin", "damping", "requery", "appearance_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}", allow_zero=True)
         if not -1.0 <= self.normal_threshold < 1.0:
             raise ValueError(

@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, check_array
+from mvtrack.geometry import face_areas, nearest_rotation, vertex_normals
+from mvtrack.track.anchors import Anchors, anchor_term
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import (
     Motions,
@@ -17,7 +19,7 @@ from mvtrack.track.deform import (
     rigidity_terms,
 )
 from mvtrack.track.estep import CandidateSearch, posteriors
-from mvtrack.track.mesh import Reference, mean_edge_length, vertex_normals
+from mvtrack.track.mesh import Reference, mean_edge_length
 from mvtrack.track.mstep import GaussNewton
 from mvtrack.track.patches import grow_patches
 from scipy.spatial import cKDTree
@@ -60,13 +62,6 @@ class FrameResult:
     outlier_fraction: float
     energy_data: float
     energy_rigidity: float
-
-
-def _orthonormalise(r: np.ndarray) -> np.ndarray:
-    u, _, vt = np.linalg.svd(r)
-    fix = np.linalg.det(u @ vt) < 0
-    u[fix, :, -1] *= -1
-    return u @ vt
 
 
 class Tracker:
@@ -122,8 +117,7 @@ class Tracker:
         self._entry_frame0 = np.stack([x0[b.vertex] - self.patches.centres[b.patch],
                                        self.normals0[b.vertex]], axis=2)
         # Pi_k of the paper: patch areas (a third of each incident face) times (1 - Pi_out).
-        v0, v1, v2 = (x0[faces[:, j]] for j in range(3))
-        farea = 0.5 * np.linalg.norm(np.cross(v1 - v0, v2 - v0), axis=1)
+        farea = face_areas(x0, faces)
         varea = sum(np.bincount(faces[:, j], weights=farea / 3.0, minlength=len(x0))
                     for j in range(3))
         parea = np.bincount(self.patches.labels, weights=varea, minlength=self.patches.n_patches)
@@ -145,8 +139,8 @@ class Tracker:
                               self.blending)
 
     def track_frame(
-        self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None, *,
-        sigma0: float | None = None,
+        self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None,
+        *, anchors: Anchors | None = None, sigma0: float | None = None,
     ) -> FrameResult:
         """Fit the mesh to one frame's observations by EM.
 
@@ -158,6 +152,9 @@ class Tracker:
             Their outward normals (normalised here).
         init_motions : Motions, optional
             Starting motions (the previous frame's); the rest pose by default.
+        anchors : Anchors, optional
+            Appearance constraints (``track.anchors``), weighted by ``appearance_weight``;
+            ignored when that is 0.
         sigma0 : float, optional
             Initial sigma of this frame in meanEdge (default ``config.sigma0``): larger reaches
             farther (``SequenceTracker``'s recovery of a hard frame).
@@ -182,11 +179,24 @@ class Tracker:
         if motions.rotations.shape[0] != self.n_patches:
             raise ValueError(f"init_motions: expected {self.n_patches} patches, "
                              f"got {motions.rotations.shape[0]}")
+        if anchors is not None:
+            anchors.check_vertices(len(self.reference.vertices))
+            if self.config.appearance_weight == 0 or len(anchors) == 0:
+                anchors = None
         if sigma0 is not None and not sigma0 > self.config.sigma_min:
             raise ValueError(f"sigma0: expected a value > sigma_min ({self.config.sigma_min}), got {sigma0!r}")
-        return self._em(points, normals, motions, self.config.sigma0 if sigma0 is None else float(sigma0))
+        return self._em(points, normals, motions, anchors,
+                        self.config.sigma0 if sigma0 is None else float(sigma0))
 
-    def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions, sigma0: float) -> FrameResult:
+    def own_predictions(self, motions: Motions) -> np.ndarray:
+        """(V, 3) float64 each vertex's prediction by its own patch, x_k(v) (Eq. 1): the
+        positions an ``Anchors.origin`` refers to."""
+        rot = motions.rotations[self.blending.patch[self._own]]
+        return (np.einsum("nij,nj->ni", rot, self._entry_frame0[self._own, :, 0])
+                + motions.centres[self.blending.patch[self._own]])
+
+    def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions,
+            anchors: Anchors | None, sigma0: float) -> FrameResult:
         cfg, me = self.config, self.mean_edge
         x0, b = self.reference.vertices, self.blending
         sigma0 = sigma0 * me
@@ -222,14 +232,21 @@ class Tracker:
             cands = search.find(pos, rotated[:, :, 1], radius=cfg.search_sigmas * sigma)
             post = posteriors(cands, points, match, sigma, log_patch_priors=self._log_priors,
                               outlier_density=outlier_density)
+            extra = None
+            if anchors is not None:
+                extra = anchor_term(anchors, pos[self._own], rotated[self._own, :, 0],
+                                    self.patches.labels, self.n_patches,
+                                    weight=cfg.appearance_weight)
             step = self.solver.step(
                 motions, points[post.obs], post.patch, post.vertex, post.weight,
-                data_scale=cfg.data_weight, rigidity_scale=cfg.rigidity_weight)
+                data_scale=cfg.data_weight, rigidity_scale=cfg.rigidity_weight,
+                extra_blocks=None if extra is None else extra.blocks,
+                extra_grad=None if extra is None else extra.grad)
             motions = step.motions
             if step.max_move < cfg.convergence * me:
                 converged = True
                 break
-        motions = Motions(_orthonormalise(motions.rotations), motions.centres)
+        motions = Motions(nearest_rotation(motions.rotations), motions.centres)
         vertices = self.vertices_of(motions)
         return FrameResult(
             vertices=vertices,

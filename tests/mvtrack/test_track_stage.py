@@ -171,7 +171,12 @@ def test_surface_detail_shapes_the_output_only(tmp_path):
     # EM on the 0.30 m points; the detail onto the 0.31 m hulls in every frame (1.5 mm: a
     # fifth of the 1 cm offset, well above the sphere's 0.3 mm chord sag)
     assert np.all(np.abs(np.array(radius["plain"]) - 0.30) < 2e-3)
-    assert np.all(np.abs(np.array(radius["detail"]) - 0.31) < 1.5e-3)
+    # the detail is smoothed in time (each frame's blended half and half with the one carried
+    # from the previous frame): the 1 cm jump of the hulls at frame 1 is followed without
+    # overshoot, half the remaining gap per frame, within 1.5 mm from frame 3 on
+    r = np.array(radius["detail"])
+    assert np.all(np.diff(r) > -2e-4) and np.all(r < 0.31 + 1e-3)
+    assert abs(r[0] - 0.305) < 1.5e-3 and np.all(np.abs(r[2:] - 0.31) < 1.5e-3)
 
 
 def test_a_resumed_run_writes_what_a_run_through_writes(tmp_path):
