@@ -171,7 +171,7 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     return row
 
 
-def measure(run: Path, frames, truth, scene) -> dict:
+def measure(run: Path, frames, truth, scene, silhouettes: bool) -> dict:
     """The metrics of a finished ``mvtrack track`` run (its sequence.npz and run.json)."""
     from mvtrack.recon.fileio import load_npz, read_json
     from mvtrack.recon.meshio import read_mesh
@@ -186,8 +186,9 @@ def measure(run: Path, frames, truth, scene) -> dict:
     out = np.asarray(seq["vertices"], dtype=np.float64)
     row = metrics(ref, meta, out, recs, secs, truth, frames)
     row["commit"] = state.get("versions", {}).get("mvtrack")
-    e = silhouette_errors(scene, run, frames, out, ref.faces)
-    row["silhouette_error_output_median_pct"] = round(100 * float(np.nanmedian(e)), 2)
+    if silhouettes:
+        e = silhouette_errors(scene, run, frames, out, ref.faces)
+        row["silhouette_error_output_median_pct"] = round(100 * float(np.nanmedian(e)), 2)
     return row
 
 
@@ -220,7 +221,8 @@ def main() -> int:
                                      capture_output=True, text=True).stdout.strip(),
               "variants": {}}
     if args.measure:
-        result["variants"]["measured_run"] = measure(Path(args.measure), frames, truth, scene)
+        result["variants"]["measured_run"] = measure(Path(args.measure), frames, truth, scene,
+                                                     not args.no_silhouettes)
         args.variants = ""
     names = [v for v in args.variants.split(",") if v]
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
