@@ -139,8 +139,8 @@ class Tracker:
                               self.blending)
 
     def track_frame(
-        self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None,
-        *, anchors: Anchors | None = None,
+        self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None, *,
+        sigma0: float | None = None, anchors: Anchors | None = None,
     ) -> FrameResult:
         """Fit the mesh to one frame's observations by EM.
 
@@ -152,6 +152,9 @@ class Tracker:
             Their outward normals (normalised here).
         init_motions : Motions, optional
             Starting motions (the previous frame's); the rest pose by default.
+        sigma0 : float, optional
+            Initial sigma of this frame in meanEdge (default ``config.sigma0``): larger reaches
+            farther (``SequenceTracker``'s recovery of a hard frame).
         anchors : Anchors, optional
             Appearance constraints (``track.anchors``), weighted by ``appearance_weight``;
             ignored when that is 0.
@@ -176,11 +179,13 @@ class Tracker:
         if motions.rotations.shape[0] != self.n_patches:
             raise ValueError(f"init_motions: expected {self.n_patches} patches, "
                              f"got {motions.rotations.shape[0]}")
+        if sigma0 is not None and not sigma0 > self.config.sigma_min:
+            raise ValueError(f"sigma0: expected a value > sigma_min ({self.config.sigma_min}), got {sigma0!r}")
         if anchors is not None:
             anchors.check_vertices(len(self.reference.vertices))
             if self.config.appearance_weight == 0 or len(anchors) == 0:
                 anchors = None
-        return self._em(points, normals, motions, anchors)
+        return self._em(points, normals, motions, self.config.sigma0 if sigma0 is None else float(sigma0), anchors)
 
     def own_predictions(self, motions: Motions) -> np.ndarray:
         """(V, 3) float64 each vertex's prediction by its own patch, x_k(v) (Eq. 1): the
@@ -189,11 +194,11 @@ class Tracker:
         return (np.einsum("nij,nj->ni", rot, self._entry_frame0[self._own, :, 0])
                 + motions.centres[self.blending.patch[self._own]])
 
-    def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions,
+    def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions, sigma0: float,
             anchors: Anchors | None = None) -> FrameResult:
         cfg, me = self.config, self.mean_edge
         x0, b = self.reference.vertices, self.blending
-        sigma0 = cfg.sigma0 * me
+        sigma0 = sigma0 * me
         sigma = sigma0
         if self.bounds is not None:
             lo, hi = self.bounds
