@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from mvtrack.checks import EmptyResultError
+from mvtrack.geometry import vertex_normals
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.carve import VoxelLUT, carve
 from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
@@ -27,7 +28,6 @@ from mvtrack.recon.mesh import (
     hull_surface,
     sample_points,
     simplify,
-    vertex_normals,
 )
 
 __all__ = ["Hull", "reconstruct", "FrameReconstruction", "FrameReconstructor"]
