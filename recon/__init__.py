@@ -1,7 +1,8 @@
 """Calibrated cameras, scene and run directories, segmentation, carving and meshing.
 
 A library user opens a scene (``Scene.open``), segments its frames (``Segmenter``), builds the
-scene's voxel grid (``make_grid``) and reconstructs each frame on arrays (``reconstruct``);
+scene's voxel grid (``make_grid``) and reconstructs each frame on arrays
+(``FrameReconstructor``: what ``mvtrack recon`` computes; ``reconstruct``: one carve and mesh);
 ``read_mesh``/``write_mesh`` and the layouts read and write the files ``mvtrack`` does.
 """
 
@@ -10,7 +11,7 @@ from mvtrack.recon.camera import Camera
 from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 from mvtrack.recon.frames import make_grid
 from mvtrack.recon.grid import VoxelGrid
-from mvtrack.recon.hull import Hull, reconstruct
+from mvtrack.recon.hull import FrameReconstruction, FrameReconstructor, Hull, reconstruct
 from mvtrack.recon.layout import FrameStatus, RunLayout, RunRecord, SceneLayout
 from mvtrack.recon.meshio import read_mesh, read_points, write_mesh, write_points
 from mvtrack.recon.raster import rasterize, silhouette
@@ -32,6 +33,8 @@ __all__ = [
     "Segmenter",
     "VoxelGrid",
     "make_grid",
+    "FrameReconstructor",
+    "FrameReconstruction",
     "Hull",
     "reconstruct",
     "silhouette",

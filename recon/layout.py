@@ -102,7 +102,7 @@ class RunLayout:
 
     def stage_dirs(self, stage: str) -> tuple[Path, ...]:
         """The sub-directories ``stage`` writes (removed with it by ``--force``)."""
-        dirs = {"recon": (self.silhouettes_dir, self.root / "foreground", self.recon_dir),
+        dirs = {"recon": (self.silhouettes_dir, self.foreground_dir, self.recon_dir),
                 "track": (self.track_dir, self.track_em_dir), "eval": (self.eval_dir,)}
         if stage not in dirs:
             raise ValueError(f"stage: expected one of {self.STAGES}, got {stage!r}")
@@ -120,9 +120,13 @@ class RunLayout:
     def recon_dir(self) -> Path:
         return self.root / "recon"
 
+    @property
+    def foreground_dir(self) -> Path:
+        return self.root / "foreground"
+
     def foreground(self, camera: str, frame: int) -> Path:
         """Foreground probability of a frame (uint8 PNG, 255 = 1), beside the silhouettes."""
-        return self.root / "foreground" / camera / frame_name(frame)
+        return self.foreground_dir / camera / frame_name(frame)
 
     def recon_mesh(self, frame: int) -> Path:
         return self.recon_dir / frame_name(frame, ".ply")

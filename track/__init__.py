@@ -9,8 +9,10 @@ surface detail; ``step`` one frame at a time, its ``SequenceState`` saved and re
 
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
+from mvtrack.track.detail import DetailConfig
 from mvtrack.track.em import FrameResult, Tracker, track_sequence
 from mvtrack.track.mesh import Reference
+from mvtrack.track.refine import RefineConfig
 from mvtrack.track.sequence import (
     FrameOutcome,
     FrameStatus,
@@ -21,6 +23,6 @@ from mvtrack.track.sequence import (
     build_reference,
 )
 
-__all__ = ["FrameOutcome", "FrameResult", "FrameStatus", "Motions", "Reference", "SequenceConfig",
-           "SequenceState", "SequenceTracker", "Silhouettes", "TrackConfig", "Tracker", "build_reference",
-           "track_sequence"]
+__all__ = ["DetailConfig", "FrameOutcome", "FrameResult", "FrameStatus", "Motions", "Reference", "RefineConfig",
+           "SequenceConfig", "SequenceState", "SequenceTracker", "Silhouettes", "TrackConfig", "Tracker",
+           "build_reference", "track_sequence"]

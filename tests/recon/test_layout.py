@@ -26,7 +26,8 @@ def test_every_run_path_of_the_formats_doc(tmp_path):
     assert rel(lay.silhouette_csv("recon")) == "eval/recon/silhouette_error.csv"
     assert rel(lay.report("gt")) == "eval/gt/report.html"
     assert [rel(p) for p in lay.stage_dirs("track")] == ["track", "track_em"]
-    assert [rel(p) for p in lay.stage_dirs("recon")] == ["silhouettes", "recon"]
+    assert [rel(p) for p in lay.stage_dirs("recon")] == ["silhouettes", "foreground", "recon"]
+    assert rel(lay.foreground("cam03", 7)) == "foreground/cam03/000007.png"
     assert rel(lay.mesh_dir("track_em")) == "track_em"
     with pytest.raises(ValueError, match="what"):
         lay.mesh_dir("gt")  # the truth is in the scene, not the run
