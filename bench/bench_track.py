@@ -247,10 +247,8 @@ def hull_dataset(name: str, run: Path, truth) -> Dataset:
     ref = reference_from_mesh(*read_mesh(layout.recon_mesh(0)),
                               target_vertices=SequenceConfig().reference_vertices)
     obs = [read_points(layout.recon_points(t)) for t in range(truth.n_frames)]
-    grid = json.loads((run / "run.json").read_text())["recon"]["grid"]  # as mvtrack.stages._recon_box
-    lo = np.asarray(grid["origin"], dtype=float) - 0.5 * grid["spacing"]
-    hi = lo + grid["spacing"] * np.asarray(grid["shape"], dtype=float)
-    return Dataset(name, ref, obs, truth.vertices, truth.faces, truth.height, (lo, hi))
+    box = layout.record().recon_box()  # the bounds mvtrack track gives the tracker
+    return Dataset(name, ref, obs, truth.vertices, truth.faces, truth.height, box)
 
 
 def describe_data(ds: Dataset) -> dict:
@@ -317,11 +315,12 @@ def run_hull(run_dir: str, reference_vertices: int) -> dict:
     from mvtrack.eval.silhouette import frame_scores
     from mvtrack.recon.calibration import read_calibration
     from mvtrack.recon.fileio import read_mask
+    from mvtrack.recon.layout import RunLayout
     from mvtrack.recon.meshio import read_mesh, read_points
     from mvtrack.track.reference import choose_reference_frame, reference_from_mesh
 
     run = Path(run_dir)
-    scene = Path(json.loads((run / "run.json").read_text())["scene"])
+    scene = Path(RunLayout(run).record().scene)
     vol = json.loads((scene / "scene.json").read_text())["volume"]
     bounds = (np.array(vol["min"], dtype=float), np.array(vol["max"], dtype=float))
     cams = read_calibration(scene / "calibration.json")
