@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from common import code_version, headline
 from mvtrack.checks import EmptyResultError
 from mvtrack.recon import (
     CarvingConfig,
@@ -102,13 +103,26 @@ def run(frames: int, workdir: Path) -> dict:
     }
 
 
+def with_headline(result: dict) -> dict:
+    """The headline record: the Check's largest difference, with the unrounded replay as control."""
+    return {**result, "headline": headline(
+        f"issue 14 Check: Python API vs mvtrack run ({result['scene']})",
+        "largest tracked-vertex difference, m (statuses equal: " + str(result["statuses_equal"]).lower() + ")",
+        [{"method": "ours: FrameReconstructor + SequenceTracker, float32 like the files",
+          "value": result["max_vertex_diff_m"]}],
+        [{"method": "the same without the float32 rounding (another reference decimation)",
+          "value": result["max_vertex_diff_unrounded_m"]}])}
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--workdir", type=Path)
     args = ap.parse_args()
+    version = code_version()
     if args.workdir:
-        print(json.dumps(run(args.frames, args.workdir), indent=1))
+        out = run(args.frames, args.workdir)
     else:
         with tempfile.TemporaryDirectory() as tmp:
-            print(json.dumps(run(args.frames, Path(tmp)), indent=1))
+            out = run(args.frames, Path(tmp))
+    print(json.dumps({**with_headline(out), "code": version}, indent=1))
