@@ -23,7 +23,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-__all__ = ["ROOT", "code_version", "headline"]
+__all__ = ["ROOT", "code_version", "headline", "control_runs"]
 
 
 def _git(*args: str) -> str:
@@ -43,3 +43,39 @@ def headline(what: str, metric: str, rows: list[dict], controls: list[dict] | No
         if "method" not in r or "value" not in r:
             raise ValueError(f"headline row needs 'method' and 'value': {r}")
     return {"what": what, "metric": metric, "rows": rows, "controls": controls or []}
+
+
+def control_runs(run: Path, out: Path) -> dict[str, Path]:
+    """Two "tracking did nothing" copies of a run, for the silhouette headline's controls.
+
+    ``unmoved``: the tracker's reference mesh written for every frame. ``unmoved_detail``: the
+    same with the product's per-frame surface detail (``track.detail``, default config) onto
+    each frame's hull, i.e. what the output would be if the EM returned the rest pose: the part
+    of a silhouette error the per-frame snap to the hull earns without any tracking. Each copy
+    holds run.json and the run's silhouettes, so ``evaluate_run`` scores it like the run.
+    """
+    import shutil
+
+    from mvtrack.recon.meshio import read_mesh, write_mesh
+    from mvtrack.track.detail import DetailConfig, SurfaceDetail
+    from mvtrack.track.mesh import mean_edge_length, vertex_normals
+
+    run, out = Path(run), Path(out)
+    rv, rf = read_mesh(run / "track" / "reference.ply")
+    step = SurfaceDetail(rf, len(rv), mean_edge_length(rv, rf), config=DetailConfig())
+    dirs = {"unmoved": out / "unmoved", "unmoved_detail": out / "unmoved_detail"}
+    for d in dirs.values():
+        shutil.rmtree(d, ignore_errors=True)
+        (d / "track").mkdir(parents=True)
+        shutil.copy(run / "run.json", d / "run.json")
+        shutil.copytree(run / "silhouettes", d / "silhouettes")
+    for p in sorted((run / "track").glob("[0-9]*.ply")):
+        write_mesh(dirs["unmoved"] / "track" / p.name, rv, rf)
+        hull = run / "recon" / p.name
+        if hull.is_file():
+            hv, hf = read_mesh(hull)
+            dv = step(rv, hv, vertex_normals(hv, hf))
+        else:  # an empty frame: nothing to snap onto
+            dv = rv
+        write_mesh(dirs["unmoved_detail"] / "track" / p.name, dv, rf)
+    return dirs
