@@ -1,34 +1,34 @@
-"""The "tracking did nothing" control of the end-to-end tests.
+"""The "tracking did nothing" controls of the end-to-end tests.
 
-A copy of a run whose every tracked mesh is the reference mesh left where it is (the rest pose),
-evaluated by the same ``evaluate_run`` as the run itself (same masks, same ground truth, same
-vertex correspondence rule). A tracker that returns the rest pose scores exactly this; one that
-follows the motion must score clearly better.
+Copies of a run (``bench.common.control_runs``, shared with the benches) whose every tracked
+mesh is the reference mesh left where it is (``unmoved``), or that mesh with the product's
+per-frame surface detail onto each frame's hull (``unmoved_detail``: what the output is when
+the EM returns the rest pose and only the detail step works), evaluated by the same
+``evaluate_run`` as the run itself (same masks, same ground truth, same correspondence rule).
+A tracker that returns the rest pose scores them; one that follows the motion must do clearly
+better.
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 from mvtrack.eval.config import EvalConfig
 from mvtrack.eval.evaluate import evaluate_run
-from mvtrack.recon.meshio import read_mesh, write_mesh
+
+from bench.common import control_runs
+
+
+def control_metrics(run: Path, out: Path) -> dict[str, dict]:
+    """metrics.json of each control copy of ``run`` (written under ``out``)."""
+    # surface distance is not compared: a few samples keep the controls cheap
+    cfg = EvalConfig(overlay_videos=False, surface_samples=200)
+    return {name: evaluate_run(d, config=cfg) for name, d in control_runs(run, out).items()}
 
 
 def unmoved_reference_metrics(run: Path, out: Path) -> dict:
-    """metrics.json of ``run``'s reference mesh written for every tracked frame (in ``out``)."""
-    run, out = Path(run), Path(out)
-    shutil.rmtree(out, ignore_errors=True)
-    (out / "track").mkdir(parents=True)
-    shutil.copy(run / "run.json", out / "run.json")
-    shutil.copytree(run / "silhouettes", out / "silhouettes")  # the masks the run was scored against
-    rv, rf = read_mesh(run / "track" / "reference.ply")
-    for p in sorted((run / "track").glob("[0-9]*.ply")):
-        write_mesh(out / "track" / p.name, rv, rf)
-    # surface distance is not compared: a few samples keep the control cheap
-    return evaluate_run(out, config=EvalConfig(overlay_videos=False, surface_samples=200))
+    return control_metrics(run, out)["unmoved"]
 
 
 def run_metrics(run: Path) -> dict:

@@ -22,7 +22,7 @@ from mvtrack.recon.meshio import read_mesh
 from mvtrack.config import load_config
 from mvtrack.exports import read_glb_frames, read_pc2
 from mvtrack.pipeline import run_pipeline
-from tests.mvtrack.controls import run_metrics, unmoved_reference_metrics
+from tests.mvtrack.controls import control_metrics, run_metrics
 
 N_FRAMES = 12
 MOTION_FPS = 12.5  # every other frame of the 25 fps dance: real motion in a few frames
@@ -99,16 +99,20 @@ def test_scene_moves_several_voxels(tiny_run):
 
 
 def test_tracking_beats_the_unmoved_reference(tiny_run):
-    """Tracked vs the reference left unmoved (measured at this commit: vertex error 3.3 vs 11.4 cm,
-    median silhouette error 3.6% vs 36%; a tracker that returns the rest pose scores the control).
+    """Tracked vs the reference left unmoved, and vs that reference with the per-frame surface
+    detail onto each hull (measured: vertex error 3.3 vs 11.4 cm; median silhouette error 3.6%
+    vs 36% unmoved and 10.2% when the EM returns the rest pose and only the detail snaps it
+    towards the hulls: the snap alone earns most of a silhouette score, never a vertex score).
 
-    Margins: the tracked vertex error at most half the control's, and 3 cm (two thirds of a voxel)
-    below it; the same factor of two on the median silhouette error. A tracker that follows
-    the arms only part of the way fails them; one that follows them passes with room to spare.
+    Margins: the tracked vertex error at most half the unmoved reference's, and 3 cm (two thirds
+    of a voxel) below it; the median silhouette error at most half of either control's. A
+    tracker that follows the arms only part of the way fails them; one that follows them passes
+    with room to spare.
     """
     root, truth, _ = tiny_run
     m = run_metrics(root / "run")
-    ctl = unmoved_reference_metrics(root / "run", root / "control")
+    controls = control_metrics(root / "run", root / "controls")
+    ctl = controls["unmoved"]
     err, ctl_err = m["ground_truth"]["vertex_error_m"]["mean"], ctl["ground_truth"]["vertex_error_m"]["mean"]
     assert err <= 0.5 * ctl_err and err <= ctl_err - 0.03, (err, ctl_err)
     # the frames where the arms are far from the rest pose (the control's worst frame) too
@@ -117,6 +121,8 @@ def test_tracking_beats_the_unmoved_reference(tiny_run):
         0.5 * ctl["ground_truth"]["per_frame_mean_vertex_error_m"][worst]
     sil, ctl_sil = m["silhouette"]["error"]["median"], ctl["silhouette"]["error"]["median"]
     assert sil <= 0.5 * ctl_sil, (sil, ctl_sil)
+    detail_only = controls["unmoved_detail"]["silhouette"]["error"]["median"]
+    assert sil <= 0.5 * detail_only, (sil, detail_only)
     # absolute bounds, independent of the control: at 160x120 one pixel is ~1.5 cm on the subject
     # and the 48^3 grid has 4.5 cm voxels; the tracked mesh overlaps the silhouettes to 10% (a
     # pixel of outline error is ~5%) and its vertices are within 5% of the subject's height of
