@@ -1,5 +1,6 @@
-"""Benchmark of the EM patch tracker on the synthetic dancer, against trimesh's nricp_amberg and
-pycpd's deformable CPD, plus the ablation table of the tracker's options.
+"""Benchmark of the EM patch tracker on the synthetic dancer and the ablation table of the
+tracker's options. The peers (trimesh's nricp_amberg, pycpd's deformable CPD) are in
+``bench_track_peers.py``, on subsamples spanning the whole sequence.
 
 Observations: the dancer truth sampled to ``--points`` noisy points with normals per frame
 (2 mm noise); the reference is the truth's frame 0 (same vertex order, so the vertex error is
@@ -27,8 +28,8 @@ error is scored as ``mvtrack eval`` does: each tracked vertex stands for its nea
 at frame 0. Rendered scenes and recon runs live in ``--work DIR`` (reused when their parameters
 match, whatever the code) or a temporary directory. Variants run in ``--jobs`` processes.
 
-Usage: ``python bench/bench_track.py [--frames 60] [--peer-frames 6] [--cpd-frames 2]
-[--no-ablation] [--no-peers] [--ablation-data truth_points,hull_degraded] [--work DIR]``;
+Usage: ``python bench/bench_track.py [--frames 60] [--no-ablation]
+[--ablation-data truth_points,hull_degraded] [--work DIR]``;
 prints one JSON object.
 
 ``--hull-run RUN`` instead tracks a pipeline run's visual-hull points (``RUN/recon``, scene with
@@ -161,44 +162,6 @@ def run_ours(scene, obs, config, frames):
     return track_dataset(truth_dataset("truth_points", scene, obs[:frames]), config)
 
 
-def run_nricp(scene, obs, frames):
-    import trimesh
-    from trimesh.registration import nricp_amberg
-
-    verts = scene.vertices[0].copy()
-    per_frame = []
-    t0, c0 = time.perf_counter(), time.process_time()
-    for t in range(frames):
-        src = trimesh.Trimesh(verts, scene.faces, process=False)
-        # a face-less Trimesh: trimesh 4.x fails on a bare PointCloud target
-        target = trimesh.Trimesh(obs[t][0], np.zeros((0, 3), dtype=np.int64), process=False)
-        verts = np.asarray(nricp_amberg(src, target, distance_threshold=0.1))
-        per_frame.append(errors(verts, scene.vertices[t]))
-    return summarise(per_frame, time.perf_counter() - t0, time.process_time() - c0,
-                    scene.height)
-
-
-def run_cpd(scene, obs, frames):
-    from pycpd import DeformableRegistration
-
-    verts = scene.vertices[0].copy()
-    per_frame = []
-    t0, c0 = time.perf_counter(), time.process_time()
-    for t in range(frames):
-        # sigma2 of a warm start (the tracker's 4 meanEdge), not pycpd's all-pairs default
-        reg = DeformableRegistration(X=np.array(obs[t][0]), Y=np.array(verts), alpha=2.0,
-                                     beta=0.1, w=0.1, sigma2=0.08**2, max_iterations=50,
-                                     tolerance=1e-4)
-        verts, _ = reg.register()
-        verts = np.asarray(verts)
-        per_frame.append(errors(verts, scene.vertices[t]))
-    return summarise(per_frame, time.perf_counter() - t0, time.process_time() - c0,
-                    scene.height)
-
-
-# the variants of the paper/code differences, no neighbour predictions and the deterministic
-# mode were measured and left off (their rows stay in docs/tracking.md); options that remain in
-# TrackConfig can be ablated here by adding a row
 ABLATION = {"default": {}}
 DATASETS = ("truth_points", "truth_points_outliers", "hull_clean", "hull_degraded")
 
@@ -374,12 +337,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--points", type=int, default=10000)
-    ap.add_argument("--peer-frames", type=int, default=6,
-                    help="first frames run by the slow peers (nricp, CPD)")
-    ap.add_argument("--cpd-frames", type=int, default=2,
-                    help="first frames run by pycpd (about 150 s per frame at 5k x 10k)")
     ap.add_argument("--no-ablation", action="store_true")
-    ap.add_argument("--no-peers", action="store_true")
     ap.add_argument("--ablation-data", default=",".join(DATASETS),
                     help=f"comma-separated observation sets of the ablation, from {', '.join(DATASETS)}")
     ap.add_argument("--hull-cameras", type=int, default=8)
@@ -411,14 +369,6 @@ def main() -> int:
     result["default_config"] = config_to_dict(cfg)
     ours = run_ours(scene, clean, cfg, args.frames)
     result["ours"] = ours
-    if not args.no_peers:
-        n = min(args.peer_frames, args.frames)
-        result["peer_subset_frames"] = n
-        result["ours_on_peer_subset"] = run_ours(scene, clean, cfg, n)
-        result["nricp_amberg"] = run_nricp(scene, clean, n)
-        n_cpd = min(args.cpd_frames, n)
-        result["cpd_subset_frames"] = n_cpd
-        result["pycpd_deformable"] = run_cpd(scene, clean, n_cpd)
     if not args.no_ablation and wanted:
         work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_track_"))
         try:

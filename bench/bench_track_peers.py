@@ -27,6 +27,7 @@ import dataclasses
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -40,8 +41,6 @@ from bench.bench_track import (  # noqa: E402
     Dataset,
     errors,
     observations,
-    run_cpd,
-    run_nricp,
     summarise,
     track_dataset,
 )
@@ -79,6 +78,45 @@ def frame_label(frames: list[int]) -> str:
     return ",".join(map(str, frames))
 
 
+def run_nricp(scene, obs, frames):
+    """trimesh nricp_amberg frame to frame; a point-cloud target (it estimates its own normals)."""
+    import trimesh
+    from trimesh.registration import nricp_amberg
+
+    verts = scene.vertices[0].copy()
+    per_frame = []
+    t0, c0 = time.perf_counter(), time.process_time()
+    for t in range(frames):
+        src = trimesh.Trimesh(verts, scene.faces, process=False)
+        # a face-less Trimesh: trimesh 4.x fails on a bare PointCloud target
+        target = trimesh.Trimesh(obs[t][0], np.zeros((0, 3), dtype=np.int64), process=False)
+        verts = np.asarray(nricp_amberg(src, target, distance_threshold=0.1))
+        per_frame.append(errors(verts, scene.vertices[t]))
+    return summarise(per_frame, time.perf_counter() - t0, time.process_time() - c0,
+                    scene.height)
+
+
+def run_cpd(scene, obs, frames):
+    from pycpd import DeformableRegistration
+
+    verts = scene.vertices[0].copy()
+    per_frame = []
+    t0, c0 = time.perf_counter(), time.process_time()
+    for t in range(frames):
+        # sigma2 of a warm start (the tracker's 4 meanEdge), not pycpd's all-pairs default
+        reg = DeformableRegistration(X=np.array(obs[t][0]), Y=np.array(verts), alpha=2.0,
+                                     beta=0.1, w=0.1, sigma2=0.08**2, max_iterations=50,
+                                     tolerance=1e-4)
+        verts, _ = reg.register()
+        verts = np.asarray(verts)
+        per_frame.append(errors(verts, scene.vertices[t]))
+    return summarise(per_frame, time.perf_counter() - t0, time.process_time() - c0,
+                    scene.height)
+
+
+# the variants of the paper/code differences, no neighbour predictions and the deterministic
+# mode were measured and left off (their rows stay in docs/tracking.md); options that remain in
+# TrackConfig can be ablated here by adding a row
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)

@@ -10,36 +10,11 @@ from bench.common import headline
 
 
 def _track(d: dict) -> dict:
+    """bench_track's own row (its peers moved to bench_track_peers, which has a headline key)."""
     rows = [{"method": "ours", "value": d["ours"]["mean_error_pct_height"],
              "s_per_frame": d["ours"]["seconds_per_frame"], "frames": f"0-{d['frames'] - 1}"}]
-    for key, label, n in (("ours_on_peer_subset", "ours (peer frames)", "peer_subset_frames"),
-                          ("ours_without_normals", "ours without normals", None),
-                          ("nricp_amberg", "trimesh nricp_amberg", "peer_subset_frames"),
-                          ("pycpd_deformable", "pycpd deformable", "cpd_subset_frames")):
-        if key in d:
-            r = d[key]
-            frames = r.get("frames_used") or (f"0-{d[n] - 1}" if n else f"0-{d['frames'] - 1}")
-            rows.append({"method": label, "value": r["mean_error_pct_height"], "s_per_frame": r["seconds_per_frame"],
-                         "frames": frames})
-    ctl = [{"method": "reference left unmoved", "value": d["unmoved"]["mean_error_pct_height"]}] \
-        if "unmoved" in d else []
-    return headline(f"tracking truth-sampled points with normals, dancer ({d['points_per_frame']} points)",
-                    "mean vertex error, % of height", rows, ctl)
-
-
-def _pipeline(d: dict) -> dict:
-    rows, ctl = [], []
-    for r in d["results"]:
-        spf = sum(r[f"{s}_s_per_frame"] for s in ("recon", "track", "eval"))
-        rows.append({"method": f"ours, {r['scene']}", "value": r["tracked_sil_error_median_pct"],
-                     "s_per_frame": round(spf, 3), "frames": f"0-{r['frames'] - 1}",
-                     "vertex_error_pct_height": r["vertex_error_mean_pct_height"]})
-        ctl.append({"method": f"hull, {r['scene']}", "value": r["hull_sil_error_median_pct"]})
-        for key, label in (("unmoved_sil_error_median_pct", "reference left unmoved"),
-                           ("unmoved_detail_sil_error_median_pct", "reference unmoved + surface detail")):
-            if key in r:
-                ctl.append({"method": f"{label}, {r['scene']}", "value": r[key]})
-    return headline(d["setup"], "median silhouette error, %", rows, ctl)
+    return headline(f"tracking truth-sampled points with normals, dancer ({d['points_per_frame']} points); "
+                    "peers: bench_track_peers", "mean vertex error, % of height", rows)
 
 
 def _recon(d: dict) -> dict:
@@ -95,6 +70,6 @@ def _long(d: dict) -> dict:
                       "s_per_frame": round(d["recon_s_per_frame"] + d["track_s_per_frame"], 3)}])
 
 
-HEADLINES = {"bench_track": _track, "bench_pipeline": _pipeline, "bench_recon": _recon,
+HEADLINES = {"bench_track": _track, "bench_recon": _recon,
              "bench_realdata_studio": _studio, "bench_realdata_crane": _crane, "bench_realdata_dino": _dino,
              "bench_refine": _refine, "bench_synth": _synth, "bench_long": _long}
