@@ -52,7 +52,7 @@ def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int]) -> Path
     return work / tag
 
 
-def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) -> dict:
+def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, oracle: bool = False) -> dict:
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
     from mvtrack.geometry import vertex_normals
     from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
@@ -69,6 +69,9 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
     layout = RunLayout(root / "run")
     n = scene.n_frames
     ref = reference_from_mesh(*read_mesh(layout.recon_mesh(0)), target_vertices=5000)
+    truth = np.stack([np.asarray(scene.gt_mesh(t)[0], float) for t in range(n)])
+    tf = np.asarray(scene.gt_mesh(0)[1], np.int64)
+    index, _ = vertex_correspondence(ref.vertices, ref.faces, truth[0], tf, method="nearest")
     tracker = Tracker(ref, TrackConfig(appearance_weight=weight))
     motions = tracker.rest_motions()
     images = [scene.frame(c.name, 0) for c in scene.cameras]
@@ -90,8 +93,14 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
                     scene.cameras, images, new_images, prev, ref.faces, **kw)
                 origin = tracker.own_predictions(motions)[fl.vertex]
                 jac, target = anchor_arrays(fl, scene.cameras, origin)
+                weights = fl.confidence
+                if oracle:  # the same rows, their targets where the truth vertex projects
+                    for c, cam in enumerate(scene.cameras):
+                        r = fl.camera == c
+                        target[r] = cam.project(truth[t, index[fl.vertex[r]]]) - cam.project(origin[r])
+                    weights = np.ones(len(fl))
                 anchors = Anchors(vertex=fl.vertex, origin=origin, jacobian=jac, target=target,
-                                  weight=fl.confidence)
+                                  weight=weights)
                 flow_s.append(time.perf_counter() - t0)
                 flow_cpu.append(time.process_time() - c0)
                 rows.append(len(fl))
@@ -103,8 +112,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
         motions = res.motions
         out.append(res.vertices)
     tracked = np.stack(out)
-    truth = np.stack([np.asarray(scene.gt_mesh(t)[0], float) for t in range(n)])
-    tf = np.asarray(scene.gt_mesh(0)[1], np.int64)
+    # scored as mvtrack eval does: each tracked vertex stands for its nearest truth vertex at frame 0
     index, _ = vertex_correspondence(tracked[0], ref.faces, truth[0], tf, method="nearest")
     err = np.linalg.norm(tracked - truth[:, index], axis=2)  # (T, V) m
     per_frame = err.mean(axis=1)
@@ -120,7 +128,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
     pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
     return {
         "appearance_weight": weight, "flow": method, "background_blanked": blank,
-        "point_tracks": tracks,
+        "point_tracks": tracks, "oracle_targets": oracle,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
         "vertex_error_mean_pct_height": pct(per_frame.mean()),
         "vertex_error_p95_pct_height": pct(np.percentile(err, 95)),
@@ -149,6 +157,8 @@ def main() -> None:
     ap.add_argument("--weights", default="0,1,3")
     ap.add_argument("--method", default="lk", help="flow: lk or dis")
     ap.add_argument("--no-blank", action="store_true", help="keep the background in the flow")
+    ap.add_argument("--oracle", action="store_true",
+                    help="add a row whose targets are the truth's projections (the flow's ceiling)")
     ap.add_argument("--no-tracks", action="store_true",
                     help="measure the flow at the previous mesh's projections (relative anchors)")
     ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
@@ -160,6 +170,8 @@ def main() -> None:
         root = _scene(work, args.frames, args.cameras, size)
         rows = [_track(root, float(w), args.method, not args.no_blank, not args.no_tracks)
                 for w in args.weights.split(",")]
+        if args.oracle:
+            rows.append(_track(root, 10.0, args.method, not args.no_blank, not args.no_tracks, oracle=True))
     finally:
         if not args.work:
             shutil.rmtree(work, ignore_errors=True)

@@ -33,6 +33,7 @@ from mvtrack.recon.fileio import load_npz, read_json, read_mask, save_npz, write
 from mvtrack.recon.layout import RunLayout, SceneLayout, frame_name
 from mvtrack.recon.meshio import read_mesh, read_points, write_mesh
 from mvtrack.recon.raster import rasterize
+from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.detail import DetailConfig
 from mvtrack.track.mesh import Reference
@@ -116,6 +117,31 @@ class _SilhouetteFiles:
         return Silhouettes(self.cameras, masks, lambda c, v, f: rasterize(c, v, f).face)
 
 
+class _AppearanceFiles:
+    """The scene's colour frames and the run's silhouettes, for the appearance anchors."""
+
+    def __init__(self, layout: RunLayout, ref: Reference) -> None:
+        from mvtrack.eval.io import resolve_scene
+        from mvtrack.recon.flow import FlowAnchorSource
+        from mvtrack.recon.scene import Scene
+
+        scene = Scene.open(resolve_scene(layout.root, None))
+        cams = read_calibration(SceneLayout(scene.root).calibration)
+        self.source = FlowAnchorSource(
+            cams, ref.faces, len(ref.vertices),
+            images=lambda t: [scene.frame(c.name, t) for c in cams],
+            masks=lambda t: [read_mask(layout.silhouette(c.name, t), shape=(c.height, c.width)) for c in cams])
+        self.previous: int | None = None  # the frame tracked just before, if good
+
+    def anchors(self, t: int, seqt: SequenceTracker) -> tuple[Anchors | None, dict]:
+        t0 = time.perf_counter()
+        rows = self.source.rows(t, self.previous, seqt.state.held,
+                                seqt.tracker.own_predictions(seqt.state.motions))
+        if rows is None:
+            return None, {}
+        return Anchors(**rows), {"rows": len(rows["vertex"]), "seconds": round(time.perf_counter() - t0, 4)}
+
+
 def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfig, *,
                     progress: Callable | None = None, fps: float | None = None,
                     refine: RefineConfig | None = None, detail: DetailConfig | None = None,
@@ -164,6 +190,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     seqt = SequenceTracker(ref, frames, start=ref_meta["frame"], track=track, sequence=seq, refine=refine,
                            detail=detail, bounds=bounds)
     sil = _SilhouetteFiles(layout) if seqt.needs_silhouettes else None
+    app = _AppearanceFiles(layout, ref) if seqt.tracker.config.appearance_weight > 0 else None
     records: dict[str, dict] = {}
     bar = progress(seqt.order, total=len(seqt.order), desc="track") if progress else seqt.order
     for t in bar:
@@ -174,14 +201,22 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
             if "state_rotations" in st:  # resume: the tracker's state after this frame
                 seqt.state = SequenceState.from_arrays(st)
                 records[key] = {"status": "skipped", "was": str(st["status"].item())}
+                if app is not None:
+                    app.source.load_arrays(st)
+                    app.previous = t if st["status"].item() == FrameStatus.OK.value else None
                 continue
         t0 = time.perf_counter()
         points, normals = _load_observations(layout, t)
         has_data = points is not None and len(points) > 0
+        anchors, app_rec = app.anchors(t, seqt) if app is not None and has_data else (None, {})
         out = seqt.step(points, normals, frame=t,
                         hull=_load_hull(layout, t) if seqt.needs_hull and has_data else None,
-                        silhouettes=sil.frame(t) if sil is not None and has_data else None)
+                        silhouettes=sil.frame(t) if sil is not None and has_data else None,
+                        anchors=anchors)
         extra = {}
+        if app is not None:
+            app.previous = t if out.status is FrameStatus.OK else None
+            extra.update(app.source.to_arrays())
         if sil is not None:  # the EM mesh is kept beside the refined one, for the evaluation
             write_mesh(_em_mesh_path(layout, t), seqt.tracker.vertices_of(out.em_motions), ref.faces)
             extra = {"em_rotations": out.em_motions.rotations, "em_centres": out.em_motions.centres}
@@ -190,6 +225,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                  energy_rigidity=np.array(out.energy_rigidity), **extra, **seqt.state.to_arrays())
         write_mesh(mesh_path, out.vertices, ref.faces)  # last: marks the frame complete
         rec = dict(out.record, status=out.status.value, seconds=round(time.perf_counter() - t0, 4))
+        if app_rec:
+            rec["appearance"] = app_rec
         records[key] = rec
         if out.status is not FrameStatus.OK:
             log.warning("frame %d: %s (%s); holding the last good pose", t, out.status.value,

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from mvtrack.checks import check_array, check_positive
-from mvtrack.geometry import sample_bilinear
+from mvtrack.geometry import sample_bilinear, vertex_normals
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.raster import rasterize
 
-__all__ = ["PointTracks", "VertexFlow", "anchor_arrays", "dense_flow", "projection_jacobian",
+__all__ = ["FlowAnchorSource", "PointTracks", "VertexFlow", "anchor_arrays", "dense_flow", "projection_jacobian",
            "vertex_flow", "visible_vertices"]
 
 
@@ -126,8 +126,8 @@ def _scaled(camera: Camera, scale: float) -> Camera:
 
 def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
                      normals: np.ndarray | None = None, depth_tolerance: float = 0.01,
-                     border_px: float = 2.0, min_cos: float = 0.2, raster_scale: float = 0.5
-                     ) -> np.ndarray:
+                     border_px: float = 2.0, occlusion_px: float = 4.0, min_cos: float = 0.2,
+                     raster_scale: float = 0.5) -> np.ndarray:
     """Which vertices ``camera`` sees, from the rasteriser's z-buffer.
 
     Parameters
@@ -144,6 +144,8 @@ def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
     border_px : float
         Vertices within about this many pixels of the mesh's silhouette in this view are left
         out (the flow there mixes the surface's and the background's motion).
+    occlusion_px : float
+        Vertices with a nearer surface (an occluder) within about this many pixels are left out.
     min_cos : float
         See ``normals``.
     raster_scale : float
@@ -175,6 +177,16 @@ def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
                           borderValue=0).astype(bool)
     ok &= inner[pv, pu]
     ok &= frags.depth[pv, pu] >= z - depth_tolerance
+    ro = int(np.ceil(occlusion_px * raster_scale))
+    if ro > 0:
+        # No other surface in front within ``occlusion_px``: where the mesh is a little off,
+        # an occluding limb's outline in the image may cover the vertex (its flow is the limb's).
+        # The tolerance grows with the window's size in metres so a surface sloping away from
+        # the camera (up to about 60 degrees) does not hide itself.
+        near = cv2.erode(np.where(np.isfinite(frags.depth), frags.depth, 1e9).astype(np.float32),
+                         np.ones((2 * ro + 1, 2 * ro + 1), np.uint8))
+        reach = 2.0 * ro * z / low.K[0, 0]
+        ok &= near[pv, pu] >= z - depth_tolerance - reach
     if normals is not None:
         n = check_array(normals, "normals", shape=(len(v), 3))
         ray = v - camera.center
@@ -399,3 +411,81 @@ def anchor_arrays(flow: VertexFlow, cameras: Sequence[Camera], origin: np.ndarra
         jac[rows] = projection_jacobian(cameras[c], o[rows])
         target[rows] = flow.pixel[rows] + flow.flow[rows] - cameras[c].project(o[rows])
     return jac, target
+
+
+class FlowAnchorSource:
+    """Anchor rows of a sequence: point tracks carried from each tracked frame to the next.
+
+    The caller gives each frame in tracking order with the frame tracked just before it (when
+    that frame is adjacent and its result good: its output mesh and the tracker's own-patch
+    predictions); the tracks restart whenever that chain breaks (first frame, a held frame,
+    the turn from the forward to the backward pass).
+
+    Parameters
+    ----------
+    cameras : sequence of C Camera
+    faces : (F, 3) int64
+        The tracked mesh's faces.
+    n_vertices : int
+    images : callable
+        ``images(t)`` -> the C colour frames (H, W, 3) uint8 of frame t.
+    masks : callable, optional
+        ``masks(t)`` -> the C silhouettes (H, W) bool of frame t (the background is blanked).
+    """
+
+    def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *,
+                 images, masks=None) -> None:
+        self.cameras = list(cameras)
+        self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+        self.tracks = PointTracks(len(self.cameras), n_vertices)
+        self._images, self._masks = images, masks
+        self._cache: tuple[int, list, list | None] | None = None
+
+    def _frame(self, t: int) -> tuple[list, list | None]:
+        if self._cache is None or self._cache[0] != t:
+            self._cache = (t, list(self._images(t)),
+                           None if self._masks is None else list(self._masks(t)))
+        return self._cache[1], self._cache[2]
+
+    def rows(self, frame: int, previous: int | None, vertices: np.ndarray | None,
+             origin: np.ndarray) -> dict | None:
+        """The anchor rows of ``frame`` (a dict of ``track.Anchors`` fields), or None.
+
+        Parameters
+        ----------
+        frame : int
+        previous : int or None
+            The frame tracked just before, if its result is good (else None: tracks restart).
+        vertices : (V, 3) float64 or None
+            The output mesh of ``previous`` (where the tracks start).
+        origin : (V, 3) float64
+            The tracker's own-patch predictions at ``previous`` (``Anchors.origin``).
+        """
+        if previous is None or vertices is None or abs(frame - previous) != 1:
+            self.tracks.points[:] = np.nan
+            self.tracks.age[:] = 0
+            return None
+        im0, m0 = self._frame(previous)
+        im1, m1 = self._frame(frame)
+        fl = self.tracks.step(self.cameras, im0, im1, vertices, self.faces,
+                              normals=vertex_normals(vertices, self.faces), masks0=m0, masks1=m1)
+        o = check_array(origin, "origin", shape=(self.tracks.points.shape[1], 3))[fl.vertex]
+        jac, target = anchor_arrays(fl, self.cameras, o)
+        return {"vertex": fl.vertex, "origin": o, "jacobian": jac, "target": target,
+                "weight": fl.confidence}
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The live tracks as flat arrays (saved with each frame; ``load_arrays`` reads them)."""
+        live = np.flatnonzero(self.tracks.age.ravel() > 0)
+        return {"appearance_index": live, "appearance_age": self.tracks.age.ravel()[live],
+                "appearance_points": self.tracks.points.reshape(-1, 2)[live]}
+
+    def load_arrays(self, arrays) -> None:
+        """Resume from ``to_arrays``' output (a mapping such as a loaded ``.npz``); no tracks
+        if it holds none."""
+        self.tracks.points[:] = np.nan
+        self.tracks.age[:] = 0
+        if "appearance_index" in arrays:
+            i = np.asarray(arrays["appearance_index"], dtype=np.int64)
+            self.tracks.points.reshape(-1, 2)[i] = np.asarray(arrays["appearance_points"], dtype=np.float64)
+            self.tracks.age.reshape(-1)[i] = np.asarray(arrays["appearance_age"], dtype=np.int64)

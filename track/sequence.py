@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
+from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
 from mvtrack.track.detail import DetailConfig, SurfaceDetail
@@ -327,7 +328,8 @@ class SequenceTracker:
         return self._detail is not None
 
     def step(self, points: np.ndarray | None, normals: np.ndarray | None, *, frame: int,
-             hull: Mesh | None = None, silhouettes: Silhouettes | None = None) -> FrameOutcome:
+             hull: Mesh | None = None, silhouettes: Silhouettes | None = None,
+             anchors: Anchors | None = None) -> FrameOutcome:
         """Track the next frame of ``order``.
 
         Parameters
@@ -341,6 +343,9 @@ class SequenceTracker:
             The frame's visual hull mesh, target of the surface detail (``needs_hull``).
         silhouettes : Silhouettes, optional
             The frame's cameras and input masks (``needs_silhouettes``).
+        anchors : Anchors, optional
+            Appearance anchors of this frame (``track.anchors``; used when ``appearance_weight``
+            > 0), their origins at ``tracker.own_predictions(state.motions)``.
 
         Returns
         -------
@@ -359,7 +364,7 @@ class SequenceTracker:
             status, motions = FrameStatus.NO_DATA, good
         else:
             try:
-                res = self.tracker.track_frame(points, normals, good)
+                res = self.tracker.track_frame(points, normals, good, anchors=anchors)
             except EmptyResultError:
                 res = None
             if res is None:

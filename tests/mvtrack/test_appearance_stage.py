@@ -1,0 +1,85 @@
+"""The track stage with appearance anchors: flow from the scene's own frames pins a spin.
+
+A textured sphere spinning about its vertical axis has the same silhouettes, hence the same
+visual hull, in every frame: the geometry-only tracker cannot follow the spin and stays put (the
+control), while the anchors, computed by the stage from the rendered colour frames, must carry
+the mesh along.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+
+import numpy as np
+import pytest
+import trimesh
+from mvtrack.data_synth.rigs import ring_rig
+from mvtrack.data_synth.scenes import scene_from_sequence
+from mvtrack.data_synth.writer import write_scene
+from mvtrack.recon.fileio import load_npz
+from mvtrack.recon.layout import RunLayout
+from mvtrack.recon.meshio import read_mesh
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from mvtrack.config import load_config
+from mvtrack.pipeline import run_pipeline
+
+N_FRAMES = 6
+SPIN_DEG = 3.0  # per frame: 1.6 cm per frame at the sphere's equator, 8 cm over the sequence
+
+
+@pytest.fixture(scope="module")
+def spinning_scene(tmp_path_factory):
+    s = trimesh.creation.icosphere(subdivisions=4, radius=0.3)
+    v0 = np.asarray(s.vertices) + [0.0, 0.0, 0.5]
+    rot = [Rotation.from_rotvec([0, 0, np.radians(SPIN_DEG * t)]).as_matrix() for t in range(N_FRAMES)]
+    truth = scene_from_sequence(np.stack([v0 @ r.T for r in rot]), np.asarray(s.faces, np.int64))
+    root = tmp_path_factory.mktemp("spin")
+    rig = ring_rig(4, width=320, height=240, volume=truth.volume)
+    write_scene(root / "scene", truth, rig, formats=("png",), seed=0)
+    run_pipeline(root / "scene", root / "recon", _config(0.0), stages=("recon",), workers=1)
+    return root, truth
+
+
+def _config(weight):
+    cfg = load_config(preset="default")
+    return dataclasses.replace(
+        cfg, segmentation=dataclasses.replace(cfg.segmentation, method="given"),
+        carving=dataclasses.replace(cfg.carving, resolution=64),
+        track=dataclasses.replace(cfg.track, appearance_weight=weight))
+
+
+def _run(root, truth, weight):
+    run = root / f"run_w{weight:g}"
+    shutil.copytree(root / "recon", run)  # the same hulls for both runs
+    # force: the copied run.json pins the recon run's track config; only the track stage reruns
+    out = run_pipeline(root / "scene", run, _config(weight), stages=("track",), workers=1, force=True)
+    lay = RunLayout(run)
+    tracked = np.stack([read_mesh(lay.track_mesh(t))[0] for t in range(N_FRAMES)])
+    index = cKDTree(truth.vertices[0]).query(tracked[0])[1]  # as eval: nearest at frame 0
+    err = np.linalg.norm(tracked - truth.vertices[:, index], axis=2).mean(axis=1)
+    return out, err, lay
+
+
+def test_anchors_from_the_frames_carry_a_spin_the_hulls_cannot_show(spinning_scene):
+    root, truth = spinning_scene
+    _, err_geo, _ = _run(root, truth, 0.0)
+    out, err_anc, lay = _run(root, truth, 30.0)
+    slide = np.linalg.norm(truth.vertices[-1] - truth.vertices[0], axis=1).mean()
+    recs = out["track"]["frames"]
+    assert all(r["status"] == "ok" for r in recs.values())
+    # the stage measured the flow: rows in every frame after the first
+    assert "appearance" not in recs["000000"]
+    assert all(recs[f"{t:06d}"]["appearance"]["rows"] > 1000 for t in range(1, N_FRAMES))
+    # control: geometry alone misses most of the spin at the last frame
+    assert err_geo[-1] > 0.7 * slide
+    # anchors: the error grows by at most a quarter of the control's growth over the sequence
+    # (measured 0.9 against 5.2 cm; frame 0's error, 1.8 cm, is the 4-camera hull's and the
+    # nearest-vertex correspondence's, the same for both)
+    assert err_anc[0] == pytest.approx(err_geo[0])
+    assert err_anc[-1] - err_anc[0] < 0.25 * (err_geo[-1] - err_geo[0])
+    # the tracks are saved with each frame's state (a resumed run continues them)
+    st = load_npz(lay.track_dir / "state" / f"{N_FRAMES - 1:06d}.npz")
+    assert len(st["appearance_index"]) > 1000 and st["appearance_age"].max() == N_FRAMES - 1
