@@ -6,7 +6,13 @@ import cv2
 import numpy as np
 import pytest
 from mvtrack.recon.camera import Camera, look_at_rotation
-from mvtrack.recon.flow import dense_flow, projection_jacobian, vertex_flow, visible_vertices
+from mvtrack.recon.flow import (
+    FlowAnchorSource,
+    dense_flow,
+    projection_jacobian,
+    vertex_flow,
+    visible_vertices,
+)
 
 W, H = 320, 240
 
@@ -143,3 +149,50 @@ def test_bad_input_names_the_camera_and_parameter():
         vertex_flow([cam], [img], [img], v, f, masks0=[np.ones((H, W))], masks1=[np.ones((H, W))])
     with pytest.raises(ValueError, match="image0"):
         dense_flow(img.astype(np.float32), img)
+
+
+def test_point_tracks_follow_the_content_and_resume_exactly():
+    """Tracks carry their point through a 3-frame shift (absolute targets), restart when the
+    chain breaks, and round-trip through the saved arrays."""
+    cam = down_camera()
+    v, f = square(0.25, 0.0)
+    base = texture(4)
+    frames = {t: shifted(base, 1.5 * t, -1.0 * t) for t in range(4)}
+    src = FlowAnchorSource([cam], f, len(v), images=lambda t: [frames[t]])
+    origin = v.copy()
+    assert src.rows(0, None, v, origin) is None and not src.tracks.age.any()
+    r1 = src.rows(1, 0, v, origin)
+    # the mesh does not move (v passed again): the targets still move with the image content,
+    # 1.5 px, -1 px per frame, from where each track started (not from the mesh's projection)
+    r2 = src.rows(2, 1, v, origin)
+    assert len(r1["vertex"]) > 200 and len(r2["vertex"]) > 200
+    common = np.intersect1d(r1["vertex"], r2["vertex"])
+    t2 = r2["target"][np.searchsorted(r2["vertex"], common)]
+    assert np.median(np.linalg.norm(t2 - [3.0, -2.0], axis=1)) < 0.15  # pixels, 2 frames
+    assert src.tracks.age.max() == 2
+    # resume: a fresh source loaded with the saved arrays continues identically
+    saved = src.to_arrays()
+    other = FlowAnchorSource([cam], f, len(v), images=lambda t: [frames[t]])
+    other.load_arrays(saved)
+    a, b = src.rows(3, 2, v, origin), other.rows(3, 2, v, origin)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    # a broken chain (frame 3 -> 1, or no good previous frame) restarts the tracks
+    assert src.rows(1, 3, v, origin) is None and not src.tracks.age.any()
+
+
+def test_vertices_just_outside_an_occluder_are_not_visible():
+    cam = down_camera()
+    far_v, far_f = square(0.4, 0.0, n=81)  # 1 cm spacing: 1.5 px at 2 m (0.5 m nearer: 2 px)
+    near_v, near_f = square(0.1, 0.5, n=11)
+    v = np.concatenate([far_v, near_v])
+    f = np.concatenate([far_f, near_f + len(far_v)])
+    near_uv = cam.project(near_v)
+    lo, hi = near_uv.min(axis=0), near_uv.max(axis=0)
+    uv = cam.project(far_v)
+    gap = np.maximum(np.max(lo - uv, axis=1), np.max(uv - hi, axis=1))  # px outside the occluder
+    seen = visible_vertices(cam, v, f)[:len(far_v)]
+    close = (gap > 0) & (gap < 2.5)
+    assert close.sum() > 20 and not seen[close].any()  # within the 4 px margin (2 low-res cells)
+    assert seen[(gap > 7) & np.all(np.abs(far_v[:, :2]) < 0.37, axis=1)].all()
+    # without the margin some of them are seen (the control: the margin is what hides them)
+    assert visible_vertices(cam, v, f, occlusion_px=0)[:len(far_v)][(gap > 1.5) & (gap < 4)].sum() > 10
