@@ -24,11 +24,15 @@ import argparse
 import dataclasses
 import json
 import shutil
+import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench.common from a checkout
 
 
 def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int]) -> Path:
@@ -149,18 +153,34 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     }
 
 
+def _headline(rows: list[dict], frames: int) -> dict:
+    from bench.common import headline
+
+    def row(r: dict, name: str) -> dict:
+        return {"method": name, "value": r["vertex_error_mean_pct_height"],
+                "s_per_frame": round(r["em_s_per_frame"] + r["flow_s_per_frame"], 3),
+                "frames": f"0-{frames - 1}"}
+
+    ours = [row(r, f"ours, appearance_weight {r['appearance_weight']:g}"
+                   + (" (truth targets)" if r["oracle_targets"] else ""))
+            for r in rows]
+    return headline(f"dancer, exact silhouettes, {frames} frames, EM with and without flow anchors",
+                    "mean vertex error, % of height", ours)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--cameras", type=int, default=8)
     ap.add_argument("--size", default="640x480")
-    ap.add_argument("--weights", default="0,1,3")
+    ap.add_argument("--weights", default="0,1,3,10")
     ap.add_argument("--method", default="lk", help="flow: lk or dis")
     ap.add_argument("--no-blank", action="store_true", help="keep the background in the flow")
     ap.add_argument("--oracle", action="store_true",
                     help="add a row whose targets are the truth's projections (the flow's ceiling)")
     ap.add_argument("--no-tracks", action="store_true",
                     help="measure the flow at the previous mesh's projections (relative anchors)")
+    ap.add_argument("--jobs", type=int, default=1, help="variants tracked in parallel processes")
     ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
@@ -168,21 +188,32 @@ def main() -> None:
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_appearance_"))
     try:
         root = _scene(work, args.frames, args.cameras, size)
-        rows = [_track(root, float(w), args.method, not args.no_blank, not args.no_tracks)
-                for w in args.weights.split(",")]
+        flow = (args.method, not args.no_blank, not args.no_tracks)
+        jobs = [(root, float(w), *flow) for w in args.weights.split(",")]
         if args.oracle:
-            rows.append(_track(root, 10.0, args.method, not args.no_blank, not args.no_tracks, oracle=True))
+            jobs.append((root, 10.0, *flow, True))
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            rows = list(pool.map(_track_job, jobs))
     finally:
         if not args.work:
             shutil.rmtree(work, ignore_errors=True)
+    from bench.common import code_version
+
     result = {"setup": f"dancer, {args.cameras} cameras {size[0]}x{size[1]}, {args.frames} frames, "
                        f"exact silhouettes (given masks), reference = frame 0 hull decimated to 5k, "
-                       f"EM only (no surface detail, no refinement), flow {args.method}",
-              "results": rows}
+                       f"EM only (no surface detail, no refinement), flow {args.method}"
+                       f"{'' if args.no_blank else ', background blanked'}"
+                       f"{', relative (no point tracks)' if args.no_tracks else ', point tracks'}"
+                       f"; {args.jobs} variant(s) at a time (wall seconds shared, CPU seconds not)",
+              "headline": _headline(rows, args.frames), "results": rows, "git": code_version()}
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
         Path(args.out).write_text(text + "\n")
+
+
+def _track_job(job: tuple) -> dict:
+    return _track(*job)
 
 
 if __name__ == "__main__":
