@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 from mvtrack.recon.fileio import read_json
-from mvtrack.recon.grid import VoxelGrid
 
 __all__ = ["frame_name", "SceneLayout", "RunLayout", "RunRecord", "FrameStatus"]
 
@@ -102,7 +101,7 @@ class RunLayout:
 
     def stage_dirs(self, stage: str) -> tuple[Path, ...]:
         """The sub-directories ``stage`` writes (removed with it by ``--force``)."""
-        dirs = {"recon": (self.silhouettes_dir, self.root / "foreground", self.recon_dir),
+        dirs = {"recon": (self.silhouettes_dir, self.foreground_dir, self.recon_dir),
                 "track": (self.track_dir, self.track_em_dir), "eval": (self.eval_dir,)}
         if stage not in dirs:
             raise ValueError(f"stage: expected one of {self.STAGES}, got {stage!r}")
@@ -120,9 +119,13 @@ class RunLayout:
     def recon_dir(self) -> Path:
         return self.root / "recon"
 
+    @property
+    def foreground_dir(self) -> Path:
+        return self.root / "foreground"
+
     def foreground(self, camera: str, frame: int) -> Path:
         """Foreground probability of a frame (uint8 PNG, 255 = 1), beside the silhouettes."""
-        return self.root / "foreground" / camera / frame_name(frame)
+        return self.foreground_dir / camera / frame_name(frame)
 
     def recon_mesh(self, frame: int) -> Path:
         return self.recon_dir / frame_name(frame, ".ply")
@@ -264,13 +267,12 @@ class RunRecord:
         return (self.state.get(stage) or {}).get("config")
 
     def recon_box(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """The recon grid's box ``(volume_min, volume_max)`` (world metres, the scene's volume of
-        interest), or None."""
+        """The recon grid's box (world metres, the scene's volume of interest), or None."""
         grid = (self.state.get("recon") or {}).get("grid")
         if not grid:
             return None
-        g = VoxelGrid(np.asarray(grid["origin"], dtype=float), grid["spacing"], tuple(grid["shape"]))
-        return g.volume_min, g.volume_max  # the box a library user passes: (grid.volume_min, grid.volume_max)
+        lo = np.asarray(grid["origin"], dtype=float) - 0.5 * grid["spacing"]
+        return lo, lo + grid["spacing"] * np.asarray(grid["shape"], dtype=float)
 
     def frames(self, stage: str) -> list[FrameStatus]:
         """Per-frame statuses of ``stage`` (``"recon"`` or ``"track"``), sorted by frame."""

@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
 from mvtrack.geometry import rotations_from_axis_angle, vertex_normals
+from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
 from mvtrack.track.detail import DetailConfig, SurfaceDetail
@@ -420,7 +421,8 @@ class SequenceTracker:
         return self._detail is not None
 
     def step(self, points: np.ndarray | None, normals: np.ndarray | None, *, frame: int,
-             hull: Mesh | None = None, silhouettes: Silhouettes | None = None) -> FrameOutcome:
+             hull: Mesh | None = None, silhouettes: Silhouettes | None = None,
+             anchors: Anchors | None = None) -> FrameOutcome:
         """Track the next frame of ``order``.
 
         Parameters
@@ -434,6 +436,9 @@ class SequenceTracker:
             The frame's visual hull mesh, target of the surface detail (``needs_hull``).
         silhouettes : Silhouettes, optional
             The frame's cameras and input masks (``needs_silhouettes``).
+        anchors : Anchors, optional
+            Appearance anchors of this frame (``track.anchors``; used when ``appearance_weight``
+            > 0), their origins at ``tracker.own_predictions(state.motions)``.
 
         Returns
         -------
@@ -450,7 +455,7 @@ class SequenceTracker:
         status = FrameStatus.NO_DATA
         if points is not None and len(points):
             try:
-                res, quality, rec = self._fit(points, normals)
+                res, quality, rec = self._fit(points, normals, anchors)
             except EmptyResultError:
                 res = None
             if res is not None:
@@ -516,8 +521,10 @@ class SequenceTracker:
         far = np.bincount(p.labels, weights=~np.isfinite(d), minlength=p.n_patches) / p.sizes
         return float(np.mean(far > 0.5))
 
-    def _em(self, points, normals, start: Motions, sigma0: float | None = None) -> FrameResult:
-        """Coarse level first (when on), then the fine EM from the coarse-moved start."""
+    def _em(self, points, normals, start: Motions, sigma0: float | None = None,
+            anchors: Anchors | None = None) -> FrameResult:
+        """Coarse level first (when on), then the fine EM from the coarse-moved start (the
+        appearance anchors, per fine vertex, join the fine level only)."""
         fine_sigma0 = self.tracker.config.sigma0 if sigma0 is None else sigma0
         if self.coarse is not None:
             x_start = self.tracker.vertices_of(start)
@@ -527,7 +534,7 @@ class SequenceTracker:
             r, m_from, m_to = _patch_fit(self.tracker.patches, self.coarse.vertices_of(c_start), c_res.vertices)
             start = Motions(r @ start.rotations,
                             np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
-        return self.tracker.track_frame(points, normals, start, sigma0=sigma0)
+        return self.tracker.track_frame(points, normals, start, sigma0=sigma0, anchors=anchors)
 
     def _coarse_from(self, vertices: np.ndarray) -> Motions:
         """Coarse patch motions that best place each coarse patch's reference vertices onto
@@ -548,7 +555,7 @@ class SequenceTracker:
                 return f"patches without data {unsupported:.2f} > recent median {med_u:.2f} + {_SUPPORT_RISE}"
         return ""
 
-    def _fit(self, points, normals) -> tuple[FrameResult, tuple[float, float], dict]:
+    def _fit(self, points, normals, anchors: Anchors | None = None) -> tuple[FrameResult, tuple[float, float], dict]:
         points = np.asarray(points, dtype=np.float64)
         tree = cKDTree(points)
         good, pred = self.state.motions, self._prediction()
@@ -560,7 +567,7 @@ class SequenceTracker:
         rec: dict = {"start": first}
 
         def attempt(start: Motions, sigma0=None):
-            res = self._em(points, normals, start, sigma0)
+            res = self._em(points, normals, start, sigma0, anchors)
             return res, (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
 
         res, quality = attempt(starts[first])
