@@ -339,17 +339,19 @@ class SequenceTracker:
     1. **Start**: the last good pose, or a damped constant-velocity prediction of every patch's
        motion (rotation by ``0.7 x`` the axis-angle of R(t-1) R(t-2)^T per frame, centre likewise),
        whichever lies closer to the observations.
-    2. **Coarse to fine**: the EM on a coarse patch level (patch radius 2 S, about a quarter of
-       the patches, sigma0 doubled) moves the start; each fine patch takes the rigid motion of
-       its vertices under that coarse step, then the fine EM runs.
+    2. **Coarse to fine**, in the recovery only: the EM on a coarse patch level (patch radius
+       2 S, about a quarter of the patches, sigma0 doubled) moves the start; each fine patch
+       takes the rigid motion of its vertices under that coarse step, then the fine EM runs
+       (on every frame it cost the crane 10% more error and 2x the jitter: docs/tracking.md).
     3. **Test**: a fit is hard when its outlier share or its share of patches without data
        nearby (no observation within 2 meanEdge of most of its vertices) rises above the
        median of the last 10 accepted frames by 0.10 or 0.05, or its outlier share exceeds
        ``max_outlier_fraction``. A large deformation that the fit follows keeps both low; a
        fit that lost a limb does not. After two held frames the window is stale and only the
        absolute bound applies.
-    4. **Recovery** of a hard frame: the other start, a larger sigma0 (2.5x), and a re-fit from
-       the reference placed on the observations' centroid, each coarse to fine; the best fit
+    4. **Recovery** of a hard frame: the other start, the coarse level first, a larger sigma0
+       (2.5x), and a re-fit from the reference placed on the observations' centroid (coarse to
+       fine); the best fit
        (least outlier + unsupported share) is kept if it passes the test, else the frame holds
        the last good pose (``DIVERGED``). Every hard frame runs the recovery, so no frame
        starts from a held pose without one.
@@ -522,11 +524,11 @@ class SequenceTracker:
         return float(np.mean(far > 0.5))
 
     def _em(self, points, normals, start: Motions, sigma0: float | None = None,
-            anchors: Anchors | None = None) -> FrameResult:
+            anchors: Anchors | None = None, coarse: bool = False) -> FrameResult:
         """Coarse level first (when on), then the fine EM from the coarse-moved start (the
         appearance anchors, per fine vertex, join the fine level only)."""
         fine_sigma0 = self.tracker.config.sigma0 if sigma0 is None else sigma0
-        if self.coarse is not None:
+        if coarse and self.coarse is not None:
             x_start = self.tracker.vertices_of(start)
             c_start = self._coarse_from(x_start)
             c_res = self.coarse.track_frame(points, normals, c_start, sigma0=_COARSE_SIGMA0 * fine_sigma0)
@@ -566,8 +568,8 @@ class SequenceTracker:
         first = min(scores, key=scores.get)
         rec: dict = {"start": first}
 
-        def attempt(start: Motions, sigma0=None):
-            res = self._em(points, normals, start, sigma0, anchors)
+        def attempt(start: Motions, sigma0=None, coarse=False):
+            res = self._em(points, normals, start, sigma0, anchors, coarse)
             return res, (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
 
         res, quality = attempt(starts[first])
@@ -580,9 +582,10 @@ class SequenceTracker:
         centroid = points.mean(axis=0) - self.reference.vertices.mean(axis=0)
         rest = self.tracker.rest_motions()
         ladder = [(k, lambda k=k: attempt(starts[k])) for k in starts if k != first]
-        ladder += [("sigma0", lambda: attempt(starts[first], _RECOVERY_SIGMA0 * self.tracker.config.sigma0)),
+        ladder += [("coarse", lambda: attempt(starts[first], coarse=True)),
+                   ("sigma0", lambda: attempt(starts[first], _RECOVERY_SIGMA0 * self.tracker.config.sigma0)),
                    ("reference", lambda: attempt(Motions(rest.rotations, rest.centres + centroid),
-                                                 _RECOVERY_SIGMA0 * self.tracker.config.sigma0))]
+                                                 _RECOVERY_SIGMA0 * self.tracker.config.sigma0, coarse=True))]
         for name, run in ladder:
             r, q = run()
             why = self._hard(q)
