@@ -12,7 +12,9 @@ Per weight: vertex error (each tracked vertex stands for its nearest truth verte
 ``mvtrack eval`` does) mean / p95 / worst frame in cm and % of height, the first and last tenth
 of the frames, jitter (mean |second difference|, ratio to the truth's), silhouette error of
 the EM meshes against the exact masks (median over cameras and frames), and seconds per frame
-of the EM and of the flow (wall and CPU). Prints one JSON object; ``--out`` also writes it.
+of the EM and of the flow (wall and CPU). ``flow_accuracy_on_truth``: the flow of each method at
+the truth mesh's visible vertices against their true projected motion (frames 15, 25, 35, 50).
+Prints one JSON object; ``--out`` also writes it.
 
 Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,2] [--method lk]
 [--work DIR] [--out bench/out/bench_appearance.json]``
@@ -153,6 +155,49 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     }
 
 
+def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
+    """The flow at the truth's visible vertices against their true projected motion, per method.
+
+    ``bias`` is the magnitude-weighted mean error along the true motion, as a fraction of it
+    (negative: the flow under-estimates the motion; it accumulates along point tracks).
+    """
+    from mvtrack.geometry import vertex_normals
+    from mvtrack.recon.flow import vertex_flow
+    from mvtrack.recon.scene import Scene
+
+    scene = Scene.open(root / "scene")
+    out = []
+    for method, blank in (("lk", True), ("lk", False), ("dis", True), ("dis", False)):
+        err, along, mag, secs = [], [], [], []
+        for t in frames:
+            if t + 1 >= scene.n_frames:
+                continue
+            v0, f = (np.asarray(a) for a in scene.gt_mesh(t))
+            v0, f = v0.astype(float), f.astype(np.int64)
+            v1 = np.asarray(scene.gt_mesh(t + 1)[0], float)
+            cams = scene.cameras
+            ims = [[scene.frame(c.name, k) for c in cams] for k in (t, t + 1)]
+            masks = [[scene.gt_mask(c.name, k) for c in cams] for k in (t, t + 1)] if blank else [None, None]
+            t0 = time.process_time()
+            fl = vertex_flow(cams, ims[0], ims[1], v0, f, normals=vertex_normals(v0, f),
+                             masks0=masks[0], masks1=masks[1], method=method)
+            secs.append(time.process_time() - t0)
+            true = np.concatenate([cams[c].project(v1[fl.vertex[fl.camera == c]])
+                                   - cams[c].project(v0[fl.vertex[fl.camera == c]]) for c in range(len(cams))])
+            e = fl.flow - true
+            m = np.linalg.norm(true, axis=1)
+            err.append(np.linalg.norm(e, axis=1))
+            along.append(np.sum(e * true, axis=1) / np.maximum(m, 1e-12))
+            mag.append(m)
+        err, along, mag = (np.concatenate(x) for x in (err, along, mag))
+        out.append({"method": method, "background_blanked": blank, "rows": int(len(err)),
+                    "median_error_px": round(float(np.median(err)), 3),
+                    "p90_error_px": round(float(np.percentile(err, 90)), 3),
+                    "bias_along_motion": round(float(along.sum() / mag.sum()), 3),
+                    "cpu_s_per_frame": round(float(np.mean(secs)), 3)})
+    return out
+
+
 def _headline(rows: list[dict], frames: int) -> dict:
     from bench.common import headline
 
@@ -194,6 +239,7 @@ def main() -> None:
             jobs.append((root, 10.0, *flow, True))
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             rows = list(pool.map(_track_job, jobs))
+        flow_acc = _flow_accuracy(root)
     finally:
         if not args.work:
             shutil.rmtree(work, ignore_errors=True)
@@ -205,7 +251,8 @@ def main() -> None:
                        f"{'' if args.no_blank else ', background blanked'}"
                        f"{', relative (no point tracks)' if args.no_tracks else ', point tracks'}"
                        f"; {args.jobs} variant(s) at a time (wall seconds shared, CPU seconds not)",
-              "headline": _headline(rows, args.frames), "results": rows, "git": code_version()}
+              "headline": _headline(rows, args.frames), "results": rows,
+              "flow_accuracy_on_truth": flow_acc, "git": code_version()}
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
