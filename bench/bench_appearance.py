@@ -198,39 +198,6 @@ def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
     return out
 
 
-def _pipeline(root: Path, weight: float) -> dict:
-    """The product path: the track and eval stages (default preset: surface detail on) on a copy
-    of the recon run, with ``[track] appearance_weight = weight``."""
-    from mvtrack.config import load_config
-    from mvtrack.pipeline import run_pipeline
-    from mvtrack.summary import stage_timings
-
-    run = root / f"run_pipeline_w{weight:g}"
-    if run.exists():
-        shutil.rmtree(run)
-    shutil.copytree(root / "run", run, ignore=shutil.ignore_patterns("track", "track_em", "eval"))
-    cfg = load_config(preset="default")
-    cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="given"),
-                              track=dataclasses.replace(cfg.track, appearance_weight=weight),
-                              eval=dataclasses.replace(cfg.eval, overlay_videos=False))
-    c0 = time.process_time()
-    out = run_pipeline(root / "scene", run, cfg, stages=("track", "eval"), workers=1, force=True)
-    cpu = time.process_time() - c0
-    recs = out["track"]["frames"].values()
-    app = [r["appearance"]["seconds"] for r in recs if "appearance" in r]
-    gt = out["eval"]["ground_truth"]
-    ve, h = gt["vertex_error_m"], gt["subject_height_m"]
-    sil = out["eval"]["silhouette"]["error"]
-    return {"appearance_weight": weight,
-            "vertex_error_mean_pct_height": round(100 * ve["mean"] / h, 3),
-            "vertex_error_p95_pct_height": round(100 * ve["p95"] / h, 3),
-            "tracked_sil_error_median_pct": round(100 * sil["median"], 2),
-            "flagged_frames": sum(r.get("status") in ("no_data", "diverged") for r in recs),
-            "track_s_per_frame": round(stage_timings(out)["track"]["s_per_frame"], 3),
-            "appearance_s_per_frame": round(float(np.mean(app)), 3) if app else 0.0,
-            "track_and_eval_cpu_s": round(cpu, 1)}
-
-
 def _headline(rows: list[dict], frames: int) -> dict:
     from bench.common import headline
 
@@ -259,8 +226,6 @@ def main() -> None:
     ap.add_argument("--no-tracks", action="store_true",
                     help="measure the flow at the previous mesh's projections (relative anchors)")
     ap.add_argument("--jobs", type=int, default=1, help="variants tracked in parallel processes")
-    ap.add_argument("--pipeline", default="",
-                    help="comma-separated weights also run through the track + eval stages (product path)")
     ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
@@ -272,10 +237,8 @@ def main() -> None:
         jobs = [(root, float(w), *flow) for w in args.weights.split(",")]
         if args.oracle:
             jobs.append((root, 10.0, *flow, True))
-        pipe_jobs = [("pipeline", root, float(w)) for w in args.pipeline.split(",") if w]
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            done = list(pool.map(_track_job, pipe_jobs + jobs))
-        pipe, rows = done[:len(pipe_jobs)], done[len(pipe_jobs):]
+            rows = list(pool.map(_track_job, jobs))
         flow_acc = _flow_accuracy(root)
     finally:
         if not args.work:
@@ -290,8 +253,6 @@ def main() -> None:
                        f"; {args.jobs} variant(s) at a time (wall seconds shared, CPU seconds not)",
               "headline": _headline(rows, args.frames), "results": rows,
               "flow_accuracy_on_truth": flow_acc, "git": code_version()}
-    if pipe:
-        result["pipeline_track_stage"] = pipe
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
@@ -299,7 +260,7 @@ def main() -> None:
 
 
 def _track_job(job: tuple) -> dict:
-    return _pipeline(*job[1:]) if job[0] == "pipeline" else _track(*job)
+    return _track(*job)
 
 
 if __name__ == "__main__":
