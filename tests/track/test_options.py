@@ -40,7 +40,7 @@ TRACK_CHANGES = {
     "patch_size": 3, "blend_width": 0.6, "normal_threshold": 0.9, "sigma0": 2.5, "sigma_min": 0.5,
     "max_iters": 2, "convergence": 0.5, "search_sigmas": 1.5, "max_candidates": 4, "requery": 0.05,
     "outlier_proportion": 0.8, "bbox_margin": 40.0, "data_weight": 0.5, "rigidity_weight": 20.0,
-    "damping": 5.0,
+    "damping": 5.0, "appearance_weight": 1.0,
 }
 
 
@@ -57,11 +57,24 @@ def track_problem():
     return Reference(v, f), pts, nrm
 
 
+def _anchors(ref):
+    """Anchor rows asking every vertex's projection (a camera 3 m away along -y, f = 600 px) to
+    move 1 px sideways: what appearance_weight weighs (0, the default, ignores them)."""
+    from mvtrack.track.anchors import Anchors
+
+    n = len(ref.vertices)
+    jac = np.zeros((n, 2, 3))
+    jac[:, 0, 0] = jac[:, 1, 2] = 200.0  # px per metre
+    return Anchors(vertex=np.arange(n), origin=ref.vertices, jacobian=jac,
+                   target=np.tile([1.0, 0.0], (n, 1)), weight=np.ones(n))
+
+
 @pytest.mark.parametrize("name", sorted(TRACK_CHANGES))
 def test_track_option_changes_the_output(track_problem, name):
     ref, pts, nrm = track_problem
-    base = Tracker(ref).track_frame(pts, nrm).vertices
-    other = Tracker(ref, TrackConfig(**{name: TRACK_CHANGES[name]})).track_frame(pts, nrm).vertices
+    kw = {"anchors": _anchors(ref)} if name == "appearance_weight" else {}
+    base = Tracker(ref).track_frame(pts, nrm, **kw).vertices
+    other = Tracker(ref, TrackConfig(**{name: TRACK_CHANGES[name]})).track_frame(pts, nrm, **kw).vertices
     assert np.abs(other - base).max() > CHANGED
 
 
