@@ -7,6 +7,7 @@ surface detail; ``step`` one frame at a time, its ``SequenceState`` saved and re
 ``Reference`` and the reference builders in ``track.reference``.
 """
 
+from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
 from mvtrack.track.detail import DetailConfig
@@ -23,6 +24,6 @@ from mvtrack.track.sequence import (
     build_reference,
 )
 
-__all__ = ["DetailConfig", "FrameOutcome", "FrameResult", "FrameStatus", "Motions", "Reference", "RefineConfig",
-           "SequenceConfig", "SequenceState", "SequenceTracker", "Silhouettes", "TrackConfig", "Tracker",
-           "build_reference", "track_sequence"]
+__all__ = ["Anchors", "DetailConfig", "FrameOutcome", "FrameResult", "FrameStatus", "Motions", "Reference",
+           "RefineConfig", "SequenceConfig", "SequenceState", "SequenceTracker", "Silhouettes", "TrackConfig",
+           "Tracker", "build_reference", "track_sequence"]

@@ -26,9 +26,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
+from mvtrack.geometry import rotations_from_axis_angle
 from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
-from mvtrack.track.deform import Motions, rotations_from_axis_angle
+from mvtrack.track.deform import Motions
 from mvtrack.track.detail import DetailConfig, SurfaceDetail
 from mvtrack.track.em import FrameResult, Tracker
 from mvtrack.track.mesh import Reference, vertex_normals
