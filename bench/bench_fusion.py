@@ -1,6 +1,7 @@
 """Occupancy fusion vs the exact hull on camouflaged subjects (issue 16).
 
-Synthesises the dancer (8 cameras on a ring, 640x480, mp4 videos, frames from the first) clean
+Synthesises the dancer (8 cameras on a ring, 640x480, png frames or ``--format mp4`` videos, frames
+from the first) clean
 (plain plate, no degradation: the pipeline bench's dancer) and over a cluttered, multi-coloured
 plate with floor shadows at camouflage 0, 0.3 and 0.6 (``data_synth``: ``clutter=1``,
 ``shadows=0.6``, ``camouflage=S``). Each frame is segmented from the videos and plates
@@ -17,7 +18,7 @@ plate with floor shadows at camouflage 0, 0.3 and 0.6 (``data_synth``: ``clutter
 - volume IoU of the hull mesh against the true mesh, both voxelised on the recon grid;
 - seconds per frame (wall and CPU of this process): the probabilities, and the reconstruction.
 
-Usage: ``python bench/bench_fusion.py [--frames 20] [--camouflage 0 0.3 0.6] [--work DIR]``.
+Usage: ``python bench/bench_fusion.py [--frames 12] [--format png] [--camouflage 0 0.3 0.6] [--work DIR]``.
 Prints one JSON object.
 """
 
@@ -106,10 +107,13 @@ def score_scene(root: Path, methods, frames: int, resolution: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=20)
+    ap.add_argument("--frames", type=int, default=12)
     ap.add_argument("--camouflage", type=float, nargs="+", default=[0.0, 0.3, 0.6])
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--no-clean", dest="clean", action="store_false", help="skip the clean dancer")
+    ap.add_argument("--format", choices=["mp4", "png"], default="png",
+                    help="colour frames: png (lossless, default) or mp4 (the codec's artefacts on the cluttered "
+                         "plate become segmentation false positives)")
     ap.add_argument("--work", help="work directory (kept)")
     args = ap.parse_args()
 
@@ -129,13 +133,13 @@ def main() -> None:
     for name, degrade in scenes.items():
         root = work / name
         t0 = time.perf_counter()
-        write_scene(root, truth, cams, degrade=degrade or None, formats=("mp4",), seed=0, workers=2)
+        write_scene(root, truth, cams, degrade=degrade or None, formats=(args.format,), seed=0, workers=2)
         synth_s = time.perf_counter() - t0
         shutil.rmtree(root / "masks", ignore_errors=True)  # segment the videos, not given masks
         results[name] = {"degrade": degrade or "none", "synth_s": round(synth_s, 1),
                          **score_scene(root, methods, args.frames, args.resolution)}
     print(json.dumps({
-        "setup": f"dancer, {args.frames} frames from the first, 8 cameras 640x480 ring, mp4 videos, plate "
+        "setup": f"dancer, {args.frames} frames from the first, 8 cameras 640x480 ring, {args.format} frames, plate "
                  f"segmentation, FrameReconstructor at {args.resolution} voxels, exact vs probabilistic fusion",
         "load_average_at_start": load, "work_dir": str(work) if args.work else None, "results": results,
     }, indent=2))

@@ -36,6 +36,10 @@ which alone costs about 3% of IoU). Last, our masks as ``mvtrack recon`` scores 
 multi-view consistency filter (``recon/consistency.py``: mask components the first hull does not
 explain are dropped; ``--no-consistency`` skips it).
 
+Our segmentation is also scored through the occupancy fusion of its foreground probabilities
+(``carving.method = "probabilistic"``, ``recon/fusion.py``; 1 px tolerance): coverage against
+our masks, as the other variants.
+
 Usage: ``python bench/bench_realdata_dino.py [DATA] [--resolution 150] [--work DIR] [--explain]
 [--thresholds 5 8] [--refines none grabcut]``
 (DATA default: ``../shared/realdata/middlebury-dino-sparse-ring`` relative to the repo root).
@@ -90,8 +94,10 @@ VARIANTS = {
 }
 
 
-def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, explain=False) -> dict:
-    """Volume, carving, meshing and per-camera reprojection scores of one set of masks."""
+def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, explain=False,
+          probabilities=None) -> dict:
+    """Volume, carving, meshing and per-camera reprojection scores of one set of masks (with
+    ``probabilities``, the hull of the masks the occupancy fusion repaired, ``recon.fusion``)."""
     import scipy.ndimage as ndi
     from mvtrack.recon.config import CarvingConfig, MeshingConfig
     from mvtrack.recon.grid import VoxelGrid
@@ -105,7 +111,12 @@ def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, 
     grid = VoxelGrid.from_volume(lo, hi, resolution)
     carving = CarvingConfig(resolution=resolution, **(carving_kw or {}))
     meshing = MeshingConfig(**(meshing_kw or {}))
-    hull = reconstruct(cameras, masks, grid, carving=carving, meshing=meshing)
+    hull_masks = masks
+    if probabilities is not None:
+        from mvtrack.recon.fusion import repaired_masks
+
+        hull_masks = repaired_masks(cameras, masks, probabilities, grid, carving)[0]
+    hull = reconstruct(cameras, hull_masks, grid, carving=carving, meshing=meshing)
     t2 = time.perf_counter()
     rows, near, n_miss = [], np.zeros(3), 0
     for cam, m in zip(cameras, masks, strict=True):
@@ -126,7 +137,7 @@ def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, 
     cov = np.array([r["coverage_pct"] for r in rows])
     pts = grid.world_from_voxel(np.argwhere(hull.occupancy).astype(float))
     return {
-        "carving": {"tolerance_px": carving.tolerance_px},
+        "carving": {"tolerance_px": carving.tolerance_px, "method": carving.method},
         "volume_min": [round(float(x), 4) for x in lo], "volume_max": [round(float(x), 4) for x in hi],
         "hull_min": [round(float(x), 4) for x in pts.min(0)], "hull_max": [round(float(x), 4) for x in pts.max(0)],
         "grid": list(grid.shape), "voxel_mm": round(1000 * grid.spacing, 3),
@@ -236,7 +247,8 @@ def main() -> None:
     for threshold, refine in [(t, r) for t in args.thresholds for r in args.refines]:
         t0 = time.perf_counter()
         seg = Segmenter(black, SegmentationConfig(method="plate", color_threshold=threshold, refine=refine))
-        ours = [seg.mask(c.name, 0) for c in cams]
+        pairs = [seg.mask_and_probability(c.name, 0) for c in cams]
+        ours, probs = [m for m, _ in pairs], [p for _, p in pairs]
         t_seg = time.perf_counter() - t0
         ious = [float((a & b).sum() / (a | b).sum()) for a, b in zip(ours, reference, strict=True)]
         post = [middlebury_post(a) for a in ours]
@@ -253,6 +265,10 @@ def main() -> None:
         for name in args.ours_variants:
             carving_kw, meshing_kw = VARIANTS[name]
             ours_results[key][name] = score(cams, ours, args.resolution, carving_kw=carving_kw, meshing_kw=meshing_kw)
+        # the occupancy fusion of the foreground probabilities (carving.method = "probabilistic")
+        ours_results[key]["tolerance_1px_probabilistic"] = score(
+            cams, ours, args.resolution, carving_kw={"tolerance_px": 1.0, "method": "probabilistic"},
+            probabilities=probs)
         if args.consistency:  # what the pipeline scores: masks cleaned by the first hull
             name = args.ours_variants[-1]
             carving_kw, meshing_kw = VARIANTS[name]

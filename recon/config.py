@@ -155,17 +155,26 @@ class CarvingConfig:
     resolution : int
         Voxels along the longest side of the volume of interest (cubic voxels).
     method : {"exact", "probabilistic"}
-        ``exact``: the visual hull of the binary silhouettes (with the ``max_outside``
-        tolerance). ``probabilistic``: occupancy fusion of per-pixel foreground probabilities
-        (``recon.fusion``, Franco & Boyer 2005): a view whose pixels are ambiguous (camouflage)
-        is outvoted instead of carving the subject away for every view; the surface is at
-        posterior 0.5. Needs colour frames and the plate model for real probabilities (other
-        segmentations give 0/1 ones: then it equals ``exact``).
-    false_negative, false_positive : float
-        Sensor priors of the probabilistic fusion, the same for every view: the probability
-        that the subject's pixel reads as background, and that an empty voxel's pixel reads as
-        foreground (near the subject usually because another voxel on the ray is occupied, so
-        foreground votes weigh little). In (0, 1), ``false_negative < 1 - false_positive``.
+        ``exact`` (default): the visual hull of the binary silhouettes (with the
+        ``max_outside`` tolerance). ``probabilistic``: occupancy fusion of per-pixel foreground
+        probabilities (``recon.fusion``, Franco & Boyer 2005): a view whose pixels are
+        ambiguous (camouflage) is outvoted instead of carving the subject away for every view;
+        the surface is at posterior 0.5; where no pixel is ambiguous it is the exact hull. The
+        probabilities come from the plate model (``segmentation.method = "plate"``); given and
+        MOG2 masks have none, and their hull is the exact one. Not the default: it trusts the
+        plate as a model of the backdrop, and where it is not one (the dino's black plate for
+        dark cloth) the hull grows into the backdrop (docs/recon.md, ``bench/bench_fusion.py``,
+        ``bench/bench_realdata_dino.py``).
+    false_negative : float
+        Sensor prior of the probabilistic fusion, the same for every view: the probability
+        that the subject's pixel reads as background, in (0, 1).
+    false_positive : float or None
+        The probability that an empty voxel's pixel reads as foreground (near the subject
+        usually because another voxel on the ray is occupied, so foreground votes weigh
+        little), in (0, 1) with ``false_negative < 1 - false_positive``. None (default): per rig,
+        so that certain foreground in all the other C - 1 views weighs ``7 log 2`` (what 8
+        views give at 0.5): ``(1 - false_negative) exp(-7 log 2 / (C - 1))``; a view is then
+        outvoted at the same ambiguity on 4 cameras as on 16 (``recon.fusion.rig_false_positive``).
     max_outside : int
         k-of-n tolerance of the exact hull: a voxel is carved when it projects outside the
         silhouette in more than this many of the cameras that see it (0 = classic visual hull).
@@ -196,7 +205,7 @@ class CarvingConfig:
     resolution: int = 128
     method: str = "exact"
     false_negative: float = 0.0001
-    false_positive: float = 0.5
+    false_positive: float | None = None
     max_outside: int = 0
     min_views: int = 2
     tolerance_px: float = 0.0
@@ -210,8 +219,9 @@ class CarvingConfig:
         if self.method not in CARVING_METHODS:
             raise ValueError(f"method: expected one of {CARVING_METHODS}, got {self.method!r}")
         _check_fraction(self.false_negative, "false_negative", allow_zero=False)
-        _check_fraction(self.false_positive, "false_positive", allow_zero=False)
-        if not self.false_negative < 1 - self.false_positive:
+        if self.false_positive is not None:
+            _check_fraction(self.false_positive, "false_positive", allow_zero=False)
+        if self.false_positive is not None and not self.false_negative < 1 - self.false_positive:
             raise ValueError(f"false_negative, false_positive: expected false_negative < 1 - false_positive, "
                              f"got {self.false_negative!r} and {self.false_positive!r}")
         check_int(self.max_outside, "max_outside", minimum=0)

@@ -10,7 +10,8 @@ two likelihoods of its RGB colour ``I`` (densities per grey level³):
   floored at ``min_std``) with a **noise scale** ``k`` estimated on the frame itself: the
   squared distances ``z² = Σ_c ((I_c − B_c) / s_c)²`` of the pixels far from the mask follow a
   chi-square with 3 degrees of freedom when the model is right, so ``k² = median(z²) / 2.366``
-  (its median), kept in [1, 4²] — video compression and sensor noise above the plate's own;
+  (its median), kept in [1, 16] — video compression and sensor noise above the plate's own, or
+  a plate that models the backdrop poorly;
   mixed 1:1 with the **shadow** model: the plate's colour dimmed, ``r B`` with ``r`` uniform in
   ``shadow_ratio``, plus a Gaussian across that line (the noise, and half of ``shadow_chroma``
   as chromaticity spread) — the noise-aware counterpart of ``recon.segment``'s shadow test;
@@ -27,6 +28,8 @@ size and 16 px) the probability is not computed: it is 0 there.
 
 from __future__ import annotations
 
+import weakref
+
 import cv2
 import numpy as np
 from mvtrack.checks import check_array
@@ -38,15 +41,34 @@ _CHI2_3_MEDIAN = 2.366  # median of a chi-square with 3 degrees of freedom
 _BINS = 16  # histogram bins per channel (16 grey levels each)
 _UNIFORM_SHARE = 0.1  # of the subject's colour density: colours the confident pixels do not show
 _ERODE_PX = 2
+# the noise scale's cap: a plate that poorly models the backdrop (a black plate for dark cloth)
+# shows as a large scale, which keeps the backdrop ambiguous instead of certain foreground
+_MAX_NOISE_SCALE = 16.0
 
 
 def noise_scale(z2: np.ndarray, background: np.ndarray) -> float:
-    """Noise scale ``k`` (>= 1, <= 4) of the plate model on a frame: ``sqrt(median(z²) / 2.366)``
-    over the ``background`` pixels; 1 when there are fewer than 100 of them."""
+    """Noise scale ``k`` (>= 1, <= 16) of the plate model on a frame: ``sqrt(median(z²) / 2.366)``
+    over the ``background`` pixels (every third one of them from 30 000 on); 1 when there are
+    fewer than 100."""
     vals = z2[background]
     if vals.size < 100:
         return 1.0
-    return float(np.clip(np.sqrt(np.median(vals) / _CHI2_3_MEDIAN), 1.0, 4.0))
+    if vals.size >= 30_000:
+        vals = vals[::3]
+    med = np.partition(vals, vals.size // 2)[vals.size // 2]
+    return float(np.clip(np.sqrt(med / _CHI2_3_MEDIAN), 1.0, _MAX_NOISE_SCALE))
+
+
+_PLATE_TERMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _plate_terms(model) -> tuple[np.ndarray, np.ndarray]:
+    """Per plate model, once: the Gaussian's log normaliser ``Σ log s + 1.5 log 2π`` and the mean
+    deviation over the channels, (H, W) float32 each."""
+    if model not in _PLATE_TERMS:
+        _PLATE_TERMS[model] = ((np.log(model.std).sum(axis=2) + 1.5 * np.log(2 * np.pi)).astype(np.float32),
+                               model.std.mean(axis=2).astype(np.float32))
+    return _PLATE_TERMS[model]
 
 
 def _crop(mask: np.ndarray) -> tuple[slice, slice] | None:
@@ -89,12 +111,14 @@ def foreground_probability(image: np.ndarray, model, mask: np.ndarray,
         return out
     x = img[box].astype(np.float32)
     B, s = model.mean[box], model.std[box]
+    log_norm, s_mean = _plate_terms(model)
+    log_norm, s_mean = log_norm[box], s_mean[box]
     mk = m[box]
     z2 = np.einsum("hwc,hwc->hw", (x - B) / s, (x - B) / s)
     # the noise scale from the pixels of the crop away from the subject (3 px off the mask)
     near = cv2.dilate(mk.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
     k = noise_scale(z2, ~near)
-    log_b = -0.5 * z2 / k**2 - np.log(s).sum(axis=2) - 3.0 * np.log(k) - 1.5 * np.log(2 * np.pi)
+    log_b = -0.5 * z2 / k**2 - log_norm - 3.0 * np.log(k)
     # cast shadow: the plate's colour dimmed by r in shadow_ratio (uniform), plus the noise and a
     # chromaticity spread of half shadow_chroma across the line r B: the 2-D Gaussian of the
     # residual off the line times the density 1 / ((hi - lo) |B|) along it
@@ -103,7 +127,7 @@ def foreground_probability(image: np.ndarray, model, mask: np.ndarray,
     lo, hi = config.shadow_ratio
     ratio = np.clip(np.einsum("hwc,hwc->hw", x, B) / bb, lo, hi)
     res = x - ratio[..., None] * B
-    var = (k * s.mean(axis=2)) ** 2 + (0.5 * config.shadow_chroma * ratio * norm) ** 2
+    var = (k * s_mean) ** 2 + (0.5 * config.shadow_chroma * ratio * norm) ** 2
     log_sh = (-0.5 * np.einsum("hwc,hwc->hw", res, res) / var - np.log(2 * np.pi * var)
               - np.log((hi - lo) * norm))
     log_b = np.logaddexp(log_b, log_sh) - np.log(2.0)  # plate or shadowed plate, equal odds

@@ -111,14 +111,15 @@ def _worker_state(job: ReconJob):
 
 
 def _silhouettes(job: ReconJob, scene: Scene, segmenter: Segmenter, frame: int):
-    """Each camera's mask of ``frame`` (and, for the probabilistic fusion, its foreground
-    probability): read back when a previous run wrote them, else segmented.
+    """Each camera's mask of ``frame`` (and, for the probabilistic fusion of plate masks, its
+    foreground probability): read back when a previous run wrote them, else segmented.
 
     Returns the masks, the probabilities (None for the exact hull) and the names of the cameras
     read back (not to be written again).
     """
     lay = RunLayout(job.run_dir)
-    fused = job.carving.method == "probabilistic"
+    # only the plate model has a colour model (given / MOG2 masks: the fusion is the exact hull)
+    fused = job.carving.method == "probabilistic" and segmenter.method == "plate"
     masks, probs, on_disk = [], [], set()
     for cam in scene.cameras:
         path, ppath = lay.silhouette(cam.name, frame), lay.foreground(cam.name, frame)

@@ -35,7 +35,17 @@ from mvtrack.recon.carve import NEAR, VoxelLUT, carve, project_points
 from mvtrack.recon.config import CarvingConfig
 from mvtrack.recon.grid import VoxelGrid
 
-__all__ = ["log_likelihood_ratio", "veto_level", "occupancy_log_odds", "repaired_masks"]
+__all__ = ["log_likelihood_ratio", "veto_level", "rig_false_positive", "occupancy_log_odds", "repaired_masks"]
+
+FOREGROUND_WEIGHT = 7 * np.log(2.0)  # nats of certain foreground in all other views (8 views at fp = 0.5)
+
+
+def rig_false_positive(n_cameras: int, *, false_negative: float) -> float:
+    """The false-positive prior at which certain foreground in the other ``n_cameras - 1``
+    views weighs ``FOREGROUND_WEIGHT`` together (0.5 for 8 views; 0.72 for 16, 0.20 for 4):
+    a view is outvoted at the same ambiguity whatever the rig's size."""
+    n = max(int(n_cameras) - 1, 1)
+    return float((1 - false_negative) * np.exp(-FOREGROUND_WEIGHT / n))
 
 
 def log_likelihood_ratio(p: np.ndarray, *, false_negative: float, false_positive: float) -> np.ndarray:
@@ -125,7 +135,8 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
         Foreground probabilities in [0, 1] (``recon.foreground``).
     grid : VoxelGrid
     carving : CarvingConfig
-        ``false_negative``, ``false_positive``, ``min_views``, ``max_memory_gb``.
+        ``false_negative``, ``false_positive`` (None: ``rig_false_positive``), ``min_views``,
+        ``max_memory_gb``.
     lut : VoxelLUT, optional
 
     Returns
@@ -139,6 +150,8 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
         raise ValueError(f"masks, probabilities: expected one per camera ({len(cameras)}), "
                          f"got {len(masks)} and {len(probabilities)}")
     fn, fp = carving.false_negative, carving.false_positive
+    if fp is None:
+        fp = rig_false_positive(len(cameras), false_negative=fn)
     level = veto_level(len(cameras), false_negative=fn, false_positive=fp)
     ms, ps = [], []
     for cam, m, p in zip(cameras, masks, probabilities, strict=True):

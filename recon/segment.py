@@ -318,18 +318,25 @@ class Segmenter:
             m = self.scene.given_mask(camera, t)
             return m, m.astype(np.float32)
         image = self.scene.frame(camera, t)
-        m = self._mask(camera, image)
         if self.method != "plate":
+            m = self._mask(camera, image)
             return m, m.astype(np.float32)
+        m, cut = self._mask(camera, image, with_cut=True)
         p = foreground_probability(image, self._model(camera), m, self.config)
+        # what the GrabCut refinement removed it decided is background (a lit fold of the
+        # backdrop): the colours alone would call it foreground again
+        p[cut] = 0.0
         return m, (np.rint(p * 255.0) / 255.0).astype(np.float32)
 
-    def _mask(self, camera: str, image: np.ndarray) -> np.ndarray:
+    def _mask(self, camera: str, image: np.ndarray, *, with_cut: bool = False):
+        """The mask (and with ``with_cut`` the pixels the refinement removed from the threshold's)."""
         model = self._model(camera)
         if self.method != "plate":
             return clean_mask(model.foreground(image), self.config)
         mask = clean_mask(plate_foreground(image, model, self.config)[0], self.config)
+        cut = np.zeros_like(mask)
         if self.config.refine == "grabcut":
             core = plate_distance(image, model) > self.config.refine_core_factor * self.config.color_threshold
-            mask = clean_mask(grabcut_refine(image, mask, core, self.config), self.config)
-        return mask
+            refined = clean_mask(grabcut_refine(image, mask, core, self.config), self.config)
+            cut, mask = mask & ~refined, refined
+        return (mask, cut) if with_cut else mask

@@ -9,7 +9,7 @@ sphere; confident background (0.0) -> it carves in both methods (the fusion is n
 import numpy as np
 import pytest
 from mvtrack.recon.config import CarvingConfig, MeshingConfig
-from mvtrack.recon.fusion import log_likelihood_ratio, veto_level
+from mvtrack.recon.fusion import FOREGROUND_WEIGHT, log_likelihood_ratio, rig_false_positive, veto_level
 from mvtrack.recon.grid import VoxelGrid
 from mvtrack.recon.hull import FrameReconstructor
 
@@ -103,8 +103,15 @@ def test_veto_level_is_where_one_view_outweighs_all_others():
         assert log_likelihood_ratio(p, false_negative=fn, false_positive=fp) == pytest.approx(-(n - 1) * one)
     # 8 views at the defaults: below 0.4% a pixel carves whatever the other seven say
     assert 0.003 < veto_level(8, false_negative=1e-4, false_positive=0.5) < 0.004
-    # from 14 views on (defaults) not even a certain background pixel outweighs all the others
+    # at 0.5 for every rig, from 14 views on not even a certain background pixel outweighs all
+    # the others; with the per-rig prior (the default) a view of certain background vetoes on any rig
     assert veto_level(14, false_negative=1e-4, false_positive=0.5) == 0.0
+    for n in (4, 8, 16, 32):
+        fp = rig_false_positive(n, false_negative=1e-4)
+        assert (n - 1) * log_likelihood_ratio(1.0, false_negative=1e-4, false_positive=fp) == pytest.approx(
+            FOREGROUND_WEIGHT)
+        assert 0.001 < veto_level(n, false_negative=1e-4, false_positive=fp) < 0.007  # 0.6% to 0.1%
+    assert rig_false_positive(8, false_negative=1e-4) == pytest.approx(0.5, abs=1e-4)
 
 
 def test_carving_config_validates_the_method_and_priors():

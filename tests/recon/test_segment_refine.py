@@ -92,6 +92,22 @@ def test_segmenter_applies_the_refinement_to_plate_masks():
     assert (refined ^ subject).sum() < 320
 
 
+def test_the_fold_the_cut_removed_has_zero_foreground_probability():
+    """The colours alone would call the lit fold foreground (it is far above the black plate and
+    the subject's dim side shares its colour); the refinement decided it is background, and the
+    probability the occupancy fusion reads says so too."""
+    img, subject, fold, *_ = _frame()
+    scene = SimpleNamespace(
+        root="scene_dir", has_masks=False, has_background=True, has_frames=True,
+        background=lambda cam: np.zeros((1, H, W, 3), np.uint8), frame=lambda cam, t: img,
+    )
+    seg = Segmenter(scene, SegmentationConfig(method="plate", refine="grabcut"))
+    mask, p = seg.mask_and_probability("cam00", 0)
+    assert np.array_equal(mask, seg.mask("cam00", 0))
+    assert np.quantile(p[fold], 0.99) == 0.0
+    assert np.median(p[subject]) > 0.99
+
+
 def test_only_thick_large_regions_leave_the_mask():
     config = SegmentationConfig(method="plate", refine="grabcut")
     _, refined, *_ = _masks(config)
