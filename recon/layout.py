@@ -102,8 +102,7 @@ class RunLayout:
     def stage_dirs(self, stage: str) -> tuple[Path, ...]:
         """The sub-directories ``stage`` writes (removed with it by ``--force``)."""
         dirs = {"recon": (self.silhouettes_dir, self.foreground_dir, self.recon_dir),
-                "track": (self.track_dir, self.track_em_dir),
-                "eval": (self.eval_dir,)}
+                "track": (self.track_dir, self.track_em_dir), "eval": (self.eval_dir,)}
         if stage not in dirs:
             raise ValueError(f"stage: expected one of {self.STAGES}, got {stage!r}")
         return dirs[stage]

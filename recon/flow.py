@@ -1,0 +1,491 @@
+"""2D motion evidence for the tracker: optical flow at the projections of a mesh's visible vertices.
+
+Between two consecutive colour frames of a camera, optical flow (pyramidal Lucas-Kanade, or
+OpenCV's dense DIS, both ways) is measured at the pixel of each vertex the camera sees; a forward-backward check
+(the backward flow at the flowed pixel must bring it back) gives each sample a confidence. The
+tracker (``track.anchors``) turns these rows into a robust reprojection term of its M-step:
+the vertex must move so that its projection moves by the measured flow, through the
+projection's Jacobian at the vertex, handed over as an array (``track/`` knows no camera).
+
+Visibility comes from the rasteriser's z-buffer (``recon.raster.rasterize``): a vertex is seen
+when the nearest surface at its pixel is at its depth. Samples near the mesh's silhouette in
+that view (where the flow mixes the body and the background), on faces seen at grazing angles,
+or outside the image are left out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from mvtrack.checks import check_array, check_positive
+from mvtrack.geometry import sample_bilinear, vertex_normals
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.raster import rasterize
+
+__all__ = ["FlowAnchorSource", "PointTracks", "VertexFlow", "anchor_arrays", "dense_flow", "projection_jacobian",
+           "vertex_flow", "visible_vertices"]
+
+
+@dataclass(frozen=True)
+class VertexFlow:
+    """Flow rows: one per (visible vertex, camera).
+
+    Attributes
+    ----------
+    vertex, camera : (n,) int64
+        The vertex index and the camera index of each row.
+    pixel : (n, 2) float64
+        Projection (u, v) of the vertex in the first frame, pixels.
+    flow : (n, 2) float64
+        Its measured displacement to the second frame, pixels.
+    jacobian : (n, 2, 3) float64
+        d(u, v) / d(x_world) of the camera's projection at the vertex, pixels per metre.
+    confidence : (n,) float64
+        In (0, 1]: ``exp(-(e_fb / fb_tolerance)^2)`` of the forward-backward error e_fb (pixels).
+    """
+
+    vertex: np.ndarray
+    camera: np.ndarray
+    pixel: np.ndarray
+    flow: np.ndarray
+    jacobian: np.ndarray
+    confidence: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.vertex)
+
+
+def _gray(image: np.ndarray, name: str) -> np.ndarray:
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_RGB2GRAY)
+    if img.ndim != 2 or img.dtype != np.uint8:
+        raise ValueError(f"{name}: expected an (H, W, 3) or (H, W) uint8 image, got "
+                         f"{img.shape} {img.dtype}")
+    return img
+
+
+def _flow_pair(g0: np.ndarray, g1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward and backward DIS flow (medium preset) of two grey images."""
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+    return dis.calc(g0, g1, None), dis.calc(g1, g0, None)
+
+
+def dense_flow(image0: np.ndarray, image1: np.ndarray) -> np.ndarray:
+    """Dense optical flow from ``image0`` to ``image1`` (OpenCV DIS, medium preset).
+
+    Parameters
+    ----------
+    image0, image1 : (H, W, 3) or (H, W) uint8
+        Two frames of one camera (RGB or grey).
+
+    Returns
+    -------
+    (H, W, 2) float32
+        Per pixel centre (u, v) of ``image0``, its displacement (du, dv) in pixels: the pixel
+        moved to (u + du, v + dv) in ``image1``.
+    """
+    g0, g1 = _gray(image0, "image0"), _gray(image1, "image1")
+    if g0.shape != g1.shape:
+        raise ValueError(f"image1: expected the shape of image0 {g0.shape}, got {g1.shape}")
+    return cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM).calc(g0, g1, None)
+
+
+def _sample(field: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear samples of an (H, W, 2) flow field at (n, 2) pixels (integer = pixel centre)."""
+    return np.stack([sample_bilinear(field[:, :, k], uv) for k in range(2)], axis=1)
+
+
+def projection_jacobian(camera: Camera, points_in_world: np.ndarray, *, step: float = 1e-4
+                        ) -> np.ndarray:
+    """(N, 2, 3) float64 Jacobian d(u, v) / d(x, y, z) of ``camera.project`` in pixels per metre.
+
+    Central differences through the full camera model (distortion included); ``step`` in metres
+    (the projection is smooth at the millimetre scale, so the error is far below a pixel/metre).
+    """
+    x = check_array(points_in_world, "points_in_world", shape=(None, 3))
+    n = len(x)
+    offs = np.concatenate([np.eye(3) * step, -np.eye(3) * step])  # (6, 3)
+    uv = camera.project((x[:, None, :] + offs[None]).reshape(-1, 3)).reshape(n, 6, 2)
+    return ((uv[:, :3] - uv[:, 3:]) / (2 * step)).transpose(0, 2, 1)
+
+
+def _scaled(camera: Camera, scale: float) -> Camera:
+    """The camera with its image resampled by ``scale`` (pixel centres stay pixel centres)."""
+    if scale == 1.0:
+        return camera
+    k = camera.K.copy()
+    k[:2, :2] *= scale
+    k[:2, 2] = (camera.K[:2, 2] + 0.5) * scale - 0.5
+    return camera.replace(K=k, width=max(1, int(round(camera.width * scale))),
+                          height=max(1, int(round(camera.height * scale))))
+
+
+def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
+                     normals: np.ndarray | None = None, depth_tolerance: float = 0.01,
+                     border_px: float = 2.0, occlusion_px: float = 4.0, min_cos: float = 0.2,
+                     raster_scale: float = 0.5) -> np.ndarray:
+    """Which vertices ``camera`` sees, from the rasteriser's z-buffer.
+
+    Parameters
+    ----------
+    camera : Camera
+    vertices : (V, 3) float64
+        World frame, metres.
+    faces : (F, 3) int64
+    normals : (V, 3) float64, optional
+        Outward unit vertex normals; with them, vertices seen at a grazing angle
+        (cosine to the viewing ray below ``min_cos``) are left out.
+    depth_tolerance : float
+        A vertex is seen when the z-buffer at its pixel is at most this far in front of it, metres.
+    border_px : float
+        Vertices within about this many pixels of the mesh's silhouette in this view are left
+        out (the flow there mixes the surface's and the background's motion).
+    occlusion_px : float
+        Vertices with a nearer surface (an occluder) within about this many pixels are left out.
+    min_cos : float
+        See ``normals``.
+    raster_scale : float
+        The z-buffer is rendered at this fraction of the image size (0.5: 2 px cells, a
+        quarter of the full-size cost; a vertex's depth test does not need finer cells).
+
+    Returns
+    -------
+    (V,) bool
+    """
+    v = check_array(vertices, "vertices", shape=(None, 3))
+    check_positive(depth_tolerance, "depth_tolerance")
+    if not 0.0 < raster_scale <= 1.0:
+        raise ValueError(f"raster_scale: expected a value in (0, 1], got {raster_scale!r}")
+    low = _scaled(camera, raster_scale)
+    frags = rasterize(low, v, faces)
+    uv, z = low.project_with_depth(v)
+    h, w = low.height, low.width
+    with np.errstate(invalid="ignore"):
+        pix = np.rint(uv)
+    ok = (z > 0) & np.all(np.isfinite(pix), axis=1)
+    ok &= (pix[:, 0] >= 0) & (pix[:, 0] <= w - 1) & (pix[:, 1] >= 0) & (pix[:, 1] <= h - 1)
+    pu = np.where(ok, pix[:, 0], 0).astype(np.int64)
+    pv = np.where(ok, pix[:, 1], 0).astype(np.int64)
+    inner = frags.mask
+    r = int(np.ceil(border_px * raster_scale))
+    if r > 0:
+        inner = cv2.erode(inner.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8),
+                          borderValue=0).astype(bool)
+    ok &= inner[pv, pu]
+    ok &= frags.depth[pv, pu] >= z - depth_tolerance
+    ro = int(np.ceil(occlusion_px * raster_scale))
+    if ro > 0:
+        # No other surface in front within ``occlusion_px``: where the mesh is a little off,
+        # an occluding limb's outline in the image may cover the vertex (its flow is the limb's).
+        # The tolerance grows with the window's size in metres so a surface sloping away from
+        # the camera (up to about 60 degrees) does not hide itself.
+        near = cv2.erode(np.where(np.isfinite(frags.depth), frags.depth, 1e9).astype(np.float32),
+                         np.ones((2 * ro + 1, 2 * ro + 1), np.uint8))
+        reach = 2.0 * ro * z / low.K[0, 0]
+        ok &= near[pv, pu] >= z - depth_tolerance - reach
+    if normals is not None:
+        n = check_array(normals, "normals", shape=(len(v), 3))
+        ray = v - camera.center
+        ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-12)
+        ok &= -np.sum(n * ray, axis=1) >= min_cos
+    return ok
+
+
+_LK_WINDOW = 7  # pixels: the least biased window on the dancer (docs/tracking.md, appearance)
+_LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
+
+
+def _sparse_pair(g0: np.ndarray, g1: np.ndarray, uv: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pyramidal Lucas-Kanade at (n, 2) pixels: displacement, forward-backward error, found."""
+    p0 = uv.astype(np.float32)[:, None]
+    kw = dict(winSize=(_LK_WINDOW, _LK_WINDOW), maxLevel=3, criteria=_LK_CRITERIA)
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(g0, g1, p0, None, **kw)
+    pb, st2, _ = cv2.calcOpticalFlowPyrLK(g1, g0, p1, None, **kw)
+    d = (p1[:, 0] - p0[:, 0]).astype(np.float64)
+    fb = np.linalg.norm((pb[:, 0] - p0[:, 0]).astype(np.float64), axis=1)
+    return d, fb, (st1[:, 0] == 1) & (st2[:, 0] == 1)
+
+
+def _dense_pair(g0: np.ndarray, g1: np.ndarray, uv: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """DIS flow both ways sampled at (n, 2) pixels: displacement, forward-backward error, found."""
+    fwd, bwd = _flow_pair(g0, g1)
+    d = _sample(fwd, uv)
+    fb = np.linalg.norm(d + _sample(bwd, uv + d), axis=1)
+    return d, fb, np.ones(len(uv), bool)
+
+
+def _blank(gray: np.ndarray, mask: np.ndarray | None, fill: int) -> np.ndarray:
+    return gray if mask is None else np.where(mask, gray, np.uint8(fill))
+
+
+def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
+                images1: Sequence[np.ndarray], vertices: np.ndarray, faces: np.ndarray, *,
+                normals: np.ndarray | None = None, masks0: Sequence[np.ndarray] | None = None,
+                masks1: Sequence[np.ndarray] | None = None, method: str = "lk",
+                start: np.ndarray | None = None, fb_tolerance: float = 0.5,
+                max_fb_error: float = 2.0, margin: int = 24) -> VertexFlow:
+    """Optical flow at the projections of the visible vertices, in every camera.
+
+    Parameters
+    ----------
+    cameras : sequence of C Camera
+    images0, images1 : sequences of C (H, W, 3) uint8
+        Each camera's frame t-1 and frame t.
+    vertices : (V, 3) float64
+        The mesh at frame t-1 (world frame, metres): where the samples are taken.
+    faces : (F, 3) int64
+    normals : (V, 3) float64, optional
+        Its outward vertex normals (see ``visible_vertices``).
+    masks0, masks1 : sequences of C (H, W) bool, optional
+        The silhouettes of the two frames; with them the background is blanked before the flow,
+        so the static background cannot pull the flow of thin limbs towards zero.
+    method : {"lk", "dis"}
+        ``lk``: pyramidal Lucas-Kanade (7x7 window) at the samples; ``dis``: OpenCV's dense
+        DIS flow (medium preset) sampled there. DIS is less noisy but underestimates the
+        dancer's motions by 20-30% (smoothing across the limbs' outlines); LK by about 5%
+        (measured, docs/tracking.md), and a bias accumulates frame after frame.
+    start : (C, V, 2) float64, optional
+        Where to measure the flow of each visible vertex in each camera (pixels; NaN: at the
+        vertex's projection, the default for every vertex): the points of ``PointTracks``.
+    fb_tolerance : float
+        Forward-backward error (pixels) at which the confidence is 1/e.
+    max_fb_error : float
+        Rows with a larger forward-backward error (pixels) are dropped (occlusions, flow failures).
+    margin : int
+        The flow is computed on the box around the visible vertices' pixels grown by this
+        (pixels): motions larger than it are not measured.
+
+    Returns
+    -------
+    VertexFlow
+        Rows sorted by camera, then vertex.
+    """
+    n_cam = len(cameras)
+    if not (n_cam == len(images0) == len(images1)):
+        raise ValueError(f"images0, images1: expected one image per camera ({n_cam}), "
+                         f"got {len(images0)} and {len(images1)}")
+    if (masks0 is None) != (masks1 is None) or (masks0 is not None and not
+                                                 n_cam == len(masks0) == len(masks1)):
+        raise ValueError(f"masks0, masks1: expected both or neither, one mask per camera ({n_cam})")
+    if method not in ("lk", "dis"):
+        raise ValueError(f"method: expected 'lk' or 'dis', got {method!r}")
+    check_positive(fb_tolerance, "fb_tolerance")
+    check_positive(max_fb_error, "max_fb_error")
+    v = check_array(vertices, "vertices", shape=(None, 3))
+    f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+    if start is not None:
+        start = check_array(start, "start", shape=(n_cam, len(v), 2), finite=False)
+    rows = []
+    for c, (cam, im0, im1) in enumerate(zip(cameras, images0, images1)):
+        g0, g1 = _gray(im0, f"images0[{c}] ({cam.name})"), _gray(im1, f"images1[{c}] ({cam.name})")
+        if g0.shape != (cam.height, cam.width) or g1.shape != g0.shape:
+            raise ValueError(f"camera {cam.name!r}: expected {cam.width}x{cam.height} images, got "
+                             f"{g0.shape[1]}x{g0.shape[0]} and {g1.shape[1]}x{g1.shape[0]}")
+        seen = np.flatnonzero(visible_vertices(cam, v, f, normals=normals))
+        if len(seen) == 0:
+            continue
+        uv = cam.project(v[seen])
+        if start is not None:
+            given = start[c, seen]
+            ok = np.all(np.isfinite(given), axis=1)
+            uv[ok] = given[ok]
+        # Flow on the box around the samples only (the subject is a fraction of the image),
+        # grown by ``margin`` px so motions up to that size stay inside the crop.
+        uv = np.clip(uv, 0, (cam.width - 1, cam.height - 1))
+        lo = np.maximum(np.floor(uv.min(axis=0)) - margin, 0).astype(int)
+        hi = np.minimum(np.ceil(uv.max(axis=0)) + margin + 1, (cam.width, cam.height)).astype(int)
+        crop = np.s_[lo[1]:hi[1], lo[0]:hi[0]]
+        g0, g1 = g0[crop], g1[crop]
+        if masks0 is not None:
+            m0 = _mask(masks0[c], cam, "masks0")[crop]
+            m1 = _mask(masks1[c], cam, "masks1")[crop]
+            fill = int(np.median(g0[m0])) if m0.any() else 128
+            g0, g1 = _blank(g0, m0, fill), _blank(g1, m1, fill)
+        g0, g1 = np.ascontiguousarray(g0), np.ascontiguousarray(g1)
+        d, fb, found = (_sparse_pair if method == "lk" else _dense_pair)(g0, g1, uv - lo)
+        keep = found & (fb <= max_fb_error)
+        seen, uv, d, fb = seen[keep], uv[keep], d[keep], fb[keep]
+        rows.append((seen, np.full(len(seen), c), uv, d, projection_jacobian(cam, v[seen]),
+                     np.exp(-(fb / fb_tolerance) ** 2)))
+    if not rows:
+        return VertexFlow(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
+                          np.zeros((0, 2)), np.zeros((0, 2, 3)), np.zeros(0))
+    cols = [np.concatenate(x) for x in zip(*rows)]
+    return VertexFlow(cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:])
+
+
+def _mask(mask: np.ndarray, cam: Camera, name: str) -> np.ndarray:
+    m = np.asarray(mask)
+    if m.shape != (cam.height, cam.width) or m.dtype != bool:
+        raise ValueError(f"{name}: camera {cam.name!r}: expected a ({cam.height}, {cam.width}) bool "
+                         f"mask, got {m.shape} {m.dtype}")
+    return m
+
+
+class PointTracks:
+    """2D tracks of the vertices' material points, one per (camera, vertex), carried by the flow.
+
+    Re-measuring the flow each frame at the projection of the latest mesh makes every anchor
+    relative: whatever the tracker got wrong at frame t-1 stays, and errors add up. A track
+    instead starts where a vertex is first seen and then follows the image content, so its
+    point is where that material point is now, whatever the mesh did: an absolute target
+    (measured on the dancer: with exact targets, relative anchors end at 1.05% of height after
+    30 frames, absolute ones at 0.73%, geometry alone 1.21%). A track ends when its vertex is
+    no longer seen, when the forward-backward check drops it, or when it is more than
+    ``max_offset`` pixels from its vertex's projection (it slid onto something else); the vertex
+    gets a new track at its projection when next seen.
+
+    Parameters
+    ----------
+    n_cameras, n_vertices : int
+    max_offset : float
+        Pixels; see above.
+
+    Attributes
+    ----------
+    points : (C, V, 2) float64
+        Each track's point in the last frame (pixels), NaN where there is no track.
+    age : (C, V) int64
+        Frames each track has been followed (0: no track).
+    """
+
+    def __init__(self, n_cameras: int, n_vertices: int, *, max_offset: float = 4.0) -> None:
+        check_positive(max_offset, "max_offset")
+        self.points = np.full((n_cameras, n_vertices, 2), np.nan)
+        self.age = np.zeros((n_cameras, n_vertices), np.int64)
+        self.max_offset = float(max_offset)
+
+    def step(self, cameras: Sequence[Camera], images0: Sequence[np.ndarray],
+             images1: Sequence[np.ndarray], vertices: np.ndarray, faces: np.ndarray,
+             **kwargs) -> VertexFlow:
+        """Carry the tracks from frame t-1 to frame t; the rows of the tracks that survive.
+
+        ``vertices`` is the mesh at frame t-1; the other arguments are ``vertex_flow``'s. The
+        returned rows' ``pixel`` is each track's point at t-1, ``pixel + flow`` its point at t.
+        """
+        v = check_array(vertices, "vertices", shape=(self.points.shape[1], 3))
+        start = self.points.copy()
+        for c, cam in enumerate(cameras):
+            far = np.linalg.norm(start[c] - cam.project(v), axis=1) > self.max_offset
+            start[c, far] = np.nan  # (NaN distances compare False: no track stays no track)
+        fl = vertex_flow(cameras, images0, images1, v, faces, start=start, **kwargs)
+        fresh = ~np.all(np.isfinite(start[fl.camera, fl.vertex]), axis=1)
+        age = np.where(fresh, 0, self.age[fl.camera, fl.vertex]) + 1
+        self.points[:] = np.nan
+        self.age[:] = 0
+        self.points[fl.camera, fl.vertex] = fl.pixel + fl.flow
+        self.age[fl.camera, fl.vertex] = age
+        return fl
+
+
+def anchor_arrays(flow: VertexFlow, cameras: Sequence[Camera], origin: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The rows as linearised reprojection constraints of points ``origin`` (``track.Anchors``).
+
+    Parameters
+    ----------
+    flow : VertexFlow
+    cameras : sequence of C Camera
+    origin : (n, 3) float64
+        Per row, the world point (metres) the tracker moves to make the row's camera see it at
+        ``pixel + flow`` (the vertex's own-patch prediction at frame t-1).
+
+    Returns
+    -------
+    jacobian : (n, 2, 3) float64
+        Of each row's projection at ``origin``, pixels per metre.
+    target : (n, 2) float64
+        ``pixel + flow - project(origin)``, pixels: the displacement its projection must make.
+    """
+    o = check_array(origin, "origin", shape=(len(flow), 3))
+    jac = np.zeros((len(flow), 2, 3))
+    target = np.zeros((len(flow), 2))
+    for c in np.unique(flow.camera):
+        rows = flow.camera == c
+        jac[rows] = projection_jacobian(cameras[c], o[rows])
+        target[rows] = flow.pixel[rows] + flow.flow[rows] - cameras[c].project(o[rows])
+    return jac, target
+
+
+class FlowAnchorSource:
+    """Anchor rows of a sequence: point tracks carried from each tracked frame to the next.
+
+    The caller gives each frame in tracking order with the frame tracked just before it (when
+    that frame is adjacent and its result good: its output mesh and the tracker's own-patch
+    predictions); the tracks restart whenever that chain breaks (first frame, a held frame,
+    the turn from the forward to the backward pass).
+
+    Parameters
+    ----------
+    cameras : sequence of C Camera
+    faces : (F, 3) int64
+        The tracked mesh's faces.
+    n_vertices : int
+    images : callable
+        ``images(t)`` -> the C colour frames (H, W, 3) uint8 of frame t.
+    masks : callable, optional
+        ``masks(t)`` -> the C silhouettes (H, W) bool of frame t (the background is blanked).
+    """
+
+    def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *,
+                 images, masks=None) -> None:
+        self.cameras = list(cameras)
+        self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+        self.tracks = PointTracks(len(self.cameras), n_vertices)
+        self._images, self._masks = images, masks
+        self._cache: tuple[int, list, list | None] | None = None
+
+    def _frame(self, t: int) -> tuple[list, list | None]:
+        if self._cache is None or self._cache[0] != t:
+            self._cache = (t, list(self._images(t)),
+                           None if self._masks is None else list(self._masks(t)))
+        return self._cache[1], self._cache[2]
+
+    def rows(self, frame: int, previous: int | None, vertices: np.ndarray | None,
+             origin: np.ndarray) -> dict | None:
+        """The anchor rows of ``frame`` (a dict of ``track.Anchors`` fields), or None.
+
+        Parameters
+        ----------
+        frame : int
+        previous : int or None
+            The frame tracked just before, if its result is good (else None: tracks restart).
+        vertices : (V, 3) float64 or None
+            The output mesh of ``previous`` (where the tracks start).
+        origin : (V, 3) float64
+            The tracker's own-patch predictions at ``previous`` (``Anchors.origin``).
+        """
+        if previous is None or vertices is None or abs(frame - previous) != 1:
+            self.tracks.points[:] = np.nan
+            self.tracks.age[:] = 0
+            return None
+        im0, m0 = self._frame(previous)
+        im1, m1 = self._frame(frame)
+        fl = self.tracks.step(self.cameras, im0, im1, vertices, self.faces,
+                              normals=vertex_normals(vertices, self.faces), masks0=m0, masks1=m1)
+        o = check_array(origin, "origin", shape=(self.tracks.points.shape[1], 3))[fl.vertex]
+        jac, target = anchor_arrays(fl, self.cameras, o)
+        return {"vertex": fl.vertex, "origin": o, "jacobian": jac, "target": target,
+                "weight": fl.confidence}
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The live tracks as flat arrays (saved with each frame; ``load_arrays`` reads them)."""
+        live = np.flatnonzero(self.tracks.age.ravel() > 0)
+        return {"appearance_index": live, "appearance_age": self.tracks.age.ravel()[live],
+                "appearance_points": self.tracks.points.reshape(-1, 2)[live]}
+
+    def load_arrays(self, arrays) -> None:
+        """Resume from ``to_arrays``' output (a mapping such as a loaded ``.npz``); no tracks
+        if it holds none."""
+        self.tracks.points[:] = np.nan
+        self.tracks.age[:] = 0
+        if "appearance_index" in arrays:
+            i = np.asarray(arrays["appearance_index"], dtype=np.int64)
+            self.tracks.points.reshape(-1, 2)[i] = np.asarray(arrays["appearance_points"], dtype=np.float64)
+            self.tracks.age.reshape(-1)[i] = np.asarray(arrays["appearance_age"], dtype=np.int64)
