@@ -93,6 +93,8 @@ def render(obj, level: int = 3) -> list[str]:
 
 def _commit(result: dict) -> str:
     git = result.get("git") or result.get("code") or {}
+    if isinstance(git, str):  # a bare commit id
+        git = {"commit": git}
     c = git.get("commit")
     if not c:
         return "not recorded"
