@@ -30,6 +30,8 @@ import os
 import subprocess
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -39,7 +41,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine": ("coarse_to_fine",),
-            "no_recovery": ("recovery",), "em_only": ("prediction", "coarse_to_fine", "recovery")}
+            "no_recovery": ("recovery",), "no_smooth_detail": ("smooth_detail",),
+            "em_only": ("prediction", "coarse_to_fine", "recovery", "smooth_detail")}
 
 
 def cli(*args: str) -> None:
@@ -148,7 +151,27 @@ def metrics(ref, meta, out, recs, secs, truth, frames) -> dict:
     }
 
 
-def measure(run: Path, frames, truth, scene) -> dict:
+def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -> dict:
+    """One row: track with the variant's parts off, save the vertices (so a crash in the
+    metrics loses nothing), measure."""
+    scene, run = Path(scene), Path(run)
+    frames, obs, hulls, truth, truth_faces, bounds = load_run(scene, run)
+    c0 = time.process_time()
+    ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name])
+    cpu = (time.process_time() - c0) / len(frames)
+    np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces)
+    (Path(work) / f"{run.name}_{name}_records.json").write_text(json.dumps(recs, default=str))
+    row = metrics(ref, meta, out, recs, secs, truth, frames)
+    row["track_cpu_s_per_frame"] = round(cpu, 3)
+    row["recovery_attempt_frames"] = sum("recovery" in r for r in recs)
+    if silhouettes:
+        for what, v in (("em", em), ("output", out)):
+            e = silhouette_errors(scene, run, frames, v, ref.faces)
+            row[f"silhouette_error_{what}_median_pct"] = round(100 * float(np.nanmedian(e)), 2)
+    return row
+
+
+def measure(run: Path, frames, truth, scene, silhouettes: bool) -> dict:
     """The metrics of a finished ``mvtrack track`` run (its sequence.npz and run.json)."""
     from mvtrack.recon.fileio import load_npz, read_json
     from mvtrack.recon.meshio import read_mesh
@@ -163,8 +186,9 @@ def measure(run: Path, frames, truth, scene) -> dict:
     out = np.asarray(seq["vertices"], dtype=np.float64)
     row = metrics(ref, meta, out, recs, secs, truth, frames)
     row["commit"] = state.get("versions", {}).get("mvtrack")
-    e = silhouette_errors(scene, run, frames, out, ref.faces)
-    row["silhouette_error_output_median_pct"] = round(100 * float(np.nanmedian(e)), 2)
+    if silhouettes:
+        e = silhouette_errors(scene, run, frames, out, ref.faces)
+        row["silhouette_error_output_median_pct"] = round(100 * float(np.nanmedian(e)), 2)
     return row
 
 
@@ -179,6 +203,7 @@ def main() -> int:
     ap.add_argument("--out", help="JSON path (also printed)")
     ap.add_argument("--plot", help="PNG of the per-frame error of every variant")
     ap.add_argument("--no-silhouettes", action="store_true", help="skip the silhouette error")
+    ap.add_argument("--jobs", type=int, default=3, help="variants tracked in parallel processes")
     ap.add_argument("--measure", metavar="RUN", help="only measure a run directory that `mvtrack track` "
                     "wrote (e.g. with older code: the 'before' row) against SOURCE's scene in --work")
     args = ap.parse_args()
@@ -196,21 +221,19 @@ def main() -> int:
                                      capture_output=True, text=True).stdout.strip(),
               "variants": {}}
     if args.measure:
-        result["variants"]["measured_run"] = measure(Path(args.measure), frames, truth, scene)
+        result["variants"]["measured_run"] = measure(Path(args.measure), frames, truth, scene,
+                                                     not args.no_silhouettes)
         args.variants = ""
-    for name in [v for v in args.variants.split(",") if v]:
-        c0 = time.process_time()
-        ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name])
-        row = metrics(ref, meta, out, recs, secs, truth, frames)
-        row["track_cpu_s_per_frame"] = round((time.process_time() - c0) / len(frames), 3)
-        if name == "default" and not args.no_silhouettes:
-            for what, v in (("em", em), ("output", out)):
-                e = silhouette_errors(scene, run, frames, v, ref.faces)
-                row[f"silhouette_error_{what}_median_pct"] = round(100 * float(np.nanmedian(e)), 2)
-        result["variants"][name] = row
-        print(f"{name}: {row['vertex_error_mean_pct_height']}% mean, worst {row['worst_frame_pct_height']}%, "
-              f"flagged {row['flagged_frames']}, jitter x{row['jitter_ratio_to_truth']}, "
-              f"{row['track_s_per_frame']} s/frame", file=sys.stderr)
+    names = [v for v in args.variants.split(",") if v]
+    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
+        futures = {n: pool.submit(run_variant, n, str(scene), str(run), not args.no_silhouettes and n == "default",
+                                  str(work)) for n in names}
+        for name in names:
+            row = futures[name].result()
+            result["variants"][name] = row
+            print(f"{name}: {row['vertex_error_mean_pct_height']}% mean, worst {row['worst_frame_pct_height']}%, "
+                  f"flagged {row['flagged_frames']}, jitter x{row['jitter_ratio_to_truth']}, "
+                  f"{row['track_s_per_frame']} s/frame", file=sys.stderr)
     result["wall_s"] = round(time.perf_counter() - t0, 1)
     text = json.dumps(result, indent=1)
     if args.out:

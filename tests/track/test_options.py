@@ -45,7 +45,8 @@ TRACK_CHANGES = {
 
 
 def test_every_track_option_is_listed():
-    assert sorted(TRACK_CHANGES) == sorted(_all_fields(TrackConfig))
+    # appearance_weight acts only with appearance anchors: tests/track/test_anchors.py shows it
+    assert sorted(TRACK_CHANGES) == sorted(set(_all_fields(TrackConfig)) - {"appearance_weight"})
 
 
 @pytest.fixture(scope="module")
