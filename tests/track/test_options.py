@@ -45,8 +45,7 @@ TRACK_CHANGES = {
 
 
 def test_every_track_option_is_listed():
-    # appearance_weight acts only with appearance anchors: tests/track/test_anchors.py shows it
-    assert sorted(TRACK_CHANGES) == sorted(set(_all_fields(TrackConfig)) - {"appearance_weight"})
+    assert sorted(TRACK_CHANGES) == sorted(_all_fields(TrackConfig))
 
 
 @pytest.fixture(scope="module")
