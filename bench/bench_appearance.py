@@ -12,7 +12,9 @@ Per weight: vertex error (each tracked vertex stands for its nearest truth verte
 ``mvtrack eval`` does) mean / p95 / worst frame in cm and % of height, the first and last tenth
 of the frames, jitter (mean |second difference|, ratio to the truth's), silhouette error of
 the EM meshes against the exact masks (median over cameras and frames), and seconds per frame
-of the EM and of the flow (wall and CPU). Prints one JSON object; ``--out`` also writes it.
+of the EM and of the flow (wall and CPU). ``flow_accuracy_on_truth``: the flow of each method at
+the truth mesh's visible vertices against their true projected motion (frames 15, 25, 35, 50).
+Prints one JSON object; ``--out`` also writes it.
 
 Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,2] [--method lk]
 [--work DIR] [--out bench/out/bench_appearance.json]``
@@ -24,11 +26,15 @@ import argparse
 import dataclasses
 import json
 import shutil
+import sys
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench.common from a checkout
 
 
 def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int]) -> Path:
@@ -52,7 +58,7 @@ def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int]) -> Path
     return work / tag
 
 
-def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) -> dict:
+def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, oracle: bool = False) -> dict:
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
     from mvtrack.geometry import vertex_normals
     from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
@@ -69,6 +75,9 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
     layout = RunLayout(root / "run")
     n = scene.n_frames
     ref = reference_from_mesh(*read_mesh(layout.recon_mesh(0)), target_vertices=5000)
+    truth = np.stack([np.asarray(scene.gt_mesh(t)[0], float) for t in range(n)])
+    tf = np.asarray(scene.gt_mesh(0)[1], np.int64)
+    index, _ = vertex_correspondence(ref.vertices, ref.faces, truth[0], tf, method="nearest")
     tracker = Tracker(ref, TrackConfig(appearance_weight=weight))
     motions = tracker.rest_motions()
     images = [scene.frame(c.name, 0) for c in scene.cameras]
@@ -90,8 +99,14 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
                     scene.cameras, images, new_images, prev, ref.faces, **kw)
                 origin = tracker.own_predictions(motions)[fl.vertex]
                 jac, target = anchor_arrays(fl, scene.cameras, origin)
+                weights = fl.confidence
+                if oracle:  # the same rows, their targets where the truth vertex projects
+                    for c, cam in enumerate(scene.cameras):
+                        r = fl.camera == c
+                        target[r] = cam.project(truth[t, index[fl.vertex[r]]]) - cam.project(origin[r])
+                    weights = np.ones(len(fl))
                 anchors = Anchors(vertex=fl.vertex, origin=origin, jacobian=jac, target=target,
-                                  weight=fl.confidence)
+                                  weight=weights)
                 flow_s.append(time.perf_counter() - t0)
                 flow_cpu.append(time.process_time() - c0)
                 rows.append(len(fl))
@@ -103,8 +118,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
         motions = res.motions
         out.append(res.vertices)
     tracked = np.stack(out)
-    truth = np.stack([np.asarray(scene.gt_mesh(t)[0], float) for t in range(n)])
-    tf = np.asarray(scene.gt_mesh(0)[1], np.int64)
+    # scored as mvtrack eval does: each tracked vertex stands for its nearest truth vertex at frame 0
     index, _ = vertex_correspondence(tracked[0], ref.faces, truth[0], tf, method="nearest")
     err = np.linalg.norm(tracked - truth[:, index], axis=2)  # (T, V) m
     per_frame = err.mean(axis=1)
@@ -120,7 +134,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
     pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
     return {
         "appearance_weight": weight, "flow": method, "background_blanked": blank,
-        "point_tracks": tracks,
+        "point_tracks": tracks, "oracle_targets": oracle,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
         "vertex_error_mean_pct_height": pct(per_frame.mean()),
         "vertex_error_p95_pct_height": pct(np.percentile(err, 95)),
@@ -141,16 +155,112 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool) ->
     }
 
 
+def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
+    """The flow at the truth's visible vertices against their true projected motion, per method.
+
+    ``bias`` is the magnitude-weighted mean error along the true motion, as a fraction of it
+    (negative: the flow under-estimates the motion; it accumulates along point tracks).
+    """
+    from mvtrack.geometry import vertex_normals
+    from mvtrack.recon.flow import vertex_flow
+    from mvtrack.recon.scene import Scene
+
+    scene = Scene.open(root / "scene")
+    out = []
+    for method, blank in (("lk", True), ("lk", False), ("dis", True), ("dis", False)):
+        err, along, mag, secs = [], [], [], []
+        for t in frames:
+            if t + 1 >= scene.n_frames:
+                continue
+            v0, f = (np.asarray(a) for a in scene.gt_mesh(t))
+            v0, f = v0.astype(float), f.astype(np.int64)
+            v1 = np.asarray(scene.gt_mesh(t + 1)[0], float)
+            cams = scene.cameras
+            ims = [[scene.frame(c.name, k) for c in cams] for k in (t, t + 1)]
+            masks = [[scene.gt_mask(c.name, k) for c in cams] for k in (t, t + 1)] if blank else [None, None]
+            t0 = time.process_time()
+            fl = vertex_flow(cams, ims[0], ims[1], v0, f, normals=vertex_normals(v0, f),
+                             masks0=masks[0], masks1=masks[1], method=method)
+            secs.append(time.process_time() - t0)
+            true = np.concatenate([cams[c].project(v1[fl.vertex[fl.camera == c]])
+                                   - cams[c].project(v0[fl.vertex[fl.camera == c]]) for c in range(len(cams))])
+            e = fl.flow - true
+            m = np.linalg.norm(true, axis=1)
+            err.append(np.linalg.norm(e, axis=1))
+            along.append(np.sum(e * true, axis=1) / np.maximum(m, 1e-12))
+            mag.append(m)
+        err, along, mag = (np.concatenate(x) for x in (err, along, mag))
+        out.append({"method": method, "background_blanked": blank, "rows": int(len(err)),
+                    "median_error_px": round(float(np.median(err)), 3),
+                    "p90_error_px": round(float(np.percentile(err, 90)), 3),
+                    "bias_along_motion": round(float(along.sum() / mag.sum()), 3),
+                    "cpu_s_per_frame": round(float(np.mean(secs)), 3)})
+    return out
+
+
+def _pipeline(root: Path, weight: float) -> dict:
+    """The product path: the track and eval stages (default preset: surface detail on) on a copy
+    of the recon run, with ``[track] appearance_weight = weight``."""
+    from mvtrack.config import load_config
+    from mvtrack.pipeline import run_pipeline
+    from mvtrack.summary import stage_timings
+
+    run = root / f"run_pipeline_w{weight:g}"
+    if run.exists():
+        shutil.rmtree(run)
+    shutil.copytree(root / "run", run, ignore=shutil.ignore_patterns("track", "track_em", "eval"))
+    cfg = load_config(preset="default")
+    cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="given"),
+                              track=dataclasses.replace(cfg.track, appearance_weight=weight),
+                              eval=dataclasses.replace(cfg.eval, overlay_videos=False))
+    c0 = time.process_time()
+    out = run_pipeline(root / "scene", run, cfg, stages=("track", "eval"), workers=1, force=True)
+    cpu = time.process_time() - c0
+    recs = out["track"]["frames"].values()
+    app = [r["appearance"]["seconds"] for r in recs if "appearance" in r]
+    gt = out["eval"]["ground_truth"]
+    ve, h = gt["vertex_error_m"], gt["subject_height_m"]
+    sil = out["eval"]["silhouette"]["error"]
+    return {"appearance_weight": weight,
+            "vertex_error_mean_pct_height": round(100 * ve["mean"] / h, 3),
+            "vertex_error_p95_pct_height": round(100 * ve["p95"] / h, 3),
+            "tracked_sil_error_median_pct": round(100 * sil["median"], 2),
+            "flagged_frames": sum(r.get("status") in ("no_data", "diverged") for r in recs),
+            "track_s_per_frame": round(stage_timings(out)["track"]["s_per_frame"], 3),
+            "appearance_s_per_frame": round(float(np.mean(app)), 3) if app else 0.0,
+            "track_and_eval_cpu_s": round(cpu, 1)}
+
+
+def _headline(rows: list[dict], frames: int) -> dict:
+    from bench.common import headline
+
+    def row(r: dict, name: str) -> dict:
+        return {"method": name, "value": r["vertex_error_mean_pct_height"],
+                "s_per_frame": round(r["em_s_per_frame"] + r["flow_s_per_frame"], 3),
+                "frames": f"0-{frames - 1}"}
+
+    ours = [row(r, f"ours, appearance_weight {r['appearance_weight']:g}"
+                   + (" (truth targets)" if r["oracle_targets"] else ""))
+            for r in rows]
+    return headline(f"dancer, exact silhouettes, {frames} frames, EM with and without flow anchors",
+                    "mean vertex error, % of height", ours)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--cameras", type=int, default=8)
     ap.add_argument("--size", default="640x480")
-    ap.add_argument("--weights", default="0,1,3")
+    ap.add_argument("--weights", default="0,1,3,10")
     ap.add_argument("--method", default="lk", help="flow: lk or dis")
     ap.add_argument("--no-blank", action="store_true", help="keep the background in the flow")
+    ap.add_argument("--oracle", action="store_true",
+                    help="add a row whose targets are the truth's projections (the flow's ceiling)")
     ap.add_argument("--no-tracks", action="store_true",
                     help="measure the flow at the previous mesh's projections (relative anchors)")
+    ap.add_argument("--jobs", type=int, default=1, help="variants tracked in parallel processes")
+    ap.add_argument("--pipeline", default="",
+                    help="comma-separated weights also run through the track + eval stages (product path)")
     ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
@@ -158,19 +268,38 @@ def main() -> None:
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_appearance_"))
     try:
         root = _scene(work, args.frames, args.cameras, size)
-        rows = [_track(root, float(w), args.method, not args.no_blank, not args.no_tracks)
-                for w in args.weights.split(",")]
+        flow = (args.method, not args.no_blank, not args.no_tracks)
+        jobs = [(root, float(w), *flow) for w in args.weights.split(",")]
+        if args.oracle:
+            jobs.append((root, 10.0, *flow, True))
+        pipe_jobs = [("pipeline", root, float(w)) for w in args.pipeline.split(",") if w]
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            done = list(pool.map(_track_job, pipe_jobs + jobs))
+        pipe, rows = done[:len(pipe_jobs)], done[len(pipe_jobs):]
+        flow_acc = _flow_accuracy(root)
     finally:
         if not args.work:
             shutil.rmtree(work, ignore_errors=True)
+    from bench.common import code_version
+
     result = {"setup": f"dancer, {args.cameras} cameras {size[0]}x{size[1]}, {args.frames} frames, "
                        f"exact silhouettes (given masks), reference = frame 0 hull decimated to 5k, "
-                       f"EM only (no surface detail, no refinement), flow {args.method}",
-              "results": rows}
+                       f"EM only (no surface detail, no refinement), flow {args.method}"
+                       f"{'' if args.no_blank else ', background blanked'}"
+                       f"{', relative (no point tracks)' if args.no_tracks else ', point tracks'}"
+                       f"; {args.jobs} variant(s) at a time (wall seconds shared, CPU seconds not)",
+              "headline": _headline(rows, args.frames), "results": rows,
+              "flow_accuracy_on_truth": flow_acc, "git": code_version()}
+    if pipe:
+        result["pipeline_track_stage"] = pipe
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
         Path(args.out).write_text(text + "\n")
+
+
+def _track_job(job: tuple) -> dict:
+    return _pipeline(*job[1:]) if job[0] == "pipeline" else _track(*job)
 
 
 if __name__ == "__main__":

@@ -140,7 +140,7 @@ class Tracker:
 
     def track_frame(
         self, points: np.ndarray, normals: np.ndarray, init_motions: Motions | None = None,
-        *, anchors: Anchors | None = None,
+        *, anchors: Anchors | None = None, sigma0: float | None = None,
     ) -> FrameResult:
         """Fit the mesh to one frame's observations by EM.
 
@@ -155,6 +155,9 @@ class Tracker:
         anchors : Anchors, optional
             Appearance constraints (``track.anchors``), weighted by ``appearance_weight``;
             ignored when that is 0.
+        sigma0 : float, optional
+            Initial sigma of this frame in meanEdge (default ``config.sigma0``): larger reaches
+            farther (``SequenceTracker``'s recovery of a hard frame).
 
         Returns
         -------
@@ -180,7 +183,10 @@ class Tracker:
             anchors.check_vertices(len(self.reference.vertices))
             if self.config.appearance_weight == 0 or len(anchors) == 0:
                 anchors = None
-        return self._em(points, normals, motions, anchors)
+        if sigma0 is not None and not sigma0 > self.config.sigma_min:
+            raise ValueError(f"sigma0: expected a value > sigma_min ({self.config.sigma_min}), got {sigma0!r}")
+        return self._em(points, normals, motions, anchors,
+                        self.config.sigma0 if sigma0 is None else float(sigma0))
 
     def own_predictions(self, motions: Motions) -> np.ndarray:
         """(V, 3) float64 each vertex's prediction by its own patch, x_k(v) (Eq. 1): the
@@ -190,10 +196,10 @@ class Tracker:
                 + motions.centres[self.blending.patch[self._own]])
 
     def _em(self, points: np.ndarray, normals: np.ndarray, motions: Motions,
-            anchors: Anchors | None = None) -> FrameResult:
+            anchors: Anchors | None, sigma0: float) -> FrameResult:
         cfg, me = self.config, self.mean_edge
         x0, b = self.reference.vertices, self.blending
-        sigma0 = cfg.sigma0 * me
+        sigma0 = sigma0 * me
         sigma = sigma0
         if self.bounds is not None:
             lo, hi = self.bounds

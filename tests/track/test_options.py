@@ -45,7 +45,8 @@ TRACK_CHANGES = {
 
 
 def test_every_track_option_is_listed():
-    assert sorted(TRACK_CHANGES) == sorted(_all_fields(TrackConfig))
+    # appearance_weight acts only with appearance anchors: tests/track/test_anchors.py shows it
+    assert sorted(TRACK_CHANGES) == sorted(set(_all_fields(TrackConfig)) - {"appearance_weight"})
 
 
 @pytest.fixture(scope="module")
@@ -144,8 +145,7 @@ def test_every_sequence_option_is_listed():
     assert sorted(SEQUENCE_CHANGES) == sorted(_all_fields(SequenceConfig))
 
 
-SEQUENCE_CHANGES = {"reference": "auto", "reference_vertices": 300, "max_outlier_fraction": 1e-4,
-                    "max_rigidity_jump": 1.0}
+SEQUENCE_CHANGES = {"reference": "auto", "reference_vertices": 300, "max_outlier_fraction": 1e-4}
 
 
 def _hull_sequence(n=5):
