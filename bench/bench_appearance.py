@@ -12,7 +12,9 @@ Per weight: vertex error (each tracked vertex stands for its nearest truth verte
 ``mvtrack eval`` does) mean / p95 / worst frame in cm and % of height, the first and last tenth
 of the frames, jitter (mean |second difference|, ratio to the truth's), silhouette error of
 the EM meshes against the exact masks (median over cameras and frames), and seconds per frame
-of the EM and of the flow (wall and CPU). Prints one JSON object; ``--out`` also writes it.
+of the EM and of the flow (wall and CPU). ``flow_accuracy_on_truth``: the flow of each method at
+the truth mesh's visible vertices against their true projected motion (frames 15, 25, 35, 50).
+Prints one JSON object; ``--out`` also writes it.
 
 Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,2] [--method lk]
 [--work DIR] [--out bench/out/bench_appearance.json]``
@@ -153,6 +155,82 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     }
 
 
+def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
+    """The flow at the truth's visible vertices against their true projected motion, per method.
+
+    ``bias`` is the magnitude-weighted mean error along the true motion, as a fraction of it
+    (negative: the flow under-estimates the motion; it accumulates along point tracks).
+    """
+    from mvtrack.geometry import vertex_normals
+    from mvtrack.recon.flow import vertex_flow
+    from mvtrack.recon.scene import Scene
+
+    scene = Scene.open(root / "scene")
+    out = []
+    for method, blank in (("lk", True), ("lk", False), ("dis", True), ("dis", False)):
+        err, along, mag, secs = [], [], [], []
+        for t in frames:
+            if t + 1 >= scene.n_frames:
+                continue
+            v0, f = (np.asarray(a) for a in scene.gt_mesh(t))
+            v0, f = v0.astype(float), f.astype(np.int64)
+            v1 = np.asarray(scene.gt_mesh(t + 1)[0], float)
+            cams = scene.cameras
+            ims = [[scene.frame(c.name, k) for c in cams] for k in (t, t + 1)]
+            masks = [[scene.gt_mask(c.name, k) for c in cams] for k in (t, t + 1)] if blank else [None, None]
+            t0 = time.process_time()
+            fl = vertex_flow(cams, ims[0], ims[1], v0, f, normals=vertex_normals(v0, f),
+                             masks0=masks[0], masks1=masks[1], method=method)
+            secs.append(time.process_time() - t0)
+            true = np.concatenate([cams[c].project(v1[fl.vertex[fl.camera == c]])
+                                   - cams[c].project(v0[fl.vertex[fl.camera == c]]) for c in range(len(cams))])
+            e = fl.flow - true
+            m = np.linalg.norm(true, axis=1)
+            err.append(np.linalg.norm(e, axis=1))
+            along.append(np.sum(e * true, axis=1) / np.maximum(m, 1e-12))
+            mag.append(m)
+        err, along, mag = (np.concatenate(x) for x in (err, along, mag))
+        out.append({"method": method, "background_blanked": blank, "rows": int(len(err)),
+                    "median_error_px": round(float(np.median(err)), 3),
+                    "p90_error_px": round(float(np.percentile(err, 90)), 3),
+                    "bias_along_motion": round(float(along.sum() / mag.sum()), 3),
+                    "cpu_s_per_frame": round(float(np.mean(secs)), 3)})
+    return out
+
+
+def _pipeline(root: Path, weight: float) -> dict:
+    """The product path: the track and eval stages (default preset: surface detail on) on a copy
+    of the recon run, with ``[track] appearance_weight = weight``."""
+    from mvtrack.config import load_config
+    from mvtrack.pipeline import run_pipeline
+    from mvtrack.summary import stage_timings
+
+    run = root / f"run_pipeline_w{weight:g}"
+    if run.exists():
+        shutil.rmtree(run)
+    shutil.copytree(root / "run", run, ignore=shutil.ignore_patterns("track", "track_em", "eval"))
+    cfg = load_config(preset="default")
+    cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="given"),
+                              track=dataclasses.replace(cfg.track, appearance_weight=weight),
+                              eval=dataclasses.replace(cfg.eval, overlay_videos=False))
+    c0 = time.process_time()
+    out = run_pipeline(root / "scene", run, cfg, stages=("track", "eval"), workers=1, force=True)
+    cpu = time.process_time() - c0
+    recs = out["track"]["frames"].values()
+    app = [r["appearance"]["seconds"] for r in recs if "appearance" in r]
+    gt = out["eval"]["ground_truth"]
+    ve, h = gt["vertex_error_m"], gt["subject_height_m"]
+    sil = out["eval"]["silhouette"]["error"]
+    return {"appearance_weight": weight,
+            "vertex_error_mean_pct_height": round(100 * ve["mean"] / h, 3),
+            "vertex_error_p95_pct_height": round(100 * ve["p95"] / h, 3),
+            "tracked_sil_error_median_pct": round(100 * sil["median"], 2),
+            "flagged_frames": sum(r.get("status") in ("no_data", "diverged") for r in recs),
+            "track_s_per_frame": round(stage_timings(out)["track"]["s_per_frame"], 3),
+            "appearance_s_per_frame": round(float(np.mean(app)), 3) if app else 0.0,
+            "track_and_eval_cpu_s": round(cpu, 1)}
+
+
 def _headline(rows: list[dict], frames: int) -> dict:
     from bench.common import headline
 
@@ -181,6 +259,8 @@ def main() -> None:
     ap.add_argument("--no-tracks", action="store_true",
                     help="measure the flow at the previous mesh's projections (relative anchors)")
     ap.add_argument("--jobs", type=int, default=1, help="variants tracked in parallel processes")
+    ap.add_argument("--pipeline", default="",
+                    help="comma-separated weights also run through the track + eval stages (product path)")
     ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
@@ -192,8 +272,11 @@ def main() -> None:
         jobs = [(root, float(w), *flow) for w in args.weights.split(",")]
         if args.oracle:
             jobs.append((root, 10.0, *flow, True))
+        pipe_jobs = [("pipeline", root, float(w)) for w in args.pipeline.split(",") if w]
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            rows = list(pool.map(_track_job, jobs))
+            done = list(pool.map(_track_job, pipe_jobs + jobs))
+        pipe, rows = done[:len(pipe_jobs)], done[len(pipe_jobs):]
+        flow_acc = _flow_accuracy(root)
     finally:
         if not args.work:
             shutil.rmtree(work, ignore_errors=True)
@@ -205,7 +288,10 @@ def main() -> None:
                        f"{'' if args.no_blank else ', background blanked'}"
                        f"{', relative (no point tracks)' if args.no_tracks else ', point tracks'}"
                        f"; {args.jobs} variant(s) at a time (wall seconds shared, CPU seconds not)",
-              "headline": _headline(rows, args.frames), "results": rows, "git": code_version()}
+              "headline": _headline(rows, args.frames), "results": rows,
+              "flow_accuracy_on_truth": flow_acc, "git": code_version()}
+    if pipe:
+        result["pipeline_track_stage"] = pipe
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
@@ -213,7 +299,7 @@ def main() -> None:
 
 
 def _track_job(job: tuple) -> dict:
-    return _track(*job)
+    return _pipeline(*job[1:]) if job[0] == "pipeline" else _track(*job)
 
 
 if __name__ == "__main__":

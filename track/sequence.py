@@ -26,13 +26,13 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
-from mvtrack.geometry import rotations_from_axis_angle
+from mvtrack.geometry import rotations_from_axis_angle, vertex_normals
 from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
 from mvtrack.track.detail import DetailConfig, SurfaceDetail
 from mvtrack.track.em import FrameResult, Tracker
-from mvtrack.track.mesh import Reference, vertex_normals
+from mvtrack.track.mesh import Reference
 from mvtrack.track.refine import Rasterize, RefineConfig, SilhouetteCamera, refine_silhouettes
 from scipy.spatial import cKDTree
 
@@ -185,9 +185,10 @@ _COARSE_SIZE = 2  # the coarse level's patch radius in multiples of S (about 1/4
 _COARSE_SIGMA0 = 2.0  # its sigma0 in multiples of the fine sigma0 (a reach of 8 meanEdge)
 _RECOVERY_SIGMA0 = 2.5  # the "larger sigma0" attempt, in multiples of sigma0
 _STALE = 2  # after this many held frames the window no longer tells what is normal
+_DETAIL_BLEND = 0.5  # weight of the new frame's surface detail against the carried one
 
 # ablation names for the benchmark (bench/bench_realmotion.py); not product options
-PARTS = ("prediction", "coarse_to_fine", "recovery")
+PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail")
 
 
 def _opt(a: np.ndarray | None, shape: tuple) -> np.ndarray:
@@ -213,6 +214,9 @@ class SequenceState:
         The last good frame's output vertices, written for a frame that holds.
     window : (n, 2) float64
         Outlier share and unsupported-patch share of the last accepted frames (n <= 10).
+    detail : (V, 3) float64 or None
+        The smoothed surface-detail displacements in each vertex's own patch frame
+        (R_k^T d), carried to the next frame.
     start : SequenceState or None
         The state after the reference frame (the backward pass starts from it).
     """
@@ -225,6 +229,7 @@ class SequenceState:
     held_run: int = 0
     held: np.ndarray | None = None
     window: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+    detail: np.ndarray | None = None
     start: SequenceState | None = None
 
     @property
@@ -237,7 +242,8 @@ class SequenceState:
                f"{prefix}prev_rotations": _opt(self.prev_rotations, (0, 3, 3)),
                f"{prefix}prev_centres": _opt(self.prev_centres, (0, 3)),
                f"{prefix}counts": np.array([self.steps, self.held_run], dtype=np.int64),
-               f"{prefix}held": _opt(self.held, (0, 3)), f"{prefix}window": self.window}
+               f"{prefix}held": _opt(self.held, (0, 3)), f"{prefix}window": self.window,
+               f"{prefix}detail": _opt(self.detail, (0, 3))}
         if self.start is not None:
             out.update(self.start.to_arrays(prefix + "start_"))
         return out
@@ -253,7 +259,7 @@ class SequenceState:
         steps, held_run = (int(x) for x in np.asarray(arrays[f"{prefix}counts"]))
         return cls(get("rotations"), get("centres"), get("prev_rotations"), get("prev_centres"), steps,
                    held_run, get("held"), np.asarray(arrays[f"{prefix}window"], dtype=np.float64).reshape(-1, 2),
-                   start)
+                   get("detail"), start)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -472,11 +478,14 @@ class SequenceTracker:
             if self._detail is not None:
                 if hull is None:
                     raise ValueError("hull: the surface detail is on; the frame's hull mesh is needed")
-                vertices, rec["detail"] = self._surface_detail(vertices, hull)
+                detailed, rec["detail"] = self._surface_detail(vertices, hull)
+                vertices, detail = self._smooth_detail(vertices, detailed, motions, st.detail)
+            else:
+                detail = None
             held = vertices
             window = np.concatenate([st.window, [quality]])[-_WINDOW:]
             self.state = SequenceState(next_motions.rotations, next_motions.centres, st.rotations, st.centres,
-                                       st.held_run + 1, 0, held, window, st.start)
+                                       st.held_run + 1, 0, held, window, detail, st.start)
         else:
             if held is not None:
                 vertices = held
@@ -601,6 +610,18 @@ class SequenceTracker:
                "iterations": res.iterations, "accepted": res.accepted,
                "seconds": round(time.perf_counter() - t0, 4)}
         return res.motions, rec
+
+    def _smooth_detail(self, em: np.ndarray, detailed: np.ndarray, motions: Motions,
+                       carried: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """The output vertices and the displacements carried on: each frame's detail (solved
+        from its own hull alone, so nothing accumulates) blended with the previous frame's,
+        carried in the frame of the vertex's patch (it moves with the patch, not with the
+        world): a low-pass filter in time of the hull's frame-to-frame noise."""
+        r = motions.rotations[self.tracker.patches.labels]
+        local = np.einsum("vji,vj->vi", r, detailed - em)  # R_k^T d
+        if carried is not None and "smooth_detail" not in self.ablate:
+            local = _DETAIL_BLEND * local + (1.0 - _DETAIL_BLEND) * carried
+        return em + np.einsum("vij,vj->vi", r, local), local
 
     def _surface_detail(self, vertices: np.ndarray, hull: Mesh) -> tuple[np.ndarray, dict]:
         t0 = time.perf_counter()
