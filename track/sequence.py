@@ -532,8 +532,12 @@ class SequenceTracker:
             c_res = self.coarse.track_frame(points, normals, c_start, sigma0=_COARSE_SIGMA0 * fine_sigma0)
             # each fine patch moves as its vertices do under the coarse step
             r, m_from, m_to = _patch_fit(self.tracker.patches, self.coarse.vertices_of(c_start), c_res.vertices)
-            start = Motions(r @ start.rotations,
-                            np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
+            moved = Motions(r @ start.rotations, np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
+            # kept only where it fits the data better, as the prediction is: merged patches can
+            # drag a limb with the torso (tiny smoke dancer: 3.4 cm with this test, 8.6 cm without)
+            tree = cKDTree(points)
+            if self._distance_score(moved, tree, points) < self._distance_score(start, tree, points):
+                start = moved
         return self.tracker.track_frame(points, normals, start, sigma0=sigma0, anchors=anchors)
 
     def _coarse_from(self, vertices: np.ndarray) -> Motions:
