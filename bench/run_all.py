@@ -93,6 +93,10 @@ def render(obj, level: int = 3) -> list[str]:
 
 def _commit(result: dict) -> str:
     git = result.get("git") or result.get("code") or {}
+    if isinstance(git, str):  # a bench that records the commit as a bare string
+        git = {"commit": git}
+    if not isinstance(git, dict):
+        return "not recorded"
     c = git.get("commit")
     if not c:
         return "not recorded"
