@@ -22,10 +22,10 @@ import cv2
 import numpy as np
 from mvtrack.checks import check_array
 from mvtrack.recon.camera import Camera
-from mvtrack.recon.carve import project_points
+from mvtrack.recon.carve import NEAR, project_points
 from mvtrack.recon.grid import VoxelGrid
 
-__all__ = ["ConsistencyReport", "hull_footprint", "consistent_masks"]
+__all__ = ["ConsistencyReport", "hull_footprint", "points_footprint", "consistent_masks"]
 
 
 @dataclass(frozen=True)
@@ -78,7 +78,7 @@ def hull_footprint(camera: Camera, occupancy: np.ndarray, grid: VoxelGrid) -> np
     (H, W) bool
     """
     occ = check_array(occupancy, "occupancy", shape=grid.shape, dtype=bool)
-    return _footprint(camera, _surface_centres(occ, grid), grid.spacing)
+    return points_footprint(camera, _surface_centres(occ, grid), grid.spacing)
 
 
 def _surface_centres(occ: np.ndarray, grid: VoxelGrid) -> tuple[np.ndarray, ...]:
@@ -86,12 +86,15 @@ def _surface_centres(occ: np.ndarray, grid: VoxelGrid) -> tuple[np.ndarray, ...]
     return tuple(grid.origin[a] + grid.spacing * ijk[a] for a in range(3))
 
 
-def _footprint(camera: Camera, xyz: tuple[np.ndarray, ...], spacing: float) -> np.ndarray:
+def points_footprint(camera: Camera, xyz: tuple[np.ndarray, ...], spacing: float) -> np.ndarray:
+    """(H, W) bool the pixels covered by voxels of size ``spacing`` centred at ``xyz`` (three
+    (N,) arrays, world frame, metres): each projected centre dilated by the voxel's largest
+    image radius at the nearest depth (conservative)."""
     foot = np.zeros((camera.height, camera.width), dtype=np.uint8)
     u, v, depth = project_points(camera, *xyz)
     with np.errstate(invalid="ignore"):
         ui, vi = np.rint(u), np.rint(v)
-        ok = (depth > 0) & (ui >= 0) & (ui < camera.width) & (vi >= 0) & (vi < camera.height)
+        ok = (depth > NEAR) & (ui >= 0) & (ui < camera.width) & (vi >= 0) & (vi < camera.height)
     if not ok.any():
         return foot > 0
     foot[vi[ok].astype(np.int64), ui[ok].astype(np.int64)] = 1
@@ -152,7 +155,7 @@ def consistent_masks(
             out.append(m.copy())
             continue
         n, labels = cv2.connectedComponents(m.astype(np.uint8), connectivity=8)
-        foot = _footprint(cam, xyz, grid.spacing)
+        foot = points_footprint(cam, xyz, grid.spacing)
         area = np.bincount(labels.ravel(), minlength=n)
         covered = np.bincount(labels[foot], minlength=n)
         covered[0] = 0  # label 0 is the background

@@ -33,6 +33,7 @@ from mvtrack.checks import check_array
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.carve import NEAR, VoxelLUT, carve, project_points
 from mvtrack.recon.config import CarvingConfig
+from mvtrack.recon.consistency import points_footprint
 from mvtrack.recon.grid import VoxelGrid
 
 __all__ = ["log_likelihood_ratio", "veto_level", "rig_false_positive", "occupancy_log_odds", "repaired_masks"]
@@ -107,21 +108,6 @@ def occupancy_log_odds(cameras: list[Camera], probabilities, grid: VoxelGrid, ij
     return total
 
 
-def _footprint(camera: Camera, xyz, spacing: float) -> np.ndarray:
-    foot = np.zeros((camera.height, camera.width), np.uint8)
-    u, v, depth = project_points(camera, *xyz)
-    with np.errstate(invalid="ignore"):
-        ui, vi = np.rint(u), np.rint(v)
-        ok = (depth > NEAR) & (ui >= 0) & (ui < camera.width) & (vi >= 0) & (vi < camera.height)
-    if not ok.any():
-        return foot > 0
-    foot[vi[ok].astype(np.int64), ui[ok].astype(np.int64)] = 1
-    focal = max(camera.K[0, 0], camera.K[1, 1])
-    radius = int(np.ceil(0.5 * np.sqrt(3.0) * spacing * focal / depth[ok].min()))
-    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    return cv2.dilate(foot, disk) > 0
-
-
 def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid, carving: CarvingConfig, *,
                    lut: VoxelLUT | None = None):
     """Masks repaired by the occupancy posterior, and the posterior's occupied voxels.
@@ -177,7 +163,7 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
             out.append(m.copy())
             continue
         xyz = tuple(c[outvoted] for c in xyz_all)
-        add = (_footprint(cam, xyz, grid.spacing) & sup & ~m).astype(np.uint8)
+        add = (points_footprint(cam, xyz, grid.spacing) & sup & ~m).astype(np.uint8)
         add = cv2.morphologyEx(add, cv2.MORPH_OPEN, sliver) > 0
         out.append(m | add)
     return out, occupied
