@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from mvtrack import cmd_export
 from mvtrack.checks import InputError
 from mvtrack.config import PRESETS, load_config_with, user_options
 from mvtrack.pipeline import STAGES, run_pipeline
 from mvtrack.summary import pipeline_summary
+
+EXPORT_FORMATS = cmd_export.FORMATS
 
 EXAMPLES = """examples:
   mvtrack run scenes/dancer runs/dancer                   the default preset
@@ -16,6 +19,7 @@ EXAMPLES = """examples:
   mvtrack run scenes/dancer runs/dancer --config my.toml  your options over the default preset
   mvtrack run scenes/dancer runs/dancer --stages recon,track
   mvtrack run scenes/dancer runs/refined --refine-silhouettes   EM, then fit the silhouettes
+  mvtrack run scenes/dancer runs/dancer --export usd glb  then the coloured sequence into runs/dancer/export
   mvtrack config show default > my.toml                   a config file to start from
 Killed or interrupted, the same command continues where it stopped. A different config on an
 existing run directory is refused unless --force (which recomputes from the first changed stage).
@@ -36,6 +40,9 @@ def add_parser(sub, parents):
     p.add_argument("--workers", type=int, help="local processes for recon (default: all cores)")
     p.add_argument("--scheduler", help="Dask scheduler address tcp://host:port for recon")
     p.add_argument("--stages", default=",".join(STAGES), help="comma-separated subset of recon,track,eval")
+    p.add_argument("--export", nargs="+", choices=EXPORT_FORMATS, metavar="FORMAT",
+                   help="after the stages, export the tracked sequence as FORMAT (usd, glb, ply) into RUN/export, "
+                        "coloured from the videos, as `mvtrack export` does")
     p.add_argument("--refine-silhouettes", action="store_true",
                    help="after EM, pull the mesh onto the input silhouettes (sets [refine] enabled = true)")
     p.add_argument("--no-surface-detail", action="store_true",
@@ -69,4 +76,7 @@ def run(args) -> int:
                        scheduler=args.scheduler, stages=stages, fixed=user_options(args.config, flags))
     if not args.quiet:
         print(pipeline_summary(out))
+    if args.export:
+        return cmd_export.run(argparse.Namespace(run=args.run, format=args.export, out=None, scene=args.scene,
+                                                 frames=None, no_colour=False, quiet=args.quiet))
     return 0

@@ -1,4 +1,5 @@
 import json
+import shutil
 import struct
 
 import numpy as np
@@ -229,3 +230,20 @@ def test_export_errors_name_the_problem(truth_run, tmp_path, capsys):
     (tmp_path / "empty_run").mkdir()
     assert main(["export", str(tmp_path / "empty_run")]) == 2
     assert "sequence.npz: no tracked sequence" in capsys.readouterr().err
+
+
+def test_run_exports_its_outputs_when_asked(truth_run, tmp_path, monkeypatch):
+    """``mvtrack run ... --export glb`` writes what ``mvtrack export`` writes, after the stages
+    (the stages themselves are the smoke test's business: here they are already done)."""
+    from mvtrack import cmd_run
+    from mvtrack.cli import main
+    from mvtrack.exports import read_glb_frames
+
+    truth, _, run = truth_run
+    out = tmp_path / "run"
+    shutil.copytree(run, out)
+    monkeypatch.setattr(cmd_run, "run_pipeline", lambda *a, **k: {})
+    assert main(["run", str(run.parent / "scene"), str(out), "--export", "glb", "-q"]) == 0
+    frames, faces = read_glb_frames(out / "export" / "sequence.glb")
+    assert frames.shape == truth.vertices.shape and np.array_equal(faces, truth.faces)
+    assert np.abs(frames - truth.vertices).max() < 1e-5  # float32 storage of metre coordinates
