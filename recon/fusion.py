@@ -33,9 +33,20 @@ from mvtrack.checks import check_array
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.carve import NEAR, VoxelLUT, carve, project_points
 from mvtrack.recon.config import CarvingConfig
+from mvtrack.recon.consistency import points_footprint
 from mvtrack.recon.grid import VoxelGrid
 
-__all__ = ["log_likelihood_ratio", "veto_level", "occupancy_log_odds", "repaired_masks"]
+__all__ = ["log_likelihood_ratio", "veto_level", "rig_false_positive", "occupancy_log_odds", "repaired_masks"]
+
+FOREGROUND_WEIGHT = 7 * np.log(2.0)  # nats of certain foreground in all other views (8 views at fp = 0.5)
+
+
+def rig_false_positive(n_cameras: int, *, false_negative: float) -> float:
+    """The false-positive prior at which certain foreground in the other ``n_cameras - 1``
+    views weighs ``FOREGROUND_WEIGHT`` together (0.5 for 8 views; 0.72 for 16, 0.20 for 4):
+    a view is outvoted at the same ambiguity whatever the rig's size."""
+    n = max(int(n_cameras) - 1, 1)
+    return float((1 - false_negative) * np.exp(-FOREGROUND_WEIGHT / n))
 
 
 def log_likelihood_ratio(p: np.ndarray, *, false_negative: float, false_positive: float) -> np.ndarray:
@@ -97,21 +108,6 @@ def occupancy_log_odds(cameras: list[Camera], probabilities, grid: VoxelGrid, ij
     return total
 
 
-def _footprint(camera: Camera, xyz, spacing: float) -> np.ndarray:
-    foot = np.zeros((camera.height, camera.width), np.uint8)
-    u, v, depth = project_points(camera, *xyz)
-    with np.errstate(invalid="ignore"):
-        ui, vi = np.rint(u), np.rint(v)
-        ok = (depth > NEAR) & (ui >= 0) & (ui < camera.width) & (vi >= 0) & (vi < camera.height)
-    if not ok.any():
-        return foot > 0
-    foot[vi[ok].astype(np.int64), ui[ok].astype(np.int64)] = 1
-    focal = max(camera.K[0, 0], camera.K[1, 1])
-    radius = int(np.ceil(0.5 * np.sqrt(3.0) * spacing * focal / depth[ok].min()))
-    disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    return cv2.dilate(foot, disk) > 0
-
-
 def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid, carving: CarvingConfig, *,
                    lut: VoxelLUT | None = None):
     """Masks repaired by the occupancy posterior, and the posterior's occupied voxels.
@@ -125,7 +121,8 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
         Foreground probabilities in [0, 1] (``recon.foreground``).
     grid : VoxelGrid
     carving : CarvingConfig
-        ``false_negative``, ``false_positive``, ``min_views``, ``max_memory_gb``.
+        ``false_negative``, ``false_positive`` (None: ``rig_false_positive``), ``min_views``,
+        ``max_memory_gb``.
     lut : VoxelLUT, optional
 
     Returns
@@ -139,6 +136,8 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
         raise ValueError(f"masks, probabilities: expected one per camera ({len(cameras)}), "
                          f"got {len(masks)} and {len(probabilities)}")
     fn, fp = carving.false_negative, carving.false_positive
+    if fp is None:
+        fp = rig_false_positive(len(cameras), false_negative=fn)
     level = veto_level(len(cameras), false_negative=fn, false_positive=fp)
     ms, ps = [], []
     for cam, m, p in zip(cameras, masks, probabilities, strict=True):
@@ -164,7 +163,7 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
             out.append(m.copy())
             continue
         xyz = tuple(c[outvoted] for c in xyz_all)
-        add = (_footprint(cam, xyz, grid.spacing) & sup & ~m).astype(np.uint8)
+        add = (points_footprint(cam, xyz, grid.spacing) & sup & ~m).astype(np.uint8)
         add = cv2.morphologyEx(add, cv2.MORPH_OPEN, sliver) > 0
         out.append(m | add)
     return out, occupied
