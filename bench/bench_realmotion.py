@@ -69,10 +69,8 @@ def load_run(scene: Path, run: Path):
     from mvtrack.recon.layout import RunLayout
     from mvtrack.recon.meshio import read_mesh, read_points
 
-    from mvtrack.track_stage import recon_frames
-
     lay = RunLayout(run)
-    frames = recon_frames(lay)
+    frames = lay.recon_frames()
     obs = {t: read_points(lay.recon_points(t)) if lay.recon_points(t).is_file() else (None, None) for t in frames}
     hulls = {t: read_mesh(lay.recon_mesh(t)) if lay.recon_mesh(t).is_file() else None for t in frames}
     truth = np.stack([read_mesh(scene / "gt" / "meshes" / f"{t:06d}.ply")[0] for t in frames])

@@ -48,19 +48,9 @@ from mvtrack.track.sequence import (
     tracking_order,
 )
 
-__all__ = ["SequenceConfig", "run_track_stage", "recon_frames", "tracking_order"]
+__all__ = ["SequenceConfig", "run_track_stage", "tracking_order"]
 
 log = logging.getLogger(__name__)
-
-
-def recon_frames(layout: RunLayout) -> list[int]:
-    """Frames that have recon outputs (a mesh or a points file) in ``run/recon``."""
-    names = {p.name.split(".")[0] for p in (layout.root / "recon").glob("[0-9]" * 6 + ".*ply")}
-    return sorted(int(n) for n in names)
-
-
-def _state_path(layout: RunLayout, t: int) -> Path:
-    return layout.track_dir / "state" / frame_name(t, ".npz")
 
 
 def _load_hull(layout: RunLayout, t: int):
@@ -70,7 +60,7 @@ def _load_hull(layout: RunLayout, t: int):
 
 def _load_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int]) -> tuple[Reference, dict]:
     """Load the saved reference, or build it (``track.build_reference``) and save it."""
-    saved, meta_path = layout.track_dir / "reference.ply", layout.track_dir / "reference.json"
+    saved, meta_path = layout.reference_mesh, layout.reference_json
     if saved.is_file() and meta_path.is_file():
         return Reference(*read_mesh(saved)), read_json(meta_path)
     template = None
@@ -84,7 +74,7 @@ def _load_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int]) -
     except ValueError as exc:
         raise InputError(f"{seq.reference}: template unusable: {exc}") from None
     meta["source"] = f"recon/{frame_name(meta['frame'], '.ply')}" if template is None else seq.reference
-    write_mesh(layout.track_dir / "reference.obj", ref.vertices, ref.faces)
+    write_mesh(layout.reference_obj, ref.vertices, ref.faces)
     write_json(meta_path, meta)
     write_mesh(saved, ref.vertices, ref.faces)  # last: its existence means the reference is final
     # track what the file holds (float32 PLY), so a resumed run tracks exactly the same reference
@@ -96,10 +86,6 @@ def _load_observations(layout: RunLayout, t: int):
     if not path.is_file():
         return None, None
     return read_points(path)
-
-
-def _em_mesh_path(layout: RunLayout, t: int) -> Path:
-    return layout.root / "track_em" / frame_name(t, ".ply")
 
 
 class _SilhouetteFiles:
@@ -179,7 +165,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         No recon frames, or an unusable template.
     """
     layout = RunLayout(run_root)
-    frames = recon_frames(layout)
+    frames = layout.recon_frames()
     if not frames:
         raise InputError(f"{layout.root}/recon: no reconstructed frames; run `mvtrack recon` first")
     expected = list(range(frames[0], frames[-1] + 1))
@@ -195,7 +181,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     bar = progress(seqt.order, total=len(seqt.order), desc="track") if progress else seqt.order
     for t in bar:
         key = f"{t:06d}"
-        mesh_path, state_path = layout.track_mesh(t), _state_path(layout, t)
+        mesh_path, state_path = layout.track_mesh(t), layout.track_state(t)
         if mesh_path.is_file() and state_path.is_file():
             st = load_npz(state_path)
             if "state_rotations" in st:  # resume: the tracker's state after this frame
@@ -218,7 +204,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
             app.previous = t if out.status is FrameStatus.OK else None
             extra.update(app.source.to_arrays())
         if sil is not None:  # the EM mesh is kept beside the refined one, for the evaluation
-            write_mesh(_em_mesh_path(layout, t), seqt.tracker.vertices_of(out.em_motions), ref.faces)
+            write_mesh(layout.track_em_mesh(t), seqt.tracker.vertices_of(out.em_motions), ref.faces)
             extra = {"em_rotations": out.em_motions.rotations, "em_centres": out.em_motions.centres}
         save_npz(state_path, rotations=out.motions.rotations, centres=out.motions.centres,
                  vertices=out.vertices, status=np.array(out.status.value),
@@ -243,10 +229,9 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
 def _write_sequence(layout: RunLayout, seqt: SequenceTracker, frames: list[int], ref: Reference, *,
                     fps: float) -> list[str]:
     """The whole-sequence files, from the per-frame states (float64, exact on resume)."""
-    verts = np.stack([load_npz(_state_path(layout, t))["vertices"] for t in frames])
-    d = layout.track_dir
-    save_npz(d / "sequence.npz", vertices=verts.astype(np.float32), faces=ref.faces,
+    verts = np.stack([load_npz(layout.track_state(t))["vertices"] for t in frames])
+    save_npz(layout.sequence_npz, vertices=verts.astype(np.float32), faces=ref.faces,
              patch_labels=seqt.tracker.patches.labels.astype(np.int64), frames=np.asarray(frames, dtype=np.int64))
-    write_pc2(d / "sequence.pc2", verts, start_frame=float(frames[0]))
-    write_glb(d / "sequence.glb", verts, ref.faces, fps=fps)
-    return [str(d / n) for n in ("reference.obj", "sequence.npz", "sequence.pc2", "sequence.glb")]
+    write_pc2(layout.sequence_pc2, verts, start_frame=float(frames[0]))
+    write_glb(layout.sequence_glb, verts, ref.faces, fps=fps)
+    return [str(p) for p in (layout.reference_obj, layout.sequence_npz, layout.sequence_pc2, layout.sequence_glb)]
