@@ -65,7 +65,7 @@ def run(args) -> int:
         raise InputError(f"--save {args.save}: expected a .rrd file name")
     lo, hi = parse_frame_range(args.frames)
     layout = RunLayout(run_root)
-    seq = load_run_sequence(run_root, (lo, hi)) if (layout.track_dir / "sequence.npz").is_file() else None
+    seq = load_run_sequence(run_root, (lo, hi)) if layout.sequence_npz.is_file() else None
     recon_dir = layout.recon_mesh(0).parent
     hull_frames = [t for t in (mesh_frames(recon_dir) if recon_dir.is_dir() else [])
                    if (lo is None or t >= lo) and (hi is None or t < hi)]

@@ -401,7 +401,7 @@ def load_run_sequence(run_root: str | Path, frame_range: tuple[int | None, int |
     InputError
         No tracked sequence (the track stage has not finished), or no frame in the range.
     """
-    path = RunLayout(run_root).track_dir / "sequence.npz"
+    path = RunLayout(run_root).sequence_npz
     if not path.is_file():
         raise InputError(f"{path}: no tracked sequence; run `mvtrack track {run_root}` first")
     data = load_npz(path)
@@ -439,7 +439,7 @@ def run_colour(run_root: str | Path, seq: RunSequence, scene, *, bar=None) -> Se
     layout = RunLayout(run_root)
     name = "colour.npz" if seq.complete else f"colour.{seq.frames[0]:06d}-{seq.frames[-1]:06d}.npz"
     cache = layout.root / "export" / name
-    source = layout.track_dir / "sequence.npz"
+    source = layout.sequence_npz
     if cache.is_file() and cache.stat().st_mtime >= source.stat().st_mtime:
         c = load_npz(cache)
         if np.array_equal(c["frames"], seq.frames) and c["albedo"].shape == (seq.vertices.shape[1], 3):
