@@ -55,10 +55,9 @@ class DetailConfig:
     Attributes
     ----------
     enabled : bool
-        Apply it to every tracked frame (the default). Measured on the 60-frame dancer (8
-        cameras), against the EM meshes: silhouette error 5.3% -> 1.2%, distance to the true
-        surface 5.6 -> 4.3 mm, vertex error 19.3 -> 18.8 mm, frame-to-frame jitter 2 mm more;
-        on the 4-camera studio the tracked silhouette error stays flat (docs/tracking.md).
+        Apply it to every tracked frame (the default): the output meshes fit the hulls (and so
+        the silhouettes) several times better than the EM meshes, at some jitter; measured
+        numbers and their controls in docs/benchmarks.md (bench_pipeline, bench_realmotion).
     iterations : int
         Match-and-displace rounds (normals and matches are recomputed each round).
     smoothness : float
