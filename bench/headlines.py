@@ -70,6 +70,18 @@ def _long(d: dict) -> dict:
                       "s_per_frame": round(d["recon_s_per_frame"] + d["track_s_per_frame"], 3)}])
 
 
+def _realmotion(d: dict) -> dict:
+    """bench_realmotion's crane runs: one row per variant, worst frame, flags and jitter beside."""
+    rows = [{"method": f"ours, {name} (worst frame {v['worst_frame_pct_height']}%, {v['flagged_frames']} flagged, "
+                       f"jitter {v['jitter_ratio_to_truth']}x truth)",
+             "value": v["vertex_error_mean_pct_height"],
+             "s_per_frame": v["track_s_per_frame"], "frames": f"{v['frames']} from frame 0"}
+            for name, v in d["variants"].items()]
+    return headline(f"crane (real captured motion) rendered, {d['cameras']}, {d['degrade']}, "
+                    f"{d['segmentation']} silhouettes", "mean vertex error, % of height", rows)
+
+
 HEADLINES = {"bench_track": _track, "bench_recon": _recon,
              "bench_realdata_studio": _studio, "bench_realdata_crane": _crane, "bench_realdata_dino": _dino,
-             "bench_refine": _refine, "bench_synth": _synth, "bench_long": _long}
+             "bench_refine": _refine, "bench_synth": _synth, "bench_long": _long,
+             **{f"bench_realmotion_crane{s}": _realmotion for s in ("_coarse_every_frame", "_before", "_final", "_ablation")}}
