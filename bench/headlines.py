@@ -84,4 +84,5 @@ def _realmotion(d: dict) -> dict:
 HEADLINES = {"bench_track": _track, "bench_recon": _recon,
              "bench_realdata_studio": _studio, "bench_realdata_crane": _crane, "bench_realdata_dino": _dino,
              "bench_refine": _refine, "bench_synth": _synth, "bench_long": _long,
-             **{f"bench_realmotion_crane{s}": _realmotion for s in ("_coarse_every_frame", "_before", "_final", "_ablation")}}
+             **{f"bench_realmotion_crane_{s}": _realmotion
+                for s in ("coarse_every_frame", "before", "final", "ablation")}}
