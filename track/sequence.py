@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
-from mvtrack.geometry import rotations_from_axis_angle, vertex_normals
+from mvtrack.geometry import nearest_rotation, rotations_from_axis_angle, vertex_normals
 from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
@@ -325,10 +325,7 @@ def _patch_fit(patches, x_from: np.ndarray, x_to: np.ndarray) -> tuple[np.ndarra
     a, b = x_from - mf[lab], x_to - mt[lab]
     h = np.stack([np.bincount(lab, weights=b[:, i] * a[:, j], minlength=p)
                   for i in range(3) for j in range(3)], axis=1).reshape(p, 3, 3)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(u @ vt))
-    u[:, :, 2] *= d[:, None]
-    return u @ vt, mf, mt
+    return nearest_rotation(h), mf, mt  # Kabsch: the proper rotation nearest to the covariance
 
 
 class SequenceTracker:
@@ -523,10 +520,11 @@ class SequenceTracker:
         far = np.bincount(p.labels, weights=~np.isfinite(d), minlength=p.n_patches) / p.sizes
         return float(np.mean(far > 0.5))
 
-    def _em(self, points, normals, start: Motions, sigma0: float | None = None,
+    def _em(self, points, normals, tree: cKDTree, start: Motions, sigma0: float | None = None,
             anchors: Anchors | None = None, coarse: bool = False) -> FrameResult:
         """Coarse level first (when on), then the fine EM from the coarse-moved start (the
-        appearance anchors, per fine vertex, join the fine level only)."""
+        appearance anchors, per fine vertex, join the fine level only). ``tree``: the frame's
+        KD-tree over ``points``, built once by ``_fit``."""
         fine_sigma0 = self.tracker.config.sigma0 if sigma0 is None else sigma0
         if coarse and self.coarse is not None:
             x_start = self.tracker.vertices_of(start)
@@ -537,7 +535,6 @@ class SequenceTracker:
             moved = Motions(r @ start.rotations, np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
             # kept only where it fits the data better, as the prediction is: merged patches can
             # drag a limb with the torso (tiny smoke dancer: 3.4 cm with this test, 8.6 cm without)
-            tree = cKDTree(points)
             if self._distance_score(moved, tree, points) < self._distance_score(start, tree, points):
                 start = moved
         return self.tracker.track_frame(points, normals, start, sigma0=sigma0, anchors=anchors)
@@ -573,7 +570,7 @@ class SequenceTracker:
         rec: dict = {"start": first}
 
         def attempt(start: Motions, sigma0=None, coarse=False):
-            res = self._em(points, normals, start, sigma0, anchors, coarse)
+            res = self._em(points, normals, tree, start, sigma0, anchors, coarse)
             return res, (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
 
         res, quality = attempt(starts[first])
