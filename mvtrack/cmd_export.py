@@ -59,39 +59,48 @@ def add_parser(subparsers, parents):
 
 
 def run(args) -> int:
+    export_run(args.run, args.format, out=args.out, scene=args.scene, frames=args.frames,
+               colour=not args.no_colour, quiet=args.quiet)
+    return 0
+
+
+def export_run(run, formats, *, out=None, scene=None, frames: str | None = None, colour: bool = True,
+               quiet: bool = False) -> list[Path]:
+    """Export a run's tracked sequence in ``formats`` (of ``FORMATS``) into ``out`` (default
+    ``RUN/export``); what ``mvtrack export`` and ``mvtrack run --export`` do. Returns the paths written."""
     from mvtrack.eval.io import resolve_scene
     from mvtrack.recon.scene import Scene
 
-    run_root = Path(args.run)
+    run_root = Path(run)
     if not run_root.is_dir():
         raise InputError(f"{run_root}: no such run directory")
-    if "usd" in args.format:
+    if "usd" in formats:
         try:
             import pxr  # noqa: F401
         except ModuleNotFoundError:
             raise InputError("--format usd needs the USD library: pip install 'mvtrack[usd]'") from None
-    seq = load_run_sequence(run_root, parse_frame_range(args.frames))
-    scene = Scene.open(resolve_scene(run_root, args.scene))
-    out = Path(args.out) if args.out else run_root / "export"
+    seq = load_run_sequence(run_root, parse_frame_range(frames))
+    scene = Scene.open(resolve_scene(run_root, scene))
+    out = Path(out) if out else run_root / "export"
     fps = float(scene.fps or 25.0)
-    colour = None
-    if not args.no_colour:
+    want_colour, colour = colour, None
+    if want_colour:
         bar = progress(total=len(seq.frames), desc="colour", unit="frame")
         colour = run_colour(run_root, seq, scene, bar=bar)
         bar.close()
     written = []
-    if "usd" in args.format:
+    if "usd" in formats:
         path = out / "sequence.usdc"
         write_usd(path, seq.vertices, seq.faces, frames=seq.frames, fps=fps, cameras=scene.cameras,
                   albedo=None if colour is None else srgb_to_linear(colour.albedo),
                   colours=None if colour is None else srgb_to_linear(colour.colours))
         written.append(path)
-    if "glb" in args.format:
+    if "glb" in formats:
         path = out / "sequence.glb"
         write_glb(path, seq.vertices, seq.faces, fps=fps,
                   colours=None if colour is None else srgb_to_linear(colour.albedo))
         written.append(path)
-    if "ply" in args.format:
+    if "ply" in formats:
         for i, t in enumerate(progress(seq.frames, desc="ply", unit="frame")):
             rgb = to_uint8(colour.colours[i]) if colour is not None else None
             path = out / "ply" / frame_name(int(t), ".ply")
@@ -106,11 +115,11 @@ def run(args) -> int:
             write_colour_ply(out / "albedo.ply", seq.vertices[0], seq.faces, to_uint8(colour.albedo))
             written.append(out / "albedo.ply")
     scene.close()
-    if not args.quiet:
+    if not quiet:
         n = len(seq.frames)
         print(f"export: {n} frames ({seq.frames[0]}-{seq.frames[-1]}), {seq.vertices.shape[1]} vertices, "
               f"{len(scene.cameras)} cameras, {fps:g} fps" + ("" if colour is None else
               f", colour seen for {100 * colour.seen.mean():.1f}% of vertex-frames"))
         for p in written:
             print(f"  {p}")
-    return 0
+    return written

@@ -77,6 +77,5 @@ def run(args) -> int:
     if not args.quiet:
         print(pipeline_summary(out))
     if args.export:
-        return cmd_export.run(argparse.Namespace(run=args.run, format=args.export, out=None, scene=args.scene,
-                                                 frames=None, no_colour=False, quiet=args.quiet))
+        cmd_export.export_run(args.run, args.export, scene=args.scene, quiet=args.quiet)
     return 0
