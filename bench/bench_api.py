@@ -11,6 +11,7 @@ Usage: ``python bench/bench_api.py [--frames 12] [--workdir DIR]``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import tempfile
 import time
@@ -59,7 +60,9 @@ def _track(hulls, frames, grid, rounded: bool):
         h = hulls[t]
         out[t] = tracker.step(None if h is None else h.points, None if h is None else h.point_normals,
                               frame=t, hull=mesh(t))
-    return out
+    # the meshes mvtrack run writes: the frames' results smoothed in time
+    final = tracker.smoothed(np.stack([out[t].vertices for t in frames]), [out[t].status for t in frames])
+    return {t: dataclasses.replace(out[t], vertices=v) for t, v in zip(frames, final)}
 
 
 def run(frames: int, workdir: Path) -> dict:

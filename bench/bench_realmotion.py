@@ -42,7 +42,8 @@ sys.path.insert(0, str(ROOT))
 
 VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine": ("coarse_to_fine",),
             "no_recovery": ("recovery",), "no_smooth_detail": ("smooth_detail",),
-            "em_only": ("prediction", "coarse_to_fine", "recovery", "smooth_detail")}
+            "no_temporal_smoothing": ("temporal_smoothing",),
+            "em_only": ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")}
 
 
 def cli(*args: str) -> None:
@@ -99,7 +100,8 @@ def track(frames, obs, hulls, bounds, ablate):
         o = st.step(p, n, frame=t, hull=hulls[t] if p is not None and len(p) else None)
         secs[t] = time.perf_counter() - t0
         out[t], em[t], recs[t] = o.vertices, st.tracker.vertices_of(o.motions), dict(o.record, status=o.status.value)
-    return ref, meta, np.stack([out[t] for t in frames]), np.stack([em[t] for t in frames]), \
+    final = st.smoothed(np.stack([out[t] for t in frames]), [recs[t]["status"] for t in frames])  # as the stage writes
+    return ref, meta, final, np.stack([em[t] for t in frames]), \
         [recs[t] for t in frames], np.array([secs[t] for t in frames])
 
 

@@ -9,12 +9,15 @@ writes, atomically:
 - ``track/state/NNNNNN.npz``: the frame's patch motions and statistics, and the tracker's
   ``SequenceState`` after it (``state_*`` arrays: what a resumed run starts the next frame from);
 - ``track/NNNNNN.ply``: the tracked mesh (same faces every frame), written last per frame:
-  its existence marks the frame complete;
+  its existence marks the frame complete; once every frame is done it is replaced by the
+  frame's final mesh, smoothed in time (``SequenceTracker.smoothed``: it needs the frames on
+  both sides), while ``state/NNNNNN.npz`` keeps the frame's own result;
 - with silhouette refinement on (``RefineConfig.enabled``): ``track/NNNNNN.ply`` is the refined
   mesh and ``track_em/NNNNNN.ply`` the EM mesh before refinement (so both can be evaluated);
   refinement reads the scene's cameras (``scene/calibration.json``, the scene path from
   run.json) and the run's silhouettes ``silhouettes/<camera>/NNNNNN.png``;
-- when every frame is done: ``sequence.npz``, ``sequence.pc2`` and ``sequence.glb``.
+- when every frame is done: the smoothed meshes, ``sequence.npz``, ``sequence.pc2`` and
+  ``sequence.glb`` (a run killed in that pass redoes it from the states).
 """
 
 from __future__ import annotations
@@ -228,8 +231,13 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
 
 def _write_sequence(layout: RunLayout, seqt: SequenceTracker, frames: list[int], ref: Reference, *,
                     fps: float) -> list[str]:
-    """The whole-sequence files, from the per-frame states (float64, exact on resume)."""
-    verts = np.stack([load_npz(layout.track_state(t))["vertices"] for t in frames])
+    """The final meshes and the whole-sequence files, from the per-frame states (float64,
+    exact on resume)."""
+    states = [load_npz(layout.track_state(t)) for t in frames]
+    verts = seqt.smoothed(np.stack([s["vertices"] for s in states]), [str(s["status"].item()) for s in states])
+    if seqt.sequence.temporal_smoothing > 0:
+        for t, v in zip(frames, verts):
+            write_mesh(layout.track_mesh(t), v, ref.faces)
     save_npz(layout.sequence_npz, vertices=verts.astype(np.float32), faces=ref.faces,
              patch_labels=seqt.tracker.patches.labels.astype(np.int64), frames=np.asarray(frames, dtype=np.int64))
     write_pc2(layout.sequence_pc2, verts, start_frame=float(frames[0]))

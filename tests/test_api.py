@@ -108,16 +108,19 @@ def test_check_sequence_tracker_equals_mvtrack_run(made):
     ref = Reference(ref.vertices.astype(np.float32).astype(np.float64), ref.faces)  # run/track/reference.ply
     grid = ns["grid"]
     tracker = SequenceTracker(ref, frames, start=info["frame"], bounds=(grid.volume_min, grid.volume_max))
-    statuses = {}
-    moved = []
+    statuses, own = {}, {}
     for t in tracker.order:
         h = hulls[t]
         out = tracker.step(None if h is None else h.points, None if h is None else h.point_normals,
                            frame=t, hull=stored(t))
+        statuses[t], own[t] = out.status.value, out.vertices
+    # what run/track/NNNNNN.ply holds: the frames' results smoothed in time
+    final = tracker.smoothed(np.stack([own[t] for t in frames]), [statuses[t] for t in frames])
+    moved = []
+    for t, out_v in zip(frames, final):
         v, f = read_mesh(lay.track_mesh(t))
         assert np.array_equal(f, ref.faces)
-        assert np.abs(v - out.vertices).max() < 1e-6, t  # metres (float32 PLY: ~1e-7 m rounding)
-        statuses[t] = out.status.value
-        moved.append(np.linalg.norm(out.vertices - ref.vertices, axis=1).max())
+        assert np.abs(v - out_v).max() < 1e-6, t  # metres (float32 PLY: ~1e-7 m rounding)
+        moved.append(np.linalg.norm(out_v - ref.vertices, axis=1).max())
     assert {f.frame: f.status for f in lay.record().frames("track")} == statuses  # run.json's
     assert max(moved) > 0.05  # metres: some vertex moved 5 cm from the reference pose

@@ -34,6 +34,7 @@ from mvtrack.track.detail import DetailConfig, SurfaceDetail
 from mvtrack.track.em import FrameResult, Tracker
 from mvtrack.track.mesh import Reference
 from mvtrack.track.refine import Rasterize, RefineConfig, SilhouetteCamera, refine_silhouettes
+from mvtrack.track.temporal import smooth_along_surface
 from scipy.spatial import cKDTree
 
 __all__ = ["FrameOutcome", "FrameStatus", "SequenceConfig", "SequenceState", "SequenceTracker",
@@ -59,11 +60,16 @@ class SequenceConfig:
     max_outlier_fraction : float
         A fit whose mean outlier posterior exceeds this is a failed fit whatever the recent
         frames did (the relative test of a hard frame is in ``SequenceTracker``).
+    temporal_smoothing : float
+        Standard deviation, in frames, of the Gaussian window of the local quadratic that
+        smooths the output vertices over time, along the surface, once the sequence is tracked
+        (``SequenceTracker.smoothed``, ``track.temporal``); 0 keeps each frame's own result.
     """
 
     reference: str = "frame0"
     reference_vertices: int = 5000
     max_outlier_fraction: float = 0.6
+    temporal_smoothing: float = 2.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.reference, str) or not self.reference:
@@ -72,6 +78,7 @@ class SequenceConfig:
                 or self.reference_vertices < 100:
             raise ValueError(f"reference_vertices: expected an integer >= 100, got {self.reference_vertices!r}")
         check_positive(self.max_outlier_fraction, "max_outlier_fraction")
+        check_positive(self.temporal_smoothing, "temporal_smoothing", allow_zero=True)
 
 
 class FrameStatus(str, enum.Enum):
@@ -188,7 +195,7 @@ _STALE = 2  # after this many held frames the window no longer tells what is nor
 _DETAIL_BLEND = 0.5  # weight of the new frame's surface detail against the carried one
 
 # ablation names for the benchmark (bench/bench_realmotion.py); not product options
-PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail")
+PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")
 
 
 def _opt(a: np.ndarray | None, shape: tuple) -> np.ndarray:
@@ -353,6 +360,9 @@ class SequenceTracker:
        the last good pose (``DIVERGED``). Every hard frame runs the recovery, so no frame
        starts from a held pose without one.
 
+    Once every frame is tracked, ``smoothed`` gives the sequence's output: the frames' vertices
+    smoothed in time (``SequenceConfig.temporal_smoothing``; the track stage writes these).
+
     Parameters
     ----------
     reference : Reference
@@ -492,6 +502,32 @@ class SequenceTracker:
         if frame == self.start:
             self.state.start = dataclasses.replace(self.state, start=None)
         return FrameOutcome(frame, status, vertices, motions, em_motions, res if ok else None, rec)
+
+    def smoothed(self, vertices: np.ndarray, statuses: Sequence[FrameStatus | str]) -> np.ndarray:
+        """The sequence's final output: every frame's ``FrameOutcome.vertices``, stacked in
+        frame order (``frames``, not ``order``), smoothed in time by
+        ``sequence.temporal_smoothing`` over the frames tracked ``ok``, along the surface only
+        (``track.temporal.smooth_along_surface``: each frame keeps its own fit to the
+        silhouettes); a held frame keeps the held pose and stays out of its neighbours' windows.
+
+        Parameters
+        ----------
+        vertices : (T, V, 3) float64
+            ``FrameOutcome.vertices`` of all T frames, in frame order.
+        statuses : sequence of T FrameStatus (or their values)
+            ``FrameOutcome.status`` of those frames.
+
+        Returns
+        -------
+        (T, V, 3) float64
+        """
+        if len(vertices) != len(self.frames) or len(statuses) != len(self.frames):
+            raise ValueError(f"vertices, statuses: expected {len(self.frames)} frames (the sequence's), "
+                             f"got {len(vertices)} and {len(statuses)}")
+        ok = np.array([FrameStatus(s) is FrameStatus.OK for s in statuses])
+        if "temporal_smoothing" in self.ablate:
+            return np.array(vertices, dtype=np.float64)
+        return smooth_along_surface(vertices, self.reference.faces, self.sequence.temporal_smoothing, valid=ok)
 
     # -- one frame's fit: start, coarse to fine, test, recovery ------------------------------
 

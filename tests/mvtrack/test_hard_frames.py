@@ -5,7 +5,7 @@ reference left unmoved (``tests/mvtrack/controls.py``)."""
 
 import numpy as np
 from mvtrack.eval.io import flagged_frames
-from mvtrack.recon.fileio import write_png
+from mvtrack.recon.fileio import load_npz, write_png
 from mvtrack.recon.layout import SceneLayout
 from mvtrack.recon.meshio import read_mesh
 
@@ -30,10 +30,11 @@ def test_empty_silhouettes_are_flagged_not_fatal(tmp_path):
     assert rec[o]["status"] == "done" and rec[o]["empty_silhouettes"] == ["cam01"]
     assert all(trk[f"{t:06d}"]["status"] == "ok" for t in range(ONE_LOST, N_FRAMES))
     # the last good pose is held through the empty frame: that of the frame tracked just before
-    # it (tracking runs forward from the reference frame, then backward)
+    # it (tracking runs forward from the reference frame, then backward): its own result, from
+    # its state (its mesh is then smoothed in time with its neighbours; the held frame is not)
     start = out["track"]["reference"]["frame"]
     before = GONE - 1 if start < GONE else GONE + 1
-    v_before, _ = read_mesh(tmp_path / "run" / "track" / f"{before:06d}.ply")
+    v_before = load_npz(tmp_path / "run" / "track" / "state" / f"{before:06d}.npz")["vertices"]
     v_gone, _ = read_mesh(tmp_path / "run" / "track" / f"{GONE:06d}.ply")
     assert np.abs(v_gone - v_before).max() < 1e-6
     flags = {(r["frame"], r["status"]) for r in flagged_frames(tmp_path / "run")}

@@ -42,6 +42,13 @@ SEQ = SequenceConfig(reference_vertices=5000)
 TRACK = TrackConfig(max_iters=15)
 
 
+def _own_vertices(lay: RunLayout, t: int) -> np.ndarray:
+    """Frame t's own result (before the temporal smoothing), from its saved state."""
+    from mvtrack.recon.fileio import load_npz
+
+    return load_npz(lay.track_state(t))["vertices"]
+
+
 def test_frame_without_observations_holds_pose_and_recovers(tmp_path):
     verts, faces = _sphere_sequence()
     lay = _write_recon(tmp_path, verts, faces, skip=(3,))
@@ -53,9 +60,11 @@ def test_frame_without_observations_holds_pose_and_recovers(tmp_path):
     out = run_track_stage(tmp_path, TRACK, SEQ)
     status = {k: r["status"] for k, r in out["frames"].items()}
     assert status["000003"] == "no_data" and all(s == "ok" for k, s in status.items() if k != "000003")
-    v2, _ = read_mesh(lay.track_mesh(2))
+    v2 = _own_vertices(lay, 2)
     v3, _ = read_mesh(lay.track_mesh(3))
-    assert np.abs(v3 - v2).max() < 1e-6  # held the last good pose (float32 PLY)
+    # held the last good pose (frame 2's own result: its mesh is then smoothed with its
+    # neighbours, the held frame is not; float32 PLY)
+    assert np.abs(v3 - v2).max() < 1e-6
     # and recovers: frame 5 follows the data again (sphere centre within 5 mm of the truth)
     v5, _ = read_mesh(lay.track_mesh(5))
     assert np.linalg.norm(v5.mean(0) - verts[5].mean(0)) < 5e-3
@@ -67,7 +76,7 @@ def test_diverging_frame_is_flagged_and_the_last_good_pose_kept(tmp_path):
     out = run_track_stage(tmp_path, TRACK, SEQ)
     rec = out["frames"]["000002"]
     assert rec["status"] == "diverged" and "outlier fraction" in rec["reason"]
-    v1, _ = read_mesh(lay.track_mesh(1))
+    v1 = _own_vertices(lay, 1)
     v2, _ = read_mesh(lay.track_mesh(2))
     assert np.abs(v2 - v1).max() < 1e-6
     v5, _ = read_mesh(lay.track_mesh(5))
@@ -205,6 +214,7 @@ def test_a_resumed_run_writes_what_a_run_through_writes(tmp_path):
 def test_sequence_tracker_on_arrays_reproduces_the_stage(tmp_path):
     """The stage is load -> SequenceTracker.step -> save: the same tracker fed the same arrays
     from Python gives the very vertices and statuses the stage wrote (float32 PLY: 1e-6 m)."""
+    from mvtrack.recon.fileio import load_npz
     from mvtrack.recon.meshio import read_points
     from mvtrack.track import SequenceTracker
     from mvtrack.track.mesh import Reference
@@ -214,9 +224,16 @@ def test_sequence_tracker_on_arrays_reproduces_the_stage(tmp_path):
     out = run_track_stage(tmp_path, TRACK, SEQ)
     ref = Reference(*read_mesh(lay.track_dir / "reference.ply"))
     st = SequenceTracker(ref, range(5), track=TRACK, sequence=SEQ)
+    own, statuses = {}, {}
     for t in st.order:
         p, n = read_points(lay.recon_points(t))
         o = st.step(p, n, frame=t, hull=read_mesh(lay.recon_mesh(t)))
         assert o.status.value == out["frames"][f"{t:06d}"]["status"]
+        assert np.abs(o.vertices - load_npz(lay.track_state(t))["vertices"]).max() < 1e-12  # the frame's own
+        own[t], statuses[t] = o.vertices, o.status
+    # the meshes: smoothed in time
+    final = st.smoothed(np.stack([own[t] for t in range(5)]), [statuses[t] for t in range(5)])
+    assert SEQ.temporal_smoothing > 0 and np.abs(final - np.stack([own[t] for t in range(5)])).max() > 1e-4
+    for t in range(5):
         v, _ = read_mesh(lay.track_mesh(t))
-        assert np.abs(o.vertices - v).max() < 1e-6
+        assert np.abs(final[t] - v).max() < 1e-6

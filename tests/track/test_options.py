@@ -157,7 +157,8 @@ def test_every_sequence_option_is_listed():
     assert sorted(SEQUENCE_CHANGES) == sorted(_all_fields(SequenceConfig))
 
 
-SEQUENCE_CHANGES = {"reference": "auto", "reference_vertices": 300, "max_outlier_fraction": 1e-4}
+SEQUENCE_CHANGES = {"reference": "auto", "reference_vertices": 300, "max_outlier_fraction": 1e-4,
+                    "temporal_smoothing": 0.0}
 
 
 def _hull_sequence(n=5):
@@ -182,7 +183,8 @@ def test_sequence_option_changes_the_output(name):
         st = SequenceTracker(ref, range(len(frames)), start=meta["frame"], sequence=cfg,
                              track=TrackConfig(max_iters=10), detail=DetailConfig(enabled=False))
         outs = {t: st.step(*obs[t], frame=t) for t in st.order}
-        return [outs[t].vertices for t in sorted(outs)]
+        return list(st.smoothed(np.stack([outs[t].vertices for t in sorted(outs)]),
+                                [outs[t].status for t in sorted(outs)]))
 
     base = run(SequenceConfig(reference_vertices=600))
     other = run(SequenceConfig(**{"reference_vertices": 600, name: SEQUENCE_CHANGES[name]}))

@@ -172,7 +172,7 @@ def test_track_stage_refines_keeps_the_em_meshes_and_eval_reads_both(tmp_path):
     """The pipeline wiring: ``[refine] enabled`` in the track stage writes the refined meshes to
     track/, the EM meshes to track_em/, per-frame before/after statistics, and seeds the next
     frame with the refined motions (4 cameras 160x120, 3 frames: the smoke test's scene; the
-    surface detail off, so track/ holds the refinement's own result)."""
+    surface detail and the temporal smoothing off, so track/ holds the refinement's own result)."""
     import dataclasses
 
     from mvtrack.eval.io import mesh_dir, mesh_frames
@@ -188,7 +188,8 @@ def test_track_stage_refines_keeps_the_em_meshes_and_eval_reads_both(tmp_path):
     write_tiny_scene(tmp_path / "scene", n_frames=3)
     cfg = tiny_config()
     cfg = dataclasses.replace(cfg, refine=dataclasses.replace(cfg.refine, enabled=True),
-                              detail=dataclasses.replace(cfg.detail, enabled=False))
+                              detail=dataclasses.replace(cfg.detail, enabled=False),
+                              sequence=dataclasses.replace(cfg.sequence, temporal_smoothing=0.0))
     out = run_pipeline(tmp_path / "scene", tmp_path / "run", cfg, workers=1, stages=("recon", "track"))
     frames = out["track"]["frames"]
     lay = RunLayout(tmp_path / "run")

@@ -1,0 +1,105 @@
+"""Temporal smoothing of a tracked sequence's output vertices (offline, both directions).
+
+Each frame's EM settles in its own frame's hull, whose voxels and phantom volume change from
+frame to frame: the fitted surface hops by a few millimetres, and the per-frame surface detail
+adds its own hop. Summed over a sequence this is jitter (mean |second difference| of the output
+vertices) several times the truth's on slow sequences (the dancer: 3.7x with the EM alone).
+Offline, both directions are known: a local quadratic fitted to each window of frames by
+Gaussian-weighted least squares (a Savitzky-Golay filter) removes the hops without the lag of a
+causal filter, and keeps accelerations that a plain weighted mean (or a local line) cuts at
+fast turns and at the ends of the sequence. Measured trade (docs/tracking.md, "Temporal
+smoothing"): sigma = 2 frames takes the jitter from 3.65x to 1.25x the truth's on the dancer and
+from 1.74x to 1.00x on the crane, mean vertex error within 0.01 point of height, while the same
+filter moves the true trajectories by 0.3 mm (dancer) and 2.3 mm (crane) on average.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from mvtrack.checks import check_array, check_positive
+from mvtrack.geometry import vertex_normals
+
+__all__ = ["smooth_along_surface", "smooth_in_time"]
+
+_TRUNCATE = 3.0  # the window reaches this many sigmas on each side
+_ORDER = 2  # the local polynomial: a quadratic keeps accelerations (a line cut the crane's turns)
+
+
+def smooth_in_time(vertices: np.ndarray, sigma: float, *, valid: np.ndarray | None = None) -> np.ndarray:
+    """Every vertex's trajectory smoothed over neighbouring frames: at each frame, the value at
+    that frame of the quadratic fitted to the window by Gaussian-weighted least squares
+    (a Savitzky-Golay filter with Gaussian weights).
+
+    Parameters
+    ----------
+    vertices : (T, V, 3) float64
+        The output vertices of consecutive frames, in frame order (fixed topology).
+    sigma : float
+        The Gaussian's standard deviation in frames; 0 returns a copy. The window is cut at
+        3 sigma; where it meets the first or last frame it holds the frames that exist (not
+        padded). A motion of constant acceleration passes unchanged, at the ends too.
+    valid : (T,) bool, optional
+        The frames that hold a tracked result (default: all). The others (a held pose) are
+        returned as they are and left out of every window. A window with fewer than three
+        valid frames fits a line (two) or takes the one frame it has.
+
+    Returns
+    -------
+    (T, V, 3) float64
+    """
+    x = check_array(vertices, "vertices", shape=(None, None, 3))
+    check_positive(sigma, "sigma", allow_zero=True)
+    valid = np.ones(len(x), bool) if valid is None else check_array(valid, "valid", shape=(len(x),), dtype=bool)
+    if sigma == 0 or len(x) < 2:
+        return x.copy()
+    reach = max(1, int(np.ceil(_TRUNCATE * sigma)))
+    n = len(x)
+    out = x.copy()
+    for t in np.nonzero(valid)[0]:
+        s = np.arange(max(0, t - reach), min(n, t + reach + 1))
+        s = s[valid[s]]
+        d = (s - t).astype(np.float64)
+        w = np.exp(-0.5 * (d / sigma) ** 2)
+        k = min(_ORDER, len(s) - 1) + 1
+        basis = d[None, :] ** np.arange(k)[:, None]  # (k, n_s): 1, d, d^2
+        normal = (basis * w) @ basis.T
+        # the fit's value at d = 0 is a fixed weighting of the window's frames
+        weights = np.linalg.solve(normal, np.eye(k)[0]) @ (basis * w)
+        out[t] = np.tensordot(weights, x[s], axes=1)
+    return out
+
+
+def smooth_along_surface(vertices: np.ndarray, faces: np.ndarray, sigma: float, *,
+                         valid: np.ndarray | None = None) -> np.ndarray:
+    """``smooth_in_time``, keeping of each vertex's change only its part along the surface.
+
+    The normal part of a vertex's position is what the silhouettes (through the hull and the
+    surface detail) fix frame by frame, the tangential part is what the hulls cannot see
+    (sliding) and where the frame-to-frame noise is free to wander. Each frame's change
+    (smoothed minus own) loses its component along that frame's vertex normal, so the output
+    stays on the frame's own surface to first order. Measured on the crane (90 frames, output
+    with the surface detail; docs/tracking.md): jitter 1.74x -> 1.20x the truth's, median
+    silhouette error 2.12% -> 2.14%, where smoothing all three components gives 1.00x and 2.87%.
+
+    Parameters
+    ----------
+    vertices : (T, V, 3) float64
+    faces : (F, 3) int64
+        The fixed topology (for the vertex normals).
+    sigma : float
+        As ``smooth_in_time``.
+    valid : (T,) bool, optional
+        As ``smooth_in_time``.
+
+    Returns
+    -------
+    (T, V, 3) float64
+    """
+    x = check_array(vertices, "vertices", shape=(None, None, 3))
+    smooth = smooth_in_time(x, sigma, valid=valid)
+    out = smooth.copy()
+    for t in range(len(x)):
+        normals = vertex_normals(x[t], faces)
+        change = smooth[t] - x[t]
+        out[t] = x[t] + change - np.einsum("vc,vc->v", change, normals)[:, None] * normals
+    return out
