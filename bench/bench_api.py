@@ -43,7 +43,7 @@ def _since(t):
     return {"wall_s": round(time.perf_counter() - t[0], 2), "cpu_s": round(time.process_time() - t[1], 2)}
 
 
-def _track(hulls, frames, grid, rounded: bool):
+def _track(hulls, frames, grid, rounded: bool, fps: float):
     def as_stored(v):
         return v.astype(np.float32).astype(np.float64) if rounded else v
 
@@ -61,7 +61,8 @@ def _track(hulls, frames, grid, rounded: bool):
         out[t] = tracker.step(None if h is None else h.points, None if h is None else h.point_normals,
                               frame=t, hull=mesh(t))
     # the meshes mvtrack run writes: the frames' results smoothed in time
-    final = tracker.smoothed(np.stack([out[t].vertices for t in frames]), [out[t].status for t in frames])
+    final = tracker.smoothed(np.stack([out[t].vertices for t in frames]), [out[t].status for t in frames],
+                             fps=fps)
     return {t: dataclasses.replace(out[t], vertices=v) for t, v in zip(frames, final)}
 
 
@@ -86,10 +87,11 @@ def run(frames: int, workdir: Path) -> dict:
             hulls[k] = reconstruct([segment.mask(c.name, k) for c in scene.cameras], frame=k).hull
         except EmptyResultError:
             hulls[k] = None
+    fps = scene.fps or 25.0
     scene.close()
-    outcomes = _track(hulls, order, grid, rounded=True)
+    outcomes = _track(hulls, order, grid, rounded=True, fps=fps)
     api = _since(t)
-    raw = _track(hulls, order, grid, rounded=False)
+    raw = _track(hulls, order, grid, rounded=False, fps=fps)
 
     lay = RunLayout(run_dir)
     cli_v = {k: read_mesh(lay.track_mesh(k))[0] for k in order}

@@ -84,7 +84,7 @@ def load_run(scene: Path, run: Path):
     return frames, obs, hulls, truth, truth_faces, bounds
 
 
-def track(frames, obs, hulls, bounds, ablate):
+def track(frames, obs, hulls, bounds, ablate, fps=25.0):
     from mvtrack.track import SequenceTracker, build_reference
 
     from mvtrack.config import load_config
@@ -100,7 +100,8 @@ def track(frames, obs, hulls, bounds, ablate):
         o = st.step(p, n, frame=t, hull=hulls[t] if p is not None and len(p) else None)
         secs[t] = time.perf_counter() - t0
         out[t], em[t], recs[t] = o.vertices, st.tracker.vertices_of(o.motions), dict(o.record, status=o.status.value)
-    final = st.smoothed(np.stack([out[t] for t in frames]), [recs[t]["status"] for t in frames])  # as the stage writes
+    final = st.smoothed(np.stack([out[t] for t in frames]), [recs[t]["status"] for t in frames],
+                        fps=fps)  # as the stage writes
     return ref, meta, final, np.stack([em[t] for t in frames]), \
         [recs[t] for t in frames], np.array([secs[t] for t in frames])
 
@@ -157,7 +158,8 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     scene, run = Path(scene), Path(run)
     frames, obs, hulls, truth, truth_faces, bounds = load_run(scene, run)
     c0 = time.process_time()
-    ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name])
+    fps = float(json.loads((scene / "scene.json").read_text()).get("fps") or 25.0)
+    ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps)
     cpu = (time.process_time() - c0) / len(frames)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces)
     (Path(work) / f"{run.name}_{name}_records.json").write_text(json.dumps(recs, default=str))

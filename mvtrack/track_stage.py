@@ -146,7 +146,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     progress : callable, optional
         ``progress(iterable, total=, desc=)`` returning a tqdm-like bar (``set_postfix`` used).
     fps : float, optional
-        Playback rate of ``sequence.glb`` (default 25).
+        The sequence's frame rate: the temporal smoothing's (``SequenceConfig``, in seconds)
+        and ``sequence.glb``'s playback rate (default: the scene's scene.json, else 25).
     bounds : ((3,), (3,)) float64, optional
         The scene's box (metres, world), support of the EM's uniform outlier component; by
         default each frame's observations' box.
@@ -222,11 +223,25 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                         rec.get("reason", "no observations"))
         if hasattr(bar, "set_postfix") and "sigma" in rec:
             bar.set_postfix(sigma=f"{1000 * rec['sigma']:.1f}mm", iters=rec["iterations"], status=rec["status"])
-    outputs = _write_sequence(layout, seqt, frames, ref, fps=fps or 25.0)
+    outputs = _write_sequence(layout, seqt, frames, ref, fps=fps or _scene_fps(layout))
     records = dict(sorted(records.items()))
     return {"frames": records, "outputs": outputs,
             "reference": {"vertices": len(ref.vertices), "faces": len(ref.faces),
                           "patches": seqt.tracker.n_patches, "mean_edge_m": seqt.tracker.mean_edge, **ref_meta}}
+
+
+def _scene_fps(layout: RunLayout) -> float:
+    """The run's scene's frame rate (scene.json), 25 when it says none."""
+    from mvtrack.eval.io import resolve_scene
+
+    try:
+        meta = read_json(SceneLayout(resolve_scene(layout.root, None)).scene_json)
+    except (InputError, OSError, ValueError):
+        return _DEFAULT_FPS
+    return float(meta.get("fps") or _DEFAULT_FPS)
+
+
+_DEFAULT_FPS = 25.0
 
 
 def _write_sequence(layout: RunLayout, seqt: SequenceTracker, frames: list[int], ref: Reference, *,
@@ -234,7 +249,8 @@ def _write_sequence(layout: RunLayout, seqt: SequenceTracker, frames: list[int],
     """The final meshes and the whole-sequence files, from the per-frame states (float64,
     exact on resume)."""
     states = [load_npz(layout.track_state(t)) for t in frames]
-    verts = seqt.smoothed(np.stack([s["vertices"] for s in states]), [str(s["status"].item()) for s in states])
+    verts = seqt.smoothed(np.stack([s["vertices"] for s in states]), [str(s["status"].item()) for s in states],
+                          fps=fps)
     if seqt.sequence.temporal_smoothing > 0:
         for t, v in zip(frames, verts):
             write_mesh(layout.track_mesh(t), v, ref.faces)

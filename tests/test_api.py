@@ -115,7 +115,8 @@ def test_check_sequence_tracker_equals_mvtrack_run(made):
                            frame=t, hull=stored(t))
         statuses[t], own[t] = out.status.value, out.vertices
     # what run/track/NNNNNN.ply holds: the frames' results smoothed in time
-    final = tracker.smoothed(np.stack([own[t] for t in frames]), [statuses[t] for t in frames])
+    final = tracker.smoothed(np.stack([own[t] for t in frames]), [statuses[t] for t in frames],
+                             fps=ns["scene"].fps)
     moved = []
     for t, out_v in zip(frames, final):
         v, f = read_mesh(lay.track_mesh(t))

@@ -61,15 +61,18 @@ class SequenceConfig:
         A fit whose mean outlier posterior exceeds this is a failed fit whatever the recent
         frames did (the relative test of a hard frame is in ``SequenceTracker``).
     temporal_smoothing : float
-        Standard deviation, in frames, of the Gaussian window of the local quadratic that
-        smooths the output vertices over time, along the surface, once the sequence is tracked
-        (``SequenceTracker.smoothed``, ``track.temporal``); 0 keeps each frame's own result.
+        Standard deviation, in seconds, of the Gaussian window of the local quadratic that
+        smooths the output vertices over time once the sequence is tracked: along the surface
+        (half of it along the normals; ``SequenceTracker.smoothed``, ``track.temporal``).
+        0.08 s is 2 frames at 25 fps; seconds, not frames, because the motion a window may
+        average over is a matter of time (at 12.5 fps 2 frames cut the arms' swing). 0 keeps
+        each frame's own result.
     """
 
     reference: str = "frame0"
     reference_vertices: int = 5000
     max_outlier_fraction: float = 0.6
-    temporal_smoothing: float = 2.0
+    temporal_smoothing: float = 0.08
 
     def __post_init__(self) -> None:
         if not isinstance(self.reference, str) or not self.reference:
@@ -193,6 +196,8 @@ _COARSE_SIGMA0 = 2.0  # its sigma0 in multiples of the fine sigma0 (a reach of 8
 _RECOVERY_SIGMA0 = 2.5  # the "larger sigma0" attempt, in multiples of sigma0
 _STALE = 2  # after this many held frames the window no longer tells what is normal
 _DETAIL_BLEND = 0.5  # weight of the new frame's surface detail against the carried one
+_NORMAL_SMOOTHING = 0.5  # the temporal smoothing's sigma along the normals, in multiples of the
+# tangential one: the silhouettes fix the normal part frame by frame (bench/bench_temporal.py)
 
 # ablation names for the benchmark (bench/bench_realmotion.py); not product options
 PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")
@@ -503,12 +508,13 @@ class SequenceTracker:
             self.state.start = dataclasses.replace(self.state, start=None)
         return FrameOutcome(frame, status, vertices, motions, em_motions, res if ok else None, rec)
 
-    def smoothed(self, vertices: np.ndarray, statuses: Sequence[FrameStatus | str]) -> np.ndarray:
+    def smoothed(self, vertices: np.ndarray, statuses: Sequence[FrameStatus | str], *, fps: float) -> np.ndarray:
         """The sequence's final output: every frame's ``FrameOutcome.vertices``, stacked in
         frame order (``frames``, not ``order``), smoothed in time by
-        ``sequence.temporal_smoothing`` over the frames tracked ``ok``, along the surface only
-        (``track.temporal.smooth_along_surface``: each frame keeps its own fit to the
-        silhouettes); a held frame keeps the held pose and stays out of its neighbours' windows.
+        ``sequence.temporal_smoothing`` over the frames tracked ``ok``, along the surface, and with
+        half that sigma along the normals (``track.temporal.smooth_along_surface``: the
+        silhouettes fix the normal part frame by frame); a held frame keeps the held pose and
+        stays out of its neighbours' windows.
 
         Parameters
         ----------
@@ -516,6 +522,8 @@ class SequenceTracker:
             ``FrameOutcome.vertices`` of all T frames, in frame order.
         statuses : sequence of T FrameStatus (or their values)
             ``FrameOutcome.status`` of those frames.
+        fps : float
+            The sequence's frame rate (``temporal_smoothing`` is in seconds).
 
         Returns
         -------
@@ -527,7 +535,10 @@ class SequenceTracker:
         ok = np.array([FrameStatus(s) is FrameStatus.OK for s in statuses])
         if "temporal_smoothing" in self.ablate:
             return np.array(vertices, dtype=np.float64)
-        return smooth_along_surface(vertices, self.reference.faces, self.sequence.temporal_smoothing, valid=ok)
+        check_positive(fps, "fps")
+        sigma = self.sequence.temporal_smoothing * fps  # frames
+        return smooth_along_surface(vertices, self.reference.faces, sigma, normal_sigma=_NORMAL_SMOOTHING * sigma,
+                                    valid=ok)
 
     # -- one frame's fit: start, coarse to fine, test, recovery ------------------------------
 

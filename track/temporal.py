@@ -69,17 +69,18 @@ def smooth_in_time(vertices: np.ndarray, sigma: float, *, valid: np.ndarray | No
     return out
 
 
-def smooth_along_surface(vertices: np.ndarray, faces: np.ndarray, sigma: float, *,
+def smooth_along_surface(vertices: np.ndarray, faces: np.ndarray, sigma: float, *, normal_sigma: float = 0.0,
                          valid: np.ndarray | None = None) -> np.ndarray:
-    """``smooth_in_time``, keeping of each vertex's change only its part along the surface.
+    """``smooth_in_time`` with the change along each frame's surface and the change along its
+    normals smoothed apart: ``sigma`` for the first, the smaller ``normal_sigma`` for the second.
 
     The normal part of a vertex's position is what the silhouettes (through the hull and the
-    surface detail) fix frame by frame, the tangential part is what the hulls cannot see
-    (sliding) and where the frame-to-frame noise is free to wander. Each frame's change
-    (smoothed minus own) loses its component along that frame's vertex normal, so the output
-    stays on the frame's own surface to first order. Measured on the crane (90 frames, output
-    with the surface detail; docs/tracking.md): jitter 1.74x -> 1.20x the truth's, median
-    silhouette error 2.12% -> 2.14%, where smoothing all three components gives 1.00x and 2.87%.
+    surface detail) fix frame by frame; the tangential part is what the hulls cannot see
+    (sliding), where the frame-to-frame noise wanders freely. Each frame's change (smoothed
+    minus own) is split along that frame's vertex normals. Measured (``bench/bench_temporal.py``,
+    docs/tracking.md "Temporal smoothing"): on the crane, smoothing all three components with
+    sigma 2 takes the jitter from 1.70x to 0.98x the truth's but the median silhouette error from
+    2.23% to 3.14%; sigma 2 along the surface and 1 along the normals gives 1.06x and 2.34%.
 
     Parameters
     ----------
@@ -87,7 +88,9 @@ def smooth_along_surface(vertices: np.ndarray, faces: np.ndarray, sigma: float, 
     faces : (F, 3) int64
         The fixed topology (for the vertex normals).
     sigma : float
-        As ``smooth_in_time``.
+        Of the tangential part, in frames (as ``smooth_in_time``).
+    normal_sigma : float
+        Of the normal part, in frames; 0 keeps every frame's own normal offset.
     valid : (T,) bool, optional
         As ``smooth_in_time``.
 
@@ -96,10 +99,12 @@ def smooth_along_surface(vertices: np.ndarray, faces: np.ndarray, sigma: float, 
     (T, V, 3) float64
     """
     x = check_array(vertices, "vertices", shape=(None, None, 3))
-    smooth = smooth_in_time(x, sigma, valid=valid)
-    out = smooth.copy()
+    check_positive(normal_sigma, "normal_sigma", allow_zero=True)
+    along = smooth_in_time(x, sigma, valid=valid)
+    across = smooth_in_time(x, normal_sigma, valid=valid)
+    out = along.copy()
     for t in range(len(x)):
         normals = vertex_normals(x[t], faces)
-        change = smooth[t] - x[t]
-        out[t] = x[t] + change - np.einsum("vc,vc->v", change, normals)[:, None] * normals
+        normal_part = np.einsum("vc,vc->v", across[t] - along[t], normals)
+        out[t] = along[t] + normal_part[:, None] * normals
     return out

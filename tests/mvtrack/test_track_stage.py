@@ -232,7 +232,7 @@ def test_sequence_tracker_on_arrays_reproduces_the_stage(tmp_path):
         assert np.abs(o.vertices - load_npz(lay.track_state(t))["vertices"]).max() < 1e-12  # the frame's own
         own[t], statuses[t] = o.vertices, o.status
     # the meshes: smoothed in time
-    final = st.smoothed(np.stack([own[t] for t in range(5)]), [statuses[t] for t in range(5)])
+    final = st.smoothed(np.stack([own[t] for t in range(5)]), [statuses[t] for t in range(5)], fps=25.0)  # no scene: 25
     assert SEQ.temporal_smoothing > 0 and np.abs(final - np.stack([own[t] for t in range(5)])).max() > 1e-4
     for t in range(5):
         v, _ = read_mesh(lay.track_mesh(t))

@@ -184,7 +184,7 @@ def test_sequence_option_changes_the_output(name):
                              track=TrackConfig(max_iters=10), detail=DetailConfig(enabled=False))
         outs = {t: st.step(*obs[t], frame=t) for t in st.order}
         return list(st.smoothed(np.stack([outs[t].vertices for t in sorted(outs)]),
-                                [outs[t].status for t in sorted(outs)]))
+                                [outs[t].status for t in sorted(outs)], fps=25.0))
 
     base = run(SequenceConfig(reference_vertices=600))
     other = run(SequenceConfig(**{"reference_vertices": 600, name: SEQUENCE_CHANGES[name]}))

@@ -78,3 +78,8 @@ def test_along_the_surface_only_the_tangential_noise_goes():
     assert np.abs(out[..., 2] - x[..., 2]).max() < 1e-5  # metres: the normal part stays (to first order)
     inplane = np.abs(np.diff(out[..., :2], 2, axis=0)).mean()
     assert inplane < 0.25 * np.abs(np.diff(x[..., :2], 2, axis=0)).mean()
+    # with a normal sigma the normal hops (2 mm) are smoothed too, by their own window
+    x[:, :, 2] = rng.normal(0, 0.002, (30, len(v)))
+    keep, both = smooth_along_surface(x, faces, 2.0), smooth_along_surface(x, faces, 2.0, normal_sigma=1.0)
+    hop = lambda y: np.abs(np.diff(y[..., 2], 2, axis=0)).mean()  # noqa: E731
+    assert hop(both) < 0.5 * hop(keep)

@@ -1,0 +1,109 @@
+"""Temporal smoothing of the tracked output: which filter, on the frames' own results.
+
+Reads the unsmoothed output that ``bench_realmotion.py`` saved for its ``no_temporal_smoothing``
+variant (``--work``: ``<run>_no_temporal_smoothing.npz`` and its records), and scores filters
+of it against the truth and the run's silhouettes, no tracking re-run: the frames' own result
+(none), the shipped ``track.temporal.smooth_along_surface`` (a Gaussian-weighted local
+quadratic: sigma 2 frames for the change along each frame's surface, 1 frame for the change
+along its normals) and its alternatives: all three components alike (``smooth_in_time``),
+other sigmas, the normal part kept as each frame had it.
+
+Per filter: mean and worst-frame vertex error in % of height (frame-0 correspondence, as
+``bench_realmotion``), jitter over the truth's, median silhouette error over every
+``--every``-th frame and all cameras (|rendered XOR input| / |input|, input = the run's
+silhouettes); and how far the same filter moves the *true* trajectories (mm): what it would
+cut of real motion.
+
+Usage: ``python bench/bench_temporal.py SOURCE --frames N [--work DIR] [--every 2] [--out J]``
+(SOURCE and --frames as given to ``bench_realmotion.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+
+import bench_realmotion as br  # noqa: E402
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("source")
+    ap.add_argument("--frames", type=int, required=True)
+    ap.add_argument("--degrade", default="shadows=0.5")
+    ap.add_argument("--segmentation", default="given")
+    ap.add_argument("--work", default="/tmp/bench_realmotion")
+    ap.add_argument("--every", type=int, default=2, help="silhouette error on every k-th frame")
+    ap.add_argument("--out")
+    args = ap.parse_args()
+    from mvtrack.eval.geometry import jitter
+    from mvtrack.track import build_reference
+    from mvtrack.track.temporal import smooth_along_surface, smooth_in_time
+
+    from mvtrack.config import load_config
+
+    scene, run = br.prepare(args.source, Path(args.work), args.frames, args.degrade, args.segmentation)
+    frames, obs, hulls, truth, _, _ = br.load_run(scene, run)
+    saved = np.load(Path(args.work) / f"{run.name}_no_temporal_smoothing.npz")
+    recs = json.loads((Path(args.work) / f"{run.name}_no_temporal_smoothing_records.json").read_text())
+    raw, faces = np.asarray(saved["vertices"], dtype=np.float64), np.asarray(saved["faces"], dtype=np.int64)
+    valid = np.array([r["status"] == "ok" for r in recs])
+    cfg = load_config(preset="default")
+    ref, meta = build_reference(cfg.sequence, frames, hull=lambda t: hulls[t], points=lambda t: obs[t])
+    assert len(ref.vertices) == raw.shape[1], "the reference differs from the saved run's"
+    k0 = frames.index(meta["frame"])
+    _, index = cKDTree(truth[k0]).query(ref.vertices)
+    true = truth[:, index]
+    height = float(np.ptp(truth[k0][:, 2]))
+    sub = list(range(0, len(frames), args.every))
+    filters = {
+        "none (each frame's own result)": lambda x: x,
+        "along the surface, sigma 2": lambda x: smooth_along_surface(x, faces, 2.0, valid=valid),
+        "along the surface, sigma 1": lambda x: smooth_along_surface(x, faces, 1.0, valid=valid),
+        "along the surface, sigma 3": lambda x: smooth_along_surface(x, faces, 3.0, valid=valid),
+        "along sigma 2 + normal sigma 0.7": lambda x: smooth_along_surface(x, faces, 2.0, normal_sigma=0.7,
+                                                                            valid=valid),
+        "along sigma 2 + normal sigma 1 (default)": lambda x: smooth_along_surface(x, faces, 2.0, normal_sigma=1.0,
+                                                                                    valid=valid),
+        "along sigma 3 + normal sigma 1.5": lambda x: smooth_along_surface(x, faces, 3.0, normal_sigma=1.5,
+                                                                            valid=valid),
+        "all components, sigma 2": lambda x: smooth_in_time(x, 2.0, valid=valid),
+        "all components, sigma 1": lambda x: smooth_in_time(x, 1.0, valid=valid),
+    }
+    rows = []
+    for name, f in filters.items():
+        out = f(raw)
+        err = np.linalg.norm(out - true, axis=2).mean(axis=1)
+        j = jitter(out, truth, index)
+        sil = br.silhouette_errors(scene, run, [frames[i] for i in sub], out[sub], faces)
+        moved = np.linalg.norm(f(true) - true, axis=2).mean()
+        rows.append({"filter": name, "vertex_error_mean_pct_height": round(100 * float(err.mean()) / height, 3),
+                     "worst_frame_pct_height": round(100 * float(err.max()) / height, 3),
+                     "jitter_ratio_to_truth": round(float(j.tracked.mean() / j.truth.mean()), 3),
+                     "silhouette_error_median_pct": round(100 * float(np.nanmedian(sil)), 2),
+                     "truth_moved_mm": round(1000 * float(moved), 2)})
+        print(rows[-1], file=sys.stderr, flush=True)
+    result = {"source": args.source, "frames": args.frames, "degrade": args.degrade,
+              "segmentation": args.segmentation, "silhouettes_every": args.every,
+              "input": f"{run.name}_no_temporal_smoothing.npz (bench_realmotion)",
+              "code": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
+                                     capture_output=True, text=True).stdout.strip(),
+              "filters": rows}
+    text = json.dumps(result, indent=1)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
