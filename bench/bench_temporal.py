@@ -11,8 +11,8 @@ other sigmas, the normal part kept as each frame had it.
 Per filter: mean and worst-frame vertex error in % of height (frame-0 correspondence, as
 ``bench_realmotion``), jitter over the truth's, median silhouette error over every
 ``--every``-th frame and all cameras (|rendered XOR input| / |input|, input = the run's
-silhouettes); and how far the same filter moves the *true* trajectories (mm): what it would
-cut of real motion.
+silhouettes); how far the same filter moves the *true* trajectories (mm): what it would
+cut of real motion; its CPU seconds per frame.
 
 Usage: ``python bench/bench_temporal.py SOURCE --frames N [--work DIR] [--every 2] [--out J]``
 (SOURCE and --frames as given to ``bench_realmotion.py``).
@@ -24,6 +24,7 @@ import argparse
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -81,7 +82,9 @@ def main() -> int:
     }
     rows = []
     for name, f in filters.items():
+        c0 = time.process_time()
         out = f(raw)
+        cpu = (time.process_time() - c0) / len(raw)
         err = np.linalg.norm(out - true, axis=2).mean(axis=1)
         j = jitter(out, truth, index)
         sil = br.silhouette_errors(scene, run, [frames[i] for i in sub], out[sub], faces)
@@ -90,7 +93,7 @@ def main() -> int:
                      "worst_frame_pct_height": round(100 * float(err.max()) / height, 3),
                      "jitter_ratio_to_truth": round(float(j.tracked.mean() / j.truth.mean()), 3),
                      "silhouette_error_median_pct": round(100 * float(np.nanmedian(sil)), 2),
-                     "truth_moved_mm": round(1000 * float(moved), 2)})
+                     "truth_moved_mm": round(1000 * float(moved), 2), "cpu_s_per_frame": round(cpu, 4)})
         print(rows[-1], file=sys.stderr, flush=True)
     result = {"source": args.source, "frames": args.frames, "degrade": args.degrade,
               "segmentation": args.segmentation, "silhouettes_every": args.every,
