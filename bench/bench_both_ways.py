@@ -47,11 +47,12 @@ def main() -> int:
     ap.add_argument("--work", default="/tmp/bench_realmotion")
     ap.add_argument("--out")
     args = ap.parse_args()
-    from mvtrack.config import load_config
     from mvtrack.eval.geometry import jitter
     from mvtrack.track import SequenceTracker, build_reference
     from mvtrack.track.deform import Motions
     from mvtrack.track.sequence import SequenceState
+
+    from mvtrack.config import load_config
 
     scene, run = br.prepare(args.source, Path(args.work), args.frames, args.degrade, args.segmentation)
     frames, obs, hulls, truth, _, bounds = br.load_run(scene, run)
