@@ -11,7 +11,10 @@ so the passes are compared before anything is added on top):
 - ``fused_by_fit``: per frame and patch, the motion of the pass whose patch vertices lie closer
   to the frame's observations (mean distance truncated at sigma0 meanEdge, as the tracker's
   start choice);
-- ``average``: the mean of the two passes' vertices (a control: no fit used).
+- ``average``: the mean of the two passes' vertices (a control: no fit used);
+- ``forward_truth_reference``: the forward pass from the *truth's* frame-0 mesh decimated to the
+  same vertex count instead of frame 0's hull (a control: what the hulls as data allow a
+  perfect reference; error of a vertex against its own truth vertex).
 
 Per row: mean / worst-frame vertex error in % of height (frame-0 correspondence), first and last
 tenth, jitter over the truth's; and the CPU seconds of each pass per frame.
@@ -60,8 +63,8 @@ def main() -> int:
     detail = dataclasses.replace(cfg.detail, enabled=False)
     ref, meta = build_reference(cfg.sequence, frames, hull=lambda t: hulls[t], points=lambda t: obs[t])
 
-    def one_pass(start, state=None):
-        st = SequenceTracker(ref, frames, start=start, track=cfg.track, sequence=cfg.sequence,
+    def one_pass(start, state=None, reference=ref):
+        st = SequenceTracker(reference, frames, start=start, track=cfg.track, sequence=cfg.sequence,
                              refine=cfg.refine, detail=detail, bounds=bounds)
         if state is not None:
             st.state = state
@@ -69,7 +72,14 @@ def main() -> int:
         motions = {t: st.step(*obs[t], frame=t).motions for t in st.order}
         return st, motions, (time.process_time() - c0) / len(frames)
 
+    from mvtrack.recon.meshio import read_mesh
+    from mvtrack.track.reference import reference_from_mesh
+
     fst, fwd, cpu_f = one_pass(meta["frame"])
+    truth_faces = read_mesh(scene / "gt" / "meshes" / f"{frames[0]:06d}.ply")[1]
+    true_ref = reference_from_mesh(np.asarray(truth[0], dtype=np.float64), np.asarray(truth_faces, dtype=np.int64),
+                                   target_vertices=cfg.sequence.reference_vertices)
+    tst, tru, _ = one_pass(frames[0], reference=true_ref)
     last = fwd[frames[-1]]
     _, bwd, cpu_b = one_pass(frames[-1], SequenceState(last.rotations.copy(), last.centres.copy()))
     tr = fst.tracker
@@ -93,6 +103,9 @@ def main() -> int:
     height = float(np.ptp(truth[k0][:, 2]))
     pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
     q = max(1, len(frames) // 10)
+    _, true_index = cKDTree(truth[0]).query(true_ref.vertices)
+    v = np.stack([tst.tracker.vertices_of(tru[t]) for t in frames])
+    control = np.linalg.norm(v - truth[:, true_index], axis=2).mean(axis=1)
     result = {"source": args.source, "frames": args.frames, "degrade": args.degrade,
               "segmentation": args.segmentation, "what": "EM only (no surface detail, no temporal smoothing)",
               "code": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
@@ -108,6 +121,12 @@ def main() -> int:
                                "first_tenth_pct_height": pct(per_frame[:q].mean()),
                                "last_tenth_pct_height": pct(per_frame[-q:].mean()),
                                "jitter_ratio_to_truth": round(float(j.tracked.mean() / j.truth.mean()), 3)})
+    j = jitter(v, truth, true_index)
+    result["rows"].append({"pass": "forward_truth_reference", "vertex_error_mean_pct_height": pct(control.mean()),
+                           "worst_frame_pct_height": pct(control.max()),
+                           "first_tenth_pct_height": pct(control[:q].mean()),
+                           "last_tenth_pct_height": pct(control[-q:].mean()),
+                           "jitter_ratio_to_truth": round(float(j.tracked.mean() / j.truth.mean()), 3)})
     text = json.dumps(result, indent=1)
     if args.out:
         Path(args.out).write_text(text + "\n")
