@@ -36,6 +36,7 @@ from mvtrack.track.mesh import Reference
 from mvtrack.track.refine import Rasterize, RefineConfig, SilhouetteCamera, refine_silhouettes
 from mvtrack.track.temporal import smooth_along_surface
 from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_limits
 
 __all__ = ["FrameOutcome", "FrameStatus", "SequenceConfig", "SequenceState", "SequenceTracker",
            "Silhouettes", "build_reference", "tracking_order"]
@@ -460,6 +461,14 @@ class SequenceTracker:
         """
         if frame not in self.frames:
             raise ValueError(f"frame: {frame} is not one of the sequence's frames")
+        # One BLAS thread: the step's linear algebra is vectors of ~15k entries and 3x3 or 6x6
+        # blocks, where OpenBLAS's threads only spin (the track step took 1.76 CPU s per crane
+        # frame with them, 0.79 without, the same result to the bit: docs/tracking.md)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._step(points, normals, frame, hull, silhouettes, anchors)
+
+    def _step(self, points, normals, frame: int, hull: Mesh | None, silhouettes: Silhouettes | None,
+              anchors: Anchors | None) -> FrameOutcome:
         if frame == self._backward_from:  # the backward pass starts from the reference frame's pose
             self.state = dataclasses.replace(self.state.start, start=self.state.start)
         st = self.state
