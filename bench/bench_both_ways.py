@@ -104,8 +104,8 @@ def main() -> int:
     pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
     q = max(1, len(frames) // 10)
     _, true_index = cKDTree(truth[0]).query(true_ref.vertices)
-    v = np.stack([tst.tracker.vertices_of(tru[t]) for t in frames])
-    control = np.linalg.norm(v - truth[:, true_index], axis=2).mean(axis=1)
+    v_true = np.stack([tst.tracker.vertices_of(tru[t]) for t in frames])
+    control = np.linalg.norm(v_true - truth[:, true_index], axis=2).mean(axis=1)
     result = {"source": args.source, "frames": args.frames, "degrade": args.degrade,
               "segmentation": args.segmentation, "what": "EM only (no surface detail, no temporal smoothing)",
               "code": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
@@ -121,7 +121,7 @@ def main() -> int:
                                "first_tenth_pct_height": pct(per_frame[:q].mean()),
                                "last_tenth_pct_height": pct(per_frame[-q:].mean()),
                                "jitter_ratio_to_truth": round(float(j.tracked.mean() / j.truth.mean()), 3)})
-    j = jitter(v, truth, true_index)
+    j = jitter(v_true, truth, true_index)
     result["rows"].append({"pass": "forward_truth_reference", "vertex_error_mean_pct_height": pct(control.mean()),
                            "worst_frame_pct_height": pct(control.max()),
                            "first_tenth_pct_height": pct(control[:q].mean()),
