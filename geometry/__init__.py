@@ -8,7 +8,13 @@ sampling. Pure functions on arrays; shapes in the docstrings use the project's s
 
 from mvtrack.geometry.image import mask_signed_distance, sample_bilinear
 from mvtrack.geometry.mesh import face_areas, face_normals, mesh_edges, vertex_adjacency, vertex_normals
-from mvtrack.geometry.rigid import nearest_rotation, rigid_damping, rotations_from_axis_angle, skew
+from mvtrack.geometry.rigid import (
+    axis_angle_from_rotations,
+    nearest_rotation,
+    rigid_damping,
+    rotations_from_axis_angle,
+    skew,
+)
 
 __all__ = [
     "vertex_normals",
@@ -20,6 +26,7 @@ __all__ = [
     "sample_bilinear",
     "skew",
     "rotations_from_axis_angle",
+    "axis_angle_from_rotations",
     "nearest_rotation",
     "rigid_damping",
 ]

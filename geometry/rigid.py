@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["skew", "rotations_from_axis_angle", "nearest_rotation", "rigid_damping"]
+__all__ = ["skew", "rotations_from_axis_angle", "axis_angle_from_rotations", "nearest_rotation", "rigid_damping"]
 
 
 def skew(w: np.ndarray) -> np.ndarray:
@@ -47,6 +47,28 @@ def rotations_from_axis_angle(w: np.ndarray) -> np.ndarray:
     b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(theta)) / safe**2)
     k = skew(w)
     return np.eye(3)[None] + a[:, None, None] * k + b[:, None, None] * (k @ k)
+
+
+def axis_angle_from_rotations(r: np.ndarray) -> np.ndarray:
+    """The inverse of ``rotations_from_axis_angle`` for rotations of less than pi.
+
+    Parameters
+    ----------
+    r : (P, 3, 3) float64
+        Proper rotations (angles below pi: the axis of a half turn is not recovered).
+
+    Returns
+    -------
+    (P, 3) float64
+        Axis times angle (radians).
+    """
+    r = np.asarray(r, dtype=np.float64)
+    cos = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos)
+    v = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], axis=1)
+    s = np.sin(theta)
+    scale = np.where(s > 1e-8, theta / (2.0 * np.maximum(s, 1e-300)), 0.5)  # 0.5: the small-angle limit
+    return v * scale[:, None]
 
 
 def nearest_rotation(r: np.ndarray) -> np.ndarray:

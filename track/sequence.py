@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
-from mvtrack.geometry import nearest_rotation, rotations_from_axis_angle, vertex_normals
+from mvtrack.geometry import axis_angle_from_rotations, nearest_rotation, rotations_from_axis_angle, vertex_normals
 from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
@@ -315,16 +315,6 @@ def _stats(errors: np.ndarray) -> dict:
     return {"median": float(np.nanmedian(errors)), "max": float(np.nanmax(errors))}
 
 
-def _axis_angle(r: np.ndarray) -> np.ndarray:
-    """(P, 3) axis-angle vectors of (P, 3, 3) rotations of less than pi."""
-    cos = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
-    v = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], axis=1)
-    s = np.sin(theta)
-    scale = np.where(s > 1e-8, theta / (2.0 * np.maximum(s, 1e-300)), 0.5)
-    return v * scale[:, None]
-
-
 def _patch_fit(patches, x_from: np.ndarray, x_to: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per patch, the rigid motion (Kabsch) taking its vertices ``x_from`` to ``x_to``:
     (P, 3, 3) rotations and the (P, 3) means of both point sets."""
@@ -556,7 +546,7 @@ class SequenceTracker:
         if "prediction" in self.ablate or st.prev_rotations is None:
             return None
         ahead = _PREDICTION_DAMPING * (st.held_run + 1) / st.steps  # frames to extrapolate, damped
-        w = _axis_angle(st.rotations @ st.prev_rotations.transpose(0, 2, 1))
+        w = axis_angle_from_rotations(st.rotations @ st.prev_rotations.transpose(0, 2, 1))
         rot = rotations_from_axis_angle(ahead * w) @ st.rotations
         return Motions(rot, st.centres + ahead * (st.centres - st.prev_centres))
 

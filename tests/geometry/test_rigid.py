@@ -3,7 +3,7 @@ a drifted matrix and of a reflection, and the damping diagonal of a known point 
 
 import numpy as np
 import pytest
-from mvtrack.geometry import nearest_rotation, rigid_damping, rotations_from_axis_angle, skew
+from mvtrack.geometry import axis_angle_from_rotations, nearest_rotation, rigid_damping, rotations_from_axis_angle, skew
 from scipy.spatial.transform import Rotation
 
 
@@ -44,3 +44,15 @@ def test_rigid_damping_of_a_known_group():
     d = rigid_damping(offsets, labels, 2, scale=0.5)
     assert np.allclose(d[0], 0.5 * 4 * np.array([1, 1, 1, 1, 1, 1.0]))
     assert np.allclose(d[1], 0.5 * 2 * np.array([4, 4, 4, 1, 1, 1.0]))
+
+
+def test_axis_angle_from_rotations_inverts_rodrigues_below_a_half_turn():
+    # against scipy's Rotation (a second code path), including tiny and near-pi angles
+    rng = np.random.default_rng(5)
+    axes = rng.normal(size=(200, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0, 3.1, 197), [0.0, 1e-10, 3.14]])
+    w = axes * angles[:, None]
+    r = Rotation.from_rotvec(w).as_matrix()
+    assert np.allclose(axis_angle_from_rotations(r), w, atol=1e-6)  # radians: arccos near pi loses digits
+    assert np.allclose(axis_angle_from_rotations(rotations_from_axis_angle(w[:197])), w[:197], atol=1e-9)
