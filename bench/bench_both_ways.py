@@ -39,6 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
 import bench_realmotion as br  # noqa: E402
+from common import headline  # noqa: E402
 
 
 def main() -> int:
@@ -127,6 +128,18 @@ def main() -> int:
                            "first_tenth_pct_height": pct(control[:q].mean()),
                            "last_tenth_pct_height": pct(control[-q:].mean()),
                            "jitter_ratio_to_truth": round(float(j.tracked.mean() / j.truth.mean()), 3)})
+    by = {r["pass"]: r for r in result["rows"]}
+
+    def row(name, method):
+        return {"method": method, "value": by[name]["vertex_error_mean_pct_height"],
+                "last_tenth_pct_height": by[name]["last_tenth_pct_height"]}
+
+    result["headline"] = headline(
+        f"tracking both ways ({Path(args.source).stem}, {args.frames} frames, EM only)",
+        "mean vertex error, % of height",
+        [row("forward", "forward (shipped)"), row("fused_by_fit", "forward + backward fused by fit")],
+        [row("average", "mean of the two passes (control)"),
+         row("forward_truth_reference", "forward from the truth's frame-0 mesh (control)")])
     text = json.dumps(result, indent=1)
     if args.out:
         Path(args.out).write_text(text + "\n")

@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
 import bench_realmotion as br  # noqa: E402
+from common import headline  # noqa: E402
 
 
 def main() -> int:
@@ -101,6 +102,20 @@ def main() -> int:
               "code": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
                                      capture_output=True, text=True).stdout.strip(),
               "filters": rows}
+    by = {r["filter"]: r for r in rows}
+
+    def row(name, method):
+        r = by[name]
+        return {"method": method, "value": r["jitter_ratio_to_truth"],
+                "silhouette_error_median_pct": r["silhouette_error_median_pct"],
+                "vertex_error_mean_pct_height": r["vertex_error_mean_pct_height"]}
+
+    result["headline"] = headline(
+        f"temporal smoothing of the tracked output ({Path(args.source).stem}, {args.frames} frames, exact silhouettes)",
+        "jitter / truth's (silhouette error median %, vertex error % of height beside)",
+        [row("along sigma 2 + normal sigma 1 (default)", "along the surface 2 frames, normals 1 (default)")],
+        [row("none (each frame's own result)", "none (control)"),
+         row("all components, sigma 2", "all components 2 frames")])
     text = json.dumps(result, indent=1)
     if args.out:
         Path(args.out).write_text(text + "\n")
