@@ -45,37 +45,61 @@ def headline(what: str, metric: str, rows: list[dict], controls: list[dict] | No
     return {"what": what, "metric": metric, "rows": rows, "controls": controls or []}
 
 
-def control_runs(run: Path, out: Path) -> dict[str, Path]:
-    """Two "tracking did nothing" copies of a run, for the silhouette headline's controls.
-
-    ``unmoved``: the tracker's reference mesh written for every frame. ``unmoved_detail``: the
-    same with the product's per-frame surface detail (``track.detail``, default config) onto
-    each frame's hull, i.e. what the output would be if the EM returned the rest pose: the part
-    of a silhouette error the per-frame snap to the hull earns without any tracking. Each copy
-    holds run.json and the run's silhouettes, so ``evaluate_run`` scores it like the run.
-    """
-    import shutil
-
+def _detail_frames(reference: str, run: str, out: str, names: list[str]) -> None:
+    """Worker of ``control_runs``: the unmoved reference with the surface detail onto the hull
+    of each frame in ``names`` (one ``SurfaceDetail``, its Laplacian built once)."""
     from mvtrack.recon.meshio import read_mesh, write_mesh
     from mvtrack.track.detail import DetailConfig, SurfaceDetail
     from mvtrack.track.mesh import mean_edge_length, vertex_normals
 
-    run, out = Path(run), Path(out)
-    rv, rf = read_mesh(run / "track" / "reference.ply")
+    rv, rf = read_mesh(Path(reference))
     step = SurfaceDetail(rf, len(rv), mean_edge_length(rv, rf), config=DetailConfig())
-    dirs = {"unmoved": out / "unmoved", "unmoved_detail": out / "unmoved_detail"}
-    for d in dirs.values():
-        shutil.rmtree(d, ignore_errors=True)
-        (d / "track").mkdir(parents=True)
-        shutil.copy(run / "run.json", d / "run.json")
-        shutil.copytree(run / "silhouettes", d / "silhouettes")
-    for p in sorted((run / "track").glob("[0-9]*.ply")):
-        write_mesh(dirs["unmoved"] / "track" / p.name, rv, rf)
-        hull = run / "recon" / p.name
+    for name in names:
+        hull = Path(run) / "recon" / name
         if hull.is_file():
             hv, hf = read_mesh(hull)
             dv = step(rv, hv, vertex_normals(hv, hf))
         else:  # an empty frame: nothing to snap onto
             dv = rv
-        write_mesh(dirs["unmoved_detail"] / "track" / p.name, dv, rf)
+        write_mesh(Path(out) / "track" / name, dv, rf)
+
+
+def control_runs(run: Path, out: Path, *, workers: int = 1) -> dict[str, Path]:
+    """Two "tracking did nothing" copies of a run, for the silhouette headline's controls.
+
+    ``unmoved``: the tracker's reference mesh written for every frame. ``unmoved_detail``: the
+    same with the product's per-frame surface detail (``track.detail``, default config) onto
+    each frame's hull, i.e. what the output would be if the EM returned the rest pose: the part
+    of a silhouette error the per-frame snap to the hull earns without any tracking. Both reuse
+    the run's recon (hulls) and silhouettes: each copy holds run.json and a link to the run's
+    silhouettes, so ``evaluate_run`` scores it like the run. The detail runs on ``workers``
+    processes (frames split evenly).
+    """
+    import os
+    import shutil
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from mvtrack.recon.meshio import read_mesh, write_mesh
+
+    run, out = Path(run).resolve(), Path(out)
+    reference = run / "track" / "reference.ply"
+    rv, rf = read_mesh(reference)
+    dirs = {"unmoved": out / "unmoved", "unmoved_detail": out / "unmoved_detail"}
+    for d in dirs.values():
+        shutil.rmtree(d, ignore_errors=True)
+        (d / "track").mkdir(parents=True)
+        shutil.copy(run / "run.json", d / "run.json")
+        os.symlink(run / "silhouettes", d / "silhouettes")
+    names = [p.name for p in sorted((run / "track").glob("[0-9]*.ply"))]
+    for name in names:
+        write_mesh(dirs["unmoved"] / "track" / name, rv, rf)
+    chunks = [names[i::workers] for i in range(workers)]
+    if workers == 1:
+        _detail_frames(str(reference), str(run), str(dirs["unmoved_detail"]), names)
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            for f in [pool.submit(_detail_frames, str(reference), str(run), str(dirs["unmoved_detail"]), c)
+                      for c in chunks if c]:
+                f.result()
     return dirs

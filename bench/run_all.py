@@ -104,6 +104,28 @@ def _commit(result: dict) -> str:
     return f"{c}{' + changes' if dirty else ''}"
 
 
+def _script_of(name: str, scripts: list[str]) -> str | None:
+    """The bench script that wrote ``bench/out/<name>.json``: the script of that name, else the
+    longest script name it extends with ``_...`` (``bench_realmotion_crane_final`` ->
+    ``bench_realmotion``, whose ``--out`` names the file)."""
+    if name in scripts:
+        return name
+    owners = [s for s in scripts if name.startswith(s + "_")]
+    return max(owners, key=len) if owners else None
+
+
+def remeasure_hint(name: str, result: dict, scripts: list[str]) -> str:
+    """How to regenerate ``bench/out/<name>.json`` (markdown)."""
+    script = _script_of(name, scripts)
+    if script is None:
+        return "no bench/ script of this name writes it (kept as measured)"
+    if script == name:
+        extra = (result.get("command") or {}).get("extra") if isinstance(result.get("command"), dict) else None
+        return f"`python bench/run_all.py --only {name}{' -- ' + ' '.join(extra) if extra else ''}`"
+    return (f"`python bench/{script}.py ... --out bench/out/{name}.json` with the arguments this JSON "
+            f"records (run_all's `--only {script}` writes bench/out/{script}.json instead)")
+
+
 def _headline(name: str, result: dict) -> dict | None:
     if isinstance(result.get("headline"), dict):
         return result["headline"]
@@ -204,11 +226,12 @@ def render_doc(out_dir: Path = OUT, doc: Path = DOC) -> str:
         lines.append("## Plots\n")
         lines += [f"![{p}]({rel}/{p})\n" for p in plots + others]
     lines.append("## Every bench's JSON\n")
+    scripts = [p.stem for p in (Path(__file__).resolve().parent).glob("bench_*.py")]
     for name, result, _ in benches:
         lines.append(f"## {name}\n")
         lines.append(f"`{rel}/{name}.json`, measured at commit {_commit(result)}"
                      + (f" on {result['git']['measured_at'][:10]}" if result.get("git", {}).get("measured_at") else "")
-                     + f"; re-measure: `python bench/run_all.py --only {name}`.\n")
+                     + f"; re-measure: {remeasure_hint(name, result, scripts)}.\n")
         lines += render({k: v for k, v in result.items() if k not in ("headline", "git")})
     text = "\n".join(lines).rstrip() + "\n"
     doc.write_text(text)
@@ -246,6 +269,7 @@ def main() -> int:
             continue
         result = _last_json(proc.stdout)
         result["git"] = version
+        result["command"] = {"script": script.name, "data": data, "extra": list(args.extra)}
         result.setdefault("bench_wall_seconds", round(time.perf_counter() - t0, 1))
         (OUT / f"{script.stem}.json").write_text(json.dumps(result, indent=2) + "\n")
     render_doc()

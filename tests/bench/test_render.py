@@ -25,3 +25,18 @@ def test_any_json_gets_a_headline_row_and_its_section(tmp_path):
     assert "no headline" in other and "not recorded" in other
     assert (out / "headline_accuracy.png").is_file() and "headline_speed.png" in head
     assert "## bench_new" in rest and "| a | b |" in rest and "## bench_other" in rest
+
+
+def test_remeasure_hint_names_the_script_that_wrote_the_json():
+    from bench.run_all import remeasure_hint
+
+    scripts = ["bench_realmotion", "bench_track", "bench_track_peers"]
+    # a JSON named by a script's --out: the script is the longest name it extends, not the JSON's
+    hint = remeasure_hint("bench_realmotion_crane_final", {}, scripts)
+    assert "bench/bench_realmotion.py" in hint and "--out bench/out/bench_realmotion_crane_final.json" in hint
+    assert "--only bench_realmotion_crane_final" not in hint
+    assert "--only bench_track_peers`" in remeasure_hint("bench_track_peers", {}, scripts)
+    assert "--only bench_track`" in remeasure_hint("bench_track", {}, scripts)
+    assert "--only bench_track -- --frames 12`" in remeasure_hint(
+        "bench_track", {"command": {"extra": ["--frames", "12"]}}, scripts)
+    assert "no bench/ script" in remeasure_hint("bench_gone", {}, scripts)
