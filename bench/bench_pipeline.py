@@ -36,6 +36,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench.common import BLAS_THREADS_HELP, set_blas_threads  # noqa: E402
 
 
 def _control(metrics: dict) -> dict:
@@ -80,13 +81,9 @@ def main() -> None:
     ap.add_argument("--size", default="640x480")
     ap.add_argument("--keep", help="work directory to keep")
     ap.add_argument("--workers", type=int, default=2, help="processes of the recon stage and the controls")
-    ap.add_argument("--blas-threads", type=int, default=1, help="BLAS threads per process (0: the library's)")
+    ap.add_argument("--blas-threads", type=int, default=1, help=BLAS_THREADS_HELP)
     args = ap.parse_args()
-    if "numpy" in sys.modules:
-        raise RuntimeError("numpy was imported before the BLAS thread count was set")
-    if args.blas_threads > 0:
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ[var] = str(args.blas_threads)
+    blas = set_blas_threads(args.blas_threads)
     w, h = (int(x) for x in args.size.split("x"))
 
     from mvtrack.data_synth.rigs import ring_rig
@@ -152,7 +149,7 @@ def main() -> None:
                    "value": r["unmoved_detail_sil_error_median_pct"],
                    "vertex_error_mean_cm": r["unmoved_detail_vertex_error_mean_cm"]}]
     print(json.dumps({"setup": setup, "workers": args.workers,
-                      "blas_threads": args.blas_threads or "library default",
+                      "blas_threads": blas,
                       "load_average_1min_at_start": load_start,
                       "load_average_1min_at_end": round(os.getloadavg()[0], 2),
                       "bench_wall_s": round(time.perf_counter() - t_bench, 1),

@@ -19,9 +19,14 @@ none). Measures:
   default: each output mesh offset onto its frame's hull), tracked again from the same recon
   with ``mvtrack track --no-surface-detail``;
 - the same error for the tracker's reference mesh left unmoved (how far the subject itself
-  strays from frame 0's pose: what a tracker that followed nothing would score);
+  strays from frame 0's pose: what a tracker that followed nothing would score), and for the
+  unmoved reference with the per-frame surface detail onto each hull (``bench.common.
+  control_runs``: what the output would be if the EM returned the rest pose; the share of the
+  silhouette score the snap to the hulls earns alone);
 - seconds per frame per stage: per frame in a worker (``s_per_frame``), stage wall time over
-  frames (``wall_s_per_frame``, 2 workers), recon CPU time per frame (robust to a loaded machine);
+  frames (``wall_s_per_frame``, 2 workers), CPU time per frame (``cpu_s_per_frame``, the recon
+  workers' included; robust to a loaded machine), with one BLAS thread per process by default
+  (``--blas-threads``, see bench/bench_pipeline.py);
 - distortion check (issue 9 item 3): the hull carved from the reference masks of three frames
   (first, middle, last) at 128³ covers what % of each camera's reference mask once rasterised
   through the distorted cameras; control: the same with the distortion coefficients dropped.
@@ -41,13 +46,16 @@ import dataclasses
 import json
 import os
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from bench.common import BLAS_THREADS_HELP, control_runs, set_blas_threads  # noqa: E402
+
+np = None  # numpy, imported by main() once the BLAS thread count is set (bench.common.set_blas_threads)
 OUT = ROOT / "bench" / "out"
 PLOT = OUT / "realdata_studio_silhouette_error.png"
 
@@ -248,6 +256,14 @@ def per_camera(err: np.ndarray, cameras: list[str]) -> dict:
                 "max_pct": round(100 * float(np.nanmax(err[:, i])), 3)} for i, c in enumerate(cameras)}
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children."""
+    import resource
+
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def plot(frames_src, curves: dict, path: Path, title: str) -> None:
     import matplotlib
 
@@ -289,8 +305,11 @@ def main() -> None:
                     help="keep the mask components no hull voxel explains (the old behaviour)")
     ap.add_argument("--octree", action="store_true",
                     help="octree carving instead of the per-rig lookup table")
+    ap.add_argument("--blas-threads", type=int, default=1, help=BLAS_THREADS_HELP)
     args = ap.parse_args()
-
+    blas = set_blas_threads(args.blas_threads)
+    global np
+    import numpy as np
     from mvtrack.eval.evaluate import evaluate_run
     from mvtrack.recon.scene import Scene
 
@@ -323,7 +342,13 @@ def main() -> None:
         carving=dataclasses.replace(cfg.carving, floor_z=0.0, lookup_table=not args.octree),
         eval=dataclasses.replace(cfg.eval, overlay_videos=False))
     t0 = time.perf_counter()
-    out = run_pipeline(scene_dir, run, cfg, workers=args.workers)
+    out, cpu = {"seconds": {}}, {}
+    for stage in ("recon", "track", "eval"):  # one stage a call: CPU seconds per stage
+        c0 = _cpu()
+        o = run_pipeline(scene_dir, run, cfg, workers=args.workers, stages=(stage,))
+        cpu[stage] = _cpu() - c0
+        out[stage] = o[stage]
+        out["seconds"].update(o["seconds"])
     t_pipeline = time.perf_counter() - t0
     evaluate_run(run, scene=scene_dir, what="recon", config=cfg.eval)
     scene = Scene.open(scene_dir)
@@ -334,6 +359,14 @@ def main() -> None:
     track_ref = errors_vs_reference(run, "track", scene)
     hull_ref = errors_vs_reference(run, "recon", scene)
     unmoved = errors_of_unmoved_reference(run, scene)
+    # control: the unmoved reference with the per-frame surface detail onto each hull (the
+    # share of the silhouette score the snap to the hulls earns without any tracking)
+    t0, c0 = time.perf_counter(), _cpu()
+    ctl = control_runs(run, work / "controls", workers=args.workers or 2)["unmoved_detail"]
+    evaluate_run(ctl, scene=scene_dir, config=cfg.eval)
+    unmoved_detail = errors_from_csv(ctl / "eval" / "silhouette_error.csv", n, cams)
+    unmoved_detail_ref = errors_vs_reference(ctl, "track", scene)
+    t_ctl, c_ctl = time.perf_counter() - t0, _cpu() - c0
     run_em = work / f"run_{args.preset}_every{args.every}_em_only"
     t_em = track_without_detail(run, run_em, args.preset)
     em_ours = errors_from_csv(run_em / "eval" / "silhouette_error.csv", n, cams)
@@ -342,6 +375,7 @@ def main() -> None:
                       "tracked mesh vs our silhouettes": (track_ours, cams),
                       "EM meshes (no surface detail) vs our silhouettes": (em_ours, cams),
                       "reference mesh left unmoved vs our silhouettes": (unmoved, cams),
+                      "reference unmoved + surface detail vs our silhouettes": (unmoved_detail, cams),
                       "tracked mesh vs reference masks": (track_ref, cams)},
          PLOT, f"uu-sitting-person, {n} frames (every {args.every}), preset {args.preset}")
     distortion = distortion_check(scene, frames=sorted({0, n // 2, n - 1}))
@@ -375,6 +409,8 @@ def main() -> None:
                              for k, v in timings.items()},
         "recon_steps_s_per_frame": recon_steps,
         "recon_cpu_s_per_frame": round(float(np.mean(recon_cpu)), 3) if recon_cpu else None,
+        "cpu_s_per_frame": {k: round(v / n, 3) for k, v in cpu.items()},  # recon: workers' CPU included
+        "blas_threads": blas,
         "distortion_check_reference_masks": distortion,
         "segmentation_iou_vs_reference": iou_per_camera(run, scene, frames_src),
         "hull_vs_our_silhouettes": drift(hull_ours, frames_src),
@@ -382,6 +418,10 @@ def main() -> None:
         "hull_vs_reference_masks": drift(hull_ref, frames_src),
         "tracked_vs_reference_masks": drift(track_ref, frames_src),
         "unmoved_reference_vs_our_silhouettes": drift(unmoved, frames_src),
+        "unmoved_reference_with_detail_vs_our_silhouettes": drift(unmoved_detail, frames_src),
+        "unmoved_reference_with_detail_vs_reference_masks": drift(unmoved_detail_ref, frames_src),
+        "unmoved_reference_with_detail_per_camera_vs_our_silhouettes": per_camera(unmoved_detail, cams),
+        "controls_wall_s": round(t_ctl, 1), "controls_cpu_s": round(c_ctl, 1),
         "em_only_no_surface_detail": {"track_s_per_frame": round(t_em / n, 3),
                                       "tracked_vs_our_silhouettes": drift(em_ours, frames_src),
                                       "tracked_vs_reference_masks": drift(em_ref, frames_src),

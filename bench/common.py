@@ -23,7 +23,25 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-__all__ = ["ROOT", "code_version", "headline", "control_runs"]
+__all__ = ["ROOT", "code_version", "headline", "control_runs", "set_blas_threads"]
+
+BLAS_THREADS_HELP = ("BLAS threads per process, set before numpy loads (0: the library's default, one per core; "
+                     "1 by default: bench/bench_pipeline.py's docstring says why)")
+
+
+def set_blas_threads(n: int) -> int | str:
+    """Limit BLAS to ``n`` threads in this process and the processes it spawns; call it before
+    numpy is imported. ``n = 0`` leaves the library's default. Returns what a JSON records."""
+    import os
+    import sys
+
+    if n <= 0:
+        return "library default"
+    if "numpy" in sys.modules:
+        raise RuntimeError("numpy was imported before the BLAS thread count was set")
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = str(n)
+    return n
 
 
 def _git(*args: str) -> str:
