@@ -25,7 +25,8 @@ def _recon(d: dict) -> dict:
 
 
 def _studio(d: dict) -> dict:
-    spf = sum(d["s_per_frame"].values())
+    cpu = d.get("cpu_s_per_frame")  # CPU seconds when recorded (the machine is shared), else in-worker wall
+    spf = sum((cpu or d["s_per_frame"]).values())
     em = d["em_only_no_surface_detail"]["tracked_vs_our_silhouettes"]["mean_pct"]
     ctl = [{"method": "hulls", "value": d["hull_vs_our_silhouettes"]["mean_pct"]},
            {"method": "EM meshes (no surface detail)", "value": em},
@@ -33,9 +34,14 @@ def _studio(d: dict) -> dict:
     if "unmoved_reference_with_detail_vs_our_silhouettes" in d:
         ctl.append({"method": "reference unmoved + surface detail",
                     "value": d["unmoved_reference_with_detail_vs_our_silhouettes"]["mean_pct"]})
-    return headline(f"real 4-camera studio video, {d['frames']} frames", "mean silhouette error vs our silhouettes, %",
-                    [{"method": "ours", "value": d["tracked_vs_our_silhouettes"]["mean_pct"],
-                      "s_per_frame": round(spf, 3), "frames": f"0-{d['frames'] - 1}"}], ctl)
+    tracked = d["tracked_vs_our_silhouettes"]
+    every = d.get("every", 1)
+    frames = f"0-{d['frames'] - 1}" if every == 1 else f"every {every}th of 426, from 0"
+    return headline(f"real 4-camera studio video, {d['frames']} frames{'; CPU s/frame' if cpu else ''}",
+                    "mean silhouette error vs our silhouettes, %",
+                    [{"method": f"ours (drift {tracked['slope_pct_per_100_frames']:+.3f}% per 100 frames; "
+                                "issue 17 target <= +0.1)",
+                      "value": tracked["mean_pct"], "s_per_frame": round(spf, 3), "frames": frames}], ctl)
 
 
 def _crane(d: dict) -> dict:
