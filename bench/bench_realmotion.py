@@ -13,13 +13,20 @@ Per variant: vertex error (each tracked vertex stands for its nearest truth vert
 reference frame, as ``mvtrack eval`` does) mean / p95 over all vertices and frames / worst
 frame, in % of the subject's height; mean of the first and last tenth of the frames; jitter
 ratio (mean |second difference| of the output vertices over the truth's); frames flagged and
-recovered; seconds per frame of the track step (EM + recovery + detail); and for ``default``
-the median silhouette error (|rendered XOR input| / |input| over cameras and frames, input =
-the run's silhouettes) of the EM meshes and of the outputs. Writes ``--out`` JSON and
-``--plot`` (per-frame error of every variant).
+recovered; seconds per frame of the track step (EM + recovery + detail; wall and CPU) and of
+the recon (wall and CPU of ``mvtrack recon``, measured when the run was prepared); and for
+``default`` the median silhouette error (|rendered XOR input| / |input| over cameras and
+frames, input = the run's silhouettes) of the EM meshes and of the outputs. Writes ``--out``
+JSON and ``--plot`` (per-frame vertex and silhouette error of every variant).
+
+``--out`` accumulates: rows already in that file from the same commit are kept beside the new
+ones (so variants can run in separate invocations), and a file written at another commit moves
+under ``"earlier"`` (its per-frame errors are drawn dashed in the plot): one JSON per sequence
+and segmentation holds the before/after.
 
 Usage: ``python bench/bench_realmotion.py SOURCE [--frames 90] [--degrade shadows=0.5]
-[--segmentation given] [--variants default,no_recovery,...] [--work DIR] [--out J] [--plot P]``
+[--segmentation given] [--variants default,no_recovery,...] [--work DIR] [--out J] [--plot P]
+[--prepare-only]``
 """
 
 from __future__ import annotations
@@ -27,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -52,7 +60,14 @@ def cli(*args: str) -> None:
         raise SystemExit(f"failed: {' '.join(cmd)}\n{r.stderr[-2000:]}")
 
 
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
 def prepare(source: str, work: Path, frames: int, degrade: str, segmentation: str) -> tuple[Path, Path]:
+    """Scene and recon run in ``work`` (made if missing); the recon's wall and CPU seconds go
+    to ``<run>/bench_recon_timing.json`` when this call makes it."""
     name = Path(source).stem if source.endswith(".npz") else source
     scene = work / f"{name}_{frames}_{degrade or 'clean'}".replace("=", "").replace(",", "_")
     if not (scene / "scene.json").is_file():
@@ -61,7 +76,11 @@ def prepare(source: str, work: Path, frames: int, degrade: str, segmentation: st
         cli(*args, *(["--degrade", degrade] if degrade else []))
     run = scene.parent / (scene.name + f"_recon_{segmentation}")
     if not (run / "run.json").is_file() or "recon" not in json.loads((run / "run.json").read_text()):
+        w0, c0 = time.perf_counter(), _children_cpu()
         cli("recon", str(scene), str(run), "--segmentation", segmentation, "-q", "--workers", "2")
+        (run / "bench_recon_timing.json").write_text(json.dumps(
+            {"wall_s": round(time.perf_counter() - w0, 1), "cpu_s": round(_children_cpu() - c0, 1),
+             "load_average_1min_at_end": round(os.getloadavg()[0], 2)}) + "\n")
     return scene, run
 
 
@@ -89,9 +108,11 @@ def track(frames, obs, hulls, bounds, ablate):
     from mvtrack.config import load_config
 
     cfg = load_config(preset="default")
+    t0 = time.perf_counter()
     ref, meta = build_reference(cfg.sequence, frames, hull=lambda t: hulls[t], points=lambda t: obs[t])
     st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=cfg.sequence,
                          refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=ablate)
+    ref_s = time.perf_counter() - t0
     out, em, recs, secs = {}, {}, {}, {}
     for t in st.order:
         p, n = obs[t]
@@ -99,8 +120,8 @@ def track(frames, obs, hulls, bounds, ablate):
         o = st.step(p, n, frame=t, hull=hulls[t] if p is not None and len(p) else None)
         secs[t] = time.perf_counter() - t0
         out[t], em[t], recs[t] = o.vertices, st.tracker.vertices_of(o.motions), dict(o.record, status=o.status.value)
-    return ref, meta, np.stack([out[t] for t in frames]), np.stack([em[t] for t in frames]), \
-        [recs[t] for t in frames], np.array([secs[t] for t in frames])
+    return ref, dict(meta, reference_s=ref_s), np.stack([out[t] for t in frames]), \
+        np.stack([em[t] for t in frames]), [recs[t] for t in frames], np.array([secs[t] for t in frames])
 
 
 def silhouette_errors(scene: Path, run: Path, frames, vertices, faces) -> np.ndarray:
@@ -145,6 +166,8 @@ def metrics(ref, meta, out, recs, secs, truth, frames) -> dict:
         "flagged_frames": len(flagged), "flagged": flagged[:20],
         "recovered_frames": len(recovered), "recovered": recovered[:20],
         "track_s_per_frame": round(float(secs.mean()), 3),
+        "track_s_per_frame_p95": round(float(np.percentile(secs, 95)), 3),
+        **({"reference_build_s": round(meta["reference_s"], 2)} if "reference_s" in meta else {}),
         "per_frame_error_pct_height": [pct(x) for x in per_frame],
     }
 
@@ -166,6 +189,9 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
         for what, v in (("em", em), ("output", out)):
             e = silhouette_errors(scene, run, frames, v, ref.faces)
             row[f"silhouette_error_{what}_median_pct"] = round(100 * float(np.nanmedian(e)), 2)
+            row[f"silhouette_error_{what}_p95_pct"] = round(100 * float(np.nanpercentile(e, 95)), 2)
+            row[f"per_frame_silhouette_error_{what}_median_pct"] = [
+                round(100 * float(x), 2) for x in np.nanmedian(e, axis=1)]
     return row
 
 
@@ -190,6 +216,41 @@ def measure(run: Path, frames, truth, scene, silhouettes: bool) -> dict:
     return row
 
 
+def code() -> dict:
+    """The commit the bench ran at, and whether the tracker's tree had uncommitted changes."""
+    git = ["git", "-C", str(ROOT)]
+    commit = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run([*git, "status", "--porcelain", "--", "track", "recon", "mvtrack", "eval",
+                            "data_synth"], capture_output=True, text=True).stdout.strip()
+    return {"commit": commit, "dirty": bool(dirty)}
+
+
+def _commit(result: dict) -> str:
+    c = result.get("code")
+    return c if isinstance(c, str) else f"{c['commit']}{'+' if c.get('dirty') else ''}"
+
+
+def accumulate(result: dict, out: Path) -> dict:
+    """``result`` with what ``out`` already holds: its rows of the same commit that this run did
+    not redo, and its runs at other commits under ``"earlier"``."""
+    if not out.is_file():
+        return result
+    old = json.loads(out.read_text())
+    earlier = old.pop("earlier", [])
+    same = (old.get("source"), old.get("frames"), old.get("degrade"), old.get("segmentation")) == \
+        (result["source"], result["frames"], result["degrade"], result["segmentation"])
+    if not same:
+        raise SystemExit(f"--out {out}: holds another sequence/segmentation; pick another name")
+    if old.get("code") == result["code"]:
+        result["variants"] = {**{k: v for k, v in old["variants"].items() if k not in result["variants"]},
+                              **result["variants"]}
+    elif old.get("variants"):
+        earlier.append(old)
+    if earlier:
+        result["earlier"] = earlier
+    return result
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("source", help="a (T, V, 3) mesh sequence .npz (y up) or 'dancer'")
@@ -201,7 +262,8 @@ def main() -> int:
     ap.add_argument("--out", help="JSON path (also printed)")
     ap.add_argument("--plot", help="PNG of the per-frame error of every variant")
     ap.add_argument("--no-silhouettes", action="store_true", help="skip the silhouette error")
-    ap.add_argument("--jobs", type=int, default=3, help="variants tracked in parallel processes")
+    ap.add_argument("--jobs", type=int, default=1, help="variants tracked in parallel processes")
+    ap.add_argument("--prepare-only", action="store_true", help="make the scene and the recon run, then stop")
     ap.add_argument("--measure", metavar="RUN", help="only measure a run directory that `mvtrack track` "
                     "wrote (e.g. with older code: the 'before' row) against SOURCE's scene in --work")
     args = ap.parse_args()
@@ -209,15 +271,21 @@ def main() -> int:
     work.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     scene, run = prepare(args.source, work, args.frames, args.degrade, args.segmentation)
+    if args.prepare_only:
+        print(json.dumps({"scene": str(scene), "run": str(run)}))
+        return 0
     recon = json.loads((run / "run.json").read_text())["recon"]
+    timing = json.loads((run / "bench_recon_timing.json").read_text()) \
+        if (run / "bench_recon_timing.json").is_file() else {}
     frames, obs, hulls, truth, truth_faces, bounds = load_run(scene, run)
     result = {"source": args.source, "frames": args.frames, "degrade": args.degrade,
               "segmentation": args.segmentation, "cameras": "8 ring, 640x480",
+              "scene": str(scene), "run": str(run),
               "recon_s_per_frame": round(recon["seconds"] / max(len(frames), 1), 3),
+              **({"recon_wall_s_per_frame": round(timing["wall_s"] / len(frames), 3),
+                  "recon_cpu_s_per_frame": round(timing["cpu_s"] / len(frames), 3)} if timing else {}),
               "load_average_1min_at_start": round(os.getloadavg()[0], 2),
-              "code": subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                                     capture_output=True, text=True).stdout.strip(),
-              "variants": {}}
+              "code": code(), "variants": {}}
     if args.measure:
         result["variants"]["measured_run"] = measure(Path(args.measure), frames, truth, scene,
                                                      not args.no_silhouettes)
@@ -233,26 +301,44 @@ def main() -> int:
                   f"flagged {row['flagged_frames']}, jitter x{row['jitter_ratio_to_truth']}, "
                   f"{row['track_s_per_frame']} s/frame", file=sys.stderr)
     result["wall_s"] = round(time.perf_counter() - t0, 1)
+    result["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
+    if args.out:
+        result = accumulate(result, Path(args.out))
     text = json.dumps(result, indent=1)
     if args.out:
-        Path(args.out).write_text(text + "\n")
+        tmp = Path(args.out).with_suffix(".json.tmp")
+        tmp.write_text(text + "\n")
+        os.replace(tmp, args.out)
     if args.plot:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(8, 3.2))
+        fig, (ax, bx) = plt.subplots(2, 1, figsize=(8, 5), sharex=True, height_ratios=(3, 2))
         for name, row in result["variants"].items():
-            ax.plot(frames, row["per_frame_error_pct_height"], label=name, lw=1.2)
-        ax.set_xlabel("frame")
-        ax.set_ylabel("mean vertex error, % of height")
-        ax.set_title(f"{Path(args.source).stem}, {args.frames} frames, {args.degrade or 'clean'}, "
+            line, = ax.plot(frames, row["per_frame_error_pct_height"], label=f"{name} ({_commit(result)})", lw=1.2)
+            for what, style in (("output", "-"), ("em", ":")):
+                if f"per_frame_silhouette_error_{what}_median_pct" in row:
+                    bx.plot(frames, row[f"per_frame_silhouette_error_{what}_median_pct"], style,
+                            color=line.get_color(), lw=1.0, label=f"{name}, {what}")
+        for old in result.get("earlier", []):
+            if "default" in old["variants"]:
+                ax.plot(frames, old["variants"]["default"]["per_frame_error_pct_height"], "--", lw=1.0,
+                        label=f"default ({_commit(old)})")
+        flagged = result["variants"].get("default", {}).get("flagged", [])
+        if flagged:
+            ax.plot(flagged, [0] * len(flagged), "rx", ms=5, label="flagged (default)")
+        ax.set_ylabel("mean vertex error,\n% of height")
+        bx.set_ylabel("median silhouette\nerror, %")
+        bx.set_xlabel("frame")
+        ax.set_title(f"{Path(args.source).stem}, {len(frames)} frames, {args.degrade or 'clean'}, "
                      f"silhouettes {args.segmentation}")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        for a in (ax, bx):
+            a.grid(alpha=0.3)
+            a.legend(fontsize=7)
         fig.tight_layout()
-        fig.savefig(args.plot, dpi=110)
+        fig.savefig(args.plot, dpi=100)
     print(text)
     return 0
 
