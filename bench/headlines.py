@@ -81,8 +81,35 @@ def _realmotion(d: dict) -> dict:
                     f"{d['segmentation']} silhouettes", "mean vertex error, % of height", rows)
 
 
+def _realmotion_sequence(d: dict) -> dict:
+    """bench_realmotion on a whole sequence, one segmentation: a row per variant, and the
+    ``default`` row of every earlier commit the JSON keeps (before/after)."""
+    def row(v: dict, name: str, commit) -> dict:
+        sil = v.get("silhouette_error_output_median_pct")
+        return {"method": f"ours, {name} @{commit} (worst frame {v['worst_frame_pct_height']}%, "
+                          f"{v['flagged_frames']} flagged, jitter {v['jitter_ratio_to_truth']}x"
+                          + (f", sil. {sil}%" if sil is not None else "")
+                          + f", track {v['track_cpu_s_per_frame']} CPU s/frame)",
+                "value": v["vertex_error_mean_pct_height"], "s_per_frame": v["track_s_per_frame"],
+                "frames": f"{v['frames']} from frame 0"}
+
+    def commit(r: dict):
+        c = r.get("code")
+        return c["commit"] + ("+" if c.get("dirty") else "") if isinstance(c, dict) else c
+
+    rows = [row(v, name, commit(d)) for name, v in d["variants"].items()]
+    rows += [row(e["variants"]["default"], "default", commit(e)) for e in reversed(d.get("earlier", []))
+             if "default" in e["variants"]]
+    stem = d["source"].rsplit("/", 1)[-1].removesuffix(".npz")
+    kind = "real captured motion" if d["source"].endswith(".npz") else "synthetic scene"
+    return headline(f"{stem} ({kind}) rendered, {d['cameras']}, {d['degrade']}, "
+                    f"{d['segmentation']} silhouettes; track wall s/frame", "mean vertex error, % of height", rows)
+
+
 HEADLINES = {"bench_track": _track, "bench_recon": _recon,
              "bench_realdata_studio": _studio, "bench_realdata_crane": _crane, "bench_realdata_dino": _dino,
              "bench_refine": _refine, "bench_synth": _synth, "bench_long": _long,
              **{f"bench_realmotion_crane_{s}": _realmotion
-                for s in ("coarse_every_frame", "before", "final", "ablation")}}
+                for s in ("coarse_every_frame", "before", "final", "ablation")},
+             **{f"bench_realmotion_{s}_{g}": _realmotion_sequence
+                for s in ("crane", "pdance", "horse", "dancer") for g in ("given", "plate")}}
