@@ -216,18 +216,28 @@ def measure(run: Path, frames, truth, scene, silhouettes: bool) -> dict:
     return row
 
 
+PRODUCT = ("track", "recon", "mvtrack", "eval", "data_synth")
+
+
 def code() -> dict:
-    """The commit the bench ran at, and whether the tracker's tree had uncommitted changes."""
-    git = ["git", "-C", str(ROOT)]
-    commit = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run([*git, "status", "--porcelain", "--", "track", "recon", "mvtrack", "eval",
-                            "data_synth"], capture_output=True, text=True).stdout.strip()
-    return {"commit": commit, "dirty": bool(dirty)}
+    """The commit the bench ran at, the last commit that changed the product's code (bench-only
+    commits leave it; rows are compared by it), and whether that code had uncommitted changes."""
+    def git(*a: str) -> str:
+        return subprocess.run(["git", "-C", str(ROOT), *a], capture_output=True, text=True).stdout.strip()
+
+    return {"commit": git("rev-parse", "--short", "HEAD"),
+            "product_commit": git("log", "-1", "--format=%h", "--", *PRODUCT),
+            "dirty": bool(git("status", "--porcelain", "--", *PRODUCT))}
+
+
+def _version(c) -> str:
+    if isinstance(c, str):
+        return c
+    return f"{c.get('product_commit', c['commit'])}{'+' if c.get('dirty') else ''}"
 
 
 def _commit(result: dict) -> str:
-    c = result.get("code")
-    return c if isinstance(c, str) else f"{c['commit']}{'+' if c.get('dirty') else ''}"
+    return _version(result.get("code"))
 
 
 def accumulate(result: dict, out: Path) -> dict:
@@ -241,7 +251,7 @@ def accumulate(result: dict, out: Path) -> dict:
         (result["source"], result["frames"], result["degrade"], result["segmentation"])
     if not same:
         raise SystemExit(f"--out {out}: holds another sequence/segmentation; pick another name")
-    if old.get("code") == result["code"]:
+    if _version(old.get("code")) == _version(result["code"]):
         result["variants"] = {**{k: v for k, v in old["variants"].items() if k not in result["variants"]},
                               **result["variants"]}
     elif old.get("variants"):

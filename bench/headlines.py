@@ -95,7 +95,7 @@ def _realmotion_sequence(d: dict) -> dict:
 
     def commit(r: dict):
         c = r.get("code")
-        return c["commit"] + ("+" if c.get("dirty") else "") if isinstance(c, dict) else c
+        return c.get("product_commit", c["commit"]) + ("+" if c.get("dirty") else "") if isinstance(c, dict) else c
 
     rows = [row(v, name, commit(d)) for name, v in d["variants"].items()]
     rows += [row(e["variants"]["default"], "default", commit(e)) for e in reversed(d.get("earlier", []))
