@@ -50,7 +50,8 @@ sys.path.insert(0, str(ROOT))
 
 VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine": ("coarse_to_fine",),
             "no_recovery": ("recovery",), "no_smooth_detail": ("smooth_detail",),
-            "em_only": ("prediction", "coarse_to_fine", "recovery", "smooth_detail")}
+            "no_temporal_smoothing": ("temporal_smoothing",),
+            "em_only": ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")}
 
 
 def cli(*args: str) -> None:
@@ -120,8 +121,11 @@ def track(frames, obs, hulls, bounds, ablate):
         o = st.step(p, n, frame=t, hull=hulls[t] if p is not None and len(p) else None)
         secs[t] = time.perf_counter() - t0
         out[t], em[t], recs[t] = o.vertices, st.tracker.vertices_of(o.motions), dict(o.record, status=o.status.value)
-    return ref, dict(meta, reference_s=ref_s), np.stack([out[t] for t in frames]), \
-        np.stack([em[t] for t in frames]), [recs[t] for t in frames], np.array([secs[t] for t in frames])
+    t0 = time.perf_counter()
+    final = st.smoothed(np.stack([out[t] for t in frames]), [recs[t]["status"] for t in frames])  # as the stage writes
+    meta = dict(meta, reference_s=ref_s, smoothing_s=time.perf_counter() - t0)
+    return ref, meta, final, np.stack([em[t] for t in frames]), \
+        [recs[t] for t in frames], np.array([secs[t] for t in frames])
 
 
 def silhouette_errors(scene: Path, run: Path, frames, vertices, faces) -> np.ndarray:
@@ -165,9 +169,10 @@ def metrics(ref, meta, out, recs, secs, truth, frames) -> dict:
         "truth_jitter_mm_per_frame2": round(1000 * float(j.truth.mean()), 3),
         "flagged_frames": len(flagged), "flagged": flagged[:20],
         "recovered_frames": len(recovered), "recovered": recovered[:20],
-        "track_s_per_frame": round(float(secs.mean()), 3),
+        "track_s_per_frame": round(float(secs.mean()) + meta.get("smoothing_s", 0.0) / len(frames), 3),
         "track_s_per_frame_p95": round(float(np.percentile(secs, 95)), 3),
         **({"reference_build_s": round(meta["reference_s"], 2)} if "reference_s" in meta else {}),
+        **({"temporal_smoothing_s": round(meta["smoothing_s"], 2)} if "smoothing_s" in meta else {}),
         "per_frame_error_pct_height": [pct(x) for x in per_frame],
     }
 
