@@ -204,6 +204,54 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     return row
 
 
+def resmooth_variant(name: str, scene: Path, run: Path, work: Path, before: dict, silhouettes: bool) -> dict:
+    """``before``'s row with this code's temporal smoothing applied to the frames' own results
+    that its run saved (``raw_vertices``, or ``vertices`` of a run made before the smoothing
+    existed): no re-tracking, valid only while ``SequenceTracker.step`` is unchanged since
+    ``before``'s commit (the caller's claim, recorded in the row). Tracking seconds are
+    ``before``'s plus the smoothing's; the EM meshes' silhouette error is ``before``'s."""
+    from mvtrack.track import SequenceTracker, build_reference
+
+    from mvtrack.config import load_config
+
+    frames, obs, hulls, truth, truth_faces, bounds = load_run(scene, run)
+    saved = np.load(work / f"{run.name}_{name}.npz")
+    if "raw_vertices" in saved:
+        raw = saved["raw_vertices"]
+    elif "temporal_smoothing_s" not in before:  # tracked before the smoothing existed: output = own results
+        raw = saved["vertices"]
+    else:
+        raise SystemExit(f"--resmooth: {work / f'{run.name}_{name}.npz'} holds no unsmoothed output")
+    recs = json.loads((work / f"{run.name}_{name}_records.json").read_text())
+    cfg = load_config(preset="default")
+    ref, meta = build_reference(cfg.sequence, frames, hull=lambda t: hulls[t], points=lambda t: obs[t])
+    if not np.array_equal(ref.faces, saved["faces"]) or len(ref.vertices) != raw.shape[1]:
+        raise SystemExit("--resmooth: the reference differs from the saved run's; re-track instead")
+    st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=cfg.sequence,
+                         refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=VARIANTS[name])
+    fps = float(json.loads((scene / "scene.json").read_text()).get("fps") or 25.0)
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = st.smoothed(raw, [r["status"] for r in recs], fps=fps)
+    sm_wall, sm_cpu = time.perf_counter() - w0, time.process_time() - c0
+    np.savez(work / f"{run.name}_{name}_resmoothed.npz", vertices=out, faces=ref.faces)
+    row = metrics(ref, meta, out, recs, np.full(len(frames), before["track_s_per_frame"]), truth, frames)
+    row["track_s_per_frame"] = round(before["track_s_per_frame"] + sm_wall / len(frames), 3)
+    row["track_cpu_s_per_frame"] = round(before["track_cpu_s_per_frame"] + sm_cpu / len(frames), 3)
+    row["temporal_smoothing_s"] = round(sm_wall, 2)
+    for k in ("track_s_per_frame_p95", "reference_build_s", "recovery_attempt_frames",
+              "silhouette_error_em_median_pct", "silhouette_error_em_p95_pct",
+              "per_frame_silhouette_error_em_median_pct"):
+        if k in before:
+            row[k] = before[k]
+    if silhouettes:
+        e = silhouette_errors(scene, run, frames, out, ref.faces)
+        row["silhouette_error_output_median_pct"] = round(100 * float(np.nanmedian(e)), 2)
+        row["silhouette_error_output_p95_pct"] = round(100 * float(np.nanpercentile(e, 95)), 2)
+        row["per_frame_silhouette_error_output_median_pct"] = [
+            round(100 * float(x), 2) for x in np.nanmedian(e, axis=1)]
+    return row
+
+
 def measure(run: Path, frames, truth, scene, silhouettes: bool) -> dict:
     """The metrics of a finished ``mvtrack track`` run (its sequence.npz and run.json)."""
     from mvtrack.recon.fileio import load_npz, read_json
@@ -283,6 +331,9 @@ def main() -> int:
     ap.add_argument("--no-silhouettes", action="store_true", help="skip the silhouette error")
     ap.add_argument("--jobs", type=int, default=1, help="variants tracked in parallel processes")
     ap.add_argument("--prepare-only", action="store_true", help="make the scene and the recon run, then stop")
+    ap.add_argument("--resmooth", action="store_true", help="no tracking: this code's temporal smoothing on the "
+                    "unsmoothed output that --out's run saved in --work (only while SequenceTracker.step is "
+                    "unchanged since that run's commit; the row records both commits)")
     ap.add_argument("--measure", metavar="RUN", help="only measure a run directory that `mvtrack track` "
                     "wrote (e.g. with older code: the 'before' row) against SOURCE's scene in --work")
     args = ap.parse_args()
@@ -308,6 +359,18 @@ def main() -> int:
     if args.measure:
         result["variants"]["measured_run"] = measure(Path(args.measure), frames, truth, scene,
                                                      not args.no_silhouettes)
+        args.variants = ""
+    if args.resmooth:
+        before = json.loads(Path(args.out).read_text())
+        for name in [v for v in args.variants.split(",") if v]:
+            row = resmooth_variant(name, scene, run, work, before["variants"][name], not args.no_silhouettes)
+            row["tracked_at"] = _commit(before)
+            row["derived"] = (f"the frames' own results tracked at {_commit(before)} (SequenceTracker.step "
+                              f"unchanged since), smoothed in time by {_commit(result)}'s SequenceTracker.smoothed; "
+                              "no re-tracking")
+            result["variants"][name] = row
+        for k in ("recon_wall_s_per_frame", "recon_cpu_s_per_frame"):
+            result[k] = before.get(k, result.get(k))
         args.variants = ""
     names = [v for v in args.variants.split(",") if v]
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
