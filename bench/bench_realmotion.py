@@ -273,7 +273,7 @@ def measure(run: Path, frames, truth, scene, silhouettes: bool) -> dict:
     return row
 
 
-PRODUCT = ("track", "recon", "mvtrack", "eval", "data_synth")
+PRODUCT = ("track", "recon", "mvtrack", "eval", "data_synth", "checks", "geometry", "pyproject.toml")
 
 
 def code() -> dict:
