@@ -77,13 +77,16 @@ def _long(d: dict) -> dict:
 
 
 def _realmotion(d: dict) -> dict:
-    """bench_realmotion's crane runs: one row per variant, worst frame, flags and jitter beside."""
+    """bench_realmotion's single runs (crane, dancer): one row per variant, worst frame, flags
+    and jitter beside."""
     rows = [{"method": f"ours, {name} (worst frame {v['worst_frame_pct_height']}%, {v['flagged_frames']} flagged, "
                        f"jitter {v['jitter_ratio_to_truth']}x truth)",
              "value": v["vertex_error_mean_pct_height"],
              "s_per_frame": v["track_s_per_frame"], "frames": f"{v['frames']} from frame 0"}
             for name, v in d["variants"].items()]
-    return headline(f"crane (real captured motion) rendered, {d['cameras']}, {d['degrade']}, "
+    stem = d["source"].rsplit("/", 1)[-1].removesuffix(".npz")
+    kind = "real captured motion" if d["source"].endswith(".npz") else "synthetic scene"
+    return headline(f"{stem} ({kind}) rendered, {d['cameras']}, {d['degrade']}, "
                     f"{d['segmentation']} silhouettes", "mean vertex error, % of height", rows)
 
 
@@ -116,6 +119,7 @@ HEADLINES = {"bench_track": _track, "bench_recon": _recon,
              "bench_realdata_studio": _studio, "bench_realdata_crane": _crane, "bench_realdata_dino": _dino,
              "bench_refine": _refine, "bench_synth": _synth, "bench_long": _long,
              **{f"bench_realmotion_crane_{s}": _realmotion
-                for s in ("coarse_every_frame", "before", "final", "ablation")},
+                for s in ("coarse_every_frame", "before", "final", "ablation", "smoothing")},
+             "bench_realmotion_dancer_smoothing": _realmotion,
              **{f"bench_realmotion_{s}_{g}": _realmotion_sequence
                 for s in ("crane", "pdance", "horse", "dancer") for g in ("given", "plate")}}
