@@ -161,7 +161,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     dict
         ``frames``: per-frame records (status ``ok``/``no_data``/``diverged``/``skipped``, sigma,
         iterations, converged, outlier fraction, energies, seconds), ``reference`` (vertex and
-        face counts, patches), ``outputs``.
+        face counts, patches), ``outputs``, ``fps`` and ``temporal_smoothing_frames`` (the
+        smoothing's sigma in frames at that rate).
 
     Raises
     ------
@@ -223,9 +224,11 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                         rec.get("reason", "no observations"))
         if hasattr(bar, "set_postfix") and "sigma" in rec:
             bar.set_postfix(sigma=f"{1000 * rec['sigma']:.1f}mm", iters=rec["iterations"], status=rec["status"])
-    outputs = _write_sequence(layout, seqt, frames, ref, fps=fps or _scene_fps(layout))
+    fps = fps or _scene_fps(layout)
+    outputs = _write_sequence(layout, seqt, frames, ref, fps=fps)
     records = dict(sorted(records.items()))
-    return {"frames": records, "outputs": outputs,
+    return {"frames": records, "outputs": outputs, "fps": fps,
+            "temporal_smoothing_frames": round(seq.temporal_smoothing * fps, 4),
             "reference": {"vertices": len(ref.vertices), "faces": len(ref.faces),
                           "patches": seqt.tracker.n_patches, "mean_edge_m": seqt.tracker.mean_edge, **ref_meta}}
 
