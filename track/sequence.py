@@ -566,11 +566,12 @@ class SequenceTracker:
         far = np.bincount(p.labels, weights=~np.isfinite(d), minlength=p.n_patches) / p.sizes
         return float(np.mean(far > 0.5))
 
-    def _em(self, points, normals, tree: cKDTree, start: Motions, sigma0: float | None = None,
+    def _em(self, points, normals, start: Motions, sigma0: float | None = None,
             anchors: Anchors | None = None, coarse: bool = False) -> FrameResult:
         """Coarse level first (when on), then the fine EM from the coarse-moved start (the
-        appearance anchors, per fine vertex, join the fine level only). ``tree``: the frame's
-        KD-tree over ``points``, built once by ``_fit``."""
+        appearance anchors, per fine vertex, join the fine level only). The coarse start is
+        not tested against the data: the recovery keeps its best attempt (when the coarse level
+        ran on every frame, such a test saved the smoke scene's arms; measured redundant since)."""
         fine_sigma0 = self.tracker.config.sigma0 if sigma0 is None else sigma0
         if coarse and self.coarse is not None:
             x_start = self.tracker.vertices_of(start)
@@ -579,10 +580,7 @@ class SequenceTracker:
             # each fine patch moves as its vertices do under the coarse step
             r, m_from, m_to = _patch_fit(self.tracker.patches, self.coarse.vertices_of(c_start), c_res.vertices)
             moved = Motions(r @ start.rotations, np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
-            # kept only where it fits the data better, as the prediction is: merged patches can
-            # drag a limb with the torso (tiny smoke dancer: 3.4 cm with this test, 8.6 cm without)
-            if self._distance_score(moved, tree, points) < self._distance_score(start, tree, points):
-                start = moved
+            start = moved
         return self.tracker.track_frame(points, normals, start, sigma0=sigma0, anchors=anchors)
 
     def _coarse_from(self, vertices: np.ndarray) -> Motions:
@@ -616,7 +614,7 @@ class SequenceTracker:
         rec: dict = {"start": first}
 
         def attempt(start: Motions, sigma0=None, coarse=False):
-            res = self._em(points, normals, tree, start, sigma0, anchors, coarse)
+            res = self._em(points, normals, start, sigma0, anchors, coarse)
             return res, (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
 
         res, quality = attempt(starts[first])
