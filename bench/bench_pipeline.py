@@ -140,7 +140,8 @@ def main() -> None:
     h_rows, h_ctl = [], []
     for r in rows:
         h_rows.append({"method": f"ours, {r['scene']}", "value": r["tracked_sil_error_median_pct"],
-                       "s_per_frame": round(r["recon_s_per_frame"] + r["track_s_per_frame"] + r["eval_s_per_frame"], 3),
+                       "s_per_frame": round(r["recon_cpu_s_per_frame"] + r["track_cpu_s_per_frame"]
+                                            + r["eval_cpu_s_per_frame"], 3),
                        "frames": f"0-{r['frames'] - 1}", "vertex_error_mean_cm": r["vertex_error_mean_cm"]})
         h_ctl += [{"method": f"hull, {r['scene']}", "value": r["hull_sil_error_median_pct"]},
                   {"method": f"reference left unmoved, {r['scene']}", "value": r["unmoved_sil_error_median_pct"],
@@ -148,6 +149,7 @@ def main() -> None:
                   {"method": f"reference unmoved + surface detail, {r['scene']}",
                    "value": r["unmoved_detail_sil_error_median_pct"],
                    "vertex_error_mean_cm": r["unmoved_detail_vertex_error_mean_cm"]}]
+    what = f"{setup}; CPU s/frame (the machine is shared)"
     print(json.dumps({"setup": setup, "workers": args.workers,
                       "blas_threads": blas,
                       "load_average_1min_at_start": load_start,
@@ -155,7 +157,7 @@ def main() -> None:
                       "bench_wall_s": round(time.perf_counter() - t_bench, 1),
                       "bench_cpu_s": round(_cpu() - c_bench, 1),
                       "results": rows,
-                      "headline": headline(setup, "median silhouette error, %", h_rows, h_ctl)}, indent=2))
+                      "headline": headline(what, "median silhouette error, %", h_rows, h_ctl)}, indent=2))
 
 
 if __name__ == "__main__":
