@@ -12,9 +12,9 @@ from bench.common import headline
 def _track(d: dict) -> dict:
     """bench_track's own row (its peers moved to bench_track_peers, which has a headline key)."""
     rows = [{"method": "ours", "value": d["ours"]["mean_error_pct_height"],
-             "s_per_frame": d["ours"]["seconds_per_frame"], "frames": f"0-{d['frames'] - 1}"}]
+             "s_per_frame": d["ours"]["cpu_seconds_per_frame"], "frames": f"0-{d['frames'] - 1}"}]
     return headline(f"tracking truth-sampled points with normals, dancer ({d['points_per_frame']} points); "
-                    "peers: bench_track_peers", "mean vertex error, % of height", rows)
+                    "CPU s/frame; peers: bench_track_peers", "mean vertex error, % of height", rows)
 
 
 def _recon(d: dict) -> dict:
