@@ -595,11 +595,15 @@ class SequenceTracker:
         if outlier > seq.max_outlier_fraction:
             return f"outlier fraction {outlier:.2f} > {seq.max_outlier_fraction}"
         if len(st.window) >= 3 and st.held_run < _STALE:
-            med_o, med_u = np.median(st.window, axis=0)
-            if outlier > med_o + _OUTLIER_RISE:
-                return f"outlier fraction {outlier:.2f} > recent median {med_o:.2f} + {_OUTLIER_RISE}"
-            if unsupported > med_u + _SUPPORT_RISE:
-                return f"patches without data {unsupported:.2f} > recent median {med_u:.2f} + {_SUPPORT_RISE}"
+            # the level a fit is compared with: the window's median, or the last accepted frame's
+            # if higher, so that a pose that gradually loses data (a limb pressed to the body)
+            # is followed and only a jump is hard (crane 175, frames 66-71: 0.03 -> 0.11 in five
+            # frames, every recovery attempt at the same score, two frames held at the median)
+            lvl_o, lvl_u = np.maximum(np.median(st.window, axis=0), st.window[-1])
+            if outlier > lvl_o + _OUTLIER_RISE:
+                return f"outlier fraction {outlier:.2f} > recent level {lvl_o:.2f} + {_OUTLIER_RISE}"
+            if unsupported > lvl_u + _SUPPORT_RISE:
+                return f"patches without data {unsupported:.2f} > recent level {lvl_u:.2f} + {_SUPPORT_RISE}"
         return ""
 
     def _fit(self, points, normals, anchors: Anchors | None = None) -> tuple[FrameResult, tuple[float, float], dict]:
