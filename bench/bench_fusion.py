@@ -18,7 +18,16 @@ plate with floor shadows at camouflage 0, 0.3 and 0.6 (``data_synth``: ``clutter
 - volume IoU of the hull mesh against the true mesh, both voxelised on the recon grid;
 - seconds per frame (wall and CPU of this process): the probabilities, and the reconstruction.
 
-Usage: ``python bench/bench_fusion.py [--frames 12] [--format png] [--camouflage 0 0.3 0.6] [--work DIR]``.
+A fourth scene, ``view_miss`` (given masks: in every frame one random view's mask loses a disk of a limb),
+scores what the carving variants do with a confident miss. Variants (``VARIANTS``): ``exact``, ``exact_k1``
+(``max_outside = 1``: the k-of-n tolerance, a voxel outside one camera's silhouette is kept) and
+``probabilistic``. Given masks carry no probabilities: the fusion is the exact hull on them.
+
+``--from-meshes SEQ.npz --up y`` renders a mesh sequence instead (the crane:
+``../shared/realdata/vlasic-crane/crane.npz``), ``--frames`` evenly spaced frames of the whole sequence.
+
+Usage: ``python bench/bench_fusion.py [--frames 12] [--format png] [--camouflage 0 0.3 0.6] [--view-miss 1]
+[--from-meshes SEQ.npz --up y] [--work DIR]``.
 Prints one JSON object.
 """
 
@@ -35,8 +44,12 @@ from pathlib import Path
 import numpy as np
 from bench_recon import iou, voxelize
 
+# carving variants side by side: the exact hull, the exact hull with a one-view tolerance (k-of-n:
+# a voxel outside one camera's silhouette is kept), the occupancy fusion
+VARIANTS = {"exact": {}, "exact_k1": {"max_outside": 1}, "probabilistic": {"method": "probabilistic"}}
 
-def score_scene(root: Path, methods, frames: int, resolution: int) -> dict:
+
+def score_scene(root: Path, methods, frames: int, resolution: int, *, given: bool = False) -> dict:
     from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
     from mvtrack.recon.frames import make_grid
     from mvtrack.recon.hull import FrameReconstructor
@@ -45,11 +58,11 @@ def score_scene(root: Path, methods, frames: int, resolution: int) -> dict:
     from mvtrack.recon.segment import Segmenter
 
     scene = Scene.open(root)
-    seg = SegmentationConfig(method="plate")
+    seg = SegmentationConfig(method="given" if given else "plate")
     grid = make_grid(scene, CarvingConfig(resolution=resolution), segmentation=seg)
     segmenter = Segmenter(scene, seg)
     recs = {m: FrameReconstructor(scene.cameras, grid, segmentation=seg,
-                                  carving=CarvingConfig(resolution=resolution, method=m), meshing=MeshingConfig())
+                                  carving=CarvingConfig(resolution=resolution, **VARIANTS[m]), meshing=MeshingConfig())
             for m in methods}
     n_cam = len(scene.cameras)
     seg_fn, seg_fp = np.zeros((frames, n_cam)), np.zeros((frames, n_cam))
@@ -111,9 +124,16 @@ def main() -> None:
     ap.add_argument("--camouflage", type=float, nargs="+", default=[0.0, 0.3, 0.6])
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--no-clean", dest="clean", action="store_false", help="skip the clean dancer")
+    ap.add_argument("--view-miss", type=float, default=1.0,
+                    help="strength of the view_miss scene (given masks, one view's limb disk dropped in this "
+                         "fraction of the frames; 0 skips it)")
     ap.add_argument("--format", choices=["mp4", "png"], default="png",
                     help="colour frames: png (lossless, default) or mp4 (the codec's artefacts on the cluttered "
                          "plate become segmentation false positives)")
+    ap.add_argument("--from-meshes", metavar="SEQ.npz",
+                    help="a mesh sequence instead of the dancer (e.g. the crane: vertices (T, V, 3), faces (F, 3)); "
+                         "--frames evenly spaced frames spanning the whole sequence, from its first")
+    ap.add_argument("--up", choices=["z", "y"], default="z", help="up axis of --from-meshes")
     ap.add_argument("--work", help="work directory (kept)")
     args = ap.parse_args()
 
@@ -123,11 +143,25 @@ def main() -> None:
 
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_fusion_"))
     work.mkdir(parents=True, exist_ok=True)
-    truth = make_scene("dancer", n_frames=args.frames, seed=0)
+    if args.from_meshes:
+        from mvtrack.data_synth.scenes import scene_from_sequence
+        from mvtrack.recon.fileio import load_npz
+
+        data = load_npz(Path(args.from_meshes))
+        picked = np.unique(np.linspace(0, len(data["vertices"]) - 1, args.frames).round().astype(int))
+        subject = Path(args.from_meshes).stem
+        truth = scene_from_sequence(data["vertices"][picked], data["faces"], name=subject, up=args.up)
+        args.frames = truth.n_frames
+    else:
+        subject, picked = "dancer", np.arange(args.frames)
+        truth = make_scene("dancer", n_frames=args.frames, seed=0)
     cams = ring_rig(8, width=640, height=480, volume=truth.volume)
-    scenes = ({"dancer_clean": ""} if args.clean else {}) | {
-        f"dancer_clutter_shadows_camouflage{s:g}": f"shadows=0.6,clutter=1,camouflage={s:g}" for s in args.camouflage}
-    methods = ("exact", "probabilistic")
+    scenes = ({f"{subject}_clean": ""} if args.clean else {}) | {
+        f"{subject}_clutter_shadows_camouflage{s:g}": f"shadows=0.6,clutter=1,camouflage={s:g}"
+        for s in args.camouflage}
+    if args.view_miss > 0:
+        scenes[f"{subject}_view_miss{args.view_miss:g}"] = f"view_miss={args.view_miss:g}"
+    methods = tuple(VARIANTS)
     load = round(os.getloadavg()[0], 2)
     results = {}
     for name, degrade in scenes.items():
@@ -135,12 +169,17 @@ def main() -> None:
         t0 = time.perf_counter()
         write_scene(root, truth, cams, degrade=degrade or None, formats=(args.format,), seed=0, workers=2)
         synth_s = time.perf_counter() - t0
-        shutil.rmtree(root / "masks", ignore_errors=True)  # segment the videos, not given masks
+        given = "view_miss" in degrade
+        if not given:
+            shutil.rmtree(root / "masks", ignore_errors=True)  # segment the videos, not given masks
         results[name] = {"degrade": degrade or "none", "synth_s": round(synth_s, 1),
-                         **score_scene(root, methods, args.frames, args.resolution)}
+                         "segmentation": "given" if given else "plate",
+                         **score_scene(root, methods, args.frames, args.resolution, given=given)}
     print(json.dumps({
-        "setup": f"dancer, {args.frames} frames from the first, 8 cameras 640x480 ring, {args.format} frames, plate "
-                 f"segmentation, FrameReconstructor at {args.resolution} voxels, exact vs probabilistic fusion",
+        "setup": f"{subject}, {args.frames} frames from the first"
+                 + (f" (source frames {picked.tolist()})" if args.from_meshes else "")
+                 + f", 8 cameras 640x480 ring, {args.format} frames, plate segmentation (given masks for view_miss), "
+                 f"FrameReconstructor at {args.resolution} voxels, exact / exact k-of-n (1 view) / probabilistic",
         "load_average_at_start": load, "work_dir": str(work) if args.work else None, "results": results,
     }, indent=2))
     if not args.work:

@@ -77,6 +77,12 @@ class SegmentationConfig:
         dim outlines and thin dim parts, which shrinks the hull seen by every other camera.
     mog2_var_threshold : float
         MOG2 ``varThreshold`` (squared Mahalanobis distance).
+    plate_refit_frames : int
+        ``plate`` only: the plate statistics are re-estimated from this many evenly spaced
+        frames of the run where they are confidently background (outside the reprojected
+        visual hull of their plate masks, ``recon.segment``): a lossless plate beside lossy
+        videos, a backdrop whose light drifted. 0 disables; scenes with fewer than 3 frames
+        keep their plate.
     consistency : bool
         Multi-view consistency (``recon.consistency``, any method, given masks included):
         after carving, drop from each camera's mask the connected components the visual hull
@@ -108,6 +114,7 @@ class SegmentationConfig:
     refine_min_radius: int = 3
     refine_min_area: int = 400
     mog2_var_threshold: float = 25.0
+    plate_refit_frames: int = 8
     consistency: bool = True
     consistency_min_coverage: float = 0.5
     consistency_min_share: float = 0.05
@@ -125,7 +132,7 @@ class SegmentationConfig:
                 f"shadow_ratio: expected (lo, hi) with 0 <= lo < hi <= 1, got {self.shadow_ratio!r}"
             )
         object.__setattr__(self, "shadow_ratio", (float(lo_hi[0]), float(lo_hi[1])))
-        for name in ("open_radius", "close_radius", "max_hole_area", "min_blob_area"):
+        for name in ("open_radius", "close_radius", "max_hole_area", "min_blob_area", "plate_refit_frames"):
             check_int(getattr(self, name), name, minimum=0)
         if self.refine not in SEGMENTATION_REFINES:
             raise ValueError(f"refine: expected one of {SEGMENTATION_REFINES}, got {self.refine!r}")

@@ -86,10 +86,12 @@ def _surface_centres(occ: np.ndarray, grid: VoxelGrid) -> tuple[np.ndarray, ...]
     return tuple(grid.origin[a] + grid.spacing * ijk[a] for a in range(3))
 
 
-def points_footprint(camera: Camera, xyz: tuple[np.ndarray, ...], spacing: float) -> np.ndarray:
+def points_footprint(camera: Camera, xyz: tuple[np.ndarray, ...], spacing: float, *,
+                     tight: bool = False) -> np.ndarray:
     """(H, W) bool the pixels covered by voxels of size ``spacing`` centred at ``xyz`` (three
     (N,) arrays, world frame, metres): each projected centre dilated by the voxel's largest
-    image radius at the nearest depth (conservative)."""
+    image radius at the nearest depth (conservative); with ``tight``, by half the voxel's edge
+    at the median depth (its own image size: what the voxels show, not what they may touch)."""
     foot = np.zeros((camera.height, camera.width), dtype=np.uint8)
     u, v, depth = project_points(camera, *xyz)
     with np.errstate(invalid="ignore"):
@@ -99,7 +101,10 @@ def points_footprint(camera: Camera, xyz: tuple[np.ndarray, ...], spacing: float
         return foot > 0
     foot[vi[ok].astype(np.int64), ui[ok].astype(np.int64)] = 1
     focal = max(camera.K[0, 0], camera.K[1, 1])
-    radius = int(np.ceil(0.5 * np.sqrt(3.0) * spacing * focal / depth[ok].min()))
+    if tight:
+        radius = int(np.rint(0.5 * spacing * focal / np.median(depth[ok])))
+    else:
+        radius = int(np.ceil(0.5 * np.sqrt(3.0) * spacing * focal / depth[ok].min()))
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
     return cv2.dilate(foot, disk) > 0
 

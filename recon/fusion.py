@@ -19,15 +19,17 @@ camera can be occupied, so the exact octree carve of the masks ``p >= veto_level
 binary mask) bounds the posterior's support, and the log-odds is evaluated on those voxels only.
 
 Surface at posterior 0.5 through the existing meshing: each camera's mask is *repaired* with the
-ambiguous pixels onto which occupied voxels that camera outvoted project (their footprint, less
-one-pixel slivers: an outline pixel mixing subject and plate is no miss), and the exact hull of
+ambiguous pixels onto which occupied voxels that camera outvoted project (each voxel centre grown
+by the voxel's own image size, half its edge at the voxels' median depth), and the exact hull of
 the repaired masks is meshed as usual (fused signed distance, marching cubes). Where no pixel is
-ambiguous the repaired masks are the masks and the hull is the exact one.
+ambiguous the repaired masks are the masks and the hull is the exact one. (The conservative
+footprint of ``recon.consistency``, half a diagonal at the nearest depth, less one-pixel slivers,
+lost what the posterior had kept: on the camouflaged dancer 55% of the fused hull's missed voxels
+had posterior > 0.5; docs/recon.md.)
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from mvtrack.checks import check_array
 from mvtrack.recon.camera import Camera
@@ -155,7 +157,6 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
     occupied[keep[:, 0], keep[:, 1], keep[:, 2]] = True
     xyz_all = tuple(grid.origin[a] + grid.spacing * keep[:, a].astype(np.float64) for a in range(3))
     out = []
-    sliver = np.ones((3, 3), np.uint8)
     for cam, m, sup in zip(cameras, ms, support, strict=True):
         flat = _pixels(cam, xyz_all)
         outvoted = (flat >= 0) & ~m.ravel()[np.maximum(flat, 0)]
@@ -163,7 +164,5 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
             out.append(m.copy())
             continue
         xyz = tuple(c[outvoted] for c in xyz_all)
-        add = (points_footprint(cam, xyz, grid.spacing) & sup & ~m).astype(np.uint8)
-        add = cv2.morphologyEx(add, cv2.MORPH_OPEN, sliver) > 0
-        out.append(m | add)
+        out.append(m | (points_footprint(cam, xyz, grid.spacing, tight=True) & sup))
     return out, occupied

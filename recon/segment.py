@@ -18,6 +18,18 @@ its cut follows the strong edge between the subject and the dim region. The cut 
 regions: the mask loses what the cut rejects where that is thick (contains a disk of
 ``refine_min_radius``) and large (``refine_min_area``); the pixels the cut adds are kept.
 
+Plate refit (``plate_refit_frames``, plate model only): a plate that is not what the videos show
+of the empty scene (a lossless still beside lossy videos, whose codec paints a stable pattern of
+errors over a textured backdrop; lighting that drifted since the plate was shot) makes every
+frame's mask full of false positives. The run's own frames tell the truth where they are
+confidently background: outside the reprojected visual hull. On ``plate_refit_frames`` evenly
+spaced frames the plate masks are carved (exact hull, 64 voxels along the volume), each
+camera's hull footprint is grown by ``_REFIT_MARGIN_PX`` (codec smear and shadows at the
+subject's outline), and a pixel background in at least ``_REFIT_MIN_SAMPLES`` of those frames
+takes their median colour as its mean and ``max(plate deviation, 1.4826 MAD)`` as its
+deviation (robust to a shadow or the subject passing in a minority of them); other pixels keep
+the plate's. Scenes with fewer frames than that (a single still per camera) keep their plate.
+
 MOG2 (``method="mog2"``) learns a Gaussian mixture per pixel from the plate frames and is then
 frozen (``learningRate=0``): a subtractor that keeps learning absorbs a subject who stands still.
 """
@@ -28,7 +40,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from mvtrack.checks import InputError, check_array
+from mvtrack.checks import EmptyResultError, InputError, check_array, check_int
 from mvtrack.recon.config import SegmentationConfig
 from mvtrack.recon.foreground import foreground_probability
 
@@ -41,6 +53,7 @@ __all__ = [
     "Mog2Model",
     "Segmenter",
     "resolve_method",
+    "refit_plate",
 ]
 
 
@@ -74,6 +87,50 @@ class PlateModel:
         var = np.maximum(total_sq / f.shape[0] - mean * mean, 0.0)
         std = np.maximum(np.sqrt(var), min_std)
         return cls(mean.astype(np.float32), std.astype(np.float32))
+
+
+_REFIT_MARGIN_PX = 5  # footprint growth: codec smear and contact shadows at the subject's outline
+_REFIT_MIN_SAMPLES = 3  # background samples a pixel needs for its median to replace the plate
+_REFIT_RESOLUTION = 64  # voxels along the volume of the refit's hulls (footprints only)
+
+
+def refit_plate(model: PlateModel, frames: np.ndarray, background: np.ndarray, *,
+                min_samples: int = _REFIT_MIN_SAMPLES) -> PlateModel:
+    """The plate re-estimated from frames where they are known to show the background.
+
+    Parameters
+    ----------
+    model : PlateModel
+        The plate's own statistics (kept where there are too few samples; its deviation is the
+        floor of the new one).
+    frames : (K, H, W, 3) uint8
+        RGB frames of the scene.
+    background : (K, H, W) bool
+        Where each frame shows the background (outside the reprojected hull).
+    min_samples : int
+        Background samples (>= 1) a pixel needs.
+
+    Returns
+    -------
+    PlateModel
+        Per pixel with at least ``min_samples`` samples: the median colour, and the larger of
+        the plate's deviation and ``1.4826`` times the median absolute deviation.
+    """
+    f = check_array(frames, "frames", shape=(None, *model.mean.shape), dtype=np.uint8)
+    bg = check_array(background, "background", shape=f.shape[:3], dtype=bool)
+    check_int(min_samples, "min_samples", minimum=1)
+    ok = bg.sum(axis=0) >= min_samples
+    mean, std = model.mean.copy(), model.std.copy()
+    if not ok.any():
+        return PlateModel(mean, std)
+    x = f[:, ok].astype(np.float32)  # (K, N, 3)
+    x[~bg[:, ok]] = np.nan
+    with np.errstate(invalid="ignore"):
+        med = np.nanmedian(x, axis=0)
+        mad = 1.4826 * np.nanmedian(np.abs(x - med), axis=0)
+    mean[ok] = med
+    std[ok] = np.maximum(mad, model.std[ok])
+    return PlateModel(mean.astype(np.float32), std.astype(np.float32))
 
 
 def plate_foreground(image: np.ndarray, model: PlateModel, config: SegmentationConfig):
@@ -291,8 +348,13 @@ class Segmenter:
         self.config = config
         self.method = resolve_method(config, scene)
         self._models: dict[str, object] = {}
+        self._refitted = False
 
     def _model(self, camera: str):
+        if (self.method == "plate" and self.config.plate_refit_frames and not self._refitted
+                and self.scene.n_frames >= _REFIT_MIN_SAMPLES):
+            self._refitted = True
+            self._refit()
         if camera not in self._models:
             plate = self.scene.background(camera)
             self._models[camera] = (
@@ -301,6 +363,44 @@ class Segmenter:
                 else Mog2Model(plate, self.config)
             )
         return self._models[camera]
+
+    def _refit(self) -> None:
+        """Every camera's plate refitted on the run's own frames (module doc)."""
+        from mvtrack.recon.carve import carve
+        from mvtrack.recon.config import CarvingConfig
+        from mvtrack.recon.consistency import hull_footprint
+        from mvtrack.recon.grid import VoxelGrid
+        from mvtrack.recon.volume import volume_from_silhouettes
+
+        scene, cams = self.scene, self.scene.cameras
+        n = min(self.config.plate_refit_frames, scene.n_frames)
+        ts = np.unique(np.linspace(0, scene.n_frames - 1, n).round().astype(int))
+        if len(ts) < _REFIT_MIN_SAMPLES:
+            return
+        for c in cams:
+            self._model(c.name)  # the plates themselves (self._refitted is already set)
+        images = {c.name: np.stack([scene.frame(c.name, int(t)) for t in ts]) for c in cams}
+        masks = {c.name: np.stack([self._mask(c.name, img) for img in images[c.name]]) for c in cams}
+        if scene.volume is not None:
+            lo, hi = (np.asarray(v, float) for v in scene.volume)
+        else:
+            floor = 0.0 if scene.meta.get("up") == "z" else None
+            try:
+                lo, hi = volume_from_silhouettes(cams, [masks[c.name] for c in cams], floor_z=floor)
+            except (EmptyResultError, InputError):  # no common hull in the sampled frames: nothing to refit from
+                return
+        grid = VoxelGrid.from_volume(lo, hi, _REFIT_RESOLUTION)
+        grow = _disk(_REFIT_MARGIN_PX)
+        background = {c.name: np.zeros(masks[c.name].shape, bool) for c in cams}
+        for i in range(len(ts)):
+            occ = carve(cams, [masks[c.name][i] for c in cams], grid, CarvingConfig(resolution=_REFIT_RESOLUTION))
+            if not occ.any():
+                continue  # no hull: this frame tells nothing about where the background is
+            for c in cams:
+                foot = cv2.dilate(hull_footprint(c, occ, grid).astype(np.uint8), grow) > 0
+                background[c.name][i] = ~foot
+        for c in cams:
+            self._models[c.name] = refit_plate(self._models[c.name], images[c.name], background[c.name])
 
     def mask(self, camera: str, t: int) -> np.ndarray:
         """(H, W) bool silhouette of ``camera`` at frame ``t``."""

@@ -64,11 +64,14 @@ SAME_RESULT = {"lookup_table", "max_memory_gb"}
 # shown in tests/recon/test_fusion.py: the method keeps what one view's ambiguous miss carves
 # away (test_an_ambiguous_miss_...), each prior changes the hull (test_weaker_priors_...)
 FUSION = {"method", "false_negative", "false_positive"}
+# shown in tests/recon/test_segment.py (test_plate_refit_removes_what_the_plate_gets_wrong): the
+# refit needs frames to refit on, the dancer here has one
+REFIT = {"plate_refit_frames"}
 
 
 def test_every_option_has_a_case():
     names = lambda cls: {f.name for f in dataclasses.fields(cls)}  # noqa: E731
-    assert names(SegmentationConfig) == set(SEGMENTATION_CASES) | set(REFINE_CASES) | {"refine"} | CONSISTENCY
+    assert names(SegmentationConfig) == set(SEGMENTATION_CASES) | set(REFINE_CASES) | {"refine"} | CONSISTENCY | REFIT
     assert names(CarvingConfig) == set(CARVING_CASES) | SAME_RESULT | {"min_views"} | FUSION
     assert names(MeshingConfig) == set(MESHING_CASES)
 

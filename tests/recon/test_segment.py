@@ -3,7 +3,7 @@ import pytest
 from mvtrack.checks import InputError
 from mvtrack.recon.config import SegmentationConfig
 from mvtrack.recon.scene import Scene
-from mvtrack.recon.segment import PlateModel, Segmenter, clean_mask, plate_foreground
+from mvtrack.recon.segment import PlateModel, Segmenter, clean_mask, plate_foreground, refit_plate
 
 from tests.recon.rigs import masks_of, plate_texture, ring, sphere, write_scene
 
@@ -146,3 +146,59 @@ def test_plate_model_statistics_are_the_per_pixel_mean_and_floored_deviation():
     assert np.all(model.std[0, 0] == 3.0)
     with pytest.raises(ValueError, match="plate frames"):
         PlateModel.from_frames(frames.astype(np.float32))
+
+
+def test_refit_plate_takes_the_median_of_the_background_samples():
+    """Per pixel: the median of the frames where it is background (a shadow in a minority of them
+    does not move it), the deviation floored at the plate's; too few samples keep the plate."""
+    plate = PlateModel(np.full((4, 4, 3), 100, np.float32), np.full((4, 4, 3), 3, np.float32))
+    frames = np.full((5, 4, 4, 3), 130, np.uint8)  # the videos show 130 where the plate says 100
+    frames[1, 0, 0] = 60  # a passing shadow in one of the five frames
+    background = np.ones((5, 4, 4), bool)
+    background[:3, 3, 3] = False  # pixel (3, 3): background in two frames only
+    out = refit_plate(plate, frames, background)
+    assert out.mean[0, 0, 0] == 130 and out.mean[1, 2, 0] == 130
+    assert out.mean[3, 3, 0] == 100 and out.std[3, 3, 0] == 3  # too few samples: the plate's own
+    assert np.all(out.std >= 3)
+
+
+def test_plate_refit_removes_what_the_plate_gets_wrong(tmp_path):
+    """A still plate that is not what the frames show of the empty scene (a band 40 grey levels
+    brighter in every frame: a codec's stable error, a light that drifted) is foreground in every
+    mask, several times the subject's area; refitted on the frames outside the reprojected hull,
+    the masks lose it and keep the subject (both within 5% of the true silhouette area, a
+    2-pixel outline of the 50-px sphere is ~15%)."""
+    rng = np.random.default_rng(1)
+    cams = ring(4, 160, 120, z=1.2, target=(0, 0, 0.4))
+    plates = [plate_texture(120, 160, seed=c) for c in range(4)]
+    colour, gt = [], []
+    for t in range(6):
+        v, f = sphere(center=(0.25 * np.cos(t), 0.25 * np.sin(t), 0.5), radius=0.25)
+        subj = masks_of(cams, v, f)
+        frames = []
+        for c in range(len(cams)):
+            img = plates[c].astype(np.float64)
+            img[:, 20:60] += 40  # what the still plate does not show
+            img[subj[c]] = (200, 40, 60)
+            img += rng.normal(0, 2.0, img.shape)
+            frames.append(np.clip(img, 0, 255).astype(np.uint8))
+        colour.append(frames)
+        gt.append(subj)
+    root = write_scene(tmp_path, cams, gt, colour=colour, background=plates, gt_masks=True,
+                       volume=((-0.7, -0.7, 0.0), (0.7, 0.7, 1.0)))
+    scene = Scene.open(root)
+
+    def errors(**changes):
+        seg = Segmenter(scene, SegmentationConfig(method="plate", **changes))
+        fn, fp = [], []
+        for t in range(6):
+            for c, cam in enumerate(cams):
+                m, g = seg.mask(cam.name, t), gt[t][c]
+                fn.append(np.count_nonzero(g & ~m) / g.sum())
+                fp.append(np.count_nonzero(m & ~g) / g.sum())
+        return 100 * np.mean(fn), 100 * np.mean(fp)
+
+    fn0, fp0 = errors(plate_refit_frames=0)
+    fn1, fp1 = errors()  # the default refits on min(8, 6) frames
+    assert fp0 > 100  # the band: more false positives than the subject's area
+    assert fp1 < 5 and fn1 < 5
