@@ -118,6 +118,21 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
     return row
 
 
+def fusion_headline(results: dict, setup: str) -> dict | None:
+    """The headline record: hull silhouette error against gt/masks of each variant on the
+    camouflage-0.3 scene (the issue's target: <= 3%); None without that scene."""
+    from common import headline
+
+    name = next((n for n in results if n.endswith("_clutter_shadows_camouflage0.3")), None)
+    if name is None:
+        return None
+    r = results[name]
+    rows = [{"method": f"ours, {m}", "value": r[m]["hull_sil_error_pct_mean"],
+             "s_per_frame": r[m]["recon_cpu_s_per_frame"], "frames": f"0-{r['frames'] - 1}"} for m in VARIANTS]
+    return headline(f"{setup.split(',')[0]}, {name}: hull vs gt ({setup.split(', ')[3]})",
+                    "hull silhouette error vs gt/masks, % of the true area (CPU s/frame)", rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=12)
@@ -175,11 +190,14 @@ def main() -> None:
         results[name] = {"degrade": degrade or "none", "synth_s": round(synth_s, 1),
                          "segmentation": "given" if given else "plate",
                          **score_scene(root, methods, args.frames, args.resolution, given=given)}
+    setup = (f"{subject}, {args.frames} frames from the first"
+             + (f" (source frames {picked.tolist()})" if args.from_meshes else "")
+             + f", 8 cameras 640x480 ring, {args.format} frames, plate segmentation (given masks for view_miss), "
+             f"FrameReconstructor at {args.resolution} voxels, exact / exact k-of-n (1 view) / probabilistic")
+    from common import code_version
+
     print(json.dumps({
-        "setup": f"{subject}, {args.frames} frames from the first"
-                 + (f" (source frames {picked.tolist()})" if args.from_meshes else "")
-                 + f", 8 cameras 640x480 ring, {args.format} frames, plate segmentation (given masks for view_miss), "
-                 f"FrameReconstructor at {args.resolution} voxels, exact / exact k-of-n (1 view) / probabilistic",
+        "setup": setup, "git": code_version(), "headline": fusion_headline(results, setup),
         "load_average_at_start": load, "work_dir": str(work) if args.work else None, "results": results,
     }, indent=2))
     if not args.work:

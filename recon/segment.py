@@ -23,8 +23,10 @@ of the empty scene (a lossless still beside lossy videos, whose codec paints a s
 errors over a textured backdrop; lighting that drifted since the plate was shot) makes every
 frame's mask full of false positives. The run's own frames tell the truth where they are
 confidently background: outside the reprojected visual hull. On ``plate_refit_frames`` evenly
-spaced frames the plate masks are carved (exact hull, 64 voxels along the volume), each
-camera's hull footprint is grown by ``_REFIT_MARGIN_PX`` (codec smear and shadows at the
+spaced frames the plate masks are carved (64 voxels along the volume; a voxel outside the masks
+of at most a quarter of the cameras, two at most, is kept: what the plate test missed in a few
+views, a camouflaged limb, must not be learned as background), each camera's hull footprint is
+grown by ``_REFIT_MARGIN_PX`` (codec smear and shadows at the
 subject's outline), and a pixel background in at least ``_REFIT_MIN_SAMPLES`` of those frames
 takes their median colour as its mean and ``max(plate deviation, 1.4826 MAD)`` as its
 deviation (robust to a shadow or the subject passing in a minority of them); other pixels keep
@@ -391,9 +393,13 @@ class Segmenter:
                 return
         grid = VoxelGrid.from_volume(lo, hi, _REFIT_RESOLUTION)
         grow = _disk(_REFIT_MARGIN_PX)
+        # the hull that tolerates misses in a quarter of the views (at most two): a part of the
+        # subject the plate test missed in some views (camouflage) is not background either
+        tolerated = min(2, len(cams) // 4)
         background = {c.name: np.zeros(masks[c.name].shape, bool) for c in cams}
         for i in range(len(ts)):
-            occ = carve(cams, [masks[c.name][i] for c in cams], grid, CarvingConfig(resolution=_REFIT_RESOLUTION))
+            occ = carve(cams, [masks[c.name][i] for c in cams], grid,
+                        CarvingConfig(resolution=_REFIT_RESOLUTION, max_outside=tolerated))
             if not occ.any():
                 continue  # no hull: this frame tells nothing about where the background is
             for c in cams:

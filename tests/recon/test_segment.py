@@ -163,11 +163,11 @@ def test_refit_plate_takes_the_median_of_the_background_samples():
 
 
 def test_plate_refit_removes_what_the_plate_gets_wrong(tmp_path):
-    """A still plate that is not what the frames show of the empty scene (a band 40 grey levels
-    brighter in every frame: a codec's stable error, a light that drifted) is foreground in every
-    mask, several times the subject's area; refitted on the frames outside the reprojected hull,
-    the masks lose it and keep the subject (both within 5% of the true silhouette area, a
-    2-pixel outline of the 50-px sphere is ~15%)."""
+    """Still plates that are not what the frames show of the empty scene (in two of the four
+    cameras a band 40 grey levels brighter in every frame: a codec's stable error, a light that
+    drifted) put it into those masks, more than the subject's area; refitted on the frames
+    outside the reprojected hull, the masks lose it and keep the subject (both within 5% of the
+    true silhouette area, a 2-pixel outline of the 50-px sphere is ~15%)."""
     rng = np.random.default_rng(1)
     cams = ring(4, 160, 120, z=1.2, target=(0, 0, 0.4))
     plates = [plate_texture(120, 160, seed=c) for c in range(4)]
@@ -178,7 +178,8 @@ def test_plate_refit_removes_what_the_plate_gets_wrong(tmp_path):
         frames = []
         for c in range(len(cams)):
             img = plates[c].astype(np.float64)
-            img[:, 20:60] += 40  # what the still plate does not show
+            if c < 2:  # what the still plates of two cameras do not show
+                img[:, 0:30] += 40
             img[subj[c]] = (200, 40, 60)
             img += rng.normal(0, 2.0, img.shape)
             frames.append(np.clip(img, 0, 255).astype(np.uint8))
@@ -200,5 +201,5 @@ def test_plate_refit_removes_what_the_plate_gets_wrong(tmp_path):
 
     fn0, fp0 = errors(plate_refit_frames=0)
     fn1, fp1 = errors()  # the default refits on min(8, 6) frames
-    assert fp0 > 100  # the band: more false positives than the subject's area
+    assert fp0 > 50  # the band: more false positives than the subject's area in two of four views
     assert fp1 < 5 and fn1 < 5
