@@ -25,7 +25,8 @@ def _recon(d: dict) -> dict:
 
 
 def _studio(d: dict) -> dict:
-    spf = sum(d["s_per_frame"].values())
+    cpu = d.get("cpu_s_per_frame")  # CPU seconds when recorded (the machine is shared), else in-worker wall
+    spf = sum((cpu or d["s_per_frame"]).values())
     em = d["em_only_no_surface_detail"]["tracked_vs_our_silhouettes"]["mean_pct"]
     ctl = [{"method": "hulls", "value": d["hull_vs_our_silhouettes"]["mean_pct"]},
            {"method": "EM meshes (no surface detail)", "value": em},
@@ -33,9 +34,14 @@ def _studio(d: dict) -> dict:
     if "unmoved_reference_with_detail_vs_our_silhouettes" in d:
         ctl.append({"method": "reference unmoved + surface detail",
                     "value": d["unmoved_reference_with_detail_vs_our_silhouettes"]["mean_pct"]})
-    return headline(f"real 4-camera studio video, {d['frames']} frames", "mean silhouette error vs our silhouettes, %",
-                    [{"method": "ours", "value": d["tracked_vs_our_silhouettes"]["mean_pct"],
-                      "s_per_frame": round(spf, 3), "frames": f"0-{d['frames'] - 1}"}], ctl)
+    tracked = d["tracked_vs_our_silhouettes"]
+    every = d.get("every", 1)
+    frames = f"0-{d['frames'] - 1}" if every == 1 else f"every {every}th of 426, from 0"
+    return headline(f"real 4-camera studio video, {d['frames']} frames{'; CPU s/frame' if cpu else ''}",
+                    "mean silhouette error vs our silhouettes, %",
+                    [{"method": f"ours (drift {tracked['slope_pct_per_100_frames']:+.3f}% per 100 frames; "
+                                "issue 17 target <= +0.1)",
+                      "value": tracked["mean_pct"], "s_per_frame": round(spf, 3), "frames": frames}], ctl)
 
 
 def _crane(d: dict) -> dict:
@@ -81,8 +87,35 @@ def _realmotion(d: dict) -> dict:
                     f"{d['segmentation']} silhouettes", "mean vertex error, % of height", rows)
 
 
+def _realmotion_sequence(d: dict) -> dict:
+    """bench_realmotion on a whole sequence, one segmentation: a row per variant, and the
+    ``default`` row of every earlier commit the JSON keeps (before/after)."""
+    def row(v: dict, name: str, commit) -> dict:
+        sil = v.get("silhouette_error_output_median_pct")
+        return {"method": f"ours, {name} @{commit} (worst frame {v['worst_frame_pct_height']}%, "
+                          f"{v['flagged_frames']} flagged, jitter {v['jitter_ratio_to_truth']}x"
+                          + (f", sil. {sil}%" if sil is not None else "")
+                          + f", track {v['track_cpu_s_per_frame']} CPU s/frame)",
+                "value": v["vertex_error_mean_pct_height"], "s_per_frame": v["track_s_per_frame"],
+                "frames": f"{v['frames']} from frame 0"}
+
+    def commit(r: dict):
+        c = r.get("code")
+        return c.get("product_commit", c["commit"]) + ("+" if c.get("dirty") else "") if isinstance(c, dict) else c
+
+    rows = [row(v, name, commit(d)) for name, v in d["variants"].items()]
+    rows += [row(e["variants"]["default"], "default", commit(e)) for e in reversed(d.get("earlier", []))
+             if "default" in e["variants"]]
+    stem = d["source"].rsplit("/", 1)[-1].removesuffix(".npz")
+    kind = "real captured motion" if d["source"].endswith(".npz") else "synthetic scene"
+    return headline(f"{stem} ({kind}) rendered, {d['cameras']}, {d['degrade']}, "
+                    f"{d['segmentation']} silhouettes; track wall s/frame", "mean vertex error, % of height", rows)
+
+
 HEADLINES = {"bench_track": _track, "bench_recon": _recon,
              "bench_realdata_studio": _studio, "bench_realdata_crane": _crane, "bench_realdata_dino": _dino,
              "bench_refine": _refine, "bench_synth": _synth, "bench_long": _long,
              **{f"bench_realmotion_crane_{s}": _realmotion
-                for s in ("coarse_every_frame", "before", "final", "ablation")}}
+                for s in ("coarse_every_frame", "before", "final", "ablation")},
+             **{f"bench_realmotion_{s}_{g}": _realmotion_sequence
+                for s in ("crane", "pdance", "horse", "dancer") for g in ("given", "plate")}}
