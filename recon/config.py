@@ -169,8 +169,10 @@ class CarvingConfig:
         the surface is at posterior 0.5; where no pixel is ambiguous it is the exact hull. The
         probabilities come from the plate model (``segmentation.method = "plate"``); given and
         MOG2 masks have none, and their hull is the exact one. Not the default: it trusts the
-        plate as a model of the backdrop, and where it is not one (the dino's black plate for
-        dark cloth) the hull grows into the backdrop (docs/recon.md, ``bench/bench_fusion.py``,
+        plate as a model of the backdrop, and where it is not one — mp4 videos of a cluttered
+        backdrop, whose codec smears the moving outline even after the plate refit; the dino's
+        black plate for dark cloth — the hull grows into the backdrop (63% silhouette error
+        against the exact hull's 9.5% on the mp4 dancer; docs/recon.md, ``bench/bench_fusion.py``,
         ``bench/bench_realdata_dino.py``).
     false_negative : float
         Sensor prior of the probabilistic fusion, the same for every view: the probability
