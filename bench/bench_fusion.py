@@ -118,7 +118,7 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
     return row
 
 
-def fusion_headline(results: dict, setup: str) -> dict | None:
+def fusion_headline(results: dict, subject: str, fmt: str) -> dict | None:
     """The headline record: hull silhouette error against gt/masks of each variant on the
     camouflage-0.3 scene (the issue's target: <= 3%); None without that scene."""
     from common import headline
@@ -129,7 +129,7 @@ def fusion_headline(results: dict, setup: str) -> dict | None:
     r = results[name]
     rows = [{"method": f"ours, {m}", "value": r[m]["hull_sil_error_pct_mean"],
              "s_per_frame": r[m]["recon_cpu_s_per_frame"], "frames": f"0-{r['frames'] - 1}"} for m in VARIANTS]
-    return headline(f"{setup.split(',')[0]}, {name}: hull vs gt ({setup.split(', ')[3]})",
+    return headline(f"{subject}, {name}: hull vs gt ({fmt} frames)",
                     "hull silhouette error vs gt/masks, % of the true area (CPU s/frame)", rows)
 
 
@@ -197,7 +197,7 @@ def main() -> None:
     from common import code_version
 
     print(json.dumps({
-        "setup": setup, "git": code_version(), "headline": fusion_headline(results, setup),
+        "setup": setup, "git": code_version(), "headline": fusion_headline(results, subject, args.format),
         "load_average_at_start": load, "work_dir": str(work) if args.work else None, "results": results,
     }, indent=2))
     if not args.work:

@@ -82,7 +82,7 @@ def test_grabcut_drops_an_attached_dim_fold_and_keeps_the_dim_subject():
 def test_segmenter_applies_the_refinement_to_plate_masks():
     img, subject, fold, *_ = _frame()
     scene = SimpleNamespace(
-        root="scene_dir", has_masks=False, has_background=True, has_frames=True,
+        root="scene_dir", has_masks=False, has_background=True, has_frames=True, n_frames=1,
         background=lambda cam: np.zeros((1, H, W, 3), np.uint8), frame=lambda cam, t: img,
     )
     plain = Segmenter(scene, SegmentationConfig(method="plate")).mask("cam00", 0)
@@ -98,7 +98,7 @@ def test_the_fold_the_cut_removed_has_zero_foreground_probability():
     probability the occupancy fusion reads says so too."""
     img, subject, fold, *_ = _frame()
     scene = SimpleNamespace(
-        root="scene_dir", has_masks=False, has_background=True, has_frames=True,
+        root="scene_dir", has_masks=False, has_background=True, has_frames=True, n_frames=1,
         background=lambda cam: np.zeros((1, H, W, 3), np.uint8), frame=lambda cam, t: img,
     )
     seg = Segmenter(scene, SegmentationConfig(method="plate", refine="grabcut"))
