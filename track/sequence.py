@@ -345,7 +345,8 @@ class SequenceTracker:
        (on every frame it cost the crane 10% more error and 2x the jitter: docs/tracking.md).
     3. **Test**: a fit is hard when its outlier share or its share of patches without data
        nearby (no observation within 2 meanEdge of most of its vertices) rises above the
-       median of the last 10 accepted frames by 0.10 or 0.05, or its outlier share exceeds
+       median of the last 10 accepted frames (or the last one's share, if higher) by 0.10 or
+       0.05, or its outlier share exceeds
        ``max_outlier_fraction``. A large deformation that the fit follows keeps both low; a
        fit that lost a limb does not. After two held frames the window is stale and only the
        absolute bound applies.
