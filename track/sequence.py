@@ -34,7 +34,7 @@ from mvtrack.track.detail import DetailConfig, SurfaceDetail
 from mvtrack.track.em import FrameResult, Tracker
 from mvtrack.track.mesh import Reference
 from mvtrack.track.refine import Rasterize, RefineConfig, SilhouetteCamera, refine_silhouettes
-from mvtrack.track.temporal import smooth_along_surface
+from mvtrack.track.temporal import smooth_by_speed
 from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
@@ -199,6 +199,7 @@ _STALE = 2  # after this many held frames the window no longer tells what is nor
 _DETAIL_BLEND = 0.5  # weight of the new frame's surface detail against the carried one
 _NORMAL_SMOOTHING = 0.5  # the temporal smoothing's sigma along the normals, in multiples of the
 # tangential one: the silhouettes fix the normal part frame by frame (bench/bench_temporal.py)
+_SMOOTHING_SPEED = 2.0  # m/s: a vertex this fast gets half the window (a galloping leg: a fifth)
 
 # ablation names for the benchmark (bench/bench_realmotion.py); not product options
 PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")
@@ -512,9 +513,10 @@ class SequenceTracker:
         """The sequence's final output: every frame's ``FrameOutcome.vertices``, stacked in
         frame order (``frames``, not ``order``), smoothed in time by
         ``sequence.temporal_smoothing`` over the frames tracked ``ok``, along the surface, and with
-        half that sigma along the normals (``track.temporal.smooth_along_surface``: the
-        silhouettes fix the normal part frame by frame); a held frame keeps the held pose and
-        stays out of its neighbours' windows.
+        half that sigma along the normals (the silhouettes fix the normal part frame by frame),
+        the window shrinking where a vertex moves fast (halved at 2 m/s;
+        ``track.temporal.smooth_by_speed``); a held frame keeps the held pose and stays out of
+        its neighbours' windows.
 
         Parameters
         ----------
@@ -536,9 +538,8 @@ class SequenceTracker:
         if "temporal_smoothing" in self.ablate:
             return np.array(vertices, dtype=np.float64)
         check_positive(fps, "fps")
-        sigma = self.sequence.temporal_smoothing * fps  # frames
-        return smooth_along_surface(vertices, self.reference.faces, sigma, normal_sigma=_NORMAL_SMOOTHING * sigma,
-                                    valid=ok)
+        return smooth_by_speed(vertices, self.reference.faces, self.sequence.temporal_smoothing * fps,
+                               speed_scale=_SMOOTHING_SPEED / fps, normal_share=_NORMAL_SMOOTHING, valid=ok)
 
     # -- one frame's fit: start, coarse to fine, test, recovery ------------------------------
 

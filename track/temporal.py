@@ -19,7 +19,7 @@ import numpy as np
 from mvtrack.checks import check_array, check_positive
 from mvtrack.geometry import vertex_normals
 
-__all__ = ["smooth_along_surface", "smooth_in_time"]
+__all__ = ["smooth_along_surface", "smooth_in_time", "smooth_by_speed"]
 
 _TRUNCATE = 3.0  # the window reaches this many sigmas on each side
 _ORDER = 2  # the local polynomial: a quadratic keeps accelerations (a line cut the crane's turns)
@@ -107,4 +107,57 @@ def smooth_along_surface(vertices: np.ndarray, faces: np.ndarray, sigma: float, 
         normals = vertex_normals(x[t], faces)
         normal_part = np.einsum("vc,vc->v", across[t] - along[t], normals)
         out[t] = along[t] + normal_part[:, None] * normals
+    return out
+
+
+_LEVELS = (1.0, 0.75, 0.5, 0.25)  # window sizes solved, in multiples of sigma (between: linear)
+
+
+def smooth_by_speed(vertices: np.ndarray, faces: np.ndarray, sigma: float, *, speed_scale: float,
+                    normal_share: float = 0.5, valid: np.ndarray | None = None) -> np.ndarray:
+    """``smooth_along_surface`` with a window that shrinks where a vertex moves fast.
+
+    A window of a given length averages frame-to-frame noise the same whatever the motion, but
+    it bends a fast motion more: a galloping horse's legs (up to 30 cm a frame) lost real motion
+    and doubled their silhouette error under a fixed 2-frame sigma, while a slow dancer needs
+    all of it (bench/bench_temporal.py). So each vertex and frame gets sigma / (1 + speed /
+    speed_scale), its speed the central difference of its own trajectory, between the results
+    of a few fixed window sizes (linear in sigma; 0: the frame's own result).
+
+    Parameters
+    ----------
+    vertices : (T, V, 3) float64
+    faces : (F, 3) int64
+    sigma : float
+        The window of a vertex at rest, in frames (as ``smooth_in_time``).
+    speed_scale : float
+        The speed, in metres per frame, at which the window is halved.
+    normal_share : float
+        The normal part's sigma in multiples of the tangential one (``smooth_along_surface``).
+    valid : (T,) bool, optional
+        As ``smooth_in_time``.
+
+    Returns
+    -------
+    (T, V, 3) float64
+    """
+    x = check_array(vertices, "vertices", shape=(None, None, 3))
+    check_positive(speed_scale, "speed_scale")
+    check_positive(sigma, "sigma", allow_zero=True)
+    if sigma == 0 or len(x) < 2:
+        return x.copy()
+    sizes = [0.0] + [sigma * f for f in sorted(_LEVELS)]
+    results = [x] + [smooth_along_surface(x, faces, s, normal_sigma=normal_share * s, valid=valid)
+                     for s in sizes[1:]]
+    speed = np.linalg.norm(np.gradient(x, axis=0), axis=2)  # (T, V) metres per frame
+    want = sigma / (1.0 + speed / speed_scale)
+    k = np.clip(np.searchsorted(sizes, want, side="right") - 1, 0, len(sizes) - 2)
+    lo_size, hi_size = np.take(sizes, k), np.take(sizes, k + 1)
+    f = np.clip((want - lo_size) / (hi_size - lo_size), 0.0, 1.0)[..., None]
+    stack = np.stack(results)  # (L, T, V, 3)
+    t, v = np.indices(want.shape)
+    out = (1.0 - f) * stack[k, t, v] + f * stack[k + 1, t, v]
+    if valid is not None:
+        held = ~np.asarray(valid, dtype=bool)
+        out[held] = x[held]
     return out

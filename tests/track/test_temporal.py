@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from mvtrack.track.temporal import smooth_along_surface, smooth_in_time
+from mvtrack.track.temporal import smooth_along_surface, smooth_by_speed, smooth_in_time
 
 
 def _trajectory(t):
@@ -83,3 +83,40 @@ def test_along_the_surface_only_the_tangential_noise_goes():
     keep, both = smooth_along_surface(x, faces, 2.0), smooth_along_surface(x, faces, 2.0, normal_sigma=1.0)
     hop = lambda y: np.abs(np.diff(y[..., 2], 2, axis=0)).mean()  # noqa: E731
     assert hop(both) < 0.5 * hop(keep)
+
+
+def _sheet():
+    g = np.stack(np.meshgrid(np.arange(5.0), np.arange(5.0)), -1).reshape(-1, 2) * 0.01
+    faces = np.array([[i * 5 + j, i * 5 + j + 1, (i + 1) * 5 + j] for i in range(4) for j in range(4)]
+                     + [[i * 5 + j + 1, (i + 1) * 5 + j + 1, (i + 1) * 5 + j] for i in range(4) for j in range(4)])
+    return np.c_[g, np.zeros(len(g))], faces
+
+
+def test_by_speed_keeps_a_fast_motion_and_smooths_a_slow_one():
+    # a flat sheet whose vertices hop 1 mm in-plane each frame; slow sheet (0.1 mm/frame drift):
+    # the full window, as smooth_along_surface; fast one (a limb at 0.3 m/frame, 30x the
+    # speed scale of 1 cm/frame, sinusoidal so the window would bend it): nearly its own path
+    v, faces = _sheet()
+    rng = np.random.default_rng(4)
+    t = np.arange(30.0)
+    noise = rng.normal(0, 0.001, (30, len(v), 3)) * [1.0, 1.0, 0.0]
+    slow = v[None] + noise + np.c_[1e-4 * t, 0 * t, 0 * t][:, None, :]
+    full = smooth_along_surface(slow, faces, 2.0, normal_sigma=1.0)
+    out = smooth_by_speed(slow, faces, 2.0, speed_scale=0.01, normal_share=0.5)
+    assert np.abs(out - full).max() < 0.3 * np.abs(full - slow).max()
+    swing = np.c_[0.3 * 4 * np.sin(t / 4), 0 * t, 0 * t][:, None, :]  # peak speed 0.3 m/frame
+    fast = v[None] + noise + swing
+    fixed = smooth_along_surface(fast, faces, 2.0, normal_sigma=1.0)
+    adaptive = smooth_by_speed(fast, faces, 2.0, speed_scale=0.01, normal_share=0.5)
+    truth = v[None] + swing
+    err = lambda y: np.linalg.norm(y - truth, axis=-1)[3:-3].mean()  # noqa: E731
+    assert err(adaptive) < 0.5 * err(fixed)  # metres: the fixed window cuts the swing
+
+
+def test_by_speed_leaves_held_frames_alone():
+    v, faces = _sheet()
+    x = np.repeat(v[None], 10, axis=0) + np.random.default_rng(5).normal(0, 1e-3, (10, len(v), 3)) * [1, 1, 0]
+    valid = np.ones(10, bool)
+    valid[4] = False
+    out = smooth_by_speed(x, faces, 2.0, speed_scale=0.01, valid=valid)
+    assert np.array_equal(out[4], x[4])
