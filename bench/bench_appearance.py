@@ -37,8 +37,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # bench.common from a checkout
 
 
-def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int]) -> Path:
-    """Render the dancer and reconstruct it from its given (exact) masks; reused if present."""
+def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int], fmt: str = "mp4") -> Path:
+    """Render the dancer (colour frames as ``fmt``) and reconstruct it from its given (exact)
+    masks; reused if present."""
     from mvtrack.data_synth.rigs import ring_rig
     from mvtrack.data_synth.scenes import make_scene
     from mvtrack.data_synth.writer import write_scene
@@ -46,19 +47,20 @@ def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int]) -> Path
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
 
-    tag = f"dancer_{frames}f_{cameras}c_{size[0]}x{size[1]}"
+    tag = f"dancer_{frames}f_{cameras}c_{size[0]}x{size[1]}" + ("" if fmt == "mp4" else f"_{fmt}")
     scene, run = work / tag / "scene", work / tag / "run"
     if not (run / "recon" / f"{frames - 1:06d}.ply").is_file():
         truth = make_scene("dancer", n_frames=frames, seed=0)
         rig = ring_rig(cameras, width=size[0], height=size[1], volume=truth.volume)
-        write_scene(scene, truth, rig, formats=("mp4",), seed=0, workers=1)
+        write_scene(scene, truth, rig, formats=(fmt,), seed=0, workers=1)
         cfg = load_config(preset="default")
         cfg = dataclasses.replace(cfg, segmentation=dataclasses.replace(cfg.segmentation, method="given"))
         run_pipeline(scene, run, cfg, stages=("recon",), workers=1)
     return work / tag
 
 
-def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, oracle: bool = False) -> dict:
+def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, oracle: bool = False,
+           max_age: int = 8, edge_px: float = 0.0) -> dict:
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
     from mvtrack.geometry import vertex_normals
     from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
@@ -82,7 +84,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     motions = tracker.rest_motions()
     images = [scene.frame(c.name, 0) for c in scene.cameras]
     masks = [scene.given_mask(c.name, 0) for c in scene.cameras] if blank else None
-    point_tracks = PointTracks(len(scene.cameras), len(ref.vertices)) if tracks else None
+    point_tracks = PointTracks(len(scene.cameras), len(ref.vertices), max_age=max_age) if tracks else None
     out, em_s, flow_s, em_cpu, flow_cpu, rows = [], [], [], [], [], []
     for t in range(n):
         pts, nrm = read_points(layout.recon_points(t))
@@ -93,10 +95,12 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
             if weight > 0:
                 t0, c0 = time.perf_counter(), time.process_time()
                 prev = tracker.vertices_of(motions)
-                kw = dict(normals=vertex_normals(prev, ref.faces), masks0=masks, masks1=new_masks,
-                          method=method)
-                fl = (point_tracks.step if tracks else vertex_flow)(
-                    scene.cameras, images, new_images, prev, ref.faces, **kw)
+                kw = dict(normals=vertex_normals(prev, ref.faces), masks0=masks, masks1=new_masks)
+                if tracks:
+                    fl = point_tracks.step(scene.cameras, images, new_images, prev, ref.faces,
+                                           edge_px=edge_px, **kw)
+                else:
+                    fl = vertex_flow(scene.cameras, images, new_images, prev, ref.faces, method=method, **kw)
                 origin = tracker.own_predictions(motions)[fl.vertex]
                 jac, target = anchor_arrays(fl, scene.cameras, origin)
                 weights = fl.confidence
@@ -134,7 +138,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
     return {
         "appearance_weight": weight, "flow": method, "background_blanked": blank,
-        "point_tracks": tracks, "oracle_targets": oracle,
+        "point_tracks": tracks, "oracle_targets": oracle, "max_age": max_age, "edge_px": edge_px,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
         "vertex_error_mean_pct_height": pct(per_frame.mean()),
         "vertex_error_p95_pct_height": pct(np.percentile(err, 95)),
@@ -198,6 +202,59 @@ def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
     return out
 
 
+def _track_accuracy(root: Path, variants=((1, 0.0), (8, 0.0), (8, 4.0), (30, 0.0))) -> list[dict]:
+    """Point tracks carried along the truth mesh (its visible vertices, every frame), against
+    where their truth vertex projects: the 2D error of the targets the tracker would get.
+
+    Per (``max_age``, ``edge_px``): median and p90 error of the live tracks (pixels), and the
+    ``lag``: the mean error along each track's net motion since it started, as a fraction of
+    that motion (for tracks that moved more than 2 px; negative: the track lags).
+    ``max_age`` 1 is frame-to-frame chaining.
+    """
+    from mvtrack.geometry import vertex_normals
+    from mvtrack.recon.flow import PointTracks
+    from mvtrack.recon.scene import Scene
+
+    scene = Scene.open(root / "scene")
+    cams = scene.cameras
+    n = scene.n_frames
+    truth = [np.asarray(scene.gt_mesh(t)[0], float) for t in range(n)]
+    faces = np.asarray(scene.gt_mesh(0)[1], np.int64)
+    frames = [[scene.frame(c.name, t) for c in cams] for t in range(n)]
+    masks = [[scene.gt_mask(c.name, t) for c in cams] for t in range(n)]
+    out = []
+    for max_age, edge_px in variants:
+        tracks = PointTracks(len(cams), len(truth[0]), max_age=max_age)
+        start = np.full((len(cams), len(truth[0]), 2), np.nan)
+        err, along, net, secs = [], [], [], []
+        for t in range(1, n):
+            c0 = time.process_time()
+            tracks.step(cams, frames[t - 1], frames[t], truth[t - 1], faces,
+                         normals=vertex_normals(truth[t - 1], faces), masks0=masks[t - 1],
+                         masks1=masks[t], edge_px=edge_px)
+            secs.append(time.process_time() - c0)
+            fresh = tracks.age == 1
+            for c, cam in enumerate(cams):
+                start[c, fresh[c]] = cam.project(truth[t - 1][fresh[c]])
+            live = np.argwhere(tracks.age > 0)
+            for c, cam in enumerate(cams):
+                vi = live[live[:, 0] == c, 1]
+                true = cam.project(truth[t][vi])
+                e = tracks.points[c, vi] - true
+                m = true - start[c, vi]
+                err.append(np.linalg.norm(e, axis=1))
+                big = np.linalg.norm(m, axis=1) > 2.0
+                along.append(np.sum(e[big] * m[big], axis=1))
+                net.append(np.sum(m[big] ** 2, axis=1))
+        err, along, net = (np.concatenate(x) for x in (err, along, net))
+        out.append({"max_age": max_age, "edge_px": edge_px, "track_rows": int(len(err)),
+                    "median_error_px": round(float(np.median(err)), 3),
+                    "p90_error_px": round(float(np.percentile(err, 90)), 3),
+                    "lag_along_net_motion": round(float(along.sum() / net.sum()), 3),
+                    "cpu_s_per_frame": round(float(np.mean(secs)), 3)})
+    return out
+
+
 def _headline(rows: list[dict], frames: int) -> dict:
     from bench.common import headline
 
@@ -226,20 +283,30 @@ def main() -> None:
     ap.add_argument("--no-tracks", action="store_true",
                     help="measure the flow at the previous mesh's projections (relative anchors)")
     ap.add_argument("--jobs", type=int, default=1, help="variants tracked in parallel processes")
+    ap.add_argument("--max-age", type=int, default=8,
+                    help="frames a point track's template is used for (1: frame-to-frame flow)")
+    ap.add_argument("--edge-px", type=float, default=0.0,
+                    help="leave out vertices within this many pixels of a farther surface")
+    ap.add_argument("--format", default="mp4", choices=("mp4", "png"),
+                    help="the scene's colour frames: mp4 video (the default) or lossless PNG")
+    ap.add_argument("--no-accuracy", action="store_true",
+                    help="skip flow_accuracy_on_truth and track_accuracy_on_truth")
     ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
     ap.add_argument("--out", help="also write the JSON here")
     args = ap.parse_args()
     size = tuple(int(x) for x in args.size.split("x"))
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_appearance_"))
     try:
-        root = _scene(work, args.frames, args.cameras, size)
+        root = _scene(work, args.frames, args.cameras, size, args.format)
         flow = (args.method, not args.no_blank, not args.no_tracks)
-        jobs = [(root, float(w), *flow) for w in args.weights.split(",")]
+        opts = (args.max_age, args.edge_px)
+        jobs = [(root, float(w), *flow, False, *opts) for w in args.weights.split(",") if w]
         if args.oracle:
-            jobs.append((root, 10.0, *flow, True))
+            jobs.append((root, 10.0, *flow, True, *opts))
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             rows = list(pool.map(_track_job, jobs))
-        flow_acc = _flow_accuracy(root)
+        flow_acc = [] if args.no_accuracy else _flow_accuracy(root)
+        track_acc = [] if args.no_accuracy else _track_accuracy(root)
     finally:
         if not args.work:
             shutil.rmtree(work, ignore_errors=True)
@@ -250,9 +317,11 @@ def main() -> None:
                        f"EM only (no surface detail, no refinement), flow {args.method}"
                        f"{'' if args.no_blank else ', background blanked'}"
                        f"{', relative (no point tracks)' if args.no_tracks else ', point tracks'}"
+                       f" (template for {args.max_age} frames, edge_px {args.edge_px:g}), frames {args.format}"
                        f"; {args.jobs} variant(s) at a time (wall seconds shared, CPU seconds not)",
               "headline": _headline(rows, args.frames), "results": rows,
-              "flow_accuracy_on_truth": flow_acc, "git": code_version()}
+              "flow_accuracy_on_truth": flow_acc, "track_accuracy_on_truth": track_acc,
+              "git": code_version()}
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:

@@ -126,8 +126,8 @@ def _scaled(camera: Camera, scale: float) -> Camera:
 
 def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
                      normals: np.ndarray | None = None, depth_tolerance: float = 0.01,
-                     border_px: float = 2.0, occlusion_px: float = 4.0, min_cos: float = 0.2,
-                     raster_scale: float = 0.5) -> np.ndarray:
+                     border_px: float = 2.0, occlusion_px: float = 4.0, edge_px: float = 0.0,
+                     min_cos: float = 0.2, raster_scale: float = 0.5) -> np.ndarray:
     """Which vertices ``camera`` sees, from the rasteriser's z-buffer.
 
     Parameters
@@ -146,6 +146,10 @@ def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
         out (the flow there mixes the surface's and the background's motion).
     occlusion_px : float
         Vertices with a nearer surface (an occluder) within about this many pixels are left out.
+    edge_px : float
+        Vertices with a farther surface (or none) within about this many pixels are left out:
+        on the near side of an outline, over the body or the background, a flow window mixes
+        the two surfaces' motions (0: only ``border_px``'s test of the mesh's outline).
     min_cos : float
         See ``normals``.
     raster_scale : float
@@ -187,6 +191,11 @@ def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
                          np.ones((2 * ro + 1, 2 * ro + 1), np.uint8))
         reach = 2.0 * ro * z / low.K[0, 0]
         ok &= near[pv, pu] >= z - depth_tolerance - reach
+    re = int(np.ceil(edge_px * raster_scale))
+    if re > 0:
+        far = cv2.dilate(np.where(np.isfinite(frags.depth), frags.depth, 1e9).astype(np.float32),
+                         np.ones((2 * re + 1, 2 * re + 1), np.uint8))
+        ok &= far[pv, pu] <= z + depth_tolerance + 2.0 * re * z / low.K[0, 0]
     if normals is not None:
         n = check_array(normals, "normals", shape=(len(v), 3))
         ray = v - camera.center
@@ -218,6 +227,38 @@ def _dense_pair(g0: np.ndarray, g1: np.ndarray, uv: np.ndarray
     d = _sample(fwd, uv)
     fb = np.linalg.norm(d + _sample(bwd, uv + d), axis=1)
     return d, fb, np.ones(len(uv), bool)
+
+
+def _grey_blanked(image: np.ndarray, mask: np.ndarray | None, cam: Camera, which: str, c: int
+                  ) -> np.ndarray:
+    """A camera's frame in grey, the background blanked to the subject's median grey."""
+    g = _gray(image, f"images{which}[{c}] ({cam.name})")
+    if g.shape != (cam.height, cam.width):
+        raise ValueError(f"camera {cam.name!r}: expected {cam.width}x{cam.height} images, got "
+                         f"{g.shape[1]}x{g.shape[0]}")
+    if mask is None:
+        return g
+    m = _mask(mask, cam, f"masks{which}")
+    return np.ascontiguousarray(_blank(g, m, int(np.median(g[m])) if m.any() else 128))
+
+
+def _lk_from(template: np.ndarray, image: np.ndarray, origin: np.ndarray, guess: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pyramidal Lucas-Kanade of (n, 2) points ``origin`` of ``template`` into ``image``,
+    started at ``guess``: the points found, the forward-backward error (pixels), found."""
+    p0 = origin.astype(np.float32)[:, None]
+    kw = dict(winSize=(_LK_WINDOW, _LK_WINDOW), maxLevel=3, criteria=_LK_CRITERIA,
+              flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+    p1 = np.ascontiguousarray(guess, dtype=np.float32)[:, None].copy()
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(template, image, p0, p1, **kw)
+    pb, st2, _ = cv2.calcOpticalFlowPyrLK(image, template, p1, p0.copy(), **kw)
+    fb = np.linalg.norm((pb[:, 0] - p0[:, 0]).astype(np.float64), axis=1)
+    return p1[:, 0].astype(np.float64), fb, (st1[:, 0] == 1) & (st2[:, 0] == 1)
+
+
+def _no_rows() -> VertexFlow:
+    return VertexFlow(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
+                      np.zeros((0, 2)), np.zeros((0, 2, 3)), np.zeros(0))
 
 
 def _blank(gray: np.ndarray, mask: np.ndarray | None, fill: int) -> np.ndarray:
@@ -314,8 +355,7 @@ def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
         rows.append((seen, np.full(len(seen), c), uv, d, projection_jacobian(cam, v[seen]),
                      np.exp(-(fb / fb_tolerance) ** 2)))
     if not rows:
-        return VertexFlow(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)),
-                          np.zeros((0, 2)), np.zeros((0, 2, 3)), np.zeros(0))
+        return _no_rows()
     cols = [np.concatenate(x) for x in zip(*rows)]
     return VertexFlow(cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:])
 
@@ -336,16 +376,25 @@ class PointTracks:
     instead starts where a vertex is first seen and then follows the image content, so its
     point is where that material point is now, whatever the mesh did: an absolute target
     (measured on the dancer: with exact targets, relative anchors end at 1.05% of height after
-    30 frames, absolute ones at 0.73%, geometry alone 1.21%). A track ends when its vertex is
-    no longer seen, when the forward-backward check drops it, or when it is more than
-    ``max_offset`` pixels from its vertex's projection (it slid onto something else); the vertex
-    gets a new track at its projection when next seen.
+    30 frames, absolute ones at 0.73%, geometry alone 1.21%).
+
+    Each track is matched against its *template*, the frame where it started, not frame by
+    frame: chaining per-frame flows adds up each step's error (every flow under-estimates the
+    motion a little, and a per-step bias grows into a lag), whereas the point found in frame t
+    from the template carries one match's error, whatever the track's age. After
+    ``max_age`` frames a track's template moves to its latest frame (appearance changes as
+    the surface turns). A track ends when its vertex is no longer seen, when the
+    forward-backward check drops it, or when it is more than ``max_offset`` pixels from its
+    vertex's projection (it slid onto something else); the vertex gets a new track at its
+    projection when next seen.
 
     Parameters
     ----------
     n_cameras, n_vertices : int
     max_offset : float
         Pixels; see above.
+    max_age : int
+        Frames a template is used for (1: frame-to-frame flow).
 
     Attributes
     ----------
@@ -353,35 +402,118 @@ class PointTracks:
         Each track's point in the last frame (pixels), NaN where there is no track.
     age : (C, V) int64
         Frames each track has been followed (0: no track).
+    origin : (C, V, 2) float64
+        Each track's point in its template frame (pixels), NaN where there is no track.
+    template_age : (C, V) int64
+        Frames since each track's template (1: the previous frame).
     """
 
-    def __init__(self, n_cameras: int, n_vertices: int, *, max_offset: float = 4.0) -> None:
+    def __init__(self, n_cameras: int, n_vertices: int, *, max_offset: float = 4.0,
+                 max_age: int = 8) -> None:
         check_positive(max_offset, "max_offset")
+        if isinstance(max_age, bool) or not isinstance(max_age, (int, np.integer)) or max_age < 1:
+            raise ValueError(f"max_age: expected an integer >= 1, got {max_age!r}")
         self.points = np.full((n_cameras, n_vertices, 2), np.nan)
         self.age = np.zeros((n_cameras, n_vertices), np.int64)
+        self.origin = np.full((n_cameras, n_vertices, 2), np.nan)
+        self.template_age = np.zeros((n_cameras, n_vertices), np.int64)
         self.max_offset = float(max_offset)
+        self.max_age = int(max_age)
+        # the grey frames the live tracks' templates are in: _frames[k][c], k = frames ago - 1
+        self._frames: list[list[np.ndarray]] = []
+
+    def reset(self) -> None:
+        """End every track."""
+        self.points[:] = np.nan
+        self.origin[:] = np.nan
+        self.age[:] = 0
+        self.template_age[:] = 0
+        self._frames = []
+
+    def missing_frames(self) -> int:
+        """How many template frames (before the previous frame's) the live tracks need and
+        this object does not hold (after ``load_arrays``-style restores)."""
+        return max(int(self.template_age.max(initial=0)) - len(self._frames), 0)
+
+    def add_frames(self, cameras: Sequence[Camera], images: Sequence[Sequence[np.ndarray]],
+                   masks: Sequence[Sequence[np.ndarray]] | None = None) -> None:
+        """Append older template frames: ``images[j]`` (and ``masks[j]``), the C frames of the
+        frame ``len(held) + j + 1`` frames before the previous one, in tracking order."""
+        for j, ims in enumerate(images):
+            self._frames.append([_grey_blanked(ims[c], None if masks is None else masks[j][c], cam, "", c)
+                                 for c, cam in enumerate(cameras)])
 
     def step(self, cameras: Sequence[Camera], images0: Sequence[np.ndarray],
-             images1: Sequence[np.ndarray], vertices: np.ndarray, faces: np.ndarray,
-             **kwargs) -> VertexFlow:
+             images1: Sequence[np.ndarray], vertices: np.ndarray, faces: np.ndarray, *,
+             normals: np.ndarray | None = None, masks0: Sequence[np.ndarray] | None = None,
+             masks1: Sequence[np.ndarray] | None = None, fb_tolerance: float = 0.5,
+             max_fb_error: float = 2.0, edge_px: float = 0.0) -> VertexFlow:
         """Carry the tracks from frame t-1 to frame t; the rows of the tracks that survive.
 
-        ``vertices`` is the mesh at frame t-1; the other arguments are ``vertex_flow``'s. The
-        returned rows' ``pixel`` is each track's point at t-1, ``pixel + flow`` its point at t.
+        ``vertices`` is the mesh at frame t-1 (where tracks start and end); the other
+        arguments are ``vertex_flow``'s. The returned rows' ``pixel`` is each track's point at
+        t-1, ``pixel + flow`` its point at t, ``confidence`` from the forward-backward check
+        against the template.
         """
+        n_cam = len(cameras)
         v = check_array(vertices, "vertices", shape=(self.points.shape[1], 3))
-        start = self.points.copy()
+        f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+        if n_cam != self.points.shape[0] or not (n_cam == len(images0) == len(images1)):
+            raise ValueError(f"images0, images1: expected one image per camera ({self.points.shape[0]}), "
+                             f"got {len(images0)} and {len(images1)}")
+        if (masks0 is None) != (masks1 is None) or (masks0 is not None and not
+                                                     n_cam == len(masks0) == len(masks1)):
+            raise ValueError(f"masks0, masks1: expected both or neither, one mask per camera ({n_cam})")
+        check_positive(fb_tolerance, "fb_tolerance")
+        check_positive(max_fb_error, "max_fb_error")
+        if len(self._frames) < int(self.template_age.max(initial=0)):
+            # resumed without the template frames: continue each track from its last point
+            self.origin[:] = self.points
+            self.template_age[self.age > 0] = 1
+        g0s, g1s = [], []
         for c, cam in enumerate(cameras):
-            far = np.linalg.norm(start[c] - cam.project(v), axis=1) > self.max_offset
-            start[c, far] = np.nan  # (NaN distances compare False: no track stays no track)
-        fl = vertex_flow(cameras, images0, images1, v, faces, start=start, **kwargs)
-        fresh = ~np.all(np.isfinite(start[fl.camera, fl.vertex]), axis=1)
-        age = np.where(fresh, 0, self.age[fl.camera, fl.vertex]) + 1
-        self.points[:] = np.nan
-        self.age[:] = 0
-        self.points[fl.camera, fl.vertex] = fl.pixel + fl.flow
-        self.age[fl.camera, fl.vertex] = age
-        return fl
+            g0s.append(_grey_blanked(images0[c], None if masks0 is None else masks0[c], cam, "0", c))
+            g1s.append(_grey_blanked(images1[c], None if masks1 is None else masks1[c], cam, "1", c))
+        self._frames = [g0s] + self._frames  # _frames[k]: the frame k + 1 frames before t
+        rows = []
+        new_points = np.full_like(self.points, np.nan)
+        new_origin = np.full_like(self.origin, np.nan)
+        new_age = np.zeros_like(self.age)
+        new_tage = np.zeros_like(self.template_age)
+        for c, cam in enumerate(cameras):
+            seen = np.flatnonzero(visible_vertices(cam, v, f, normals=normals, edge_px=edge_px))
+            if len(seen) == 0:
+                continue
+            proj = cam.project(v[seen])
+            last = self.points[c, seen]
+            live = np.all(np.isfinite(last), axis=1) & (np.linalg.norm(last - proj, axis=1) <= self.max_offset)
+            tage = np.where(live, self.template_age[c, seen], 0)
+            renew = live & (tage >= self.max_age)
+            org = np.where(live[:, None], self.origin[c, seen], proj)
+            org[renew] = last[renew]
+            tage = np.where(live & ~renew, tage, 0) + 1  # frames from the template to t
+            start = np.where(live[:, None], last, proj)  # the point at t-1
+            p1 = np.full((len(seen), 2), np.nan)
+            fb = np.full(len(seen), np.inf)
+            for k in np.unique(tage):
+                r = np.flatnonzero(tage == k)
+                d1, e, found = _lk_from(self._frames[k - 1][c], g1s[c], org[r], start[r])
+                p1[r] = np.where(found[:, None], d1, np.nan)
+                fb[r] = np.where(found, e, np.inf)
+            keep = fb <= max_fb_error
+            s = seen[keep]
+            rows.append((s, np.full(len(s), c), start[keep], p1[keep] - start[keep],
+                         projection_jacobian(cam, v[s]), np.exp(-(fb[keep] / fb_tolerance) ** 2)))
+            new_points[c, s] = p1[keep]
+            new_origin[c, s] = org[keep]
+            new_age[c, s] = np.where(live[keep], self.age[c, s], 0) + 1
+            new_tage[c, s] = tage[keep]
+        self.points, self.origin, self.age, self.template_age = new_points, new_origin, new_age, new_tage
+        self._frames = self._frames[:max(int(self.template_age.max(initial=0)), 1)]
+        if not rows:
+            return _no_rows()
+        cols = [np.concatenate(x) for x in zip(*rows)]
+        return VertexFlow(cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:])
 
 
 def anchor_arrays(flow: VertexFlow, cameras: Sequence[Camera], origin: np.ndarray
@@ -434,10 +566,11 @@ class FlowAnchorSource:
     """
 
     def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *,
-                 images, masks=None) -> None:
+                 images, masks=None, max_age: int = 8, edge_px: float = 0.0) -> None:
         self.cameras = list(cameras)
         self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
-        self.tracks = PointTracks(len(self.cameras), n_vertices)
+        self.tracks = PointTracks(len(self.cameras), n_vertices, max_age=max_age)
+        self.edge_px = float(edge_px)
         self._images, self._masks = images, masks
         self._cache: tuple[int, list, list | None] | None = None
 
@@ -462,13 +595,19 @@ class FlowAnchorSource:
             The tracker's own-patch predictions at ``previous`` (``Anchors.origin``).
         """
         if previous is None or vertices is None or abs(frame - previous) != 1:
-            self.tracks.points[:] = np.nan
-            self.tracks.age[:] = 0
+            self.tracks.reset()
             return None
+        if self.tracks.missing_frames():  # resumed: re-read the live tracks' template frames
+            back = previous - frame
+            have = len(self.tracks._frames)
+            old = [previous + back * (j + 1) for j in range(have, have + self.tracks.missing_frames())]
+            self.tracks.add_frames(self.cameras, [list(self._images(t)) for t in old],
+                                   None if self._masks is None else [list(self._masks(t)) for t in old])
         im0, m0 = self._frame(previous)
         im1, m1 = self._frame(frame)
         fl = self.tracks.step(self.cameras, im0, im1, vertices, self.faces,
-                              normals=vertex_normals(vertices, self.faces), masks0=m0, masks1=m1)
+                              normals=vertex_normals(vertices, self.faces), masks0=m0, masks1=m1,
+                              edge_px=self.edge_px)
         o = check_array(origin, "origin", shape=(self.tracks.points.shape[1], 3))[fl.vertex]
         jac, target = anchor_arrays(fl, self.cameras, o)
         return {"vertex": fl.vertex, "origin": o, "jacobian": jac, "target": target,
@@ -478,14 +617,23 @@ class FlowAnchorSource:
         """The live tracks as flat arrays (saved with each frame; ``load_arrays`` reads them)."""
         live = np.flatnonzero(self.tracks.age.ravel() > 0)
         return {"appearance_index": live, "appearance_age": self.tracks.age.ravel()[live],
-                "appearance_points": self.tracks.points.reshape(-1, 2)[live]}
+                "appearance_points": self.tracks.points.reshape(-1, 2)[live],
+                "appearance_origin": self.tracks.origin.reshape(-1, 2)[live],
+                "appearance_template_age": self.tracks.template_age.ravel()[live]}
 
     def load_arrays(self, arrays) -> None:
         """Resume from ``to_arrays``' output (a mapping such as a loaded ``.npz``); no tracks
         if it holds none."""
-        self.tracks.points[:] = np.nan
-        self.tracks.age[:] = 0
+        self.tracks.reset()
         if "appearance_index" in arrays:
             i = np.asarray(arrays["appearance_index"], dtype=np.int64)
-            self.tracks.points.reshape(-1, 2)[i] = np.asarray(arrays["appearance_points"], dtype=np.float64)
+            pts = np.asarray(arrays["appearance_points"], dtype=np.float64)
+            self.tracks.points.reshape(-1, 2)[i] = pts
             self.tracks.age.reshape(-1)[i] = np.asarray(arrays["appearance_age"], dtype=np.int64)
+            if "appearance_origin" in arrays:
+                self.tracks.origin.reshape(-1, 2)[i] = np.asarray(arrays["appearance_origin"], dtype=np.float64)
+                self.tracks.template_age.reshape(-1)[i] = np.asarray(arrays["appearance_template_age"],
+                                                                     dtype=np.int64)
+            else:  # saved before templates: each track continues from its last point
+                self.tracks.origin.reshape(-1, 2)[i] = pts
+                self.tracks.template_age.reshape(-1)[i] = 1

@@ -8,6 +8,7 @@ import pytest
 from mvtrack.recon.camera import Camera, look_at_rotation
 from mvtrack.recon.flow import (
     FlowAnchorSource,
+    PointTracks,
     dense_flow,
     projection_jacobian,
     vertex_flow,
@@ -196,3 +197,68 @@ def test_vertices_just_outside_an_occluder_are_not_visible():
     assert seen[(gap > 7) & np.all(np.abs(far_v[:, :2]) < 0.37, axis=1)].all()
     # without the margin some of them are seen (the control: the margin is what hides them)
     assert visible_vertices(cam, v, f, occlusion_px=0)[:len(far_v)][(gap > 1.5) & (gap < 4)].sum() > 10
+
+
+def test_template_tracks_do_not_accumulate_the_per_frame_error():
+    """A sharp print (blobs under a pixel) moving a quarter pixel a frame along both axes, each
+    frame integrated over the pixels as a camera does (box filter of a 4x finer image).
+    Frame-to-frame Lucas-Kanade errs a little at every sub-pixel step, and chained over 12
+    frames (max_age 1) the errors add up; tracks matched against their first frame carry one
+    match's error."""
+    cam = down_camera()
+    v, f = square(0.25, 0.0)
+    s = 4
+    fine = cv2.GaussianBlur(np.random.default_rng(0).random((H * s + 64, W * s + 64)).astype(np.float32),
+                            (0, 0), 0.7 * s)
+    fine = (fine - fine.min()) / (fine.max() - fine.min())
+
+    def frame(t):  # the content moved by (t / 4, t / 4) px
+        crop = fine[32 - t:32 - t + H * s, 32 - t:32 - t + W * s]
+        g = (255 * crop.reshape(H, s, W, s).mean(axis=(1, 3))).round().astype(np.uint8)
+        return np.repeat(g[:, :, None], 3, axis=2)
+
+    frames = [frame(t) for t in range(13)]
+    err = {}
+    for max_age in (1, 12):
+        tracks = PointTracks(1, len(v), max_age=max_age)
+        for t in range(1, 13):
+            fl = tracks.step([cam], [frames[t - 1]], [frames[t]], v, f)
+        assert len(fl) > 200 and tracks.age.max() == 12
+        err[max_age] = np.linalg.norm(fl.pixel + fl.flow - (cam.project(v[fl.vertex]) + 3.0), axis=1)
+    # measured: 0.04 px chained, 0.001 px from the template (the chain is the control)
+    assert np.median(err[1]) > 0.02
+    assert np.median(err[12]) < 0.01
+
+
+def test_template_is_renewed_after_max_age_frames():
+    cam = down_camera()
+    v, f = square(0.25, 0.0)
+    base = texture(6)
+    frames = [shifted(base, 0.5 * t, 0.0) for t in range(6)]
+    tracks = PointTracks(1, len(v), max_age=2)
+    ages = []
+    for t in range(1, 6):
+        fl = tracks.step([cam], [frames[t - 1]], [frames[t]], v, f)
+        ages.append(int(tracks.template_age[0, fl.vertex].max()))
+    assert ages == [1, 2, 1, 2, 1]
+    err = np.linalg.norm(fl.pixel + fl.flow - (cam.project(v[fl.vertex]) + [2.5, 0.0]), axis=1)
+    assert np.median(err) < 0.1  # pixels after 5 frames, through two renewals
+
+
+def test_vertices_on_the_near_side_of_an_outline_are_left_out_with_edge_px():
+    """A small square 0.5 m in front of a large one: near its outline a 7x7 flow window mixes
+    the two surfaces; ``edge_px`` leaves those vertices out, the rest stay."""
+    cam = down_camera()
+    far_v, far_f = square(0.4, 0.0, n=41)
+    near_v, near_f = square(0.1, 0.5, n=41)  # 5 mm spacing: 1 px at 1.5 m
+    v = np.concatenate([far_v, near_v])
+    f = np.concatenate([far_f, near_f + len(far_v)])
+    uv = cam.project(near_v)
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    inside = np.minimum(np.min(uv - lo, axis=1), np.min(hi - uv, axis=1))  # px from its outline
+    plain = visible_vertices(cam, v, f)[len(far_v):]
+    edged = visible_vertices(cam, v, f, edge_px=4.0)[len(far_v):]
+    band = inside < 2.5
+    # without it the near side of the outline is seen (the control); with it, not
+    assert plain[band].sum() > 50 and not edged[band].any()
+    assert edged[inside > 7].all()
