@@ -34,7 +34,9 @@ from mvtrack.track.detail import DetailConfig, SurfaceDetail
 from mvtrack.track.em import FrameResult, Tracker
 from mvtrack.track.mesh import Reference
 from mvtrack.track.refine import Rasterize, RefineConfig, SilhouetteCamera, refine_silhouettes
+from mvtrack.track.temporal import smooth_along_surface
 from scipy.spatial import cKDTree
+from threadpoolctl import threadpool_limits
 
 __all__ = ["FrameOutcome", "FrameStatus", "SequenceConfig", "SequenceState", "SequenceTracker",
            "Silhouettes", "build_reference", "tracking_order"]
@@ -59,11 +61,19 @@ class SequenceConfig:
     max_outlier_fraction : float
         A fit whose mean outlier posterior exceeds this is a failed fit whatever the recent
         frames did (the relative test of a hard frame is in ``SequenceTracker``).
+    temporal_smoothing : float
+        Standard deviation, in seconds, of the Gaussian window of the local quadratic that
+        smooths the output vertices over time once the sequence is tracked: along the surface
+        (half of it along the normals; ``SequenceTracker.smoothed``, ``track.temporal``).
+        0.08 s is 2 frames at 25 fps; seconds, not frames, because the motion a window may
+        average over is a matter of time (at 12.5 fps 2 frames cut the arms' swing). 0 keeps
+        each frame's own result.
     """
 
     reference: str = "frame0"
     reference_vertices: int = 5000
     max_outlier_fraction: float = 0.6
+    temporal_smoothing: float = 0.08
 
     def __post_init__(self) -> None:
         if not isinstance(self.reference, str) or not self.reference:
@@ -72,6 +82,7 @@ class SequenceConfig:
                 or self.reference_vertices < 100:
             raise ValueError(f"reference_vertices: expected an integer >= 100, got {self.reference_vertices!r}")
         check_positive(self.max_outlier_fraction, "max_outlier_fraction")
+        check_positive(self.temporal_smoothing, "temporal_smoothing", allow_zero=True)
 
 
 class FrameStatus(str, enum.Enum):
@@ -186,9 +197,11 @@ _COARSE_SIGMA0 = 2.0  # its sigma0 in multiples of the fine sigma0 (a reach of 8
 _RECOVERY_SIGMA0 = 2.5  # the "larger sigma0" attempt, in multiples of sigma0
 _STALE = 2  # after this many held frames the window no longer tells what is normal
 _DETAIL_BLEND = 0.5  # weight of the new frame's surface detail against the carried one
+_NORMAL_SMOOTHING = 0.5  # the temporal smoothing's sigma along the normals, in multiples of the
+# tangential one: the silhouettes fix the normal part frame by frame (bench/bench_temporal.py)
 
 # ablation names for the benchmark (bench/bench_realmotion.py); not product options
-PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail")
+PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")
 
 
 def _opt(a: np.ndarray | None, shape: tuple) -> np.ndarray:
@@ -353,6 +366,9 @@ class SequenceTracker:
        the last good pose (``DIVERGED``). Every hard frame runs the recovery, so no frame
        starts from a held pose without one.
 
+    Once every frame is tracked, ``smoothed`` gives the sequence's output: the frames' vertices
+    smoothed in time (``SequenceConfig.temporal_smoothing``; the track stage writes these).
+
     Parameters
     ----------
     reference : Reference
@@ -445,6 +461,14 @@ class SequenceTracker:
         """
         if frame not in self.frames:
             raise ValueError(f"frame: {frame} is not one of the sequence's frames")
+        # One BLAS thread: the step's linear algebra is vectors of ~15k entries and 3x3 or 6x6
+        # blocks, where OpenBLAS's threads only spin (the track step took 1.76 CPU s per crane
+        # frame with them, 0.79 without, the same result to the bit: docs/tracking.md)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._step(points, normals, frame, hull, silhouettes, anchors)
+
+    def _step(self, points, normals, frame: int, hull: Mesh | None, silhouettes: Silhouettes | None,
+              anchors: Anchors | None) -> FrameOutcome:
         if frame == self._backward_from:  # the backward pass starts from the reference frame's pose
             self.state = dataclasses.replace(self.state.start, start=self.state.start)
         st = self.state
@@ -492,6 +516,38 @@ class SequenceTracker:
         if frame == self.start:
             self.state.start = dataclasses.replace(self.state, start=None)
         return FrameOutcome(frame, status, vertices, motions, em_motions, res if ok else None, rec)
+
+    def smoothed(self, vertices: np.ndarray, statuses: Sequence[FrameStatus | str], *, fps: float) -> np.ndarray:
+        """The sequence's final output: every frame's ``FrameOutcome.vertices``, stacked in
+        frame order (``frames``, not ``order``), smoothed in time by
+        ``sequence.temporal_smoothing`` over the frames tracked ``ok``, along the surface, and with
+        half that sigma along the normals (``track.temporal.smooth_along_surface``: the
+        silhouettes fix the normal part frame by frame); a held frame keeps the held pose and
+        stays out of its neighbours' windows.
+
+        Parameters
+        ----------
+        vertices : (T, V, 3) float64
+            ``FrameOutcome.vertices`` of all T frames, in frame order.
+        statuses : sequence of T FrameStatus (or their values)
+            ``FrameOutcome.status`` of those frames.
+        fps : float
+            The sequence's frame rate (``temporal_smoothing`` is in seconds).
+
+        Returns
+        -------
+        (T, V, 3) float64
+        """
+        if len(vertices) != len(self.frames) or len(statuses) != len(self.frames):
+            raise ValueError(f"vertices, statuses: expected {len(self.frames)} frames (the sequence's), "
+                             f"got {len(vertices)} and {len(statuses)}")
+        ok = np.array([FrameStatus(s) is FrameStatus.OK for s in statuses])
+        if "temporal_smoothing" in self.ablate:
+            return np.array(vertices, dtype=np.float64)
+        check_positive(fps, "fps")
+        sigma = self.sequence.temporal_smoothing * fps  # frames
+        return smooth_along_surface(vertices, self.reference.faces, sigma, normal_sigma=_NORMAL_SMOOTHING * sigma,
+                                    valid=ok)
 
     # -- one frame's fit: start, coarse to fine, test, recovery ------------------------------
 
