@@ -60,7 +60,7 @@ def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int], fmt: st
 
 
 def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, oracle: bool = False,
-           max_age: int = 8, edge_px: float = 0.0) -> dict:
+           max_age: int = 8, edge_px: float = 0.0, max_offset: float = 4.0) -> dict:
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
     from mvtrack.geometry import vertex_normals
     from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
@@ -84,8 +84,10 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     motions = tracker.rest_motions()
     images = [scene.frame(c.name, 0) for c in scene.cameras]
     masks = [scene.given_mask(c.name, 0) for c in scene.cameras] if blank else None
-    point_tracks = PointTracks(len(scene.cameras), len(ref.vertices), max_age=max_age) if tracks else None
+    point_tracks = PointTracks(len(scene.cameras), len(ref.vertices), max_age=max_age,
+                               max_offset=max_offset) if tracks else None
     out, em_s, flow_s, em_cpu, flow_cpu, rows = [], [], [], [], [], []
+    target_px, mesh_px, ages = [], [], []  # per row: target and mesh projection vs the truth's
     for t in range(n):
         pts, nrm = read_points(layout.recon_points(t))
         anchors = None
@@ -104,6 +106,14 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
                 origin = tracker.own_predictions(motions)[fl.vertex]
                 jac, target = anchor_arrays(fl, scene.cameras, origin)
                 weights = fl.confidence
+                for c, cam in enumerate(scene.cameras):
+                    r = fl.camera == c
+                    true_uv = cam.project(truth[t, index[fl.vertex[r]]])
+                    target_px.append(np.linalg.norm(fl.pixel[r] + fl.flow[r] - true_uv, axis=1))
+                    mesh_px.append(np.linalg.norm(cam.project(prev[fl.vertex[r]])
+                                                  - cam.project(truth[t - 1, index[fl.vertex[r]]]), axis=1))
+                    if tracks:
+                        ages.append(point_tracks.age[c, fl.vertex[r]])
                 if oracle:  # the same rows, their targets where the truth vertex projects
                     for c, cam in enumerate(scene.cameras):
                         r = fl.camera == c
@@ -139,6 +149,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     return {
         "appearance_weight": weight, "flow": method, "background_blanked": blank,
         "point_tracks": tracks, "oracle_targets": oracle, "max_age": max_age, "edge_px": edge_px,
+        "max_offset_px": max_offset,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
         "vertex_error_mean_pct_height": pct(per_frame.mean()),
         "vertex_error_p95_pct_height": pct(np.percentile(err, 95)),
@@ -154,6 +165,11 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
         "flow_s_per_frame": round(float(np.mean(flow_s)), 4) if flow_s else 0.0,
         "flow_cpu_s_per_frame": round(float(np.mean(flow_cpu)), 4) if flow_cpu else 0.0,
         "anchor_rows_per_frame": int(np.mean(rows)) if rows else 0,
+        # the targets against where the vertex's truth vertex projects, and the mesh's own
+        # projection error at t-1 (the tracks start there): pixels, median over rows
+        "target_error_px_median": round(float(np.median(np.concatenate(target_px))), 3) if target_px else None,
+        "mesh_error_px_median": round(float(np.median(np.concatenate(mesh_px))), 3) if mesh_px else None,
+        "track_age_median": float(np.median(np.concatenate(ages))) if ages else None,
         "per_frame_error_pct_height": [pct(x) for x in per_frame],
         "subject_height_m": round(height, 4),
     }
@@ -171,7 +187,8 @@ def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
 
     scene = Scene.open(root / "scene")
     out = []
-    for method, blank in (("lk", True), ("lk", False), ("dis", True), ("dis", False)):
+    for method, blank, edge_px in (("lk", True, 0.0), ("lk", True, 4.0), ("lk", False, 0.0),
+                                   ("dis", True, 0.0), ("dis", True, 4.0)):
         err, along, mag, secs = [], [], [], []
         for t in frames:
             if t + 1 >= scene.n_frames:
@@ -184,7 +201,7 @@ def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
             masks = [[scene.gt_mask(c.name, k) for c in cams] for k in (t, t + 1)] if blank else [None, None]
             t0 = time.process_time()
             fl = vertex_flow(cams, ims[0], ims[1], v0, f, normals=vertex_normals(v0, f),
-                             masks0=masks[0], masks1=masks[1], method=method)
+                             masks0=masks[0], masks1=masks[1], method=method, edge_px=edge_px)
             secs.append(time.process_time() - t0)
             true = np.concatenate([cams[c].project(v1[fl.vertex[fl.camera == c]])
                                    - cams[c].project(v0[fl.vertex[fl.camera == c]]) for c in range(len(cams))])
@@ -194,7 +211,7 @@ def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
             along.append(np.sum(e * true, axis=1) / np.maximum(m, 1e-12))
             mag.append(m)
         err, along, mag = (np.concatenate(x) for x in (err, along, mag))
-        out.append({"method": method, "background_blanked": blank, "rows": int(len(err)),
+        out.append({"method": method, "background_blanked": blank, "edge_px": edge_px, "rows": int(len(err)),
                     "median_error_px": round(float(np.median(err)), 3),
                     "p90_error_px": round(float(np.percentile(err, 90)), 3),
                     "bias_along_motion": round(float(along.sum() / mag.sum()), 3),
@@ -202,7 +219,7 @@ def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
     return out
 
 
-def _track_accuracy(root: Path, variants=((1, 0.0), (8, 0.0), (8, 4.0), (30, 0.0))) -> list[dict]:
+def _track_accuracy(root: Path, variants=((1, 0.0), (8, 0.0), (8, 4.0), (30, 4.0))) -> list[dict]:
     """Point tracks carried along the truth mesh (its visible vertices, every frame), against
     where their truth vertex projects: the 2D error of the targets the tracker would get.
 
@@ -275,7 +292,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--cameras", type=int, default=8)
     ap.add_argument("--size", default="640x480")
-    ap.add_argument("--weights", default="0,1,3,10")
+    ap.add_argument("--weights", default="0,1,3")
     ap.add_argument("--method", default="lk", help="flow: lk or dis")
     ap.add_argument("--no-blank", action="store_true", help="keep the background in the flow")
     ap.add_argument("--oracle", action="store_true",
@@ -285,8 +302,10 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1, help="variants tracked in parallel processes")
     ap.add_argument("--max-age", type=int, default=8,
                     help="frames a point track's template is used for (1: frame-to-frame flow)")
-    ap.add_argument("--edge-px", type=float, default=0.0,
+    ap.add_argument("--edge-px", type=float, default=4.0,
                     help="leave out vertices within this many pixels of a farther surface")
+    ap.add_argument("--max-offset", type=float, default=4.0,
+                    help="pixels a track may be from its vertex's projection before it ends")
     ap.add_argument("--format", default="mp4", choices=("mp4", "png"),
                     help="the scene's colour frames: mp4 video (the default) or lossless PNG")
     ap.add_argument("--no-accuracy", action="store_true",
@@ -299,7 +318,7 @@ def main() -> None:
     try:
         root = _scene(work, args.frames, args.cameras, size, args.format)
         flow = (args.method, not args.no_blank, not args.no_tracks)
-        opts = (args.max_age, args.edge_px)
+        opts = (args.max_age, args.edge_px, args.max_offset)
         jobs = [(root, float(w), *flow, False, *opts) for w in args.weights.split(",") if w]
         if args.oracle:
             jobs.append((root, 10.0, *flow, True, *opts))

@@ -270,7 +270,7 @@ def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
                 normals: np.ndarray | None = None, masks0: Sequence[np.ndarray] | None = None,
                 masks1: Sequence[np.ndarray] | None = None, method: str = "lk",
                 start: np.ndarray | None = None, fb_tolerance: float = 0.5,
-                max_fb_error: float = 2.0, margin: int = 24) -> VertexFlow:
+                max_fb_error: float = 2.0, margin: int = 24, edge_px: float = 0.0) -> VertexFlow:
     """Optical flow at the projections of the visible vertices, in every camera.
 
     Parameters
@@ -288,9 +288,10 @@ def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
         so the static background cannot pull the flow of thin limbs towards zero.
     method : {"lk", "dis"}
         ``lk``: pyramidal Lucas-Kanade (7x7 window) at the samples; ``dis``: OpenCV's dense
-        DIS flow (medium preset) sampled there. DIS is less noisy but underestimates the
-        dancer's motions by 20-30% (smoothing across the limbs' outlines); LK by about 5%
-        (measured, docs/tracking.md), and a bias accumulates frame after frame.
+        DIS flow (medium preset) sampled there. On the dancer both under-estimate the motion
+        (LK by 7%, DIS by 17-27%), mostly on the near side of outlines, where the window or
+        DIS's smoothing mixes a limb with the slower surface behind it (``edge_px``; measured,
+        docs/tracking.md).
     start : (C, V, 2) float64, optional
         Where to measure the flow of each visible vertex in each camera (pixels; NaN: at the
         vertex's projection, the default for every vertex): the points of ``PointTracks``.
@@ -301,6 +302,8 @@ def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
     margin : int
         The flow is computed on the box around the visible vertices' pixels grown by this
         (pixels): motions larger than it are not measured.
+    edge_px : float
+        See ``visible_vertices``.
 
     Returns
     -------
@@ -328,7 +331,7 @@ def vertex_flow(cameras: Sequence[Camera], images0: Sequence[np.ndarray],
         if g0.shape != (cam.height, cam.width) or g1.shape != g0.shape:
             raise ValueError(f"camera {cam.name!r}: expected {cam.width}x{cam.height} images, got "
                              f"{g0.shape[1]}x{g0.shape[0]} and {g1.shape[1]}x{g1.shape[0]}")
-        seen = np.flatnonzero(visible_vertices(cam, v, f, normals=normals))
+        seen = np.flatnonzero(visible_vertices(cam, v, f, normals=normals, edge_px=edge_px))
         if len(seen) == 0:
             continue
         uv = cam.project(v[seen])
@@ -563,10 +566,16 @@ class FlowAnchorSource:
         ``images(t)`` -> the C colour frames (H, W, 3) uint8 of frame t.
     masks : callable, optional
         ``masks(t)`` -> the C silhouettes (H, W) bool of frame t (the background is blanked).
+    max_age : int
+        Frames a track's template is used for (``PointTracks``).
+    edge_px : float
+        Vertices this close to a farther surface get no row (``visible_vertices``): measured
+        on the dancer's truth, tracks' median / p90 error 0.29 / 1.31 px without, 0.19 / 0.99
+        px with 4 px (docs/tracking.md, appearance anchors).
     """
 
     def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *,
-                 images, masks=None, max_age: int = 8, edge_px: float = 0.0) -> None:
+                 images, masks=None, max_age: int = 8, edge_px: float = 4.0) -> None:
         self.cameras = list(cameras)
         self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
         self.tracks = PointTracks(len(self.cameras), n_vertices, max_age=max_age)

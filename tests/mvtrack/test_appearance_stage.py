@@ -78,7 +78,7 @@ def test_anchors_from_the_frames_carry_a_spin_the_hulls_cannot_show(spinning_sce
     # anchors: the error grows by at most a quarter of the control's growth over the sequence
     # (measured 0.9 against 5.2 cm; frame 0's error, 1.8 cm, is the 4-camera hull's and the
     # nearest-vertex correspondence's, the same for both)
-    assert err_anc[0] == pytest.approx(err_geo[0])
+    assert err_anc[0] == pytest.approx(err_geo[0], abs=1e-5)  # no anchors at frame 0: rounding only
     assert err_anc[-1] - err_anc[0] < 0.25 * (err_geo[-1] - err_geo[0])
     # the tracks are saved with each frame's state (a resumed run continues them)
     st = load_npz(lay.track_dir / "state" / f"{N_FRAMES - 1:06d}.npz")
