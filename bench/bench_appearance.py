@@ -6,18 +6,24 @@ on the scene's masks, which data_synth writes equal to gt/masks), so what is mea
 tracker, not the segmentation. The reference is frame 0's hull decimated as the track stage
 does; each frame starts from the previous frame's motions. With ``appearance_weight`` w > 0,
 frame t gets the flow from frame t-1 to t at the previous EM mesh's visible vertices
-(``recon.flow.vertex_flow``) as anchors (``track.anchors``).
+(``recon.flow.PointTracks``: point tracks matched against their templates) as anchors
+(``track.anchors``).
 
 Per weight: vertex error (each tracked vertex stands for its nearest truth vertex at frame 0, as
 ``mvtrack eval`` does) mean / p95 / worst frame in cm and % of height, the first and last tenth
 of the frames, jitter (mean |second difference|, ratio to the truth's), silhouette error of
 the EM meshes against the exact masks (median over cameras and frames), and seconds per frame
 of the EM and of the flow (wall and CPU). ``flow_accuracy_on_truth``: the flow of each method at
-the truth mesh's visible vertices against their true projected motion (frames 15, 25, 35, 50).
-Prints one JSON object; ``--out`` also writes it.
+the truth mesh's visible vertices against their true projected motion (frames 15, 25, 35, 50);
+``track_accuracy_on_truth``: point tracks carried along the truth mesh over the whole sequence
+against the truth's projections (chained, and matched against templates). Per weight also the
+anchor targets' and the mesh's own projection error against the truth (``target_error_px_median``,
+``mesh_error_px_median``) and the tracks' median age. Prints one JSON object; ``--out`` also
+writes it.
 
-Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,2] [--method lk]
-[--work DIR] [--out bench/out/bench_appearance.json]``
+Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,3] [--oracle]
+[--format mp4|png] [--max-age 8] [--edge-px 4] [--max-offset 4] [--jobs 2] [--work DIR]
+[--out bench/out/bench_appearance.json]``
 """
 
 from __future__ import annotations
