@@ -66,7 +66,8 @@ def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int], fmt: st
 
 
 def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, oracle: bool = False,
-           max_age: int = 8, edge_px: float = 0.0, max_offset: float = 4.0) -> dict:
+           max_age: int = 8, edge_px: float = 0.0, max_offset: float = 4.0,
+           truth_birth: bool = False) -> dict:
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
     from mvtrack.geometry import vertex_normals
     from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
@@ -105,7 +106,12 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
                 prev = tracker.vertices_of(motions)
                 kw = dict(normals=vertex_normals(prev, ref.faces), masks0=masks, masks1=new_masks)
                 if tracks:
-                    fl = point_tracks.step(scene.cameras, images, new_images, prev, ref.faces,
+                    # truth_birth (a diagnostic): the tracks start and end at the truth vertices'
+                    # projections, carried by the measured flow
+                    at = truth[t - 1, index] if truth_birth else prev
+                    if truth_birth:
+                        kw["normals"] = vertex_normals(at, ref.faces)
+                    fl = point_tracks.step(scene.cameras, images, new_images, at, ref.faces,
                                            edge_px=edge_px, **kw)
                 else:
                     fl = vertex_flow(scene.cameras, images, new_images, prev, ref.faces, method=method, **kw)
@@ -155,7 +161,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     return {
         "appearance_weight": weight, "flow": method, "background_blanked": blank,
         "point_tracks": tracks, "oracle_targets": oracle, "max_age": max_age, "edge_px": edge_px,
-        "max_offset_px": max_offset,
+        "max_offset_px": max_offset, "truth_birth": truth_birth,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
         "vertex_error_mean_pct_height": pct(per_frame.mean()),
         "vertex_error_p95_pct_height": pct(np.percentile(err, 95)),
@@ -312,6 +318,8 @@ def main() -> None:
                     help="leave out vertices within this many pixels of a farther surface")
     ap.add_argument("--max-offset", type=float, default=4.0,
                     help="pixels a track may be from its vertex's projection before it ends")
+    ap.add_argument("--truth-birth", action="store_true",
+                    help="diagnostic: tracks start at the truth vertices' projections (measured flow)")
     ap.add_argument("--format", default="mp4", choices=("mp4", "png"),
                     help="the scene's colour frames: mp4 video (the default) or lossless PNG")
     ap.add_argument("--no-accuracy", action="store_true",
@@ -324,7 +332,7 @@ def main() -> None:
     try:
         root = _scene(work, args.frames, args.cameras, size, args.format)
         flow = (args.method, not args.no_blank, not args.no_tracks)
-        opts = (args.max_age, args.edge_px, args.max_offset)
+        opts = (args.max_age, args.edge_px, args.max_offset, args.truth_birth)
         jobs = [(root, float(w), *flow, False, *opts) for w in args.weights.split(",") if w]
         if args.oracle:
             jobs.append((root, 10.0, *flow, True, *opts))
