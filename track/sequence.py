@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
-from mvtrack.geometry import nearest_rotation, rotations_from_axis_angle, vertex_normals
+from mvtrack.geometry import axis_angle_from_rotations, nearest_rotation, rotations_from_axis_angle, vertex_normals
 from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
@@ -315,16 +315,6 @@ def _stats(errors: np.ndarray) -> dict:
     return {"median": float(np.nanmedian(errors)), "max": float(np.nanmax(errors))}
 
 
-def _axis_angle(r: np.ndarray) -> np.ndarray:
-    """(P, 3) axis-angle vectors of (P, 3, 3) rotations of less than pi."""
-    cos = np.clip((np.trace(r, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
-    v = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], axis=1)
-    s = np.sin(theta)
-    scale = np.where(s > 1e-8, theta / (2.0 * np.maximum(s, 1e-300)), 0.5)
-    return v * scale[:, None]
-
-
 def _patch_fit(patches, x_from: np.ndarray, x_to: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per patch, the rigid motion (Kabsch) taking its vertices ``x_from`` to ``x_to``:
     (P, 3, 3) rotations and the (P, 3) means of both point sets."""
@@ -556,7 +546,7 @@ class SequenceTracker:
         if "prediction" in self.ablate or st.prev_rotations is None:
             return None
         ahead = _PREDICTION_DAMPING * (st.held_run + 1) / st.steps  # frames to extrapolate, damped
-        w = _axis_angle(st.rotations @ st.prev_rotations.transpose(0, 2, 1))
+        w = axis_angle_from_rotations(st.rotations @ st.prev_rotations.transpose(0, 2, 1))
         rot = rotations_from_axis_angle(ahead * w) @ st.rotations
         return Motions(rot, st.centres + ahead * (st.centres - st.prev_centres))
 
@@ -576,11 +566,12 @@ class SequenceTracker:
         far = np.bincount(p.labels, weights=~np.isfinite(d), minlength=p.n_patches) / p.sizes
         return float(np.mean(far > 0.5))
 
-    def _em(self, points, normals, tree: cKDTree, start: Motions, sigma0: float | None = None,
+    def _em(self, points, normals, start: Motions, sigma0: float | None = None,
             anchors: Anchors | None = None, coarse: bool = False) -> FrameResult:
         """Coarse level first (when on), then the fine EM from the coarse-moved start (the
-        appearance anchors, per fine vertex, join the fine level only). ``tree``: the frame's
-        KD-tree over ``points``, built once by ``_fit``."""
+        appearance anchors, per fine vertex, join the fine level only). The coarse start is
+        not tested against the data: the recovery keeps its best attempt (when the coarse level
+        ran on every frame, such a test saved the smoke scene's arms; measured redundant since)."""
         fine_sigma0 = self.tracker.config.sigma0 if sigma0 is None else sigma0
         if coarse and self.coarse is not None:
             x_start = self.tracker.vertices_of(start)
@@ -589,10 +580,7 @@ class SequenceTracker:
             # each fine patch moves as its vertices do under the coarse step
             r, m_from, m_to = _patch_fit(self.tracker.patches, self.coarse.vertices_of(c_start), c_res.vertices)
             moved = Motions(r @ start.rotations, np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
-            # kept only where it fits the data better, as the prediction is: merged patches can
-            # drag a limb with the torso (tiny smoke dancer: 3.4 cm with this test, 8.6 cm without)
-            if self._distance_score(moved, tree, points) < self._distance_score(start, tree, points):
-                start = moved
+            start = moved
         return self.tracker.track_frame(points, normals, start, sigma0=sigma0, anchors=anchors)
 
     def _coarse_from(self, vertices: np.ndarray) -> Motions:
@@ -626,7 +614,7 @@ class SequenceTracker:
         rec: dict = {"start": first}
 
         def attempt(start: Motions, sigma0=None, coarse=False):
-            res = self._em(points, normals, tree, start, sigma0, anchors, coarse)
+            res = self._em(points, normals, start, sigma0, anchors, coarse)
             return res, (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
 
         res, quality = attempt(starts[first])
