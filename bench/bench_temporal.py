@@ -4,10 +4,10 @@ Reads the unsmoothed output that ``bench_realmotion.py`` saved for its ``no_temp
 variant (``--work``: ``<run>_no_temporal_smoothing.npz`` and its records), and scores filters
 of it against the truth and the run's silhouettes, no tracking re-run: the frames' own result
 (none), the shipped ``track.temporal.smooth_by_speed`` (a Gaussian-weighted local quadratic:
-sigma 2 frames for the change along each frame's surface, 1 frame for the change along its
-normals, the window halved for a vertex moving 2 m/s) and its alternatives: a fixed window
+sigma 2.5 frames (0.1 s at 25 fps) for the change along each frame's surface, half of it for
+the change along its normals, the window halved for a vertex moving 2 m/s) and its alternatives: a fixed window
 (``smooth_along_surface``), all three components alike (``smooth_in_time``), other sigmas,
-the normal part kept as each frame had it. Sigmas are in frames (2 = 0.08 s at 25 fps).
+the normal part kept as each frame had it. Sigmas are in frames.
 
 Per filter: mean and worst-frame vertex error in % of height (frame-0 correspondence, as
 ``bench_realmotion``), jitter over the truth's, median silhouette error over every
@@ -78,11 +78,11 @@ def main() -> int:
                                                                             valid=valid),
         "along sigma 2 + normal sigma 1": lambda x: smooth_along_surface(x, faces, 2.0, normal_sigma=1.0,
                                                                           valid=valid),
-        "along 2 + normal 1, window halved at 2 m/s (default)": lambda x: smooth_by_speed(
+        "along 2 + normal 1, window halved at 2 m/s": lambda x: smooth_by_speed(
             x, faces, 2.0, speed_scale=2.0 / fps, valid=valid),
         "along 2 + normal 1, window halved at 1 m/s": lambda x: smooth_by_speed(
             x, faces, 2.0, speed_scale=1.0 / fps, valid=valid),
-        "along 2.5 + normal 1.25, window halved at 2 m/s": lambda x: smooth_by_speed(
+        "along 2.5 + normal 1.25, window halved at 2 m/s (default)": lambda x: smooth_by_speed(
             x, faces, 2.5, speed_scale=2.0 / fps, valid=valid),
         "along sigma 3 + normal sigma 1.5": lambda x: smooth_along_surface(x, faces, 3.0, normal_sigma=1.5,
                                                                             valid=valid),
@@ -121,8 +121,8 @@ def main() -> int:
     result["headline"] = headline(
         f"temporal smoothing of the tracked output ({Path(args.source).stem}, {args.frames} frames, exact silhouettes)",
         "jitter / truth's (silhouette error median %, vertex error % of height beside)",
-        [row("along 2 + normal 1, window halved at 2 m/s (default)",
-             "along the surface 2 frames, normals 1, halved at 2 m/s (default)"),
+        [row("along 2.5 + normal 1.25, window halved at 2 m/s (default)",
+             "along the surface 2.5 frames, normals 1.25, halved at 2 m/s (default)"),
          row("along sigma 2 + normal sigma 1", "along 2, normals 1, fixed window")],
         [row("none (each frame's own result)", "none (control)"),
          row("all components, sigma 2", "all components 2 frames")])

@@ -65,15 +65,15 @@ class SequenceConfig:
         Standard deviation, in seconds, of the Gaussian window of the local quadratic that
         smooths the output vertices over time once the sequence is tracked: along the surface
         (half of it along the normals; ``SequenceTracker.smoothed``, ``track.temporal``).
-        0.08 s is 2 frames at 25 fps; seconds, not frames, because the motion a window may
-        average over is a matter of time (at 12.5 fps 2 frames cut the arms' swing). 0 keeps
-        each frame's own result.
+        0.1 s is 2.5 frames at 25 fps; seconds, not frames, because the motion a window may
+        average over is a matter of time (at 12.5 fps 2 frames cut the arms' swing). The window
+        shrinks for a fast vertex (halved at 2 m/s). 0 keeps each frame's own result.
     """
 
     reference: str = "frame0"
     reference_vertices: int = 5000
     max_outlier_fraction: float = 0.6
-    temporal_smoothing: float = 0.08
+    temporal_smoothing: float = 0.1
 
     def __post_init__(self) -> None:
         if not isinstance(self.reference, str) or not self.reference:
