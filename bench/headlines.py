@@ -86,6 +86,8 @@ def _realmotion_sequence(d: dict) -> dict:
     ``default`` row of every earlier commit the JSON keeps (before/after)."""
     def row(v: dict, name: str, commit) -> dict:
         sil = v.get("silhouette_error_output_median_pct")
+        if "tracked_at" in v:  # a --resmooth row: tracked at one commit, smoothed at another
+            commit = f"{v['tracked_at']} tracked, {commit} smoothed"
         return {"method": f"ours, {name} @{commit} (worst frame {v['worst_frame_pct_height']}%, "
                           f"{v['flagged_frames']} flagged, jitter {v['jitter_ratio_to_truth']}x"
                           + (f", sil. {sil}%" if sil is not None else "")
