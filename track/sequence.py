@@ -34,7 +34,7 @@ from mvtrack.track.detail import DetailConfig, SurfaceDetail
 from mvtrack.track.em import FrameResult, Tracker
 from mvtrack.track.mesh import Reference
 from mvtrack.track.refine import Rasterize, RefineConfig, SilhouetteCamera, refine_silhouettes
-from mvtrack.track.temporal import smooth_along_surface
+from mvtrack.track.temporal import smooth_by_speed
 from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
@@ -199,6 +199,7 @@ _STALE = 2  # after this many held frames the window no longer tells what is nor
 _DETAIL_BLEND = 0.5  # weight of the new frame's surface detail against the carried one
 _NORMAL_SMOOTHING = 0.5  # the temporal smoothing's sigma along the normals, in multiples of the
 # tangential one: the silhouettes fix the normal part frame by frame (bench/bench_temporal.py)
+_SMOOTHING_SPEED = 2.0  # m/s: a vertex this fast gets half the window (a galloping leg: a fifth)
 
 # ablation names for the benchmark (bench/bench_realmotion.py); not product options
 PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")
@@ -345,7 +346,8 @@ class SequenceTracker:
        (on every frame it cost the crane 10% more error and 2x the jitter: docs/tracking.md).
     3. **Test**: a fit is hard when its outlier share or its share of patches without data
        nearby (no observation within 2 meanEdge of most of its vertices) rises above the
-       median of the last 10 accepted frames by 0.10 or 0.05, or its outlier share exceeds
+       median of the last 10 accepted frames (or the last one's share, if higher) by 0.10 or
+       0.05, or its outlier share exceeds
        ``max_outlier_fraction``. A large deformation that the fit follows keeps both low; a
        fit that lost a limb does not. After two held frames the window is stale and only the
        absolute bound applies.
@@ -511,9 +513,10 @@ class SequenceTracker:
         """The sequence's final output: every frame's ``FrameOutcome.vertices``, stacked in
         frame order (``frames``, not ``order``), smoothed in time by
         ``sequence.temporal_smoothing`` over the frames tracked ``ok``, along the surface, and with
-        half that sigma along the normals (``track.temporal.smooth_along_surface``: the
-        silhouettes fix the normal part frame by frame); a held frame keeps the held pose and
-        stays out of its neighbours' windows.
+        half that sigma along the normals (the silhouettes fix the normal part frame by frame),
+        the window shrinking where a vertex moves fast (halved at 2 m/s;
+        ``track.temporal.smooth_by_speed``); a held frame keeps the held pose and stays out of
+        its neighbours' windows.
 
         Parameters
         ----------
@@ -535,9 +538,8 @@ class SequenceTracker:
         if "temporal_smoothing" in self.ablate:
             return np.array(vertices, dtype=np.float64)
         check_positive(fps, "fps")
-        sigma = self.sequence.temporal_smoothing * fps  # frames
-        return smooth_along_surface(vertices, self.reference.faces, sigma, normal_sigma=_NORMAL_SMOOTHING * sigma,
-                                    valid=ok)
+        return smooth_by_speed(vertices, self.reference.faces, self.sequence.temporal_smoothing * fps,
+                               speed_scale=_SMOOTHING_SPEED / fps, normal_share=_NORMAL_SMOOTHING, valid=ok)
 
     # -- one frame's fit: start, coarse to fine, test, recovery ------------------------------
 
@@ -566,11 +568,12 @@ class SequenceTracker:
         far = np.bincount(p.labels, weights=~np.isfinite(d), minlength=p.n_patches) / p.sizes
         return float(np.mean(far > 0.5))
 
-    def _em(self, points, normals, tree: cKDTree, start: Motions, sigma0: float | None = None,
+    def _em(self, points, normals, start: Motions, sigma0: float | None = None,
             anchors: Anchors | None = None, coarse: bool = False) -> FrameResult:
         """Coarse level first (when on), then the fine EM from the coarse-moved start (the
-        appearance anchors, per fine vertex, join the fine level only). ``tree``: the frame's
-        KD-tree over ``points``, built once by ``_fit``."""
+        appearance anchors, per fine vertex, join the fine level only). The coarse start is
+        not tested against the data: the recovery keeps its best attempt (when the coarse level
+        ran on every frame, such a test saved the smoke scene's arms; measured redundant since)."""
         fine_sigma0 = self.tracker.config.sigma0 if sigma0 is None else sigma0
         if coarse and self.coarse is not None:
             x_start = self.tracker.vertices_of(start)
@@ -579,10 +582,7 @@ class SequenceTracker:
             # each fine patch moves as its vertices do under the coarse step
             r, m_from, m_to = _patch_fit(self.tracker.patches, self.coarse.vertices_of(c_start), c_res.vertices)
             moved = Motions(r @ start.rotations, np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
-            # kept only where it fits the data better, as the prediction is: merged patches can
-            # drag a limb with the torso (tiny smoke dancer: 3.4 cm with this test, 8.6 cm without)
-            if self._distance_score(moved, tree, points) < self._distance_score(start, tree, points):
-                start = moved
+            start = moved
         return self.tracker.track_frame(points, normals, start, sigma0=sigma0, anchors=anchors)
 
     def _coarse_from(self, vertices: np.ndarray) -> Motions:
@@ -597,11 +597,15 @@ class SequenceTracker:
         if outlier > seq.max_outlier_fraction:
             return f"outlier fraction {outlier:.2f} > {seq.max_outlier_fraction}"
         if len(st.window) >= 3 and st.held_run < _STALE:
-            med_o, med_u = np.median(st.window, axis=0)
-            if outlier > med_o + _OUTLIER_RISE:
-                return f"outlier fraction {outlier:.2f} > recent median {med_o:.2f} + {_OUTLIER_RISE}"
-            if unsupported > med_u + _SUPPORT_RISE:
-                return f"patches without data {unsupported:.2f} > recent median {med_u:.2f} + {_SUPPORT_RISE}"
+            # the level a fit is compared with: the window's median, or the last accepted frame's
+            # if higher, so that a pose that gradually loses data (a limb pressed to the body)
+            # is followed and only a jump is hard (crane 175, frames 66-71: 0.03 -> 0.11 in five
+            # frames, every recovery attempt at the same score, two frames held at the median)
+            lvl_o, lvl_u = np.maximum(np.median(st.window, axis=0), st.window[-1])
+            if outlier > lvl_o + _OUTLIER_RISE:
+                return f"outlier fraction {outlier:.2f} > recent level {lvl_o:.2f} + {_OUTLIER_RISE}"
+            if unsupported > lvl_u + _SUPPORT_RISE:
+                return f"patches without data {unsupported:.2f} > recent level {lvl_u:.2f} + {_SUPPORT_RISE}"
         return ""
 
     def _fit(self, points, normals, anchors: Anchors | None = None) -> tuple[FrameResult, tuple[float, float], dict]:
@@ -616,7 +620,7 @@ class SequenceTracker:
         rec: dict = {"start": first}
 
         def attempt(start: Motions, sigma0=None, coarse=False):
-            res = self._em(points, normals, tree, start, sigma0, anchors, coarse)
+            res = self._em(points, normals, start, sigma0, anchors, coarse)
             return res, (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
 
         res, quality = attempt(starts[first])
