@@ -100,14 +100,20 @@ def smooth_along_surface(vertices: np.ndarray, faces: np.ndarray, sigma: float, 
     """
     x = check_array(vertices, "vertices", shape=(None, None, 3))
     check_positive(normal_sigma, "normal_sigma", allow_zero=True)
+    return _along_and_across(x, _frame_normals(x, faces), sigma, normal_sigma, valid)
+
+
+def _frame_normals(x: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(T, V, 3) vertex normals of every frame."""
+    return np.stack([vertex_normals(v, faces) for v in x])
+
+
+def _along_and_across(x, normals, sigma: float, normal_sigma: float, valid) -> np.ndarray:
+    """The tangential part of the change from ``sigma``, the normal part from ``normal_sigma``."""
     along = smooth_in_time(x, sigma, valid=valid)
     across = smooth_in_time(x, normal_sigma, valid=valid)
-    out = along.copy()
-    for t in range(len(x)):
-        normals = vertex_normals(x[t], faces)
-        normal_part = np.einsum("vc,vc->v", across[t] - along[t], normals)
-        out[t] = along[t] + normal_part[:, None] * normals
-    return out
+    normal_part = np.einsum("tvc,tvc->tv", across - along, normals)
+    return along + normal_part[..., None] * normals
 
 
 _LEVELS = (1.0, 0.75, 0.5, 0.25)  # window sizes solved, in multiples of sigma (between: linear)
@@ -146,9 +152,10 @@ def smooth_by_speed(vertices: np.ndarray, faces: np.ndarray, sigma: float, *, sp
     check_positive(sigma, "sigma", allow_zero=True)
     if sigma == 0 or len(x) < 2:
         return x.copy()
+    check_positive(normal_share, "normal_share", allow_zero=True)
     sizes = [0.0] + [sigma * f for f in sorted(_LEVELS)]
-    results = [x] + [smooth_along_surface(x, faces, s, normal_sigma=normal_share * s, valid=valid)
-                     for s in sizes[1:]]
+    normals = _frame_normals(x, faces)  # once for every window size
+    results = [x] + [_along_and_across(x, normals, s, normal_share * s, valid) for s in sizes[1:]]
     speed = np.linalg.norm(np.gradient(x, axis=0), axis=2)  # (T, V) metres per frame
     want = sigma / (1.0 + speed / speed_scale)
     k = np.clip(np.searchsorted(sizes, want, side="right") - 1, 0, len(sizes) - 2)
