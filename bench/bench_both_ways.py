@@ -44,11 +44,7 @@ from common import headline  # noqa: E402
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("source")
-    ap.add_argument("--frames", type=int, required=True)
-    ap.add_argument("--degrade", default="shadows=0.5")
-    ap.add_argument("--segmentation", default="given")
-    ap.add_argument("--work", default="/tmp/bench_realmotion")
+    br.scene_arguments(ap, frames=None)
     ap.add_argument("--out")
     args = ap.parse_args()
     from mvtrack.eval.geometry import jitter

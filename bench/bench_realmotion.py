@@ -85,6 +85,25 @@ def prepare(source: str, work: Path, frames: int, degrade: str, segmentation: st
     return scene, run
 
 
+def scene_arguments(ap: argparse.ArgumentParser, *, frames: int | None = 90) -> None:
+    """SOURCE, --frames, --degrade, --segmentation, --work: how a scene and its recon run are
+    named in --work (``prepare``); the benches that read this one's work folder take the same.
+    ``frames=None``: --frames is required."""
+    ap.add_argument("source", help="a (T, V, 3) mesh sequence .npz (y up) or 'dancer'")
+    if frames is None:
+        ap.add_argument("--frames", type=int, required=True)
+    else:
+        ap.add_argument("--frames", type=int, default=frames)
+    ap.add_argument("--degrade", default="shadows=0.5")
+    ap.add_argument("--segmentation", default="given", choices=("given", "plate"))
+    ap.add_argument("--work", default="/tmp/bench_realmotion")
+
+
+def scene_fps(scene: Path) -> float:
+    """The rendered scene's frame rate (scene.json), 25 when it says none."""
+    return float(json.loads((scene / "scene.json").read_text()).get("fps") or 25.0)
+
+
 def load_run(scene: Path, run: Path):
     from mvtrack.recon.layout import RunLayout
     from mvtrack.recon.meshio import read_mesh, read_points
@@ -184,7 +203,7 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     scene, run = Path(scene), Path(run)
     frames, obs, hulls, truth, truth_faces, bounds = load_run(scene, run)
     c0 = time.process_time()
-    fps = float(json.loads((scene / "scene.json").read_text()).get("fps") or 25.0)
+    fps = scene_fps(scene)
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps)
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
@@ -229,7 +248,7 @@ def resmooth_variant(name: str, scene: Path, run: Path, work: Path, before: dict
         raise SystemExit("--resmooth: the reference differs from the saved run's; re-track instead")
     st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=cfg.sequence,
                          refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=VARIANTS[name])
-    fps = float(json.loads((scene / "scene.json").read_text()).get("fps") or 25.0)
+    fps = scene_fps(scene)
     w0, c0 = time.perf_counter(), time.process_time()
     out = st.smoothed(raw, [r["status"] for r in recs], fps=fps)
     sm_wall, sm_cpu = time.perf_counter() - w0, time.process_time() - c0
@@ -320,12 +339,8 @@ def accumulate(result: dict, out: Path) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("source", help="a (T, V, 3) mesh sequence .npz (y up) or 'dancer'")
-    ap.add_argument("--frames", type=int, default=90)
-    ap.add_argument("--degrade", default="shadows=0.5")
-    ap.add_argument("--segmentation", default="given", choices=("given", "plate"))
+    scene_arguments(ap)
     ap.add_argument("--variants", default=",".join(VARIANTS))
-    ap.add_argument("--work", default="/tmp/bench_realmotion")
     ap.add_argument("--out", help="JSON path (also printed)")
     ap.add_argument("--plot", help="PNG of the per-frame error of every variant")
     ap.add_argument("--no-silhouettes", action="store_true", help="skip the silhouette error")

@@ -40,11 +40,7 @@ from common import headline  # noqa: E402
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("source")
-    ap.add_argument("--frames", type=int, required=True)
-    ap.add_argument("--degrade", default="shadows=0.5")
-    ap.add_argument("--segmentation", default="given")
-    ap.add_argument("--work", default="/tmp/bench_realmotion")
+    br.scene_arguments(ap, frames=None)
     ap.add_argument("--every", type=int, default=2, help="silhouette error on every k-th frame")
     ap.add_argument("--out")
     args = ap.parse_args()
@@ -68,7 +64,7 @@ def main() -> int:
     true = truth[:, index]
     height = float(np.ptp(truth[k0][:, 2]))
     sub = list(range(0, len(frames), args.every))
-    fps = float(json.loads((scene / "scene.json").read_text()).get("fps") or 25.0)
+    fps = br.scene_fps(scene)
     filters = {
         "none (each frame's own result)": lambda x: x,
         "along the surface, sigma 2": lambda x: smooth_along_surface(x, faces, 2.0, valid=valid),
