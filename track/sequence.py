@@ -188,8 +188,9 @@ class Silhouettes:
 # The hard-frame test and the recovery (docs/tracking.md, "Real motion"). Constants, not
 # options: one setting serves every sequence benchmarked.
 _WINDOW = 10  # accepted frames the test compares a fit with
-_OUTLIER_RISE = 0.10  # hard: outlier share above the window's median by more than this ...
-_SUPPORT_RISE = 0.05  # ... or share of unsupported patches above the window's median by this
+_OUTLIER_RISE = 0.10  # hard: outlier share above the recent level by more than this ...
+_SUPPORT_RISE = 0.05  # ... or share of unsupported patches above it by this (level: the window's
+# median, or the last accepted frame's share if higher; SequenceTracker._hard)
 _SUPPORT_REACH = 2.0  # meanEdge: a vertex is supported when an observation lies this close
 _PREDICTION_DAMPING = 0.7  # of the constant-velocity extrapolation, per frame
 _COARSE_SIZE = 2  # the coarse level's patch radius in multiples of S (about 1/4 of the patches)
