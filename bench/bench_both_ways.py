@@ -19,7 +19,10 @@ so the passes are compared before anything is added on top):
 Per row: mean / worst-frame vertex error in % of height (frame-0 correspondence), first and last
 tenth, jitter over the truth's; and the CPU seconds of each pass per frame.
 
-Usage: ``python bench/bench_both_ways.py SOURCE --frames N [--work DIR] [--out J]``.
+The scene and recon run are made in ``--work`` when missing (``bench_realmotion.prepare``).
+
+Usage: ``python bench/bench_both_ways.py [SOURCE] [--frames 60] [--work DIR] [--out J]`` (the scene
+arguments of ``bench_realmotion.py``: the built-in dancer, 60 frames, by default).
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ from common import headline  # noqa: E402
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    br.scene_arguments(ap, frames=None)
+    br.scene_arguments(ap)
     ap.add_argument("--out")
     args = ap.parse_args()
     from mvtrack.eval.geometry import jitter
@@ -54,6 +57,7 @@ def main() -> int:
 
     from mvtrack.config import load_config
 
+    Path(args.work).mkdir(parents=True, exist_ok=True)
     scene, run = br.prepare(args.source, Path(args.work), args.frames, args.degrade, args.segmentation)
     frames, obs, hulls, truth, _, bounds = br.load_run(scene, run)
     cfg = load_config(preset="default")

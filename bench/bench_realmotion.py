@@ -24,9 +24,11 @@ ones (so variants can run in separate invocations), and a file written at anothe
 under ``"earlier"`` (its per-frame errors are drawn dashed in the plot): one JSON per sequence
 and segmentation holds the before/after.
 
-Usage: ``python bench/bench_realmotion.py SOURCE [--frames 90] [--degrade shadows=0.5]
+Usage: ``python bench/bench_realmotion.py [SOURCE] [--frames 60] [--degrade shadows=0.5]
 [--segmentation given] [--variants default,no_recovery,...] [--work DIR] [--out J] [--plot P]
-[--prepare-only]``
+[--prepare-only]``; SOURCE defaults to the built-in ``dancer``. ``make bench`` runs ``dancer``,
+60 frames, ``--variants default --out bench/out/bench_realmotion_dancer_given.json`` (its
+``--plot`` beside; ``bench/run_all.py``'s ``DEFAULT_ARGS``).
 """
 
 from __future__ import annotations
@@ -85,15 +87,13 @@ def prepare(source: str, work: Path, frames: int, degrade: str, segmentation: st
     return scene, run
 
 
-def scene_arguments(ap: argparse.ArgumentParser, *, frames: int | None = 90) -> None:
+def scene_arguments(ap: argparse.ArgumentParser) -> None:
     """SOURCE, --frames, --degrade, --segmentation, --work: how a scene and its recon run are
     named in --work (``prepare``); the benches that read this one's work folder take the same.
-    ``frames=None``: --frames is required."""
-    ap.add_argument("source", help="a (T, V, 3) mesh sequence .npz (y up) or 'dancer'")
-    if frames is None:
-        ap.add_argument("--frames", type=int, required=True)
-    else:
-        ap.add_argument("--frames", type=int, default=frames)
+    Without arguments: the built-in dancer, 60 frames (what ``make bench`` runs)."""
+    ap.add_argument("source", nargs="?", default="dancer",
+                    help="a (T, V, 3) mesh sequence .npz (y up) or 'dancer' (default)")
+    ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--degrade", default="shadows=0.5")
     ap.add_argument("--segmentation", default="given", choices=("given", "plate"))
     ap.add_argument("--work", default="/tmp/bench_realmotion")

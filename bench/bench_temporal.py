@@ -15,8 +15,12 @@ Per filter: mean and worst-frame vertex error in % of height (frame-0 correspond
 silhouettes); how far the same filter moves the *true* trajectories (mm): what it would
 cut of real motion; its CPU seconds per frame.
 
-Usage: ``python bench/bench_temporal.py SOURCE --frames N [--work DIR] [--every 2] [--out J]``
-(SOURCE and --frames as given to ``bench_realmotion.py``).
+When ``--work`` holds no such output for the scene (or no scene), the scene and its recon run
+are prepared (``bench_realmotion.prepare``) and the ``no_temporal_smoothing`` variant tracked
+(``bench_realmotion.run_variant``) first, so this bench runs on its own.
+
+Usage: ``python bench/bench_temporal.py [SOURCE] [--frames 60] [--work DIR] [--every 2] [--out J]``
+(the scene arguments of ``bench_realmotion.py``: the built-in dancer, 60 frames, by default).
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ from common import headline  # noqa: E402
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    br.scene_arguments(ap, frames=None)
+    br.scene_arguments(ap)
     ap.add_argument("--every", type=int, default=2, help="silhouette error on every k-th frame")
     ap.add_argument("--out")
     args = ap.parse_args()
@@ -50,10 +54,17 @@ def main() -> int:
 
     from mvtrack.config import load_config
 
-    scene, run = br.prepare(args.source, Path(args.work), args.frames, args.degrade, args.segmentation)
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    scene, run = br.prepare(args.source, work, args.frames, args.degrade, args.segmentation)
+    saved, records = work / f"{run.name}_no_temporal_smoothing.npz", \
+        work / f"{run.name}_no_temporal_smoothing_records.json"
+    if not (saved.is_file() and records.is_file()):
+        print(f"no {saved.name} in {work}: tracking bench_realmotion's no_temporal_smoothing variant", file=sys.stderr)
+        br.run_variant("no_temporal_smoothing", str(scene), str(run), False, str(work))
     frames, obs, hulls, truth, _, _ = br.load_run(scene, run)
-    saved = np.load(Path(args.work) / f"{run.name}_no_temporal_smoothing.npz")
-    recs = json.loads((Path(args.work) / f"{run.name}_no_temporal_smoothing_records.json").read_text())
+    saved = np.load(saved)
+    recs = json.loads(records.read_text())
     raw, faces = np.asarray(saved["vertices"], dtype=np.float64), np.asarray(saved["faces"], dtype=np.int64)
     valid = np.array([r["status"] == "ok" for r in recs])
     cfg = load_config(preset="default")

@@ -32,11 +32,9 @@ Usage: ``python bench/bench_track.py [--frames 60] [--no-ablation]
 [--ablation-data truth_points,hull_degraded] [--work DIR]``;
 prints one JSON object.
 
-``--hull-run RUN`` instead tracks a pipeline run's visual-hull points (``RUN/recon``, scene with
-``gt/`` from run.json) twice: with frame 0's hull as the reference, and with the frame
-``track.reference.choose_reference_frame`` picks (tracked forward to the end, then backward to
-frame 0); it prints the silhouette error (against ``RUN/silhouettes``) and the vertex error
-(nearest truth vertex at the reference frame) per variant.
+``python bench/run_all.py --only bench_track`` runs all four sets (the default) and writes
+bench/out/bench_track.json; ``-- --ablation-data truth_points,truth_points_outliers`` leaves the
+hulls out (a few minutes less).
 """
 
 from __future__ import annotations
@@ -274,64 +272,6 @@ def code_version() -> dict:
                                    git("status", "--porcelain", "track", "recon", "data_synth").splitlines()})}
 
 
-def run_hull(run_dir: str, reference_vertices: int) -> dict:
-    from mvtrack.eval.silhouette import frame_scores
-    from mvtrack.recon.calibration import read_calibration
-    from mvtrack.recon.fileio import read_mask
-    from mvtrack.recon.layout import RunLayout
-    from mvtrack.recon.meshio import read_mesh, read_points
-    from mvtrack.track.reference import choose_reference_frame, reference_from_mesh
-
-    run = Path(run_dir)
-    scene = Path(RunLayout(run).record().scene)
-    vol = json.loads((scene / "scene.json").read_text())["volume"]
-    bounds = (np.array(vol["min"], dtype=float), np.array(vol["max"], dtype=float))
-    cams = read_calibration(scene / "calibration.json")
-    n = len(list((run / "recon").glob("*.points.ply")))
-    hulls = [read_mesh(run / "recon" / f"{t:06d}.ply") for t in range(n)]
-    obs = [read_points(run / "recon" / f"{t:06d}.points.ply") for t in range(n)]
-    truth = [read_mesh(scene / "gt" / "meshes" / f"{t:06d}.ply") for t in range(n)]
-    height = geometry.subject_height(truth[0][0])
-
-    def sil(v, f, t):
-        masks = [read_mask(run / "silhouettes" / c.name / f"{t:06d}.png", shape=(c.height, c.width))
-                 for c in cams]
-        return float(np.mean([s.error for s in frame_scores(cams, v, f, masks)]))
-
-    k_best, stats = choose_reference_frame(hulls)
-    out = {"run": str(run), "frames": n, "reference_vertices": reference_vertices,
-           "hull_silhouette_error_pct": round(100 * float(np.mean([sil(*h, t) for t, h in enumerate(hulls)])), 2),
-           # the truth is not carved from these masks: its own error bounds what a body-shaped mesh gets
-           "truth_silhouette_error_pct": round(100 * float(np.mean([sil(*m, t) for t, m in enumerate(truth)])), 2),
-           "hull_handles": [s.handles for s in stats],
-           "hull_volume_m3": [round(s.volume, 4) for s in stats]}
-    for name, k in (("frame0_reference", 0), ("chosen_reference", k_best)):
-        ref = reference_from_mesh(*hulls[k], target_vertices=reference_vertices)
-        tracker = Tracker(ref, TrackConfig(), bounds=bounds)
-        res: dict = {}
-        c0 = time.process_time()
-        for order in (range(k, n), range(k - 1, -1, -1)):
-            motions = res[k].motions if k in res else None
-            for t in order:
-                res[t] = tracker.track_frame(*obs[t], motions)
-                motions = res[t].motions
-        cpu = (time.process_time() - c0) / n
-        idx, _ = geometry.vertex_correspondence(res[k].vertices, ref.faces, *truth[k], method="nearest")
-        ve = np.array([np.linalg.norm(res[t].vertices - truth[t][0][idx], axis=1) for t in range(n)])
-        se = np.array([sil(res[t].vertices, ref.faces, t) for t in range(n)])
-        third = max(n // 3, 1)
-        out[name] = {"frame": k, "cpu_seconds_per_frame": round(cpu, 3),
-                     "mean_iterations": round(float(np.mean([res[t].iterations for t in range(n)])), 2),
-                     "vertex_error_pct_height": round(100 * float(ve.mean()) / height, 3),
-                     "vertex_error_max_m": round(float(ve.max()), 3),
-                     "silhouette_error_pct": round(100 * float(se.mean()), 2),
-                     "silhouette_error_first_third_pct": round(100 * float(se[:third].mean()), 2),
-                     "silhouette_error_last_third_pct": round(100 * float(se[-third:].mean()), 2),
-                     "silhouette_error_max_pct": round(100 * float(se.max()), 2)}
-        print(name, json.dumps(out[name]), file=sys.stderr, flush=True)
-    return out
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
@@ -346,12 +286,7 @@ def main() -> int:
     ap.add_argument("--work", metavar="DIR", help="keep the rendered scenes and recon runs here; reused "
                     "when their parameters match, even if recon/ or data_synth/ changed since")
     ap.add_argument("--jobs", type=int, default=2, help="processes running ablation variants")
-    ap.add_argument("--hull-run", metavar="RUN", help="track a pipeline run's hull points instead")
-    ap.add_argument("--reference-vertices", type=int, default=3000, help="with --hull-run")
     args = ap.parse_args()
-    if args.hull_run:
-        print(json.dumps(run_hull(args.hull_run, args.reference_vertices), indent=1))
-        return 0
     wanted = [d for d in args.ablation_data.split(",") if d]
     if set(wanted) - set(DATASETS):
         ap.error(f"--ablation-data: unknown {sorted(set(wanted) - set(DATASETS))}; choose from {DATASETS}")

@@ -1,14 +1,21 @@
 """Run every ``bench/bench_*.py``, keep their JSON, and regenerate docs/benchmarks.md.
 
 Each bench script prints one JSON object on stdout (its last line(s)); this runner stores it
-in ``bench/out/<name>.json`` with the commit it ran at (``"git"``) and renders docs/benchmarks.md
-from every ``bench/out/*.json`` (any bench, ours or not): a headline table, one row per bench
-(its ``"headline"`` record, ``bench/common.py``, or one read by ``bench/headlines.py``), the
-plots, then every JSON as tables (lists of flat dicts become tables, nested dicts sections,
-scalars key/value rows). Extra arguments after ``--`` go to every script (e.g. ``-- --quick``);
-``--only NAME`` runs one script; ``--realdata ROOT`` gives the real-data benches ROOT/<set>.
+in ``bench/out/<name>.json`` with the commit it ran at (``"git"``) and the arguments it ran with
+(``"command"``), and renders docs/benchmarks.md from every ``bench/out/*.json`` (any bench, ours
+or not): a headline table, one row per bench (its ``"headline"`` record, ``bench/common.py``, or
+one read by ``bench/headlines.py``), the plots, then every JSON as tables (lists of flat dicts
+become tables, nested dicts sections, scalars key/value rows), each with the command that
+re-measures it (``remeasure_hint``).
 
-Usage: ``python bench/run_all.py [--only bench_track] [--realdata ../shared/realdata] [--render-only]``
+A script runs with ``DEFAULT_ARGS[name]`` (none for most: their own defaults) unless arguments
+follow ``--``, which replace them (use them with ``--only``). ``<name>`` is the script's name,
+or the stem of its ``--out`` when that is in bench/out (``bench_realmotion ... --out
+bench/out/bench_realmotion_dancer_given.json`` is stored there). ``--realdata ROOT`` gives the
+real-data benches ROOT/<set> (default: their own, ../shared/realdata/<set>).
+
+Usage: ``python bench/run_all.py [--only bench_track] [--realdata ../shared/realdata] [--render-only]
+[-- ARGS]``
 """
 
 from __future__ import annotations
@@ -33,6 +40,16 @@ from bench.headlines import HEADLINES  # noqa: E402
 # --realdata ROOT: each real-data bench gets ROOT/<its set> as its first argument
 REALDATA_SETS = {"bench_realdata_studio": "uu-sitting-person", "bench_realdata_dino": "middlebury-dino-sparse-ring",
                  "bench_realdata_crane": "vlasic-crane"}
+
+# what `make bench` adds to the scripts' own defaults: bench_realmotion's default row only, and
+# the bench/out JSON (and plot) the docs cite for the built-in dancer, 60 frames (the default
+# scene of bench_realmotion, bench_temporal and bench_both_ways; the last two reuse its --work)
+DEFAULT_ARGS = {
+    "bench_realmotion": ["--variants", "default", "--out", "bench/out/bench_realmotion_dancer_given.json",
+                         "--plot", "bench/out/bench_realmotion_dancer_given.png"],
+    "bench_temporal": ["--out", "bench/out/bench_temporal_dancer.json"],
+    "bench_both_ways": ["--out", "bench/out/bench_both_ways_dancer.json"],
+}
 
 INTRO = """# Benchmarks
 
@@ -114,16 +131,83 @@ def _script_of(name: str, scripts: list[str]) -> str | None:
     return max(owners, key=len) if owners else None
 
 
-def remeasure_hint(name: str, result: dict, scripts: list[str]) -> str:
-    """How to regenerate ``bench/out/<name>.json`` (markdown)."""
+def command_line(name: str, *, realdata: str | None = None, extra: list[str] | None = None) -> list[str]:
+    """The arguments run_all gives ``bench/<name>.py``: ``extra`` if any, else
+    ``DEFAULT_ARGS[name]``; after ROOT/<set> when ``realdata`` is given and it is a real-data bench."""
+    data = [str(Path(realdata) / REALDATA_SETS[name])] if realdata and name in REALDATA_SETS else []
+    return [*data, *(extra if extra else DEFAULT_ARGS.get(name, []))]
+
+
+def out_name(name: str, args: list[str]) -> str:
+    """The ``bench/out/<stem>.json`` run_all stores a run in: the stem of the script's ``--out``
+    when that lies in bench/out, else the script's name."""
+    for i, a in enumerate(args):
+        out = args[i + 1] if a == "--out" and i + 1 < len(args) else a[6:] if a.startswith("--out=") else None
+        if out and (ROOT / out).resolve().parent == OUT.resolve() and out.endswith(".json"):
+            return Path(out).stem
+    return name
+
+
+def _shared(path: str) -> str:
+    """A path under the folder that holds the repository, written relative to it (../shared/...)."""
+    try:
+        return os.path.join("..", str(Path(path).relative_to(ROOT.parent)))
+    except ValueError:
+        return path
+
+
+def _scene_args(result: dict) -> list[str]:
+    return [_shared(str(result["source"])), "--frames", str(result["frames"]), "--degrade", str(result["degrade"]),
+            "--segmentation", str(result["segmentation"])]
+
+
+def recorded_command(name: str, result: dict, scripts: list[str]) -> tuple[str, list[str] | None, str]:
+    """``(script, arguments, note)`` that regenerate ``bench/out/<name>.json``; arguments None when
+    the JSON does not say how (``note`` says why). Read from what run_all recorded
+    (``"command"``), else from the scene arguments the bench_realmotion family records."""
     script = _script_of(name, scripts)
     if script is None:
-        return "no bench/ script of this name writes it (kept as measured)"
+        return "", None, "no bench/ script of this name writes it (kept as measured)"
+    cmd = result.get("command")
+    if isinstance(cmd, dict) and cmd.get("script") == f"{script}.py":
+        args = cmd.get("args", [*cmd.get("data", []), *cmd.get("extra", [])])
+        if out_name(script, args) == name:
+            return script, [_shared(a) for a in args], ""
+    out = ["--out", f"bench/out/{name}.json"]
+    if script == "bench_realmotion" and "source" in result:
+        from bench.bench_realmotion import VARIANTS
+
+        rows = result.get("variants", {})
+        gone = [v for v in rows if v not in VARIANTS]
+        derived = [v for v, r in rows.items() if isinstance(r, dict) and "derived" in r]
+        if gone or not rows:
+            why = (f"its rows {gone} are not variants of today's bench_realmotion (--measure of an old run, or "
+                   "variants since removed)" if gone else "it holds no rows")
+            return script, None, f"history: {why}"
+        plot = ["--plot", f"bench/out/{name}.png"] if (OUT / f"{name}.png").is_file() else []
+        note = "; ".join([*([f"its rows {derived} were derived by --resmooth; this re-tracks them"] if derived else []),
+                          *(["it was measured with the code its code_note names; this measures today's"]
+                            if result.get("code_note") else [])])
+        return script, [*_scene_args(result), "--variants", ",".join(rows), *out, *plot], note
+    if script == "bench_temporal" and "source" in result:
+        return script, [*_scene_args(result), "--every", str(result.get("silhouettes_every", 2)), *out], ""
+    if script == "bench_both_ways" and "source" in result:
+        return script, [*_scene_args(result), *out], ""
     if script == name:
-        extra = (result.get("command") or {}).get("extra") if isinstance(result.get("command"), dict) else None
-        return f"`python bench/run_all.py --only {name}{' -- ' + ' '.join(extra) if extra else ''}`"
-    return (f"`python bench/{script}.py ... --out bench/out/{name}.json` with the arguments this JSON "
-            f"records (run_all's `--only {script}` writes bench/out/{script}.json instead)")
+        return script, list(DEFAULT_ARGS.get(name, [])), "arguments not recorded: the defaults assumed"
+    return script, None, "its arguments are not recorded"
+
+
+def remeasure_hint(name: str, result: dict, scripts: list[str]) -> str:
+    """How to regenerate ``bench/out/<name>.json`` (markdown): a run_all command line."""
+    script, args, note = recorded_command(name, result, scripts)
+    if args is None:
+        if not script:
+            return note
+        return f"`python bench/run_all.py --only {script} -- ... --out bench/out/{name}.json` ({note})"
+    default = args == command_line(script) and out_name(script, args) == name
+    cmd = f"python bench/run_all.py --only {script}" + ("" if default else " -- " + " ".join(args))
+    return f"`{cmd}`" + (f" ({note})" if note else "")
 
 
 def _headline(name: str, result: dict) -> dict | None:
@@ -244,7 +328,7 @@ def main() -> int:
     ap.add_argument("--render-only", action="store_true", help="re-render docs from bench/out/")
     ap.add_argument("--realdata", metavar="ROOT", help="folder holding the real-data sets (default: each "
                     "real-data bench's own default, ../shared/realdata/<set>)")
-    ap.add_argument("extra", nargs="*", help="arguments passed to every script")
+    ap.add_argument("extra", nargs="*", help="after --: the arguments of the scripts run (instead of DEFAULT_ARGS)")
     args = ap.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
     scripts = sorted((ROOT / "bench").glob("bench_*.py"))
@@ -257,11 +341,9 @@ def main() -> int:
     for script in [] if args.render_only else scripts:
         print(f"== {script.name}", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
-        data = [str(Path(args.realdata) / REALDATA_SETS[script.stem])] \
-            if args.realdata and script.stem in REALDATA_SETS else []
+        argv = command_line(script.stem, realdata=args.realdata, extra=args.extra)
         version = code_version()
-        proc = subprocess.run([sys.executable, str(script), *data, *args.extra], cwd=ROOT, capture_output=True,
-                              text=True)
+        proc = subprocess.run([sys.executable, str(script), *argv], cwd=ROOT, capture_output=True, text=True)
         sys.stderr.write(proc.stderr[-2000:])
         if proc.returncode != 0:
             failed.append(script.name)
@@ -269,9 +351,9 @@ def main() -> int:
             continue
         result = _last_json(proc.stdout)
         result["git"] = version
-        result["command"] = {"script": script.name, "data": data, "extra": list(args.extra)}
+        result["command"] = {"script": script.name, "args": argv}
         result.setdefault("bench_wall_seconds", round(time.perf_counter() - t0, 1))
-        (OUT / f"{script.stem}.json").write_text(json.dumps(result, indent=2) + "\n")
+        (OUT / f"{out_name(script.stem, argv)}.json").write_text(json.dumps(result, indent=2) + "\n")
     render_doc()
     print(f"wrote {DOC}", file=sys.stderr)
     if failed:
