@@ -169,7 +169,7 @@ def recorded_command(name: str, result: dict, scripts: list[str]) -> tuple[str, 
     if script is None:
         return "", None, "no bench/ script of this name writes it (kept as measured)"
     cmd = result.get("command")
-    if isinstance(cmd, dict) and cmd.get("script") == f"{script}.py":
+    if isinstance(cmd, dict) and cmd.get("script", f"{script}.py") == f"{script}.py":
         args = cmd.get("args", [*cmd.get("data", []), *cmd.get("extra", [])])
         if out_name(script, args) == name:
             return script, [_shared(a) for a in args], ""

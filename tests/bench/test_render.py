@@ -33,10 +33,19 @@ def test_remeasure_hint_names_the_script_that_wrote_the_json():
     scripts = ["bench_realmotion", "bench_track", "bench_track_peers"]
     # a JSON named by a script's --out: the script is the longest name it extends, not the JSON's
     hint = remeasure_hint("bench_realmotion_crane_final", {}, scripts)
-    assert "bench/bench_realmotion.py" in hint and "--out bench/out/bench_realmotion_crane_final.json" in hint
-    assert "--only bench_realmotion_crane_final" not in hint
+    assert "--only bench_realmotion -- " in hint and "--out bench/out/bench_realmotion_crane_final.json" in hint
+    assert "not recorded" in hint and "--only bench_realmotion_crane_final" not in hint
+    # ... and from the scene arguments it records, the command itself
+    recorded = {"source": "dancer", "frames": 60, "degrade": "shadows=0.5", "segmentation": "plate",
+                "variants": {"default": {}, "no_recovery": {}}}
+    assert remeasure_hint("bench_realmotion_x", recorded, scripts) == (
+        "`python bench/run_all.py --only bench_realmotion -- dancer --frames 60 --degrade shadows=0.5 "
+        "--segmentation plate --variants default,no_recovery --out bench/out/bench_realmotion_x.json`")
+    assert "history" in remeasure_hint("bench_realmotion_x", dict(recorded, variants={"gone": {}}), scripts)
     assert "--only bench_track_peers`" in remeasure_hint("bench_track_peers", {}, scripts)
     assert "--only bench_track`" in remeasure_hint("bench_track", {}, scripts)
     assert "--only bench_track -- --frames 12`" in remeasure_hint(
         "bench_track", {"command": {"extra": ["--frames", "12"]}}, scripts)
+    assert "--only bench_track -- --frames 12`" in remeasure_hint(
+        "bench_track", {"command": {"script": "bench_track.py", "args": ["--frames", "12"]}}, scripts)
     assert "no bench/ script" in remeasure_hint("bench_gone", {}, scripts)
