@@ -58,8 +58,9 @@ from bench.common import BLAS_THREADS_HELP, control_runs, set_blas_threads  # no
 np = None  # numpy, imported by main() once the BLAS thread count is set (bench.common.set_blas_threads)
 OUT = ROOT / "bench" / "out"
 PLOT = OUT / "realdata_studio_silhouette_error.png"
-# set by this bench (below), kept by run_pipeline even where they equal the default
-PINNED = frozenset({"segmentation.method", "carving.floor_z", "carving.lookup_table", "carving.tolerance_px"})
+# set by this bench (below), kept by run_pipeline even where they equal the default; the
+# tolerance too when --tolerance-px is given (else run_pipeline chooses it: recon/auto.py)
+PINNED = frozenset({"segmentation.method", "carving.floor_z", "carving.lookup_table"})
 
 
 def import_scene(data: Path, scene: Path, *, link: bool) -> float | None:
@@ -307,10 +308,9 @@ def main() -> None:
                     help="keep the mask components no hull voxel explains (the old behaviour)")
     ap.add_argument("--octree", action="store_true",
                     help="octree carving instead of the per-rig lookup table")
-    ap.add_argument("--tolerance-px", type=float, default=0.0,
-                    help="carving.tolerance_px (0, as every studio number so far; `mvtrack run` chooses 1 px "
-                    "for imported rigs, recon/auto.py: on frames 0, 60, ..., 420 that made the hulls' "
-                    "silhouette error 7.8%% against 2.1%%)")
+    ap.add_argument("--tolerance-px", type=float,
+                    help="pin carving.tolerance_px (default: chosen from the data as `mvtrack run` does, "
+                    "recon/auto.py: 0 on this set; 1 px made the hulls' silhouette error 7.8%% against 2.1%%)")
     ap.add_argument("--blas-threads", type=int, default=1, help=BLAS_THREADS_HELP)
     args = ap.parse_args()
     blas = set_blas_threads(args.blas_threads)
@@ -346,17 +346,22 @@ def main() -> None:
         segmentation=dataclasses.replace(cfg.segmentation, method="plate",
                                          consistency=not args.no_consistency),
         carving=dataclasses.replace(cfg.carving, floor_z=0.0, lookup_table=not args.octree,
-                                    tolerance_px=args.tolerance_px),
+                                    tolerance_px=args.tolerance_px or 0.0),
         eval=dataclasses.replace(cfg.eval, overlay_videos=False))
+    pinned = PINNED | ({"carving.tolerance_px"} if args.tolerance_px is not None else set())
     t0 = time.perf_counter()
     out, cpu = {"seconds": {}}, {}
     for stage in ("recon", "track", "eval"):  # one stage a call: CPU seconds per stage
-        c0 = _cpu()
-        o = run_pipeline(scene_dir, run, cfg, workers=args.workers, stages=(stage,), fixed=PINNED)
+        c0, w0 = _cpu(), time.perf_counter()
+        o = run_pipeline(scene_dir, run, cfg, workers=args.workers, stages=(stage,), fixed=pinned)
         cpu[stage] = _cpu() - c0
         out[stage] = o[stage]
         out["seconds"].update(o["seconds"])
-        out.setdefault("auto", o.get("auto"))
+        if "auto" not in out:  # the first call chose: later calls keep its choice (no second probe)
+            out["auto"] = o["auto"]
+            out["auto_choice_wall_s"] = round(time.perf_counter() - w0 - o["seconds"][stage], 1)
+            cfg = cfg.replace("carving", tolerance_px=o["auto"]["carving.tolerance_px"]["value"])
+            pinned = pinned | {"carving.tolerance_px"}
     t_pipeline = time.perf_counter() - t0
     evaluate_run(run, scene=scene_dir, what="recon", config=cfg.eval)
     scene = Scene.open(scene_dir)
@@ -399,7 +404,8 @@ def main() -> None:
     print(json.dumps({
         "setup": f"uu-sitting-person, 4 cameras 644x486, {n} of 426 frames (every {args.every}th), preset "
                  f"{args.preset}, segmentation 'plate' from the videos + background plates, floor_z = 0, "
-                 f"tolerance_px = {args.tolerance_px:g}, "
+                 f"tolerance_px = {out['auto']['carving.tolerance_px']['value']:g} "
+                 f"({'pinned' if args.tolerance_px is not None else 'chosen from the data'}), "
                  "volume from the silhouettes",
         "frames": n, "every": args.every,
         "grid": {"shape": grid["shape"], "spacing_mm": round(1000 * grid["spacing"], 2),
@@ -409,9 +415,11 @@ def main() -> None:
         "segmentation": {"method": "plate", "consistency": cfg.segmentation.consistency,
                          "mean_pixels_dropped_per_frame": dropped,
                          "frames_recarved": sum(bool(r.get("recarved")) for r in recon_frames)},
-        "carving": {"lookup_table": cfg.carving.lookup_table},
+        "carving": {"lookup_table": cfg.carving.lookup_table,
+                    "tolerance_px": out["auto"]["carving.tolerance_px"]["value"]},
         "chosen_from_the_data": out["auto"],  # recon/auto.py: what run_pipeline chose (or kept)
-        "pipeline_wall_s": round(t_pipeline, 1),
+        "pipeline_wall_s": round(t_pipeline, 1),  # the choice's probe included
+        "auto_choice_wall_s": out["auto_choice_wall_s"],
         "load_average_at_start": load_start,
         "s_per_frame": {k: (round(v["s_per_frame"], 3) if v["s_per_frame"] is not None else None)
                         for k, v in timings.items()},

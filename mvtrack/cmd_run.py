@@ -54,7 +54,8 @@ def add_parser(sub, parents):
                    "cameras' up is +z with the origin below them; run.json 'auto' says which)")
     p.add_argument("--tolerance-px", type=float, metavar="PX",
                    help="silhouette tolerance in pixels for carving (sets [carving] tolerance_px; "
-                   "default: 1 for imported rigs, 0 for synthetic scenes)")
+                   "default: 1 when a probe of 3 frames finds that it recovers enough silhouette the exact hull "
+                   "misses, else 0; run.json 'auto' says why)")
     p.set_defaults(func=run)
     return p
 

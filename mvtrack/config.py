@@ -168,7 +168,7 @@ def choose_from_data(cfg: PipelineConfig, scene, *, options=AUTO_OPTIONS, fixed=
         section, opt = name.split(".")
         if name not in fixed and getattr(getattr(cfg, section), opt) == getattr(getattr(defaults, section), opt):
             free.append(name)
-    seg, carv, choices = choose_recon_settings(scene, cfg.segmentation, cfg.carving, options=free)
+    seg, carv, choices = choose_recon_settings(scene, cfg.segmentation, cfg.carving, cfg.meshing, options=free)
     out = dataclasses.replace(cfg, segmentation=seg, carving=carv)
     record = {}
     for name in AUTO_OPTIONS:

@@ -6,7 +6,8 @@ the first changed stage and of every stage after it are deleted and recomputed.
 
 Four recon options are chosen from the scene unless the user set them (``recon.auto``: the
 floor from the calibration's up axis, the lookup table from distortion and memory, a 1 px
-tolerance for imported real rigs, plate segmentation when an imported scene has plates); the
+tolerance when probe frames show it recovers enough missed silhouette, plate segmentation when
+an imported scene has plates); the
 choices and their reasons are saved in ``run.json`` as ``"auto"``.
 """
 

@@ -9,16 +9,16 @@ folders exist) and returns the value with the reason, which the pipeline records
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from mvtrack.recon.camera import Camera
-from mvtrack.recon.config import CarvingConfig, SegmentationConfig
+from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 
 __all__ = ["AUTO_OPTIONS", "Choice", "choose_floor_z", "choose_lookup_table", "choose_tolerance_px",
-           "choose_segmentation", "choose_recon_settings"]
+           "choose_segmentation", "choose_recon_settings", "probe_tolerance"]
 
 AUTO_OPTIONS = ("segmentation.method", "carving.floor_z", "carving.lookup_table", "carving.tolerance_px")
 
@@ -30,6 +30,11 @@ DISTORTION_EPS = 1e-3
 LUT_MIN_FRAMES = 10
 LUT_MAX_BYTES = 1 << 30  # 1 GiB of int32 pixel indices
 IMPORTED = "mvtrack import"
+TOLERANCE_PX = 1.0  # the smallest round tolerance that covers the dino's views (docs/realdata.md)
+# share of the pixels the tolerance changes that must be recovered silhouette: the dino 43%, the
+# studio 11%, synthetic scenes 4-14% (docs/realdata.md); a quarter sits in the gap, on a log scale
+MIN_RECOVERED_SHARE = 0.25
+PROBE_FRAMES = 3
 
 
 @dataclass(frozen=True)
@@ -102,16 +107,90 @@ def choose_lookup_table(cameras: list[Camera], n_frames: int, carving: CarvingCo
     return Choice(True, f"{len(distorted)} distorted camera(s), {n_frames} frames, {mem}")
 
 
-def choose_tolerance_px(meta: dict) -> Choice:
-    """Silhouette tolerance (pixels) of the carving.
+def probe_tolerance(scene, segmentation: SegmentationConfig, carving: CarvingConfig,
+                    meshing: MeshingConfig | None = None, *, frames: Sequence[int] | None = None
+                    ) -> dict[str, dict[str, int]]:
+    """What the tolerance ``TOLERANCE_PX`` changes in each camera's view of the hull, on probe frames.
 
-    Imported rigs (real calibrations and segmentations, ``provenance.generator`` =
-    ``"mvtrack import"``) disagree with their masks by about a pixel; 1 px keeps a hull every
-    view covers (dino: every camera >= 99.1% at 1 px). Synthetic and other scenes: 0, the exact hull.
+    Each probe frame is segmented with ``segmentation`` and reconstructed as ``mvtrack recon``
+    does (``recon.hull.FrameReconstructor``: the grid of ``recon.frames.make_grid``, the
+    consistency step) twice, with ``carving.tolerance_px`` = 0 and = ``TOLERANCE_PX``; each hull
+    mesh is rasterised through every camera and compared with that camera's silhouette (the
+    exact run's, after the consistency step).
+
+    Parameters
+    ----------
+    scene : recon.scene.Scene
+    segmentation, carving, meshing : configs
+        As the recon stage will run them (the tolerance is set here).
+    frames : sequence of int, optional
+        Default: ``PROBE_FRAMES`` evenly spaced frames, first and last included.
+
+    Returns
+    -------
+    dict
+        Camera name -> pixel counts summed over the probe frames: ``silhouette``;
+        ``missed_0`` / ``missed_1``: silhouette pixels outside the hull's silhouette at 0 px /
+        at ``TOLERANCE_PX``; ``outside_0`` / ``outside_1``: hull pixels outside the silhouette.
     """
-    if _generator(meta) == IMPORTED:
-        return Choice(1.0, "imported real rig: masks and calibration disagree by about a pixel")
-    return Choice(0.0, "not an imported rig: the exact visual hull")
+    from mvtrack.recon.frames import make_grid
+    from mvtrack.recon.hull import FrameReconstructor
+    from mvtrack.recon.raster import silhouette
+    from mvtrack.recon.segment import Segmenter
+    from mvtrack.recon.volume import sample_frames
+
+    frames = sample_frames(scene.n_frames, PROBE_FRAMES) if frames is None else list(frames)
+    carvings = [dataclasses.replace(carving, tolerance_px=tol, lookup_table=False) for tol in (0.0, TOLERANCE_PX)]
+    grid = make_grid(scene, carvings[0], segmentation=segmentation)
+    recs = [FrameReconstructor(scene.cameras, grid, segmentation=segmentation, carving=c, meshing=meshing)
+            for c in carvings]
+    segmenter = Segmenter(scene, segmentation)
+    counts = {c.name: dict.fromkeys(("silhouette", "missed_0", "missed_1", "outside_0", "outside_1"), 0)
+              for c in scene.cameras}
+    for t in frames:
+        masks = [segmenter.mask(c.name, t) for c in scene.cameras]
+        exact = recs[0](masks, frame=t)
+        for k, r in enumerate((exact, recs[1](masks, frame=t))):
+            for cam, m in zip(scene.cameras, exact.masks, strict=True):
+                if cam.name in exact.empty_cameras:
+                    continue
+                sil = silhouette(cam, r.hull.vertices, r.hull.faces)
+                row = counts[cam.name]
+                if k == 0:
+                    row["silhouette"] += int(np.count_nonzero(m))
+                row[f"missed_{k}"] += int(np.count_nonzero(m & ~sil))
+                row[f"outside_{k}"] += int(np.count_nonzero(sil & ~m))
+    return counts
+
+
+def choose_tolerance_px(probe: dict[str, dict[str, int]]) -> Choice:
+    """Silhouette tolerance (pixels) of the carving from what it recovers and what it adds on
+    probe frames (``probe_tolerance``).
+
+    A tolerance lets the hull reach silhouette pixels the exact hull misses where masks and
+    calibration disagree, and widens the hull's silhouette everywhere else. ``TOLERANCE_PX``
+    when at least ``MIN_RECOVERED_SHARE`` of the pixels it changes (summed over cameras and
+    frames) are recovered silhouette pixels, else 0: the exact hull. The share does not depend
+    on the silhouettes' size; the coverage alone could not tell the studio (exact hull 97.5%
+    worst view, 1 px costs 6.6% of rim for 0.8% recovered) from the dino (97.7%, 1.0% for
+    0.8%): docs/realdata.md, "Recon settings from the data".
+    """
+    total = {k: sum(row[k] for row in probe.values())
+             for k in ("silhouette", "missed_0", "missed_1", "outside_0", "outside_1")}
+    recovered = total["missed_0"] - total["missed_1"]
+    added = total["outside_1"] - total["outside_0"]
+    if total["silhouette"] == 0 or recovered + added <= 0:
+        return Choice(0.0, "the probe saw no silhouette the tolerance changes: the exact visual hull")
+    share = recovered / (recovered + added)
+    pct = {k: 100 * v / total["silhouette"]
+           for k, v in (("rec", recovered), ("add", added), ("miss", total["missed_0"]))}
+    said = (f"{TOLERANCE_PX:g} px recovers {pct['rec']:.2f}% of the silhouettes (the exact hull misses "
+            f"{pct['miss']:.2f}%) and adds {pct['add']:.2f}% outside them: {100 * share:.0f}% of what it changes is "
+            f"recovered")
+    if share >= MIN_RECOVERED_SHARE:
+        return Choice(TOLERANCE_PX, f"{said} (>= {100 * MIN_RECOVERED_SHARE:g}%): masks and calibration disagree "
+                      "by about a pixel")
+    return Choice(0.0, f"{said} (< {100 * MIN_RECOVERED_SHARE:g}%): the exact visual hull")
 
 
 def choose_segmentation(has_masks: bool, has_background: bool, has_frames: bool, meta: dict) -> Choice:
@@ -132,8 +211,8 @@ def choose_segmentation(has_masks: bool, has_background: bool, has_frames: bool,
     return Choice("plate", "no masks/ and no plates: plate segmentation needs background/<camera>.png or .mp4")
 
 
-def choose_recon_settings(scene, segmentation: SegmentationConfig, carving: CarvingConfig, *,
-                          options: Collection[str] = AUTO_OPTIONS
+def choose_recon_settings(scene, segmentation: SegmentationConfig, carving: CarvingConfig,
+                          meshing: MeshingConfig | None = None, *, options: Collection[str] = AUTO_OPTIONS
                           ) -> tuple[SegmentationConfig, CarvingConfig, dict[str, Choice]]:
     """The data's choices for ``options`` (a subset of ``AUTO_OPTIONS``), applied to the configs.
 
@@ -145,6 +224,8 @@ def choose_recon_settings(scene, segmentation: SegmentationConfig, carving: Carv
     segmentation, carving : configs
         The user's; options outside ``options`` are kept. ``segmentation.method`` is chosen only
         when it is ``"auto"``.
+    meshing : MeshingConfig, optional
+        Used by the tolerance's probe reconstructions (``probe_tolerance``).
     options : collection of str
         ``"section.option"`` names the data may choose.
 
@@ -167,7 +248,14 @@ def choose_recon_settings(scene, segmentation: SegmentationConfig, carving: Carv
     if "carving.lookup_table" in options:
         choices["carving.lookup_table"] = choose_lookup_table(scene.cameras, scene.n_frames, carving)
     if "carving.tolerance_px" in options:
-        choices["carving.tolerance_px"] = choose_tolerance_px(meta)
+        # probed with the other choices applied: the segmentation and floor the recon will use
+        seg_cfg, carv_cfg = _apply(choices, segmentation, carving)
+        choices["carving.tolerance_px"] = choose_tolerance_px(probe_tolerance(scene, seg_cfg, carv_cfg, meshing))
+    seg_cfg, carv_cfg = _apply(choices, segmentation, carving)
+    return seg_cfg, carv_cfg, choices
+
+
+def _apply(choices: dict[str, Choice], segmentation: SegmentationConfig, carving: CarvingConfig):
     seg = {k.split(".")[1]: c.value for k, c in choices.items() if k.startswith("segmentation.")}
     carv = {k.split(".")[1]: c.value for k, c in choices.items() if k.startswith("carving.")}
-    return dataclasses.replace(segmentation, **seg), dataclasses.replace(carving, **carv), choices
+    return dataclasses.replace(segmentation, **seg), dataclasses.replace(carving, **carv)

@@ -96,10 +96,12 @@ def test_data_chooses_only_what_the_user_left_unset():
 
     scene = SimpleNamespace(cameras=ring(dist=(-0.4, 0, 0, 0, 0)), meta=IMPORTED, n_frames=100,
                             has_masks=True, has_background=True, has_frames=True)
-    cfg, rec = choose_from_data(load_config(), scene)
-    assert (cfg.segmentation.method, cfg.carving.floor_z, cfg.carving.lookup_table, cfg.carving.tolerance_px) \
-        == ("plate", 0.0, True, 1.0)
-    assert set(rec) == set(AUTO_OPTIONS) and all(r["reason"] != "set by the user" for r in rec.values())
+    # the tolerance's probe reconstructs frames (tests/recon/test_auto.py): not this stand-in scene
+    no_probe = tuple(o for o in AUTO_OPTIONS if o != "carving.tolerance_px")
+    cfg, rec = choose_from_data(load_config(), scene, options=no_probe)
+    assert (cfg.segmentation.method, cfg.carving.floor_z, cfg.carving.lookup_table) == ("plate", 0.0, True)
+    assert set(rec) == set(AUTO_OPTIONS)
+    assert all(r["reason"] != "set by the user" for k, r in rec.items() if k != "carving.tolerance_px")
     # a flag or file value (even the default 0) is kept; so is a non-default value set in code
     cfg, rec = choose_from_data(load_config().replace("carving", floor_z=0.5), scene,
                                 fixed={"carving.tolerance_px"})
