@@ -31,8 +31,8 @@ LUT_MIN_FRAMES = 10
 LUT_MAX_BYTES = 1 << 30  # 1 GiB of int32 pixel indices
 IMPORTED = "mvtrack import"
 TOLERANCE_PX = 1.0  # the smallest round tolerance that covers the dino's views (docs/realdata.md)
-# share of the pixels the tolerance changes that must be recovered silhouette: the dino 43%, the
-# studio 11%, synthetic scenes 4-14% (docs/realdata.md); a quarter sits in the gap, on a log scale
+# share of the pixels the tolerance changes that must be recovered silhouette: the dino 45%, the
+# studio 12%, synthetic scenes 4-16% (docs/realdata.md); a quarter is about halfway on a log scale
 MIN_RECOVERED_SHARE = 0.25
 PROBE_FRAMES = 3
 
@@ -172,7 +172,7 @@ def choose_tolerance_px(probe: dict[str, dict[str, int]]) -> Choice:
     when at least ``MIN_RECOVERED_SHARE`` of the pixels it changes (summed over cameras and
     frames) are recovered silhouette pixels, else 0: the exact hull. The share does not depend
     on the silhouettes' size; the coverage alone could not tell the studio (exact hull 97.5%
-    worst view, 1 px costs 6.6% of rim for 0.8% recovered) from the dino (97.7%, 1.0% for
+    worst view, 1 px costs 6.3% of rim for 0.9% recovered) from the dino (97.7%, 0.95% for
     0.8%): docs/realdata.md, "Recon settings from the data".
     """
     total = {k: sum(row[k] for row in probe.values())

@@ -73,11 +73,11 @@ def counts(missed_0, missed_1, outside_0, outside_1, silhouette=10_000):
 
 
 def test_tolerance_when_enough_of_what_it_changes_is_recovered_silhouette():
-    # the dino's totals per 10k silhouette pixels (bench_auto_tolerance.json): 76 recovered, 101 added
-    dino = choose_tolerance_px({"a": counts(127, 51, 17, 118)})
-    assert dino.value == TOLERANCE_PX and "43% of what it changes" in dino.reason
-    # the studio's: 85 recovered for 655 added
-    assert choose_tolerance_px({"a": counts(183, 98, 21, 676)}).value == 0.0
+    # the dino's totals per 10k silhouette pixels (bench_auto_tolerance.json): 78 recovered, 95 added
+    dino = choose_tolerance_px({"a": counts(132, 54, 17, 112)})
+    assert dino.value == TOLERANCE_PX and "45% of what it changes" in dino.reason
+    # the studio's: 87 recovered for 629 added (12%)
+    assert choose_tolerance_px({"a": counts(194, 107, 21, 650)}).value == 0.0
     # summed over cameras: one camera's gain does not outweigh every other camera's rim
     one = {"a": counts(300, 0, 0, 300), **{k: counts(0, 0, 0, 300) for k in "bcd"}}
     assert choose_tolerance_px(one).value == 0.0  # 300 of 1500: 20%
