@@ -23,11 +23,13 @@ scores what the carving variants do with a confident miss. Variants (``VARIANTS`
 (``max_outside = 1``: the k-of-n tolerance, a voxel outside one camera's silhouette is kept) and
 ``probabilistic``. Given masks carry no probabilities: the fusion is the exact hull on them.
 
-``--from-meshes SEQ.npz --up y`` renders a mesh sequence instead (the crane:
+``--track METHOD ...`` also tracks those variants' hulls with the default configs, as
+``bench_realmotion.py``'s ``default`` row (the tracked vertex error against the true mesh, % of
+the subject's height). ``--from-meshes SEQ.npz --up y`` renders a mesh sequence instead (the crane:
 ``../shared/realdata/vlasic-crane/crane.npz``), ``--frames`` evenly spaced frames of the whole sequence.
 
 Usage: ``python bench/bench_fusion.py [--frames 12] [--format png] [--camouflage 0 0.3 0.6] [--view-miss 1]
-[--from-meshes SEQ.npz --up y] [--work DIR]``.
+[--from-meshes SEQ.npz --up y] [--methods exact probabilistic] [--track exact probabilistic] [--work DIR]``.
 Prints one JSON object.
 """
 
@@ -49,7 +51,8 @@ from bench_recon import iou, voxelize
 VARIANTS = {"exact": {}, "exact_k1": {"max_outside": 1}, "probabilistic": {"method": "probabilistic"}}
 
 
-def score_scene(root: Path, methods, frames: int, resolution: int, *, given: bool = False) -> dict:
+def score_scene(root: Path, methods, frames: int, resolution: int, *, given: bool = False,
+                track_methods=()) -> dict:
     from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
     from mvtrack.recon.frames import make_grid
     from mvtrack.recon.hull import FrameReconstructor
@@ -68,6 +71,7 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
     seg_fn, seg_fp = np.zeros((frames, n_cam)), np.zeros((frames, n_cam))
     out = {m: {"err": np.zeros((frames, n_cam)), "fn": np.zeros((frames, n_cam)), "fp": np.zeros((frames, n_cam)),
                "iou": [], "wall": [], "cpu": []} for m in methods}
+    kept = {m: {"hulls": {}, "obs": {}, "truth": []} for m in track_methods}
     prob_wall, prob_cpu = [], []
     for t in range(frames):
         w0, c0 = time.perf_counter(), time.process_time()
@@ -86,6 +90,9 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
             hull = recs[m](masks, probabilities=probs, frame=t).hull
             out[m]["wall"].append(time.perf_counter() - w0)
             out[m]["cpu"].append(time.process_time() - c0)
+            if m in kept:
+                kept[m]["hulls"][t] = (hull.vertices, hull.faces)
+                kept[m]["obs"][t] = (hull.points, hull.point_normals)
             for c, (cam, g) in enumerate(zip(scene.cameras, gts, strict=True)):
                 r = silhouette(cam, hull.vertices, hull.faces)
                 out[m]["err"][t, c] = (r ^ g).sum() / g.sum()
@@ -115,6 +122,29 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
             "recon_s_per_frame": round(float(np.mean(o["wall"])), 3),
             "recon_cpu_s_per_frame": round(float(np.mean(o["cpu"])), 3),
         }
+    if track_methods:
+        truth = np.stack([scene.gt_mesh(t)[0] for t in range(frames)])
+        lo = grid.origin - 0.5 * grid.spacing
+        bounds = (lo, lo + grid.spacing * np.asarray(grid.shape, dtype=float))
+        fps = float(scene.fps or 25.0)
+        for m in track_methods:
+            row[m]["tracked"] = track_hulls(kept.pop(m), truth, bounds, fps)
+    return row
+
+
+def track_hulls(kept: dict, truth: np.ndarray, bounds, fps: float) -> dict:
+    """Vertex error of the default tracker on these hulls, as bench_realmotion's ``default`` row
+    (``track``: reference, SequenceTracker, temporal smoothing; ``metrics``: each tracked vertex
+    against its nearest truth vertex at the reference frame, % of the subject's height)."""
+    from bench_realmotion import metrics, track
+
+    frames = sorted(kept["hulls"])
+    c0 = time.process_time()
+    ref, meta, out, _em, recs, secs = track(frames, kept["obs"], kept["hulls"], bounds, (), fps)
+    cpu = (time.process_time() - c0) / len(frames)
+    meta.pop("raw_vertices", None)
+    row = metrics(ref, meta, out, recs, secs, truth, frames)
+    row["track_cpu_s_per_frame"] = round(cpu, 3)
     return row
 
 
@@ -128,7 +158,8 @@ def fusion_headline(results: dict, subject: str, fmt: str) -> dict | None:
         return None
     r = results[name]
     rows = [{"method": f"ours, {m}", "value": r[m]["hull_sil_error_pct_mean"],
-             "s_per_frame": r[m]["recon_cpu_s_per_frame"], "frames": f"0-{r['frames'] - 1}"} for m in VARIANTS]
+             "s_per_frame": r[m]["recon_cpu_s_per_frame"], "frames": f"0-{r['frames'] - 1}"}
+            for m in VARIANTS if m in r]
     return headline(f"{subject}, {name}: hull vs gt ({fmt} frames)",
                     "hull silhouette error vs gt/masks, % of the true area (CPU s/frame)", rows)
 
@@ -149,6 +180,11 @@ def main() -> None:
                     help="a mesh sequence instead of the dancer (e.g. the crane: vertices (T, V, 3), faces (F, 3)); "
                          "--frames evenly spaced frames spanning the whole sequence, from its first")
     ap.add_argument("--up", choices=["z", "y"], default="z", help="up axis of --from-meshes")
+    ap.add_argument("--methods", nargs="+", choices=list(VARIANTS), default=list(VARIANTS),
+                    help="carving variants to run (default: all)")
+    ap.add_argument("--track", nargs="*", choices=list(VARIANTS), default=[], metavar="METHOD",
+                    help="also track these variants' hulls with the default configs (bench_realmotion's default "
+                         "row) and score the vertex error against the true mesh")
     ap.add_argument("--work", help="work directory (kept)")
     args = ap.parse_args()
 
@@ -176,7 +212,8 @@ def main() -> None:
         for s in args.camouflage}
     if args.view_miss > 0:
         scenes[f"{subject}_view_miss{args.view_miss:g}"] = f"view_miss={args.view_miss:g}"
-    methods = tuple(VARIANTS)
+    methods = tuple(m for m in VARIANTS if m in args.methods or m in args.track)
+    track_methods = tuple(m for m in methods if m in args.track)
     load = round(os.getloadavg()[0], 2)
     results = {}
     for name, degrade in scenes.items():
@@ -189,11 +226,13 @@ def main() -> None:
             shutil.rmtree(root / "masks", ignore_errors=True)  # segment the videos, not given masks
         results[name] = {"degrade": degrade or "none", "synth_s": round(synth_s, 1),
                          "segmentation": "given" if given else "plate",
-                         **score_scene(root, methods, args.frames, args.resolution, given=given)}
+                         **score_scene(root, methods, args.frames, args.resolution, given=given,
+                                       track_methods=track_methods)}
     setup = (f"{subject}, {args.frames} frames from the first"
              + (f" (source frames {picked.tolist()})" if args.from_meshes else "")
              + f", 8 cameras 640x480 ring, {args.format} frames, plate segmentation (given masks for view_miss), "
-             f"FrameReconstructor at {args.resolution} voxels, exact / exact k-of-n (1 view) / probabilistic")
+             f"FrameReconstructor at {args.resolution} voxels, " + " / ".join(methods)
+             + (f"; tracked with the default configs: {' / '.join(track_methods)}" if track_methods else ""))
     from common import code_version
 
     print(json.dumps({
