@@ -1,3 +1,4 @@
+import cv2
 import numpy as np
 import pytest
 from mvtrack.checks import InputError
@@ -5,7 +6,7 @@ from mvtrack.recon.config import SegmentationConfig
 from mvtrack.recon.scene import Scene
 from mvtrack.recon.segment import PlateModel, Segmenter, clean_mask, plate_foreground, refit_plate
 
-from tests.recon.rigs import masks_of, plate_texture, ring, sphere, write_scene
+from tests.recon.rigs import box, masks_of, plate_texture, ring, sphere, write_scene
 
 LIGHT = np.array([0.5, 0.3, -1.0])  # direction of the light: shadows fall along it onto z = 0
 
@@ -203,3 +204,52 @@ def test_plate_refit_removes_what_the_plate_gets_wrong(tmp_path):
     fn1, fp1 = errors()  # the default refits on min(8, 6) frames
     assert fp0 > 50  # the band: more false positives than the subject's area in two of four views
     assert fp1 < 5 and fn1 < 5
+
+
+def test_plate_refit_does_not_learn_a_camouflaged_limb_as_background(tmp_path):
+    """A limb the colour of the wall in two of eight views (7 grey levels off the plate per
+    channel, 2.3 deviations: under ``color_threshold``, so the plate test misses it there) that
+    holds still in every frame the refit samples: the exact hull of those masks carves it, and
+    a refit from outside that hull would take its colour as the plate's (6.0 levels of shift at
+    its pixels beyond the refit's 5-px footprint margin around the body, measured with the
+    tolerance off). The refit's hull tolerates misses in a quarter of the views, so there the
+    plate stays within 2 grey levels of the still plate, while a band the still plates do not
+    show (40 levels brighter) is learned in the same views (within 3 levels of it)."""
+    rng = np.random.default_rng(2)
+    cams = ring(8, 160, 120, z=1.2, target=(0, 0, 0.4))
+    plates = [plate_texture(120, 160, seed=c) for c in range(8)]
+    body = masks_of(cams, *sphere(center=(0.0, 0.0, 0.5), radius=0.2))
+    limb = masks_of(cams, *box(center=(0.4, 0.0, 0.55), extents=(0.45, 0.1, 0.1)))
+    limb_only = [lm & ~b for lm, b in zip(limb, body, strict=True)]
+    near_body = [cv2.dilate(b.astype(np.uint8), np.ones((13, 13), np.uint8)) > 0 for b in body]
+    # the two views that see most of the limb beside the body are the camouflaged ones
+    hidden = sorted(np.argsort([-m.sum() for m in limb_only])[:2].tolist())
+    band = np.zeros((120, 160), bool)
+    band[:, :20] = True  # the left edge: away from the subject in every view
+    assert not any((band & (b | lm)).any() for b, lm in zip(body, limb, strict=True))
+    colour, gt = [], []
+    for _ in range(6):
+        frames = []
+        for c in range(len(cams)):
+            img = plates[c].astype(np.float64)
+            img[band] += 40
+            img[body[c] | limb[c]] = (200, 40, 60)
+            if c in hidden:  # the limb drawn in the wall's own colour, slightly off
+                img[limb_only[c]] = plates[c][limb_only[c]] + 7.0
+            img += rng.normal(0, 2.0, img.shape)
+            frames.append(np.clip(img, 0, 255).astype(np.uint8))
+        colour.append(frames)
+        gt.append([b | lm for b, lm in zip(body, limb, strict=True)])
+    root = write_scene(tmp_path, cams, gt, colour=colour, background=plates, gt_masks=True,
+                       volume=((-0.7, -0.7, 0.0), (0.7, 0.7, 1.0)))
+    seg = Segmenter(Scene.open(root), SegmentationConfig(method="plate"))
+    for c in hidden:
+        m = seg.mask(cams[c].name, 0)  # refits on all six frames first
+        assert np.count_nonzero(m & limb_only[c]) < 0.2 * limb_only[c].sum()  # the premise: missed
+        model = seg._models[cams[c].name]
+        far = limb_only[c] & ~near_body[c]  # beyond the body's grown footprint (5 px) in any case
+        assert far.sum() > 100
+        shift = model.mean[far] - plates[c][far].astype(np.float32)
+        assert abs(float(shift.mean())) < 2.0, (c, float(shift.mean()))
+        learned = model.mean[band] - plates[c][band].astype(np.float32)
+        assert abs(float(learned.mean()) - 40.0) < 3.0, (c, float(learned.mean()))
