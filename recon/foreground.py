@@ -15,9 +15,13 @@ two likelihoods of its RGB colour ``I`` (densities per grey level³):
   mixed 1:1 with the **shadow** model: the plate's colour dimmed, ``r B`` with ``r`` uniform in
   ``shadow_ratio``, plus a Gaussian across that line (the noise, and half of ``shadow_chroma``
   as chromaticity spread) — the noise-aware counterpart of ``recon.segment``'s shadow test;
-- foreground: the **subject's colours in this frame**, a 16³-bin RGB histogram of the confident
-  pixels (the binary mask eroded by 2 px: the outline mixes subject and plate), mixed 9:1 with
-  a uniform density over the RGB cube (colours the confident pixels do not show).
+- foreground: the **subject's colours in this frame**, a Gaussian kernel density of the confident
+  pixels' colours (the binary mask eroded by 2 px: the outline mixes subject and plate), its
+  bandwidth per channel by Scott's rule (``scott_bandwidth``: the colours' deviation times
+  ``N^(-1/7)``, 8–16 grey levels on the dancer), evaluated on a 32³-bin histogram (8 levels) smoothed by
+  that kernel; mixed 9:1 with a uniform density over the RGB cube (colours the confident pixels
+  do not show). (The former hard 16³-bin histogram weighed a colour by the one bin it fell in,
+  16 levels wide whatever the data; the kernel's width follows the data by a standard rule.)
 
 ``p = L_f / (L_f + L_b)`` (equal priors). A camouflaged patch over a plate of another colour is
 confident foreground and teaches the histogram its colour; where the same colour lies over a
@@ -34,11 +38,13 @@ import cv2
 import numpy as np
 from mvtrack.checks import check_array
 from mvtrack.recon.config import SegmentationConfig
+from scipy.ndimage import gaussian_filter
 
-__all__ = ["foreground_probability", "noise_scale"]
+__all__ = ["foreground_probability", "noise_scale", "scott_bandwidth"]
 
 _CHI2_3_MEDIAN = 2.366  # median of a chi-square with 3 degrees of freedom
-_BINS = 16  # histogram bins per channel (16 grey levels each)
+_BINS = 32  # histogram bins per channel
+_BIN_WIDTH = 256 // _BINS  # grey levels per bin
 _UNIFORM_SHARE = 0.1  # of the subject's colour density: colours the confident pixels do not show
 _ERODE_PX = 2
 # the noise scale's cap: a plate that poorly models the backdrop (a black plate for dark cloth)
@@ -57,6 +63,16 @@ def noise_scale(z2: np.ndarray, background: np.ndarray) -> float:
         vals = vals[::3]
     med = np.partition(vals, vals.size // 2)[vals.size // 2]
     return float(np.clip(np.sqrt(med / _CHI2_3_MEDIAN), 1.0, _MAX_NOISE_SCALE))
+
+
+def scott_bandwidth(colours: np.ndarray) -> np.ndarray:
+    """(3,) float64 per-channel Gaussian kernel bandwidth in grey levels of a kernel density of
+    the (N, 3) RGB ``colours``: Scott's rule in 3 dimensions, ``std_c · N^(-1/7)``, at least one
+    histogram bin (``_BIN_WIDTH``)."""
+    x = check_array(colours, "colours", shape=(None, 3))
+    if len(x) < 2:
+        return np.full(3, float(_BIN_WIDTH))
+    return np.maximum(x.astype(np.float64).std(axis=0) * len(x) ** (-1 / 7), float(_BIN_WIDTH))
 
 
 _PLATE_TERMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -135,10 +151,11 @@ def foreground_probability(image: np.ndarray, model, mask: np.ndarray,
     core = cv2.erode(mk.astype(np.uint8), np.ones((2 * _ERODE_PX + 1,) * 2, np.uint8)) > 0
     if not core.any():
         core = mk
-    idx = (img[box] // (256 // _BINS)).astype(np.int64)
+    idx = (img[box] // _BIN_WIDTH).astype(np.int64)
     flat = (idx[..., 0] * _BINS + idx[..., 1]) * _BINS + idx[..., 2]
-    hist = np.bincount(flat[core], minlength=_BINS**3).astype(np.float64)
-    density = hist / (hist.sum() * (256 // _BINS) ** 3)  # per grey level³
+    hist = np.bincount(flat[core], minlength=_BINS**3).astype(np.float64).reshape((_BINS,) * 3)
+    hist = gaussian_filter(hist, scott_bandwidth(img[box][core]) / _BIN_WIDTH, mode="constant", truncate=3.0)
+    density = hist.ravel() / (hist.sum() * _BIN_WIDTH**3)  # per grey level³
     log_f = np.log((1 - _UNIFORM_SHARE) * density[flat] + _UNIFORM_SHARE / 256.0**3)
     out[box] = (1.0 / (1.0 + np.exp(np.clip(log_b - log_f, -60, 60)))).astype(np.float32)
     return out
