@@ -97,10 +97,26 @@ class CandidateSearch:
         tree = cKDTree(cand_positions, balanced_tree=False, compact_nodes=False)
         _, idx = tree.query(self.points, k=self.k, distance_upper_bound=self.query_radius,
                             workers=-1)
-        idx = idx.reshape(len(self.points), self.k)
-        self._found = idx < len(cand_positions)  # a miss is reported as index n_c
-        self._idx = np.where(self._found, idx, 0)
-        self._idx_patch = np.where(self._found, self.cand_patch[self._idx], self.n_patches)
+        m, k, n_c = len(self.points), self.k, len(cand_positions)
+        idx = idx.reshape(m, k)
+        found = idx < n_c  # a miss is reported as index n_c
+        idx = np.where(found, idx, 0)
+        patch = np.where(found, self.cand_patch[idx], self.n_patches)
+        # Each row's neighbours grouped by patch (stable: nearest first within a patch, misses
+        # last), so that every find() picks each group's nearest valid entry by segment minima
+        # over fixed runs instead of sorting the (M, k) table again.
+        order = np.argsort(patch, axis=1, kind="stable")
+        self._idx = np.take_along_axis(idx, order, axis=1)
+        patch = np.take_along_axis(patch, order, axis=1).ravel()
+        self._found = np.take_along_axis(found, order, axis=1)
+        head = patch < self.n_patches
+        head[1:] &= (patch[1:] != patch[:-1]) | (np.arange(1, m * k) % k == 0)
+        self._run_start = np.flatnonzero(head)  # first flat entry of each (row, patch) run
+        self._run_patch = patch[self._run_start]
+        self._run_row = self._run_start // k
+        # Run of every flat entry (entries after a row's last run, misses, join that run:
+        # never valid, they cannot win it).
+        self._entry_run = np.cumsum(head) - 1
         self._queried_at = cand_positions.copy()
         self.n_queries += 1
 
@@ -126,16 +142,19 @@ class CandidateSearch:
             d2 += diff * diff
             dot += cand_normals[:, a].take(idx) * self.normals[:, a:a + 1]
         valid = self._found & (d2 <= radius**2) & (dot > self.normal_threshold)
-        patch = np.where(valid, self._idx_patch, self.n_patches)  # n_patches = none
-        # One sort by (patch, distance): the first entry of each patch run is its nearest.
-        key = patch + 0.5 * np.minimum(d2 / radius**2, 1.0)
-        order = np.argsort(key, axis=1)
-        sorted_patch = np.take_along_axis(patch, order, axis=1)
-        keep = sorted_patch < self.n_patches
-        keep[:, 1:] &= sorted_patch[:, 1:] != sorted_patch[:, :-1]
-        rows, cols = np.nonzero(keep)
-        c = idx[rows, order[rows, cols]]
-        return Candidates(rows.astype(np.int64), sorted_patch[rows, cols], self.cand_vertex[c], m)
+        # Per (row, patch) run its nearest valid entry: the run's minimum of d2 over valid
+        # entries, then the first entry that attains it.
+        d2 = np.where(valid, d2, np.inf).ravel()
+        starts = self._run_start
+        if len(starts) == 0:
+            empty = np.zeros(0, dtype=np.int64)
+            return Candidates(empty, empty, empty, m)
+        best = np.minimum.reduceat(d2, starts)
+        run = self._entry_run
+        hit = np.flatnonzero((d2 == best[run]) & (d2 < np.inf))
+        first = hit[np.r_[True, run[hit[1:]] != run[hit[:-1]]]] if len(hit) else hit
+        r = run[first]
+        return Candidates(self._run_row[r], self._run_patch[r], self.cand_vertex[idx.ravel()[first]], m)
 
 
 def posteriors(
@@ -164,7 +183,7 @@ def posteriors(
     outlier_density : float
         Pi_out / volume of the scene box, per cubic metre.
     """
-    d2 = np.sum((points[cands.obs] - match_positions[cands.vertex]) ** 2, axis=1)
+    d2 = np.sum((points.take(cands.obs, axis=0) - match_positions.take(cands.vertex, axis=0)) ** 2, axis=1)
     log_norm = -1.5 * np.log(2.0 * np.pi * sigma**2)
     g = np.exp(log_patch_priors[cands.patch] + log_norm - d2 / (2.0 * sigma**2))
     floor = outlier_density

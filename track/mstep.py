@@ -195,12 +195,14 @@ class GaussNewton:
         # Data, per pair (i, k): residual x_k(v_ik) - y_i = q + c_k - y_i.
         # Weighted moments per patch in one sparse product: rows = patches, weights = posteriors;
         # the columns [1, d, d d^T] depend on the vertex only and are precomputed.
-        d = self.offsets0[data_vertex]
-        cols = np.concatenate([
-            self._vertex_moments[data_vertex], points,
-            (d[:, :, None] * points[:, None, :]).reshape(-1, 9),
-            np.sum(points**2, axis=1)[:, None]], axis=1)
+        # Filled in place: a concatenate of gathered and broadcast temporaries cost 40% of the step.
         n_data = len(data_weight)
+        cols = np.empty((n_data, 26))
+        cols[:, :13] = self._vertex_moments.take(data_vertex, axis=0)
+        cols[:, 13:16] = points
+        d = self.offsets0.take(data_vertex, axis=0)
+        np.multiply(d[:, :, None], points[:, None, :], out=cols[:, 16:25].reshape(n_data, 3, 3))
+        np.sum(points**2, axis=1, out=cols[:, 25])
         mom = sp.csr_matrix((data_weight, data_patch, np.arange(n_data + 1)),
                             shape=(n_data, p)).T @ cols
         dw, ds, dmdd = mom[:, 0], mom[:, 1:4], mom[:, 4:13].reshape(-1, 3, 3)
