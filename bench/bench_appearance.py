@@ -22,8 +22,11 @@ anchor targets' and the mesh's own projection error against the truth (``target_
 writes it.
 
 Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,3] [--oracle]
-[--format mp4|png] [--max-age 8] [--edge-px 4] [--max-offset 4] [--jobs 2] [--work DIR]
-[--out bench/out/bench_appearance.json]``
+[--format mp4|png] [--max-age 8] [--edge-px 4] [--max-offset 4] [--keys] [--jobs 2] [--work DIR]
+[--scene DIR --run DIR] [--out bench/out/bench_appearance.json]``. ``--keys`` keys the tracks to
+frame 0 (``PointTracks.set_keys``: re-identified against the reference frame, never born at the
+drifted projection); ``--scene``/``--run`` track an existing scene and its exact-silhouette recon
+(e.g. the shared realmotion cache) for its first ``--frames`` frames instead of rendering.
 """
 
 from __future__ import annotations
@@ -65,9 +68,20 @@ def _scene(work: Path, frames: int, cameras: int, size: tuple[int, int], fmt: st
     return work / tag
 
 
+def _linked(work: Path, scene: Path, run: Path) -> Path:
+    """A work folder whose ``scene`` and ``run`` link to an existing scene and recon run."""
+    root = work / f"linked_{scene.name}"
+    root.mkdir(parents=True, exist_ok=True)
+    for name, target in (("scene", scene), ("run", run)):
+        link = root / name
+        if not link.exists():
+            link.symlink_to(target.resolve(), target_is_directory=True)
+    return root
+
+
 def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, oracle: bool = False,
            max_age: int = 8, edge_px: float = 0.0, max_offset: float = 4.0,
-           truth_birth: bool = False) -> dict:
+           truth_birth: bool = False, keys: bool = False, n_frames: int | None = None) -> dict:
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
     from mvtrack.geometry import vertex_normals
     from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
@@ -82,7 +96,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
 
     scene = Scene.open(root / "scene")
     layout = RunLayout(root / "run")
-    n = scene.n_frames
+    n = scene.n_frames if n_frames is None else min(n_frames, scene.n_frames)
     ref = reference_from_mesh(*read_mesh(layout.recon_mesh(0)), target_vertices=5000)
     truth = np.stack([np.asarray(scene.gt_mesh(t)[0], float) for t in range(n)])
     tf = np.asarray(scene.gt_mesh(0)[1], np.int64)
@@ -93,8 +107,11 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     masks = [scene.given_mask(c.name, 0) for c in scene.cameras] if blank else None
     point_tracks = PointTracks(len(scene.cameras), len(ref.vertices), max_age=max_age,
                                max_offset=max_offset) if tracks else None
+    if keys and point_tracks is not None:  # keyed to the reference (frame 0)
+        point_tracks.set_keys(scene.cameras, images, ref.vertices, ref.faces,
+                              normals=vertex_normals(ref.vertices, ref.faces), masks=masks, edge_px=edge_px)
     out, em_s, flow_s, em_cpu, flow_cpu, rows = [], [], [], [], [], []
-    target_px, mesh_px, ages = [], [], []  # per row: target and mesh projection vs the truth's
+    target_px, mesh_px, ages, by_key = [], [], [], []  # per row: target, mesh vs the truth's
     for t in range(n):
         pts, nrm = read_points(layout.recon_points(t))
         anchors = None
@@ -126,6 +143,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
                                                   - cam.project(truth[t - 1, index[fl.vertex[r]]]), axis=1))
                     if tracks:
                         ages.append(point_tracks.age[c, fl.vertex[r]])
+                        by_key.append(keys & (point_tracks.template_age[c, fl.vertex[r]] == 0))
                 if oracle:  # the same rows, their targets where the truth vertex projects
                     for c, cam in enumerate(scene.cameras):
                         r = fl.camera == c
@@ -161,7 +179,7 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     return {
         "appearance_weight": weight, "flow": method, "background_blanked": blank,
         "point_tracks": tracks, "oracle_targets": oracle, "max_age": max_age, "edge_px": edge_px,
-        "max_offset_px": max_offset, "truth_birth": truth_birth,
+        "max_offset_px": max_offset, "truth_birth": truth_birth, "keys": keys, "frames": n,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
         "vertex_error_mean_pct_height": pct(per_frame.mean()),
         "vertex_error_p95_pct_height": pct(np.percentile(err, 95)),
@@ -182,6 +200,8 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
         "target_error_px_median": round(float(np.median(np.concatenate(target_px))), 3) if target_px else None,
         "mesh_error_px_median": round(float(np.median(np.concatenate(mesh_px))), 3) if mesh_px else None,
         "track_age_median": float(np.median(np.concatenate(ages))) if ages else None,
+        # rows whose point is this frame's match from the reference frame's key
+        "key_match_fraction": round(float(np.mean(np.concatenate(by_key))), 3) if by_key else None,
         "per_frame_error_pct_height": [pct(x) for x in per_frame],
         "subject_height_m": round(height, 4),
     }
@@ -284,7 +304,7 @@ def _track_accuracy(root: Path, variants=((1, 0.0), (8, 0.0), (8, 4.0), (30, 4.0
     return out
 
 
-def _headline(rows: list[dict], frames: int) -> dict:
+def _headline(rows: list[dict], frames: int, what: str = "dancer") -> dict:
     from bench.common import headline
 
     def row(r: dict, name: str) -> dict:
@@ -293,9 +313,10 @@ def _headline(rows: list[dict], frames: int) -> dict:
                 "frames": f"0-{frames - 1}"}
 
     ours = [row(r, f"ours, appearance_weight {r['appearance_weight']:g}"
-                   + (" (truth targets)" if r["oracle_targets"] else ""))
+                   + (" (truth targets)" if r["oracle_targets"] else "")
+                   + (", keyed tracks" if r["keys"] and r["appearance_weight"] > 0 else ""))
             for r in rows]
-    return headline(f"dancer, exact silhouettes, {frames} frames, EM with and without flow anchors",
+    return headline(f"{what}, exact silhouettes, {frames} frames, EM with and without flow anchors",
                     "mean vertex error, % of height", ours)
 
 
@@ -322,6 +343,10 @@ def main() -> None:
                     help="diagnostic: tracks start at the truth vertices' projections (measured flow)")
     ap.add_argument("--format", default="mp4", choices=("mp4", "png"),
                     help="the scene's colour frames: mp4 video (the default) or lossless PNG")
+    ap.add_argument("--keys", action="store_true",
+                    help="key the point tracks to frame 0 (recon.flow.PointTracks.set_keys)")
+    ap.add_argument("--scene", help="an existing scene directory (with --run) instead of rendering")
+    ap.add_argument("--run", help="its recon run directory (exact-silhouette recon)")
     ap.add_argument("--no-accuracy", action="store_true",
                     help="skip flow_accuracy_on_truth and track_accuracy_on_truth")
     ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
@@ -330,9 +355,12 @@ def main() -> None:
     size = tuple(int(x) for x in args.size.split("x"))
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_appearance_"))
     try:
-        root = _scene(work, args.frames, args.cameras, size, args.format)
+        if args.scene:
+            root = _linked(work, Path(args.scene), Path(args.run))
+        else:
+            root = _scene(work, args.frames, args.cameras, size, args.format)
         flow = (args.method, not args.no_blank, not args.no_tracks)
-        opts = (args.max_age, args.edge_px, args.max_offset, args.truth_birth)
+        opts = (args.max_age, args.edge_px, args.max_offset, args.truth_birth, args.keys, args.frames)
         jobs = [(root, float(w), *flow, False, *opts) for w in args.weights.split(",") if w]
         if args.oracle:
             jobs.append((root, 10.0, *flow, True, *opts))
@@ -345,14 +373,18 @@ def main() -> None:
             shutil.rmtree(work, ignore_errors=True)
     from bench.common import code_version
 
-    result = {"setup": f"dancer, {args.cameras} cameras {size[0]}x{size[1]}, {args.frames} frames, "
+    what = (f"{args.scene} (recon {args.run}), first {args.frames} frames" if args.scene else
+            f"dancer, {args.cameras} cameras {size[0]}x{size[1]}, {args.frames} frames")
+    result = {"setup": f"{what}, "
                        f"exact silhouettes (given masks), reference = frame 0 hull decimated to 5k, "
                        f"EM only (no surface detail, no refinement), flow {args.method}"
                        f"{'' if args.no_blank else ', background blanked'}"
                        f"{', relative (no point tracks)' if args.no_tracks else ', point tracks'}"
-                       f" (template for {args.max_age} frames, edge_px {args.edge_px:g}), frames {args.format}"
+                       f" (template for {args.max_age} frames, edge_px {args.edge_px:g})"
+                       f"{', keyed to frame 0' if args.keys else ''}, frames {args.format}"
                        f"; {args.jobs} variant(s) at a time (wall seconds shared, CPU seconds not)",
-              "headline": _headline(rows, args.frames), "results": rows,
+              "headline": _headline(rows, args.frames, Path(args.scene).name if args.scene else "dancer"),
+              "results": rows,
               "flow_accuracy_on_truth": flow_acc, "track_accuracy_on_truth": track_acc,
               "git": code_version()}
     text = json.dumps(result, indent=2)

@@ -391,6 +391,18 @@ class PointTracks:
     vertex's projection (it slid onto something else); the vertex gets a new track at its
     projection when next seen.
 
+    With *keys* (``set_keys``: the reference frame's images and the reference mesh's
+    projections in them, where a vertex's material point is right by definition) a track is
+    tied to its vertex's material point across losses: each frame every seen vertex with a key
+    in that camera is matched from its key into the new frame (started at its live track's
+    point, else at its projection) and, where the match passes the forward-backward check and
+    lies within ``key_radius`` pixels of that start, the track takes it and restarts its
+    template there. Where the key match fails (the surface turned, the patch changed) a track
+    that descends from a key match goes on from its template; new tracks are only born by a key
+    match (re-identification), never at the drifted projection, so what the tracker got wrong
+    does not become a target. Vertices without a key in a camera (not seen there in the
+    reference frame) get no rows from it.
+
     Parameters
     ----------
     n_cameras, n_vertices : int
@@ -398,6 +410,10 @@ class PointTracks:
         Pixels; see above.
     max_age : int
         Frames a template is used for (1: frame-to-frame flow).
+    key_radius : float
+        Pixels a key match may be from where it started (the live track's point, or the
+        vertex's projection at t-1): the mesh's drift it can undo in one frame plus the
+        frame's motion.
 
     Attributes
     ----------
@@ -409,29 +425,60 @@ class PointTracks:
         Each track's point in its template frame (pixels), NaN where there is no track.
     template_age : (C, V) int64
         Frames since each track's template (1: the previous frame).
+    keyed : (C, V) bool
+        Whether each live track descends from a key match.
+    key_points : (C, V, 2) float64 or None
+        With keys: each vertex's projection in the reference frame, NaN where that camera did
+        not see it.
     """
 
     def __init__(self, n_cameras: int, n_vertices: int, *, max_offset: float = 4.0,
-                 max_age: int = 8) -> None:
+                 max_age: int = 8, key_radius: float = 8.0) -> None:
         check_positive(max_offset, "max_offset")
+        check_positive(key_radius, "key_radius")
         if isinstance(max_age, bool) or not isinstance(max_age, (int, np.integer)) or max_age < 1:
             raise ValueError(f"max_age: expected an integer >= 1, got {max_age!r}")
         self.points = np.full((n_cameras, n_vertices, 2), np.nan)
         self.age = np.zeros((n_cameras, n_vertices), np.int64)
         self.origin = np.full((n_cameras, n_vertices, 2), np.nan)
         self.template_age = np.zeros((n_cameras, n_vertices), np.int64)
+        self.keyed = np.zeros((n_cameras, n_vertices), bool)
         self.max_offset = float(max_offset)
         self.max_age = int(max_age)
+        self.key_radius = float(key_radius)
+        self.key_points: np.ndarray | None = None
+        self._keys: list[np.ndarray] | None = None  # the reference frame's grey images
         # the grey frames the live tracks' templates are in: _frames[k][c], k = frames ago - 1
         self._frames: list[list[np.ndarray]] = []
 
     def reset(self) -> None:
-        """End every track."""
+        """End every track (the keys stay)."""
         self.points[:] = np.nan
         self.origin[:] = np.nan
         self.age[:] = 0
         self.template_age[:] = 0
+        self.keyed[:] = False
         self._frames = []
+
+    def set_keys(self, cameras: Sequence[Camera], images: Sequence[np.ndarray], vertices: np.ndarray,
+                 faces: np.ndarray, *, normals: np.ndarray | None = None,
+                 masks: Sequence[np.ndarray] | None = None, edge_px: float = 0.0) -> None:
+        """Key each vertex to the reference frame: ``images`` (C frames, ``masks`` their
+        silhouettes) and ``vertices`` (V, 3) the reference mesh there (metres); the visibility
+        test is ``visible_vertices``' with ``normals`` and ``edge_px``."""
+        v = check_array(vertices, "vertices", shape=(self.points.shape[1], 3))
+        f = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+        if len(cameras) != self.points.shape[0] or len(images) != len(cameras) or (
+                masks is not None and len(masks) != len(cameras)):
+            raise ValueError(f"images, masks: expected one per camera ({self.points.shape[0]}), got "
+                             f"{len(images)} and {None if masks is None else len(masks)}")
+        keys = np.full_like(self.points, np.nan)
+        for c, cam in enumerate(cameras):
+            seen = visible_vertices(cam, v, f, normals=normals, edge_px=edge_px)
+            keys[c, seen] = cam.project(v[seen])
+        self._keys = [_grey_blanked(images[c], None if masks is None else masks[c], cam, "", c)
+                      for c, cam in enumerate(cameras)]
+        self.key_points = keys
 
     def missing_frames(self) -> int:
         """How many template frames (before the previous frame's) the live tracks need and
@@ -483,6 +530,8 @@ class PointTracks:
         new_origin = np.full_like(self.origin, np.nan)
         new_age = np.zeros_like(self.age)
         new_tage = np.zeros_like(self.template_age)
+        new_keyed = np.zeros_like(self.keyed)
+        keys = self._keys is not None
         for c, cam in enumerate(cameras):
             seen = np.flatnonzero(visible_vertices(cam, v, f, normals=normals, edge_px=edge_px))
             if len(seen) == 0:
@@ -490,19 +539,31 @@ class PointTracks:
             proj = cam.project(v[seen])
             last = self.points[c, seen]
             live = np.all(np.isfinite(last), axis=1) & (np.linalg.norm(last - proj, axis=1) <= self.max_offset)
-            tage = np.where(live, self.template_age[c, seen], 0)
-            renew = live & (tage >= self.max_age)
-            org = np.where(live[:, None], self.origin[c, seen], proj)
-            org[renew] = last[renew]
-            tage = np.where(live & ~renew, tage, 0) + 1  # frames from the template to t
             start = np.where(live[:, None], last, proj)  # the point at t-1
             p1 = np.full((len(seen), 2), np.nan)
             fb = np.full(len(seen), np.inf)
-            for k in np.unique(tage):
-                r = np.flatnonzero(tage == k)
+            by_key = np.zeros(len(seen), bool)
+            if keys:
+                r = np.flatnonzero(np.all(np.isfinite(self.key_points[c, seen]), axis=1))
+                d1, e, found = _lk_from(self._keys[c], g1s[c], self.key_points[c, seen[r]], start[r])
+                ok = found & (e <= max_fb_error) & (np.linalg.norm(d1 - start[r], axis=1) <= self.key_radius)
+                r = r[ok]
+                p1[r], fb[r], by_key[r] = d1[ok], e[ok], True
+                live &= self.keyed[c, seen]  # only key descendants go on from their template
+            follow = live & ~by_key
+            tage = np.where(follow, self.template_age[c, seen], 0)
+            renew = follow & (tage >= self.max_age)
+            org = np.where(live[:, None], self.origin[c, seen], proj)
+            org[renew] = last[renew]
+            tage = np.where(follow & ~renew, tage, 0) + 1  # frames from the template to t
+            if not keys:
+                follow = np.ones(len(seen), bool)  # and new tracks start at the projection
+            for k in np.unique(tage[follow]):
+                r = np.flatnonzero(follow & (tage == k))
                 d1, e, found = _lk_from(self._frames[k - 1][c], g1s[c], org[r], start[r])
                 p1[r] = np.where(found[:, None], d1, np.nan)
                 fb[r] = np.where(found, e, np.inf)
+            org[by_key], tage[by_key] = p1[by_key], 0  # a key match restarts the template at t
             keep = fb <= max_fb_error
             s = seen[keep]
             rows.append((s, np.full(len(s), c), start[keep], p1[keep] - start[keep],
@@ -511,7 +572,9 @@ class PointTracks:
             new_origin[c, s] = org[keep]
             new_age[c, s] = np.where(live[keep], self.age[c, s], 0) + 1
             new_tage[c, s] = tage[keep]
+            new_keyed[c, s] = keys
         self.points, self.origin, self.age, self.template_age = new_points, new_origin, new_age, new_tage
+        self.keyed = new_keyed
         self._frames = self._frames[:max(int(self.template_age.max(initial=0)), 1)]
         if not rows:
             return _no_rows()
@@ -572,16 +635,30 @@ class FlowAnchorSource:
         Vertices this close to a farther surface get no row (``visible_vertices``): measured
         on the dancer's truth, tracks' median / p90 error 0.29 / 1.31 px without, 0.19 / 0.99
         px with 4 px (docs/tracking.md, appearance anchors).
+    key_frame : int, optional
+        The reference frame: with ``key_vertices`` the tracks are keyed to it
+        (``PointTracks.set_keys``; the keys survive the tracks' restarts).
+    key_vertices : (V, 3) float64, optional
+        The reference mesh at ``key_frame``, metres.
     """
 
     def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *,
-                 images, masks=None, max_age: int = 8, edge_px: float = 4.0) -> None:
+                 images, masks=None, max_age: int = 8, edge_px: float = 4.0,
+                 key_frame: int | None = None, key_vertices: np.ndarray | None = None) -> None:
         self.cameras = list(cameras)
         self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
         self.tracks = PointTracks(len(self.cameras), n_vertices, max_age=max_age)
         self.edge_px = float(edge_px)
         self._images, self._masks = images, masks
         self._cache: tuple[int, list, list | None] | None = None
+        if (key_frame is None) != (key_vertices is None):
+            raise ValueError("key_frame, key_vertices: expected both or neither")
+        if key_frame is not None:
+            kv = check_array(key_vertices, "key_vertices", shape=(n_vertices, 3))
+            self.tracks.set_keys(self.cameras, list(images(key_frame)), kv, self.faces,
+                                 normals=vertex_normals(kv, self.faces),
+                                 masks=None if masks is None else list(masks(key_frame)),
+                                 edge_px=self.edge_px)
 
     def _frame(self, t: int) -> tuple[list, list | None]:
         if self._cache is None or self._cache[0] != t:
@@ -628,7 +705,8 @@ class FlowAnchorSource:
         return {"appearance_index": live, "appearance_age": self.tracks.age.ravel()[live],
                 "appearance_points": self.tracks.points.reshape(-1, 2)[live],
                 "appearance_origin": self.tracks.origin.reshape(-1, 2)[live],
-                "appearance_template_age": self.tracks.template_age.ravel()[live]}
+                "appearance_template_age": self.tracks.template_age.ravel()[live],
+                "appearance_keyed": self.tracks.keyed.ravel()[live]}
 
     def load_arrays(self, arrays) -> None:
         """Resume from ``to_arrays``' output (a mapping such as a loaded ``.npz``); no tracks
@@ -643,6 +721,8 @@ class FlowAnchorSource:
                 self.tracks.origin.reshape(-1, 2)[i] = np.asarray(arrays["appearance_origin"], dtype=np.float64)
                 self.tracks.template_age.reshape(-1)[i] = np.asarray(arrays["appearance_template_age"],
                                                                      dtype=np.int64)
-            else:  # saved before templates: each track continues from its last point
+            if "appearance_keyed" in arrays:
+                self.tracks.keyed.reshape(-1)[i] = np.asarray(arrays["appearance_keyed"], dtype=bool)
+            if "appearance_origin" not in arrays:  # saved before templates: from its last point
                 self.tracks.origin.reshape(-1, 2)[i] = pts
                 self.tracks.template_age.reshape(-1)[i] = 1
