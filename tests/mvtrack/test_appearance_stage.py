@@ -60,13 +60,22 @@ def _run(root, truth, weight):
     tracked = np.stack([read_mesh(lay.track_mesh(t))[0] for t in range(N_FRAMES)])
     index = cKDTree(truth.vertices[0]).query(tracked[0])[1]  # as eval: nearest at frame 0
     err = np.linalg.norm(tracked - truth.vertices[:, index], axis=2).mean(axis=1)
-    return out, err, lay
+    return out, err, lay, _tangential(tracked[-1], truth.vertices[-1, index])
+
+
+def _tangential(tracked, truth):
+    """Mean error along the sphere's surface (the normal component removed), metres: the slide
+    the hulls cannot see."""
+    n = truth - truth.mean(axis=0)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    e = tracked - truth
+    return float(np.linalg.norm(e - np.sum(e * n, axis=1, keepdims=True) * n, axis=1).mean())
 
 
 def test_anchors_from_the_frames_carry_a_spin_the_hulls_cannot_show(spinning_scene):
     root, truth = spinning_scene
-    _, err_geo, _ = _run(root, truth, 0.0)
-    out, err_anc, lay = _run(root, truth, 30.0)
+    _, err_geo, _, tan_geo = _run(root, truth, 0.0)
+    out, err_anc, lay, tan_anc = _run(root, truth, 30.0)
     slide = np.linalg.norm(truth.vertices[-1] - truth.vertices[0], axis=1).mean()
     recs = out["track"]["frames"]
     assert all(r["status"] == "ok" for r in recs.values())
@@ -80,6 +89,7 @@ def test_anchors_from_the_frames_carry_a_spin_the_hulls_cannot_show(spinning_sce
     # nearest-vertex correspondence's, the same for both)
     assert err_anc[0] == pytest.approx(err_geo[0], abs=1e-5)  # no anchors at frame 0: rounding only
     assert err_anc[-1] - err_anc[0] < 0.25 * (err_geo[-1] - err_geo[0])
+    print(f"tangential error at the last frame: geometry {tan_geo:.4f} m, anchors {tan_anc:.4f} m")
     # the tracks are saved with each frame's state (a resumed run continues them)
     st = load_npz(lay.track_dir / "state" / f"{N_FRAMES - 1:06d}.npz")
     assert len(st["appearance_index"]) > 1000 and st["appearance_age"].max() == N_FRAMES - 1
