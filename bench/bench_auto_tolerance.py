@@ -14,7 +14,10 @@ Cases: the studio (``uu-sitting-person``, plate segmentation from the videos, fr
 212, 319, 425); the dino (``middlebury-dino-sparse-ring``, its given masks; and our own
 segmentation of it on a black plate, 24 grey levels + GrabCut, the recipe of docs/realdata.md);
 a synthetic dancer (8 cameras, 640x480, exact rendered masks) and the same scene with one
-camera's calibration rotated by 1.5 px (the renders unchanged: a deliberately wrong camera).
+camera's calibration rotated by 1.5 px (the renders unchanged: a deliberately wrong camera);
+the demo's scene (``mvtrack demo``: the dancer, 80 frames, full-strength floor shadows, our
+plate segmentation), where the masks disagree with each other because of the shadows our
+segmentation keeps, not because of the calibration.
 
 Rules scored per case, all from the probe of ``recon.auto.probe_tolerance`` (the first, middle
 and last frame reconstructed at 0 and 1 px; per camera the silhouette pixels each hull misses
@@ -60,6 +63,15 @@ def synthetic_scene(work: Path) -> Path:
     if not (out / "scene.json").is_file():
         if cli(["synth", "dancer", str(out), "-q", "--frames", "5", "--format", "png", "--workers", "1"]) != 0:
             raise SystemExit("synth failed")
+    return out
+
+
+def demo_scene(work: Path) -> Path:
+    """The scene ``make demo`` runs on (mvtrack/cmd_demo.py's defaults; reused when there)."""
+    from mvtrack.cmd_demo import FRAMES, synth_demo_scene
+
+    out = work / "demo_scene"
+    synth_demo_scene(out, frames=FRAMES, cameras=8, size=(640, 480), workers=1)
     return out
 
 
@@ -178,6 +190,7 @@ def main() -> None:
         import_studio(real / "uu-sitting-person", studio, link=True)
         import_dino(real / "middlebury-dino-sparse-ring", dino)
         synth = synthetic_scene(work)
+        demo = demo_scene(work)
     cases = {
         "studio, plate segmentation": score_case(studio, [0, 106, 212, 319, 425], reference=True),
         "dino, given masks": score_case(dino, None),
@@ -187,6 +200,8 @@ def main() -> None:
         "synthetic dancer, exact masks": score_case(synth, None),
         f"synthetic dancer, camera 0 rotated by {PERTURB_PX:g} px": score_case(
             perturbed_scene(synth, work / "synth_perturbed"), None),
+        "demo scene (dancer, 80 frames, shadows=1), plate segmentation": score_case(
+            demo, None, seg_override={"method": "plate"}),
     }
     print(json.dumps({
         "setup": "each case reconstructed as mvtrack recon does (default preset, segmentation and floor "

@@ -31,9 +31,10 @@ LUT_MIN_FRAMES = 10
 LUT_MAX_BYTES = 1 << 30  # 1 GiB of int32 pixel indices
 IMPORTED = "mvtrack import"
 TOLERANCE_PX = 1.0  # the smallest round tolerance that covers the dino's views (docs/realdata.md)
-# share of the pixels the tolerance changes that must be recovered silhouette: the dino 45%, the
-# studio 12%, synthetic scenes 4-16% (docs/realdata.md); a quarter is about halfway on a log scale
-MIN_RECOVERED_SHARE = 0.25
+# share of the pixels the tolerance changes that must be recovered silhouette: the dino 45% gains
+# from 1 px; the demo's scene 27% (shadows our segmentation keeps), the studio 12%, synthetic
+# scenes 4-16% lose (docs/realdata.md); 35% is about halfway between 27% and 45% on a log scale
+MIN_RECOVERED_SHARE = 0.35
 PROBE_FRAMES = 3
 
 

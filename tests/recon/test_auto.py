@@ -124,13 +124,14 @@ def test_exact_rig_keeps_the_exact_hull(tmp_path):
     assert choice.value == 0.0 and "the exact visual hull" in choice.reason
 
 
-def test_rig_three_pixels_off_gets_the_tolerance_and_it_covers_more(tmp_path):
-    # radius ~95 px: 1 px of rim costs ~2% of the silhouette, the 3 px disagreement leaves ~2% of
-    # the worst view uncovered; measured: 35% of what the tolerance changes is recovered
-    probe = probe_tolerance(sphere_scene(tmp_path, fov_deg=25, off_px=3.0), GIVEN, CARVING)
+def test_rig_five_pixels_off_gets_the_tolerance_and_it_covers_more(tmp_path):
+    # radius ~95 px: 1 px of rim costs ~1.4% of the silhouette, the 5 px disagreement leaves ~4%
+    # uncovered; measured: 40% of what the tolerance changes is recovered (3 px off: 35%, at the
+    # threshold; the grid's 4-6 px voxels blur the disagreement, so it takes more than the dino's)
+    probe = probe_tolerance(sphere_scene(tmp_path, fov_deg=25, off_px=5.0), GIVEN, CARVING)
     assert worst_coverage(probe, 0) < 0.99  # below issue 9's 99%
     assert choose_tolerance_px(probe).value == TOLERANCE_PX
-    # what it buys: the worst view's coverage up by more than half a point (97.2 -> 98.1% measured)
+    # what it buys: the worst view's coverage up by more than half a point
     assert worst_coverage(probe, 1) > worst_coverage(probe, 0) + 0.005
 
 
@@ -169,7 +170,7 @@ def test_choose_recon_settings_applies_only_the_requested_options():
 
 
 def test_choose_recon_settings_probes_the_tolerance_with_the_chosen_segmentation(tmp_path):
-    for off, want in ((0.0, 0.0), (3.0, TOLERANCE_PX)):
+    for off, want in ((0.0, 0.0), (5.0, TOLERANCE_PX)):
         scene = sphere_scene(tmp_path / f"off{off:g}", fov_deg=25, off_px=off)
         seg, carv, why = choose_recon_settings(scene, SegmentationConfig(), CARVING)
         assert seg.method == "given" and carv.tolerance_px == want
