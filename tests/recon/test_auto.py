@@ -76,6 +76,8 @@ def test_tolerance_when_enough_of_what_it_changes_is_recovered_silhouette():
     # the dino's totals per 10k silhouette pixels (bench_auto_tolerance.json): 78 recovered, 95 added
     dino = choose_tolerance_px({"a": counts(132, 54, 17, 112)})
     assert dino.value == TOLERANCE_PX and "45% of what it changes" in dino.reason
+    # the demo scene's (our segmentation keeps floor shadows no hull explains): 345 for 921 (27%)
+    assert choose_tolerance_px({"a": counts(748, 403, 100, 1021)}).value == 0.0
     # the studio's: 87 recovered for 629 added (12%)
     assert choose_tolerance_px({"a": counts(194, 107, 21, 650)}).value == 0.0
     # summed over cameras: one camera's gain does not outweigh every other camera's rim
