@@ -29,7 +29,7 @@ the subject's height). ``--from-meshes SEQ.npz --up y`` renders a mesh sequence 
 ``../shared/realdata/vlasic-crane/crane.npz``), ``--frames`` evenly spaced frames of the whole sequence.
 
 Usage: ``python bench/bench_fusion.py [--frames 12] [--format png] [--camouflage 0 0.3 0.6] [--view-miss 1]
-[--from-meshes SEQ.npz --up y] [--methods exact probabilistic] [--track exact probabilistic] [--work DIR]``.
+[--from-meshes SEQ.npz --up y] [--methods exact probabilistic] [--track exact probabilistic] [--work DIR] [--out J]``.
 Prints one JSON object.
 """
 
@@ -186,6 +186,8 @@ def main() -> None:
                     help="also track these variants' hulls with the default configs (bench_realmotion's default "
                          "row) and score the vertex error against the true mesh")
     ap.add_argument("--work", help="work directory (kept)")
+    ap.add_argument("--out", help="also write the JSON here (run_all stores a run under this name's stem when it "
+                                  "lies in bench/out: bench_fusion_crane, bench_fusion_mp4, ...)")
     args = ap.parse_args()
 
     from mvtrack.data_synth.rigs import ring_rig
@@ -235,10 +237,13 @@ def main() -> None:
              + (f"; tracked with the default configs: {' / '.join(track_methods)}" if track_methods else ""))
     from common import code_version
 
-    print(json.dumps({
+    text = json.dumps({
         "setup": setup, "git": code_version(), "headline": fusion_headline(results, subject, args.format),
         "load_average_at_start": load, "work_dir": str(work) if args.work else None, "results": results,
-    }, indent=2))
+    }, indent=2)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    print(text)
     if not args.work:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -40,7 +40,7 @@ Our segmentation is also scored through the occupancy fusion of its foreground p
 (``carving.method = "probabilistic"``, ``recon/fusion.py``; 1 px tolerance): coverage against
 our masks, as the other variants.
 
-Usage: ``python bench/bench_realdata_dino.py [DATA] [--resolution 150] [--work DIR] [--explain]
+Usage: ``python bench/bench_realdata_dino.py [DATA] [--resolution 150] [--work DIR] [--out J] [--explain]
 [--thresholds 5 8] [--refines none grabcut]``
 (DATA default: ``../shared/realdata/middlebury-dino-sparse-ring`` relative to the repo root).
 Prints one JSON object.
@@ -212,6 +212,8 @@ def main() -> None:
                     default=str(ROOT.parent / "shared" / "realdata" / "middlebury-dino-sparse-ring"))
     ap.add_argument("--resolution", type=int, default=150)
     ap.add_argument("--work", help="work directory (kept)")
+    ap.add_argument("--out", help="also write the JSON here (run_all stores a run under this name's stem when it "
+                                  "lies in bench/out: bench_realdata_dino_fusion)")
     ap.add_argument("--thresholds", type=float, nargs="+", default=[5.0, 8.0],
                     help="segmentation color_threshold values to run (x min_std = grey levels)")
     ap.add_argument("--refines", nargs="+", default=["none", "grabcut"], choices=["none", "grabcut"],
@@ -278,7 +280,7 @@ def main() -> None:
             ious = [float((a & b).sum() / (a | b).sum()) for a, b in zip(cleaned, reference, strict=True)]
             result["iou_vs_reference_masks"] = {"min": round(min(ious), 4), "mean": round(float(np.mean(ious)), 4)}
             ours_results[key][f"{name}_consistency_filtered"] = result
-    print(json.dumps({
+    text = json.dumps({
         "setup": f"Middlebury dinoSparseRing, 16 cameras 640x480, {args.resolution} voxels along the "
                  "longest side of the volume computed from the silhouettes, recon.hull.reconstruct "
                  "(octree carving, fused signed distance, marching cubes), mesh rasterised back",
@@ -286,7 +288,10 @@ def main() -> None:
         "reference_silhouettes": ref_results,
         "our_segmentation_black_plate": ours_results,
         "work_dir": str(work),
-    }, indent=2))
+    }, indent=2)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    print(text)
 
 
 if __name__ == "__main__":
