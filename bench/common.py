@@ -50,7 +50,10 @@ def _git(*args: str) -> str:
 
 def code_version() -> dict:
     """``{"commit", "dirty", "measured_at"}``: HEAD and the tracked files changed since it."""
-    dirty = sorted(ln[3:] for ln in _git("status", "--porcelain", "--untracked-files=no").splitlines())
+    # not _git: its strip() would eat the status column's leading space (" M path")
+    status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                            capture_output=True, text=True).stdout
+    dirty = sorted(ln[3:] for ln in status.splitlines() if ln.strip())
     return {"commit": _git("rev-parse", "--short", "HEAD"), "dirty": dirty,
             "measured_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
 
