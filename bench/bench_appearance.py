@@ -79,9 +79,34 @@ def _linked(work: Path, scene: Path, run: Path) -> Path:
     return root
 
 
-def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, oracle: bool = False,
-           max_age: int = 8, edge_px: float = 0.0, max_offset: float = 4.0,
-           truth_birth: bool = False, keys: bool = False, n_frames: int | None = None) -> dict:
+def _local_frames(vertices: np.ndarray, faces: np.ndarray, neighbour: np.ndarray) -> np.ndarray:
+    """(V, 3, 3) per-vertex orthonormal frames, rows (t1, t2, n): n the vertex normal, t1 the
+    edge to a fixed neighbour projected onto the tangent plane (so the frame turns with the
+    surface and a material offset keeps its local coordinates)."""
+    from mvtrack.geometry import vertex_normals
+
+    n = vertex_normals(vertices, faces)
+    e = vertices[neighbour] - vertices
+    t1 = e - np.sum(e * n, axis=1, keepdims=True) * n
+    t1 /= np.maximum(np.linalg.norm(t1, axis=1, keepdims=True), 1e-12)
+    return np.stack([t1, np.cross(n, t1), n], axis=1)
+
+
+def _carried(truth: np.ndarray, frames: np.ndarray, index: np.ndarray, points0: np.ndarray) -> np.ndarray:
+    """(T, V, 3) where the material points ``points0`` (frame 0, near truth vertices ``index``)
+    are at every frame: each offset from its truth vertex kept in that vertex's local frame."""
+    local = np.einsum("vij,vj->vi", frames[0, index], points0 - truth[0, index])
+    return truth[:, index] + np.einsum("tvji,vj->tvi", frames[:, index], local)
+
+
+def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tracks: bool = True,
+           oracle: bool | str = False, max_age: int = 8, edge_px: float = 0.0, max_offset: float = 4.0,
+           truth_birth: bool = False, keys: bool = False, n_frames: int | None = None,
+           huber_px: float | None = None, config: dict | None = None) -> dict:
+    """One tracked variant. ``oracle``: False, ``"vertex"`` (targets: where the truth vertex
+    nearest to the reference vertex at frame 0 projects) or ``"carried"`` (where the vertex's
+    frame-0 material point projects: its offset from that truth vertex carried in the
+    vertex's local frame, so the frame-0 error is kept, only the drift is corrected)."""
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
     from mvtrack.geometry import vertex_normals
     from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
@@ -94,15 +119,51 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     from mvtrack.track.em import Tracker
     from mvtrack.track.reference import reference_from_mesh
 
+    import mvtrack.track.anchors as anchors_module
+    import mvtrack.track.em as em_module
+
+    if oracle is True:
+        oracle = "vertex"
+    if huber_px is not None:  # a diagnostic: the robust loss's threshold (module constant)
+        anchors_module.HUBER_PX = float(huber_px)
     scene = Scene.open(root / "scene")
     layout = RunLayout(root / "run")
     n = scene.n_frames if n_frames is None else min(n_frames, scene.n_frames)
     ref = reference_from_mesh(*read_mesh(layout.recon_mesh(0)), target_vertices=5000)
     truth = np.stack([np.asarray(scene.gt_mesh(t)[0], float) for t in range(n)])
     tf = np.asarray(scene.gt_mesh(0)[1], np.int64)
+    neighbour = np.zeros(len(truth[0]), np.int64)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        neighbour[tf[:, a]] = tf[:, b]
+    frames_t = np.stack([_local_frames(truth[t], tf, neighbour) for t in range(n)])
     index, _ = vertex_correspondence(ref.vertices, ref.faces, truth[0], tf, method="nearest")
-    tracker = Tracker(ref, TrackConfig(appearance_weight=weight))
+    carried_ref = _carried(truth, frames_t, index, ref.vertices)  # (T, V, 3) the ref's material points
+    tracker = Tracker(ref, TrackConfig(appearance_weight=weight, **(config or {})))
     motions = tracker.rest_motions()
+    # Instrumentation (diagnostics only): the last EM iteration's data pairs and anchor term
+    probe: dict = {}
+    solver_step = tracker.solver.step
+
+    def step_probe(motions_, points_, patch_, vertex_, post_, **kw):
+        probe["data"] = (vertex_, post_, patch_, kw["data_scale"])
+        return solver_step(motions_, points_, patch_, vertex_, post_, **kw)
+
+    tracker.solver.step = step_probe
+    term = em_module.anchor_term
+
+    def term_probe(anchors_, positions_, *a, **kw):
+        out_ = term(anchors_, positions_, *a, **kw)
+        r = np.linalg.norm(anchors_.residuals(positions_), axis=1)
+        h = anchors_module.HUBER_PX
+        probe["anchor"] = (anchors_.vertex, kw["weight"] * anchors_.weight
+                           * np.where(r <= h, 1.0, h / np.maximum(r, 1e-300)), r, out_.inlier_fraction)
+        return out_
+
+    em_module.anchor_term = term_probe
+    diag = {k: [] for k in ("anchored_vertex_fraction", "anchored_patch_fraction", "stiffness_ratio_vertex",
+                            "stiffness_ratio_patch", "huber_inlier_fraction", "residual_px_median",
+                            "iterations", "converged")}
+    target_carried_px, final_carried_px = [], []
     images = [scene.frame(c.name, 0) for c in scene.cameras]
     masks = [scene.given_mask(c.name, 0) for c in scene.cameras] if blank else None
     point_tracks = PointTracks(len(scene.cameras), len(ref.vertices), max_age=max_age,
@@ -144,10 +205,15 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
                     if tracks:
                         ages.append(point_tracks.age[c, fl.vertex[r]])
                         by_key.append(keys & (point_tracks.template_age[c, fl.vertex[r]] == 0))
-                if oracle:  # the same rows, their targets where the truth vertex projects
+                for c, cam in enumerate(scene.cameras):  # against the material point's projection
+                    r = fl.camera == c
+                    target_carried_px.append(np.linalg.norm(
+                        fl.pixel[r] + fl.flow[r] - cam.project(carried_ref[t, fl.vertex[r]]), axis=1))
+                if oracle:  # the same rows, their targets where the truth (vertex / material point) projects
+                    goal = truth[t, index] if oracle == "vertex" else carried_ref[t]
                     for c, cam in enumerate(scene.cameras):
                         r = fl.camera == c
-                        target[r] = cam.project(truth[t, index[fl.vertex[r]]]) - cam.project(origin[r])
+                        target[r] = cam.project(goal[fl.vertex[r]]) - cam.project(origin[r])
                     weights = np.ones(len(fl))
                 anchors = Anchors(vertex=fl.vertex, origin=origin, jacobian=jac, target=target,
                                   weight=weights)
@@ -156,9 +222,32 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
                 rows.append(len(fl))
             images, masks = new_images, new_masks
         t0, c0 = time.perf_counter(), time.process_time()
+        probe.clear()
         res = tracker.track_frame(pts, nrm, motions, anchors=anchors)
         em_s.append(time.perf_counter() - t0)
         em_cpu.append(time.process_time() - c0)
+        diag["iterations"].append(res.iterations)
+        diag["converged"].append(bool(res.converged))
+        if anchors is not None and "anchor" in probe:
+            av, aw, ar, inl = probe["anchor"]
+            dv, dw, dp, ds = probe["data"]
+            nv, npatch = len(ref.vertices), tracker.n_patches
+            labels = tracker.patches.labels
+            a_v = np.bincount(av, weights=aw, minlength=nv)  # per direction in the image plane
+            d_v = ds * np.bincount(dv, weights=dw, minlength=nv)
+            a_p = np.bincount(labels[av], weights=aw, minlength=npatch)
+            d_p = ds * np.bincount(dp, weights=dw, minlength=npatch)
+            hit = a_v > 0
+            diag["anchored_vertex_fraction"].append(float(hit.mean()))
+            diag["anchored_patch_fraction"].append(float((a_p > 0).mean()))
+            diag["stiffness_ratio_vertex"].append(float(np.median(a_v[hit] / np.maximum(d_v[hit], 1e-12))))
+            diag["stiffness_ratio_patch"].append(float(np.median(a_p[a_p > 0] / np.maximum(d_p[a_p > 0], 1e-12))))
+            diag["huber_inlier_fraction"].append(float(inl))
+            diag["residual_px_median"].append(float(np.median(ar)))
+            for c, cam in enumerate(scene.cameras):  # the final mesh against the material points
+                r = anchors.vertex[fl.camera == c]
+                final_carried_px.append(np.linalg.norm(cam.project(res.vertices[r])
+                                                       - cam.project(carried_ref[t, r]), axis=1))
         motions = res.motions
         out.append(res.vertices)
     tracked = np.stack(out)
@@ -166,6 +255,15 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
     index, _ = vertex_correspondence(tracked[0], ref.faces, truth[0], tf, method="nearest")
     err = np.linalg.norm(tracked - truth[:, index], axis=2)  # (T, V) m
     per_frame = err.mean(axis=1)
+    # The error in the truth vertex's local frame (t1, t2, n): normal / tangential parts, and
+    # the drift: the error minus frame 0's (carried in the local frame: the material point)
+    loc = np.einsum("tvij,tvj->tvi", frames_t[:, index], tracked - truth[:, index])
+    drift = loc - loc[:1]
+    normal_pf = np.abs(loc[:, :, 2]).mean(axis=1)
+    tangent_pf = np.linalg.norm(loc[:, :, :2], axis=2).mean(axis=1)
+    drift_t_pf = np.linalg.norm(drift[:, :, :2], axis=2).mean(axis=1)
+    drift_n_pf = np.abs(drift[:, :, 2]).mean(axis=1)
+    drift_pf = np.linalg.norm(drift, axis=2).mean(axis=1)
     height = subject_height(truth[0])
     tenth = max(1, n // 10)
     acc = lambda x: np.linalg.norm(x[2:] - 2 * x[1:-1] + x[:-2], axis=2).mean()  # noqa: E731
@@ -203,8 +301,37 @@ def _track(root: Path, weight: float, method: str, blank: bool, tracks: bool, or
         # rows whose point is this frame's match from the reference frame's key
         "key_match_fraction": round(float(np.mean(np.concatenate(by_key))), 3) if by_key else None,
         "per_frame_error_pct_height": [pct(x) for x in per_frame],
+        # the split (diagnostics; % of height): |normal| and |tangential| parts of the error in
+        # the truth vertex's local frame, and the drift since frame 0 (the error minus frame 0's,
+        # kept in the local frame): frame 0's error is the reference's floor
+        "huber_px": anchors_module.HUBER_PX, "track_config": config or {},
+        "frame0_error_pct_height": pct(per_frame[0]),
+        "normal_error_mean_pct_height": pct(normal_pf.mean()),
+        "tangential_error_mean_pct_height": pct(tangent_pf.mean()),
+        "drift_mean_pct_height": pct(drift_pf.mean()),
+        "drift_tangential_mean_pct_height": pct(drift_t_pf.mean()),
+        "drift_normal_mean_pct_height": pct(drift_n_pf.mean()),
+        "drift_tangential_last_tenth_pct_height": pct(drift_t_pf[-tenth:].mean()),
+        "drift_normal_last_tenth_pct_height": pct(drift_n_pf[-tenth:].mean()),
+        "per_frame_normal_pct_height": [pct(x) for x in normal_pf],
+        "per_frame_tangential_pct_height": [pct(x) for x in tangent_pf],
+        "per_frame_drift_tangential_pct_height": [pct(x) for x in drift_t_pf],
+        "per_frame_drift_normal_pct_height": [pct(x) for x in drift_n_pf],
+        # anchors: which vertices / patches get rows, the term's stiffness against the data's
+        # (median over anchored vertices / patches of sum w * conf * huber over sum of data
+        # posteriors * data_weight, last EM iteration), the Huber inliers, EM iterations
+        "anchor_diagnostics": {k: (round(float(np.mean(v)), 4) if v else None) for k, v in diag.items()},
+        # targets and the final mesh against the material point's projection (px, rows)
+        "target_error_carried_px_median": _q(target_carried_px, 50),
+        "target_error_carried_px_p90": _q(target_carried_px, 90),
+        "final_mesh_error_carried_px_median": _q(final_carried_px, 50),
+        "final_mesh_error_carried_px_p90": _q(final_carried_px, 90),
         "subject_height_m": round(height, 4),
     }
+
+
+def _q(parts: list, q: float) -> float | None:
+    return round(float(np.percentile(np.concatenate(parts), q)), 3) if parts else None
 
 
 def _flow_accuracy(root: Path, frames=(15, 25, 35, 50)) -> list[dict]:
@@ -313,7 +440,8 @@ def _headline(rows: list[dict], frames: int, what: str = "dancer") -> dict:
                 "frames": f"0-{frames - 1}"}
 
     ours = [row(r, f"ours, appearance_weight {r['appearance_weight']:g}"
-                   + (" (truth targets)" if r["oracle_targets"] else "")
+                   + ({"vertex": " (truth targets)", "carried": " (truth material-point targets)"}
+                      .get(r["oracle_targets"], "") if r["oracle_targets"] else "")
                    + (", keyed tracks" if r["keys"] and r["appearance_weight"] > 0 else ""))
             for r in rows]
     return headline(f"{what}, exact silhouettes, {frames} frames, EM with and without flow anchors",
@@ -330,6 +458,12 @@ def main() -> None:
     ap.add_argument("--no-blank", action="store_true", help="keep the background in the flow")
     ap.add_argument("--oracle", action="store_true",
                     help="add a row whose targets are the truth's projections (the flow's ceiling)")
+    ap.add_argument("--oracle-weights", help="comma-separated weights of oracle rows (default 10 with --oracle)")
+    ap.add_argument("--oracle-kind", default="vertex", choices=("vertex", "carried"),
+                    help="oracle targets: the nearest truth vertex's projection, or the vertex's frame-0 "
+                         "material point's (its frame-0 offset kept: only the drift is corrected)")
+    ap.add_argument("--huber-px", type=float, help="diagnostic: the anchors' Huber threshold (default track.anchors')")
+    ap.add_argument("--config", help="diagnostic: TrackConfig overrides, key=value,... (e.g. convergence=0.02)")
     ap.add_argument("--no-tracks", action="store_true",
                     help="measure the flow at the previous mesh's projections (relative anchors)")
     ap.add_argument("--jobs", type=int, default=1, help="variants tracked in parallel processes")
@@ -359,11 +493,18 @@ def main() -> None:
             root = _linked(work, Path(args.scene), Path(args.run))
         else:
             root = _scene(work, args.frames, args.cameras, size, args.format)
-        flow = (args.method, not args.no_blank, not args.no_tracks)
-        opts = (args.max_age, args.edge_px, args.max_offset, args.truth_birth, args.keys, args.frames)
-        jobs = [(root, float(w), *flow, False, *opts) for w in args.weights.split(",") if w]
-        if args.oracle:
-            jobs.append((root, 10.0, *flow, True, *opts))
+        config = {}
+        for item in (args.config.split(",") if args.config else []):
+            key, value = item.split("=")
+            config[key] = int(value) if key in ("max_iters", "max_candidates", "patch_size") else float(value)
+        common = dict(method=args.method, blank=not args.no_blank, tracks=not args.no_tracks,
+                      max_age=args.max_age, edge_px=args.edge_px, max_offset=args.max_offset,
+                      truth_birth=args.truth_birth, keys=args.keys, n_frames=args.frames,
+                      huber_px=args.huber_px, config=config)
+        jobs = [dict(root=root, weight=float(w), oracle=False, **common) for w in args.weights.split(",") if w]
+        oracle_weights = args.oracle_weights or ("10" if args.oracle else "")
+        jobs += [dict(root=root, weight=float(w), oracle=args.oracle_kind, **common)
+                 for w in oracle_weights.split(",") if w]
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             rows = list(pool.map(_track_job, jobs))
         flow_acc = [] if args.no_accuracy else _flow_accuracy(root)
@@ -393,8 +534,8 @@ def main() -> None:
         Path(args.out).write_text(text + "\n")
 
 
-def _track_job(job: tuple) -> dict:
-    return _track(*job)
+def _track_job(job: dict) -> dict:
+    return _track(**job)
 
 
 if __name__ == "__main__":
