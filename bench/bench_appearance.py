@@ -163,7 +163,7 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
     diag = {k: [] for k in ("anchored_vertex_fraction", "anchored_patch_fraction", "stiffness_ratio_vertex",
                             "stiffness_ratio_patch", "huber_inlier_fraction", "residual_px_median",
                             "iterations", "converged")}
-    target_carried_px, final_carried_px = [], []
+    target_carried_px, final_carried_px, mesh_carried_px = [], [], []
     images = [scene.frame(c.name, 0) for c in scene.cameras]
     masks = [scene.given_mask(c.name, 0) for c in scene.cameras] if blank else None
     point_tracks = PointTracks(len(scene.cameras), len(ref.vertices), max_age=max_age,
@@ -209,6 +209,8 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
                     r = fl.camera == c
                     target_carried_px.append(np.linalg.norm(
                         fl.pixel[r] + fl.flow[r] - cam.project(carried_ref[t, fl.vertex[r]]), axis=1))
+                    mesh_carried_px.append(np.linalg.norm(
+                        cam.project(prev[fl.vertex[r]]) - cam.project(carried_ref[t - 1, fl.vertex[r]]), axis=1))
                 if oracle:  # the same rows, their targets where the truth (vertex / material point) projects
                     goal = truth[t, index] if oracle == "vertex" else carried_ref[t]
                     for c, cam in enumerate(scene.cameras):
@@ -321,9 +323,12 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
         # (median over anchored vertices / patches of sum w * conf * huber over sum of data
         # posteriors * data_weight, last EM iteration), the Huber inliers, EM iterations
         "anchor_diagnostics": {k: (round(float(np.mean(v)), 4) if v else None) for k, v in diag.items()},
+        "per_frame_anchored_vertex_fraction": [round(x, 3) for x in diag["anchored_vertex_fraction"]],
         # targets and the final mesh against the material point's projection (px, rows)
         "target_error_carried_px_median": _q(target_carried_px, 50),
         "target_error_carried_px_p90": _q(target_carried_px, 90),
+        "mesh_error_carried_px_median": _q(mesh_carried_px, 50),  # the mesh at t-1 (where tracks start)
+        "mesh_error_carried_px_p90": _q(mesh_carried_px, 90),
         "final_mesh_error_carried_px_median": _q(final_carried_px, 50),
         "final_mesh_error_carried_px_p90": _q(final_carried_px, 90),
         "subject_height_m": round(height, 4),
@@ -431,6 +436,58 @@ def _track_accuracy(root: Path, variants=((1, 0.0), (8, 0.0), (8, 4.0), (30, 4.0
     return out
 
 
+def _key_accuracy(root: Path, n_frames: int | None = None, edge_px: float = 4.0, max_age: int = 8) -> dict:
+    """Keyed point tracks (``PointTracks.set_keys`` on the truth mesh at frame 0) carried along
+    the truth, against where their truth vertex projects: how right keyed targets are when
+    the mesh is right. Rows matched from the key this frame and rows followed from a template
+    (the key match failed) apart; per tenth of the sequence; the share of the (camera, vertex)
+    pairs seen at t-1 that get a row."""
+    from mvtrack.geometry import vertex_normals
+    from mvtrack.recon.flow import PointTracks, visible_vertices
+    from mvtrack.recon.scene import Scene
+
+    scene = Scene.open(root / "scene")
+    cams = scene.cameras
+    n = scene.n_frames if n_frames is None else min(n_frames, scene.n_frames)
+    truth = [np.asarray(scene.gt_mesh(t)[0], float) for t in range(n)]
+    faces = np.asarray(scene.gt_mesh(0)[1], np.int64)
+    frame = lambda t: [scene.frame(c.name, t) for c in cams]  # noqa: E731
+    mask = lambda t: [scene.gt_mask(c.name, t) for c in cams]  # noqa: E731
+    tracks = PointTracks(len(cams), len(truth[0]), max_age=max_age)
+    im0, m0 = frame(0), mask(0)
+    tracks.set_keys(cams, im0, truth[0], faces, normals=vertex_normals(truth[0], faces), masks=m0,
+                    edge_px=edge_px)
+    err, keyed, when, share, secs = [], [], [], [], []
+    for t in range(1, n):
+        im1, m1 = frame(t), mask(t)
+        nrm = vertex_normals(truth[t - 1], faces)
+        c0 = time.process_time()
+        fl = tracks.step(cams, im0, im1, truth[t - 1], faces, normals=nrm, masks0=m0, masks1=m1, edge_px=edge_px)
+        secs.append(time.process_time() - c0)
+        seen = sum(int(visible_vertices(c, truth[t - 1], faces, normals=nrm, edge_px=edge_px).sum()) for c in cams)
+        share.append(len(fl) / max(seen, 1))
+        for c, cam in enumerate(cams):
+            r = fl.camera == c
+            err.append(np.linalg.norm(fl.pixel[r] + fl.flow[r] - cam.project(truth[t][fl.vertex[r]]), axis=1))
+            keyed.append(tracks.template_age[c, fl.vertex[r]] == 0)
+            when.append(np.full(int(r.sum()), t))
+        im0, m0 = im1, m1
+    err, keyed, when = (np.concatenate(x) for x in (err, keyed, when))
+    tenth = np.minimum((10 * (when - 1)) // max(n - 1, 1), 9)
+    q = lambda x, p: round(float(np.percentile(x, p)), 3) if len(x) else None  # noqa: E731
+    return {"edge_px": edge_px, "max_age": max_age, "rows": int(len(err)),
+            "median_error_px": q(err, 50), "p90_error_px": q(err, 90),
+            "key_match_fraction": round(float(keyed.mean()), 3),
+            "key_matched_median_px": q(err[keyed], 50), "key_matched_p90_px": q(err[keyed], 90),
+            "followed_median_px": q(err[~keyed], 50), "followed_p90_px": q(err[~keyed], 90),
+            "rows_per_seen_pair": round(float(np.mean(share)), 3),
+            "rows_per_seen_pair_first_last_tenth": [round(float(np.mean(share[:max(1, len(share) // 10)])), 3),
+                                                    round(float(np.mean(share[-max(1, len(share) // 10):])), 3)],
+            "median_px_per_tenth": [q(err[tenth == k], 50) for k in range(10)],
+            "p90_px_per_tenth": [q(err[tenth == k], 90) for k in range(10)],
+            "cpu_s_per_frame": round(float(np.mean(secs)), 3)}
+
+
 def _headline(rows: list[dict], frames: int, what: str = "dancer") -> dict:
     from bench.common import headline
 
@@ -481,6 +538,8 @@ def main() -> None:
                     help="key the point tracks to frame 0 (recon.flow.PointTracks.set_keys)")
     ap.add_argument("--scene", help="an existing scene directory (with --run) instead of rendering")
     ap.add_argument("--run", help="its recon run directory (exact-silhouette recon)")
+    ap.add_argument("--key-accuracy", action="store_true",
+                    help="add keyed_track_accuracy_on_truth: keyed tracks along the truth mesh")
     ap.add_argument("--no-accuracy", action="store_true",
                     help="skip flow_accuracy_on_truth and track_accuracy_on_truth")
     ap.add_argument("--work", help="directory for the scene and recon (kept, reused)")
@@ -509,6 +568,7 @@ def main() -> None:
             rows = list(pool.map(_track_job, jobs))
         flow_acc = [] if args.no_accuracy else _flow_accuracy(root)
         track_acc = [] if args.no_accuracy else _track_accuracy(root)
+        key_acc = _key_accuracy(root, args.frames, args.edge_px, args.max_age) if args.key_accuracy else None
     finally:
         if not args.work:
             shutil.rmtree(work, ignore_errors=True)
@@ -527,6 +587,7 @@ def main() -> None:
               "headline": _headline(rows, args.frames, Path(args.scene).name if args.scene else "dancer"),
               "results": rows,
               "flow_accuracy_on_truth": flow_acc, "track_accuracy_on_truth": track_acc,
+              "keyed_track_accuracy_on_truth": key_acc,
               "git": code_version()}
     text = json.dumps(result, indent=2)
     print(text)
