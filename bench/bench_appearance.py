@@ -164,6 +164,8 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
                             "stiffness_ratio_patch", "huber_inlier_fraction", "residual_px_median",
                             "iterations", "converged")}
     target_carried_px, final_carried_px, mesh_carried_px = [], [], []
+    anchored_mask = np.zeros((n, len(ref.vertices)), bool)  # per frame: vertices with anchor rows
+    views = np.zeros((n, len(ref.vertices)), np.int64)  # ... and their rows (cameras)
     images = [scene.frame(c.name, 0) for c in scene.cameras]
     masks = [scene.given_mask(c.name, 0) for c in scene.cameras] if blank else None
     point_tracks = PointTracks(len(scene.cameras), len(ref.vertices), max_age=max_age,
@@ -240,6 +242,8 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
             a_p = np.bincount(labels[av], weights=aw, minlength=npatch)
             d_p = ds * np.bincount(dp, weights=dw, minlength=npatch)
             hit = a_v > 0
+            anchored_mask[t] = hit
+            views[t] = np.bincount(anchors.vertex, minlength=nv)
             diag["anchored_vertex_fraction"].append(float(hit.mean()))
             diag["anchored_patch_fraction"].append(float((a_p > 0).mean()))
             diag["stiffness_ratio_vertex"].append(float(np.median(a_v[hit] / np.maximum(d_v[hit], 1e-12))))
@@ -315,6 +319,20 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
         "drift_normal_mean_pct_height": pct(drift_n_pf.mean()),
         "drift_tangential_last_tenth_pct_height": pct(drift_t_pf[-tenth:].mean()),
         "drift_normal_last_tenth_pct_height": pct(drift_n_pf[-tenth:].mean()),
+        # the drift (3D, tangential) of the vertices with anchor rows in that frame / with none,
+        # frames 1.., and of the anchored ones by their number of rows (cameras): 1, 2, >= 3
+        "drift_anchored_vertices_pct_height": pct(np.linalg.norm(drift, axis=2)[anchored_mask].mean())
+        if anchored_mask.any() else None,
+        "drift_unanchored_vertices_pct_height": pct(np.linalg.norm(drift, axis=2)[1:][~anchored_mask[1:]].mean())
+        if anchored_mask.any() else None,
+        "drift_tangential_anchored_pct_height": pct(np.linalg.norm(drift[:, :, :2], axis=2)[anchored_mask].mean())
+        if anchored_mask.any() else None,
+        "drift_tangential_unanchored_pct_height": pct(np.linalg.norm(drift[:, :, :2], axis=2)[1:][
+            ~anchored_mask[1:]].mean()) if anchored_mask.any() else None,
+        "drift_by_views_pct_height": [pct(np.linalg.norm(drift, axis=2)[sel].mean()) if sel.any() else None
+                                      for sel in (views == 1, views == 2, views >= 3)],
+        "vertices_by_views_fraction": [round(float(x.mean()), 3) for x in (views[1:] == 1, views[1:] == 2,
+                                                                          views[1:] >= 3)],
         "per_frame_normal_pct_height": [pct(x) for x in normal_pf],
         "per_frame_tangential_pct_height": [pct(x) for x in tangent_pf],
         "per_frame_drift_tangential_pct_height": [pct(x) for x in drift_t_pf],
