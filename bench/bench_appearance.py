@@ -27,6 +27,16 @@ Usage: ``python bench/bench_appearance.py [--frames 60] [--weights 0,1,3] [--ora
 frame 0 (``PointTracks.set_keys``: re-identified against the reference frame, never born at the
 drifted projection); ``--scene``/``--run`` track an existing scene and its exact-silhouette recon
 (e.g. the shared realmotion cache) for its first ``--frames`` frames instead of rendering.
+
+Diagnostics (issue 17): every row splits the error in the truth vertex's local frame (normal,
+tangential) and reports the *drift*, the error minus frame 0's kept in that frame (what anchors
+can fix; frame 0's error is the reference's floor), for the vertices with anchor rows and
+without; ``anchor_diagnostics`` gives the anchored vertex / patch fractions, the term's
+stiffness against the data term's, the Huber inliers and the EM iterations; targets and meshes
+are also measured against the vertices' frame-0 material points (``*_carried_px_*``).
+``--oracle-weights 10,20,50 --oracle-kind vertex,carried``: oracle rows (``carried``: targets at
+the material point, frame 0's offset kept); ``--huber-px``, ``--config key=value`` (TrackConfig)
+vary the term; ``--key-accuracy`` measures keyed tracks carried along the truth.
 """
 
 from __future__ import annotations
@@ -534,9 +544,10 @@ def main() -> None:
     ap.add_argument("--oracle", action="store_true",
                     help="add a row whose targets are the truth's projections (the flow's ceiling)")
     ap.add_argument("--oracle-weights", help="comma-separated weights of oracle rows (default 10 with --oracle)")
-    ap.add_argument("--oracle-kind", default="vertex", choices=("vertex", "carried"),
-                    help="oracle targets: the nearest truth vertex's projection, or the vertex's frame-0 "
-                         "material point's (its frame-0 offset kept: only the drift is corrected)")
+    ap.add_argument("--oracle-kind", default="vertex",
+                    help="oracle targets, comma-separated: vertex (the nearest truth vertex's projection), "
+                         "carried (the vertex's frame-0 material point's: its frame-0 offset kept, only "
+                         "the drift is corrected)")
     ap.add_argument("--huber-px", type=float, help="diagnostic: the anchors' Huber threshold (default track.anchors')")
     ap.add_argument("--config", help="diagnostic: TrackConfig overrides, key=value,... (e.g. convergence=0.02)")
     ap.add_argument("--no-tracks", action="store_true",
@@ -570,6 +581,8 @@ def main() -> None:
             root = _linked(work, Path(args.scene), Path(args.run))
         else:
             root = _scene(work, args.frames, args.cameras, size, args.format)
+        if not set(args.oracle_kind.split(",")) <= {"vertex", "carried"}:
+            ap.error(f"--oracle-kind: expected vertex and/or carried, got {args.oracle_kind!r}")
         config = {}
         for item in (args.config.split(",") if args.config else []):
             key, value = item.split("=")
@@ -580,8 +593,8 @@ def main() -> None:
                       huber_px=args.huber_px, config=config)
         jobs = [dict(root=root, weight=float(w), oracle=False, **common) for w in args.weights.split(",") if w]
         oracle_weights = args.oracle_weights or ("10" if args.oracle else "")
-        jobs += [dict(root=root, weight=float(w), oracle=args.oracle_kind, **common)
-                 for w in oracle_weights.split(",") if w]
+        jobs += [dict(root=root, weight=float(w), oracle=kind, **common)
+                 for kind in args.oracle_kind.split(",") for w in oracle_weights.split(",") if w]
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             rows = list(pool.map(_track_job, jobs))
         flow_acc = [] if args.no_accuracy else _flow_accuracy(root)
