@@ -619,6 +619,7 @@ def main() -> None:
               "results": rows,
               "flow_accuracy_on_truth": flow_acc, "track_accuracy_on_truth": track_acc,
               "keyed_track_accuracy_on_truth": key_acc,
+              "command": {"script": "bench_appearance.py", "args": sys.argv[1:]},
               "git": code_version()}
     text = json.dumps(result, indent=2)
     print(text)
