@@ -117,6 +117,8 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
     nearest to the reference vertex at frame 0 projects) or ``"carried"`` (where the vertex's
     frame-0 material point projects: its offset from that truth vertex carried in the
     vertex's local frame, so the frame-0 error is kept, only the drift is corrected)."""
+    import mvtrack.track.anchors as anchors_module
+    import mvtrack.track.em as em_module
     from mvtrack.eval.geometry import subject_height, vertex_correspondence
     from mvtrack.geometry import vertex_normals
     from mvtrack.recon.flow import PointTracks, anchor_arrays, vertex_flow
@@ -128,9 +130,6 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
     from mvtrack.track.config import TrackConfig
     from mvtrack.track.em import Tracker
     from mvtrack.track.reference import reference_from_mesh
-
-    import mvtrack.track.anchors as anchors_module
-    import mvtrack.track.em as em_module
 
     if oracle is True:
         oracle = "vertex"
