@@ -120,6 +120,19 @@ class SurfaceDetail:
         self.base = (self.config.smoothness * sp.kron(lap, sp.identity(3))
                      + fixed * sp.identity(3 * self.n)).tocsr()
         self.base_blocks = (self.config.smoothness * lap.diagonal() + fixed)[:, None, None] * np.eye(3)
+        # The system's fixed pattern: base plus every vertex's full 3x3 diagonal block, in
+        # canonical (sorted) order; each solve writes base + blocks into its data in place
+        # (what ``bsr + base`` then ``tocsr`` computed, without building two matrices per round).
+        full = sp.bsr_matrix((np.ones((self.n, 3, 3)), np.arange(self.n), np.arange(self.n + 1)),
+                             shape=(3 * self.n, 3 * self.n)).tocsr()
+        self._system = (full + self.base).tocsr()
+        self._system.sort_indices()
+        self._system.data[:] = 0.0
+        base_at = self._position(self.base)
+        self._base_at, self._base_data = base_at, self.base.data.copy()
+        block = np.arange(3 * self.n)[:, None] // 3 * 3 + np.arange(3)[None, :]  # (3n, 3) columns
+        self._block_at = self._position(sp.csr_matrix(
+            (np.ones(9 * self.n), block.ravel(), np.arange(0, 9 * self.n + 1, 3)), shape=self._system.shape))
 
     def __call__(self, vertices: np.ndarray, target_vertices: np.ndarray, target_normals: np.ndarray
                  ) -> np.ndarray:
@@ -175,19 +188,78 @@ class SurfaceDetail:
             x = x + d * np.minimum(1.0, self.reach / np.maximum(length, 1e-12))
         return x
 
+    def _position(self, m: sp.csr_matrix) -> np.ndarray:
+        """Index into ``_system.data`` of each stored entry of ``m`` (canonical CSR, a pattern
+        within the system's)."""
+        m = m.tocsr()
+        m.sort_indices()
+        sysm = self._system
+        rows = np.repeat(np.arange(m.shape[0]), np.diff(m.indptr))
+        key = rows.astype(np.int64) * sysm.shape[1] + m.indices
+        sys_rows = np.repeat(np.arange(sysm.shape[0]), np.diff(sysm.indptr))
+        sys_key = sys_rows.astype(np.int64) * sysm.shape[1] + sysm.indices
+        at = np.searchsorted(sys_key, key)
+        if not np.array_equal(sys_key[at], key):
+            raise RuntimeError("SurfaceDetail: an entry outside the system's pattern")
+        return at
+
     def _solve(self, blocks: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """(V, 3) solution of (blockdiag(blocks) + base) d = rhs by block-Jacobi-preconditioned
         conjugate gradients (SPD; several times faster than a sparse LU here); the LU if CG
         does not converge."""
         n = self.n
-        a = (sp.bsr_matrix((blocks, np.arange(n), np.arange(n + 1)), shape=(3 * n, 3 * n)) + self.base).tocsr()
+        a = self._system
+        a.data[:] = 0.0
+        a.data[self._block_at] = blocks.reshape(3 * n, 3).ravel()
+        a.data[self._base_at] += self._base_data
         # block-Jacobi: the inverse of each vertex's 3x3 diagonal block (rows couple x, y, z)
-        inv = sp.bsr_matrix((np.linalg.inv(blocks + self.base_blocks), np.arange(n), np.arange(n + 1)),
-                            shape=(3 * n, 3 * n)).tocsr()
-        d, info = spla.cg(a, rhs.ravel(), rtol=1e-4, atol=0.0, maxiter=500, M=inv)
+        inv = np.linalg.inv(blocks + self.base_blocks)
+        d, info = _cg(a, rhs.ravel(), inv, rtol=1e-4, maxiter=500)
         if info != 0:
             d = spla.spsolve(a.tocsc(), rhs.ravel())
         return d.reshape(n, 3)
+
+
+def _block_apply(columns: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """blockdiag(inv) @ r for (3n,) ``r``, ``columns`` = the (n, 3, 3) blocks ``inv`` as three
+    contiguous (n, 3) columns (``inv.transpose(2, 0, 1)``); each row summed left to right as a
+    CSR product does (the same float operations as the CSR matrix of those blocks)."""
+    r3 = r.reshape(-1, 3)
+    z = columns[0] * r3[:, 0:1]
+    z += columns[1] * r3[:, 1:2]
+    z += columns[2] * r3[:, 2:3]
+    return z.ravel()
+
+
+def _cg(a: sp.csr_matrix, b: np.ndarray, inv: np.ndarray, *, rtol: float, maxiter: int) -> tuple[np.ndarray, int]:
+    """Preconditioned conjugate gradients from x = 0, preconditioner blockdiag(``inv``): the
+    iteration of ``scipy.sparse.linalg.cg`` (scipy 1.12+: same updates, same stopping test
+    ``|r| < rtol |b|``) without its LinearOperator wrappers, which cost as much as the products
+    on these 15k-unknown systems. Returns (x, 0) when converged, else (x, maxiter)."""
+    bnrm2 = np.linalg.norm(b)
+    if bnrm2 == 0:
+        return b, 0
+    columns = np.ascontiguousarray(inv.transpose(2, 0, 1))
+    atol = rtol * bnrm2
+    x = np.zeros_like(b)
+    r = b.copy()
+    rho_prev, p = None, None
+    for iteration in range(maxiter):
+        if np.linalg.norm(r) < atol:
+            return x, 0
+        z = _block_apply(columns, r)
+        rho_cur = np.dot(r, z)
+        if iteration > 0:
+            p *= rho_cur / rho_prev
+            p += z
+        else:
+            p = z.copy()
+        q = a @ p
+        alpha = rho_cur / np.dot(p, q)
+        x += alpha * p
+        r -= alpha * q
+        rho_prev = rho_cur
+    return x, maxiter
 
 
 def surface_detail(vertices: np.ndarray, faces: np.ndarray, target_vertices: np.ndarray,
@@ -230,5 +302,9 @@ def _nearest_compatible(x, normals, tree: cKDTree, tree_normals, reach: float, c
     dist, idx = dist.reshape(n, k), idx.reshape(n, k)
     found = np.isfinite(dist)
     idx = np.where(found, idx, 0)
-    ok = found & (np.einsum("qkc,qc->qk", tree_normals[idx], normals) > cos_min)
+    # the normals' dot products one coordinate at a time ((Q, k) gathers, no (Q, k, 3) temporary)
+    dot = tree_normals[:, 0].take(idx) * normals[:, 0:1]
+    dot += tree_normals[:, 1].take(idx) * normals[:, 1:2]
+    dot += tree_normals[:, 2].take(idx) * normals[:, 2:3]
+    ok = found & (dot > cos_min)
     return ok.any(axis=1), idx[np.arange(n), np.argmax(ok, axis=1)]  # query results are sorted
