@@ -35,8 +35,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from mvtrack.checks import check_array, check_int, check_positive
 from mvtrack.geometry import vertex_adjacency, vertex_normals
+from mvtrack.track._kdtree import KDTree
 from mvtrack.track.mesh import mean_edge_length
-from scipy.spatial import cKDTree
 
 __all__ = ["DetailConfig", "SurfaceDetail", "surface_detail"]
 
@@ -159,7 +159,7 @@ class SurfaceDetail:
 
     def _run(self, v: np.ndarray, p: np.ndarray, nrm: np.ndarray) -> np.ndarray:
         cfg, n = self.config, self.n
-        hull_tree = cKDTree(p)
+        hull_tree = KDTree(p)
         x = v.copy()
         for _ in range(cfg.iterations):
             normals = vertex_normals(x, self.faces)
@@ -167,7 +167,7 @@ class SurfaceDetail:
             hit, j = _nearest_compatible(x, normals, hull_tree, nrm, self.reach, cfg.normal_threshold)
             i1, m1 = np.nonzero(hit)[0], nrm[j[hit]]
             b1 = np.einsum("vc,vc->v", p[j[hit]] - x[hit], m1)
-            hit2, i = _nearest_compatible(p, nrm, cKDTree(x), normals, self.reach, cfg.normal_threshold,
+            hit2, i = _nearest_compatible(p, nrm, KDTree(x), normals, self.reach, cfg.normal_threshold,
                                           k=_HULL_NEIGHBOURS, workers=-1)
             i2, m2 = i[hit2], nrm[hit2]
             b2 = np.einsum("yc,yc->y", p[hit2] - x[i2], m2)
@@ -291,7 +291,7 @@ def surface_detail(vertices: np.ndarray, faces: np.ndarray, target_vertices: np.
     return step(v, target_vertices, target_normals)
 
 
-def _nearest_compatible(x, normals, tree: cKDTree, tree_normals, reach: float, cos_min: float, *,
+def _nearest_compatible(x, normals, tree: KDTree, tree_normals, reach: float, cos_min: float, *,
                         k: int = _NEIGHBOURS, workers: int = 1):
     """For each point of ``x`` (with ``normals``), the nearest of its ``k`` nearest tree points
     within ``reach`` whose normal agrees (dot product above ``cos_min``): (Q,) bool found,

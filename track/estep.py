@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+from mvtrack.track._kdtree import KDTree
 
 __all__ = ["CandidateSearch", "Candidates", "Posteriors", "posteriors"]
 
@@ -94,7 +94,7 @@ class CandidateSearch:
         self.n_queries = 0
 
     def _query(self, cand_positions: np.ndarray) -> None:
-        tree = cKDTree(cand_positions, balanced_tree=False, compact_nodes=False)
+        tree = KDTree(cand_positions, fast_build=True)
         _, idx = tree.query(self.points, k=self.k, distance_upper_bound=self.query_radius,
                             workers=-1)
         m, k, n_c = len(self.points), self.k, len(cand_positions)

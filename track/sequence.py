@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
 from mvtrack.geometry import axis_angle_from_rotations, nearest_rotation, rotations_from_axis_angle, vertex_normals
+from mvtrack.track._kdtree import KDTree
 from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
@@ -35,7 +36,6 @@ from mvtrack.track.em import FrameResult, Tracker
 from mvtrack.track.mesh import Reference
 from mvtrack.track.refine import Rasterize, RefineConfig, SilhouetteCamera, refine_silhouettes
 from mvtrack.track.temporal import smooth_by_speed
-from scipy.spatial import cKDTree
 from threadpoolctl import threadpool_limits
 
 __all__ = ["FrameOutcome", "FrameStatus", "SequenceConfig", "SequenceState", "SequenceTracker",
@@ -553,15 +553,15 @@ class SequenceTracker:
         rot = rotations_from_axis_angle(ahead * w) @ st.rotations
         return Motions(rot, st.centres + ahead * (st.centres - st.prev_centres))
 
-    def _distance_score(self, motions: Motions, tree: cKDTree, points: np.ndarray) -> float:
+    def _distance_score(self, motions: Motions, tree: KDTree, points: np.ndarray) -> float:
         """Symmetric mean distance (truncated at sigma0) between a pose and the observations."""
         cap = self.tracker.config.sigma0 * self.tracker.mean_edge
         v = self.tracker.vertices_of(motions)
         d_v, _ = tree.query(v, distance_upper_bound=cap, workers=-1)
-        d_p, _ = cKDTree(v).query(points, distance_upper_bound=cap, workers=-1)
+        d_p, _ = KDTree(v).query(points, distance_upper_bound=cap, workers=-1)
         return float(np.minimum(d_v, cap).mean() + np.minimum(d_p, cap).mean())
 
-    def _unsupported(self, vertices: np.ndarray, tree: cKDTree) -> float:
+    def _unsupported(self, vertices: np.ndarray, tree: KDTree) -> float:
         """Share of patches most of whose vertices have no observation within reach."""
         reach = _SUPPORT_REACH * self.tracker.mean_edge
         d, _ = tree.query(vertices, distance_upper_bound=reach, workers=-1)
@@ -611,7 +611,7 @@ class SequenceTracker:
 
     def _fit(self, points, normals, anchors: Anchors | None = None) -> tuple[FrameResult, tuple[float, float], dict]:
         points = np.asarray(points, dtype=np.float64)
-        tree = cKDTree(points)
+        tree = KDTree(points)
         good, pred = self.state.motions, self._prediction()
         starts = {"previous": good}
         if pred is not None:
