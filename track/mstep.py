@@ -138,6 +138,7 @@ class GaussNewton:
             (np.arange(1, len(r) + 1, dtype=np.float64),
              (self._new_from_old[r], self._new_from_old[c])), shape=(n, n))
         self._perm = pattern.data.astype(np.int64) - 1
+        self._cols = np.empty((0, 26))  # the data moments' columns, reused by every step
         self._indices, self._indptr = pattern.indices, pattern.indptr
 
     def step(
@@ -197,7 +198,9 @@ class GaussNewton:
         # the columns [1, d, d d^T] depend on the vertex only and are precomputed.
         # Filled in place: a concatenate of gathered and broadcast temporaries cost 40% of the step.
         n_data = len(data_weight)
-        cols = np.empty((n_data, 26))
+        if len(self._cols) < n_data:  # kept between steps: a fresh (n, 26) array page-faulted each step
+            self._cols = np.empty((int(1.25 * n_data), 26))
+        cols = self._cols[:n_data]
         cols[:, :13] = self._vertex_moments.take(data_vertex, axis=0)
         cols[:, 13:16] = points
         d = self.offsets0.take(data_vertex, axis=0)
