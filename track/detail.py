@@ -131,8 +131,9 @@ class SurfaceDetail:
         base_at = self._position(self.base)
         self._base_at, self._base_data = base_at, self.base.data.copy()
         block = np.arange(3 * self.n)[:, None] // 3 * 3 + np.arange(3)[None, :]  # (3n, 3) columns
+        self._block_columns, self._block_rows = block.ravel(), np.arange(0, 9 * self.n + 1, 3)
         self._block_at = self._position(sp.csr_matrix(
-            (np.ones(9 * self.n), block.ravel(), np.arange(0, 9 * self.n + 1, 3)), shape=self._system.shape))
+            (np.ones(9 * self.n), self._block_columns, self._block_rows), shape=self._system.shape))
 
     def __call__(self, vertices: np.ndarray, target_vertices: np.ndarray, target_normals: np.ndarray
                  ) -> np.ndarray:
@@ -212,34 +213,26 @@ class SurfaceDetail:
         a.data[:] = 0.0
         a.data[self._block_at] = blocks.reshape(3 * n, 3).ravel()
         a.data[self._base_at] += self._base_data
-        # block-Jacobi: the inverse of each vertex's 3x3 diagonal block (rows couple x, y, z)
+        # block-Jacobi: the inverse of each vertex's 3x3 diagonal block (rows couple x, y, z),
+        # as a CSR matrix whose rows are the blocks' rows in order (its data is inv, raveled)
         inv = np.linalg.inv(blocks + self.base_blocks)
-        d, info = _cg(a, rhs.ravel(), inv, rtol=1e-4, maxiter=500)
+        pre = sp.csr_matrix((inv.ravel(), self._block_columns, self._block_rows), shape=a.shape)
+        d, info = _cg(a, rhs.ravel(), pre, rtol=1e-4, maxiter=500)
         if info != 0:
             d = spla.spsolve(a.tocsc(), rhs.ravel())
         return d.reshape(n, 3)
 
 
-def _block_apply(columns: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """blockdiag(inv) @ r for (3n,) ``r``, ``columns`` = the (n, 3, 3) blocks ``inv`` as three
-    contiguous (n, 3) columns (``inv.transpose(2, 0, 1)``); each row summed left to right as a
-    CSR product does (the same float operations as the CSR matrix of those blocks)."""
-    r3 = r.reshape(-1, 3)
-    z = columns[0] * r3[:, 0:1]
-    z += columns[1] * r3[:, 1:2]
-    z += columns[2] * r3[:, 2:3]
-    return z.ravel()
-
-
-def _cg(a: sp.csr_matrix, b: np.ndarray, inv: np.ndarray, *, rtol: float, maxiter: int) -> tuple[np.ndarray, int]:
-    """Preconditioned conjugate gradients from x = 0, preconditioner blockdiag(``inv``): the
-    iteration of ``scipy.sparse.linalg.cg`` (scipy 1.12+: same updates, same stopping test
-    ``|r| < rtol |b|``) without its LinearOperator wrappers, which cost as much as the products
-    on these 15k-unknown systems. Returns (x, 0) when converged, else (x, maxiter)."""
+def _cg(a: sp.csr_matrix, b: np.ndarray, pre: sp.csr_matrix, *, rtol: float, maxiter: int
+        ) -> tuple[np.ndarray, int]:
+    """Preconditioned conjugate gradients from x = 0, preconditioner ``pre`` (applied as a
+    product): the iteration of ``scipy.sparse.linalg.cg`` (scipy 1.12+: same updates, same
+    stopping test ``|r| < rtol |b|``, so the same result to the bit) without its
+    LinearOperator wrappers, which cost more than the products on these 15k-unknown systems.
+    Returns (x, 0) when converged, else (x, maxiter)."""
     bnrm2 = np.linalg.norm(b)
     if bnrm2 == 0:
         return b, 0
-    columns = np.ascontiguousarray(inv.transpose(2, 0, 1))
     atol = rtol * bnrm2
     x = np.zeros_like(b)
     r = b.copy()
@@ -247,7 +240,7 @@ def _cg(a: sp.csr_matrix, b: np.ndarray, inv: np.ndarray, *, rtol: float, maxite
     for iteration in range(maxiter):
         if np.linalg.norm(r) < atol:
             return x, 0
-        z = _block_apply(columns, r)
+        z = pre @ r
         rho_cur = np.dot(r, z)
         if iteration > 0:
             p *= rho_cur / rho_prev
