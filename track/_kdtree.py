@@ -2,11 +2,14 @@
 
 The E-step's candidate queries, the surface detail's matches and the sequence's start scores
 are k-nearest-neighbour queries on a few thousand to a few tens of thousands of 3-D points,
-about a third of the track step's CPU time on the crane (docs/tracking.md, "Speed"). pykdtree
-answers them with the same neighbours (identical indices and distances on the crane's frames
-0-29, so the tracked output is bit-identical) in ~40% less CPU per query. Its OpenMP threads
-are held to one during a query: on a loaded machine an idle OpenMP thread spins and its CPU
-time exceeded the gain; the queries it answers are a few milliseconds each.
+about a third of the track step's CPU time on the crane (docs/tracking.md, "Speed of the track
+stage"). pykdtree answers them with the same neighbours and distances in ~40% less CPU per
+query, except where two points are exactly equidistant: the two libraries break such ties
+differently (likely where a frame starts in the rest pose: a vertex's predictions by its
+patches coincide there). The crane's output stays bit-identical (frames 0-29), the EM bench on
+truth points moves (bench_track: 9.29 -> 9.25 mm mean vertex error; docs/tracking.md). Its
+OpenMP threads are held to one during a query: on a loaded machine an idle OpenMP thread spins,
+and with two the step took more CPU than with cKDTree.
 
 ``KDTree(data).query(x, k, distance_upper_bound)`` follows cKDTree's conventions: (Q,) arrays
 for k = 1, else (Q, k); a missing neighbour has distance inf and index ``n``.
@@ -17,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-try:  # optional: the same results, less CPU
+try:  # optional: the same neighbours, less CPU
     from pykdtree.kdtree import KDTree as _PyKDTree
 except ImportError:  # pragma: no cover - exercised where pykdtree is absent
     _PyKDTree = None

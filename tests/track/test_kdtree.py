@@ -1,4 +1,5 @@
-"""track._kdtree answers as scipy's cKDTree does (the track step's output depends on it to the bit)."""
+"""track._kdtree answers as scipy's cKDTree does (points in general position: no exact ties, whose
+order the two libraries break differently)."""
 
 import numpy as np
 import pytest
