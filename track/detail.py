@@ -218,8 +218,10 @@ class SurfaceDetail:
         inv = np.linalg.inv(blocks + self.base_blocks)
         pre = sp.csr_matrix((inv.ravel(), self._block_columns, self._block_rows), shape=a.shape)
         d, info = _cg(a, rhs.ravel(), pre, rtol=1e-4, maxiter=500)
-        if info != 0:
-            d = spla.spsolve(a.tocsc(), rhs.ravel())
+        if info != 0:  # the pattern without its explicit zeros: the matrix the sum used to build
+            exact = a.copy()
+            exact.eliminate_zeros()
+            d = spla.spsolve(exact.tocsc(), rhs.ravel())
         return d.reshape(n, 3)
 
 
