@@ -84,6 +84,7 @@ def main() -> int:
     args = ap.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
+    version = code_version()  # before the run: the code it imported, whatever is committed meanwhile
     scene, run = prepare(args.source, work, args.frames, args.degrade, args.segmentation)
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="bench_track_stage_") as tmp:
@@ -98,7 +99,7 @@ def main() -> int:
     listed = sum(spent.get(k, 0.0) for k in ("step", "smoothing", "reference", "reads", "writes"))
     result = {
         "source": args.source, "frames": args.frames, "degrade": args.degrade, "segmentation": args.segmentation,
-        "scene": str(scene), "run": str(run), "code": code_version(),
+        "scene": str(scene), "run": str(run), "code": version,
         "reference_vertices": state["reference"]["vertices"], "patches": state["reference"]["patches"],
         "cpu_s_per_frame": {
             "em_s": round((spent["step"] - spent.get("detail", 0.0)) / frames, 4), "detail_s": per("detail"),
