@@ -3,8 +3,8 @@
 import json
 import re
 
-from mvtrack.cli import main
-from mvtrack.cmd_demo import CROSSING, FRAMES, demo_config
+from mvtrack.cli import build_parser, main
+from mvtrack.cmd_demo import CROSSING, DEGRADE, FRAMES, demo_config, demo_header
 from mvtrack.config import load_config
 
 
@@ -14,6 +14,17 @@ def test_demo_runs_the_default_preset_through_the_arm_crossing():
     # the only change from the default preset: segment the videos instead of using the scene's masks
     assert cfg.replace("segmentation", method=default.segmentation.method) == default
     assert cfg.segmentation.method == "plate" and FRAMES > CROSSING[1]
+
+
+def test_make_demo_runs_what_the_readme_says_and_its_header_says_so():
+    # `mvtrack demo` with no arguments (make demo): 80 frames, 8 cameras 640x480, full shadows
+    args = build_parser().parse_args(["demo"])
+    assert (args.frames, args.cameras, args.resolution) == (FRAMES, 8, "640x480") and DEGRADE == "shadows=1"
+    head = demo_header(args.frames, args.cameras, (640, 480))
+    assert f"frames 0-{FRAMES - 1}, 8 cameras 640x480, shadows=1, default preset" in head
+    assert f"covers the arm crossing (frames {CROSSING[0]}-{CROSSING[1]})" in head and "before" not in head
+    # the control: a run that ends inside the crossing says it stops before the arms uncross
+    assert "before the arms uncross" in demo_header(CROSSING[1], 8, (640, 480))
 
 
 def test_demo_summary_matches_its_run(tmp_path, capsys):
