@@ -321,6 +321,7 @@ def main() -> None:
 
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
+    from mvtrack.rundir import RunDir
     from mvtrack.summary import stage_timings
 
     load_start = round(os.getloadavg()[0], 2)
@@ -363,6 +364,8 @@ def main() -> None:
             cfg = cfg.replace("carving", tolerance_px=o["auto"]["carving.tolerance_px"]["value"])
             pinned = pinned | {"carving.tolerance_px"}
     t_pipeline = time.perf_counter() - t0
+    with RunDir(run) as rd:  # the later calls recorded the kept choice as "set by the user": the run's own record
+        rd.update(auto=out["auto"])
     evaluate_run(run, scene=scene_dir, what="recon", config=cfg.eval)
     scene = Scene.open(scene_dir)
     cams = [c.name for c in scene.cameras]
