@@ -209,13 +209,15 @@ def errors_from_csv(path: Path, n_frames: int, cameras: list[str]) -> np.ndarray
 
 
 def drift(err: np.ndarray, frames_src: list[int]) -> dict:
-    """Trend of the per-frame mean error: slope per 100 source frames, first/last tenth (%)."""
+    """Trend of the per-frame mean error: mean and median over frames, slope per 100 source
+    frames, first/last tenth (%); p95 and max over frames and cameras."""
     per_frame = np.nanmean(err, axis=1)
     ok = np.isfinite(per_frame)
     x, y = np.asarray(frames_src, float)[ok], per_frame[ok]
     slope = np.polyfit(x, y, 1)[0] if len(x) >= 2 else float("nan")
     k = max(1, len(y) // 10)
     return {"mean_pct": round(100 * float(y.mean()), 3),
+            "median_pct": round(100 * float(np.median(y)), 3),  # of the per-frame means
             "p95_pct": round(100 * float(np.nanpercentile(err, 95)), 3),
             "max_pct": round(100 * float(np.nanmax(err)), 3),
             "slope_pct_per_100_frames": round(100 * 100 * float(slope), 4),
