@@ -209,13 +209,15 @@ def errors_from_csv(path: Path, n_frames: int, cameras: list[str]) -> np.ndarray
 
 
 def drift(err: np.ndarray, frames_src: list[int]) -> dict:
-    """Trend of the per-frame mean error: slope per 100 source frames, first/last tenth (%)."""
+    """Trend of the per-frame mean error: mean and median over frames, slope per 100 source
+    frames, first/last tenth (%); p95 and max over frames and cameras."""
     per_frame = np.nanmean(err, axis=1)
     ok = np.isfinite(per_frame)
     x, y = np.asarray(frames_src, float)[ok], per_frame[ok]
     slope = np.polyfit(x, y, 1)[0] if len(x) >= 2 else float("nan")
     k = max(1, len(y) // 10)
     return {"mean_pct": round(100 * float(y.mean()), 3),
+            "median_pct": round(100 * float(np.median(y)), 3),  # of the per-frame means
             "p95_pct": round(100 * float(np.nanpercentile(err, 95)), 3),
             "max_pct": round(100 * float(np.nanmax(err)), 3),
             "slope_pct_per_100_frames": round(100 * 100 * float(slope), 4),
@@ -321,6 +323,7 @@ def main() -> None:
 
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
+    from mvtrack.rundir import RunDir
     from mvtrack.summary import stage_timings
 
     load_start = round(os.getloadavg()[0], 2)
@@ -363,6 +366,8 @@ def main() -> None:
             cfg = cfg.replace("carving", tolerance_px=o["auto"]["carving.tolerance_px"]["value"])
             pinned = pinned | {"carving.tolerance_px"}
     t_pipeline = time.perf_counter() - t0
+    with RunDir(run) as rd:  # the later calls recorded the kept choice as "set by the user": the run's own record
+        rd.update(auto=out["auto"])
     evaluate_run(run, scene=scene_dir, what="recon", config=cfg.eval)
     scene = Scene.open(scene_dir)
     cams = [c.name for c in scene.cameras]
