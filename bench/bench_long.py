@@ -38,21 +38,21 @@ def main() -> None:
     from mvtrack.data_synth.rigs import ring_rig
     from mvtrack.data_synth.scenes import make_scene
     from mvtrack.data_synth.writer import write_scene
+    from mvtrack.track.sequence import SequenceTracker
 
-    import mvtrack.track_stage as ts
     from mvtrack.config import load_config
     from mvtrack.pipeline import run_pipeline
 
     root = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_long_"))
     samples: list[float] = []
-    original = ts.Tracker.track_frame
+    original = SequenceTracker.step  # the track stage's one call per frame
 
     def sampled(self, *a, **k):  # sample RSS once per tracked frame
         out = original(self, *a, **k)
         samples.append(rss_mb())
         return out
 
-    ts.Tracker.track_frame = sampled
+    SequenceTracker.step = sampled
     try:
         t0 = time.perf_counter()
         truth = make_scene("dancer", n_frames=args.frames, seed=0)
@@ -84,7 +84,7 @@ def main() -> None:
         }
         print(json.dumps(result, indent=2))
     finally:
-        ts.Tracker.track_frame = original
+        SequenceTracker.step = original
         if not args.keep:
             shutil.rmtree(root, ignore_errors=True)
 
