@@ -57,12 +57,6 @@ def _dino(d: dict) -> dict:
     return headline("Middlebury dino, 16 views, reference silhouettes", "worst camera's silhouette coverage, %", rows)
 
 
-def _refine(d: dict) -> dict:
-    rows = [{"method": f"ours, {r['sequence']}", "value": round(100 * r["sil_err_median"], 2)} for r in d["table"]]
-    rows[-1]["s_per_frame"] = d["refine_s_per_frame_mean"]
-    return headline(d["setup"], "median silhouette error, %", rows)
-
-
 def _synth(d: dict) -> dict:
     rows = [{"method": f"ours, {v['variant']}", "value": v["total_s"], "frames": d["frames"],
              "s_per_frame": round(v["total_s"] / d["frames"], 3)} for v in d["variants"]]
@@ -119,7 +113,7 @@ def _realmotion_sequence(d: dict) -> dict:
 
 HEADLINES = {"bench_track": _track, "bench_recon": _recon,
              "bench_realdata_studio": _studio, "bench_realdata_crane": _crane, "bench_realdata_dino": _dino,
-             "bench_refine": _refine, "bench_synth": _synth, "bench_long": _long,
+             "bench_synth": _synth, "bench_long": _long,
              **{f"bench_realmotion_crane_{s}": _realmotion
                 for s in ("coarse_every_frame", "before", "final", "ablation", "smoothing")},
              "bench_realmotion_dancer_smoothing": _realmotion,
