@@ -23,7 +23,7 @@ DOCS = sorted(p for p in (ROOT / "docs").glob("*.md") if p.name != "benchmarks.m
 
 # JSONs measured before the benches recorded their commit (the docs say which commit added
 # them). The set may only shrink: re-measuring one records its commit, and then it must leave.
-NO_COMMIT = {"bench_long", "bench_recon"}
+NO_COMMIT = {"bench_recon"}
 
 _NAME = re.compile(r"bench_[A-Za-z0-9_{},<>|]+?\.json")
 _HISTORY = re.compile(r"git show ([0-9a-f]{7,40}):(bench/out/[A-Za-z0-9_]+\.json)")
