@@ -23,7 +23,6 @@ DOCS = sorted(p for p in (ROOT / "docs").glob("*.md") if p.name != "benchmarks.m
 
 # JSONs measured before the benches recorded their commit (the docs say which commit added
 # them). The set may only shrink: re-measuring one records its commit, and then it must leave.
-NO_COMMIT = {"bench_recon"}
 
 _NAME = re.compile(r"bench_[A-Za-z0-9_{},<>|]+?\.json")
 _HISTORY = re.compile(r"git show ([0-9a-f]{7,40}):(bench/out/[A-Za-z0-9_]+\.json)")
@@ -105,12 +104,10 @@ def test_every_named_json_exists_and_parses():
 
 
 def test_every_json_records_its_commit():
-    """Each bench/out JSON says which commit it measured; the ones from before that rule are listed."""
-    without = {p.stem for p in OUT.glob("*.json") if not recorded_commit(json.loads(p.read_text()))}
-    new = sorted(without - NO_COMMIT)
-    assert not new, f"JSONs without a commit (re-measure through run_all or --out): {new}"
-    stale = NO_COMMIT - without
-    assert not stale, f"no longer commit-less or gone, remove from NO_COMMIT: {sorted(stale)}"
+    """Each bench/out JSON says which commit it measured (the last four without one were
+    re-measured in session 4: none is exempt)."""
+    without = sorted(p.stem for p in OUT.glob("*.json") if not recorded_commit(json.loads(p.read_text())))
+    assert not without, f"JSONs without a commit (re-measure through run_all or --out): {without}"
     for p in OUT.glob("*.json"):
         commit = recorded_commit(json.loads(p.read_text()))
         assert commit is None or _COMMIT.match(commit), f"{p.name}: commit {commit!r} is not a hash"
