@@ -117,23 +117,22 @@ class SurfaceDetail:
         self.reach = self.config.max_distance * float(mean_edge)
         fixed = _TIE
         lap = _laplacian(self.faces, self.n)
-        self.base = (self.config.smoothness * sp.kron(lap, sp.identity(3))
-                     + fixed * sp.identity(3 * self.n)).tocsr()
+        base = (self.config.smoothness * sp.kron(lap, sp.identity(3)) + fixed * sp.identity(3 * self.n)).tocsr()
+        base.sort_indices()
         self.base_blocks = (self.config.smoothness * lap.diagonal() + fixed)[:, None, None] * np.eye(3)
         # The system's fixed pattern: base plus every vertex's full 3x3 diagonal block, in
         # canonical (sorted) order; each solve writes base + blocks into its data in place
         # (what ``bsr + base`` then ``tocsr`` computed, without building two matrices per round).
         full = sp.bsr_matrix((np.ones((self.n, 3, 3)), np.arange(self.n), np.arange(self.n + 1)),
                              shape=(3 * self.n, 3 * self.n)).tocsr()
-        self._system = (full + self.base).tocsr()
+        self._system = (full + base).tocsr()
         self._system.sort_indices()
         self._system.data[:] = 0.0
-        base_at = self._position(self.base)
-        self._base_at, self._base_data = base_at, self.base.data.copy()
         block = np.arange(3 * self.n)[:, None] // 3 * 3 + np.arange(3)[None, :]  # (3n, 3) columns
         self._block_columns, self._block_rows = block.ravel(), np.arange(0, 9 * self.n + 1, 3)
-        self._block_at = self._position(sp.csr_matrix(
-            (np.ones(9 * self.n), self._block_columns, self._block_rows), shape=self._system.shape))
+        blocks = sp.csr_matrix((np.ones(9 * self.n), self._block_columns, self._block_rows), shape=self._system.shape)
+        self._base_at, self._block_at = _positions(self._system, base), _positions(self._system, blocks)
+        self._base_data = base.data.copy()
 
     def __call__(self, vertices: np.ndarray, target_vertices: np.ndarray, target_normals: np.ndarray
                  ) -> np.ndarray:
@@ -189,21 +188,6 @@ class SurfaceDetail:
             x = x + d * np.minimum(1.0, self.reach / np.maximum(length, 1e-12))
         return x
 
-    def _position(self, m: sp.csr_matrix) -> np.ndarray:
-        """Index into ``_system.data`` of each stored entry of ``m`` (canonical CSR, a pattern
-        within the system's)."""
-        m = m.tocsr()
-        m.sort_indices()
-        sysm = self._system
-        rows = np.repeat(np.arange(m.shape[0]), np.diff(m.indptr))
-        key = rows.astype(np.int64) * sysm.shape[1] + m.indices
-        sys_rows = np.repeat(np.arange(sysm.shape[0]), np.diff(sysm.indptr))
-        sys_key = sys_rows.astype(np.int64) * sysm.shape[1] + sysm.indices
-        at = np.searchsorted(sys_key, key)
-        if not np.array_equal(sys_key[at], key):
-            raise RuntimeError("SurfaceDetail: an entry outside the system's pattern")
-        return at
-
     def _solve(self, blocks: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """(V, 3) solution of (blockdiag(blocks) + base) d = rhs by block-Jacobi-preconditioned
         conjugate gradients (SPD; several times faster than a sparse LU here); the LU if CG
@@ -223,6 +207,20 @@ class SurfaceDetail:
             exact.eliminate_zeros()
             d = spla.spsolve(exact.tocsc(), rhs.ravel())
         return d.reshape(n, 3)
+
+
+def _positions(system: sp.csr_matrix, m: sp.csr_matrix) -> np.ndarray:
+    """Index into ``system.data`` of each stored entry of ``m`` (both canonical CSR, ``m``'s
+    pattern within the system's)."""
+
+    def keys(x):
+        return np.repeat(np.arange(x.shape[0], dtype=np.int64), np.diff(x.indptr)) * x.shape[1] + x.indices
+
+    sys_key, key = keys(system), keys(m)
+    at = np.searchsorted(sys_key, key)
+    if not np.array_equal(sys_key[at], key):
+        raise RuntimeError("SurfaceDetail: an entry outside the system's pattern")
+    return at
 
 
 def _cg(a: sp.csr_matrix, b: np.ndarray, pre: sp.csr_matrix, *, rtol: float, maxiter: int
