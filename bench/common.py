@@ -45,16 +45,15 @@ def set_blas_threads(n: int) -> int | str:
 
 
 def _git(*args: str) -> str:
-    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True).stdout.strip()
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True).stdout
 
 
 def code_version() -> dict:
     """``{"commit", "dirty", "measured_at"}``: HEAD and the tracked files changed since it."""
-    # not _git: its strip() would eat the status column's leading space (" M path")
-    status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                            capture_output=True, text=True).stdout
+    # porcelain lines keep their leading status column (" M path"): not stripped
+    status = _git("status", "--porcelain", "--untracked-files=no")
     dirty = sorted(ln[3:] for ln in status.splitlines() if ln.strip())
-    return {"commit": _git("rev-parse", "--short", "HEAD"), "dirty": dirty,
+    return {"commit": _git("rev-parse", "--short", "HEAD").strip(), "dirty": dirty,
             "measured_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
 
 
