@@ -28,7 +28,7 @@ from mvtrack.data_synth.scenes import make_scene
 from mvtrack.recon import colour as col
 from mvtrack.recon.raster import Fragments
 
-from mvtrack.exports import write_glb, write_usd
+from mvtrack.recon.sequenceio import write_glb, write_usd
 
 
 def renderer_colour(truth, cam, t):

@@ -11,17 +11,11 @@ import argparse
 from pathlib import Path
 
 from mvtrack.checks import InputError
-from mvtrack.exports import (
-    load_run_sequence,
-    parse_frame_range,
-    run_colour,
-    write_colour_ply,
-    write_glb,
-    write_usd,
-)
+from mvtrack.exports import load_run_sequence, parse_frame_range, run_colour
 from mvtrack.progress import progress
 from mvtrack.recon.colour import srgb_to_linear, to_uint8
 from mvtrack.recon.layout import frame_name
+from mvtrack.recon.sequenceio import write_colour_ply, write_glb, write_usd
 
 FORMATS = ("usd", "glb", "ply")
 

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from mvtrack.checks import InputError
-from mvtrack.exports import write_glb, write_pc2
+from mvtrack.recon.sequenceio import write_glb, write_pc2
 from mvtrack.recon.calibration import read_calibration
 from mvtrack.recon.fileio import load_npz, read_json, read_mask, save_npz, write_json
 from mvtrack.recon.layout import RunLayout, SceneLayout, frame_name

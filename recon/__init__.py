@@ -3,7 +3,8 @@
 A library user opens a scene (``Scene.open``), segments its frames (``Segmenter``), builds the
 scene's voxel grid (``make_grid``) and reconstructs each frame on arrays
 (``FrameReconstructor``: what ``mvtrack recon`` computes; ``reconstruct``: one carve and mesh);
-``read_mesh``/``write_mesh`` and the layouts read and write the files ``mvtrack`` does.
+``read_mesh``/``write_mesh``, the sequence writers (``write_pc2``, ``write_glb``, ``write_usd``)
+and the layouts read and write the files ``mvtrack`` does.
 """
 
 from mvtrack.recon.calibration import read_calibration, write_calibration
@@ -16,6 +17,7 @@ from mvtrack.recon.layout import FrameStatus, RunLayout, RunRecord, SceneLayout
 from mvtrack.recon.meshio import read_mesh, read_points, write_mesh, write_points
 from mvtrack.recon.raster import rasterize, silhouette
 from mvtrack.recon.scene import Scene
+from mvtrack.recon.sequenceio import write_glb, write_pc2, write_usd
 from mvtrack.recon.segment import Segmenter
 
 __all__ = [
@@ -43,4 +45,7 @@ __all__ = [
     "write_mesh",
     "read_points",
     "write_points",
+    "write_pc2",
+    "write_glb",
+    "write_usd",
 ]

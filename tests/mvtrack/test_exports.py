@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from mvtrack.checks import InputError
 
-from mvtrack.exports import read_glb_frames, read_pc2, write_glb, write_pc2
+from mvtrack.recon.sequenceio import read_glb_frames, read_pc2, write_glb, write_pc2
 from tests.conftest import sphere
 
 
@@ -176,7 +176,7 @@ def test_usd_glb_ply_carry_the_colours(exported):
     from mvtrack.recon.fileio import load_npz
     from pxr import Usd, UsdGeom
 
-    from mvtrack.exports import read_glb_colours
+    from mvtrack.recon.sequenceio import read_glb_colours
 
     truth, rig, run = exported
     c = load_npz(run / "export" / "colour.npz")
@@ -237,7 +237,7 @@ def test_run_exports_its_outputs_when_asked(truth_run, tmp_path, monkeypatch):
     (the stages themselves are the smoke test's business: here they are already done)."""
     from mvtrack import cmd_run
     from mvtrack.cli import main
-    from mvtrack.exports import read_glb_frames
+    from mvtrack.recon.sequenceio import read_glb_frames
 
     truth, _, run = truth_run
     out = tmp_path / "run"

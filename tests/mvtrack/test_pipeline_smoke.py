@@ -20,7 +20,7 @@ from mvtrack.recon.fileio import load_npz
 from mvtrack.recon.meshio import read_mesh
 
 from mvtrack.config import load_config
-from mvtrack.exports import read_glb_frames, read_pc2
+from mvtrack.recon.sequenceio import read_glb_frames, read_pc2
 from mvtrack.pipeline import run_pipeline
 from tests.mvtrack.controls import control_metrics, run_metrics
 
