@@ -27,7 +27,6 @@ from mvtrack.data_synth.rigs import ring_rig
 from mvtrack.data_synth.scenes import make_scene
 from mvtrack.recon import colour as col
 from mvtrack.recon.raster import Fragments
-
 from mvtrack.recon.sequenceio import write_glb, write_usd
 
 

@@ -30,12 +30,12 @@ from pathlib import Path
 import numpy as np
 
 from mvtrack.checks import InputError
-from mvtrack.recon.sequenceio import write_glb, write_pc2
 from mvtrack.recon.calibration import read_calibration
 from mvtrack.recon.fileio import load_npz, read_json, read_mask, save_npz, write_json
 from mvtrack.recon.layout import RunLayout, SceneLayout, frame_name
 from mvtrack.recon.meshio import read_mesh, read_points, write_mesh
 from mvtrack.recon.raster import rasterize
+from mvtrack.recon.sequenceio import write_glb, write_pc2
 from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.detail import DetailConfig

@@ -17,8 +17,8 @@ from mvtrack.recon.layout import FrameStatus, RunLayout, RunRecord, SceneLayout
 from mvtrack.recon.meshio import read_mesh, read_points, write_mesh, write_points
 from mvtrack.recon.raster import rasterize, silhouette
 from mvtrack.recon.scene import Scene
-from mvtrack.recon.sequenceio import write_glb, write_pc2, write_usd
 from mvtrack.recon.segment import Segmenter
+from mvtrack.recon.sequenceio import write_glb, write_pc2, write_usd
 
 __all__ = [
     "Camera",

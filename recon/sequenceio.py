@@ -26,7 +26,6 @@ import struct
 from pathlib import Path
 
 import numpy as np
-
 from mvtrack.checks import InputError, check_array, check_positive
 from mvtrack.recon.fileio import atomic_path
 

@@ -5,8 +5,8 @@ import struct
 import numpy as np
 import pytest
 from mvtrack.checks import InputError
-
 from mvtrack.recon.sequenceio import read_glb_frames, read_pc2, write_glb, write_pc2
+
 from tests.conftest import sphere
 
 
@@ -174,9 +174,8 @@ def test_usd_glb_ply_carry_the_colours(exported):
     import trimesh
     from mvtrack.recon.colour import srgb_to_linear
     from mvtrack.recon.fileio import load_npz
-    from pxr import Usd, UsdGeom
-
     from mvtrack.recon.sequenceio import read_glb_colours
+    from pxr import Usd, UsdGeom
 
     truth, rig, run = exported
     c = load_npz(run / "export" / "colour.npz")
@@ -235,9 +234,10 @@ def test_export_errors_name_the_problem(truth_run, tmp_path, capsys):
 def test_run_exports_its_outputs_when_asked(truth_run, tmp_path, monkeypatch):
     """``mvtrack run ... --export glb`` writes what ``mvtrack export`` writes, after the stages
     (the stages themselves are the smoke test's business: here they are already done)."""
+    from mvtrack.recon.sequenceio import read_glb_frames
+
     from mvtrack import cmd_run
     from mvtrack.cli import main
-    from mvtrack.recon.sequenceio import read_glb_frames
 
     truth, _, run = truth_run
     out = tmp_path / "run"

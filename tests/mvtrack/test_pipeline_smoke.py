@@ -18,9 +18,9 @@ import pytest
 from mvtrack.checks import InputError
 from mvtrack.recon.fileio import load_npz
 from mvtrack.recon.meshio import read_mesh
+from mvtrack.recon.sequenceio import read_glb_frames, read_pc2
 
 from mvtrack.config import load_config
-from mvtrack.recon.sequenceio import read_glb_frames, read_pc2
 from mvtrack.pipeline import run_pipeline
 from tests.mvtrack.controls import control_metrics, run_metrics
 
