@@ -293,6 +293,20 @@ def headline_plots(benches: list[tuple[str, dict, dict | None]], out_dir: Path) 
     return names
 
 
+def split_variants(benches: list[tuple[str, dict, dict | None]]):
+    """(main, variants): ``bench_x_y`` is a variant run when ``bench_x`` is itself among the
+    benches and no script is named ``bench_x_y`` (``bench_track_stage`` is a bench of its own),
+    so the headline keeps one row per bench and its plot one panel."""
+    names = {n for n, _, _ in benches}
+    scripts = {p.stem for p in Path(__file__).resolve().parent.glob("bench_*.py")}
+
+    def is_variant(name: str) -> bool:
+        parts = name.split("_")
+        return name not in scripts and any("_".join(parts[:i]) in names for i in range(2, len(parts)))
+    main = [b for b in benches if not is_variant(b[0])]
+    return main, [b for b in benches if is_variant(b[0])]
+
+
 def render_doc(out_dir: Path = OUT, doc: Path = DOC) -> str:
     """docs/benchmarks.md from every ``bench/out/*.json``: headline table and plots first, then
     each bench's full JSON as tables."""
@@ -303,8 +317,14 @@ def render_doc(out_dir: Path = OUT, doc: Path = DOC) -> str:
             benches.append((path.stem, result, _headline(path.stem, result)))
     rel = os.path.relpath(out_dir, doc.parent)
     machine = f"{platform.machine()}, Python {platform.python_version()}, {os.cpu_count()} cores"
-    lines = [INTRO, f"Rendered on {machine}.\n", "## Headline\n", *headline_table(benches), ""]
-    plots = headline_plots(benches, out_dir)
+    main, variants = split_variants(benches)
+    lines = [INTRO, f"Rendered on {machine}.\n", "## Headline\n", *headline_table(main), ""]
+    if variants:
+        lines += ["## Variant runs\n",
+                  "Other runs of a bench above (ablations, experiments, other sequences), its JSON named "
+                  "`<bench>_<variant>.json`; the topic docs say what each one tested.\n",
+                  *headline_table(variants), ""]
+    plots = headline_plots(main, out_dir)
     others = sorted(p.name for p in out_dir.glob("*.png") if p.name not in plots)
     if plots or others:
         lines.append("## Plots\n")

@@ -16,8 +16,12 @@ def test_any_json_gets_a_headline_row_and_its_section(tmp_path):
     (out / "bench_new.json").write_text(json.dumps({"headline": h, "git": {"commit": "abc1234", "dirty": []},
                                                     "table": [{"a": 1, "b": 2.5}]}))
     (out / "bench_other.json").write_text(json.dumps({"x": 1}))
+    (out / "bench_new_ablation.json").write_text(json.dumps({"headline": h, "git": {"commit": "def5678"}}))
     text = render_doc(out, doc)
     head, rest = text.split("## Every bench's JSON")
+    top, variants = head.split("## Variant runs")
+    assert "| [bench_new_ablation]" not in top and "| [bench_new_ablation]" in variants
+    assert "| [bench_new]" in top and "| [bench_other]" in top
     row = next(ln for ln in head.splitlines() if ln.startswith("| [bench_new]"))
     assert "ours: **1.5** at 0.2 s/frame" in row and "peerlib: **3** at 9 s/frame" in row
     assert "reference left unmoved: **12**" in row and "abc1234" in row
@@ -25,6 +29,7 @@ def test_any_json_gets_a_headline_row_and_its_section(tmp_path):
     assert "no headline" in other and "not recorded" in other
     assert (out / "headline_accuracy.png").is_file() and "headline_speed.png" in head
     assert "## bench_new" in rest and "| a | b |" in rest and "## bench_other" in rest
+    assert "## bench_new_ablation" in rest
 
 
 def test_remeasure_hint_names_the_script_that_wrote_the_json():
