@@ -14,9 +14,22 @@ and the voxel is occupied when it is > 0 (posterior 0.5). A camera whose pixel i
 background (``p_c`` below ``veto_level``) carves whatever the others say; an ambiguous pixel
 (a camouflaged patch: the plate and the subject's colours both explain it) is outvoted.
 
+**One view's miss, not two.** A voxel outside the binary masks of two or more cameras is carved
+whatever the probabilities say: the fusion repairs a miss of one view that all the others
+contradict (the 1-of-n hull of the binary masks bounds the posterior's support). Without that
+bound a band of confident false foreground around the outline in every view — the codec's smear
+of the moving outline in mp4 videos, a plate that does not model the backdrop — is kept, since
+no view vetoes it (the mp4 dancer's fused hull: 69% silhouette error on frames 0-3 without the
+bound, 22% with it, the exact hull 9.8%; docs/recon.md). Restricting the repair further to the
+holes and notches of the disagreeing view's mask (its morphological closing) was measured and
+left out: the camouflage misses are mostly not holes (2% of the missed pixels) and a closing of
+16 px covers only 69% of them, while 46% of the mp4 smear inside the 1-of-n hull lies within
+an 8 px closing of the view's mask (the concavities between limbs).
+
 Octree-accelerated as the exact hull: no voxel whose pixel is below the veto level in some
 camera can be occupied, so the exact octree carve of the masks ``p >= veto_level`` (or the
-binary mask) bounds the posterior's support, and the log-odds is evaluated on those voxels only.
+binary mask), within the 1-of-n hull of the binary masks, bounds the posterior's support, and
+the log-odds is evaluated on those voxels only.
 
 Surface at posterior 0.5 through the existing meshing: each camera's mask is *repaired* with the
 ambiguous pixels onto which occupied voxels that camera outvoted project (each voxel centre grown
@@ -29,6 +42,8 @@ had posterior > 0.5; docs/recon.md.)
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 from mvtrack.checks import check_array
@@ -148,6 +163,9 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
     support = [m | (p >= level) for m, p in zip(ms, ps, strict=True)]
     bound = CarvingConfig(min_views=carving.min_views, max_memory_gb=carving.max_memory_gb)
     loose = carve(cameras, support, grid, bound, lut=lut)
+    # one view's miss is repairable, not two: outside the binary masks of two or more views a
+    # voxel is carved (the 1-of-n hull of the masks bounds the posterior's support)
+    loose &= carve(cameras, ms, grid, replace(bound, max_outside=1), lut=lut)
     ijk = np.argwhere(loose)
     occupied = np.zeros(grid.shape, dtype=bool)
     if ijk.size == 0:
