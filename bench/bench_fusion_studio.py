@@ -24,6 +24,7 @@ import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -92,13 +93,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="?", default=str(ROOT.parent / "shared" / "realdata" / "uu-sitting-person"))
     ap.add_argument("--every", type=int, default=40, help="every K-th frame of the 426")
-    ap.add_argument("--work", default="/tmp/bench_fusion_studio", help="work directory (kept)")
+    ap.add_argument("--work", help="work directory (kept; default a new one under /tmp: with a fixed default two "
+                                   "concurrent runs overwrite each other's run directories)")
     args = ap.parse_args()
     sys.path.insert(0, str(ROOT))
     from bench.bench_realdata_studio import import_scene, subset_scene
     from bench.common import code_version
 
-    work = Path(args.work)
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="bench_fusion_studio_"))
     work.mkdir(parents=True, exist_ok=True)
     load = round(os.getloadavg()[0], 2)
     full = work / "scene"

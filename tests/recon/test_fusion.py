@@ -121,3 +121,79 @@ def test_carving_config_validates_the_method_and_priors():
         CarvingConfig(false_negative=0.0)
     with pytest.raises(ValueError, match="false_negative < 1 - false_positive"):
         CarvingConfig(false_negative=0.6, false_positive=0.5)
+
+
+def _ring_outside(mask, width_px):
+    """The pixels within ``width_px`` outside ``mask`` (exact Euclidean distance)."""
+    import cv2
+
+    d = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return ~mask & (d <= width_px)
+
+
+@pytest.mark.parametrize("width_px", [3.0, 6.0])
+def test_a_band_of_confident_false_foreground_around_every_outline_is_not_kept(setup, width_px):
+    """The codec's smear of a moving outline in mp4 videos: every view reads p = 0.98 in a band
+    of 3 or 6 px outside its binary mask (a voxel, 21 mm at 3 m, is 2.3 px here). No view vetoes
+    the shell of voxels that project into the bands, so the probabilities alone keep it (the
+    control: log-odds > 0 on over 90% of it, and it is over 5% of the hull's volume; without the
+    1-of-n bound the fused hull's silhouette took 15.0% / 31.8% of extra area, the whole band,
+    scratch at 3dd7a4e). The bound carves every voxel outside two or more binary masks; what is
+    left is the 1-of-n hull's own sliver beyond the exact hull at the polygonal hull's corners
+    (3.9% of the silhouette area here, whatever the band) plus the repair's footprint of a
+    voxel's image size around it (measured 1.7-1.9 points): the fused hull's silhouette exceeds
+    the exact hull's by at most the 1-of-n hull's excess + 3% of the area in every view, under
+    half the band's area."""
+    from mvtrack.recon.carve import carve
+    from mvtrack.recon.fusion import occupancy_log_odds
+    from mvtrack.recon.raster import silhouette
+
+    cams, masks, grid, _, _ = setup
+    bands = [_ring_outside(m, width_px) for m in masks]
+    probs = [np.where(m, 1.0, np.where(b, 0.98, 0.0)).astype(np.float32) for m, b in zip(masks, bands, strict=True)]
+    hull0 = carve(cams, masks, grid, CarvingConfig(resolution=48))
+    shell = carve(cams, [m | b for m, b in zip(masks, bands, strict=True)], grid, CarvingConfig(resolution=48)) & ~hull0
+    assert shell.sum() > 0.05 * hull0.sum()
+    fp = rig_false_positive(len(cams), false_negative=1e-4)
+    odds = occupancy_log_odds(cams, probs, grid, np.argwhere(shell), false_negative=1e-4, false_positive=fp)
+    assert np.mean(odds > 0) > 0.9
+    exact = _run(cams, masks, probs, grid, "exact")
+    k1 = _run(cams, masks, probs, grid, "exact", max_outside=1)
+    fused = _run(cams, masks, probs, grid, "probabilistic")
+    for cam, m, b in zip(cams, masks, bands, strict=True):
+        r_exact = silhouette(cam, exact.vertices, exact.faces)
+        excess_k1 = (silhouette(cam, k1.vertices, k1.faces) & ~r_exact).sum()
+        excess = (silhouette(cam, fused.vertices, fused.faces) & ~r_exact).sum()
+        assert excess <= excess_k1 + 0.03 * m.sum()
+        assert excess < 0.5 * b.sum()  # the band itself is 15% / 32% of the area
+
+
+def test_one_views_miss_is_repaired_and_the_same_miss_in_two_views_is_not(setup):
+    """The same ambiguous disk (p = 0.3) punched into cam00's mask, then also into cam01's (45°
+    apart, both see the sphere's side there). Of the true hull's voxels that project into both
+    disks, the occupancy posterior keeps at least 90% when one view misses them (the other
+    seven outvote it) and none when two do: outside two binary masks a voxel is carved. (The
+    meshed hull is the exact hull of the repaired masks, and each view's repair covers its disk
+    through the voxels in front of and behind these, which only that view misses: it keeps
+    most of them again, 97% here; docs/recon.md.)"""
+    from mvtrack.recon.carve import carve
+    from mvtrack.recon.fusion import _pixels, repaired_masks
+
+    cams, masks, grid, hole0, side = setup
+    (u, vv), = cams[1].project(side[None])
+    yy, xx = np.mgrid[0:240, 0:320]
+    hole1 = ((xx - u) ** 2 + (yy - vv) ** 2 <= 12**2) & masks[1]
+    truth = carve(cams, masks, grid, CarvingConfig(resolution=48))
+    ijk = np.argwhere(truth)
+    xyz = tuple(grid.origin[a] + grid.spacing * ijk[:, a] for a in range(3))
+    in_both = hole0.ravel()[_pixels(cams[0], xyz)] & hole1.ravel()[_pixels(cams[1], xyz)]
+    assert in_both.sum() > 20  # voxels: the region the test is about
+    kept = {}
+    for label, holes in (("one", {0: hole0}), ("two", {0: hole0, 1: hole1})):
+        broken = [m & ~holes[c] if c in holes else m.copy() for c, m in enumerate(masks)]
+        probs = [np.where(holes[c], 0.3, b).astype(np.float32) if c in holes else b.astype(np.float32)
+                 for c, b in enumerate(broken)]
+        occupied = repaired_masks(cams, broken, probs, grid, CarvingConfig(resolution=48, method="probabilistic"))[1]
+        kept[label] = occupied[tuple(ijk[in_both].T)].mean()
+    assert kept["one"] >= 0.9
+    assert kept["two"] == 0.0
