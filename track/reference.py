@@ -258,3 +258,87 @@ def choose_reference_frame(meshes: Iterable[tuple[np.ndarray, np.ndarray]], *,
     best = ok & (handles == handles[ok].min())
     index = int(np.flatnonzero(best)[np.argmin(volumes[best])])
     return index, stats
+
+
+def outside_distances(tracked: np.ndarray, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Signed distance of tracked vertices to one frame's observed surface, positive outside.
+
+    Parameters
+    ----------
+    tracked : (V, 3) float64
+        The reference's vertices as tracked into the frame (metres).
+    points, normals : (M, 3) float64
+        The frame's surface samples (the visual hull's points) and their outward unit normals.
+
+    Returns
+    -------
+    (V,) float64
+        ``(x - p) . n_p`` for the nearest sample p: a vertex outside the frame's hull (in space
+        the cameras saw empty) is positive by about its distance to the hull.
+    """
+    tracked = check_array(tracked, "tracked", shape=(None, 3))
+    points = check_array(points, "points", shape=(None, 3))
+    normals = check_array(normals, "normals", shape=(len(points), 3))
+    _, j = cKDTree(points).query(tracked)
+    return np.einsum("ij,ij->i", tracked - points[j], normals[j])
+
+
+def carve_reference(vertices: np.ndarray, faces: np.ndarray, outside: np.ndarray, *,
+                    quantile: float = 75.0, smoothness: float = 1.0, max_carve: float = 4.0
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The reference moved inward to where the other frames' hulls put its tracked vertices.
+
+    Shape from silhouette across time (Cheung, Baker, Kanade 2003), with the tracker as the
+    alignment: a visual hull contains the subject, so a tracked vertex outside frame t's hull
+    lies in space frame t's cameras saw empty. Where frame 0's hull carries phantom volume
+    (concavities no camera sees into, webbing between limbs) the vertex leaves the hulls of
+    the frames in which the limbs have moved apart, by about the phantom's depth. Per vertex
+    the ``quantile`` of its distances outside over the frames (a tracking error also puts a
+    vertex outside, in fewer frames), clipped to [0, ``max_carve`` meanEdge], smoothed over the
+    mesh, is the inward move along the reference's normal.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+        The reference (metres).
+    faces : (F, 3) int64
+    outside : (T, V) float64
+        Per frame, the signed distance of each tracked vertex to the frame's hull, positive
+        outside (``outside_distances``); NaN rows or entries (frames not tracked) are ignored.
+    quantile : float
+        Percentile (0-100) of each vertex's distances over the frames.
+    smoothness : float
+        Weight of the graph Laplacian in ``(I + smoothness L) d = a`` (0: no smoothing).
+    max_carve : float
+        Largest inward move, in multiples of the reference's mean edge.
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+        The carved reference, same topology.
+    depth : (V,) float64
+        The inward move of each vertex (metres, >= 0).
+    """
+    from mvtrack.geometry import vertex_adjacency, vertex_normals
+    from mvtrack.track.mesh import mean_edge_length
+    from scipy.sparse.linalg import spsolve
+
+    vertices = check_array(vertices, "vertices", shape=(None, 3))
+    faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+    outside = np.asarray(outside, dtype=np.float64)
+    if outside.ndim != 2 or outside.shape[1] != len(vertices):
+        raise ValueError(f"outside: expected (T, {len(vertices)}), got {outside.shape}")
+    if not 0.0 <= quantile <= 100.0:
+        raise ValueError(f"quantile: expected a percentile in [0, 100], got {quantile!r}")
+    if smoothness < 0 or max_carve < 0:
+        raise ValueError("smoothness, max_carve: expected values >= 0")
+    seen = np.isfinite(outside).any(axis=0)
+    a = np.zeros(len(vertices))
+    if seen.any():
+        a[seen] = np.nanpercentile(outside[:, seen], quantile, axis=0)
+    a = np.clip(a, 0.0, max_carve * mean_edge_length(vertices, faces))
+    if smoothness > 0 and a.any():
+        adj = vertex_adjacency(faces, len(vertices))
+        lap = sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj
+        a = np.maximum(spsolve((sp.identity(len(vertices)) + smoothness * lap).tocsc(), a), 0.0)
+    return vertices - a[:, None] * vertex_normals(vertices, faces), a

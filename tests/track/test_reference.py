@@ -13,6 +13,7 @@ from mvtrack.track.reference import (
     decimate,
     fit_template,
     hull_stats,
+    outside_distances,
     reference_from_mesh,
 )
 from scipy.spatial.transform import Rotation
@@ -85,3 +86,96 @@ def test_reference_frame_has_fewest_handles_then_least_volume():
     assert choose_reference_frame(frames, min_volume_ratio=0.0)[0] == 3
     with pytest.raises(ValueError, match="no meshes"):
         choose_reference_frame([])
+
+
+# -- carving the reference by a first pass (track.reference.carve_reference, track.carving) -----
+
+def bumped_sphere(subdivisions, radius=0.5, height=0.05, half_angle=35.0, axis=2):
+    """An icosphere and the same mesh with a smooth phantom bump (``height`` m at its top,
+    cos^2 profile to 0 at ``half_angle`` degrees from ``axis``): frame 0's hull with phantom
+    volume that the other frames' hulls (the plain sphere) carve away."""
+    v, f = sphere(subdivisions, radius)
+    u = v / np.linalg.norm(v, axis=1, keepdims=True)
+    ang = np.arccos(np.clip(u[:, axis], -1.0, 1.0))
+    a = np.radians(half_angle)
+    bump = np.where(ang < a, height * np.cos(0.5 * np.pi * ang / a) ** 2, 0.0)
+    return v, v + bump[:, None] * u, f, bump
+
+
+def _rows(reference, frame0_surface, sphere_surface, frames=8):
+    """Outside distances of a reference carried rigidly (a perfect tracker that keeps its shape)
+    through frame 0 (the bumped hull) and frames 1.. (the true sphere, rotated and moved)."""
+    rows = [outside_distances(reference, *frame0_surface)]
+    for t in range(1, frames):
+        r = Rotation.from_rotvec([0.0, 0.0, 0.4 * t]).as_matrix()
+        shift = np.array([0.1 * t, 0.0, 0.0])
+        pts, nrm = sphere_surface
+        rows.append(outside_distances(reference @ r.T + shift, pts @ r.T + shift, nrm @ r.T))
+    return np.stack(rows)
+
+
+def test_carving_flattens_a_phantom_bump_and_leaves_a_correct_reference():
+    from mvtrack.geometry import vertex_normals
+    from mvtrack.track.reference import carve_reference
+
+    v, vb, f, bump = bumped_sphere(4)  # 2562 vertices, edges 3.8 cm, bump 5 cm high
+    hull0 = sample_points(vb, f, 40000, noise=0.0, seed=1)
+    rng = np.random.default_rng(2)
+    p = rng.normal(size=(40000, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    true_surface = (0.5 * p, p)  # exact sphere samples, 4.4 mm apart
+    carved, depth = carve_reference(vb, f, _rows(vb, hull0, true_surface))
+    err = np.abs(np.linalg.norm(carved, axis=1) - 0.5)
+    # the bump (5 cm) is gone to within a few mm: on average 3 mm, at worst 1 cm at its top,
+    # where the Laplacian smoothing of the depth (one ring) rounds the peak off
+    assert err[bump > 0].mean() < 0.004 and err[bump > 0].max() < 0.010
+    assert err[bump == 0].max() < 0.003  # the smoothing's leak beyond the bump's edge: < 3 mm
+    assert depth.max() <= 4.0 * 0.0378 + 1e-9  # capped at 4 meanEdge
+    # control: the correct sphere as reference is inside every frame's hull and stays put
+    # (to 1 mm: the samples' spacing puts it at most ~0.02 mm outside a sample's tangent plane)
+    kept, kept_depth = carve_reference(v, f, _rows(v, hull0, true_surface))
+    assert np.abs(kept - v).max() < 1e-3 and kept_depth.max() < 1e-3
+    # and inward is along the reference's normals
+    moved = vb - carved
+    n = vertex_normals(vb, f)
+    assert np.allclose(moved, depth[:, None] * n)
+
+
+def test_carving_ignores_untracked_frames_and_validates():
+    from mvtrack.track.reference import carve_reference
+
+    v, vb, f, bump = bumped_sphere(3)
+    rows = np.full((5, len(v)), np.nan)
+    rows[2] = 0.02 * (bump > 0)  # one frame with data: its distances are the quantile
+    carved, depth = carve_reference(vb, f, rows, smoothness=0.0)
+    assert np.allclose(depth, 0.02 * (bump > 0))
+    assert np.array_equal(carve_reference(vb, f, np.full((3, len(v)), np.nan))[0], vb)
+    with pytest.raises(ValueError, match="outside"):
+        carve_reference(vb, f, rows[:, :10])
+    with pytest.raises(ValueError, match="quantile"):
+        carve_reference(vb, f, rows, quantile=120)
+
+
+def test_first_pass_carves_a_phantom_bump_through_the_tracker():
+    from mvtrack.track.carving import ReferenceCarver
+
+    v, vb, f, bump = bumped_sphere(3, axis=0)  # 642 vertices, edges 7.5 cm
+    frames = list(range(6))
+    obs = {0: sample_points(vb, f, 6000, noise=0.0, seed=0)}
+    obs.update({t: sample_points(v, f, 6000, noise=0.0, seed=t) for t in frames[1:]})
+    for start, name in ((vb, "bumped"), (v, "correct")):
+        carver = ReferenceCarver(Reference(start, f), frames)
+        rows = np.stack([carver.step(*obs[t], frame=t) for t in carver.order])
+        ref, rec = carver.carved(rows)
+        assert rows.shape == (6, len(v)) and np.array_equal(ref.faces, f)
+        moved = np.linalg.norm(ref.vertices - start, axis=1)
+        if name == "correct":  # a reference inside every hull is left alone (1 mm)
+            assert moved.max() < 1e-3 and rec["moved_over_1cm"] == 0
+        else:
+            # the EM itself draws the bump's top 2 cm toward the sphere's data (rigidity keeps
+            # the rest): the remaining ~3 cm outside frames 1-5 are carved, at least 1 cm at the
+            # top (one-ring smoothing of 7.5 cm edges rounds the peak), nothing off the bump
+            top = int(np.argmax(bump))
+            assert moved[top] > 0.01 and rec["frames"] == 6
+            assert moved[bump == 0].max() < 1e-3 + 0.3 * moved.max()
+            assert np.all(np.linalg.norm(ref.vertices, axis=1)[bump > 0] > 0.5 - 0.01)  # never through the sphere
