@@ -52,7 +52,8 @@ def _track(hulls, frames, grid, rounded: bool, fps: float):
         return None if h is None else (as_stored(h.vertices), h.faces)
 
     ref, info = build_reference(SequenceConfig(), frames, hull=mesh,
-                                points=lambda t: (hulls[t].points, hulls[t].point_normals))
+                                points=lambda t: (hulls[t].points, hulls[t].point_normals),
+                                bounds=(grid.volume_min, grid.volume_max))
     ref = Reference(as_stored(ref.vertices), ref.faces)
     tracker = SequenceTracker(ref, frames, start=info["frame"], bounds=(grid.volume_min, grid.volume_max))
     out = {}

@@ -14,8 +14,11 @@ so the passes are compared before anything is added on top):
 - ``average``: the mean of the two passes' vertices (a control: no fit used);
 - ``forward_carved_reference``: the reference carved by the forward pass (shape from silhouette
   across time, ``track.reference.carve_reference``: each vertex moved inward by the 75th
-  percentile over the frames of how far outside each frame's hull its tracked position lies),
+  percentile over the frames of how far outside each frame's hull its tracked position lies,
+  relative to its patch's median there: what ``track.carving.ReferenceCarver`` does),
   then a second forward pass from it; its CPU seconds are the second pass's plus the carving;
+- ``forward_carved_reference_absolute``: the same with each frame's distances as they are, not
+  relative to their patch's median (ablation);
 - ``forward_projected_reference``: the forward pass from frame 0's hull reference with every
   vertex moved to its closest point on the truth's frame-0 surface (a control: what a perfect
   carving of this reference, same vertices and faces, would reach);
@@ -80,7 +83,9 @@ def main() -> int:
         frames, truth = frames[:args.first], truth[:args.first]
     cfg = load_config(preset="default")
     detail = dataclasses.replace(cfg.detail, enabled=False)
-    ref, meta = build_reference(cfg.sequence, frames, hull=lambda t: hulls[t], points=lambda t: obs[t])
+    # the uncarved hull reference (the carving is measured below, from this forward pass)
+    ref, meta = build_reference(dataclasses.replace(cfg.sequence, reference_carving=False), frames,
+                                hull=lambda t: hulls[t], points=lambda t: obs[t])
 
     def one_pass(start, state=None, reference=ref):
         st = SequenceTracker(reference, frames, start=start, track=cfg.track, sequence=cfg.sequence,
@@ -110,10 +115,14 @@ def main() -> int:
     nan = np.full(len(ref.vertices), np.nan)
     outside = np.stack([outside_distances(fst.tracker.vertices_of(fwd[t]), *obs[t]) if fst.ok[t] else nan
                         for t in frames])
-    carved_v, depth = carve_reference(ref.vertices, ref.faces, outside, quantile=CARVE_QUANTILE)
+    carved_v, depth = carve_reference(ref.vertices, ref.faces, outside, groups=fst.tracker.patches.labels,
+                                      quantile=CARVE_QUANTILE)
     carve_s = time.process_time() - c0
     carved = Reference(carved_v, ref.faces)
     cst, car, cpu_c = one_pass(meta["frame"], reference=carved)
+    # ablation: the distances as they are, not relative to their patch's
+    absolute = Reference(carve_reference(ref.vertices, ref.faces, outside, quantile=CARVE_QUANTILE)[0], ref.faces)
+    ast, ab, _ = one_pass(meta["frame"], reference=absolute)
     projected = Reference(closest_on_surface(truth[0], truth_faces, ref.vertices)[2], ref.faces)
     pst, pro, _ = one_pass(meta["frame"], reference=projected)
     last = fwd[frames[-1]]
@@ -174,6 +183,7 @@ def main() -> int:
     for name, vs in rows.items():
         result["rows"].append(row_of(name, np.stack(vs), ref.vertices))
     for name, st_, motions, rest in (("forward_carved_reference", cst, car, carved.vertices),
+                                     ("forward_carved_reference_absolute", ast, ab, absolute.vertices),
                                      ("forward_projected_reference", pst, pro, projected.vertices),
                                      ("forward_truth_reference", tst, tru, true_ref.vertices)):
         result["rows"].append(row_of(name, np.stack([st_.tracker.vertices_of(motions[t]) for t in frames]), rest))

@@ -129,7 +129,8 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0):
 
     cfg = load_config(preset="default")
     t0 = time.perf_counter()
-    ref, meta = build_reference(cfg.sequence, frames, hull=lambda t: hulls[t], points=lambda t: obs[t])
+    ref, meta = build_reference(cfg.sequence, frames, hull=lambda t: hulls[t], points=lambda t: obs[t],
+                                track=cfg.track, bounds=bounds)  # carved by a first pass, as the stage does
     st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=cfg.sequence,
                          refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=ablate)
     ref_s = time.perf_counter() - t0
@@ -192,6 +193,10 @@ def metrics(ref, meta, out, recs, secs, truth, frames) -> dict:
         "track_s_per_frame": round(float(secs.mean()) + meta.get("smoothing_s", 0.0) / len(frames), 3),
         "track_s_per_frame_p95": round(float(np.percentile(secs, 95)), 3),
         **({"reference_build_s": round(meta["reference_s"], 2)} if "reference_s" in meta else {}),
+        # the reference's carving: a first EM pass over every frame (CPU, inside reference_build_s)
+        **({"reference_carving": meta["carving"],
+            "reference_carving_cpu_s_per_frame": round(meta["carving"]["cpu_s"] / len(frames), 3)}
+           if "carving" in meta else {}),
         **({"temporal_smoothing_s": round(meta["smoothing_s"], 2)} if "smoothing_s" in meta else {}),
         "per_frame_error_pct_height": [pct(x) for x in per_frame],
     }

@@ -4,8 +4,10 @@ Every decision is ``track.SequenceTracker``'s; this module loads each frame's ob
 (and, when asked, its hull mesh and silhouettes), calls ``step`` in the tracker's order and
 writes, atomically:
 
-- ``track/reference.ply`` / ``reference.obj``: the reference mesh (rest pose), written first so
-  that a resumed run tracks the very same mesh;
+- ``track/reference.ply`` / ``reference.obj``: the reference mesh (rest pose; by default frame
+  0's hull carved by a first EM pass, ``SequenceConfig.reference_carving``, the carving's record
+  in ``reference.json``), written before any frame so that a resumed run tracks the very same
+  mesh (a run killed during the first pass redoes it);
 - ``track/state/NNNNNN.npz``: the frame's patch motions and statistics, and the tracker's
   ``SequenceState`` after it (``state_*`` arrays: what a resumed run starts the next frame from);
 - ``track/NNNNNN.ply``: the tracked mesh (same faces every frame), written last per frame:
@@ -61,8 +63,10 @@ def _load_hull(layout: RunLayout, t: int):
     return read_mesh(path) if path.is_file() else None
 
 
-def _load_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int]) -> tuple[Reference, dict]:
-    """Load the saved reference, or build it (``track.build_reference``) and save it."""
+def _load_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int], *, track: TrackConfig,
+                    bounds=None, progress: Callable | None = None) -> tuple[Reference, dict]:
+    """Load the saved reference, or build it (``track.build_reference``, carved by a first pass
+    when ``seq.reference_carving``) and save it: a resumed run reuses the carved reference."""
     saved, meta_path = layout.reference_mesh, layout.reference_json
     if saved.is_file() and meta_path.is_file():
         return Reference(*read_mesh(saved)), read_json(meta_path)
@@ -71,7 +75,8 @@ def _load_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int]) -
         template = read_mesh(Path(seq.reference))
     try:
         ref, meta = build_reference(seq, frames, hull=lambda t: _load_hull(layout, t),
-                                    points=lambda t: read_points(layout.recon_points(t)), template=template)
+                                    points=lambda t: _load_observations(layout, t), template=template,
+                                    track=track, bounds=bounds, progress=progress)
     except InputError as exc:
         raise InputError(f"{layout.root}/recon: {exc}") from None
     except ValueError as exc:
@@ -177,7 +182,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     if frames != expected:
         missing = sorted(set(expected) - set(frames))
         raise InputError(f"{layout.root}/recon: frames {missing[:5]} missing; rerun `mvtrack recon`")
-    ref, ref_meta = _load_reference(layout, seq, frames)
+    ref, ref_meta = _load_reference(layout, seq, frames, track=track, bounds=bounds, progress=progress)
     seqt = SequenceTracker(ref, frames, start=ref_meta["frame"], track=track, sequence=seq, refine=refine,
                            detail=detail, bounds=bounds)
     sil = _SilhouetteFiles(layout) if seqt.needs_silhouettes else None

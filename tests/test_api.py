@@ -103,10 +103,11 @@ def test_check_sequence_tracker_equals_mvtrack_run(made):
         h = hulls[t]
         return None if h is None else (h.vertices.astype(np.float32).astype(np.float64), h.faces)
 
-    ref, info = build_reference(SequenceConfig(), frames, hull=stored,
-                                points=lambda t: (hulls[t].points, hulls[t].point_normals))
-    ref = Reference(ref.vertices.astype(np.float32).astype(np.float64), ref.faces)  # run/track/reference.ply
     grid = ns["grid"]
+    ref, info = build_reference(SequenceConfig(), frames, hull=stored,  # carved by a first pass, as the stage
+                                points=lambda t: (hulls[t].points, hulls[t].point_normals),
+                                bounds=(grid.volume_min, grid.volume_max))
+    ref = Reference(ref.vertices.astype(np.float32).astype(np.float64), ref.faces)  # run/track/reference.ply
     tracker = SequenceTracker(ref, frames, start=info["frame"], bounds=(grid.volume_min, grid.volume_max))
     statuses, own = {}, {}
     for t in tracker.order:

@@ -5,8 +5,9 @@ between limbs close to the body. Once the limbs have moved, other frames' hulls 
 volume away. A first pass tracks the hull reference through the sequence (the EM alone: no
 surface detail, no refinement, no smoothing); every tracked vertex that lies outside a
 frame's hull is in space that frame's cameras saw empty. ``track.reference.carve_reference``
-turns those distances into an inward move of the reference (per vertex the 75th percentile
-over the frames, smoothed over the mesh), and the sequence is tracked again from the carved
+turns those distances, relative to their patch's (a lagging limb leaves the hull as a whole),
+into an inward move of the reference (per vertex the 75th percentile over the frames, smoothed
+over the mesh), and the sequence is tracked again from the carved
 reference (Cheung, Baker, Kanade 2003 align the hulls of a rigid or articulated body over
 time; here the tracker is the alignment). Measured in docs/tracking.md ("Carving the
 reference by a first pass").
@@ -29,9 +30,8 @@ from mvtrack.track.refine import RefineConfig
 
 __all__ = ["CARVE_QUANTILE", "ReferenceCarver"]
 
-CARVE_QUANTILE = 75.0  # percentile of a vertex's outside distances over the frames: 60-80 gave
-# the same on the dancer (1.016-1.021% of height), 90 carved tracking errors on the crane
-# (2.47% against 1.92 at 75); docs/tracking.md
+CARVE_QUANTILE = 75.0  # percentile of a vertex's (patch-relative) outside distances over the
+# frames; docs/tracking.md, "Carving the reference by a first pass"
 
 
 class ReferenceCarver:
@@ -110,7 +110,8 @@ class ReferenceCarver:
             ``quantile``, ``frames`` (rows with data), mean / max depth (m) and the share of
             vertices moved more than 1 cm.
         """
-        v, depth = carve_reference(self.reference.vertices, self.reference.faces, outside, quantile=quantile)
+        v, depth = carve_reference(self.reference.vertices, self.reference.faces, outside,
+                                   groups=self.tracker.tracker.patches.labels, quantile=quantile)
         rows = int(np.isfinite(np.asarray(outside, dtype=np.float64)).any(axis=1).sum())
         return Reference(v, self.reference.faces), {
             "quantile": quantile, "frames": rows, "depth_mean_m": round(float(depth.mean()), 5),

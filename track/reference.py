@@ -4,6 +4,7 @@ alignment, then one tracking pass)."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -284,18 +285,21 @@ def outside_distances(tracked: np.ndarray, points: np.ndarray, normals: np.ndarr
 
 
 def carve_reference(vertices: np.ndarray, faces: np.ndarray, outside: np.ndarray, *,
-                    quantile: float = 75.0, smoothness: float = 1.0, max_carve: float = 4.0
-                    ) -> tuple[np.ndarray, np.ndarray]:
+                    groups: np.ndarray | None = None, quantile: float = 75.0, smoothness: float = 1.0,
+                    max_carve: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
     """The reference moved inward to where the other frames' hulls put its tracked vertices.
 
     Shape from silhouette across time (Cheung, Baker, Kanade 2003), with the tracker as the
     alignment: a visual hull contains the subject, so a tracked vertex outside frame t's hull
     lies in space frame t's cameras saw empty. Where frame 0's hull carries phantom volume
     (concavities no camera sees into, webbing between limbs) the vertex leaves the hulls of
-    the frames in which the limbs have moved apart, by about the phantom's depth. Per vertex
-    the ``quantile`` of its distances outside over the frames (a tracking error also puts a
-    vertex outside, in fewer frames), clipped to [0, ``max_carve`` meanEdge], smoothed over the
-    mesh, is the inward move along the reference's normal.
+    the frames in which the limbs have moved apart, by about the phantom's depth. A tracking
+    error also puts vertices outside: a limb that lags leaves the hull as a whole, so with
+    ``groups`` (the tracker's patches) each frame's distances are taken relative to their
+    group's median when that is outside (a phantom part of a patch stands out of the rest; a
+    lagging patch does not). Per vertex the ``quantile`` of those distances over the frames,
+    clipped to [0, ``max_carve`` meanEdge], smoothed over the mesh, is the inward move along
+    the reference's normal.
 
     Parameters
     ----------
@@ -305,6 +309,9 @@ def carve_reference(vertices: np.ndarray, faces: np.ndarray, outside: np.ndarray
     outside : (T, V) float64
         Per frame, the signed distance of each tracked vertex to the frame's hull, positive
         outside (``outside_distances``); NaN rows or entries (frames not tracked) are ignored.
+    groups : (V,) int, optional
+        A label per vertex (the tracker's patch labels): distances relative to the group's
+        median per frame, where that median is positive.
     quantile : float
         Percentile (0-100) of each vertex's distances over the frames.
     smoothness : float
@@ -332,6 +339,19 @@ def carve_reference(vertices: np.ndarray, faces: np.ndarray, outside: np.ndarray
         raise ValueError(f"quantile: expected a percentile in [0, 100], got {quantile!r}")
     if smoothness < 0 or max_carve < 0:
         raise ValueError("smoothness, max_carve: expected values >= 0")
+    if groups is not None:
+        groups = np.asarray(groups)
+        if groups.shape != (len(vertices),):
+            raise ValueError(f"groups: expected ({len(vertices)},) labels, got {groups.shape}")
+        outside = outside.copy()
+        rows = np.isfinite(outside).any(axis=1)
+        for g in np.unique(groups):
+            cols = np.flatnonzero(groups == g)
+            block = outside[np.ix_(rows, cols)]
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a group all NaN in a frame
+                med = np.nanmedian(block, axis=1)
+            outside[np.ix_(rows, cols)] = block - np.maximum(np.nan_to_num(med), 0.0)[:, None]
     seen = np.isfinite(outside).any(axis=0)
     a = np.zeros(len(vertices))
     if seen.any():

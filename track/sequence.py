@@ -58,6 +58,11 @@ class SequenceConfig:
         (fitted to the first frame first).
     reference_vertices : int
         Target vertex count of the decimated reference.
+    reference_carving : bool
+        Carve a hull reference by a first tracking pass before tracking (``build_reference``,
+        ``track.carving``): where the reference's tracked vertices lie outside other frames'
+        hulls, its phantom volume is moved inward. Costs one more EM pass over the sequence
+        (no surface detail); off for a template reference, which has no phantom volume.
     max_outlier_fraction : float
         A fit whose mean outlier posterior exceeds this is a failed fit whatever the recent
         frames did (the relative test of a hard frame is in ``SequenceTracker``).
@@ -72,6 +77,7 @@ class SequenceConfig:
 
     reference: str = "frame0"
     reference_vertices: int = 5000
+    reference_carving: bool = True
     max_outlier_fraction: float = 0.6
     temporal_smoothing: float = 0.1
 
@@ -81,6 +87,8 @@ class SequenceConfig:
         if isinstance(self.reference_vertices, bool) or not isinstance(self.reference_vertices, int) \
                 or self.reference_vertices < 100:
             raise ValueError(f"reference_vertices: expected an integer >= 100, got {self.reference_vertices!r}")
+        if not isinstance(self.reference_carving, bool):
+            raise ValueError(f"reference_carving: expected true or false, got {self.reference_carving!r}")
         check_positive(self.max_outlier_fraction, "max_outlier_fraction")
         check_positive(self.temporal_smoothing, "temporal_smoothing", allow_zero=True)
 
@@ -108,8 +116,14 @@ Mesh = tuple[np.ndarray, np.ndarray]
 def build_reference(config: SequenceConfig, frames: Sequence[int], *,
                     hull: Callable[[int], Mesh | None],
                     points: Callable[[int], tuple[np.ndarray, np.ndarray]],
-                    template: Mesh | None = None) -> tuple[Reference, dict]:
+                    template: Mesh | None = None, track: TrackConfig | None = None,
+                    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+                    progress: Callable | None = None) -> tuple[Reference, dict]:
     """The reference mesh of a sequence and where tracking starts.
+
+    A hull reference is carved by a first pass when ``config.reference_carving``
+    (``track.carving.ReferenceCarver``: the EM alone over every frame, ``points(t)`` loaded once
+    more per frame).
 
     Parameters
     ----------
@@ -122,12 +136,19 @@ def build_reference(config: SequenceConfig, frames: Sequence[int], *,
         ``points(t)`` -> frame t's observations ``((M, 3), (M, 3))`` (for a template's fit).
     template : ((V, 3) float64, (F, 3) int64), optional
         The template mesh when ``config.reference`` is a path (the caller reads it).
+    track : TrackConfig, optional
+        The EM of the carving's first pass (the sequence's).
+    bounds : ((3,), (3,)) float64, optional
+        The scene's box, for the first pass (``Tracker``).
+    progress : callable, optional
+        ``progress(iterable, total=, desc=)`` for the first pass's frames.
 
     Returns
     -------
     reference : Reference
     record : dict
-        ``frame`` (where tracking starts) and how the reference was chosen.
+        ``frame`` (where tracking starts), how the reference was chosen and, when carved,
+        ``carving`` (``ReferenceCarver.carved``'s record and the first pass's CPU seconds).
 
     Raises
     ------
@@ -165,7 +186,26 @@ def build_reference(config: SequenceConfig, frames: Sequence[int], *,
             raise InputError("every frame's visual hull is empty; nothing to track")
         meta = {"frame": k}
     v, f = get(k)
-    return reference_from_mesh(v, f, target_vertices=config.reference_vertices), meta
+    ref = reference_from_mesh(v, f, target_vertices=config.reference_vertices)
+    if config.reference_carving and len(frames) > 1:
+        ref, meta["carving"] = _carved(ref, frames, k, points, config, track, bounds, progress)
+    return ref, meta
+
+
+def _carved(ref: Reference, frames: list[int], start: int, points, config: SequenceConfig,
+            track: TrackConfig | None, bounds, progress) -> tuple[Reference, dict]:
+    """``build_reference``'s carving: the first pass, then ``ReferenceCarver.carved``."""
+    from mvtrack.track.carving import ReferenceCarver
+
+    c0 = time.process_time()
+    carver = ReferenceCarver(ref, frames, start=start, track=track, sequence=config, bounds=bounds)
+    rows = {}
+    for t in progress(carver.order, total=len(carver.order), desc="carve") if progress else carver.order:
+        pts, nrm = points(t)
+        rows[t] = carver.step(pts, nrm, frame=t)
+    carved, rec = carver.carved(np.stack([rows[t] for t in frames]))
+    rec["cpu_s"] = round(time.process_time() - c0, 2)
+    return carved, rec
 
 
 @dataclasses.dataclass(frozen=True)

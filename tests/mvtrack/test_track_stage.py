@@ -237,3 +237,42 @@ def test_sequence_tracker_on_arrays_reproduces_the_stage(tmp_path):
     for t in range(5):
         v, _ = read_mesh(lay.track_mesh(t))
         assert np.abs(final[t] - v).max() < 1e-6
+
+
+def test_the_carved_reference_is_saved_and_reused_on_resume(tmp_path, monkeypatch):
+    """Frame 0's hull carries a 4 cm phantom bump that frames 1-4 (the plain sphere, moving)
+    do not: the stage's reference is carved by the first pass (reference.json says so), and a
+    resumed run tracks that saved reference without a second first pass."""
+    import mvtrack.track.carving as carving
+    from mvtrack.recon.fileio import read_json
+
+    verts, faces = _sphere_sequence(n_frames=5)
+    centre = np.array([0.0, 0.0, 1.0])
+    u = (verts[0] - centre) / 0.3
+    ang = np.arccos(np.clip(u[:, 0], -1.0, 1.0))
+    bump = np.where(ang < np.radians(35), 0.04 * np.cos(0.5 * np.pi * ang / np.radians(35)) ** 2, 0.0)
+    verts[0] = verts[0] + bump[:, None] * u
+    lay = _write_recon(tmp_path, verts, faces)
+    out = run_track_stage(tmp_path, TRACK, SEQ)
+    meta = read_json(lay.reference_json)
+    assert meta["carving"]["frames"] == 5 and out["reference"]["carving"] == meta["carving"]
+    ref, _ = read_mesh(lay.reference_mesh)
+    top = int(np.argmax(bump))
+
+    assert np.linalg.norm(ref[top] - centre) < 0.34 - 0.005  # the bump's top carved by > 5 mm
+    assert np.abs(np.linalg.norm(ref[bump == 0] - centre, axis=1) - 0.3).max() < 0.01  # the rest kept (1 cm)
+
+    def no_first_pass(*a, **k):
+        raise AssertionError("the saved reference should be reused")
+
+    monkeypatch.setattr(carving.ReferenceCarver, "__init__", no_first_pass)
+    for t in (3, 4):
+        lay.track_mesh(t).unlink()
+    again = run_track_stage(tmp_path, TRACK, SEQ)
+    assert again["frames"]["000004"]["status"] == "ok"
+    assert np.array_equal(read_mesh(lay.reference_mesh)[0], ref)
+    # a template or reference_carving = false: no first pass at all
+    import dataclasses
+    other = _write_recon(tmp_path / "off", verts, faces)
+    run_track_stage(other.root, TRACK, dataclasses.replace(SEQ, reference_carving=False))
+    assert "carving" not in read_json(other.reference_json)

@@ -157,8 +157,8 @@ def test_every_sequence_option_is_listed():
     assert sorted(SEQUENCE_CHANGES) == sorted(_all_fields(SequenceConfig))
 
 
-SEQUENCE_CHANGES = {"reference": "auto", "reference_vertices": 300, "max_outlier_fraction": 1e-4,
-                    "temporal_smoothing": 0.0}
+SEQUENCE_CHANGES = {"reference": "auto", "reference_vertices": 300, "reference_carving": False,
+                    "max_outlier_fraction": 1e-4, "temporal_smoothing": 0.0}
 
 
 def _hull_sequence(n=5):

@@ -179,3 +179,24 @@ def test_first_pass_carves_a_phantom_bump_through_the_tracker():
             assert moved[top] > 0.01 and rec["frames"] == 6
             assert moved[bump == 0].max() < 1e-3 + 0.3 * moved.max()
             assert np.all(np.linalg.norm(ref.vertices, axis=1)[bump > 0] > 0.5 - 0.01)  # never through the sphere
+
+
+def test_carving_relative_to_patches_spares_a_lagging_patch():
+    """A patch whose vertices are all outside by 3 cm in most frames (a limb the tracker lags
+    behind) is tracking error, not phantom volume: relative to the patch's median it is not
+    carved, while a bump inside a patch whose other vertices fit is carved as without groups."""
+    from mvtrack.track.reference import carve_reference
+
+    v, vb, f, bump = bumped_sphere(4, axis=2)  # bump around +z
+    groups = (v[:, 0] > 0).astype(int) + 2 * (v[:, 1] > 0) + 4 * (v[:, 2] > 0)  # octants
+    lag = groups == 1  # the octant x > 0, y < 0, z < 0: away from the bump
+    rows = np.zeros((8, len(v)))
+    rows[1:, :] = bump  # frames 1-7: the bump's vertices are outside by its height
+    rows[2:, lag] += 0.03  # frames 2-7: the whole lagging octant 3 cm outside
+    with_groups = carve_reference(vb, f, rows, groups=groups, smoothness=0.0)[1]
+    without = carve_reference(vb, f, rows, smoothness=0.0)[1]
+    assert np.allclose(without[lag], 0.03) and np.all(with_groups[lag] < 1e-9)
+    top = bump > 0.03  # the bump's upper part: less than half of any octant, so the median fits
+    assert np.allclose(with_groups[top], bump[top]) and np.allclose(without[top], bump[top])
+    with pytest.raises(ValueError, match="groups"):
+        carve_reference(vb, f, rows, groups=groups[:5])
