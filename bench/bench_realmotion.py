@@ -7,7 +7,8 @@ A fixed-topology sequence (``../shared/realdata``: crane, pdance, horse-gallop; 
 our segmentation of the videos), then tracked with the default configs exactly as the track
 stage does (``tests/mvtrack/test_track_stage.py`` checks that the arrays reproduce the stage),
 once per variant: ``default`` and one ablation row per part of the real-motion policy switched
-off (``--variants``). Scenes and recon runs live in ``--work`` and are reused.
+off (``--variants``; ``no_reference_carving``: frame 0's hull as the reference, not carved by
+the first pass that ``build_reference`` runs by default). Scenes and recon runs live in ``--work`` and are reused.
 
 Per variant: vertex error (each tracked vertex stands for its nearest truth vertex at the
 reference frame, as ``mvtrack eval`` does) mean / p95 over all vertices and frames / worst
@@ -34,6 +35,7 @@ Usage: ``python bench/bench_realmotion.py [SOURCE] [--frames 60] [--degrade shad
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import resource
@@ -53,7 +55,9 @@ sys.path.insert(0, str(ROOT))
 VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine": ("coarse_to_fine",),
             "no_recovery": ("recovery",), "no_smooth_detail": ("smooth_detail",),
             "no_temporal_smoothing": ("temporal_smoothing",),
-            "em_only": ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")}
+            "em_only": ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing"),
+            # the reference as frame 0's hull, not carved by a first pass ([sequence] reference_carving)
+            "no_reference_carving": ("reference_carving",)}
 
 
 def cli(*args: str) -> None:
@@ -122,16 +126,26 @@ def load_run(scene: Path, run: Path):
     return frames, obs, hulls, truth, truth_faces, bounds
 
 
-def track(frames, obs, hulls, bounds, ablate, fps=25.0):
-    from mvtrack.track import SequenceTracker, build_reference
-
+def _configs(ablate):
+    """The default preset, its [sequence] with the reference's carving off when ablated (a
+    ``build_reference`` option, not a ``SequenceTracker`` part), and the tracker's ablate."""
     from mvtrack.config import load_config
 
     cfg = load_config(preset="default")
+    if "reference_carving" not in ablate:
+        return cfg, cfg.sequence, tuple(ablate)
+    return cfg, dataclasses.replace(cfg.sequence, reference_carving=False), \
+        tuple(a for a in ablate if a != "reference_carving")
+
+
+def track(frames, obs, hulls, bounds, ablate, fps=25.0):
+    from mvtrack.track import SequenceTracker, build_reference
+
+    cfg, seq, ablate = _configs(ablate)
     t0 = time.perf_counter()
-    ref, meta = build_reference(cfg.sequence, frames, hull=lambda t: hulls[t], points=lambda t: obs[t],
+    ref, meta = build_reference(seq, frames, hull=lambda t: hulls[t], points=lambda t: obs[t],
                                 track=cfg.track, bounds=bounds)  # carved by a first pass, as the stage does
-    st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=cfg.sequence,
+    st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=seq,
                          refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=ablate)
     ref_s = time.perf_counter() - t0
     out, em, recs, secs = {}, {}, {}, {}
@@ -236,8 +250,6 @@ def resmooth_variant(name: str, scene: Path, run: Path, work: Path, before: dict
     ``before``'s plus the smoothing's; the EM meshes' silhouette error is ``before``'s."""
     from mvtrack.track import SequenceTracker, build_reference
 
-    from mvtrack.config import load_config
-
     frames, obs, hulls, truth, truth_faces, bounds = load_run(scene, run)
     saved = np.load(work / f"{run.name}_{name}.npz")
     if "raw_vertices" in saved:
@@ -247,12 +259,13 @@ def resmooth_variant(name: str, scene: Path, run: Path, work: Path, before: dict
     else:
         raise SystemExit(f"--resmooth: {work / f'{run.name}_{name}.npz'} holds no unsmoothed output")
     recs = json.loads((work / f"{run.name}_{name}_records.json").read_text())
-    cfg = load_config(preset="default")
-    ref, meta = build_reference(cfg.sequence, frames, hull=lambda t: hulls[t], points=lambda t: obs[t])
+    cfg, seq, ablate = _configs(VARIANTS[name])
+    ref, meta = build_reference(seq, frames, hull=lambda t: hulls[t], points=lambda t: obs[t],
+                                track=cfg.track, bounds=bounds)
     if not np.array_equal(ref.faces, saved["faces"]) or len(ref.vertices) != raw.shape[1]:
         raise SystemExit("--resmooth: the reference differs from the saved run's; re-track instead")
-    st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=cfg.sequence,
-                         refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=VARIANTS[name])
+    st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=seq,
+                         refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=ablate)
     fps = scene_fps(scene)
     w0, c0 = time.perf_counter(), time.process_time()
     out = st.smoothed(raw, [r["status"] for r in recs], fps=fps)
