@@ -4,7 +4,8 @@
 user reproduces what ``mvtrack track`` writes from arrays alone:
 
 - the reference (``build_reference``: the first frame's hull decimated, the best-suited hull,
-  or a template fitted to the first frame) and the tracking order (forward from the reference
+  or a template fitted to the first frame; a hull carved by a first tracking pass,
+  ``track.carving``) and the tracking order (forward from the reference
   frame to the last, then backward from it to the first);
 - what a frame starts from, what is carried to the next one (``SequenceState``, a small
   dataclass of arrays that round-trips through ``.npz``: a killed run resumes from the state
