@@ -4,6 +4,7 @@ alignment, then one tracking pass)."""
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -258,3 +259,106 @@ def choose_reference_frame(meshes: Iterable[tuple[np.ndarray, np.ndarray]], *,
     best = ok & (handles == handles[ok].min())
     index = int(np.flatnonzero(best)[np.argmin(volumes[best])])
     return index, stats
+
+
+def outside_distances(tracked: np.ndarray, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Signed distance of tracked vertices to one frame's observed surface, positive outside.
+
+    Parameters
+    ----------
+    tracked : (V, 3) float64
+        The reference's vertices as tracked into the frame (metres).
+    points, normals : (M, 3) float64
+        The frame's surface samples (the visual hull's points) and their outward unit normals.
+
+    Returns
+    -------
+    (V,) float64
+        ``(x - p) . n_p`` for the nearest sample p: a vertex outside the frame's hull (in space
+        the cameras saw empty) is positive by about its distance to the hull.
+    """
+    tracked = check_array(tracked, "tracked", shape=(None, 3))
+    points = check_array(points, "points", shape=(None, 3))
+    normals = check_array(normals, "normals", shape=(len(points), 3))
+    _, j = cKDTree(points).query(tracked)
+    return np.einsum("ij,ij->i", tracked - points[j], normals[j])
+
+
+def carve_reference(vertices: np.ndarray, faces: np.ndarray, outside: np.ndarray, *,
+                    groups: np.ndarray | None = None, quantile: float = 75.0, smoothness: float = 1.0,
+                    max_carve: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+    """The reference moved inward to where the other frames' hulls put its tracked vertices.
+
+    Shape from silhouette across time (Cheung, Baker, Kanade 2003), with the tracker as the
+    alignment: a visual hull contains the subject, so a tracked vertex outside frame t's hull
+    lies in space frame t's cameras saw empty. Where frame 0's hull carries phantom volume
+    (concavities no camera sees into, webbing between limbs) the vertex leaves the hulls of
+    the frames in which the limbs have moved apart, by about the phantom's depth. A tracking
+    error also puts vertices outside: a limb that lags leaves the hull as a whole, so with
+    ``groups`` (the tracker's patches) each frame's distances are taken relative to their
+    group's median when that is outside (a phantom part of a patch stands out of the rest; a
+    lagging patch does not). Per vertex the ``quantile`` of those distances over the frames,
+    clipped to [0, ``max_carve`` meanEdge], smoothed over the mesh, is the inward move along
+    the reference's normal.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+        The reference (metres).
+    faces : (F, 3) int64
+    outside : (T, V) float64
+        Per frame, the signed distance of each tracked vertex to the frame's hull, positive
+        outside (``outside_distances``); NaN rows or entries (frames not tracked) are ignored.
+    groups : (V,) int, optional
+        A label per vertex (the tracker's patch labels): distances relative to the group's
+        median per frame, where that median is positive.
+    quantile : float
+        Percentile (0-100) of each vertex's distances over the frames.
+    smoothness : float
+        Weight of the graph Laplacian in ``(I + smoothness L) d = a`` (0: no smoothing).
+    max_carve : float
+        Largest inward move, in multiples of the reference's mean edge.
+
+    Returns
+    -------
+    vertices : (V, 3) float64
+        The carved reference, same topology.
+    depth : (V,) float64
+        The inward move of each vertex (metres, >= 0).
+    """
+    from mvtrack.geometry import vertex_adjacency, vertex_normals
+    from mvtrack.track.mesh import mean_edge_length
+    from scipy.sparse.linalg import spsolve
+
+    vertices = check_array(vertices, "vertices", shape=(None, 3))
+    faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+    outside = np.asarray(outside, dtype=np.float64)
+    if outside.ndim != 2 or outside.shape[1] != len(vertices):
+        raise ValueError(f"outside: expected (T, {len(vertices)}), got {outside.shape}")
+    if not 0.0 <= quantile <= 100.0:
+        raise ValueError(f"quantile: expected a percentile in [0, 100], got {quantile!r}")
+    if smoothness < 0 or max_carve < 0:
+        raise ValueError("smoothness, max_carve: expected values >= 0")
+    if groups is not None:
+        groups = np.asarray(groups)
+        if groups.shape != (len(vertices),):
+            raise ValueError(f"groups: expected ({len(vertices)},) labels, got {groups.shape}")
+        outside = outside.copy()
+        rows = np.isfinite(outside).any(axis=1)
+        for g in np.unique(groups):
+            cols = np.flatnonzero(groups == g)
+            block = outside[np.ix_(rows, cols)]
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a group all NaN in a frame
+                med = np.nanmedian(block, axis=1)
+            outside[np.ix_(rows, cols)] = block - np.maximum(np.nan_to_num(med), 0.0)[:, None]
+    seen = np.isfinite(outside).any(axis=0)
+    a = np.zeros(len(vertices))
+    if seen.any():
+        a[seen] = np.nanpercentile(outside[:, seen], quantile, axis=0)
+    a = np.clip(a, 0.0, max_carve * mean_edge_length(vertices, faces))
+    if smoothness > 0 and a.any():
+        adj = vertex_adjacency(faces, len(vertices))
+        lap = sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj
+        a = np.maximum(spsolve((sp.identity(len(vertices)) + smoothness * lap).tocsc(), a), 0.0)
+    return vertices - a[:, None] * vertex_normals(vertices, faces), a
