@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.ndimage as ndi
 from mvtrack.checks import EmptyResultError
 from mvtrack.geometry import vertex_normals
 from mvtrack.recon.camera import Camera
@@ -91,9 +92,9 @@ def reconstruct(
         Lookup table of this rig and grid (carving by gathers).
     decision : (nx, ny, nz) bool, optional
         An occupancy decision the hull must respect (the occupancy fusion's, ``recon.fusion``):
-        the hull is the masks' carve within it, and its surface is the masks' field intersected
-        with the decision's signed distance where the decision carved what the masks keep
-        (``recon.mesh.hull_surface``).
+        the hull is the masks' carve within it (its inner cavities filled: what no view can
+        see), and its surface is the masks' field intersected with the decision's signed
+        distance where the decision carved what the masks keep (``recon.mesh.hull_surface``).
 
     Returns
     -------
@@ -112,6 +113,11 @@ def reconstruct(
     carve_masks = dilate_silhouettes(masks, carving.tolerance_px) if carving.tolerance_px else masks
     occ = carve(cameras, carve_masks, grid, carving, lut=lut)
     t1 = time.perf_counter()
+    if decision is not None:
+        # a cavity of the decision no view can see (voxels outside two views' binary masks
+        # behind voxels outside only one's) is not carved: the repaired views' rays through it
+        # are foreground, and an inner void is no silhouette evidence
+        decision = ndi.binary_fill_holes(decision)
     surface_occ = occ if decision is None else occ & decision
     v, f = hull_surface(
         cameras,

@@ -182,7 +182,14 @@ def hull_surface(
 def _intersect_decision(field, sub, carved_back, lo, src_lo, src_hi, spacing: float) -> None:
     """``field`` (the crop's, > 0 inside) := min(field, signed distance of the decision ``sub``)
     on the carved-back voxels and on the decision's voxels 6-adjacent to them; elsewhere the
-    masks' field is kept (their sub-voxel surface where the two agree)."""
+    masks' field is kept (their sub-voxel surface where the two agree).
+
+    The decision's signed distance (voxel-centre distance to the other set less half a voxel,
+    zero halfway between centres) is +½ voxel on those decision voxels and ≤ −½ voxel on the
+    carved-back ones; marching cubes only interpolates along the grid's edges, and the only
+    edges it crosses between the two sets join a decision voxel to a carved-back one (−½
+    exactly there), so the constants ±½ voxel give the same surface as the distance transform.
+    """
     back = np.zeros_like(sub)
     back[tuple(slice(a - l, b - l) for a, b, l in zip(src_lo, src_hi, lo, strict=True))] = carved_back[
         tuple(slice(a, b) for a, b in zip(src_lo, src_hi, strict=True))
@@ -191,12 +198,9 @@ def _intersect_decision(field, sub, carved_back, lo, src_lo, src_hi, spacing: fl
     if not back.any():
         return
     touch = sub & ndi.binary_dilation(back, structure=ndi.generate_binary_structure(3, 1))
-    region = back | touch
-    # voxel-centre distances to the other set, less half a voxel: zero halfway between centres
-    inside = ndi.distance_transform_edt(sub) - 0.5
-    outside = ndi.distance_transform_edt(~sub) - 0.5
-    sd = np.where(sub, inside, -outside) * spacing
-    field[region] = np.minimum(field[region], sd[region])
+    half = np.float64(0.5 * spacing)
+    field[back] = np.minimum(field[back], -half)
+    field[touch] = np.minimum(field[touch], half)
 
 
 def _distance_images(cameras, masks, pts, clamp: float, tolerance_px: float) -> list[np.ndarray]:
