@@ -111,12 +111,12 @@ def score(cameras, masks, resolution: int, *, carving_kw=None, meshing_kw=None, 
     grid = VoxelGrid.from_volume(lo, hi, resolution)
     carving = CarvingConfig(resolution=resolution, **(carving_kw or {}))
     meshing = MeshingConfig(**(meshing_kw or {}))
-    hull_masks, decision = masks, None
+    hull_masks = masks
     if probabilities is not None:
         from mvtrack.recon.fusion import repaired_masks
 
-        hull_masks, decision = repaired_masks(cameras, masks, probabilities, grid, carving)
-    hull = reconstruct(cameras, hull_masks, grid, carving=carving, meshing=meshing, decision=decision)
+        hull_masks = repaired_masks(cameras, masks, probabilities, grid, carving)[0]
+    hull = reconstruct(cameras, hull_masks, grid, carving=carving, meshing=meshing)
     t2 = time.perf_counter()
     rows, near, n_miss = [], np.zeros(3), 0
     for cam, m in zip(cameras, masks, strict=True):

@@ -33,19 +33,12 @@ the log-odds is evaluated on those voxels only.
 
 Surface at posterior 0.5 through the existing meshing: each camera's mask is *repaired* with the
 ambiguous pixels onto which occupied voxels that camera outvoted project (each voxel centre grown
-by the voxel's own image size, half its edge at the voxels' median depth), the repaired masks
-are carved and meshed as usual (fused signed distance, marching cubes), and the hull is bounded
-by the occupancy decision itself (``recon.mesh.hull_surface``'s ``decision``): a voxel whose
-pixels every view's repair covers through *other* voxels on the same rays would come back even
-where the posterior carved it (97% of a two-view miss on a sphere; on frame 0 of the mp4 dancer
-the repaired masks' carve holds 33 900 voxels, the posterior 28 400), so where the repaired
-masks keep a voxel the decision carved, the field is intersected (min) with the decision's
-signed distance (zero halfway between an occupied and a carved voxel centre); elsewhere it is
-the masks' own, sub-voxel. Where no pixel is ambiguous the repaired masks are the masks, the
-decision contains their carve, and the hull is the exact one. (The conservative footprint of
-``recon.consistency``, half a diagonal at the nearest depth, less one-pixel slivers, lost what
-the posterior had kept: on the camouflaged dancer 55% of the fused hull's missed voxels had
-posterior > 0.5; docs/recon.md.)
+by the voxel's own image size, half its edge at the voxels' median depth), and the exact hull of
+the repaired masks is meshed as usual (fused signed distance, marching cubes). Where no pixel is
+ambiguous the repaired masks are the masks and the hull is the exact one. (The conservative
+footprint of ``recon.consistency``, half a diagonal at the nearest depth, less one-pixel slivers,
+lost what the posterior had kept: on the camouflaged dancer 55% of the fused hull's missed voxels
+had posterior > 0.5; docs/recon.md.)
 """
 
 from __future__ import annotations

@@ -14,7 +14,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.ndimage as ndi
 from mvtrack.checks import EmptyResultError
 from mvtrack.geometry import vertex_normals
 from mvtrack.recon.camera import Camera
@@ -74,7 +73,6 @@ def reconstruct(
     meshing: MeshingConfig | None = None,
     frame: int = 0,
     lut: VoxelLUT | None = None,
-    decision: np.ndarray | None = None,
 ) -> Hull:
     """Visual hull mesh and observations of one frame.
 
@@ -90,11 +88,6 @@ def reconstruct(
         Frame index, combined with ``meshing.seed`` for the point sampling.
     lut : VoxelLUT, optional
         Lookup table of this rig and grid (carving by gathers).
-    decision : (nx, ny, nz) bool, optional
-        An occupancy decision the hull must respect (the occupancy fusion's, ``recon.fusion``):
-        the hull is the masks' carve within it (its inner cavities filled: what no view can
-        see), and its surface is the masks' field intersected with the decision's signed
-        distance where the decision carved what the masks keep (``recon.mesh.hull_surface``).
 
     Returns
     -------
@@ -113,12 +106,6 @@ def reconstruct(
     carve_masks = dilate_silhouettes(masks, carving.tolerance_px) if carving.tolerance_px else masks
     occ = carve(cameras, carve_masks, grid, carving, lut=lut)
     t1 = time.perf_counter()
-    if decision is not None:
-        # a cavity of the decision no view can see (voxels outside two views' binary masks
-        # behind voxels outside only one's) is not carved: the repaired views' rays through it
-        # are foreground, and an inner void is no silhouette evidence
-        decision = ndi.binary_fill_holes(decision)
-    surface_occ = occ if decision is None else occ & decision
     v, f = hull_surface(
         cameras,
         masks,
@@ -128,9 +115,7 @@ def reconstruct(
         max_outside=carving.max_outside,
         min_views=carving.min_views,
         tolerance_px=carving.tolerance_px,
-        decision=decision,
     )
-    occ = surface_occ
     v, f = clean_mesh(v, f, min_component_faces=meshing.min_component_faces)
     v, f = simplify(v, f, meshing)
     n = vertex_normals(v, f)
@@ -229,9 +214,9 @@ class FrameReconstructor:
             self._lut = VoxelLUT(self.cameras, self.grid)
         return self._lut
 
-    def _hull(self, masks, frame: int, decision=None) -> Hull:
+    def _hull(self, masks, frame: int) -> Hull:
         return reconstruct(self.cameras, masks, self.grid, carving=self.carving, meshing=self.meshing,
-                           frame=frame, lut=self.lut, decision=decision)
+                           frame=frame, lut=self.lut)
 
     def __call__(self, masks, *, probabilities=None, frame: int = 0) -> FrameReconstruction:
         """Reconstruct one frame.
@@ -266,21 +251,16 @@ class FrameReconstructor:
         seconds: dict[str, float] = {}
 
         def carving_masks(ms, probs):
-            decision = None
             if probabilistic:
                 t0 = time.perf_counter()
-                # a lost camera is all foreground for the fusion too (its mask as well: it
-                # does not count against the 1-of-n bound of the decision)
                 ones = [np.ones(m.shape, np.float32) if c.name in lost else p
                         for c, m, p in zip(self.cameras, ms, probs, strict=True)]
-                ms = [np.ones_like(m) if c.name in lost else m for c, m in zip(self.cameras, ms, strict=True)]
-                ms, decision = repaired_masks(self.cameras, ms, ones, self.grid, self.carving, lut=self.lut)
+                ms = repaired_masks(self.cameras, ms, ones, self.grid, self.carving, lut=self.lut)[0]
                 seconds["fusion"] = seconds.get("fusion", 0.0) + time.perf_counter() - t0
-            ms = [np.ones_like(m) if c.name in lost else m for c, m in zip(self.cameras, ms, strict=True)]
-            return ms, decision
+            return [np.ones_like(m) if c.name in lost else m for c, m in zip(self.cameras, ms, strict=True)]
 
-        carved, decision = carving_masks(masks, probabilities)
-        hull = self._hull(carved, frame, decision)
+        carved = carving_masks(masks, probabilities)
+        hull = self._hull(carved, frame)
         seconds.update(hull.seconds)
         dropped: dict[str, ConsistencyReport] = {}
         recarved, final = False, masks
@@ -299,8 +279,8 @@ class FrameReconstructor:
                     probs = [np.where(m & ~c, 0.0, p).astype(np.float32)
                              for m, c, p in zip(masks, cleaned, probabilities, strict=True)]
                 try:
-                    again_masks, again_decision = carving_masks(cleaned, probs)
-                    again = self._hull(again_masks, frame, again_decision)
+                    again_masks = carving_masks(cleaned, probs)
+                    again = self._hull(again_masks, frame)
                 except EmptyResultError:
                     # the dropped parts were all the hull had: keep the first hull and its masks
                     final, dropped = masks, {}

@@ -91,7 +91,6 @@ def hull_surface(
     max_outside: int,
     min_views: int,
     tolerance_px: float,
-    decision: np.ndarray | None = None,
 ):
     """Marching cubes on the fused signed distance around the carved ``occupancy``.
 
@@ -107,13 +106,6 @@ def hull_surface(
     max_outside, min_views, tolerance_px
         As in ``CarvingConfig`` (no defaults here: ``recon.hull`` passes the run's config);
         every distance image is raised by ``tolerance_px`` pixels.
-    decision : (nx, ny, nz) bool, optional
-        An occupancy decision the surface must respect (the occupancy fusion's posterior > 0.5,
-        ``recon.fusion``): the mesh bounds ``occupancy & decision``, and where ``occupancy``
-        keeps a voxel the decision carved, the field is intersected (CSG, min of the two) with
-        the signed distance of the decision's voxel set (zero halfway between an occupied and a
-        carved voxel centre). Elsewhere the field is the masks' own, sub-voxel. None: the
-        masks' hull alone (bit-identical to no decision).
 
     Returns
     -------
@@ -129,11 +121,6 @@ def hull_surface(
     """
     occ = check_array(occupancy, "occupancy", shape=grid.shape, dtype=bool)
     check_positive(tolerance_px, "tolerance_px", allow_zero=True)
-    carved_back = None
-    if decision is not None:
-        dec = check_array(decision, "decision", shape=grid.shape, dtype=bool)
-        carved_back = occ & ~dec  # what the masks' hull keeps and the decision carved
-        occ = occ & dec
     idx = np.argwhere(occ)
     if idx.size == 0:
         raise EmptyResultError("visual hull is empty: no voxel is inside every silhouette")
@@ -167,8 +154,6 @@ def hull_surface(
     # the volume of interest bounds the hull (e.g. the floor): outside it, the field is outside
     d[np.any((ijk < 0) | (ijk >= np.asarray(grid.shape)), axis=1)] = -clamp
     field[near] = np.clip(d, -clamp, clamp)
-    if carved_back is not None and carved_back.any():
-        _intersect_decision(field, sub, carved_back, lo, src_lo, src_hi, grid.spacing)
     verts, faces, _, _ = marching_cubes(
         field.astype(np.float32), level=0.0, gradient_direction="ascent", allow_degenerate=False
     )
@@ -177,30 +162,6 @@ def hull_surface(
     vertices = grid.world_from_voxel(verts.astype(np.float64) + lo)
     faces = faces.astype(np.int64)
     return vertices, faces
-
-
-def _intersect_decision(field, sub, carved_back, lo, src_lo, src_hi, spacing: float) -> None:
-    """``field`` (the crop's, > 0 inside) := min(field, signed distance of the decision ``sub``)
-    on the carved-back voxels and on the decision's voxels 6-adjacent to them; elsewhere the
-    masks' field is kept (their sub-voxel surface where the two agree).
-
-    The decision's signed distance (voxel-centre distance to the other set less half a voxel,
-    zero halfway between centres) is +½ voxel on those decision voxels and ≤ −½ voxel on the
-    carved-back ones; marching cubes only interpolates along the grid's edges, and the only
-    edges it crosses between the two sets join a decision voxel to a carved-back one (−½
-    exactly there), so the constants ±½ voxel give the same surface as the distance transform.
-    """
-    back = np.zeros_like(sub)
-    back[tuple(slice(a - l, b - l) for a, b, l in zip(src_lo, src_hi, lo, strict=True))] = carved_back[
-        tuple(slice(a, b) for a, b in zip(src_lo, src_hi, strict=True))
-    ]
-    back &= ~sub
-    if not back.any():
-        return
-    touch = sub & ndi.binary_dilation(back, structure=ndi.generate_binary_structure(3, 1))
-    half = np.float64(0.5 * spacing)
-    field[back] = np.minimum(field[back], -half)
-    field[touch] = np.minimum(field[touch], half)
 
 
 def _distance_images(cameras, masks, pts, clamp: float, tolerance_px: float) -> list[np.ndarray]:

@@ -172,10 +172,10 @@ def test_one_views_miss_is_repaired_and_the_same_miss_in_two_views_is_not(setup)
     """The same ambiguous disk (p = 0.3) punched into cam00's mask, then also into cam01's (45°
     apart, both see the sphere's side there). Of the true hull's voxels that project into both
     disks, the occupancy posterior keeps at least 90% when one view misses them (the other
-    seven outvote it) and none when two do: outside two binary masks a voxel is carved. (Each
-    view's repair covers its disk through the voxels in front of and behind these, which only
-    that view misses, so the exact hull of the repaired masks keeps most of them again; the
-    mesh is bounded by the decision: test_the_mesh_keeps_what_the_occupancy_decision_carved.)"""
+    seven outvote it) and none when two do: outside two binary masks a voxel is carved. (The
+    meshed hull is the exact hull of the repaired masks, and each view's repair covers its disk
+    through the voxels in front of and behind these, which only that view misses: it keeps
+    most of them again, 97% here; docs/recon.md.)"""
     from mvtrack.recon.carve import carve
     from mvtrack.recon.fusion import _pixels, repaired_masks
 
@@ -197,60 +197,3 @@ def test_one_views_miss_is_repaired_and_the_same_miss_in_two_views_is_not(setup)
         kept[label] = occupied[tuple(ijk[in_both].T)].mean()
     assert kept["one"] >= 0.9
     assert kept["two"] == 0.0
-
-
-def test_the_mesh_keeps_what_the_occupancy_decision_carved(setup):
-    """The same disk missed by cam00 and cam01 (p = 0.3): the posterior carves the voxels in
-    both disks, and the repaired masks (each view's repair covers its disk through the voxels
-    only it misses) would restore them — the exact hull of the repaired masks keeps every one
-    of them (the control). The probabilistic hull's mesh (the masks' field intersected with the
-    decision's signed distance) keeps none of those voxel centres inside it, and every voxel of
-    the decision more than a voxel from its boundary stays inside."""
-    import scipy.ndimage as ndi
-    from mvtrack.recon.carve import carve
-    from mvtrack.recon.fusion import repaired_masks
-    from mvtrack.recon.hull import reconstruct
-
-    from bench.bench_recon import voxelize
-
-    cams, masks, grid, hole0, side = setup
-    (u, vv), = cams[1].project(side[None])
-    yy, xx = np.mgrid[0:240, 0:320]
-    holes = {0: hole0, 1: ((xx - u) ** 2 + (yy - vv) ** 2 <= 12**2) & masks[1]}
-    broken = [m & ~holes[c] if c in holes else m.copy() for c, m in enumerate(masks)]
-    probs = [np.where(holes[c], 0.3, b).astype(np.float32) if c in holes else b.astype(np.float32)
-             for c, b in enumerate(broken)]
-    carving = CarvingConfig(resolution=48, method="probabilistic")
-    repaired, decision = repaired_masks(cams, broken, probs, grid, carving)
-    carved_back = carve(cams, repaired, grid, carving) & ~decision
-    assert carved_back.sum() > 200  # voxels: the region the test is about
-    control = reconstruct(cams, repaired, grid, carving=carving, meshing=MeshingConfig(n_points=2000))
-    assert voxelize(control.vertices, control.faces, grid)[carved_back].mean() > 0.95
-    fused = _run(cams, broken, probs, grid, "probabilistic")
-    inside = voxelize(fused.vertices, fused.faces, grid)
-    assert not inside[carved_back].any()
-    assert inside[decision & (ndi.distance_transform_edt(decision) > 1.01)].all()
-    assert np.array_equal(fused.occupancy, carve(cams, repaired, grid, carving) & decision)
-    # where the repaired masks and the decision agree, the surface is the masks' (sub-voxel):
-    # the side the disks do not touch is the true hull's to the vertex
-    truth = _run(cams, masks, None, grid, "exact")
-    far = lambda h: h.vertices[(h.vertices - CENTRE) @ ((side - CENTRE) / 0.25) < -0.1]  # noqa: E731
-    assert len(far(fused)) > 500
-    assert {tuple(v) for v in far(fused).round(9)} == {tuple(v) for v in far(truth).round(9)}
-
-
-def test_a_decision_that_carves_nothing_leaves_the_hull_bit_identical(setup):
-    """``decision`` containing the masks' carve (the exact method passes none): the same mesh,
-    to the bit, as without it."""
-    from mvtrack.recon.carve import carve
-    from mvtrack.recon.hull import reconstruct
-
-    cams, masks, grid, hole, _ = setup
-    broken = [m.copy() for m in masks]
-    broken[0] &= ~hole
-    carving, meshing = CarvingConfig(resolution=48), MeshingConfig(n_points=2000)
-    plain = reconstruct(cams, broken, grid, carving=carving, meshing=meshing)
-    loose = carve(cams, masks, grid, carving)  # a superset of the broken masks' carve
-    bounded = reconstruct(cams, broken, grid, carving=carving, meshing=meshing, decision=loose)
-    for a in ("vertices", "faces", "points", "occupancy"):
-        assert np.array_equal(getattr(plain, a), getattr(bounded, a))
