@@ -40,6 +40,7 @@ from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.detail import DetailConfig
 from mvtrack.track.mesh import Reference
+from mvtrack.track.pipeline import FramePipeline
 from mvtrack.track.refine import RefineConfig
 from mvtrack.track.sequence import (
     FrameStatus,
@@ -134,7 +135,7 @@ class _AppearanceFiles:
 def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfig, *,
                     progress: Callable | None = None, fps: float | None = None,
                     refine: RefineConfig | None = None, detail: DetailConfig | None = None,
-                    bounds: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
+                    bounds: tuple[np.ndarray, np.ndarray] | None = None, threads: int = 2) -> dict:
     """Track every recon frame of a run; resumes from the last complete frame.
 
     Parameters
@@ -155,6 +156,10 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         Silhouette refinement after each frame's EM when ``enabled`` (off by default).
     detail : DetailConfig, optional
         Per-frame surface detail onto the frame's hull when ``enabled`` (the default).
+    threads : int
+        2: frame t's surface detail and writes overlap frame t+1's EM in one worker thread
+        (``track.pipeline``; the same output to the bit); 1: all in this thread. With the
+        appearance anchors on, 1 whatever is asked (they read the previous frame's output).
 
     Returns
     -------
@@ -184,26 +189,11 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     app = _AppearanceFiles(layout, ref) if seqt.tracker.config.appearance_weight > 0 else None
     records: dict[str, dict] = {}
     bar = progress(seqt.order, total=len(seqt.order), desc="track") if progress else seqt.order
-    for t in bar:
-        key = f"{t:06d}"
-        mesh_path, state_path = layout.track_mesh(t), layout.track_state(t)
-        if mesh_path.is_file() and state_path.is_file():
-            st = load_npz(state_path)
-            if "state_rotations" in st:  # resume: the tracker's state after this frame
-                seqt.state = SequenceState.from_arrays(st)
-                records[key] = {"status": "skipped", "was": str(st["status"].item())}
-                if app is not None:
-                    app.source.load_arrays(st)
-                    app.previous = t if st["status"].item() == FrameStatus.OK.value else None
-                continue
-        t0 = time.perf_counter()
-        points, normals = _load_observations(layout, t)
-        has_data = points is not None and len(points) > 0
-        anchors, app_rec = app.anchors(t, seqt) if app is not None and has_data else (None, {})
-        out = seqt.step(points, normals, frame=t,
-                        hull=_load_hull(layout, t) if seqt.needs_hull and has_data else None,
-                        silhouettes=sil.frame(t) if sil is not None and has_data else None,
-                        anchors=anchors)
+    started: dict[int, float] = {}
+    finished = [0.0]  # when the last frame's files were written
+
+    def done(out, state: SequenceState) -> None:  # frame t's files (the pipeline's worker thread)
+        t = out.frame
         extra = {}
         if app is not None:
             app.previous = t if out.status is FrameStatus.OK else None
@@ -211,19 +201,50 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         if sil is not None:  # the EM mesh is kept beside the refined one, for the evaluation
             write_mesh(layout.track_em_mesh(t), seqt.tracker.vertices_of(out.em_motions), ref.faces)
             extra = {"em_rotations": out.em_motions.rotations, "em_centres": out.em_motions.centres}
-        save_npz(state_path, rotations=out.motions.rotations, centres=out.motions.centres,
+        save_npz(layout.track_state(t), rotations=out.motions.rotations, centres=out.motions.centres,
                  vertices=out.vertices, status=np.array(out.status.value),
-                 energy_rigidity=np.array(out.energy_rigidity), **extra, **seqt.state.to_arrays())
-        write_mesh(mesh_path, out.vertices, ref.faces)  # last: marks the frame complete
-        rec = dict(out.record, status=out.status.value, seconds=round(time.perf_counter() - t0, 4))
-        if app_rec:
-            rec["appearance"] = app_rec
-        records[key] = rec
+                 energy_rigidity=np.array(out.energy_rigidity), **extra, **state.to_arrays())
+        write_mesh(layout.track_mesh(t), out.vertices, ref.faces)  # last: marks the frame complete
+        # seconds: since the frame started or the frame before it was written, whichever is later
+        # (frames overlap in the pipeline; so the frames' seconds add up to the stage's)
+        now = time.perf_counter()
+        rec = dict(out.record, status=out.status.value, seconds=round(now - max(started.pop(t), finished[0]), 4))
+        finished[0] = now
+        if t in app_recs:
+            rec["appearance"] = app_recs.pop(t)
+        records[f"{t:06d}"] = rec
         if out.status is not FrameStatus.OK:
             log.warning("frame %d: %s (%s); holding the last good pose", t, out.status.value,
                         rec.get("reason", "no observations"))
         if hasattr(bar, "set_postfix") and "sigma" in rec:
             bar.set_postfix(sigma=f"{1000 * rec['sigma']:.1f}mm", iters=rec["iterations"], status=rec["status"])
+
+    app_recs: dict[int, dict] = {}
+    # the appearance anchors read the previous frame's output: no overlap then (track.pipeline)
+    with FramePipeline(seqt, done, threads=1 if app is not None else threads) as pipe:
+        for t in bar:
+            key = f"{t:06d}"
+            mesh_path, state_path = layout.track_mesh(t), layout.track_state(t)
+            if mesh_path.is_file() and state_path.is_file():
+                st = load_npz(state_path)
+                if "state_rotations" in st:  # resume: the tracker's state after this frame
+                    pipe.flush()
+                    seqt.state = SequenceState.from_arrays(st)
+                    records[key] = {"status": "skipped", "was": str(st["status"].item())}
+                    if app is not None:
+                        app.source.load_arrays(st)
+                        app.previous = t if st["status"].item() == FrameStatus.OK.value else None
+                    continue
+            started[t] = time.perf_counter()
+            points, normals = _load_observations(layout, t)
+            has_data = points is not None and len(points) > 0
+            anchors, app_rec = app.anchors(t, seqt) if app is not None and has_data else (None, {})
+            if app_rec:
+                app_recs[t] = app_rec
+            pipe.step(points, normals, frame=t,
+                      hull=_load_hull(layout, t) if seqt.needs_hull and has_data else None,
+                      silhouettes=sil.frame(t) if sil is not None and has_data else None,
+                      anchors=anchors)
     fps = fps or _scene_fps(layout)
     outputs = _write_sequence(layout, seqt, frames, ref, fps=fps)
     records = dict(sorted(records.items()))

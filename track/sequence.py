@@ -312,6 +312,18 @@ class FrameOutcome:
         return float(self.em.energy_rigidity) if self.em is not None else float("nan")
 
 
+@dataclasses.dataclass(frozen=True)
+class _Begun:
+    """A frame after ``SequenceTracker._begin``: its outcome with the EM (or held) vertices, the
+    state it committed, the hull its surface detail still needs (None: no detail to apply) and
+    the detail carried from the frame before."""
+
+    outcome: FrameOutcome
+    state: SequenceState
+    hull: Mesh | None
+    carried: np.ndarray | None
+
+
 def _stats(errors: np.ndarray) -> dict:
     """Median and max over cameras of per-camera silhouette errors (NaN: empty input mask)."""
     return {"median": float(np.nanmedian(errors)), "max": float(np.nanmax(errors))}
@@ -458,10 +470,15 @@ class SequenceTracker:
         # blocks, where OpenBLAS's threads only spin (the track step took 1.76 CPU s per crane
         # frame with them, 0.79 without, the same result to the bit: docs/tracking.md)
         with threadpool_limits(limits=1, user_api="blas"):
-            return self._step(points, normals, frame, hull, silhouettes, anchors)
+            return self._finish(self._begin(points, normals, frame, hull, silhouettes, anchors))
 
-    def _step(self, points, normals, frame: int, hull: Mesh | None, silhouettes: Silhouettes | None,
-              anchors: Anchors | None) -> FrameOutcome:
+    # -- a step in two parts: ``_begin`` (the fit; commits the state) and ``_finish`` (the
+    # surface detail of the output mesh). The next frame's fit reads nothing ``_finish`` writes,
+    # so ``track.pipeline`` runs frame t's ``_finish`` in a worker thread during frame t+1's fit
+    # and calls ``wait`` (joining it) before frame t+1 commits its state.
+
+    def _begin(self, points, normals, frame: int, hull: Mesh | None, silhouettes: Silhouettes | None,
+               anchors: Anchors | None, wait: Callable[[], None] | None = None) -> _Begun:
         if frame == self._backward_from:  # the backward pass starts from the reference frame's pose
             self.state = dataclasses.replace(self.state.start, start=self.state.start)
         st = self.state
@@ -488,27 +505,41 @@ class SequenceTracker:
             motions, rec["refine"] = self._refine(motions, silhouettes)
             if self.refine.seed_next_frame:
                 next_motions = motions
+        with_detail = ok and self._detail is not None
+        if with_detail and hull is None:
+            raise ValueError("hull: the surface detail is on; the frame's hull mesh is needed")
         vertices = self.tracker.vertices_of(motions)
-        held = st.held
+        if wait is not None:
+            wait()  # the previous frame's _finish: its held vertices and detail complete the state
+            if frame == self._backward_from:  # the same start, now complete
+                self.state = dataclasses.replace(self.state.start, start=self.state.start)
+            st = self.state
         if ok:
-            if self._detail is not None:
-                if hull is None:
-                    raise ValueError("hull: the surface detail is on; the frame's hull mesh is needed")
-                detailed, rec["detail"] = self._surface_detail(vertices, hull)
-                vertices, detail = self._smooth_detail(vertices, detailed, motions, st.detail)
-            else:
-                detail = None
-            held = vertices
             window = np.concatenate([st.window, [quality]])[-_WINDOW:]
+            # held (the output vertices) and detail: filled in by _finish when the detail is on
             self.state = SequenceState(next_motions.rotations, next_motions.centres, st.rotations, st.centres,
-                                       st.held_run + 1, 0, held, window, detail, st.start)
+                                       st.held_run + 1, 0, None if with_detail else vertices, window, None,
+                                       st.start)
         else:
-            if held is not None:
-                vertices = held
+            if st.held is not None:
+                vertices = st.held
             self.state = dataclasses.replace(st, held_run=st.held_run + 1)
         if frame == self.start:
             self.state.start = dataclasses.replace(self.state, start=None)
-        return FrameOutcome(frame, status, vertices, motions, em_motions, res if ok else None, rec)
+        out = FrameOutcome(frame, status, vertices, motions, em_motions, res if ok else None, rec)
+        return _Begun(out, self.state, hull if with_detail else None, st.detail)
+
+    def _finish(self, begun: _Begun) -> FrameOutcome:
+        """The frame's output mesh (with the surface detail, when on); completes its state."""
+        out = begun.outcome
+        if begun.hull is None:
+            return out
+        detailed, out.record["detail"] = self._surface_detail(out.vertices, begun.hull)
+        vertices, detail = self._smooth_detail(out.vertices, detailed, out.motions, begun.carried)
+        for s in (begun.state, begun.state.start if out.frame == self.start else None):
+            if s is not None:
+                s.held, s.detail = vertices, detail
+        return dataclasses.replace(out, vertices=vertices)
 
     def smoothed(self, vertices: np.ndarray, statuses: Sequence[FrameStatus | str], *, fps: float) -> np.ndarray:
         """The sequence's final output: every frame's ``FrameOutcome.vertices``, stacked in

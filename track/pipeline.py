@@ -1,0 +1,118 @@
+"""Two frames at once: frame t's surface detail (and the caller's writes) in a worker thread
+while the calling thread fits frame t+1.
+
+The next frame's fit reads the patch motions, the velocity and the test's window of the state,
+none of which the surface detail changes: the detail only shapes the output mesh and the
+displacements carried to the next frame's *detail* (``SequenceTracker``). So the track stage
+overlaps them: ``FramePipeline.step(t+1)`` fits frame t+1 while the worker applies frame t's
+detail and calls ``done(outcome, state)`` (the stage writes the frame's files there), then
+joins the worker before frame t+1 commits its state, and hands frame t+1's detail to it.
+Frames finish, and ``done`` runs, in order; the result is the sequential ``step``'s to the bit
+(tests/track/test_pipeline.py). numpy, scipy and the k-d trees release the GIL in their heavy
+calls, so the two threads share the two cores; one BLAS thread throughout (``step``'s reason).
+
+With ``threads=1`` every frame runs ``SequenceTracker.step`` then ``done`` in the calling
+thread. One worker thread at most; ``close`` (or leaving the ``with`` block) joins it, and an
+error in the worker is raised in the calling thread, at its next ``step``, ``flush`` or
+``close``, with the frame named.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+
+from mvtrack.track.sequence import FrameOutcome, SequenceState, SequenceTracker
+from threadpoolctl import threadpool_limits
+
+__all__ = ["FramePipeline"]
+
+Done = Callable[[FrameOutcome, SequenceState], None]
+
+
+def _named(exc: BaseException, frame: int) -> BaseException:
+    """``exc`` again, its message prefixed with the frame (the type kept when it can be)."""
+    msg = f"frame {frame}: {exc}"
+    try:
+        new = type(exc)(msg)
+    except Exception:  # an exception type that does not take one message
+        new = RuntimeError(f"frame {frame}: {type(exc).__name__}: {exc}")
+    return new
+
+
+class FramePipeline:
+    """Steps a ``SequenceTracker`` with frame t's surface detail and ``done`` overlapping frame
+    t+1's fit (see the module doc).
+
+    Parameters
+    ----------
+    tracker : SequenceTracker
+    done : callable
+        ``done(outcome, state)`` once per frame, in order: the frame's ``FrameOutcome`` and the
+        ``SequenceState`` after it (what a resumed run starts the next frame from). In the worker
+        thread when ``threads`` is 2: it must not touch ``tracker``.
+    threads : int
+        2 (the detail and ``done`` in one worker thread) or 1 (all in the calling thread).
+
+    Use as a context manager (or call ``close``); before reading or replacing ``tracker.state``
+    between steps, call ``flush``.
+    """
+
+    def __init__(self, tracker: SequenceTracker, done: Done, *, threads: int = 2) -> None:
+        if threads not in (1, 2):
+            raise ValueError(f"threads: expected 1 or 2, got {threads!r}")
+        self.tracker, self.done, self.threads = tracker, done, threads
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="mvtrack-detail") if threads == 2 else None
+        self._pending: tuple[int, Future] | None = None
+        # One BLAS thread in both threads until close (OpenBLAS's count is per process, so one
+        # limit for the pipeline's life rather than per call in each thread): step's reason
+        self._limits = threadpool_limits(limits=1, user_api="blas") if threads == 2 else None
+
+    def __enter__(self) -> FramePipeline:
+        return self
+
+    def __exit__(self, kind, exc, tb) -> None:
+        if exc is None:
+            self.close()
+            return
+        try:  # leaving on an error: still join the worker, but the caller's error is the one raised
+            self.close()
+        except Exception:
+            pass
+
+    def step(self, points, normals, *, frame: int, hull=None, silhouettes=None, anchors=None) -> None:
+        """Track the next frame (``SequenceTracker.step``'s arguments); its outcome goes to ``done``."""
+        if self._pool is None:
+            out = self.tracker.step(points, normals, frame=frame, hull=hull, silhouettes=silhouettes,
+                                    anchors=anchors)
+            self.done(out, self.tracker.state)
+            return
+        seqt = self.tracker
+        if frame not in seqt.frames:
+            raise ValueError(f"frame: {frame} is not one of the sequence's frames")
+        begun = seqt._begin(points, normals, frame, hull, silhouettes, anchors, wait=self.flush)
+        self._pending = (frame, self._pool.submit(self._finish, begun))
+
+    def _finish(self, begun) -> None:
+        self.done(self.tracker._finish(begun), begun.state)
+
+    def flush(self) -> None:
+        """Wait for the frame in the worker; its error, if any, raised here with the frame named."""
+        if self._pending is None:
+            return
+        frame, future = self._pending
+        self._pending = None
+        exc = future.exception()
+        if exc is not None:
+            raise _named(exc, frame) from exc
+
+    def close(self) -> None:
+        """``flush``, then stop the worker thread."""
+        try:
+            self.flush()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
+            if self._limits is not None:
+                self._limits.restore_original_limits()
+                self._limits = None
