@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from mvtrack.track._kdtree import KDTree
+from mvtrack.track._kdtree import KDTree, in_halves
 
 __all__ = ["CandidateSearch", "Candidates", "Posteriors", "posteriors"]
 
@@ -95,20 +95,26 @@ class CandidateSearch:
 
     def _query(self, cand_positions: np.ndarray) -> None:
         tree = KDTree(cand_positions, fast_build=True)
-        _, idx = tree.query(self.points, k=self.k, distance_upper_bound=self.query_radius,
-                            workers=-1)
         m, k, n_c = len(self.points), self.k, len(cand_positions)
-        idx = idx.reshape(m, k)
-        found = idx < n_c  # a miss is reported as index n_c
-        idx = np.where(found, idx, 0)
-        patch = np.where(found, self.cand_patch[idx], self.n_patches)
-        # Each row's neighbours grouped by patch (stable: nearest first within a patch, misses
-        # last), so that every find() picks each group's nearest valid entry by segment minima
-        # over fixed runs instead of sorting the (M, k) table again.
-        order = np.argsort(patch, axis=1, kind="stable")
-        self._idx = np.take_along_axis(idx, order, axis=1)
-        patch = np.take_along_axis(patch, order, axis=1).ravel()
-        self._found = np.take_along_axis(found, order, axis=1)
+
+        def rows(i: int, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            _, idx = tree.query(self.points[i:j], k=k, distance_upper_bound=self.query_radius,
+                                workers=-1, split=False)
+            idx = idx.reshape(j - i, k)
+            found = idx < n_c  # a miss is reported as index n_c
+            idx = np.where(found, idx, 0)
+            patch = np.where(found, self.cand_patch[idx], self.n_patches)
+            # Each row's neighbours grouped by patch (stable: nearest first within a patch,
+            # misses last), so that every find() picks each group's nearest valid entry by
+            # segment minima over fixed runs instead of sorting the (M, k) table again.
+            order = np.argsort(patch, axis=1, kind="stable")
+            return (np.take_along_axis(idx, order, axis=1), np.take_along_axis(patch, order, axis=1),
+                    np.take_along_axis(found, order, axis=1))
+
+        # rows are independent: in two halves when a helper thread is there (track._kdtree)
+        parts = in_halves(rows, m)
+        self._idx, patch, self._found = (np.concatenate(a) if len(parts) > 1 else a[0] for a in zip(*parts))
+        patch = patch.ravel()
         head = patch < self.n_patches
         head[1:] &= (patch[1:] != patch[:-1]) | (np.arange(1, m * k) % k == 0)
         self._run_start = np.flatnonzero(head)  # first flat entry of each (row, patch) run
@@ -133,18 +139,26 @@ class CandidateSearch:
         if moved is None or np.einsum("ij,ij->i", moved, moved).max() > self.requery**2:
             self._query(cand_positions)
         m, idx = len(self.points), self._idx
-        # Per axis with take: (M, k) gathers instead of (M, k, 3) temporaries, 3x faster.
-        d2 = np.zeros(idx.shape)
-        dot = np.zeros(idx.shape)
-        for a in range(3):
-            diff = cand_positions[:, a].take(idx)
-            diff -= self.points[:, a:a + 1]
-            d2 += diff * diff
-            dot += cand_normals[:, a].take(idx) * self.normals[:, a:a + 1]
-        valid = self._found & (d2 <= radius**2) & (dot > self.normal_threshold)
+        r2 = radius**2
+
+        def rows(i: int, j: int) -> np.ndarray:
+            # Per axis with take: (M, k) gathers instead of (M, k, 3) temporaries, 3x faster.
+            sub = idx[i:j]
+            d2 = np.zeros(sub.shape)
+            dot = np.zeros(sub.shape)
+            for a in range(3):
+                diff = cand_positions[:, a].take(sub)
+                diff -= self.points[i:j, a:a + 1]
+                d2 += diff * diff
+                dot += cand_normals[:, a].take(sub) * self.normals[i:j, a:a + 1]
+            valid = self._found[i:j] & (d2 <= r2) & (dot > self.normal_threshold)
+            return np.where(valid, d2, np.inf).ravel()
+
         # Per (row, patch) run its nearest valid entry: the run's minimum of d2 over valid
-        # entries, then the first entry that attains it.
-        d2 = np.where(valid, d2, np.inf).ravel()
+        # entries, then the first entry that attains it. The rows' distances in two halves when
+        # a helper thread is there (track._kdtree).
+        parts = in_halves(rows, m)
+        d2 = np.concatenate(parts) if len(parts) > 1 else parts[0]
         starts = self._run_start
         if len(starts) == 0:
             empty = np.zeros(0, dtype=np.int64)

@@ -19,9 +19,11 @@ error in the worker is raised in the calling thread, at its next ``step``, ``flu
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 
+from mvtrack.track._kdtree import helper_thread, mark_helper_thread
 from mvtrack.track.sequence import FrameOutcome, SequenceState, SequenceTracker
 from threadpoolctl import threadpool_limits
 
@@ -62,11 +64,16 @@ class FramePipeline:
         if threads not in (1, 2):
             raise ValueError(f"threads: expected 1 or 2, got {threads!r}")
         self.tracker, self.done, self.threads = tracker, done, threads
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="mvtrack-detail") if threads == 2 else None
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="mvtrack-detail",
+                                        initializer=mark_helper_thread) if threads == 2 else None
         self._pending: tuple[int, Future] | None = None
-        # One BLAS thread in both threads until close (OpenBLAS's count is per process, so one
-        # limit for the pipeline's life rather than per call in each thread): step's reason
-        self._limits = threadpool_limits(limits=1, user_api="blas") if threads == 2 else None
+        self._context = contextlib.ExitStack()  # what close undoes
+        if self._pool is not None:
+            # One BLAS thread in both threads until close (OpenBLAS's count is per process, so
+            # one limit for the pipeline's life rather than per call in each thread): step's reason
+            self._context.enter_context(threadpool_limits(limits=1, user_api="blas"))
+            # the worker, when idle, answers half of the calling thread's large k-d tree queries
+            self._context.enter_context(helper_thread(self._pool))
 
     def __enter__(self) -> FramePipeline:
         return self
@@ -113,6 +120,4 @@ class FramePipeline:
         finally:
             if self._pool is not None:
                 self._pool.shutdown(wait=True)
-            if self._limits is not None:
-                self._limits.restore_original_limits()
-                self._limits = None
+            self._context.close()

@@ -38,3 +38,44 @@ def test_fast_path_is_used_when_installed():
     pytest.importorskip("pykdtree")
     assert _kdtree.FAST
     assert KDTree(np.random.default_rng(0).normal(size=(50, 3)))._fast
+
+
+@pytest.mark.parametrize("busy", [False, True])
+def test_a_query_split_with_the_helper_thread_gives_the_same_arrays(busy):
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    pytest.importorskip("pykdtree")
+    rng = np.random.default_rng(5)
+    data = rng.normal(size=(4000, 3))
+    x = rng.normal(size=(5001, 3))  # odd: unequal halves
+    tree = KDTree(data)
+    want = tree.query(x, k=8, distance_upper_bound=0.3)
+    release = threading.Event()
+    with ThreadPoolExecutor(1, initializer=_kdtree.mark_helper_thread) as pool:
+        if busy:  # the worker is occupied: the caller answers both halves itself
+            pool.submit(release.wait, 30)
+        asked = []
+        real = tree._query
+
+        def spy(q, *a):
+            asked.append((threading.current_thread() is threading.main_thread(), len(q)))
+            return real(q, *a)
+
+        tree._query = spy
+        with _kdtree.helper_thread(pool):
+            got = tree.query(x, k=8, distance_upper_bound=0.3)
+            small = tree.query(x[:100], k=8, distance_upper_bound=0.3)  # below the split size
+        release.set()
+        # inside the helper's own thread a query is never split
+        in_helper = pool.submit(tree.query, x, k=8, distance_upper_bound=0.3).result()
+    for a, b in zip(got, want):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+    assert all(np.array_equal(a, b[:100]) for a, b in zip(small, want))
+    assert all(np.array_equal(a, b) for a, b in zip(in_helper, want))
+    halves = sorted(asked[:2], key=lambda a: a[1])
+    assert [n for _, n in halves] == [2500, 2501]
+    if busy:  # (idle, the worker takes the second half unless the caller is done with the first sooner)
+        assert halves[1][0]  # the caller took it back
+    assert asked[2] == (True, 100) and asked[3] == (False, 5001)
+    assert _kdtree._helper is None  # the block restored it
