@@ -56,13 +56,13 @@ def kill_tracker(mode: str) -> None:
 
         SequenceTracker._em = rest_em
     else:
-        step = SequenceTracker._step
+        finish = SequenceTracker._finish  # the output mesh of a step (threaded or not)
 
         def rest_output(self, *args, **kwargs):
-            out = step(self, *args, **kwargs)
+            out = finish(self, *args, **kwargs)
             return dataclasses.replace(out, vertices=np.array(self.reference.vertices, dtype=np.float64))
 
-        SequenceTracker._step = rest_output
+        SequenceTracker._finish = rest_output
 
 
 def pytest_configure(config) -> None:
