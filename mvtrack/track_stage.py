@@ -42,7 +42,7 @@ from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.detail import DetailConfig
 from mvtrack.track.mesh import Reference
-from mvtrack.track.pipeline import FramePipeline
+from mvtrack.track.pipeline import FramePipeline, split_queries
 from mvtrack.track.refine import RefineConfig
 from mvtrack.track.sequence import (
     FrameStatus,
@@ -65,7 +65,7 @@ def _load_hull(layout: RunLayout, t: int):
 
 
 def _load_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int], *, track: TrackConfig,
-                    bounds=None, progress: Callable | None = None) -> tuple[Reference, dict]:
+                    bounds=None, progress: Callable | None = None, threads: int = 2) -> tuple[Reference, dict]:
     """Load the saved reference, or build it (``track.build_reference``, carved by a first pass
     when ``seq.reference_carving``) and save it: a resumed run reuses the carved reference."""
     saved, meta_path = layout.reference_mesh, layout.reference_json
@@ -75,9 +75,10 @@ def _load_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int], *
     if seq.reference not in ("auto", "frame0"):
         template = read_mesh(Path(seq.reference))
     try:
-        ref, meta = build_reference(seq, frames, hull=lambda t: _load_hull(layout, t),
-                                    points=lambda t: _load_observations(layout, t), template=template,
-                                    track=track, bounds=bounds, progress=progress)
+        with split_queries(threads):  # the first pass has no detail to overlap: split its queries
+            ref, meta = build_reference(seq, frames, hull=lambda t: _load_hull(layout, t),
+                                        points=lambda t: _load_observations(layout, t), template=template,
+                                        track=track, bounds=bounds, progress=progress)
     except InputError as exc:
         raise InputError(f"{layout.root}/recon: {exc}") from None
     except ValueError as exc:
@@ -187,7 +188,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     if frames != expected:
         missing = sorted(set(expected) - set(frames))
         raise InputError(f"{layout.root}/recon: frames {missing[:5]} missing; rerun `mvtrack recon`")
-    ref, ref_meta = _load_reference(layout, seq, frames, track=track, bounds=bounds, progress=progress)
+    ref, ref_meta = _load_reference(layout, seq, frames, track=track, bounds=bounds, progress=progress,
+                                    threads=threads)
     seqt = SequenceTracker(ref, frames, start=ref_meta["frame"], track=track, sequence=seq, refine=refine,
                            detail=detail, bounds=bounds)
     sil = _SilhouetteFiles(layout) if seqt.needs_silhouettes else None

@@ -27,9 +27,28 @@ from mvtrack.track._kdtree import helper_thread, mark_helper_thread
 from mvtrack.track.sequence import FrameOutcome, SequenceState, SequenceTracker
 from threadpoolctl import threadpool_limits
 
-__all__ = ["FramePipeline"]
+__all__ = ["FramePipeline", "split_queries"]
 
 Done = Callable[[FrameOutcome, SequenceState], None]
+
+
+@contextlib.contextmanager
+def split_queries(threads: int = 2):
+    """Within the block, large k-d tree queries (and the E-step's sort and gathers) send half
+    their rows to one helper thread when ``threads == 2``: for work with no detail to overlap,
+    the reference carving's first pass (``build_reference``). The same arrays to the bit
+    (``track._kdtree.in_halves``); the thread is joined on leaving the block."""
+    if threads not in (1, 2):
+        raise ValueError(f"threads: expected 1 or 2, got {threads!r}")
+    if threads == 1:
+        yield
+        return
+    pool = ThreadPoolExecutor(1, thread_name_prefix="mvtrack-query", initializer=mark_helper_thread)
+    try:
+        with threadpool_limits(limits=1, user_api="blas"), helper_thread(pool):
+            yield
+    finally:
+        pool.shutdown(wait=True)
 
 
 def _named(exc: BaseException, frame: int) -> BaseException:

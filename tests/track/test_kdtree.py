@@ -79,3 +79,22 @@ def test_a_query_split_with_the_helper_thread_gives_the_same_arrays(busy):
         assert halves[1][0]  # the caller took it back
     assert asked[2] == (True, 100) and asked[3] == (False, 5001)
     assert _kdtree._helper is None  # the block restored it
+
+
+def test_split_queries_installs_one_helper_for_the_block_and_gives_the_same_arrays():
+    from mvtrack.track.pipeline import split_queries
+
+    rng = np.random.default_rng(5)
+    data, x = rng.normal(size=(4000, 3)), rng.normal(size=(6000, 3))  # above the split size
+    want_d, want_i = KDTree(data).query(x, k=8)
+    with split_queries(2):
+        assert _kdtree._helper is not None  # queries in the block are offered in halves
+        d, i = KDTree(data).query(x, k=8)
+    assert _kdtree._helper is None  # the block leaves no helper behind
+    np.testing.assert_array_equal(i, want_i)
+    np.testing.assert_array_equal(d, want_d)
+    with split_queries(1):
+        assert _kdtree._helper is None
+    with pytest.raises(ValueError, match="threads"):
+        with split_queries(3):
+            pass

@@ -135,3 +135,7 @@ def test_the_track_stage_writes_the_same_files_with_one_thread_or_two(tmp_path):
         assert sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in a)
     a, b = load_npz(runs[1].sequence_npz), load_npz(runs[2].sequence_npz)
     assert np.array_equal(a["vertices"], b["vertices"])
+    # the carved reference too: its first pass splits its queries with two threads (split_queries)
+    from mvtrack.recon.meshio import read_mesh
+
+    assert np.array_equal(read_mesh(runs[1].reference_mesh)[0], read_mesh(runs[2].reference_mesh)[0])
