@@ -13,6 +13,7 @@ import pymeshlab
 import scipy.sparse as sp
 from mvtrack.checks import check_array
 from mvtrack.geometry import mesh_edges
+from mvtrack.track._kdtree import KDTree
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.em import Tracker
 from mvtrack.track.mesh import Reference
@@ -280,7 +281,7 @@ def outside_distances(tracked: np.ndarray, points: np.ndarray, normals: np.ndarr
     tracked = check_array(tracked, "tracked", shape=(None, 3))
     points = check_array(points, "points", shape=(None, 3))
     normals = check_array(normals, "normals", shape=(len(points), 3))
-    _, j = cKDTree(points).query(tracked)
+    _, j = KDTree(points).query(tracked)
     return np.einsum("ij,ij->i", tracked - points[j], normals[j])
 
 
