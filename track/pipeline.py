@@ -33,6 +33,20 @@ Done = Callable[[FrameOutcome, SequenceState], None]
 
 
 @contextlib.contextmanager
+def _helper_pool(name: str):
+    """One worker thread that, while idle, answers half of this thread's large k-d tree queries
+    (``track._kdtree.helper_thread``), and one BLAS thread in both until the block ends
+    (OpenBLAS's count is per process: one limit for the block, not per call; ``step``'s
+    reason); the worker is joined on leaving."""
+    pool = ThreadPoolExecutor(1, thread_name_prefix=name, initializer=mark_helper_thread)
+    try:
+        with threadpool_limits(limits=1, user_api="blas"), helper_thread(pool):
+            yield pool
+    finally:
+        pool.shutdown(wait=True)
+
+
+@contextlib.contextmanager
 def split_queries(threads: int = 2):
     """Within the block, large k-d tree queries (and the E-step's sort and gathers) send half
     their rows to one helper thread when ``threads == 2``: for work with no detail to overlap,
@@ -43,12 +57,8 @@ def split_queries(threads: int = 2):
     if threads == 1:
         yield
         return
-    pool = ThreadPoolExecutor(1, thread_name_prefix="mvtrack-query", initializer=mark_helper_thread)
-    try:
-        with threadpool_limits(limits=1, user_api="blas"), helper_thread(pool):
-            yield
-    finally:
-        pool.shutdown(wait=True)
+    with _helper_pool("mvtrack-query"):
+        yield
 
 
 def _named(exc: BaseException, frame: int) -> BaseException:
@@ -83,16 +93,10 @@ class FramePipeline:
         if threads not in (1, 2):
             raise ValueError(f"threads: expected 1 or 2, got {threads!r}")
         self.tracker, self.done, self.threads = tracker, done, threads
-        self._pool = ThreadPoolExecutor(1, thread_name_prefix="mvtrack-detail",
-                                        initializer=mark_helper_thread) if threads == 2 else None
         self._pending: tuple[int, Future] | None = None
-        self._context = contextlib.ExitStack()  # what close undoes
-        if self._pool is not None:
-            # One BLAS thread in both threads until close (OpenBLAS's count is per process, so
-            # one limit for the pipeline's life rather than per call in each thread): step's reason
-            self._context.enter_context(threadpool_limits(limits=1, user_api="blas"))
-            # the worker, when idle, answers half of the calling thread's large k-d tree queries
-            self._context.enter_context(helper_thread(self._pool))
+        self._context = contextlib.ExitStack()  # what close undoes (joins the worker)
+        # the worker runs frame t's detail and, when idle, half of the caller's large queries
+        self._pool = self._context.enter_context(_helper_pool("mvtrack-detail")) if threads == 2 else None
 
     def __enter__(self) -> FramePipeline:
         return self
@@ -137,6 +141,4 @@ class FramePipeline:
         try:
             self.flush()
         finally:
-            if self._pool is not None:
-                self._pool.shutdown(wait=True)
             self._context.close()
