@@ -20,8 +20,11 @@ plate with floor shadows at camouflage 0, 0.3 and 0.6 (``data_synth``: ``clutter
 
 A fourth scene, ``view_miss`` (given masks: in every frame one random view's mask loses a disk of a limb),
 scores what the carving variants do with a confident miss. Variants (``VARIANTS``): ``exact``, ``exact_k1``
-(``max_outside = 1``: the k-of-n tolerance, a voxel outside one camera's silhouette is kept) and
-``probabilistic``. Given masks carry no probabilities: the fusion is the exact hull on them.
+(``max_outside = 1``: the k-of-n tolerance, a voxel outside one camera's silhouette is kept),
+``probabilistic`` (the fusion with the plate check: a view whose plate model fails it near its mask
+fuses its binary mask; per view the % of frames it was trusted) and ``probabilistic_unchecked``
+(every view's probabilities, the fusion before the check). Given masks carry no probabilities:
+the fusion is the exact hull on them.
 
 ``--track METHOD ...`` also tracks those variants' hulls with the default configs, as
 ``bench_realmotion.py``'s ``default`` row (the tracked vertex error against the true mesh, % of
@@ -48,12 +51,16 @@ from bench_recon import iou, voxelize
 
 # carving variants side by side: the exact hull, the exact hull with a one-view tolerance (k-of-n:
 # a voxel outside one camera's silhouette is kept), the occupancy fusion
-VARIANTS = {"exact": {}, "exact_k1": {"max_outside": 1}, "probabilistic": {"method": "probabilistic"}}
+# the occupancy fusion with the plate check (a view whose plate model fails it near its mask fuses its
+# binary mask: the default of ``method = "probabilistic"``) and without it (every view's probabilities)
+VARIANTS = {"exact": {}, "exact_k1": {"max_outside": 1}, "probabilistic": {"method": "probabilistic"},
+            "probabilistic_unchecked": {"method": "probabilistic", "plate_check": False}}
 
 
 def score_scene(root: Path, methods, frames: int, resolution: int, *, given: bool = False,
                 track_methods=()) -> dict:
     from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
+    from mvtrack.recon.foreground import checked_probability
     from mvtrack.recon.frames import make_grid
     from mvtrack.recon.hull import FrameReconstructor
     from mvtrack.recon.raster import silhouette
@@ -73,12 +80,17 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
                "iou": [], "wall": [], "cpu": []} for m in methods}
     kept = {m: {"hulls": {}, "obs": {}, "truth": []} for m in track_methods}
     prob_wall, prob_cpu = [], []
+    trusted, share = np.zeros((frames, n_cam), bool), np.zeros((frames, n_cam))
     for t in range(frames):
         w0, c0 = time.perf_counter(), time.process_time()
-        pairs = [segmenter.mask_and_probability(c.name, t) for c in scene.cameras]
+        triples = [segmenter.mask_probability_check(c.name, t) for c in scene.cameras]
         prob_wall.append(time.perf_counter() - w0)
         prob_cpu.append(time.process_time() - c0)
-        masks, probs = [p[0] for p in pairs], [p[1] for p in pairs]
+        masks, raw = [p[0] for p in triples], [p[1] for p in triples]
+        checked = [checked_probability(m, p, chk) for m, p, chk in triples]
+        for c, (_m, _p, chk) in enumerate(triples):
+            trusted[t, c] = chk is None or chk.trusted
+            share[t, c] = np.nan if chk is None else chk.share
         gts = [scene.gt_mask(c.name, t) for c in scene.cameras]
         for c, (m, g) in enumerate(zip(masks, gts, strict=True)):
             seg_fn[t, c] = (g & ~m).sum() / g.sum()
@@ -87,6 +99,7 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
         truth = voxelize(v_true, f_true, grid)
         for m in methods:
             w0, c0 = time.perf_counter(), time.process_time()
+            probs = checked if recs[m].carving.plate_check else raw
             hull = recs[m](masks, probabilities=probs, frame=t).hull
             out[m]["wall"].append(time.perf_counter() - w0)
             out[m]["cpu"].append(time.process_time() - c0)
@@ -108,6 +121,12 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
         "segmentation_fp_pct_worst_view": pct(seg_fp.mean(0).max()),
         "probabilities_s_per_frame": round(float(np.mean(prob_wall)), 3),
         "probabilities_cpu_s_per_frame": round(float(np.mean(prob_cpu)), 3),
+        # the plate check (recon.foreground.plate_check): % of the frames each view was trusted in,
+        # and the band's share below the background model's median (mean, max over frames)
+        "plate_check_trusted_pct_per_view": [pct(x) for x in trusted.mean(0)],
+        "plate_check_trusted_pct": pct(trusted.mean()),
+        "plate_check_share_mean": None if np.isnan(share).all() else round(float(np.nanmean(share)), 4),
+        "plate_check_share_max": None if np.isnan(share).all() else round(float(np.nanmax(share)), 4),
     }
     for m in methods:
         o = out[m]

@@ -31,7 +31,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-METHODS = ("exact", "probabilistic")
+# carving variants: [carving] keys written to the run's config file (probabilistic: with the plate
+# check, a view whose plate model fails it fuses its binary mask; unchecked: every view's probabilities)
+METHODS = {"exact": {"method": "exact"}, "probabilistic": {"method": "probabilistic"},
+           "probabilistic_unchecked": {"method": "probabilistic", "plate_check": False}}
 
 
 def _children_cpu() -> float:
@@ -43,7 +46,8 @@ def recon(scene: Path, run: Path, method: str) -> dict:
     """``mvtrack recon`` of ``scene`` into ``run`` with ``[carving] method``; its wall and CPU seconds."""
     run.mkdir(parents=True, exist_ok=True)
     cfg = run.parent / f"{run.name}.toml"
-    cfg.write_text(f'[carving]\nmethod = "{method}"\n')
+    keys = "".join(f"{k} = {json.dumps(v)}\n" for k, v in METHODS[method].items())
+    cfg.write_text(f"[carving]\n{keys}")
     cmd = [sys.executable, "-m", "mvtrack.cli", "recon", str(scene), str(run), "-q", "--segmentation", "plate",
            "--floor-z", "0", "--lookup-table", "--config", str(cfg), "--workers", "1", "--force"]
     w0, c0 = time.perf_counter(), _children_cpu()
@@ -51,6 +55,18 @@ def recon(scene: Path, run: Path, method: str) -> dict:
     if r.returncode != 0:
         raise SystemExit(f"failed: {' '.join(cmd)}\n{r.stderr[-2000:]}")
     return {"wall_s": time.perf_counter() - w0, "cpu_s": _children_cpu() - c0}
+
+
+def plate_checks(run: Path) -> dict:
+    """The recon records' plate checks (``plate_check`` per frame and camera): % of the views trusted."""
+    recs = json.loads((run / "run.json").read_text()).get("recon", {}).get("frames", {})
+    flags = [c["trusted"] for r in recs.values() for c in r.get("plate_check", {}).values()]
+    shares = [c["share"] for r in recs.values() for c in r.get("plate_check", {}).values()]
+    if not flags:
+        return {}
+    return {"plate_check_trusted_pct": round(100 * float(np.mean(flags)), 2),
+            "plate_check_share_mean": round(float(np.mean(shares)), 4),
+            "plate_check_share_min": round(float(np.min(shares)), 4)}
 
 
 def score(scene_dir: Path, run: Path, frames_src: list[int]) -> dict:
@@ -112,11 +128,13 @@ def main() -> None:
         secs = recon(sub, work / f"run_{method}", method)
         results[method] = {**score(sub, work / f"run_{method}", frames_src),
                            "recon_s_per_frame": round(secs["wall_s"] / len(frames_src), 3),
-                           "recon_cpu_s_per_frame": round(secs["cpu_s"] / len(frames_src), 3)}
+                           "recon_cpu_s_per_frame": round(secs["cpu_s"] / len(frames_src), 3),
+                           **plate_checks(work / f"run_{method}")}
     print(json.dumps({
         "setup": (f"uu-sitting-person, 4 cameras 644x486, {len(frames_src)} of 426 frames (every {args.every}th), "
                   "mvtrack recon: preset default, segmentation plate from the videos + plates, floor_z = 0, "
-                  "lookup table; carving exact / probabilistic; against the reference masks"),
+                  "lookup table; carving exact / probabilistic (plate check) / probabilistic_unchecked; "
+                  "against the reference masks"),
         "git": code_version(), "load_average_at_start": load, "source_frames": frames_src, "results": results,
     }, indent=2))
 

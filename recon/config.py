@@ -185,6 +185,12 @@ class CarvingConfig:
         so that certain foreground in all the other C - 1 views weighs ``7 log 2`` (what 8
         views give at 0.5): ``(1 - false_negative) exp(-7 log 2 / (C - 1))``; a view is then
         outvoted at the same ambiguity on 4 cameras as on 16 (``recon.fusion.rig_false_positive``).
+    plate_check : bool
+        With ``probabilistic``: fuse a view's probabilities only when its plate model passes the
+        check on this frame (``recon.foreground.plate_check``: the background pixels 3-10 px off
+        its mask follow the plate's noise model, a sign test at their median); a view that fails
+        votes with its binary mask, so the fusion falls back to the exact hull view by view
+        (every view failing: the exact hull). False fuses every view's probabilities.
     max_outside : int
         k-of-n tolerance of the exact hull: a voxel is carved when it projects outside the
         silhouette in more than this many of the cameras that see it (0 = classic visual hull).
@@ -216,6 +222,7 @@ class CarvingConfig:
     method: str = "exact"
     false_negative: float = 0.0001
     false_positive: float | None = None
+    plate_check: bool = True
     max_outside: int = 0
     min_views: int = 2
     tolerance_px: float = 0.0
@@ -236,6 +243,8 @@ class CarvingConfig:
                              f"got {self.false_negative!r} and {self.false_positive!r}")
         check_int(self.max_outside, "max_outside", minimum=0)
         check_int(self.min_views, "min_views", minimum=1)
+        if not isinstance(self.plate_check, bool):
+            raise ValueError(f"plate_check: expected a bool, got {self.plate_check!r}")
         if not isinstance(self.lookup_table, bool):
             raise ValueError(f"lookup_table: expected a bool, got {self.lookup_table!r}")
         check_positive(self.margin, "margin", allow_zero=True)

@@ -28,19 +28,39 @@ confident foreground and teaches the histogram its colour; where the same colour
 plate that shares it, both models explain the pixel and ``p`` is no longer ~0 (the plate alone
 would say background). Far from the mask (outside its bounding box grown by a quarter of its
 size and 16 px) the probability is not computed: it is 0 there.
+
+**The plate check.** The probabilities are only worth fusing where the plate is a model of the
+backdrop on this frame; where it is not (a video codec's smear of the moving outline, a plate
+that does not model the room), every view is *confident* on false foreground near its outline
+and the fusion keeps it. So each view's model is tested where that failure lives, on the band of
+background pixels ``BAND_PX`` (3-10 px) off its binary mask. Each pixel's **tail probability**
+under the background model is the larger of the plate's, ``P(χ²₃ > z² / k²)``, and the shadowed
+plate's, ``exp(-½ |residual|² / var)`` (the 2-D Gaussian across the line ``r B``: χ²₂); where the
+model is right it is uniform in [0, 1] or larger (the larger of two tails), so **at most half of
+the band lies below ½**. The sign test (binomial(n, ½), one-sided 0.1%: ``CHECK_Z``) rejects the
+model when the band's share below ½ exceeds ``½ + 3.09 · ½ / √n`` (``check_limit``). The median
+is the robust choice: the band also holds the subject's true misses (the pixels the fusion is to
+repair, unexplained by the plate), and a minority of them moves a tail share (the model's 0.2%
+point) but not the median. The pixels are treated as independent; their spatial correlation
+makes the test stricter than its nominal level, and a view that fails falls back to its binary
+mask (the exact hull), not to something worse. On the camouflaged dancer (png) 0.2-2% of the
+band lies below ½, on its mp4 video 52-68% (frames 2 and 9, every view).
 """
 
 from __future__ import annotations
 
 import weakref
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from mvtrack.checks import check_array
 from mvtrack.recon.config import SegmentationConfig
 from scipy.ndimage import gaussian_filter
+from scipy.special import gammaincc
 
-__all__ = ["foreground_probability", "noise_scale", "scott_bandwidth"]
+__all__ = ["PlateCheck", "checked_probability", "foreground_probability", "noise_scale", "plate_check",
+           "scott_bandwidth"]
 
 _CHI2_3_MEDIAN = 2.366  # median of a chi-square with 3 degrees of freedom
 _BINS = 32  # histogram bins per channel
@@ -50,6 +70,11 @@ _ERODE_PX = 2
 # the noise scale's cap: a plate that poorly models the backdrop (a black plate for dark cloth)
 # shows as a large scale, which keeps the backdrop ambiguous instead of certain foreground
 _MAX_NOISE_SCALE = 16.0
+# the plate check (``plate_check``): the band of background pixels BAND_PX px off the mask, the
+# share of it whose background tail probability is below 1/2 (at most 1/2 when the model is
+# right), and the one-sided significance of the sign test that rejects it (z for 0.1%)
+BAND_PX = (3.0, 10.0)
+CHECK_Z = 3.09
 
 
 def noise_scale(z2: np.ndarray, background: np.ndarray) -> float:
@@ -75,6 +100,20 @@ def scott_bandwidth(colours: np.ndarray) -> np.ndarray:
     return np.maximum(x.astype(np.float64).std(axis=0) * len(x) ** (-1 / 7), float(_BIN_WIDTH))
 
 
+_MIN_BAND = 200  # fewer band pixels: nothing to check the plate on
+
+
+def chi2_sf3(x: np.ndarray) -> np.ndarray:
+    """Survival function of a chi-square with 3 degrees of freedom."""
+    return gammaincc(1.5, 0.5 * np.asarray(x, dtype=np.float64))
+
+
+def check_limit(n: int) -> float:
+    """The largest share of ``n`` band pixels below the background model's median the sign test
+    accepts: ``1/2 + CHECK_Z · (1/2) / sqrt(n)`` (binomial(n, 1/2), one-sided 0.1%)."""
+    return 0.5 + CHECK_Z * 0.5 / np.sqrt(max(int(n), 1))
+
+
 _PLATE_TERMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -98,8 +137,67 @@ def _crop(mask: np.ndarray) -> tuple[slice, slice] | None:
             slice(max(cols[0] - gc, 0), min(cols[-1] + gc + 1, W)))
 
 
+@dataclass(frozen=True)
+class PlateCheck:
+    """The plate check of one view and frame (``plate_check``, module doc).
+
+    ``share``: the band's share of pixels below the background model's median (tail probability
+    < 1/2); ``limit``: the most the sign test accepts (``check_limit``); ``pixels``: the band's
+    size; ``noise_scale``: the frame's ``k``; ``trusted``: ``share <= limit``. ``exceedance``
+    (reported, not tested): the band's share below tail probability 0.002, the model's 0.2%.
+    """
+
+    trusted: bool
+    share: float
+    limit: float
+    pixels: int
+    noise_scale: float
+    exceedance: float
+
+    def record(self) -> dict:
+        """JSON-ready dict (the recon records' ``plate_check`` per camera)."""
+        return {"trusted": bool(self.trusted), "share": round(float(self.share), 4),
+                "limit": round(float(self.limit), 4), "pixels": int(self.pixels),
+                "noise_scale": round(float(self.noise_scale), 3), "exceedance": round(float(self.exceedance), 4)}
+
+
+def plate_check(tail: np.ndarray, band: np.ndarray, k: float = 1.0) -> PlateCheck:
+    """Whether the plate model of a view holds on this frame near its mask (module doc).
+
+    Parameters
+    ----------
+    tail : (H, W) float
+        Each pixel's background tail probability: uniform in [0, 1] (or larger) where the
+        background model is right.
+    band : (H, W) bool
+        The background pixels ``BAND_PX`` off the mask.
+    k : float
+        The frame's noise scale (reported).
+
+    Returns
+    -------
+    PlateCheck
+        Not trusted when the band has fewer than ``_MIN_BAND`` pixels (nothing to check on).
+    """
+    vals = np.asarray(tail)[np.asarray(band, dtype=bool)]
+    n = int(vals.size)
+    if n < _MIN_BAND:
+        return PlateCheck(False, 1.0, 0.0, n, float(k), 1.0)
+    share = float(np.count_nonzero(vals < 0.5)) / n
+    limit = check_limit(n)
+    return PlateCheck(share <= limit, share, limit, n, float(k), float(np.count_nonzero(vals < 0.002)) / n)
+
+
+def checked_probability(mask: np.ndarray, probability: np.ndarray, check: PlateCheck | None) -> np.ndarray:
+    """The probability a view fuses: its own when its plate check passed (or it has none), else its
+    binary ``mask`` as 0/1 (the exact hull's vote)."""
+    if check is None or check.trusted:
+        return probability
+    return np.asarray(mask, dtype=bool).astype(np.float32)
+
+
 def foreground_probability(image: np.ndarray, model, mask: np.ndarray,
-                           config: SegmentationConfig) -> np.ndarray:
+                           config: SegmentationConfig, *, check: bool = False):
     """(H, W) float32 probability in [0, 1] that each pixel shows the subject (see module doc).
 
     Parameters
@@ -114,17 +212,23 @@ def foreground_probability(image: np.ndarray, model, mask: np.ndarray,
     config : SegmentationConfig
         ``shadow_ratio``, ``shadow_chroma`` (the shadow model).
 
+    check : bool
+        Also return the view's ``PlateCheck`` (``plate_check`` on the band ``BAND_PX`` off the
+        mask).
+
     Returns
     -------
     (H, W) float32
         0 where the binary mask is empty or far from it.
+    PlateCheck
+        With ``check`` only.
     """
     img = check_array(image, "image", shape=model.mean.shape, dtype=np.uint8)
     m = check_array(mask, "mask", shape=img.shape[:2], dtype=bool)
     out = np.zeros(m.shape, np.float32)
     box = _crop(m)
     if box is None:
-        return out
+        return (out, plate_check(np.zeros(0), np.zeros(0, bool))) if check else out
     x = img[box].astype(np.float32)
     B, s = model.mean[box], model.std[box]
     log_norm, s_mean = _plate_terms(model)
@@ -158,4 +262,13 @@ def foreground_probability(image: np.ndarray, model, mask: np.ndarray,
     density = hist.ravel() / (hist.sum() * _BIN_WIDTH**3)  # per grey level³
     log_f = np.log((1 - _UNIFORM_SHARE) * density[flat] + _UNIFORM_SHARE / 256.0**3)
     out[box] = (1.0 / (1.0 + np.exp(np.clip(log_b - log_f, -60, 60)))).astype(np.float32)
-    return out
+    if not check:
+        return out
+    # the plate check: each pixel's tail probability under the background model, the larger of
+    # the plate's (z² / k², chi-square 3 dof) and the shadowed plate's (the residual off the
+    # line r B over its variance, chi-square 2 dof), on the band BAND_PX off the mask
+    z2k = z2 / np.float32(k * k)
+    tail = np.maximum(chi2_sf3(z2k), np.exp(-0.5 * np.einsum("hwc,hwc->hw", res, res) / var))
+    dist = cv2.distanceTransform((~mk).astype(np.uint8), cv2.DIST_L2, 5)
+    band = (dist >= BAND_PX[0]) & (dist <= BAND_PX[1])
+    return out, plate_check(tail, band, k)

@@ -22,6 +22,7 @@ import numpy as np
 from mvtrack.checks import EmptyResultError, InputError
 from mvtrack.recon.config import CarvingConfig, MeshingConfig, SegmentationConfig
 from mvtrack.recon.fileio import read_mask, read_png, write_png
+from mvtrack.recon.foreground import checked_probability
 from mvtrack.recon.grid import VoxelGrid, check_volume_seen
 from mvtrack.recon.hull import FrameReconstructor, empty_cameras
 from mvtrack.recon.layout import RunLayout
@@ -114,13 +115,15 @@ def _silhouettes(job: ReconJob, scene: Scene, segmenter: Segmenter, frame: int):
     """Each camera's mask of ``frame`` (and, for the probabilistic fusion of plate masks, its
     foreground probability): read back when a previous run wrote them, else segmented.
 
-    Returns the masks, the probabilities (None for the exact hull) and the names of the cameras
-    read back (not to be written again).
+    Returns the masks, the probabilities (None for the exact hull), the names of the cameras
+    read back (not to be written again) and the plate check of each camera segmented here
+    (``[carving] plate_check``: a view that fails it fuses its mask; what is written to
+    ``run/foreground/`` is the probability fused).
     """
     lay = RunLayout(job.run_dir)
     # only the plate model has a colour model (given / MOG2 masks: the fusion is the exact hull)
     fused = job.carving.method == "probabilistic" and segmenter.method == "plate"
-    masks, probs, on_disk = [], [], set()
+    masks, probs, on_disk, checks = [], [], set(), {}
     for cam in scene.cameras:
         path, ppath = lay.silhouette(cam.name, frame), lay.foreground(cam.name, frame)
         if path.is_file() and (not fused or ppath.is_file()):
@@ -129,12 +132,16 @@ def _silhouettes(job: ReconJob, scene: Scene, segmenter: Segmenter, frame: int):
                 probs.append(_read_probability(ppath, (cam.height, cam.width)))
             on_disk.add(cam.name)
         elif fused:
-            m, p = segmenter.mask_and_probability(cam.name, frame)
+            m, p, check = segmenter.mask_probability_check(cam.name, frame)
+            if check is not None:
+                checks[cam.name] = check.record()
+                if job.carving.plate_check:
+                    p = checked_probability(m, p, check)
             masks.append(m)
             probs.append(p)
         else:
             masks.append(segmenter.mask(cam.name, frame))
-    return masks, (probs if fused else None), on_disk
+    return masks, (probs if fused else None), on_disk, checks
 
 
 def _read_probability(path, shape) -> np.ndarray:
@@ -168,13 +175,16 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
         ``frame``, ``status`` (``"done"``, ``"skipped"`` or ``"empty"``), ``seconds`` per step
         (wall), ``cpu_seconds`` (this process's CPU time for the frame), ``vertices``,
         ``faces``, ``voxels``, ``empty_silhouettes``, ``dropped`` (camera -> components and
-        pixels removed by the consistency step, ``recarved``), and ``message`` for an empty hull.
+        pixels removed by the consistency step, ``recarved``), ``plate_check`` (with the
+        probabilistic fusion of plate masks: per camera segmented in this call, its
+        ``PlateCheck.record()``, ``trusted`` and the sign test's numbers; cameras read back from a
+        previous run are not checked again) and ``message`` for an empty hull.
     """
     if frame_done(job.run_dir, frame):
         return {"frame": frame, "status": "skipped"}
     t0, cpu0 = time.perf_counter(), time.process_time()
     scene, segmenter, reconstructor = _worker_state(job)
-    masks, probs, on_disk = _silhouettes(job, scene, segmenter, frame)
+    masks, probs, on_disk, checks = _silhouettes(job, scene, segmenter, frame)
     t1 = time.perf_counter()
     lay = RunLayout(job.run_dir)
     try:
@@ -184,7 +194,8 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
         # an empty point file tells the tracker "no observations" (it holds the last pose)
         write_points(lay.recon_points(frame), np.zeros((0, 3)), np.zeros((0, 3)))
         return {"frame": frame, "status": "empty", "message": str(exc),
-                "empty_silhouettes": list(empty_cameras(scene.cameras, masks))}
+                "empty_silhouettes": list(empty_cameras(scene.cameras, masks)),
+                **({"plate_check": checks} if checks else {})}
     hull = result.hull
     seconds = {"segment": t1 - t0, **result.seconds}
     t3 = time.perf_counter()
@@ -203,6 +214,7 @@ def reconstruct_frame(job: ReconJob, frame: int) -> dict:
         "dropped": {k: {"components": r.components, "pixels": r.pixels} for k, r in result.dropped.items()},
         "recarved": result.recarved,
         "voxels": int(hull.occupancy.sum()),
+        **({"plate_check": checks} if checks else {}),
     }
 
 

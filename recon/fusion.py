@@ -160,8 +160,12 @@ def repaired_masks(cameras: list[Camera], masks, probabilities, grid: VoxelGrid,
     for cam, m, p in zip(cameras, masks, probabilities, strict=True):
         ms.append(check_array(m, f"masks[{cam.name}]", shape=(cam.height, cam.width), dtype=bool))
         ps.append(check_array(p, f"probabilities[{cam.name}]", shape=(cam.height, cam.width)))
-    support = [m | (p >= level) for m, p in zip(ms, ps, strict=True)]
     bound = CarvingConfig(min_views=carving.min_views, max_memory_gb=carving.max_memory_gb)
+    if level > 0 and all(np.array_equal(p, m) for m, p in zip(ms, ps, strict=True)):
+        # every view votes with its binary mask (given masks, or no view passed the plate
+        # check) and a background pixel vetoes: the posterior is the exact hull, nothing to repair
+        return [m.copy() for m in ms], carve(cameras, ms, grid, bound, lut=lut)
+    support = [m | (p >= level) for m, p in zip(ms, ps, strict=True)]
     loose = carve(cameras, support, grid, bound, lut=lut)
     # one view's miss is repairable, not two: outside the binary masks of two or more views a
     # voxel is carved (the 1-of-n hull of the masks bounds the posterior's support)

@@ -44,7 +44,7 @@ import cv2
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_array, check_int
 from mvtrack.recon.config import SegmentationConfig
-from mvtrack.recon.foreground import foreground_probability
+from mvtrack.recon.foreground import checked_probability, foreground_probability
 
 __all__ = [
     "PlateModel",
@@ -414,25 +414,33 @@ class Segmenter:
             return self.scene.given_mask(camera, t)
         return self._mask(camera, self.scene.frame(camera, t))
 
-    def mask_and_probability(self, camera: str, t: int) -> tuple[np.ndarray, np.ndarray]:
+    def mask_and_probability(self, camera: str, t: int, *, plate_check: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """The silhouette and the (H, W) float32 foreground probability of ``camera`` at frame
         ``t`` (``recon.foreground``, plate method; the other methods have no colour model and
         give the mask as 0/1), decoding the frame once. The probability is quantised to
         multiples of 1/255, as ``run/foreground/`` stores it, so a resumed frame reads back what
-        a fresh one computes."""
+        a fresh one computes. With ``plate_check`` (``[carving] plate_check``) a view whose plate
+        model fails the check on this frame (``recon.foreground.plate_check``) gives its mask as
+        0/1 (``mask_probability_check`` has the check)."""
+        m, p, check = self.mask_probability_check(camera, t)
+        return m, (checked_probability(m, p, check) if plate_check else p)
+
+    def mask_probability_check(self, camera: str, t: int):
+        """``mask_and_probability`` without the check applied: the mask, the probability and
+        the view's ``PlateCheck`` (None for the methods without a colour model)."""
         if self.method == "given":
             m = self.scene.given_mask(camera, t)
-            return m, m.astype(np.float32)
+            return m, m.astype(np.float32), None
         image = self.scene.frame(camera, t)
         if self.method != "plate":
             m = self._mask(camera, image)
-            return m, m.astype(np.float32)
+            return m, m.astype(np.float32), None
         m, cut = self._mask(camera, image, with_cut=True)
-        p = foreground_probability(image, self._model(camera), m, self.config)
+        p, check = foreground_probability(image, self._model(camera), m, self.config, check=True)
         # what the GrabCut refinement removed it decided is background (a lit fold of the
         # backdrop): the colours alone would call it foreground again
         p[cut] = 0.0
-        return m, (np.rint(p * 255.0) / 255.0).astype(np.float32)
+        return m, (np.rint(p * 255.0) / 255.0).astype(np.float32), check
 
     def _mask(self, camera: str, image: np.ndarray, *, with_cut: bool = False):
         """The mask (and with ``with_cut`` the pixels the refinement removed from the threshold's)."""

@@ -241,9 +241,20 @@ def test_cli_recon_writes_exactly_what_the_frame_reconstructor_computes(tmp_path
     assert json.loads((run_dir / "run.json").read_text())["recon"]["grid"] == grid.to_dict()
     segmenter = Segmenter(scene, seg)
     reconstructor = FrameReconstructor(scene.cameras, grid, segmentation=seg, carving=carving, meshing=meshing)
+    records = json.loads((run_dir / "run.json").read_text())["recon"]["frames"]
     for t in range(2):
         pairs = [segmenter.mask_and_probability(c.name, t) for c in scene.cameras]
         probs = [p for _, p in pairs] if method == "probabilistic" else None
+        # the plate check of every view, recorded (the probabilistic run only); a view it does not
+        # trust fused its mask, written as such to foreground/
+        checks = records[f"{t:06d}"].get("plate_check", {})
+        assert sorted(checks) == (sorted(c.name for c in scene.cameras) if method == "probabilistic" else [])
+        for i, c in enumerate(scene.cameras):
+            if c.name in checks:
+                chk = segmenter.mask_probability_check(c.name, t)[2]
+                assert checks[c.name] == chk.record()
+                if not chk.trusted:
+                    assert np.array_equal(probs[i], pairs[i][0].astype(np.float32))
         result = reconstructor([m for m, _ in pairs], probabilities=probs, frame=t)
         v, f, n = read_mesh(run_dir / "recon" / f"{t:06d}.ply", with_normals=True)
         p, pn = read_points(run_dir / "recon" / f"{t:06d}.points.ply")
