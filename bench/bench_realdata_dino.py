@@ -38,7 +38,9 @@ explain are dropped; ``--no-consistency`` skips it).
 
 Our segmentation is also scored through the occupancy fusion of its foreground probabilities
 (``carving.method = "probabilistic"``, ``recon/fusion.py``; 1 px tolerance): coverage against
-our masks, as the other variants.
+our masks, as the other variants; with the plate check (``tolerance_1px_probabilistic``: a view
+whose plate model fails ``recon.foreground.plate_check`` fuses its mask; the checks per camera
+recorded) and without (``tolerance_1px_probabilistic_unchecked``).
 
 Usage: ``python bench/bench_realdata_dino.py [DATA] [--resolution 150] [--work DIR] [--out J] [--explain]
 [--thresholds 5 8] [--refines none grabcut]``
@@ -229,6 +231,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from mvtrack.recon.config import SegmentationConfig
+    from mvtrack.recon.foreground import checked_probability
     from mvtrack.recon.scene import Scene
     from mvtrack.recon.segment import Segmenter
 
@@ -249,8 +252,9 @@ def main() -> None:
     for threshold, refine in [(t, r) for t in args.thresholds for r in args.refines]:
         t0 = time.perf_counter()
         seg = Segmenter(black, SegmentationConfig(method="plate", color_threshold=threshold, refine=refine))
-        pairs = [seg.mask_and_probability(c.name, 0) for c in cams]
-        ours, probs = [m for m, _ in pairs], [p for _, p in pairs]
+        triples = [seg.mask_probability_check(c.name, 0) for c in cams]
+        ours, raw = [m for m, _, _ in triples], [p for _, p, _ in triples]
+        probs = [checked_probability(m, p, chk) for m, p, chk in triples]  # the plate check (the default)
         t_seg = time.perf_counter() - t0
         ious = [float((a & b).sum() / (a | b).sum()) for a, b in zip(ours, reference, strict=True)]
         post = [middlebury_post(a) for a in ours]
@@ -263,6 +267,9 @@ def main() -> None:
             "iou_vs_reference_masks": {"min": round(min(ious), 4), "mean": round(float(np.mean(ious)), 4)},
             "iou_vs_reference_masks_after_their_dilate10_erode7": {
                 "min": round(min(ious_post), 4), "mean": round(float(np.mean(ious_post)), 4)},
+            # recon.foreground.plate_check per camera: trusted views fuse their probabilities
+            "plate_check": {c.name: chk.record() for c, (_m, _p, chk) in zip(cams, triples, strict=True)},
+            "plate_check_trusted_views": int(sum(chk.trusted for _m, _p, chk in triples)),
         }
         for name in args.ours_variants:
             carving_kw, meshing_kw = VARIANTS[name]
@@ -271,6 +278,10 @@ def main() -> None:
         ours_results[key]["tolerance_1px_probabilistic"] = score(
             cams, ours, args.resolution, carving_kw={"tolerance_px": 1.0, "method": "probabilistic"},
             probabilities=probs)
+        # every view's probabilities (without the plate check)
+        ours_results[key]["tolerance_1px_probabilistic_unchecked"] = score(
+            cams, ours, args.resolution, carving_kw={"tolerance_px": 1.0, "method": "probabilistic"},
+            probabilities=raw)
         if args.consistency:  # what the pipeline scores: masks cleaned by the first hull
             name = args.ours_variants[-1]
             carving_kw, meshing_kw = VARIANTS[name]
