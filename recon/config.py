@@ -169,12 +169,13 @@ class CarvingConfig:
         a voxel outside two or more views' binary masks is carved (one view's miss is repaired,
         not two); the surface is at posterior 0.5; where no pixel is ambiguous it is the exact
         hull. The probabilities come from the plate model (``segmentation.method = "plate"``);
-        given and MOG2 masks have none, and their hull is the exact one. Not the default: it
-        trusts the plate as a model of the backdrop, and where it is not one — mp4 videos of a
-        cluttered backdrop, whose codec smears the moving outline even after the plate refit;
-        the studio; the dino's black plate for dark cloth — the hull grows into the backdrop
-        (about 20% silhouette error against the exact hull's 9.5% on the mp4 dancer; docs/recon.md,
-        ``bench/bench_fusion.py``, ``bench/bench_fusion_studio.py``, ``bench/bench_realdata_dino.py``).
+        given and MOG2 masks have none, and their hull is the exact one. With ``plate_check`` a
+        view whose plate model fails on the frame (mp4 videos: the codec's smear of the moving
+        outline) votes with its mask, and the mp4 dancer's fused hull is the exact one. Not the
+        default: where the plate passes the check but the colours still leave the backdrop near
+        the outline ambiguous (the uu studio, 4 views), the fused hull grows into it (hull IoU
+        0.806 against the exact hull's 0.828; docs/recon.md, ``bench/bench_fusion.py``,
+        ``bench/bench_fusion_studio.py``, ``bench/bench_realdata_dino.py``).
     false_negative : float
         Sensor prior of the probabilistic fusion, the same for every view: the probability
         that the subject's pixel reads as background, in (0, 1).
