@@ -38,10 +38,12 @@ under the background model is the larger of the plate's, ``P(χ²₃ > z² / k²
 plate's, ``exp(-½ |residual|² / var)`` (the 2-D Gaussian across the line ``r B``: χ²₂); where the
 model is right it is uniform in [0, 1] or larger (the larger of two tails), so **at most half of
 the band lies below ½**. The sign test (binomial(n, ½), one-sided 0.1%: ``CHECK_Z``) rejects the
-model when the band's share below ½ exceeds ``½ + 3.09 · ½ / √n`` (``check_limit``). The median
-is the robust choice: the band also holds the subject's true misses (the pixels the fusion is to
-repair, unexplained by the plate), and a minority of them moves a tail share (the model's 0.2%
-point) but not the median. The pixels are treated as independent; their spatial correlation
+model when the band's share below ½ exceeds ``½ + 3.09 · ½ / √n`` (``check_limit``). The median,
+not a tail point: the band also holds the subject's true misses (the pixels the fusion is to
+repair, unexplained by the plate, tail ~0), and a share ε of them moves the share below ½ only to
+``(1 + ε) / 2`` — on an exactly calibrated plate ε up to ``3.09 / √n`` passes (3-4% of a 5 000 -
+10 000 pixel band), on a plate whose deviation exceeds the frame's noise (tails near 1: our
+renders, the studio) far more — while the model's 0.2% tail share is moved by ε itself. The pixels are treated as independent; their spatial correlation
 makes the test stricter than its nominal level, and a view that fails falls back to its binary
 mask (the exact hull), not to something worse. On the camouflaged dancer (png) 0.2-2% of the
 band lies below ½, on its mp4 video 52-68% (frames 2 and 9, every view).
@@ -184,8 +186,8 @@ def plate_check(tail: np.ndarray, band: np.ndarray, k: float = 1.0) -> PlateChec
     if n < _MIN_BAND:
         return PlateCheck(False, 1.0, 0.0, n, float(k), 1.0)
     share = float(np.count_nonzero(vals < 0.5)) / n
-    limit = check_limit(n)
-    return PlateCheck(share <= limit, share, limit, n, float(k), float(np.count_nonzero(vals < 0.002)) / n)
+    limit = float(check_limit(n))
+    return PlateCheck(bool(share <= limit), share, limit, n, float(k), float(np.count_nonzero(vals < 0.002)) / n)
 
 
 def checked_probability(mask: np.ndarray, probability: np.ndarray, check: PlateCheck | None) -> np.ndarray:

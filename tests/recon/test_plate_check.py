@@ -102,12 +102,16 @@ def test_sign_test_level_on_the_model_itself():
     rejected = sum(not plate_check(rng.uniform(size=2000), np.ones(2000, bool)).trusted for _ in range(2000))
     assert rejected <= 20
     assert check_limit(10_000) == pytest.approx(0.5 + 3.09 * 0.5 / 100)
-    # a minority of the subject's misses in the band (unexplained, tail ~ 0) does not fail it,
-    # a bulk shift of the band (every pixel's tail halved) does
-    tail = rng.uniform(size=5000)
-    tail[:250] = 1e-6  # 5% of the band: missed subject
-    assert plate_check(np.maximum(tail, 0.0) * 1.0 + 0.03, np.ones(5000, bool)).trusted
-    assert not plate_check(0.5 * rng.uniform(size=5000) + 0.2, np.ones(5000, bool)).trusted
+    # the subject's misses in the band (unexplained: tail ~ 0) on an exactly calibrated model
+    # (uniform tails, as quantiles): a share eps of misses moves the band's share below 1/2 to
+    # (1 + eps) / 2, so the test tolerates eps up to 3.09 / sqrt(n) (4.4% of 5000 pixels) and
+    # rejects more; a bulk shift of the band (every tail mapped into [0.2, 0.7]) is rejected
+    n = 5000
+    for eps, trusted in ((0.03, True), (0.06, False)):
+        k = int(eps * n)
+        tail = np.concatenate([(np.arange(n - k) + 0.5) / (n - k), np.full(k, 1e-6)])
+        assert plate_check(tail, np.ones(n, bool)).trusted is trusted
+    assert not plate_check(0.2 + 0.5 * (np.arange(n) + 0.5) / n, np.ones(n, bool)).trusted
     assert not plate_check(np.ones(100), np.ones(100, bool)).trusted  # too small a band to check
 
 
