@@ -43,10 +43,12 @@ not a tail point: the band also holds the subject's true misses (the pixels the 
 repair, unexplained by the plate, tail ~0), and a share ε of them moves the share below ½ only to
 ``(1 + ε) / 2`` — on an exactly calibrated plate ε up to ``3.09 / √n`` passes (3-4% of a 5 000 -
 10 000 pixel band), on a plate whose deviation exceeds the frame's noise (tails near 1: our
-renders, the studio) far more — while the model's 0.2% tail share is moved by ε itself. The pixels are treated as independent; their spatial correlation
-makes the test stricter than its nominal level, and a view that fails falls back to its binary
-mask (the exact hull), not to something worse. On the camouflaged dancer (png) 0.2-2% of the
-band lies below ½, on its mp4 video 52-68% (frames 2 and 9, every view).
+renders, the studio) far more — while the model's 0.2% tail share is moved by ε itself. The
+pixels are treated as independent; their spatial correlation makes the test stricter than its
+nominal level, and a view that fails falls back to its binary mask (the exact hull), not to
+something worse. On the camouflaged dancer (png) at most 2.5% of a band lies below ½, on its mp4
+video 61% on average; the uu studio passes (28-37%) though its fused hull still loses to the
+exact one (docs/recon.md).
 """
 
 from __future__ import annotations
