@@ -26,6 +26,12 @@ left out: the camouflage misses are mostly not holes (2% of the missed pixels) a
 16 px covers only 69% of them, while 46% of the mp4 smear inside the 1-of-n hull lies within
 an 8 px closing of the view's mask (the concavities between limbs).
 
+**The plate check** (``recon.foreground.plate_check``, ``[carving] plate_check``): a view whose
+plate model fails on the frame near its mask votes with its binary mask (``p`` = 0/1), which
+vetoes everything outside it, as in the exact hull; when every view votes so (and a background
+pixel vetoes) the posterior is the exact hull and the fusion is skipped (the mp4 dancer: 9.6%
+silhouette error against the exact hull's 9.5%, unchecked 19.9%; docs/recon.md).
+
 Octree-accelerated as the exact hull: no voxel whose pixel is below the veto level in some
 camera can be occupied, so the exact octree carve of the masks ``p >= veto_level`` (or the
 binary mask), within the 1-of-n hull of the binary masks, bounds the posterior's support, and
