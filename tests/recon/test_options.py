@@ -62,8 +62,10 @@ MESHING_CASES = {
 }
 SAME_RESULT = {"lookup_table", "max_memory_gb"}
 # shown in tests/recon/test_fusion.py: the method keeps what one view's ambiguous miss carves
-# away (test_an_ambiguous_miss_...), each prior changes the hull (test_weaker_priors_...)
-FUSION = {"method", "false_negative", "false_positive"}
+# away (test_an_ambiguous_miss_...), each prior changes the hull (test_weaker_priors_...); and in
+# tests/recon/test_plate_check.py: plate_check turns a smeared view's vote into its mask (the hull
+# with it is the exact one, without it larger: test_a_trusted_views_miss_...)
+FUSION = {"method", "false_negative", "false_positive", "plate_check"}
 # shown in tests/recon/test_segment.py (test_plate_refit_removes_what_the_plate_gets_wrong): the
 # refit needs frames to refit on, the dancer here has one
 REFIT = {"plate_refit_frames"}
