@@ -112,7 +112,8 @@ def _carried(truth: np.ndarray, frames: np.ndarray, index: np.ndarray, points0: 
 def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tracks: bool = True,
            oracle: bool | str = False, max_age: int = 8, edge_px: float = 0.0, max_offset: float = 4.0,
            truth_birth: bool = False, keys: bool = False, n_frames: int | None = None,
-           huber_px: float | None = None, config: dict | None = None) -> dict:
+           huber_px: float | None = None, config: dict | None = None, synth: bool = False,
+           sigma: float = 3.0) -> dict:
     """One tracked variant. ``oracle``: False, ``"vertex"`` (targets: where the truth vertex
     nearest to the reference vertex at frame 0 projects) or ``"carried"`` (where the vertex's
     frame-0 material point projects: its offset from that truth vertex carried in the
@@ -179,6 +180,16 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
     masks = [scene.given_mask(c.name, 0) for c in scene.cameras] if blank else None
     point_tracks = PointTracks(len(scene.cameras), len(ref.vertices), max_age=max_age,
                                max_offset=max_offset) if tracks else None
+    synth_source = None
+    if synth and weight > 0:  # analysis by synthesis: targets from the frame-0-textured render
+        from mvtrack.recon.synthflow import SynthFlowAnchorSource
+
+        synth_source = SynthFlowAnchorSource(
+            scene.cameras, ref.faces, len(ref.vertices), key_frame=0, key_vertices=ref.vertices,
+            images=lambda k: [scene.frame(c.name, k) for c in scene.cameras],
+            masks=(lambda k: [scene.given_mask(c.name, k) for c in scene.cameras]) if blank else None,
+            edge_px=edge_px, sigma=sigma)
+        point_tracks = None
     if keys and point_tracks is not None:  # keyed to the reference (frame 0)
         point_tracks.set_keys(scene.cameras, images, ref.vertices, ref.faces,
                               normals=vertex_normals(ref.vertices, ref.faces), masks=masks, edge_px=edge_px)
@@ -194,7 +205,9 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
                 t0, c0 = time.perf_counter(), time.process_time()
                 prev = tracker.vertices_of(motions)
                 kw = dict(normals=vertex_normals(prev, ref.faces), masks0=masks, masks1=new_masks)
-                if tracks:
+                if synth_source is not None:
+                    fl = synth_source.flow(new_images, prev, new_masks)
+                elif tracks:
                     # truth_birth (a diagnostic): the tracks start and end at the truth vertices'
                     # projections, carried by the measured flow
                     at = truth[t - 1, index] if truth_birth else prev
@@ -213,7 +226,7 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
                     target_px.append(np.linalg.norm(fl.pixel[r] + fl.flow[r] - true_uv, axis=1))
                     mesh_px.append(np.linalg.norm(cam.project(prev[fl.vertex[r]])
                                                   - cam.project(truth[t - 1, index[fl.vertex[r]]]), axis=1))
-                    if tracks:
+                    if point_tracks is not None:
                         ages.append(point_tracks.age[c, fl.vertex[r]])
                         by_key.append(keys & (point_tracks.template_age[c, fl.vertex[r]] == 0))
                 for c, cam in enumerate(scene.cameras):  # against the material point's projection
@@ -291,7 +304,8 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
     pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
     return {
         "appearance_weight": weight, "flow": method, "background_blanked": blank,
-        "point_tracks": tracks, "oracle_targets": oracle, "max_age": max_age, "edge_px": edge_px,
+        "point_tracks": tracks and not synth, "synth_targets": synth, "synth_sigma": sigma if synth else None,
+        "oracle_targets": oracle, "max_age": max_age, "edge_px": edge_px,
         "max_offset_px": max_offset, "truth_birth": truth_birth, "keys": keys, "frames": n,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
         "vertex_error_mean_pct_height": pct(per_frame.mean()),
@@ -526,7 +540,9 @@ def _headline(rows: list[dict], frames: int, what: str = "dancer") -> dict:
     ours = [row(r, f"ours, appearance_weight {r['appearance_weight']:g}"
                    + ({"vertex": " (truth targets)", "carried": " (truth material-point targets)"}
                       .get(r["oracle_targets"], "") if r["oracle_targets"] else "")
-                   + (", keyed tracks" if r["keys"] and r["appearance_weight"] > 0 else ""))
+                   + (", keyed tracks" if r["keys"] and r["appearance_weight"] > 0 else "")
+                   + (", synthesized-flow targets" if r.get("synth_targets") and r["appearance_weight"] > 0
+                      else ""))
             for r in rows]
     return headline(f"{what}, exact silhouettes, {frames} frames, EM with and without flow anchors",
                     "mean vertex error, % of height", ours)
@@ -564,6 +580,10 @@ def main() -> None:
                     help="the scene's colour frames: mp4 video (the default) or lossless PNG")
     ap.add_argument("--keys", action="store_true",
                     help="key the point tracks to frame 0 (recon.flow.PointTracks.set_keys)")
+    ap.add_argument("--synth", action="store_true",
+                    help="targets by analysis by synthesis (recon.synthflow): DIS flow from the "
+                         "previous mesh textured from frame 0 to frame t")
+    ap.add_argument("--sigma", type=float, default=3.0, help="--synth: local normalisation window, px")
     ap.add_argument("--scene", help="an existing scene directory (with --run) instead of rendering")
     ap.add_argument("--run", help="its recon run directory (exact-silhouette recon)")
     ap.add_argument("--key-accuracy", action="store_true",
@@ -589,7 +609,7 @@ def main() -> None:
         common = dict(method=args.method, blank=not args.no_blank, tracks=not args.no_tracks,
                       max_age=args.max_age, edge_px=args.edge_px, max_offset=args.max_offset,
                       truth_birth=args.truth_birth, keys=args.keys, n_frames=args.frames,
-                      huber_px=args.huber_px, config=config)
+                      huber_px=args.huber_px, config=config, synth=args.synth, sigma=args.sigma)
         jobs = [dict(root=root, weight=float(w), oracle=False, **common) for w in args.weights.split(",") if w]
         oracle_weights = args.oracle_weights or ("10" if args.oracle else "")
         jobs += [dict(root=root, weight=float(w), oracle=kind, **common)
@@ -612,7 +632,9 @@ def main() -> None:
                        f"{'' if args.no_blank else ', background blanked'}"
                        f"{', relative (no point tracks)' if args.no_tracks else ', point tracks'}"
                        f" (template for {args.max_age} frames, edge_px {args.edge_px:g})"
-                       f"{', keyed to frame 0' if args.keys else ''}, frames {args.format}"
+                       f"{', keyed to frame 0' if args.keys else ''}"
+                       f"{f', synthesized-flow targets (sigma {args.sigma:g} px)' if args.synth else ''}"
+                       f", frames {args.format}"
                        f"; {args.jobs} variant(s) at a time (wall seconds shared, CPU seconds not)",
               "headline": _headline(rows, args.frames, Path(args.scene).name if args.scene else "dancer"),
               "results": rows,

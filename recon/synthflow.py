@@ -1,0 +1,302 @@
+"""Appearance targets by analysis by synthesis: flow from a frame-0-textured render to frame t.
+
+Point tracks (``recon.flow.PointTracks``) are born at the tracked mesh's projection, which has
+already slid, and keyed tracks exist only where the same camera saw the vertex in frame 0.
+Here the reference's frame-0 pose and frame-0 images define every vertex's material point
+once, and each frame's targets are measured against that texture, so they carry no drift:
+
+1. **Texture** (once): per face of the reference at frame 0, the camera that sees it most
+   frontally (its centroid on that camera's frame-0 z-buffer, cosine to the ray >=
+   ``min_cos``); a surface point's colour is that camera's frame-0 grey value where the
+   point projects (checked again per pixel on the z-buffer).
+2. **Synthesis** (frame t, camera c): the tracker's predicted mesh (the previous frame's
+   output) is rasterised into c (``recon.raster.rasterize``: face and perspective-correct
+   barycentrics per pixel); each covered pixel's (face, bary) is a material point, placed on
+   the frame-0 mesh and coloured from the texture. The synthesized image shows where each
+   material point would appear if the predicted mesh had not slid.
+3. **Flow**: both images are normalised locally (mean and contrast over a Gaussian window of
+   ``sigma`` px, inside their masks: the renders are lit, and shading changes as the surface
+   turns against the light), the background blanked, and OpenCV's DIS flow is taken from the
+   synthesized image to the real frame t and back. At a visible vertex's projection p (the
+   synthesized image shows its material point there), ``p + flow(p)`` is where its material
+   point is in the real image: the row's target. Forward-backward checked (confidence
+   exp(-(e_fb / fb_tolerance)^2), dropped above ``max_fb_error``).
+
+Every vertex that camera c sees at frame t gets a row if its material point was seen by any
+camera in frame 0, whether or not c saw it then. ``SynthFlowAnchorSource`` has
+``recon.flow.FlowAnchorSource``'s interface (``rows``, ``to_arrays``, ``load_arrays``); it
+keeps no state between frames (nothing to save or resume).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+from mvtrack.checks import check_array, check_positive
+from mvtrack.geometry import vertex_normals
+from mvtrack.recon.camera import Camera
+from mvtrack.recon.flow import VertexFlow, _gray, _no_rows, _sample, anchor_arrays, projection_jacobian, \
+    visible_vertices
+from mvtrack.recon.raster import rasterize
+
+__all__ = ["FrameTexture", "SynthFlowAnchorSource", "normalise", "synthflow_rows"]
+
+
+def _crop(camera: Camera, box: tuple[int, int, int, int]) -> Camera:
+    """The camera restricted to the pixel box (u0, v0, u1, v1), end exclusive."""
+    u0, v0, u1, v1 = box
+    k = camera.K.copy()
+    k[0, 2] -= u0
+    k[1, 2] -= v0
+    return camera.replace(K=k, width=int(u1 - u0), height=int(v1 - v0))
+
+
+def normalise(gray: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
+    """(H, W) uint8: ``gray`` minus its local mean over its mask, over its local contrast.
+
+    Gaussian windows of ``sigma`` pixels, normalised convolution (only pixels inside ``mask``
+    count), so a dark background or an uncovered pixel does not bleed into the statistics; the
+    result is 128 + 32 * z clipped to [0, 255], 128 outside the mask.
+    """
+    g = np.asarray(gray, np.float32)
+    m = np.asarray(mask, np.float32)
+    k = (0, 0)
+    den = np.maximum(cv2.GaussianBlur(m, k, sigma), 1e-3)
+    mean = cv2.GaussianBlur(g * m, k, sigma) / den
+    d = (g - mean) * m
+    var = cv2.GaussianBlur(d * d, k, sigma) / den
+    z = d / np.sqrt(var + 4.0)  # 2 grey levels: flat regions stay flat
+    out = np.clip(128.0 + 32.0 * z, 0, 255)
+    return np.where(mask, out, 128.0).astype(np.uint8)
+
+
+class FrameTexture:
+    """The reference's frame-0 surface, coloured from the frame-0 images.
+
+    Parameters
+    ----------
+    cameras : sequence of C Camera
+    images : sequence of C (H, W, 3) or (H, W) uint8
+        The frame-0 colour frames.
+    vertices : (V, 3) float64
+        The reference mesh at frame 0 (metres).
+    faces : (F, 3) int64
+    masks : sequence of C (H, W) bool, optional
+        Frame 0's silhouettes: texture samples outside them are invalid.
+    min_cos : float
+        A camera textures a face only if it sees it at a cosine of at least this.
+    depth_tolerance : float
+        Metres: a point is visible in a frame-0 view when the z-buffer there is at most this
+        far in front of it.
+    """
+
+    def __init__(self, cameras: Sequence[Camera], images: Sequence[np.ndarray], vertices: np.ndarray,
+                 faces: np.ndarray, *, masks: Sequence[np.ndarray] | None = None, min_cos: float = 0.3,
+                 depth_tolerance: float = 0.01) -> None:
+        self.cameras = list(cameras)
+        self.vertices = check_array(vertices, "vertices", shape=(None, 3))
+        self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+        if len(images) != len(self.cameras):
+            raise ValueError(f"images: expected one per camera ({len(self.cameras)}), got {len(images)}")
+        self.depth_tolerance = float(depth_tolerance)
+        self.gray = []
+        self.depth = []
+        tri = self.vertices[self.faces]
+        centroid = tri.mean(axis=1)
+        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+        score = np.full((len(self.cameras), len(self.faces)), -np.inf)
+        for c, cam in enumerate(self.cameras):
+            g = _gray(images[c], f"images[{c}]").astype(np.float32)
+            if masks is not None:
+                g = np.where(np.asarray(masks[c], bool), g, np.nan).astype(np.float32)
+            self.gray.append(g)
+            frags = rasterize(cam, self.vertices, self.faces)
+            self.depth.append(frags.depth.astype(np.float32))
+            ray = centroid - cam.center
+            ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-300)
+            cos = -np.sum(fn * ray, axis=1)
+            seen = self._visible(c, centroid)
+            score[c] = np.where(seen & (cos >= min_cos), cos, -np.inf)
+        self.source = np.where(np.isfinite(score.max(axis=0)), score.argmax(axis=0), -1)
+
+    def _visible(self, c: int, points: np.ndarray) -> np.ndarray:
+        cam = self.cameras[c]
+        uv, z = cam.project_with_depth(points)
+        with np.errstate(invalid="ignore"):
+            pix = np.rint(uv)
+        ok = (z > 0) & np.all(np.isfinite(pix), axis=1)
+        ok &= (pix[:, 0] >= 0) & (pix[:, 0] <= cam.width - 1) & (pix[:, 1] >= 0) & (pix[:, 1] <= cam.height - 1)
+        pu = np.where(ok, pix[:, 0], 0).astype(np.int64)
+        pv = np.where(ok, pix[:, 1], 0).astype(np.int64)
+        return ok & (self.depth[c][pv, pu] >= z - self.depth_tolerance)
+
+    def colour(self, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """(n,) float64 grey value of the surface points (face, bary) (NaN: not textured)."""
+        x0 = np.einsum("ni,nij->nj", bary, self.vertices[self.faces[face]])
+        src = self.source[face]
+        out = np.full(len(face), np.nan)
+        for s in np.unique(src[src >= 0]):
+            r = np.flatnonzero(src == s)
+            ok = self._visible(int(s), x0[r])
+            r = r[ok]
+            uv = self.cameras[s].project(x0[r]).astype(np.float32)
+            val = cv2.remap(self.gray[s], uv[:, 0].reshape(-1, 1), uv[:, 1].reshape(-1, 1), cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)[:, 0]
+            out[r] = val
+        return out
+
+
+def _box(cam: Camera, uv: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
+    uv = uv[np.all(np.isfinite(uv), axis=1)]
+    if len(uv) == 0:
+        return None
+    u0 = max(int(np.floor(uv[:, 0].min())) - margin, 0)
+    v0 = max(int(np.floor(uv[:, 1].min())) - margin, 0)
+    u1 = min(int(np.ceil(uv[:, 0].max())) + margin + 1, cam.width)
+    v1 = min(int(np.ceil(uv[:, 1].max())) + margin + 1, cam.height)
+    if u1 - u0 < 8 or v1 - v0 < 8:
+        return None
+    return u0, v0, u1, v1
+
+
+def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Sequence[np.ndarray],
+                   vertices: np.ndarray, *, masks: Sequence[np.ndarray] | None = None,
+                   normals: np.ndarray | None = None, edge_px: float = 4.0, sigma: float = 3.0,
+                   fb_tolerance: float = 0.5, max_fb_error: float = 2.0, margin: int = 16,
+                   debug: dict | None = None) -> VertexFlow:
+    """Per camera, flow from the synthesized image of ``vertices`` to the real image.
+
+    Parameters
+    ----------
+    texture : FrameTexture
+    cameras : sequence of C Camera
+    images : sequence of C (H, W, 3) uint8
+        Frame t.
+    vertices : (V, 3) float64
+        The predicted mesh (same faces as the texture's): the pose the synthesized images show.
+    masks : sequence of C (H, W) bool, optional
+        Frame t's silhouettes (the real image's background is blanked).
+    normals, edge_px : see ``recon.flow.visible_vertices`` (which vertices get rows).
+    sigma : float
+        The local normalisation's window (pixels).
+    fb_tolerance, max_fb_error : float
+        As ``recon.flow.vertex_flow``.
+    margin : int
+        Pixels around the projected mesh's box the flow is computed on.
+    debug : dict, optional
+        Filled with the per-camera normalised images (``synth``, ``real``, ``box``).
+
+    Returns
+    -------
+    VertexFlow
+        ``pixel``: the vertex's projection in ``vertices``' pose; ``pixel + flow``: where its
+        material point is in the real frame t.
+    """
+    v = check_array(vertices, "vertices", shape=(len(texture.vertices), 3))
+    check_positive(sigma, "sigma")
+    faces = texture.faces
+    if normals is None:
+        normals = vertex_normals(v, faces)
+    rows = []
+    for c, cam in enumerate(cameras):
+        seen = np.flatnonzero(visible_vertices(cam, v, faces, normals=normals, edge_px=edge_px))
+        if len(seen) == 0:
+            continue
+        box = _box(cam, cam.project(v), margin)
+        if box is None:
+            continue
+        u0, v0, u1, v1 = box
+        crop = _crop(cam, box)
+        frags = rasterize(crop, v, faces)
+        cov = frags.face >= 0
+        synth = np.zeros(frags.face.shape, np.float32)
+        col = texture.colour(frags.face[cov], frags.bary[cov])
+        valid = np.zeros_like(cov)
+        valid[cov] = np.isfinite(col)
+        synth[cov] = np.nan_to_num(col, nan=0.0)
+        g = _gray(images[c], f"images[{c}]")[v0:v1, u0:u1]
+        m = np.ones(g.shape, bool) if masks is None else np.asarray(masks[c], bool)[v0:v1, u0:u1]
+        s8 = normalise(synth, valid, sigma)
+        r8 = normalise(g, m, sigma)
+        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        fwd = dis.calc(s8, r8, None)
+        bwd = dis.calc(r8, s8, None)
+        if debug is not None:
+            debug.setdefault("synth", []).append(s8)
+            debug.setdefault("real", []).append(r8)
+            debug.setdefault("box", []).append(box)
+        p = cam.project(v[seen])
+        pc = p - np.array([u0, v0])
+        pix = np.clip(np.rint(pc).astype(np.int64), 0, [u1 - u0 - 1, v1 - v0 - 1])
+        ok = valid[pix[:, 1], pix[:, 0]]
+        d = _sample(fwd, pc)
+        fb = np.linalg.norm(d + _sample(bwd, pc + d), axis=1)
+        keep = ok & (fb <= max_fb_error) & np.all(np.isfinite(d), axis=1)
+        s = seen[keep]
+        rows.append((s, np.full(len(s), c), p[keep], d[keep], projection_jacobian(cam, v[s]),
+                     np.exp(-(fb[keep] / fb_tolerance) ** 2)))
+    if not rows:
+        return _no_rows()
+    cols = [np.concatenate(x) for x in zip(*rows)]
+    return VertexFlow(cols[0].astype(np.int64), cols[1].astype(np.int64), *cols[2:])
+
+
+class SynthFlowAnchorSource:
+    """Anchor rows of a sequence by analysis by synthesis (``recon.flow.FlowAnchorSource``'s
+    interface): each frame's targets come from the flow between the previous output mesh,
+    textured from the key frame, and the frame's real images.
+
+    Parameters
+    ----------
+    cameras : sequence of C Camera
+    faces : (F, 3) int64
+    n_vertices : int
+    images : callable
+        ``images(t)`` -> the C colour frames of frame t.
+    masks : callable, optional
+        ``masks(t)`` -> the C silhouettes of frame t.
+    key_frame : int
+        The reference frame (its images texture the mesh).
+    key_vertices : (V, 3) float64
+        The reference mesh at ``key_frame``.
+    edge_px, sigma, fb_tolerance, max_fb_error : see ``synthflow_rows``.
+    """
+
+    def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *, images,
+                 masks=None, key_frame: int, key_vertices: np.ndarray, edge_px: float = 4.0,
+                 sigma: float = 3.0, fb_tolerance: float = 0.5, max_fb_error: float = 2.0) -> None:
+        self.cameras = list(cameras)
+        self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
+        kv = check_array(key_vertices, "key_vertices", shape=(n_vertices, 3))
+        self._images, self._masks = images, masks
+        self.texture = FrameTexture(self.cameras, list(images(key_frame)), kv, self.faces,
+                                    masks=None if masks is None else list(masks(key_frame)))
+        self.options = dict(edge_px=float(edge_px), sigma=float(sigma), fb_tolerance=float(fb_tolerance),
+                            max_fb_error=float(max_fb_error))
+
+    def flow(self, images: Sequence[np.ndarray], vertices: np.ndarray,
+             masks: Sequence[np.ndarray] | None = None) -> VertexFlow:
+        """The rows for frame t's ``images`` (and ``masks``) with the mesh predicted at ``vertices``."""
+        return synthflow_rows(self.texture, self.cameras, images, vertices, masks=masks, **self.options)
+
+    def rows(self, frame: int, previous: int | None, vertices: np.ndarray | None,
+             origin: np.ndarray) -> dict | None:
+        """The anchor rows of ``frame`` (a dict of ``track.Anchors`` fields), or None (no
+        previous good frame: no predicted mesh to synthesize)."""
+        if previous is None or vertices is None:
+            return None
+        fl = self.flow(list(self._images(frame)), vertices,
+                       None if self._masks is None else list(self._masks(frame)))
+        o = check_array(origin, "origin", shape=(len(self.texture.vertices), 3))[fl.vertex]
+        jac, target = anchor_arrays(fl, self.cameras, o)
+        return {"vertex": fl.vertex, "origin": o, "jacobian": jac, "target": target, "weight": fl.confidence}
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Nothing: the targets depend on the key frame only."""
+        return {}
+
+    def load_arrays(self, arrays) -> None:
+        """Nothing to restore."""
