@@ -23,7 +23,7 @@ import numpy as np
 from mvtrack.checks import check_array, check_positive
 from mvtrack.geometry import sample_bilinear, vertex_normals
 from mvtrack.recon.camera import Camera
-from mvtrack.recon.raster import rasterize
+from mvtrack.recon.raster import Fragments, rasterize
 
 __all__ = ["FlowAnchorSource", "PointTracks", "VertexFlow", "anchor_arrays", "dense_flow", "projection_jacobian",
            "vertex_flow", "visible_vertices"]
@@ -127,7 +127,8 @@ def _scaled(camera: Camera, scale: float) -> Camera:
 def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
                      normals: np.ndarray | None = None, depth_tolerance: float = 0.01,
                      border_px: float = 2.0, occlusion_px: float = 4.0, edge_px: float = 0.0,
-                     min_cos: float = 0.2, raster_scale: float = 0.5) -> np.ndarray:
+                     min_cos: float = 0.2, raster_scale: float = 0.5,
+                     fragments: Fragments | None = None) -> np.ndarray:
     """Which vertices ``camera`` sees, from the rasteriser's z-buffer.
 
     Parameters
@@ -155,6 +156,9 @@ def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
     raster_scale : float
         The z-buffer is rendered at this fraction of the image size (0.5: 2 px cells, a
         quarter of the full-size cost; a vertex's depth test does not need finer cells).
+    fragments : Fragments, optional
+        The z-buffer of this mesh through ``camera`` at ``raster_scale`` already rendered
+        (``recon.synthflow`` renders it anyway); it is then not rendered again.
 
     Returns
     -------
@@ -165,7 +169,10 @@ def visible_vertices(camera: Camera, vertices: np.ndarray, faces: np.ndarray, *,
     if not 0.0 < raster_scale <= 1.0:
         raise ValueError(f"raster_scale: expected a value in (0, 1], got {raster_scale!r}")
     low = _scaled(camera, raster_scale)
-    frags = rasterize(low, v, faces)
+    frags = rasterize(low, v, faces) if fragments is None else fragments
+    if frags.face.shape != (low.height, low.width):
+        raise ValueError(f"fragments: expected a {low.width}x{low.height} z-buffer, got "
+                         f"{frags.face.shape[1]}x{frags.face.shape[0]}")
     uv, z = low.project_with_depth(v)
     h, w = low.height, low.width
     with np.errstate(invalid="ignore"):

@@ -142,6 +142,8 @@ class FrameTexture:
             r = np.flatnonzero(src == s)
             ok = self._visible(int(s), x0[r])
             r = r[ok]
+            if len(r) == 0:
+                continue
             uv = self.cameras[s].project(x0[r]).astype(np.float32)
             val = cv2.remap(self.gray[s], uv[:, 0].reshape(-1, 1), uv[:, 1].reshape(-1, 1), cv2.INTER_LINEAR,
                             borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)[:, 0]
@@ -202,15 +204,17 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
         normals = vertex_normals(v, faces)
     rows = []
     for c, cam in enumerate(cameras):
-        seen = np.flatnonzero(visible_vertices(cam, v, faces, normals=normals, edge_px=edge_px))
-        if len(seen) == 0:
-            continue
         box = _box(cam, cam.project(v), margin)
         if box is None:
             continue
         u0, v0, u1, v1 = box
         crop = _crop(cam, box)
         frags = rasterize(crop, v, faces)
+        # the same z-buffer says which vertices get rows (full resolution: one render, not two)
+        seen = np.flatnonzero(visible_vertices(crop, v, faces, normals=normals, edge_px=edge_px,
+                                               raster_scale=1.0, fragments=frags))
+        if len(seen) == 0:
+            continue
         cov = frags.face >= 0
         synth = np.zeros(frags.face.shape, np.float32)
         col = texture.colour(frags.face[cov], frags.bary[cov])
