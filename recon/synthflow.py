@@ -151,6 +151,10 @@ class FrameTexture:
         return out
 
 
+_PRESETS = {"ultrafast": cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST, "fast": cv2.DISOPTICAL_FLOW_PRESET_FAST,
+            "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM}
+
+
 def _box(cam: Camera, uv: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
     uv = uv[np.all(np.isfinite(uv), axis=1)]
     if len(uv) == 0:
@@ -168,7 +172,7 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
                    vertices: np.ndarray, *, masks: Sequence[np.ndarray] | None = None,
                    normals: np.ndarray | None = None, edge_px: float = 4.0, sigma: float = 3.0,
                    fb_tolerance: float = 0.5, max_fb_error: float = 2.0, margin: int = 16,
-                   debug: dict | None = None) -> VertexFlow:
+                   preset: str = "medium", debug: dict | None = None) -> VertexFlow:
     """Per camera, flow from the synthesized image of ``vertices`` to the real image.
 
     Parameters
@@ -188,6 +192,8 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
         As ``recon.flow.vertex_flow``.
     margin : int
         Pixels around the projected mesh's box the flow is computed on.
+    preset : {"ultrafast", "fast", "medium"}
+        OpenCV DIS preset.
     debug : dict, optional
         Filled with the per-camera normalised images (``synth``, ``real``, ``box``).
 
@@ -199,6 +205,8 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
     """
     v = check_array(vertices, "vertices", shape=(len(texture.vertices), 3))
     check_positive(sigma, "sigma")
+    if preset not in _PRESETS:
+        raise ValueError(f"preset: expected one of {sorted(_PRESETS)}, got {preset!r}")
     faces = texture.faces
     if normals is None:
         normals = vertex_normals(v, faces)
@@ -225,7 +233,7 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
         m = np.ones(g.shape, bool) if masks is None else np.asarray(masks[c], bool)[v0:v1, u0:u1]
         s8 = normalise(synth, valid, sigma)
         r8 = normalise(g, m, sigma)
-        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        dis = cv2.DISOpticalFlow_create(_PRESETS[preset])
         fwd = dis.calc(s8, r8, None)
         bwd = dis.calc(r8, s8, None)
         if debug is not None:
