@@ -113,7 +113,7 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
            oracle: bool | str = False, max_age: int = 8, edge_px: float = 0.0, max_offset: float = 4.0,
            truth_birth: bool = False, keys: bool = False, n_frames: int | None = None,
            huber_px: float | None = None, config: dict | None = None, synth: bool = False,
-           sigma: float = 3.0, max_fb_error: float = 2.0) -> dict:
+           sigma: float = 3.0, max_fb_error: float = 2.0, synth_passes: int = 1) -> dict:
     """One tracked variant. ``oracle``: False, ``"vertex"`` (targets: where the truth vertex
     nearest to the reference vertex at frame 0 projects) or ``"carried"`` (where the vertex's
     frame-0 material point projects: its offset from that truth vertex carried in the
@@ -250,6 +250,17 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
         t0, c0 = time.perf_counter(), time.process_time()
         probe.clear()
         res = tracker.track_frame(pts, nrm, motions, anchors=anchors)
+        for _ in range(synth_passes - 1 if (synth_source is not None and anchors is not None) else 0):
+            # re-synthesize at this frame's result (closer to the truth than the previous frame's
+            # mesh: the flow has less to bridge) and track the frame again from the start motions
+            c1 = time.process_time()
+            fl = synth_source.flow(images, res.vertices, masks)
+            origin = tracker.own_predictions(res.motions)[fl.vertex]
+            jac, target = anchor_arrays(fl, scene.cameras, origin)
+            anchors = Anchors(vertex=fl.vertex, origin=origin, jacobian=jac, target=target, weight=fl.confidence)
+            flow_cpu[-1] += time.process_time() - c1
+            probe.clear()
+            res = tracker.track_frame(pts, nrm, motions, anchors=anchors)
         em_s.append(time.perf_counter() - t0)
         em_cpu.append(time.process_time() - c0)
         diag["iterations"].append(res.iterations)
@@ -306,6 +317,7 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
         "appearance_weight": weight, "flow": method, "background_blanked": blank,
         "point_tracks": tracks and not synth, "synth_targets": synth, "synth_sigma": sigma if synth else None,
         "synth_max_fb_error_px": max_fb_error if synth else None,
+        "synth_passes": synth_passes if synth else None,
         "oracle_targets": oracle, "max_age": max_age, "edge_px": edge_px,
         "max_offset_px": max_offset, "truth_birth": truth_birth, "keys": keys, "frames": n,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
@@ -585,6 +597,8 @@ def main() -> None:
                     help="targets by analysis by synthesis (recon.synthflow): DIS flow from the "
                          "previous mesh textured from frame 0 to frame t")
     ap.add_argument("--sigma", type=float, default=3.0, help="--synth: local normalisation window, px")
+    ap.add_argument("--synth-passes", type=int, default=1,
+                    help="--synth: EM runs per frame, each with targets re-synthesized at the last result")
     ap.add_argument("--max-fb-error", type=float, default=2.0,
                     help="--synth: rows with a larger forward-backward error (px) are dropped")
     ap.add_argument("--scene", help="an existing scene directory (with --run) instead of rendering")
@@ -613,7 +627,7 @@ def main() -> None:
                       max_age=args.max_age, edge_px=args.edge_px, max_offset=args.max_offset,
                       truth_birth=args.truth_birth, keys=args.keys, n_frames=args.frames,
                       huber_px=args.huber_px, config=config, synth=args.synth, sigma=args.sigma,
-                      max_fb_error=args.max_fb_error)
+                      max_fb_error=args.max_fb_error, synth_passes=args.synth_passes)
         jobs = [dict(root=root, weight=float(w), oracle=False, **common) for w in args.weights.split(",") if w]
         oracle_weights = args.oracle_weights or ("10" if args.oracle else "")
         jobs += [dict(root=root, weight=float(w), oracle=kind, **common)
