@@ -113,7 +113,8 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
            oracle: bool | str = False, max_age: int = 8, edge_px: float = 0.0, max_offset: float = 4.0,
            truth_birth: bool = False, keys: bool = False, n_frames: int | None = None,
            huber_px: float | None = None, config: dict | None = None, synth: bool = False,
-           sigma: float = 3.0, max_fb_error: float = 2.0, synth_passes: int = 1) -> dict:
+           sigma: float = 3.0, max_fb_error: float = 2.0, synth_passes: int = 1,
+           same_camera: bool = False) -> dict:
     """One tracked variant. ``oracle``: False, ``"vertex"`` (targets: where the truth vertex
     nearest to the reference vertex at frame 0 projects) or ``"carried"`` (where the vertex's
     frame-0 material point projects: its offset from that truth vertex carried in the
@@ -188,7 +189,7 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
             scene.cameras, ref.faces, len(ref.vertices), key_frame=0, key_vertices=ref.vertices,
             images=lambda k: [scene.frame(c.name, k) for c in scene.cameras],
             masks=(lambda k: [scene.given_mask(c.name, k) for c in scene.cameras]) if blank else None,
-            edge_px=edge_px, sigma=sigma, max_fb_error=max_fb_error)
+            edge_px=edge_px, sigma=sigma, max_fb_error=max_fb_error, same_camera=same_camera)
         point_tracks = None
     if keys and point_tracks is not None:  # keyed to the reference (frame 0)
         point_tracks.set_keys(scene.cameras, images, ref.vertices, ref.faces,
@@ -318,6 +319,7 @@ def _track(root: Path, weight: float, method: str = "lk", blank: bool = True, tr
         "point_tracks": tracks and not synth, "synth_targets": synth, "synth_sigma": sigma if synth else None,
         "synth_max_fb_error_px": max_fb_error if synth else None,
         "synth_passes": synth_passes if synth else None,
+        "synth_same_camera": same_camera if synth else None,
         "oracle_targets": oracle, "max_age": max_age, "edge_px": edge_px,
         "max_offset_px": max_offset, "truth_birth": truth_birth, "keys": keys, "frames": n,
         "vertex_error_mean_cm": round(100 * float(per_frame.mean()), 3),
@@ -597,6 +599,8 @@ def main() -> None:
                     help="targets by analysis by synthesis (recon.synthflow): DIS flow from the "
                          "previous mesh textured from frame 0 to frame t")
     ap.add_argument("--sigma", type=float, default=3.0, help="--synth: local normalisation window, px")
+    ap.add_argument("--same-camera", action="store_true",
+                    help="--synth: texture each camera's render from its own frame-0 image where it saw the surface")
     ap.add_argument("--synth-passes", type=int, default=1,
                     help="--synth: EM runs per frame, each with targets re-synthesized at the last result")
     ap.add_argument("--max-fb-error", type=float, default=2.0,
@@ -627,7 +631,8 @@ def main() -> None:
                       max_age=args.max_age, edge_px=args.edge_px, max_offset=args.max_offset,
                       truth_birth=args.truth_birth, keys=args.keys, n_frames=args.frames,
                       huber_px=args.huber_px, config=config, synth=args.synth, sigma=args.sigma,
-                      max_fb_error=args.max_fb_error, synth_passes=args.synth_passes)
+                      max_fb_error=args.max_fb_error, synth_passes=args.synth_passes,
+                      same_camera=args.same_camera)
         jobs = [dict(root=root, weight=float(w), oracle=False, **common) for w in args.weights.split(",") if w]
         oracle_weights = args.oracle_weights or ("10" if args.oracle else "")
         jobs += [dict(root=root, weight=float(w), oracle=kind, **common)

@@ -121,6 +121,7 @@ class FrameTexture:
             seen = self._visible(c, centroid)
             score[c] = np.where(seen & (cos >= min_cos), cos, -np.inf)
         self.source = np.where(np.isfinite(score.max(axis=0)), score.argmax(axis=0), -1)
+        self._textured = np.isfinite(score)  # (C, F): camera c may texture face f
 
     def _visible(self, c: int, points: np.ndarray) -> np.ndarray:
         cam = self.cameras[c]
@@ -133,10 +134,15 @@ class FrameTexture:
         pv = np.where(ok, pix[:, 1], 0).astype(np.int64)
         return ok & (self.depth[c][pv, pu] >= z - self.depth_tolerance)
 
-    def colour(self, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
-        """(n,) float64 grey value of the surface points (face, bary) (NaN: not textured)."""
+    def colour(self, face: np.ndarray, bary: np.ndarray, prefer: int | None = None) -> np.ndarray:
+        """(n,) float64 grey value of the surface points (face, bary) (NaN: not textured).
+
+        ``prefer``: a camera whose own frame-0 image textures the faces it saw (at a cosine of
+        at least ``min_cos``), the most frontal camera the others."""
         x0 = np.einsum("ni,nij->nj", bary, self.vertices[self.faces[face]])
         src = self.source[face]
+        if prefer is not None:
+            src = np.where(self._textured[prefer, face], prefer, src)
         out = np.full(len(face), np.nan)
         for s in np.unique(src[src >= 0]):
             r = np.flatnonzero(src == s)
@@ -172,7 +178,8 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
                    vertices: np.ndarray, *, masks: Sequence[np.ndarray] | None = None,
                    normals: np.ndarray | None = None, edge_px: float = 4.0, sigma: float = 3.0,
                    fb_tolerance: float = 0.5, max_fb_error: float = 2.0, margin: int = 16,
-                   preset: str = "medium", debug: dict | None = None) -> VertexFlow:
+                   preset: str = "medium", same_camera: bool = False, debug: dict | None = None
+                   ) -> VertexFlow:
     """Per camera, flow from the synthesized image of ``vertices`` to the real image.
 
     Parameters
@@ -194,6 +201,9 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
         Pixels around the projected mesh's box the flow is computed on.
     preset : {"ultrafast", "fast", "medium"}
         OpenCV DIS preset.
+    same_camera : bool
+        Texture camera c's synthesized image from c's own frame-0 image where c saw the
+        surface then (``FrameTexture.colour``'s ``prefer``), else from the most frontal camera.
     debug : dict, optional
         Filled with the per-camera normalised images (``synth``, ``real``, ``box``).
 
@@ -225,7 +235,7 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
             continue
         cov = frags.face >= 0
         synth = np.zeros(frags.face.shape, np.float32)
-        col = texture.colour(frags.face[cov], frags.bary[cov])
+        col = texture.colour(frags.face[cov], frags.bary[cov], prefer=c if same_camera else None)
         valid = np.zeros_like(cov)
         valid[cov] = np.isfinite(col)
         synth[cov] = np.nan_to_num(col, nan=0.0)
@@ -274,12 +284,13 @@ class SynthFlowAnchorSource:
         The reference frame (its images texture the mesh).
     key_vertices : (V, 3) float64
         The reference mesh at ``key_frame``.
-    edge_px, sigma, fb_tolerance, max_fb_error : see ``synthflow_rows``.
+    edge_px, sigma, fb_tolerance, max_fb_error, same_camera : see ``synthflow_rows``.
     """
 
     def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *, images,
                  masks=None, key_frame: int, key_vertices: np.ndarray, edge_px: float = 4.0,
-                 sigma: float = 3.0, fb_tolerance: float = 0.5, max_fb_error: float = 2.0) -> None:
+                 sigma: float = 3.0, fb_tolerance: float = 0.5, max_fb_error: float = 2.0,
+                 same_camera: bool = False) -> None:
         self.cameras = list(cameras)
         self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
         kv = check_array(key_vertices, "key_vertices", shape=(n_vertices, 3))
@@ -287,7 +298,7 @@ class SynthFlowAnchorSource:
         self.texture = FrameTexture(self.cameras, list(images(key_frame)), kv, self.faces,
                                     masks=None if masks is None else list(masks(key_frame)))
         self.options = dict(edge_px=float(edge_px), sigma=float(sigma), fb_tolerance=float(fb_tolerance),
-                            max_fb_error=float(max_fb_error))
+                            max_fb_error=float(max_fb_error), same_camera=bool(same_camera))
 
     def flow(self, images: Sequence[np.ndarray], vertices: np.ndarray,
              masks: Sequence[np.ndarray] | None = None) -> VertexFlow:
