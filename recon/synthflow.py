@@ -37,8 +37,15 @@ import numpy as np
 from mvtrack.checks import check_array, check_positive
 from mvtrack.geometry import vertex_normals
 from mvtrack.recon.camera import Camera
-from mvtrack.recon.flow import VertexFlow, _gray, _no_rows, _sample, anchor_arrays, projection_jacobian, \
-    visible_vertices
+from mvtrack.recon.flow import (
+    VertexFlow,
+    _gray,
+    _no_rows,
+    _sample,
+    anchor_arrays,
+    projection_jacobian,
+    visible_vertices,
+)
 from mvtrack.recon.raster import rasterize
 
 __all__ = ["FrameTexture", "SynthFlowAnchorSource", "normalise", "synthflow_rows"]

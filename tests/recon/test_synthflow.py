@@ -96,7 +96,8 @@ def test_normalise_is_contrast_invariant():
     assert np.abs(a - b)[m].mean() < 3.0  # grey levels of 255: the same image up to rounding
 
 
-def test_synthesized_targets_recover_a_slide_along_the_surface(spinning):
+@pytest.mark.parametrize("same_camera", [False, True])
+def test_synthesized_targets_recover_a_slide_along_the_surface(spinning, same_camera):
     """The mesh stays at rest (what silhouettes allow), the texture turned 6 degrees (the
     equator's points slide 4.2 cm: 6.7 px seen face-on); the targets must be within 0.35 px
     (median) and 1 px (p90) of the material points' true projections.
@@ -111,7 +112,7 @@ def test_synthesized_targets_recover_a_slide_along_the_surface(spinning):
     cams, verts, faces, frames, masks = spinning
     tex = FrameTexture(cams, frames[0], verts, faces, masks=masks)
     assert (tex.source >= 0).mean() > 0.4  # the cameras span 80 degrees: about half the sphere
-    fl = synthflow_rows(tex, cams, frames[FRAMES], verts, masks=masks, edge_px=0.0)
+    fl = synthflow_rows(tex, cams, frames[FRAMES], verts, masks=masks, edge_px=0.0, same_camera=same_camera)
     goal = (verts - CENTER) @ _rot(STEP_DEG * FRAMES).T + CENTER
     err = _errors(cams, fl, goal)
     slide = _errors(cams, dataclasses.replace(fl, flow=0 * fl.flow), goal)
