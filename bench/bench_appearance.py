@@ -37,6 +37,11 @@ are also measured against the vertices' frame-0 material points (``*_carried_px_
 ``--oracle-weights 10,20,50 --oracle-kind vertex,carried``: oracle rows (``carried``: targets at
 the material point, frame 0's offset kept); ``--huber-px``, ``--config key=value`` (TrackConfig)
 vary the term; ``--key-accuracy`` measures keyed tracks carried along the truth.
+
+``--synth`` (issue 17, analysis by synthesis): the targets come from ``recon.synthflow`` instead
+of point tracks: the previous EM mesh rendered with the frame-0 images' texture, DIS flow from
+that image to frame t (``--sigma``, ``--max-fb-error``, ``--same-camera``; ``--synth-passes 2``
+re-synthesizes at the frame's first result and runs the EM again).
 """
 
 from __future__ import annotations
