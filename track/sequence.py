@@ -407,10 +407,12 @@ class SequenceTracker:
        absolute bound applies.
     4. **Recovery** of a hard frame: the other start, the coarse level first, a larger sigma0
        (2.5x), and a re-fit from the reference placed on the observations' centroid (coarse to
-       fine); the best fit
-       (least outlier + unsupported share) is kept if it passes the test, else the frame holds
-       the last good pose (``DIVERGED``). Every hard frame runs the recovery, so no frame
-       starts from a held pose without one.
+       fine), until one passes. A passing attempt replaces the first fit only when its score
+       (outlier + unsupported share) is lower by more than the score's noise; within the noise
+       the first fit is kept. When none passes and every attempt ends within the noise of the
+       first fit (every start reaches the same fit: the data's), the first fit is kept too;
+       else (the attempts disagree) the frame holds the last good pose (``DIVERGED``). Every
+       hard frame runs the recovery, so no frame starts from a held pose without one.
 
     Once every frame is tracked, ``smoothed`` gives the sequence's output: the frames' vertices
     smoothed in time (``SequenceConfig.temporal_smoothing``; the track stage writes these).
@@ -716,14 +718,58 @@ class SequenceTracker:
             tried.append((name, r, q, why))
             if not why:
                 break
-        best = min(tried, key=lambda a: (bool(a[3]), a[2][0] + a[2][1]))
+        noise = self._score_noise(quality, len(points))
+        best, why = self._choose(tried, noise)
         rec["recovery"] = {"tried": [a[0] for a in tried], "kept": best[0],
-                           "scores": [round(a[2][0] + a[2][1], 4) for a in tried]}
+                           "scores": [round(a[2][0] + a[2][1], 4) for a in tried],
+                           "noise": round(noise, 4), "why": why}
         if best[3]:
             rec["reason"] = best[3]
         else:
             rec["first_attempt"] = reason
         return best[1], best[2], rec
+
+    def _score_noise(self, quality: tuple[float, float], n_points: int) -> float:
+        """The noise of an attempt's score (outlier share + unsupported-patch share): one
+        standard deviation of the two shares read as counts, sqrt(k) / P for k of P patches
+        unsupported (at least one patch) and sqrt(o (1 - o) / M) for the outlier share o of M
+        points. Fits that differ by less are the same fit as far as the score can tell."""
+        outlier, unsupported = quality
+        n = self.tracker.patches.n_patches
+        k = max(unsupported * n, 1.0)
+        return float(np.sqrt(k) / n + np.sqrt(outlier * (1.0 - outlier) / max(n_points, 1)))
+
+    def _choose(self, tried: list, noise: float) -> tuple[tuple, str]:
+        """Which attempt a hard frame keeps (``tried``: (name, result, quality, reason) per
+        attempt, the first fit first, the ladder stopped at the first that passes).
+
+        - An attempt that passes and scores below the first fit by more than ``noise`` replaces it.
+        - One that passes within ``noise`` of it: the first fit is kept (its test failed on noise;
+          pdance from the videos, frames 13 and 17: the other start passed 0.003 below it and,
+          kept, was the worse track).
+        - None passes, and every attempt, the re-fit from the reference included, ends within
+          ``noise`` of the first fit: every start reaches the same fit, so it is the data's (a
+          pose that loses data, not a diverged EM), and the first fit is kept (pdance frame 99).
+        - Else (the attempts disagree: the frame has more than one fit, the sparse rig of
+          bench_long) the frame holds; so does any fit over the absolute outlier bound.
+        """
+        first = tried[0]
+
+        def score(a):
+            return a[2][0] + a[2][1]
+
+        absolute = first[2][0] > self.sequence.max_outlier_fraction
+        passed = [a for a in tried[1:] if not a[3]]
+        if passed:
+            a = passed[-1]
+            if absolute or score(a) < score(first) - noise:
+                return a, "better"
+            if score(a) <= score(first) + noise:
+                return (first[0], first[1], first[2], ""), "equal passes"
+            return a, "passes"
+        if not absolute and all(abs(score(a) - score(first)) <= noise for a in tried):
+            return (first[0], first[1], first[2], ""), "all agree"
+        return min(tried, key=score), "disagree"
 
     def _refine(self, motions: Motions, sil: Silhouettes) -> tuple[Motions, dict]:
         t0 = time.perf_counter()

@@ -106,3 +106,78 @@ def test_a_three_frame_dropout_is_recovered(tube):
     assert np.all(err[8 + 5:] <= 1.2 * before), (before, err)
     # control: the held pose is 4 frames (6 cm, 12 degrees) behind when the data returns
     assert np.linalg.norm(outs[7].vertices - truth[8], axis=1).mean() > 5 * before
+
+
+def _moving(v, n=16):
+    # a bent tube in steady motion: 1.5 cm and 3 degrees of spin per frame
+    return [_bend(v, np.radians(10), shift=(0.015 * t, 0.0, 0.0), spin=np.radians(3 * t)) for t in range(n)]
+
+
+def test_a_frame_every_start_fits_alike_is_kept_not_held(tube):
+    # frame 8 sees only the lower 60% of the tube (the top occluded): the unsupported share
+    # jumps 0 -> ~0.3, far over the test's rise, for every start alike. Every recovery attempt,
+    # the re-fit from the reference included, ends within the score's noise of the first fit:
+    # the fit is the data's (the unseen top carried by the rigidity prior), so it is kept, and
+    # it is nearer the truth than the held pose, which lags a frame's motion (1.5 cm, 3 deg)
+    v, f = tube
+    truth = _moving(v)
+    st = SequenceTracker(Reference(truth[0], f), range(len(truth)), detail=DetailConfig(enabled=False))
+    outs, held = [], None
+    for t in st.order:
+        p, n = sample_points(truth[t], f, 4000, noise=0.001, seed=t)
+        if t == 8:
+            keep = p[:, 2] < np.quantile(p[:, 2], 0.6)
+            p, n = p[keep], n[keep]
+            held = st.tracker.vertices_of(st.state.motions)  # what a hold would write
+        outs.append(st.step(p, n, frame=t))
+    err = np.array([np.linalg.norm(o.vertices - x, axis=1).mean() for o, x in zip(outs, truth)])
+    rec = outs[8].record
+    assert outs[8].status is FrameStatus.OK
+    assert rec["first_attempt"].startswith("patches without data")  # the frame was hard
+    assert rec["recovery"]["why"] == "all agree" and rec["recovery"]["kept"] == rec["recovery"]["tried"][0]
+    assert all(o.status is FrameStatus.OK for o in outs)
+    # control: the held pose is more than twice as far from the truth as the kept fit
+    hold_err = np.linalg.norm(held - truth[8], axis=1).mean()
+    assert err[8] < 0.5 * hold_err, (err[8], hold_err)
+    before = err[7]
+    assert np.all(err[8 + 5:] <= 1.2 * before), (before, err)
+
+
+def test_a_passing_attempt_within_the_noise_does_not_replace_the_first_fit(tube, monkeypatch):
+    # frame 8's first fit is made to fail the test (as pdance's frames 13 and 17 failed it by
+    # one patch); the other start then passes with a score within the noise of the first fit's.
+    # The first fit is kept, to the bit, not the other start's (a different fit: the control)
+    v, f = tube
+    truth = _moving(v, 10)
+
+    def run(force):
+        st = SequenceTracker(Reference(truth[0], f), range(len(truth)), detail=DetailConfig(enabled=False))
+        outs, other = [], None
+        for t in st.order:
+            p, n = sample_points(truth[t], f, 4000, noise=0.001, seed=t)
+            if force and t == 8:
+                real, calls = st._hard, []
+
+                def hard(q, real=real, calls=calls):
+                    calls.append(q)
+                    return "forced" if len(calls) == 1 else real(q)
+
+                monkeypatch.setattr(st, "_hard", hard)
+                starts = {"previous": st.state.motions, "prediction": st._prediction()}
+            outs.append(st.step(p, n, frame=t))
+            if force and t == 8:
+                monkeypatch.undo()
+                rec = outs[-1].record["recovery"]
+                other = st.tracker.vertices_of(st._em(p, n, starts[rec["tried"][1]]).motions)
+        return outs, other
+
+    plain, _ = run(False)
+    forced, other = run(True)
+    rec = forced[8].record
+    assert rec["first_attempt"] == "forced" and rec["recovery"]["tried"][1:] and forced[8].status is FrameStatus.OK
+    s_first, s_other = rec["recovery"]["scores"][:2]
+    assert abs(s_other - s_first) <= rec["recovery"]["noise"]
+    assert rec["recovery"]["kept"] == rec["recovery"]["tried"][0] and rec["recovery"]["why"] == "equal passes"
+    assert np.array_equal(forced[8].vertices, plain[8].vertices)
+    # control: the other start's fit is another fit, up to 2.7 mm away (keeping it would change the frame)
+    assert np.linalg.norm(other - plain[8].vertices, axis=1).max() > 0.001  # 1 mm (measured 2.7)
