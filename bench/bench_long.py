@@ -7,6 +7,12 @@ Reports peak RSS, RSS at 10% and at the end of tracking, and the least-squares s
 100 frames (flat memory: slope near 0). Prints one JSON object.
 
 Usage: ``python bench/bench_long.py [--frames 1000] [--keep DIR]``
+
+``--retrack N --keep DIR [--out JSON]``: no pipeline; the first N frames of a kept run
+(``DIR/scene``, ``DIR/run``) tracked again by ``bench_realmotion``'s tracking code (the default
+config, as the track stage does), with the vertex error against the scene's truth and, for every
+hard frame, its record and error: the hard-frame policy on a sparse rig (docs/tracking.md, "Real
+motion").
 """
 
 from __future__ import annotations
@@ -33,7 +39,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=1000)
     ap.add_argument("--keep", help="work directory to keep (default: a temporary one)")
+    ap.add_argument("--retrack", type=int, metavar="N", help="track the first N frames of the run kept in --keep again")
+    ap.add_argument("--out", help="JSON path of --retrack's result (also printed)")
     args = ap.parse_args()
+    if args.retrack:
+        if not args.keep:
+            raise SystemExit("--retrack: give the kept run's directory with --keep")
+        return retrack(Path(args.keep), args.retrack, args.out)
 
     from mvtrack.data_synth.rigs import ring_rig
     from mvtrack.data_synth.scenes import make_scene
@@ -87,6 +99,39 @@ def main() -> None:
         SequenceTracker.step = original
         if not args.keep:
             shutil.rmtree(root, ignore_errors=True)
+
+
+def retrack(root: Path, n: int, out: str | None) -> None:
+    import os
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_realmotion as br
+    from common import code_version
+
+    load0 = os.getloadavg()[0]
+    scene, run = root / "scene", root / "run"
+    frames, obs, hulls, truth, _, bounds = br.load_run(scene, run)
+    frames, truth = frames[:n], truth[:n]
+    c0, w0 = time.process_time(), time.perf_counter()
+    ref, meta, final, _, recs, secs = br.track(frames, obs, hulls, bounds, (), br.scene_fps(scene))
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    m = br.metrics(ref, meta, final, recs, secs, truth, frames)
+    per = m["per_frame_error_pct_height"]
+    hard = [i for i, r in enumerate(recs) if "recovery" in r or r.get("reason")]
+    result = {"what": "bench_long's kept run, first frames tracked again (bench_realmotion.track, default config)",
+              "run": str(run), "code": code_version(), "load_average_1min_at_start": round(load0, 2),
+              "load_average_1min_at_end": round(os.getloadavg()[0], 2),
+              "track_cpu_s_per_frame": round(cpu / len(frames), 3), "wall_s": round(wall, 1),
+              **m,
+              "hard_frames": [{"frame": int(frames[i]), "status": recs[i]["status"],
+                               "error_pct_height": per[i], **{k: recs[i][k] for k in ("start", "recovery", "reason",
+                                                                                      "first_attempt") if k in recs[i]}}
+                              for i in hard]}
+    text = json.dumps(result, indent=1, default=str)
+    if out:
+        Path(out).write_text(text + "\n")
+    print(text)
 
 
 if __name__ == "__main__":
