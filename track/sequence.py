@@ -409,10 +409,9 @@ class SequenceTracker:
        (2.5x), and a re-fit from the reference placed on the observations' centroid (coarse to
        fine), until one passes. A passing attempt replaces the first fit only when its score
        (outlier + unsupported share) is lower by more than the score's noise; within the noise
-       the first fit is kept. When none passes and every attempt ends within the noise of the
-       first fit (every start reaches the same fit: the data's), the first fit is kept too;
-       else (the attempts disagree) the frame holds the last good pose (``DIVERGED``). Every
-       hard frame runs the recovery, so no frame starts from a held pose without one.
+       the first fit is kept. When none passes the frame holds the last good pose
+       (``DIVERGED``). Every hard frame runs the recovery, so no frame starts from a held pose
+       without one.
 
     Once every frame is tracked, ``smoothed`` gives the sequence's output: the frames' vertices
     smoothed in time (``SequenceConfig.temporal_smoothing``; the track stage writes these).
@@ -744,32 +743,28 @@ class SequenceTracker:
         attempt, the first fit first, the ladder stopped at the first that passes).
 
         - An attempt that passes and scores below the first fit by more than ``noise`` replaces it.
-        - One that passes within ``noise`` of it: the first fit is kept (its test failed on noise;
-          pdance from the videos, frames 13 and 17: the other start passed 0.003 below it and,
-          kept, was the worse track).
-        - None passes, and every attempt, the re-fit from the reference included, ends within
-          ``noise`` of the first fit: every start reaches the same fit, so it is the data's (a
-          pose that loses data, not a diverged EM), and the first fit is kept (pdance frame 99).
-        - Else (the attempts disagree: the frame has more than one fit, the sparse rig of
-          bench_long) the frame holds; so does any fit over the absolute outlier bound.
+        - One that passes within ``noise`` of it does not: the first fit is kept (its test failed
+          on noise; pdance from the videos, frames 13 and 17 at d8f83b9: the other start passed
+          0.003-0.009 below it and, kept, was the worse track), unless the first fit is over the
+          absolute outlier bound.
+        - None passes: the frame holds, even when every start ends at the same score (bench_long,
+          frames 47 and 251: all five attempts within the noise of each other, and the kept fit
+          6.7% and 6.1% of height off against the held pose's 5.4% and 5.1%; docs/tracking.md).
         """
         first = tried[0]
 
         def score(a):
             return a[2][0] + a[2][1]
 
-        absolute = first[2][0] > self.sequence.max_outlier_fraction
         passed = [a for a in tried[1:] if not a[3]]
-        if passed:
-            a = passed[-1]
-            if absolute or score(a) < score(first) - noise:
-                return a, "better"
-            if score(a) <= score(first) + noise:
-                return (first[0], first[1], first[2], ""), "equal passes"
-            return a, "passes"
-        if not absolute and all(abs(score(a) - score(first)) <= noise for a in tried):
-            return (first[0], first[1], first[2], ""), "all agree"
-        return min(tried, key=score), "disagree"
+        if not passed:
+            return min(tried, key=score), "none passes"
+        a = passed[-1]
+        if first[2][0] > self.sequence.max_outlier_fraction or score(a) < score(first) - noise:
+            return a, "better"
+        if score(a) <= score(first) + noise:
+            return (first[0], first[1], first[2], ""), "equal passes"
+        return a, "passes"
 
     def _refine(self, motions: Motions, sil: Silhouettes) -> tuple[Motions, dict]:
         t0 = time.perf_counter()

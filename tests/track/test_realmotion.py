@@ -113,34 +113,33 @@ def _moving(v, n=16):
     return [_bend(v, np.radians(10), shift=(0.015 * t, 0.0, 0.0), spin=np.radians(3 * t)) for t in range(n)]
 
 
-def test_a_frame_every_start_fits_alike_is_kept_not_held(tube):
+def test_a_frame_every_start_fails_alike_is_held_and_the_next_is_back(tube):
     # frame 8 sees only the lower 60% of the tube (the top occluded): the unsupported share
-    # jumps 0 -> ~0.3, far over the test's rise, for every start alike. Every recovery attempt,
-    # the re-fit from the reference included, ends within the score's noise of the first fit:
-    # the fit is the data's (the unseen top carried by the rigidity prior), so it is kept, and
-    # it is nearer the truth than the held pose, which lags a frame's motion (1.5 cm, 3 deg)
+    # jumps 0 -> ~0.3, far over the test's rise, for every start alike (every attempt within the
+    # score's noise of the first). Agreeing attempts are no evidence that the fit is right (on
+    # bench_long's sparse rig keeping such fits cost 0.8 point over frames 36-60), so the frame
+    # holds; the hold must cost no later frame: frame 9 is tracked back to within 1.2x the error
+    # before the event, though the held pose lags it by two frames' motion (3 cm, 6 degrees)
     v, f = tube
     truth = _moving(v)
     st = SequenceTracker(Reference(truth[0], f), range(len(truth)), detail=DetailConfig(enabled=False))
-    outs, held = [], None
+    outs = []
     for t in st.order:
         p, n = sample_points(truth[t], f, 4000, noise=0.001, seed=t)
         if t == 8:
             keep = p[:, 2] < np.quantile(p[:, 2], 0.6)
             p, n = p[keep], n[keep]
-            held = st.tracker.vertices_of(st.state.motions)  # what a hold would write
         outs.append(st.step(p, n, frame=t))
     err = np.array([np.linalg.norm(o.vertices - x, axis=1).mean() for o, x in zip(outs, truth)])
-    rec = outs[8].record
-    assert outs[8].status is FrameStatus.OK
-    assert rec["first_attempt"].startswith("patches without data")  # the frame was hard
-    assert rec["recovery"]["why"] == "all agree" and rec["recovery"]["kept"] == rec["recovery"]["tried"][0]
-    assert all(o.status is FrameStatus.OK for o in outs)
-    # control: the held pose is more than twice as far from the truth as the kept fit
-    hold_err = np.linalg.norm(held - truth[8], axis=1).mean()
-    assert err[8] < 0.5 * hold_err, (err[8], hold_err)
+    rec = outs[8].record["recovery"]
+    assert outs[8].status is FrameStatus.DIVERGED and rec["why"] == "none passes"
+    s = np.array(rec["scores"])
+    assert np.all(np.abs(s - s[0]) <= rec["noise"])  # the attempts agree
+    assert all(o.status is FrameStatus.OK for i, o in enumerate(outs) if i != 8)
     before = err[7]
-    assert np.all(err[8 + 5:] <= 1.2 * before), (before, err)
+    assert np.all(err[9:] <= 1.2 * before), (before, err)
+    # control: the held pose is far from frame 9's truth (a tracker stuck on it would fail)
+    assert np.linalg.norm(outs[8].vertices - truth[9], axis=1).mean() > 3 * err[9]
 
 
 def test_a_passing_attempt_within_the_noise_does_not_replace_the_first_fit(tube, monkeypatch):
