@@ -1,8 +1,8 @@
 """The track stage at the file edge: run/recon -> run/track, resumable frame by frame.
 
-Every decision is ``track.SequenceTracker``'s; this module loads each frame's observations
-(and, when asked, its hull mesh and silhouettes), calls ``step`` in the tracker's order and
-writes, atomically:
+Every decision is ``track.SequenceTracker``'s and the loop (order, pipelining, resume, timing) is
+``track.run_frames``'s; this module loads each frame's observations (and, when asked, its hull
+mesh and silhouettes) for it and writes, atomically:
 
 - ``track/reference.ply`` / ``reference.obj``: the reference mesh (rest pose; by default frame
   0's hull carved by a first EM pass, ``SequenceConfig.reference_carving``, the carving's record
@@ -24,7 +24,6 @@ writes, atomically:
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -38,25 +37,11 @@ from mvtrack.recon.layout import RunLayout, SceneLayout, frame_name
 from mvtrack.recon.meshio import read_mesh, read_points, write_mesh
 from mvtrack.recon.raster import rasterize
 from mvtrack.recon.sequenceio import write_glb, write_pc2
-from mvtrack.track.anchors import Anchors
-from mvtrack.track.config import TrackConfig
-from mvtrack.track.detail import DetailConfig
-from mvtrack.track.mesh import Reference
-from mvtrack.track.pipeline import FramePipeline, split_queries
-from mvtrack.track.refine import RefineConfig
-from mvtrack.track.sequence import (
-    FrameStatus,
-    SequenceConfig,
-    SequenceState,
-    SequenceTracker,
-    Silhouettes,
-    build_reference,
-    tracking_order,
-)
+from mvtrack.track import Anchors, DetailConfig, FrameStatus, Reference, RefineConfig, Silhouettes, TrackConfig
+from mvtrack.track.pipeline import FrameInputs, run_frames, split_queries
+from mvtrack.track.sequence import SequenceConfig, SequenceState, SequenceTracker, build_reference, tracking_order
 
 __all__ = ["SequenceConfig", "run_track_stage", "tracking_order"]
-
-log = logging.getLogger(__name__)
 
 
 def _load_hull(layout: RunLayout, t: int):
@@ -93,9 +78,7 @@ def _load_reference(layout: RunLayout, seq: SequenceConfig, frames: list[int], *
 
 def _load_observations(layout: RunLayout, t: int):
     path = layout.recon_points(t)
-    if not path.is_file():
-        return None, None
-    return read_points(path)
+    return read_points(path) if path.is_file() else (None, None)
 
 
 class _SilhouetteFiles:
@@ -158,14 +141,11 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     bounds : ((3,), (3,)) float64, optional
         The scene's box (metres, world), support of the EM's uniform outlier component; by
         default each frame's observations' box.
-    refine : RefineConfig, optional
-        Silhouette refinement after each frame's EM when ``enabled`` (off by default).
-    detail : DetailConfig, optional
-        Per-frame surface detail onto the frame's hull when ``enabled`` (the default).
+    refine, detail : RefineConfig, DetailConfig, optional
+        Silhouette refinement (off by default), per-frame surface detail (on), when ``enabled``.
     threads : int
-        2: frame t's surface detail and writes overlap frame t+1's EM in one worker thread
-        (``track.pipeline``; the same output to the bit); 1: all in this thread. With the
-        appearance anchors on, 1 whatever is asked (they read the previous frame's output).
+        ``track.pipeline.run_frames``'s (2: frame t's detail and writes overlap frame t+1's EM;
+        the same output to the bit); 1 with the appearance anchors on (they read frame t's output).
 
     Returns
     -------
@@ -194,17 +174,12 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                            detail=detail, bounds=bounds)
     sil = _SilhouetteFiles(layout) if seqt.needs_silhouettes else None
     app = _AppearanceFiles(layout, ref) if seqt.tracker.config.appearance_weight > 0 else None
-    records: dict[str, dict] = {}
-    bar = progress(seqt.order, total=len(seqt.order), desc="track") if progress else seqt.order
-    started: dict[int, float] = {}
-    finished = [0.0]  # when the last frame's files were written
 
-    def done(out, state: SequenceState) -> None:  # frame t's files (the pipeline's worker thread)
+    def save(out, state: SequenceState) -> None:  # frame t's files (the pipeline's worker thread)
         t = out.frame
-        extra = {}
         if app is not None:
             app.previous = t if out.status is FrameStatus.OK else None
-            extra.update(app.source.to_arrays())
+        extra = dict(app.source.to_arrays()) if app is not None else {}
         if sil is not None:  # the EM mesh is kept beside the refined one, for the evaluation
             write_mesh(layout.track_em_mesh(t), seqt.tracker.vertices_of(out.em_motions), ref.faces)
             extra = {"em_rotations": out.em_motions.rotations, "em_centres": out.em_motions.centres}
@@ -212,49 +187,32 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
                  vertices=out.vertices, status=np.array(out.status.value),
                  energy_rigidity=np.array(out.energy_rigidity), **extra, **state.to_arrays())
         write_mesh(layout.track_mesh(t), out.vertices, ref.faces)  # last: marks the frame complete
-        # seconds: since the frame started or the frame before it was written, whichever is later
-        # (frames overlap in the pipeline; so the frames' seconds add up to the stage's)
-        now = time.perf_counter()
-        rec = dict(out.record, status=out.status.value, seconds=round(now - max(started.pop(t), finished[0]), 4))
-        finished[0] = now
-        if t in app_recs:
-            rec["appearance"] = app_recs.pop(t)
-        records[f"{t:06d}"] = rec
-        if out.status is not FrameStatus.OK:
-            log.warning("frame %d: %s (%s); holding the last good pose", t, out.status.value,
-                        rec.get("reason", "no observations"))
-        if hasattr(bar, "set_postfix") and "sigma" in rec:
-            bar.set_postfix(sigma=f"{1000 * rec['sigma']:.1f}mm", iters=rec["iterations"], status=rec["status"])
 
-    app_recs: dict[int, dict] = {}
+    def resume(t: int) -> dict | None:  # a complete frame's state: the tracker's after it
+        if not (layout.track_mesh(t).is_file() and layout.track_state(t).is_file()):
+            return None
+        st = load_npz(layout.track_state(t))
+        if "state_rotations" not in st:  # not a complete frame's
+            return None
+        if app is not None:
+            app.source.load_arrays(st)
+            app.previous = t if st["status"].item() == FrameStatus.OK.value else None
+        return st
+
+    def inputs(t: int) -> FrameInputs:
+        points, normals = _load_observations(layout, t)
+        has_data = points is not None and len(points) > 0
+        anchors, app_rec = app.anchors(t, seqt) if app is not None and has_data else (None, {})
+        return FrameInputs(points, normals, anchors=anchors, record={"appearance": app_rec} if app_rec else {},
+                           hull=_load_hull(layout, t) if seqt.needs_hull and has_data else None,
+                           silhouettes=sil.frame(t) if sil is not None and has_data else None)
+
     # the appearance anchors read the previous frame's output: no overlap then (track.pipeline)
-    with FramePipeline(seqt, done, threads=1 if app is not None else threads) as pipe:
-        for t in bar:
-            key = f"{t:06d}"
-            mesh_path, state_path = layout.track_mesh(t), layout.track_state(t)
-            if mesh_path.is_file() and state_path.is_file():
-                st = load_npz(state_path)
-                if "state_rotations" in st:  # resume: the tracker's state after this frame
-                    pipe.flush()
-                    seqt.state = SequenceState.from_arrays(st)
-                    records[key] = {"status": "skipped", "was": str(st["status"].item())}
-                    if app is not None:
-                        app.source.load_arrays(st)
-                        app.previous = t if st["status"].item() == FrameStatus.OK.value else None
-                    continue
-            started[t] = time.perf_counter()
-            points, normals = _load_observations(layout, t)
-            has_data = points is not None and len(points) > 0
-            anchors, app_rec = app.anchors(t, seqt) if app is not None and has_data else (None, {})
-            if app_rec:
-                app_recs[t] = app_rec
-            pipe.step(points, normals, frame=t,
-                      hull=_load_hull(layout, t) if seqt.needs_hull and has_data else None,
-                      silhouettes=sil.frame(t) if sil is not None and has_data else None,
-                      anchors=anchors)
+    done = run_frames(seqt, inputs, save, resume=resume, threads=1 if app is not None else threads,
+                      progress=progress)
+    records = {f"{t:06d}": rec for t, rec in done.items()}
     fps = fps or _scene_fps(layout)
     outputs = _write_sequence(layout, seqt, frames, ref, fps=fps)
-    records = dict(sorted(records.items()))
     return {"frames": records, "outputs": outputs, "fps": fps,
             "temporal_smoothing_frames": round(seq.temporal_smoothing * fps, 4),
             "reference": {"vertices": len(ref.vertices), "faces": len(ref.faces),

@@ -20,14 +20,20 @@ error in the worker is raised in the calling thread, at its next ``step``, ``flu
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import logging
+import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 
+import numpy as np
 from mvtrack.track._kdtree import helper_thread, mark_helper_thread
-from mvtrack.track.sequence import FrameOutcome, SequenceState, SequenceTracker
+from mvtrack.track.sequence import FrameOutcome, FrameStatus, SequenceState, SequenceTracker
 from threadpoolctl import threadpool_limits
 
-__all__ = ["FramePipeline", "split_queries"]
+__all__ = ["FrameInputs", "FramePipeline", "run_frames", "split_queries"]
+
+log = logging.getLogger(__name__)
 
 Done = Callable[[FrameOutcome, SequenceState], None]
 
@@ -142,3 +148,93 @@ class FramePipeline:
             self.flush()
         finally:
             self._context.close()
+
+
+@dataclasses.dataclass
+class FrameInputs:
+    """One frame's inputs to ``SequenceTracker.step`` (``run_frames``'s ``inputs``).
+
+    Attributes
+    ----------
+    points, normals : (M, 3) float64 or None
+    hull, silhouettes, anchors : optional
+        As ``SequenceTracker.step`` takes them.
+    record : dict
+        Extra entries of the frame's record (e.g. the appearance anchors' ``{"appearance": ...}``).
+    """
+
+    points: np.ndarray | None
+    normals: np.ndarray | None
+    hull: object = None
+    silhouettes: object = None
+    anchors: object = None
+    record: dict = dataclasses.field(default_factory=dict)
+
+
+def run_frames(tracker: SequenceTracker, inputs: Callable[[int], FrameInputs], save: Done, *,
+               resume: Callable[[int], dict | None] | None = None, threads: int = 2,
+               progress: Callable | None = None) -> dict[int, dict]:
+    """Track every frame of ``tracker.order``, resuming the frames already saved: the track
+    stage's loop (``mvtrack track`` is this with files behind the callables).
+
+    Parameters
+    ----------
+    tracker : SequenceTracker
+    inputs : callable
+        ``inputs(t) -> FrameInputs``: frame t's observations (called when t is tracked, in the
+        calling thread, in ``tracker.order``).
+    save : callable
+        ``save(outcome, state)`` once per tracked frame, in order (``FramePipeline``'s ``done``:
+        in the worker thread when ``threads`` is 2; it must not touch ``tracker``).
+    resume : callable, optional
+        ``resume(t)`` -> the arrays a frame's ``save`` kept (``SequenceState.to_arrays()``'s
+        entries among them, plus ``status``), or None when t is to be tracked. A frame given
+        arrays is not tracked: the tracker's state becomes the one after it.
+    threads : int
+        ``FramePipeline``'s (1 or 2).
+    progress : callable, optional
+        ``progress(iterable, total=, desc=)`` returning a tqdm-like bar (``set_postfix`` used).
+
+    Returns
+    -------
+    dict
+        Per frame (ascending): the outcome's ``record`` with ``status`` and ``seconds`` (since
+        the frame started or the frame before it was saved, whichever is later: frames overlap
+        in the pipeline, so the frames' seconds add up to the loop's), the ``inputs``'
+        ``record``; for a resumed frame ``{"status": "skipped", "was": status}``.
+    """
+    records: dict[int, dict] = {}
+    extra: dict[int, dict] = {}
+    started: dict[int, float] = {}
+    finished = [0.0]  # when the last frame was saved
+    bar = progress(tracker.order, total=len(tracker.order), desc="track") if progress else tracker.order
+
+    def done(out: FrameOutcome, state: SequenceState) -> None:  # the worker thread when pipelined
+        save(out, state)
+        now = time.perf_counter()
+        t = out.frame
+        rec = dict(out.record, status=out.status.value, seconds=round(now - max(started.pop(t), finished[0]), 4))
+        finished[0] = now
+        rec.update(extra.pop(t, {}))
+        records[t] = rec
+        if out.status is not FrameStatus.OK:
+            log.warning("frame %d: %s (%s); holding the last good pose", t, out.status.value,
+                        rec.get("reason", "no observations"))
+        if hasattr(bar, "set_postfix") and "sigma" in rec:
+            bar.set_postfix(sigma=f"{1000 * rec['sigma']:.1f}mm", iters=rec["iterations"], status=rec["status"])
+
+    with FramePipeline(tracker, done, threads=threads) as pipe:
+        for t in bar:
+            saved = resume(t) if resume is not None else None
+            if saved is not None:
+                pipe.flush()
+                tracker.state = SequenceState.from_arrays(saved)
+                records[t] = {"status": "skipped", "was": str(np.asarray(saved["status"]).item())}
+                continue
+            started[t] = time.perf_counter()
+            frame = inputs(t)
+            if frame.record:
+                extra[t] = dict(frame.record)
+            pipe.step(frame.points, frame.normals, frame=t, hull=frame.hull, silhouettes=frame.silhouettes,
+                      anchors=frame.anchors)
+    return dict(sorted(records.items()))

@@ -139,3 +139,35 @@ def test_the_track_stage_writes_the_same_files_with_one_thread_or_two(tmp_path):
     from mvtrack.recon.meshio import read_mesh
 
     assert np.array_equal(read_mesh(runs[1].reference_mesh)[0], read_mesh(runs[2].reference_mesh)[0])
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_run_frames_resumes_from_saved_states_to_the_bit_and_times_every_tracked_frame(threads):
+    """The track stage's loop as a library call: a run stopped after frame 3 and resumed gives
+    the uninterrupted run's frames and states; resumed frames are recorded as skipped."""
+    from mvtrack.track.pipeline import FrameInputs, run_frames
+
+    ref, obs, hulls = _scene()
+
+    def inputs(t):
+        p, n = obs[t] if obs[t] is not None else (None, None)
+        return FrameInputs(p, n, hull=hulls[t], record={"mine": t})
+
+    def run(saved, resume=None):
+        def save(out, state):
+            saved[out.frame] = dict(state.to_arrays(), status=np.array(out.status.value), vertices=out.vertices)
+
+        return run_frames(_tracker(ref, 0), inputs, save, resume=resume, threads=threads)
+
+    full: dict[int, dict] = {}
+    records = run(full)
+    assert list(records) == list(range(N))
+    assert all(r["seconds"] > 0 and r["mine"] == t for t, r in records.items())
+    assert records[3]["status"] == "no_data" and records[2]["status"] == "ok"
+    part = {t: full[t] for t in range(4)}  # frames 0-3 complete, the rest to redo
+    again = run(part, resume=lambda t: part.get(t) if t < 4 else None)
+    assert [again[t]["status"] for t in range(4)] == ["skipped"] * 4 and again[3]["was"] == "no_data"
+    for t in range(4, N):
+        assert sorted(part[t]) == sorted(full[t]) and all(np.array_equal(part[t][k], full[t][k]) for k in full[t])
+    # control: the frames after the resume moved (a resumed state that were ignored would differ)
+    assert np.abs(full[N - 1]["vertices"] - full[4]["vertices"]).max() > 0.02
