@@ -19,6 +19,7 @@ Pure arrays.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -28,10 +29,15 @@ from mvtrack.track.mesh import Reference
 from mvtrack.track.reference import carve_reference, outside_distances
 from mvtrack.track.refine import RefineConfig
 
-__all__ = ["CARVE_QUANTILE", "ReferenceCarver"]
+__all__ = ["CARVE_QUANTILE", "FIRST_PASS_MAX_ITERS", "FIRST_PASS_POINTS_EVERY", "ReferenceCarver"]
 
 CARVE_QUANTILE = 75.0  # percentile of a vertex's (patch-relative) outside distances over the
 # frames; docs/tracking.md, "Carving the reference by a first pass"
+FIRST_PASS_MAX_ITERS = 10  # the first pass's EM iterations per attempt at most (the sequence's
+# max_iters when lower): the carving needs each vertex's distances, not the last millimetre of
+# the fit (docs/tracking.md, same section)
+FIRST_PASS_POINTS_EVERY = 2  # the first pass's EM fits every 2nd observed point (the E-step's
+# cost is per point; the outside distances still use them all)
 
 
 class ReferenceCarver:
@@ -46,6 +52,7 @@ class ReferenceCarver:
     start : int
         The reference frame.
     track : TrackConfig, optional
+        The sequence's EM; the first pass runs at most ``FIRST_PASS_MAX_ITERS`` iterations.
     sequence : SequenceConfig, optional
         Its hard-frame policy applies to the first pass too (temporal smoothing does not: the
         first pass's own per-frame results are used).
@@ -66,6 +73,8 @@ class ReferenceCarver:
         from mvtrack.track.sequence import SequenceTracker
 
         self.reference = reference
+        track = track or TrackConfig()
+        track = dataclasses.replace(track, max_iters=min(track.max_iters, FIRST_PASS_MAX_ITERS))
         self.tracker = SequenceTracker(reference, frames, start=start, track=track, sequence=sequence,
                                        refine=RefineConfig(enabled=False),
                                        detail=DetailConfig(enabled=False), bounds=bounds)
@@ -89,7 +98,9 @@ class ReferenceCarver:
         """
         from mvtrack.track.sequence import FrameStatus
 
-        out = self.tracker.step(points, normals, frame=frame)
+        k = FIRST_PASS_POINTS_EVERY
+        out = self.tracker.step(None if points is None else points[::k], None if normals is None else normals[::k],
+                                frame=frame)
         if out.status is not FrameStatus.OK:
             return np.full(len(self.reference.vertices), np.nan)
         return outside_distances(self.tracker.tracker.vertices_of(out.motions), points, normals)
