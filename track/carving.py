@@ -29,15 +29,14 @@ from mvtrack.track.mesh import Reference
 from mvtrack.track.reference import carve_reference, outside_distances
 from mvtrack.track.refine import RefineConfig
 
-__all__ = ["CARVE_QUANTILE", "FIRST_PASS_MAX_ITERS", "FIRST_PASS_POINTS_EVERY", "ReferenceCarver"]
+__all__ = ["CARVE_QUANTILE", "FIRST_PASS_MAX_ITERS", "ReferenceCarver"]
 
 CARVE_QUANTILE = 75.0  # percentile of a vertex's (patch-relative) outside distances over the
 # frames; docs/tracking.md, "Carving the reference by a first pass"
 FIRST_PASS_MAX_ITERS = 10  # the first pass's EM iterations per attempt at most (the sequence's
 # max_iters when lower): the carving needs each vertex's distances, not the last millimetre of
-# the fit (docs/tracking.md, same section)
-FIRST_PASS_POINTS_EVERY = 2  # the first pass's EM fits every 2nd observed point (the E-step's
-# cost is per point; the outside distances still use them all)
+# the fit: crane 175 tracked from its carving 2.050% of height against 2.053 at 30, first pass
+# 0.41 CPU s/frame against 0.71 (docs/tracking.md, same section)
 
 
 class ReferenceCarver:
@@ -98,9 +97,7 @@ class ReferenceCarver:
         """
         from mvtrack.track.sequence import FrameStatus
 
-        k = FIRST_PASS_POINTS_EVERY
-        out = self.tracker.step(None if points is None else points[::k], None if normals is None else normals[::k],
-                                frame=frame)
+        out = self.tracker.step(points, normals, frame=frame)
         if out.status is not FrameStatus.OK:
             return np.full(len(self.reference.vertices), np.nan)
         return outside_distances(self.tracker.tracker.vertices_of(out.motions), points, normals)
