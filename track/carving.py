@@ -2,13 +2,13 @@
 
 Frame 0's visual hull carries phantom volume: concavities no camera sees into and webbing
 between limbs close to the body. Once the limbs have moved, other frames' hulls carve that
-volume away. A first pass tracks the hull reference through the sequence (the EM alone: no
-surface detail, no refinement, no smoothing); every tracked vertex that lies outside a
-frame's hull is in space that frame's cameras saw empty. ``track.reference.carve_reference``
-turns those distances, relative to their patch's (a lagging limb leaves the hull as a whole),
-into an inward move of the reference (per vertex the 75th percentile over the frames, smoothed
-over the mesh), and the sequence is tracked again from the carved
-reference (Cheung, Baker, Kanade 2003 align the hulls of a rigid or articulated body over
+volume away. A first pass tracks the hull reference through the sequence (the EM alone, at most
+``FIRST_PASS_MAX_ITERS`` iterations: no surface detail, no refinement, no smoothing); every
+tracked vertex that lies outside a frame's hull is in space that frame's cameras saw empty.
+``track.reference.carve_reference`` turns those distances, relative to their patch's (a lagging
+limb leaves the hull as a whole), into an inward move of the reference (per vertex the 75th
+percentile over the frames, smoothed over the mesh), and the sequence is tracked again from the
+carved reference (Cheung, Baker, Kanade 2003 align the hulls of a rigid or articulated body over
 time; here the tracker is the alignment). Measured in docs/tracking.md ("Carving the
 reference by a first pass").
 
