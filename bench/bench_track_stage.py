@@ -9,6 +9,7 @@ of ``--threads`` (``run_track_stage``'s: 2, frame t's surface detail and writes 
 thread during frame t+1's EM, which also answers half of the EM's k-d tree queries and
 distance gathers when idle, ``track.pipeline``; 1, all in one thread), its functions wrapped by
 counters of the calling thread's CPU time (``time.thread_time``) and of wall time:
+(the stage's loop is ``track.run_frames``; the counters wrap what it calls)
 ``SequenceTracker._begin`` and ``_finish`` (the EM with recovery, then the output mesh; the
 detail's share is ``_surface_detail``), ``SequenceTracker.smoothed``, ``build_reference``, the
 stage's mesh/point/state reads and its writes (the per-frame state ``.npz`` and mesh ``.ply``,
