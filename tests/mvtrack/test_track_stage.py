@@ -253,6 +253,11 @@ def test_the_carved_reference_is_saved_and_reused_on_resume(tmp_path, monkeypatc
     bump = np.where(ang < np.radians(35), 0.04 * np.cos(0.5 * np.pi * ang / np.radians(35)) ** 2, 0.0)
     verts[0] = verts[0] + bump[:, None] * u
     lay = _write_recon(tmp_path, verts, faces)
+    # the first pass as the test's TRACK says (15 iterations), not capped at 10: what is tested
+    # here is the saving and reuse; with the cap (the product's default) the bump's top is carved
+    # 4.96 mm, under this test's 5 mm (docs/tracking.md, "Carving the reference by a first pass";
+    # tests/track/test_reference.py carves a bump through the capped first pass)
+    monkeypatch.setattr(carving, "FIRST_PASS_MAX_ITERS", TRACK.max_iters)
     out = run_track_stage(tmp_path, TRACK, SEQ)
     meta = read_json(lay.reference_json)
     assert meta["carving"]["frames"] == 5 and out["reference"]["carving"] == meta["carving"]
