@@ -2,13 +2,13 @@
 
 Frame 0's visual hull carries phantom volume: concavities no camera sees into and webbing
 between limbs close to the body. Once the limbs have moved, other frames' hulls carve that
-volume away. A first pass tracks the hull reference through the sequence (the EM alone: no
-surface detail, no refinement, no smoothing); every tracked vertex that lies outside a
-frame's hull is in space that frame's cameras saw empty. ``track.reference.carve_reference``
-turns those distances, relative to their patch's (a lagging limb leaves the hull as a whole),
-into an inward move of the reference (per vertex the 75th percentile over the frames, smoothed
-over the mesh), and the sequence is tracked again from the carved
-reference (Cheung, Baker, Kanade 2003 align the hulls of a rigid or articulated body over
+volume away. A first pass tracks the hull reference through the sequence (the EM alone, at most
+``FIRST_PASS_MAX_ITERS`` iterations: no surface detail, no refinement, no smoothing); every
+tracked vertex that lies outside a frame's hull is in space that frame's cameras saw empty.
+``track.reference.carve_reference`` turns those distances, relative to their patch's (a lagging
+limb leaves the hull as a whole), into an inward move of the reference (per vertex the 75th
+percentile over the frames, smoothed over the mesh), and the sequence is tracked again from the
+carved reference (Cheung, Baker, Kanade 2003 align the hulls of a rigid or articulated body over
 time; here the tracker is the alignment). Measured in docs/tracking.md ("Carving the
 reference by a first pass").
 
@@ -19,6 +19,7 @@ Pure arrays.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -28,10 +29,14 @@ from mvtrack.track.mesh import Reference
 from mvtrack.track.reference import carve_reference, outside_distances
 from mvtrack.track.refine import RefineConfig
 
-__all__ = ["CARVE_QUANTILE", "ReferenceCarver"]
+__all__ = ["CARVE_QUANTILE", "FIRST_PASS_MAX_ITERS", "ReferenceCarver"]
 
 CARVE_QUANTILE = 75.0  # percentile of a vertex's (patch-relative) outside distances over the
 # frames; docs/tracking.md, "Carving the reference by a first pass"
+FIRST_PASS_MAX_ITERS = 10  # the first pass's EM iterations per attempt at most (the sequence's
+# max_iters when lower): the carving needs each vertex's distances, not the last millimetre of
+# the fit: crane 175 tracked from its carving 2.050% of height against 2.053 at 30, first pass
+# 0.41 CPU s/frame against 0.71 (docs/tracking.md, same section)
 
 
 class ReferenceCarver:
@@ -46,6 +51,7 @@ class ReferenceCarver:
     start : int
         The reference frame.
     track : TrackConfig, optional
+        The sequence's EM; the first pass runs at most ``FIRST_PASS_MAX_ITERS`` iterations.
     sequence : SequenceConfig, optional
         Its hard-frame policy applies to the first pass too (temporal smoothing does not: the
         first pass's own per-frame results are used).
@@ -66,6 +72,8 @@ class ReferenceCarver:
         from mvtrack.track.sequence import SequenceTracker
 
         self.reference = reference
+        track = track or TrackConfig()
+        track = dataclasses.replace(track, max_iters=min(track.max_iters, FIRST_PASS_MAX_ITERS))
         self.tracker = SequenceTracker(reference, frames, start=start, track=track, sequence=sequence,
                                        refine=RefineConfig(enabled=False),
                                        detail=DetailConfig(enabled=False), bounds=bounds)
