@@ -407,11 +407,9 @@ class SequenceTracker:
        absolute bound applies.
     4. **Recovery** of a hard frame: the other start, the coarse level first, a larger sigma0
        (2.5x), and a re-fit from the reference placed on the observations' centroid (coarse to
-       fine), until one passes. A passing attempt replaces the first fit only when its score
-       (outlier + unsupported share) is lower by more than the score's noise; within the noise
-       the first fit is kept. When none passes the frame holds the last good pose
-       (``DIVERGED``). Every hard frame runs the recovery, so no frame starts from a held pose
-       without one.
+       fine), until one passes; that attempt is kept. When none passes the frame holds the
+       last good pose (``DIVERGED``). Every hard frame runs the recovery, so no frame starts
+       from a held pose without one.
 
     Once every frame is tracked, ``smoothed`` gives the sequence's output: the frames' vertices
     smoothed in time (``SequenceConfig.temporal_smoothing``; the track stage writes these).
@@ -717,54 +715,18 @@ class SequenceTracker:
             tried.append((name, r, q, why))
             if not why:
                 break
-        noise = self._score_noise(quality, len(points))
-        best, why = self._choose(tried, noise)
+        # the ladder stops at the first attempt that passes: it is kept, even when it scores
+        # within noise of the failed first fit (keeping that fit as ok instead, 71737be, lost
+        # pdance's leg from frame 99: docs/tracking.md, "The keep rule measured and removed");
+        # when none passes, the best score is recorded and the frame holds
+        best = min(tried, key=lambda a: (bool(a[3]), a[2][0] + a[2][1]))
         rec["recovery"] = {"tried": [a[0] for a in tried], "kept": best[0],
-                           "scores": [round(a[2][0] + a[2][1], 4) for a in tried],
-                           "noise": round(noise, 4), "why": why}
+                           "scores": [round(a[2][0] + a[2][1], 4) for a in tried]}
         if best[3]:
             rec["reason"] = best[3]
         else:
             rec["first_attempt"] = reason
         return best[1], best[2], rec
-
-    def _score_noise(self, quality: tuple[float, float], n_points: int) -> float:
-        """The noise of an attempt's score (outlier share + unsupported-patch share): one
-        standard deviation of the two shares read as counts, sqrt(k) / P for k of P patches
-        unsupported (at least one patch) and sqrt(o (1 - o) / M) for the outlier share o of M
-        points. Fits that differ by less are the same fit as far as the score can tell."""
-        outlier, unsupported = quality
-        n = self.tracker.patches.n_patches
-        k = max(unsupported * n, 1.0)
-        return float(np.sqrt(k) / n + np.sqrt(outlier * (1.0 - outlier) / max(n_points, 1)))
-
-    def _choose(self, tried: list, noise: float) -> tuple[tuple, str]:
-        """Which attempt a hard frame keeps (``tried``: (name, result, quality, reason) per
-        attempt, the first fit first, the ladder stopped at the first that passes).
-
-        - An attempt that passes and scores below the first fit by more than ``noise`` replaces it.
-        - One that passes within ``noise`` of it does not: the first fit is kept (its test failed
-          on noise; pdance from the videos, frames 13 and 17 at d8f83b9: the other start passed
-          0.003-0.009 below it and, kept, was the worse track), unless the first fit is over the
-          absolute outlier bound.
-        - None passes: the frame holds, even when every start ends at the same score (bench_long,
-          frames 47 and 251: all five attempts within the noise of each other, and the kept fit
-          6.7% and 6.1% of height off against the held pose's 5.4% and 5.1%; docs/tracking.md).
-        """
-        first = tried[0]
-
-        def score(a):
-            return a[2][0] + a[2][1]
-
-        passed = [a for a in tried[1:] if not a[3]]
-        if not passed:
-            return min(tried, key=score), "none passes"
-        a = passed[-1]
-        if first[2][0] > self.sequence.max_outlier_fraction or score(a) < score(first) - noise:
-            return a, "better"
-        if score(a) <= score(first) + noise:
-            return (first[0], first[1], first[2], ""), "equal passes"
-        return a, "passes"
 
     def _refine(self, motions: Motions, sil: Silhouettes) -> tuple[Motions, dict]:
         t0 = time.perf_counter()

@@ -115,11 +115,11 @@ def _moving(v, n=16):
 
 def test_a_frame_every_start_fails_alike_is_held_and_the_next_is_back(tube):
     # frame 8 sees only the lower 60% of the tube (the top occluded): the unsupported share
-    # jumps 0 -> ~0.3, far over the test's rise, for every start alike (every attempt within the
-    # score's noise of the first). Agreeing attempts are no evidence that the fit is right (on
-    # bench_long's sparse rig keeping such fits cost 0.8 point over frames 36-60), so the frame
-    # holds; the hold must cost no later frame: frame 9 is tracked back to within 1.2x the error
-    # before the event, though the held pose lags it by two frames' motion (3 cm, 6 degrees)
+    # jumps 0 -> ~0.3, far over the test's rise, for every start alike. Agreeing attempts are
+    # no evidence that the fit is right (on bench_long's sparse rig keeping such fits cost 0.8
+    # point over frames 36-60), so the frame holds; the hold must cost no later frame: frame 9
+    # is tracked back to within 1.2x the error before the event, though the held pose lags it
+    # by two frames' motion (3 cm, 6 degrees)
     v, f = tube
     truth = _moving(v)
     st = SequenceTracker(Reference(truth[0], f), range(len(truth)), detail=DetailConfig(enabled=False))
@@ -132,9 +132,7 @@ def test_a_frame_every_start_fails_alike_is_held_and_the_next_is_back(tube):
         outs.append(st.step(p, n, frame=t))
     err = np.array([np.linalg.norm(o.vertices - x, axis=1).mean() for o, x in zip(outs, truth)])
     rec = outs[8].record["recovery"]
-    assert outs[8].status is FrameStatus.DIVERGED and rec["why"] == "none passes"
-    s = np.array(rec["scores"])
-    assert np.all(np.abs(s - s[0]) <= rec["noise"])  # the attempts agree
+    assert outs[8].status is FrameStatus.DIVERGED and len(rec["tried"]) == 5  # every attempt failed
     assert all(o.status is FrameStatus.OK for i, o in enumerate(outs) if i != 8)
     before = err[7]
     assert np.all(err[9:] <= 1.2 * before), (before, err)
@@ -142,10 +140,11 @@ def test_a_frame_every_start_fails_alike_is_held_and_the_next_is_back(tube):
     assert np.linalg.norm(outs[8].vertices - truth[9], axis=1).mean() > 3 * err[9]
 
 
-def test_a_passing_attempt_within_the_noise_does_not_replace_the_first_fit(tube, monkeypatch):
-    # frame 8's first fit is made to fail the test (as pdance's frames 13 and 17 failed it by
-    # one patch); the other start then passes with a score within the noise of the first fit's.
-    # The first fit is kept, to the bit, not the other start's (a different fit: the control)
+def test_a_failed_first_fit_is_not_kept_when_an_attempt_passes(tube, monkeypatch):
+    # frame 8's first fit is made to fail the test; the other start then passes. The passing
+    # attempt is kept, not the failed first fit, even though the two score alike here (keeping
+    # the failed fit as ok lost pdance's leg from frame 99 on: docs/tracking.md). Control: the
+    # two fits differ by more than a millimetre, so keeping either cannot pass for the other
     v, f = tube
     truth = _moving(v, 10)
 
@@ -173,10 +172,8 @@ def test_a_passing_attempt_within_the_noise_does_not_replace_the_first_fit(tube,
     plain, _ = run(False)
     forced, other = run(True)
     rec = forced[8].record
-    assert rec["first_attempt"] == "forced" and rec["recovery"]["tried"][1:] and forced[8].status is FrameStatus.OK
-    s_first, s_other = rec["recovery"]["scores"][:2]
-    assert abs(s_other - s_first) <= rec["recovery"]["noise"]
-    assert rec["recovery"]["kept"] == rec["recovery"]["tried"][0] and rec["recovery"]["why"] == "equal passes"
-    assert np.array_equal(forced[8].vertices, plain[8].vertices)
-    # control: the other start's fit is another fit, up to 2.7 mm away (keeping it would change the frame)
+    assert rec["first_attempt"] == "forced" and forced[8].status is FrameStatus.OK
+    assert rec["recovery"]["kept"] == rec["recovery"]["tried"][1] != rec["recovery"]["tried"][0]
+    assert np.abs(forced[8].vertices - other).max() < 1e-9  # metres: the passing attempt's fit
+    # control: that fit is another fit than the first, up to 2.7 mm away
     assert np.linalg.norm(other - plain[8].vertices, axis=1).max() > 0.001  # 1 mm (measured 2.7)
