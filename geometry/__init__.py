@@ -7,7 +7,14 @@ sampling. Pure functions on arrays; shapes in the docstrings use the project's s
 """
 
 from mvtrack.geometry.image import mask_signed_distance, sample_bilinear
-from mvtrack.geometry.mesh import face_areas, face_normals, mesh_edges, vertex_adjacency, vertex_normals
+from mvtrack.geometry.mesh import (
+    face_areas,
+    face_normals,
+    graph_laplacian,
+    mesh_edges,
+    vertex_adjacency,
+    vertex_normals,
+)
 from mvtrack.geometry.rigid import (
     axis_angle_from_rotations,
     nearest_rotation,
@@ -22,6 +29,7 @@ __all__ = [
     "face_areas",
     "mesh_edges",
     "vertex_adjacency",
+    "graph_laplacian",
     "mask_signed_distance",
     "sample_bilinear",
     "skew",

@@ -88,3 +88,9 @@ def vertex_adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     e = mesh_edges(faces)
     adj = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n_vertices, n_vertices))
     return (adj + adj.T).tocsr()
+
+
+def graph_laplacian(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """(V, V) graph Laplacian of the mesh's edge graph: degree minus ``vertex_adjacency``."""
+    adj = vertex_adjacency(faces, n_vertices)
+    return (sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj).tocsr()

@@ -34,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from mvtrack.checks import check_array, check_int, check_positive
-from mvtrack.geometry import vertex_adjacency, vertex_normals
+from mvtrack.geometry import graph_laplacian, vertex_normals
 from mvtrack.track._kdtree import KDTree
 from mvtrack.track.mesh import mean_edge_length
 
@@ -86,12 +86,6 @@ class DetailConfig:
             raise ValueError(f"normal_threshold: expected a cosine in (0, 1), got {self.normal_threshold!r}")
 
 
-def _laplacian(faces: np.ndarray, n: int) -> sp.csr_matrix:
-    """(n, n) graph Laplacian (degree minus adjacency) of the mesh's edges."""
-    adj = vertex_adjacency(faces, n)
-    return (sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj).tocsr()
-
-
 class SurfaceDetail:
     """The detail step for one fixed topology, its Laplacian built once (the track stage keeps
     one per sequence).
@@ -116,7 +110,7 @@ class SurfaceDetail:
         self.n = int(n_vertices)
         self.reach = self.config.max_distance * float(mean_edge)
         fixed = _TIE
-        lap = _laplacian(self.faces, self.n)
+        lap = graph_laplacian(self.faces, self.n)
         base = (self.config.smoothness * sp.kron(lap, sp.identity(3)) + fixed * sp.identity(3 * self.n)).tocsr()
         base.sort_indices()
         self.base_blocks = (self.config.smoothness * lap.diagonal() + fixed)[:, None, None] * np.eye(3)

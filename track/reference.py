@@ -327,7 +327,7 @@ def carve_reference(vertices: np.ndarray, faces: np.ndarray, outside: np.ndarray
     depth : (V,) float64
         The inward move of each vertex (metres, >= 0).
     """
-    from mvtrack.geometry import vertex_adjacency, vertex_normals
+    from mvtrack.geometry import graph_laplacian, vertex_normals
     from mvtrack.track.mesh import mean_edge_length
     from scipy.sparse.linalg import spsolve
 
@@ -359,7 +359,6 @@ def carve_reference(vertices: np.ndarray, faces: np.ndarray, outside: np.ndarray
         a[seen] = np.nanpercentile(outside[:, seen], quantile, axis=0)
     a = np.clip(a, 0.0, max_carve * mean_edge_length(vertices, faces))
     if smoothness > 0 and a.any():
-        adj = vertex_adjacency(faces, len(vertices))
-        lap = sp.diags(np.asarray(adj.sum(axis=1)).ravel()) - adj
+        lap = graph_laplacian(faces, len(vertices))
         a = np.maximum(spsolve((sp.identity(len(vertices)) + smoothness * lap).tocsc(), a), 0.0)
     return vertices - a[:, None] * vertex_normals(vertices, faces), a
