@@ -25,8 +25,8 @@ from mvtrack.geometry import sample_bilinear, vertex_normals
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.raster import Fragments, rasterize
 
-__all__ = ["FlowAnchorSource", "PointTracks", "VertexFlow", "anchor_arrays", "dense_flow", "projection_jacobian",
-           "vertex_flow", "visible_vertices"]
+__all__ = ["FlowAnchorSource", "PointTracks", "VertexFlow", "anchor_arrays", "anchor_rows", "dense_flow",
+           "projection_jacobian", "vertex_flow", "visible_vertices"]
 
 
 @dataclass(frozen=True)
@@ -618,6 +618,23 @@ def anchor_arrays(flow: VertexFlow, cameras: Sequence[Camera], origin: np.ndarra
     return jac, target
 
 
+def anchor_rows(flow: VertexFlow, cameras: Sequence[Camera], origin: np.ndarray, n_vertices: int) -> dict:
+    """A frame's anchor rows as ``track.Anchors`` fields (an anchor source's ``rows``).
+
+    Parameters
+    ----------
+    flow : VertexFlow
+    cameras : sequence of C Camera
+    origin : (V, 3) float64
+        The tracker's own-patch predictions at the previous frame, for every vertex.
+    n_vertices : int
+        V, the tracked mesh's vertex count (``origin`` is checked against it).
+    """
+    o = check_array(origin, "origin", shape=(n_vertices, 3))[flow.vertex]
+    jac, target = anchor_arrays(flow, cameras, o)
+    return {"vertex": flow.vertex, "origin": o, "jacobian": jac, "target": target, "weight": flow.confidence}
+
+
 class FlowAnchorSource:
     """Anchor rows of a sequence: point tracks carried from each tracked frame to the next.
 
@@ -701,10 +718,7 @@ class FlowAnchorSource:
         fl = self.tracks.step(self.cameras, im0, im1, vertices, self.faces,
                               normals=vertex_normals(vertices, self.faces), masks0=m0, masks1=m1,
                               edge_px=self.edge_px)
-        o = check_array(origin, "origin", shape=(self.tracks.points.shape[1], 3))[fl.vertex]
-        jac, target = anchor_arrays(fl, self.cameras, o)
-        return {"vertex": fl.vertex, "origin": o, "jacobian": jac, "target": target,
-                "weight": fl.confidence}
+        return anchor_rows(fl, self.cameras, origin, self.tracks.points.shape[1])
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """The live tracks as flat arrays (saved with each frame; ``load_arrays`` reads them)."""

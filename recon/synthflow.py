@@ -35,14 +35,14 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 from mvtrack.checks import check_array, check_positive
-from mvtrack.geometry import vertex_normals
+from mvtrack.geometry import face_normals, vertex_normals
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.flow import (
     VertexFlow,
     _gray,
     _no_rows,
     _sample,
-    anchor_arrays,
+    anchor_rows,
     projection_jacobian,
     visible_vertices,
 )
@@ -110,9 +110,8 @@ class FrameTexture:
         self.depth_tolerance = float(depth_tolerance)
         self.gray = []
         self.depth = []
-        tri = self.vertices[self.faces]
-        centroid = tri.mean(axis=1)
-        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        centroid = self.vertices[self.faces].mean(axis=1)
+        fn = face_normals(self.vertices, self.faces)
         fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
         score = np.full((len(self.cameras), len(self.faces)), -np.inf)
         for c, cam in enumerate(self.cameras):
@@ -320,9 +319,7 @@ class SynthFlowAnchorSource:
             return None
         fl = self.flow(list(self._images(frame)), vertices,
                        None if self._masks is None else list(self._masks(frame)))
-        o = check_array(origin, "origin", shape=(len(self.texture.vertices), 3))[fl.vertex]
-        jac, target = anchor_arrays(fl, self.cameras, o)
-        return {"vertex": fl.vertex, "origin": o, "jacobian": jac, "target": target, "weight": fl.confidence}
+        return anchor_rows(fl, self.cameras, origin, len(self.texture.vertices))
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """Nothing: the targets depend on the key frame only."""
