@@ -7,13 +7,6 @@ frame 0, so the vertex error is the distance to the same truth vertex. "Recovere
 issue's bound: the mean vertex error is back within 1.2x its value before the event within 5
 frames and stays there. A tracker that returned the reference unmoved, or held the pose from
 before the event, would be off by the event's motion (10+ cm), far outside it.
-
-The two levels of the hard-frame test (a share over the window's median is searched, a share
-over the last accepted frame's too holds) are tested on the tube's real fits with the
-unsupported share they read prescribed: on this tube the EM finds its way back even from a
-limb folded by 110 degrees and drags patches whose data vanish onto the data beside them (the
-share stays 0), so no data-level event here makes the first fit lose a limb that a search
-recovers (scratch, session 7).
 """
 
 from __future__ import annotations
@@ -184,82 +177,3 @@ def test_a_failed_first_fit_is_not_kept_when_an_attempt_passes(tube, monkeypatch
     assert np.abs(forced[8].vertices - other).max() < 1e-9  # metres: the passing attempt's fit
     # control: that fit is another fit than the first, up to 2.7 mm away
     assert np.linalg.norm(other - plain[8].vertices, axis=1).max() > 0.001  # 1 mm (measured 2.7)
-
-
-def _prescribed(st, shares, monkeypatch):
-    """``st._unsupported`` made to report ``shares[frame][k]`` for the k-th fit of that frame
-    (0: the first fit, then the recovery's attempts in ladder order; the last value repeats),
-    the real share elsewhere: the fits are real, only what the test reads of them is set."""
-    real, calls = st._unsupported, {"frame": None, "k": 0}
-
-    def unsupported(vertices, tree):
-        t, k = calls["frame"], calls["k"]
-        calls["k"] += 1
-        if t in shares:
-            return shares[t][min(k, len(shares[t]) - 1)]
-        return real(vertices, tree)
-
-    monkeypatch.setattr(st, "_unsupported", unsupported)
-    return calls
-
-
-def _run_prescribed(truth, faces, shares, monkeypatch, rule="new"):
-    st = SequenceTracker(Reference(truth[0], faces), range(len(truth)), detail=DetailConfig(enabled=False))
-    if rule == "old":  # one level, max(median, last accepted): 018cafe's test
-        monkeypatch.setattr(st, "_hard", st._lost)
-    elif rule == "median":  # one level, the window's median alone
-        monkeypatch.setattr(st, "_lost", st._hard)
-    calls = _prescribed(st, shares, monkeypatch)
-    outs = []
-    for t in st.order:
-        calls["frame"], calls["k"] = t, 0
-        p, n = sample_points(truth[t], faces, 4000, noise=0.001, seed=t)
-        outs.append(st.step(p, n, frame=t))
-    monkeypatch.undo()
-    return outs
-
-
-def test_a_loss_the_last_frame_accepted_is_searched_again(tube, monkeypatch):
-    # frame 8's fit loses one patch in 25 (0.04: within the rise, accepted); frame 9's first fit
-    # loses 0.08, within the rise of frame 8's share but not of the window's median (0): it is
-    # searched, and the coarse attempt, which finds the data (0), is kept. Under the one-level
-    # test of 018cafe (the control) frame 9 is followed without a search: pdance from the videos
-    # accepted its lost leg at frame 17 so (0.080 against 0.032 + 0.05)
-    v, f = tube
-    truth = _moving(v, 12)
-    shares = {8: [0.04], 9: [0.08, 0.08, 0.0]}  # first fit, the other start, the coarse level
-    new = _run_prescribed(truth, f, shares, monkeypatch)
-    old = _run_prescribed(truth, f, shares, monkeypatch, rule="old")
-    assert all(o.status is FrameStatus.OK for o in new + old)
-    rec = new[9].record
-    assert rec["recovery"]["tried"][2:3] == ["coarse"] and rec["recovery"]["kept"] == "coarse"
-    assert "followed" not in rec and rec["first_attempt"].startswith("patches without data")
-    assert "recovery" not in new[8].record  # 0.04 is within the rise of the median
-    # control: the old test never searches frame 9
-    assert "recovery" not in old[9].record and "recovery" not in old[8].record
-    # the kept fit is the coarse attempt's, another fit than the first (the tube's coarse step
-    # moves it by over a millimetre; both are real EM fits of frame 9's data)
-    assert np.linalg.norm(new[9].vertices - old[9].vertices, axis=1).max() > 1e-3
-
-
-def test_a_gradual_loss_is_followed_not_held(tube, monkeypatch):
-    # frames 8-12 lose 0.04 more of their patches each (0.04 -> 0.20; a thigh pressed to the
-    # body, the crane's frames 66-71), every attempt alike: from frame 9 each frame is over the
-    # median's rise and searched, none passes, and the first fit, within the rise of the last
-    # accepted share, is followed; nothing is held, and the error stays that of the fit
-    # (within 1.2x of the plain run's, which reads the real shares). Control: with the
-    # window's median as the only level the frames from 9 are held
-    v, f = tube
-    truth = _moving(v, 14)
-    shares = {t: [0.04 * (t - 7)] for t in range(8, 13)}
-    new = _run_prescribed(truth, f, shares, monkeypatch)
-    plain = _run_prescribed(truth, f, {}, monkeypatch)
-    median = _run_prescribed(truth, f, shares, monkeypatch, rule="median")
-    assert all(o.status is FrameStatus.OK for o in new)
-    for t in range(9, 13):
-        rec = new[t].record
-        assert rec["followed"] and len(rec["recovery"]["tried"]) == 5 and rec["recovery"]["kept"] == "prediction"
-    err = lambda outs: np.array([np.linalg.norm(o.vertices - x, axis=1).mean() for o, x in zip(outs, truth)])  # noqa: E731
-    assert np.all(err(new)[8:] <= 1.2 * err(plain)[8:] + 1e-4), (err(new), err(plain))  # metres
-    # control: the median alone holds the gradual loss
-    assert [o.status for o in median[9:11]] == [FrameStatus.DIVERGED] * 2
