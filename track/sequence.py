@@ -230,10 +230,8 @@ class Silhouettes:
 # options: one setting serves every sequence benchmarked.
 _WINDOW = 10  # accepted frames the test compares a fit with
 _OUTLIER_RISE = 0.10  # hard: outlier share above the recent level by more than this ...
-_SUPPORT_RISE = 0.05  # ... or share of unsupported patches above it by this. Two levels: over the
-# window's median a fit is hard and the recovery searches (SequenceTracker._hard); over the median
-# or the last accepted frame's share, whichever is higher, it is lost and holds when every attempt
-# is (_lost): a gradual loss is followed, but searched on every frame until the median adopts it
+_SUPPORT_RISE = 0.05  # ... or share of unsupported patches above it by this (level: the window's
+# median, or the last accepted frame's share if higher; SequenceTracker._hard)
 _SUPPORT_REACH = 2.0  # meanEdge: a vertex is supported when an observation lies this close
 _PREDICTION_DAMPING = 0.7  # of the constant-velocity extrapolation, per frame
 _COARSE_SIZE = 2  # the coarse level's patch radius in multiples of S (about 1/4 of the patches)
@@ -402,17 +400,16 @@ class SequenceTracker:
        (on every frame it cost the crane 10% more error and 2x the jitter: docs/tracking.md).
     3. **Test**: a fit is hard when its outlier share or its share of patches without data
        nearby (no observation within 2 meanEdge of most of its vertices) rises above the
-       median of the last 10 accepted frames by 0.10 or 0.05, or its outlier share exceeds
+       median of the last 10 accepted frames (or the last one's share, if higher) by 0.10 or
+       0.05, or its outlier share exceeds
        ``max_outlier_fraction``. A large deformation that the fit follows keeps both low; a
        fit that lost a limb does not. After two held frames the window is stale and only the
        absolute bound applies.
     4. **Recovery** of a hard frame: the other start, the coarse level first, a larger sigma0
        (2.5x), and a re-fit from the reference placed on the observations' centroid (coarse to
-       fine), until one passes; that attempt is kept. When none passes, the first attempt
-       within the rise of the last accepted frame's share (a gradual loss, followed) is kept;
-       when none is, the frame holds the last good pose (``DIVERGED``). So a loss the last
-       frame accepted is followed but searched again on every frame until the median adopts
-       it. Every hard frame runs the recovery, so no frame starts from a held pose without one.
+       fine), until one passes; that attempt is kept. When none passes the frame holds the
+       last good pose (``DIVERGED``). Every hard frame runs the recovery, so no frame starts
+       from a held pose without one.
 
     Once every frame is tracked, ``smoothed`` gives the sequence's output: the frames' vertices
     smoothed in time (``SequenceConfig.temporal_smoothing``; the track stage writes these).
@@ -667,34 +664,20 @@ class SequenceTracker:
         return Motions(r, m_to)
 
     def _hard(self, quality: tuple[float, float]) -> str:
-        """Why a fit is hard (a recovery is searched), or "": over the absolute outlier bound, or
-        over the window's median by the rise. The median is what the recent frames call normal:
-        a share the last frame reached by a loss does not become normal until it fills half the
-        window, so every frame that stays up there searches for a better fit."""
-        return self._over(quality, followed=False)
-
-    def _lost(self, quality: tuple[float, float]) -> str:
-        """Why a fit cannot even be followed (the frame holds when every attempt is lost), or
-        "": the level is the median or the last accepted frame's share, whichever is higher, so
-        a pose that loses data gradually (a limb pressed to the body) is followed, not held
-        (crane 175, frames 66-71: 0.03 -> 0.11 in five frames, every attempt at the same score,
-        two frames held at the median)."""
-        return self._over(quality, followed=True)
-
-    def _over(self, quality: tuple[float, float], followed: bool) -> str:
         outlier, unsupported = quality
         seq, st = self.sequence, self.state
         if outlier > seq.max_outlier_fraction:
             return f"outlier fraction {outlier:.2f} > {seq.max_outlier_fraction}"
         if len(st.window) >= 3 and st.held_run < _STALE:
-            lvl_o, lvl_u = np.median(st.window, axis=0)
-            if followed:
-                lvl_o, lvl_u = np.maximum((lvl_o, lvl_u), st.window[-1])
-            name = "last level" if followed else "recent level"
+            # the level a fit is compared with: the window's median, or the last accepted frame's
+            # if higher, so that a pose that gradually loses data (a limb pressed to the body)
+            # is followed and only a jump is hard (crane 175, frames 66-71: 0.03 -> 0.11 in five
+            # frames, every recovery attempt at the same score, two frames held at the median)
+            lvl_o, lvl_u = np.maximum(np.median(st.window, axis=0), st.window[-1])
             if outlier > lvl_o + _OUTLIER_RISE:
-                return f"outlier fraction {outlier:.2f} > {name} {lvl_o:.2f} + {_OUTLIER_RISE}"
+                return f"outlier fraction {outlier:.2f} > recent level {lvl_o:.2f} + {_OUTLIER_RISE}"
             if unsupported > lvl_u + _SUPPORT_RISE:
-                return f"patches without data {unsupported:.2f} > {name} {lvl_u:.2f} + {_SUPPORT_RISE}"
+                return f"patches without data {unsupported:.2f} > recent level {lvl_u:.2f} + {_SUPPORT_RISE}"
         return ""
 
     def _fit(self, points, normals, anchors: Anchors | None = None) -> tuple[FrameResult, tuple[float, float], dict]:
@@ -714,12 +697,9 @@ class SequenceTracker:
 
         res, quality = attempt(starts[first])
         reason = self._hard(quality)
-        if not reason:
-            return res, quality, rec
-        if "recovery" in self.ablate:  # no search: the fit holds only when it is lost
-            lost = self._lost(quality)
-            if lost:
-                rec["reason"] = lost
+        if not reason or "recovery" in self.ablate:
+            if reason:
+                rec["reason"] = reason
             return res, quality, rec
         tried = [(first, res, quality, reason)]
         centroid = points.mean(axis=0) - self.reference.vertices.mean(axis=0)
@@ -735,22 +715,15 @@ class SequenceTracker:
             tried.append((name, r, q, why))
             if not why:
                 break
-        # the ladder stops at the first attempt that is normal by the median: it is kept, even
-        # when it scores within noise of the failed first fit (keeping that fit as ok instead,
-        # 71737be, lost pdance's leg from frame 99: docs/tracking.md, "The keep rule measured and
-        # removed"). When none is, the first attempt (in ladder order, the first fit first) that
-        # the last frame's level follows is kept, as a gradual loss; when none is followed
-        # either, the best score is recorded and the frame holds
-        kept = next((a for a in tried if not a[3]), None)
-        if kept is None:
-            kept = next((a for a in tried if not self._lost(a[2])), None)
-            if kept is not None:
-                rec["followed"] = True
-        best = kept or min(tried, key=lambda a: a[2][0] + a[2][1])
+        # the ladder stops at the first attempt that passes: it is kept, even when it scores
+        # within noise of the failed first fit (keeping that fit as ok instead, 71737be, lost
+        # pdance's leg from frame 99: docs/tracking.md, "The keep rule measured and removed");
+        # when none passes, the best score is recorded and the frame holds
+        best = min(tried, key=lambda a: (bool(a[3]), a[2][0] + a[2][1]))
         rec["recovery"] = {"tried": [a[0] for a in tried], "kept": best[0],
                            "scores": [round(a[2][0] + a[2][1], 4) for a in tried]}
-        if kept is None:
-            rec["reason"] = self._lost(best[2])
+        if best[3]:
+            rec["reason"] = best[3]
         else:
             rec["first_attempt"] = reason
         return best[1], best[2], rec
