@@ -26,10 +26,13 @@ confidently background: outside the reprojected visual hull. On ``plate_refit_fr
 spaced frames the plate masks are carved (64 voxels along the volume; a voxel outside the masks
 of at most a quarter of the cameras, two at most, is kept: what the plate test missed in a few
 views, a camouflaged limb, must not be learned as background), each camera's hull footprint is
-grown by ``_REFIT_MARGIN_PX`` (codec smear and shadows at the
-subject's outline), and a pixel background in at least ``_REFIT_MIN_SAMPLES`` of those frames
-takes their median colour as its mean and ``max(plate deviation, 1.4826 MAD)`` as its
-deviation (robust to a shadow or the subject passing in a minority of them); other pixels keep
+grown by ``_REFIT_MARGIN_PX`` (codec smear and shadows at the subject's outline), pixels the
+plate test classifies as cast shadow are no samples either (the subject's shadow moves over the
+floor: a pixel lit in some sampled frames and shadowed in others gets a median between the two
+and a MAD that hides a limb standing there in another frame), and a pixel background in at
+least ``_REFIT_MIN_SAMPLES`` of those frames takes their median colour as its mean and
+``max(plate deviation, 1.4826 MAD)`` as its deviation (robust to the subject passing in a
+minority of them); other pixels keep
 the plate's. Scenes with fewer frames than that (a single still per camera) keep their plate.
 
 MOG2 (``method="mog2"``) learns a Gaussian mixture per pixel from the plate frames and is then
@@ -108,7 +111,8 @@ def refit_plate(model: PlateModel, frames: np.ndarray, background: np.ndarray, *
     frames : (K, H, W, 3) uint8
         RGB frames of the scene.
     background : (K, H, W) bool
-        Where each frame shows the background (outside the reprojected hull).
+        Where each frame shows the unshadowed background (outside the reprojected hull, not
+        classified as cast shadow).
     min_samples : int
         Background samples (>= 1) a pixel needs.
 
@@ -383,6 +387,12 @@ class Segmenter:
             self._model(c.name)  # the plates themselves (self._refitted is already set)
         images = {c.name: np.stack([scene.frame(c.name, int(t)) for t in ts]) for c in cams}
         masks = {c.name: np.stack([self._mask(c.name, img) for img in images[c.name]]) for c in cams}
+        # cast shadow is no sample of the plate: the subject's shadow moves over the floor, so a
+        # pixel near its feet is shadowed in some sampled frames and lit in others, and the
+        # median and MAD of that mixture shift the mean and widen the deviation (5-8x on the
+        # horse from the videos) until the limb standing there in another frame passes as plate
+        shadows = {c.name: np.stack([plate_foreground(img, self._models[c.name], self.config)[1]
+                                     for img in images[c.name]]) for c in cams}
         if scene.volume is not None:
             lo, hi = (np.asarray(v, float) for v in scene.volume)
         else:
@@ -404,7 +414,7 @@ class Segmenter:
                 continue  # no hull: this frame tells nothing about where the background is
             for c in cams:
                 foot = cv2.dilate(hull_footprint(c, occ, grid).astype(np.uint8), grow) > 0
-                background[c.name][i] = ~foot
+                background[c.name][i] = ~foot & ~shadows[c.name][i]
         for c in cams:
             self._models[c.name] = refit_plate(self._models[c.name], images[c.name], background[c.name])
 

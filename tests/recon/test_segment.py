@@ -253,3 +253,71 @@ def test_plate_refit_does_not_learn_a_camouflaged_limb_as_background(tmp_path):
         assert abs(float(shift.mean())) < 2.0, (c, float(shift.mean()))
         learned = model.mean[band] - plates[c][band].astype(np.float32)
         assert abs(float(learned.mean()) - 40.0) < 3.0, (c, float(learned.mean()))
+
+
+def test_plate_refit_does_not_learn_a_moving_floor_shadow_as_plate(tmp_path):
+    """The horse from the videos (docs/recon.md, the plate refit): the subject's cast shadow moves
+    over the floor, so the pixels where a leg stands in frame 0 are, in the other sampled frames,
+    background, lit in some and shadowed in others. The median and MAD of that mixture (here 3
+    lit samples and 3 at 55%) put the mean between the two and the deviation near a third of
+    the floor's brightness, and the leg of frame 0 passes as plate: the refit that sampled the
+    shadowed pixels lost all of it in every view (349/349 and 254/254 px, measured before the
+    fix; the control below, ``refit_plate`` on those samples, loses more than half). The refit
+    takes no shadow-classified samples, so frame 0's leg misses what it misses without the
+    refit (``plate_refit_frames=0``: 1-2 px) up to 5% of its area (its 1-px outline blurred by
+    the noise is a third of a 7-px-wide leg; a few of those pixels may cross the threshold
+    either way), and under 10% in all. The leg is dark green, not dimmed floor, so the shadow
+    test itself does not take it."""
+    rng = np.random.default_rng(4)
+    cams = ring(4, 320, 240, z=1.2, target=(0, 0, 0.3))
+    plates = [plate_texture(240, 320, seed=20 + c) for c in range(4)]
+    leg_at = (0.25, 0.25)  # on a diagonal: no camera sees it in line with the other positions
+
+    def subject(x, y):
+        body = sphere(center=(x, y, 0.55), radius=0.15)
+        leg = box(center=(x, y, 0.225), extents=(0.06, 0.06, 0.45))
+        return masks_of(cams, *body), masks_of(cams, *leg)
+
+    body0, leg0 = subject(*leg_at)
+    spot = [cv2.dilate(lm.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0 for lm in leg0]
+    # frames 1-6: the subject away on the other diagonal; the spot shadowed in frames 1, 3, 5
+    positions = [leg_at] + [(-0.25 + 0.05 * np.cos(a), -0.25 + 0.05 * np.sin(a))
+                            for a in np.linspace(0, 2 * np.pi, 6, endpoint=False)]
+    colour, gt = [], []
+    for t, (x, y) in enumerate(positions):
+        body, leg = subject(x, y)
+        frames, truth = [], []
+        for c in range(len(cams)):
+            m = body[c] | leg[c]
+            img = plates[c].astype(np.float64)
+            if t % 2 == 1:
+                assert not (m & spot[c]).any()  # the premise: the spot is background then
+                img[spot[c]] *= 0.55
+            img[body[c]] = (200, 40, 60)
+            img[leg[c]] = (40, 110, 50)  # a dark green leg (not dimmed floor: no shadow)
+            img += rng.normal(0, 2.0, img.shape)
+            frames.append(np.clip(img, 0, 255).astype(np.uint8))
+            truth.append(m)
+        colour.append(frames)
+        gt.append(truth)
+    root = write_scene(tmp_path, cams, gt, colour=colour, background=plates, gt_masks=True,
+                       volume=((-0.7, -0.7, 0.0), (0.7, 0.7, 1.0)))
+    scene = Scene.open(root)
+    plain = Segmenter(scene, SegmentationConfig(method="plate", plate_refit_frames=0))
+    seg = Segmenter(scene, SegmentationConfig(method="plate"))  # refits on all seven frames
+    cfg = SegmentationConfig(method="plate")
+    for c, cam in enumerate(cams):
+        leg_only = leg0[c] & ~body0[c]
+        area = leg_only.sum()
+        assert area > 150, (cam.name, area)
+        miss0 = np.count_nonzero(leg_only & ~plain.mask(cam.name, 0))
+        miss = np.count_nonzero(leg_only & ~seg.mask(cam.name, 0))
+        assert miss < 0.1 * area and miss <= miss0 + 0.05 * area, (cam.name, miss0, miss, area)
+        # control: the same samples with the shadowed ones kept learn the leg as plate
+        plate = PlateModel.from_frames(scene.background(cam.name))
+        images = np.stack([scene.frame(cam.name, t) for t in range(len(positions))])
+        outside = np.stack([~cv2.dilate((g[c]).astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
+                            for g in gt])
+        with_shadow = refit_plate(plate, images, outside)
+        lost = leg_only & ~clean_mask(plate_foreground(images[0], with_shadow, cfg)[0], cfg)
+        assert np.count_nonzero(lost) > 0.5 * area, (cam.name, np.count_nonzero(lost), area)
