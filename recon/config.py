@@ -80,9 +80,9 @@ class SegmentationConfig:
     plate_refit_frames : int
         ``plate`` only: the plate statistics are re-estimated from this many evenly spaced
         frames of the run where they are confidently background (outside the reprojected
-        visual hull of their plate masks, ``recon.segment``): a lossless plate beside lossy
-        videos, a backdrop whose light drifted. 0 disables; scenes with fewer than 3 frames
-        keep their plate.
+        visual hull of their plate masks and not cast shadow, ``recon.segment``): a lossless
+        plate beside lossy videos, a backdrop whose light drifted. 0 disables; scenes with
+        fewer than 3 frames keep their plate.
     consistency : bool
         Multi-view consistency (``recon.consistency``, any method, given masks included):
         after carving, drop from each camera's mask the connected components the visual hull
