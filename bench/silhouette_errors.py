@@ -5,9 +5,11 @@ For each ``LABEL=RUN`` (a ``mvtrack recon`` run directory of SCENE, e.g. a ``ben
 run's ``silhouettes/`` miss (fn) and the pixels they add (fp), as % of the true silhouette area
 summed over those frames. Written for the plate refit's lower-leg losses on the horse from the
 videos (docs/recon.md, the plate refit): which views lose what at frame 0, the tracking reference.
-The runs do not record the commit that made them: the caller names it in LABEL.
+The runs do not record the commit that made them: the caller names it in LABEL. Not a
+``bench_*`` script: it measures runs made elsewhere, so ``make bench`` has nothing to run (its
+JSONs, ``bench/out/bench_silhouette_errors_*.json``, were written under that name at 70a9da9).
 
-Usage: ``python bench/bench_silhouette_errors.py SCENE LABEL=RUN [LABEL=RUN ...] [--frames 0] [--out J]``.
+Usage: ``python bench/silhouette_errors.py SCENE LABEL=RUN [LABEL=RUN ...] [--frames 0] [--out J]``.
 Prints one JSON object.
 """
 
