@@ -261,8 +261,8 @@ def test_plate_refit_does_not_learn_a_moving_floor_shadow_as_plate(tmp_path):
     background, lit in some and shadowed in others. The median and MAD of that mixture (here 3
     lit samples and 3 at 55%) put the mean between the two and the deviation near a third of
     the floor's brightness, and the leg of frame 0 passes as plate: the refit that sampled the
-    shadowed pixels lost all of it in every view (349/349 and 254/254 px, measured before the
-    fix; the control below, ``refit_plate`` on those samples, loses more than half). The refit
+    shadowed pixels lost all of it (349 of 349 px in cam00, measured before the fix; the control
+    below, ``refit_plate`` on those samples, loses more than half in every view). The refit
     takes no shadow-classified samples, so frame 0's leg misses what it misses without the
     refit (``plate_refit_frames=0``: 1-2 px) up to 5% of its area (its 1-px outline blurred by
     the noise is a third of a 7-px-wide leg; a few of those pixels may cross the threshold
