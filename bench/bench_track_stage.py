@@ -28,7 +28,10 @@ With both thread counts run, ``identical_output`` says whether every frame's sav
 vertices, motions, carried state) and ``sequence.npz`` are equal to the bit.
 
 Usage: ``python bench/bench_track_stage.py [SOURCE] [--frames 60] [--degrade shadows=0.5]
-[--segmentation given] [--work DIR] [--threads 1,2]``; prints one JSON object (``run_all
+[--segmentation given] [--work DIR] [--threads 1,2] [--keep DIR] [--same-as DIR]``; prints one JSON
+object. ``--keep DIR`` keeps the runs' folders there (``DIR/threadsN/RUN``); ``--same-as DIR``
+compares every run's frames, as ``identical_output`` does, with those of a run kept before
+(``DIR/threads1/RUN``, e.g. by the code before an optimisation): ``identical_to_kept`` (``run_all
 --only bench_track_stage`` stores it in bench/out/bench_track_stage.json). Without arguments:
 the built-in dancer, 60 frames, as ``bench_realmotion``'s default. The top-level
 ``cpu_s_per_frame`` / ``wall_s_per_frame`` are those of the last ``--threads`` entry.
@@ -188,6 +191,8 @@ def main() -> int:
     scene_arguments(ap)
     ap.add_argument("--threads", default="1,2",
                     help="comma-separated thread counts of the track stage, each a separate run (1 or 2)")
+    ap.add_argument("--keep", metavar="DIR", help="keep the runs' folders in DIR/threadsN/")
+    ap.add_argument("--same-as", metavar="DIR", help="compare the frames with DIR/threads1/ (a --keep of before)")
     args = ap.parse_args()
     counts = [int(x) for x in args.threads.split(",")]
     if not counts or any(n not in (1, 2) for n in counts):
@@ -214,6 +219,19 @@ def main() -> int:
 
             frame_list = RunLayout(runs[counts[0]]).recon_frames()
             identical = all(_same_output(runs[counts[0]], runs[n], frame_list) for n in counts[1:])
+        kept = None
+        if args.same_as:
+            from mvtrack.recon.layout import RunLayout
+
+            before = Path(args.same_as) / "threads1" / run.name
+            frame_list = RunLayout(before).recon_frames()
+            kept = {f"threads_{n}": _same_output(before, runs[n], frame_list) for n in counts}
+        if args.keep:
+            for n in counts:
+                dest = Path(args.keep) / f"threads{n}" / run.name
+                if dest.exists():
+                    shutil.rmtree(dest)
+                shutil.copytree(runs[n], dest)
     last = rows[f"threads_{counts[-1]}"]
     result = {
         "source": args.source, "frames": args.frames, "degrade": args.degrade, "segmentation": args.segmentation,
@@ -224,6 +242,7 @@ def main() -> int:
         "critical_path_s_per_frame": last["critical_path_s_per_frame"],
         "load_average_1min": last["load_average_1min"],
         "rows": rows, "identical_output": identical,
+        **({"identical_to_kept": kept, "kept_run": args.same_as} if args.same_as else {}),
         "target_s_per_frame": 0.5,
     }
     print(json.dumps(result, indent=1))
