@@ -18,7 +18,7 @@ from mvtrack.track.deform import (
     blending_weights,
     rigidity_terms,
 )
-from mvtrack.track.estep import CandidateSearch, posteriors
+from mvtrack.track.estep import CandidateSearch, posteriors, squared_distances
 from mvtrack.track.mesh import Reference, mean_edge_length
 from mvtrack.track.mstep import GaussNewton
 from mvtrack.track.patches import grow_patches
@@ -240,7 +240,7 @@ class Tracker:
             match = np.stack([np.bincount(b.vertex, weights=pos[:, a] * b.weight,
                                           minlength=len(x0)) for a in range(3)], axis=1)
             if post is not None:  # sigma after the previous M-step
-                d2 = np.sum((pair_points - match.take(post.vertex, axis=0)) ** 2, axis=1)
+                d2 = squared_distances(points, post.obs, match, post.vertex)
                 sw = post.weight.sum()
                 if sw > 0:
                     sigma = float(np.sqrt(np.sum(post.weight * d2) / (3.0 * sw)))

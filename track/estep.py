@@ -15,7 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 from mvtrack.track._kdtree import KDTree, in_halves
 
-__all__ = ["CandidateSearch", "Candidates", "Posteriors", "posteriors"]
+__all__ = ["CandidateSearch", "Candidates", "Posteriors", "posteriors", "squared_distances"]
+
+
+def squared_distances(a: np.ndarray, ia: np.ndarray, b: np.ndarray, ib: np.ndarray) -> np.ndarray:
+    """|a[ia] - b[ib]|^2 per row, (n,) float64: the same sums as ``np.sum(... ** 2, axis=1)``
+    (x + y + z in that order) at a quarter of its time (numpy's reduction over an axis of
+    length 3 costs more than the three columns' adds)."""
+    d = a.take(ia, axis=0)
+    d -= b.take(ib, axis=0)
+    d *= d
+    return d[:, 0] + d[:, 1] + d[:, 2]
 
 
 @dataclass(frozen=True)
@@ -86,6 +96,7 @@ class CandidateSearch:
                  query_radius: float, requery_distance: float, normal_threshold: float) -> None:
         self.points, self.normals = points, normals
         self.cand_vertex, self.cand_patch, self.n_patches = cand_vertex, cand_patch, n_patches
+        self._patch_or_miss = np.append(cand_patch, n_patches)  # index n_c (a miss) -> n_patches
         self.k = min(max_candidates, len(cand_vertex))
         self.query_radius, self.requery = query_radius, requery_distance
         self.normal_threshold = normal_threshold
@@ -95,21 +106,29 @@ class CandidateSearch:
 
     def _query(self, cand_positions: np.ndarray) -> None:
         tree = KDTree(cand_positions, fast_build=True)
-        m, k, n_c = len(self.points), self.k, len(cand_positions)
+        m, k = len(self.points), self.k
 
         def rows(i: int, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             _, idx = tree.query(self.points[i:j], k=k, distance_upper_bound=self.query_radius,
                                 workers=-1, split=False)
             idx = idx.reshape(j - i, k)
-            found = idx < n_c  # a miss is reported as index n_c
-            idx = np.where(found, idx, 0)
-            patch = np.where(found, self.cand_patch[idx], self.n_patches)
+            # a miss is reported as index n_c: its patch is the sentinel n_patches
+            patch = self._patch_or_miss.take(idx)
             # Each row's neighbours grouped by patch (stable: nearest first within a patch,
             # misses last), so that every find() picks each group's nearest valid entry by
-            # segment minima over fixed runs instead of sorting the (M, k) table again.
-            order = np.argsort(patch, axis=1, kind="stable")
-            return (np.take_along_axis(idx, order, axis=1), np.take_along_axis(patch, order, axis=1),
-                    np.take_along_axis(found, order, axis=1))
+            # segment minima over fixed runs instead of sorting the (M, k) table again. The
+            # stable order is that of the unique keys patch * k + column, sorted in place
+            # (2x faster than a stable argsort and three take_along_axis, the same order).
+            key = patch * k
+            key += np.arange(k)
+            key.sort(axis=1)
+            col = key % k
+            patch = key // k
+            col += np.arange(0, (j - i) * k, k)[:, None]
+            idx = idx.take(col)
+            found = patch < self.n_patches
+            idx[~found] = 0
+            return idx, patch, found
 
         # rows are independent: in two halves when a helper thread is there (track._kdtree)
         parts = in_halves(rows, m)
@@ -197,7 +216,7 @@ def posteriors(
     outlier_density : float
         Pi_out / volume of the scene box, per cubic metre.
     """
-    d2 = np.sum((points.take(cands.obs, axis=0) - match_positions.take(cands.vertex, axis=0)) ** 2, axis=1)
+    d2 = squared_distances(points, cands.obs, match_positions, cands.vertex)
     log_norm = -1.5 * np.log(2.0 * np.pi * sigma**2)
     g = np.exp(log_patch_priors[cands.patch] + log_norm - d2 / (2.0 * sigma**2))
     floor = outlier_density

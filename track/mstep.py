@@ -54,6 +54,14 @@ def _cross_of(n: np.ndarray) -> np.ndarray:
                     axis=1)
 
 
+def _squared_norms(x: np.ndarray, out: np.ndarray) -> None:
+    """|x|^2 per row of (n, 3) ``x`` into ``out``: the sums of ``np.sum(x**2, axis=1)`` (x + y +
+    z in that order, the same bits) at a quarter of its time."""
+    sq = x * x
+    np.add(sq[:, 0], sq[:, 1], out=out)
+    out += sq[:, 2]
+
+
 def _blocks(w: np.ndarray, a: np.ndarray, b: np.ndarray, m: np.ndarray) -> np.ndarray:
     """6x6 blocks sum w J_a^T J_b, J_x = [-[x]x, I], from sum w (n,), sum w a, sum w b (n, 3)
     and M = sum w a b^T (n, 3, 3)."""
@@ -205,7 +213,7 @@ class GaussNewton:
         cols[:, 13:16] = points
         d = self.offsets0.take(data_vertex, axis=0)
         np.multiply(d[:, :, None], points[:, None, :], out=cols[:, 16:25].reshape(n_data, 3, 3))
-        np.sum(points**2, axis=1, out=cols[:, 25])
+        _squared_norms(points, cols[:, 25])
         mom = sp.csr_matrix((data_weight, data_patch, np.arange(n_data + 1)),
                             shape=(n_data, p)).T @ cols
         dw, ds, dmdd = mom[:, 0], mom[:, 1:4], mom[:, 4:13].reshape(-1, 3, 3)
