@@ -7,9 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from mvtrack.data_synth.body import body_mesh
-from mvtrack.track import Reference, TrackConfig, Tracker
+from mvtrack.track import Reference, TrackConfig, Tracker, estep, mstep
 from mvtrack.track import em as em_module
-from mvtrack.track import estep, mstep
 from mvtrack.track._kdtree import KDTree
 from scipy.spatial.transform import Rotation
 
