@@ -50,6 +50,16 @@ def sum_squared_norms(x, out):
     np.sum(x**2, axis=1, out=out)
 
 
+def broadcast_data_columns(vertex_moments, offsets0, vertex, points, cols):
+    """The M-step's data columns as filled before (one broadcast outer product, np.sum)."""
+    n = len(vertex)
+    cols[:, :13] = vertex_moments.take(vertex, axis=0)
+    cols[:, 13:16] = points
+    d = offsets0.take(vertex, axis=0)
+    np.multiply(d[:, :, None], points[:, None, :], out=cols[:, 16:25].reshape(n, 3, 3))
+    np.sum(points**2, axis=1, out=cols[:, 25])
+
+
 def test_row_sums_are_numpys_to_the_bit():
     rng = np.random.default_rng(3)
     a, b = rng.normal(size=(5000, 3)), rng.normal(size=(700, 3)) * 1e-3
@@ -59,6 +69,11 @@ def test_row_sums_are_numpys_to_the_bit():
     mstep._squared_norms(a, out)
     sum_squared_norms(a, ref)
     assert np.array_equal(out, ref)
+    vm, off = rng.normal(size=(700, 13)), rng.normal(size=(700, 3))
+    cols, cref = np.empty((9000, 26)), np.zeros((9000, 26))
+    mstep._data_columns(vm, off, ib, a.take(ia, axis=0), cols)
+    broadcast_data_columns(vm, off, ib, a.take(ia, axis=0), cref)
+    assert np.array_equal(cols, cref)
 
 
 def test_candidate_tables_equal_the_argsort_ones():
@@ -122,7 +137,7 @@ def test_tracked_vertices_equal_the_replaced_codes(bending_body, monkeypatch):
     monkeypatch.setattr(em_module, "CandidateSearch", ArgsortSearch)
     monkeypatch.setattr(em_module, "squared_distances", sum_squared_distances)
     monkeypatch.setattr(estep, "squared_distances", sum_squared_distances)
-    monkeypatch.setattr(mstep, "_squared_norms", sum_squared_norms)
+    monkeypatch.setattr(mstep, "_data_columns", broadcast_data_columns)
     slow = track(reference, frames)
     for a, b in zip(fast, slow):
         assert a.iterations == b.iterations
