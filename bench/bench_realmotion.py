@@ -57,7 +57,12 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "no_temporal_smoothing": ("temporal_smoothing",),
             "em_only": ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing"),
             # the reference as frame 0's hull, not carved by a first pass ([sequence] reference_carving)
-            "no_reference_carving": ("reference_carving",)}
+            "no_reference_carving": ("reference_carving",),
+            # appearance anchors by analysis by synthesis ([track] appearance_source = "synth"), issue 17
+            "appearance_synth": ()}
+
+# variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
+TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"}}
 
 
 def cli(*args: str) -> None:
@@ -126,34 +131,49 @@ def load_run(scene: Path, run: Path):
     return frames, obs, hulls, truth, truth_faces, bounds
 
 
-def _configs(ablate):
-    """The default preset, its [sequence] with the reference's carving off when ablated (a
-    ``build_reference`` option, not a ``SequenceTracker`` part), and the tracker's ablate."""
+def _configs(ablate, options=None):
+    """The default preset (its [track] with ``options`` changed), its [sequence] with the
+    reference's carving off when ablated (a ``build_reference`` option, not a
+    ``SequenceTracker`` part), and the tracker's ablate."""
     from mvtrack.config import load_config
 
     cfg = load_config(preset="default")
+    if options:
+        cfg = cfg.replace("track", **options)
     if "reference_carving" not in ablate:
         return cfg, cfg.sequence, tuple(ablate)
     return cfg, dataclasses.replace(cfg.sequence, reference_carving=False), \
         tuple(a for a in ablate if a != "reference_carving")
 
 
-def track(frames, obs, hulls, bounds, ablate, fps=25.0):
+def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None):
     from mvtrack.track import SequenceTracker, build_reference
 
-    cfg, seq, ablate = _configs(ablate)
+    cfg, seq, ablate = _configs(ablate, options)
     t0 = time.perf_counter()
     ref, meta = build_reference(seq, frames, hull=lambda t: hulls[t], points=lambda t: obs[t],
                                 track=cfg.track, bounds=bounds)  # carved by a first pass, as the stage does
     st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=seq,
                          refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=ablate)
     ref_s = time.perf_counter() - t0
+    app = None
+    if cfg.track.appearance_weight > 0:  # the anchors exactly as the track stage builds them
+        from mvtrack.recon.layout import RunLayout
+        from mvtrack.track import FrameStatus
+        from mvtrack.track_stage import _AppearanceFiles
+
+        app = _AppearanceFiles(RunLayout(run), ref, source=cfg.track.appearance_source, key_frame=meta["frame"])
     out, em, recs, secs = {}, {}, {}, {}
     for t in st.order:
         p, n = obs[t]
         t0 = time.perf_counter()
-        o = st.step(p, n, frame=t, hull=hulls[t] if p is not None and len(p) else None)
+        has = p is not None and len(p) > 0
+        anchors, app_rec = app.anchors(t, st) if app is not None and has else (None, {})
+        o = st.step(p, n, frame=t, hull=hulls[t] if has else None, anchors=anchors)
         secs[t] = time.perf_counter() - t0
+        if app is not None:
+            app.previous = t if o.status is FrameStatus.OK else None
+            o.record["appearance"] = app_rec
         out[t], em[t], recs[t] = o.vertices, st.tracker.vertices_of(o.motions), dict(o.record, status=o.status.value)
     t0 = time.perf_counter()
     raw = np.stack([out[t] for t in frames])
@@ -223,7 +243,8 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     frames, obs, hulls, truth, truth_faces, bounds = load_run(scene, run)
     c0 = time.process_time()
     fps = scene_fps(scene)
-    ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps)
+    ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
+                                           options=TRACK_OPTIONS.get(name), run=run)
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
@@ -259,7 +280,7 @@ def resmooth_variant(name: str, scene: Path, run: Path, work: Path, before: dict
     else:
         raise SystemExit(f"--resmooth: {work / f'{run.name}_{name}.npz'} holds no unsmoothed output")
     recs = json.loads((work / f"{run.name}_{name}_records.json").read_text())
-    cfg, seq, ablate = _configs(VARIANTS[name])
+    cfg, seq, ablate = _configs(VARIANTS[name], TRACK_OPTIONS.get(name))
     ref, meta = build_reference(seq, frames, hull=lambda t: hulls[t], points=lambda t: obs[t],
                                 track=cfg.track, bounds=bounds)
     if not np.array_equal(ref.faces, saved["faces"]) or len(ref.vertices) != raw.shape[1]:

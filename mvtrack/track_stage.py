@@ -97,19 +97,29 @@ class _SilhouetteFiles:
 
 
 class _AppearanceFiles:
-    """The scene's colour frames and the run's silhouettes, for the appearance anchors."""
+    """The scene's colour frames and the run's silhouettes, for the appearance anchors
+    (``TrackConfig.appearance_source``: point tracks, or flow from the reference's texture
+    rendered at the previous output, keyed to the reference's frame ``key_frame``)."""
 
-    def __init__(self, layout: RunLayout, ref: Reference) -> None:
+    def __init__(self, layout: RunLayout, ref: Reference, *, source: str = "tracks",
+                 key_frame: int | None = None) -> None:
         from mvtrack.eval.io import resolve_scene
         from mvtrack.recon.flow import FlowAnchorSource
         from mvtrack.recon.scene import Scene
 
         scene = Scene.open(resolve_scene(layout.root, None))
         cams = read_calibration(SceneLayout(scene.root).calibration)
-        self.source = FlowAnchorSource(
-            cams, ref.faces, len(ref.vertices),
-            images=lambda t: [scene.frame(c.name, t) for c in cams],
-            masks=lambda t: [read_mask(layout.silhouette(c.name, t), shape=(c.height, c.width)) for c in cams])
+        images = lambda t: [scene.frame(c.name, t) for c in cams]  # noqa: E731
+        masks = lambda t: [read_mask(layout.silhouette(c.name, t), shape=(c.height, c.width)) for c in cams]  # noqa: E731
+        if source == "synth":
+            from mvtrack.recon.synthflow import SynthFlowAnchorSource
+
+            if key_frame is None:
+                raise ValueError("appearance_source 'synth' needs the reference's frame (key_frame)")
+            self.source = SynthFlowAnchorSource(cams, ref.faces, len(ref.vertices), images=images, masks=masks,
+                                                key_frame=key_frame, key_vertices=ref.vertices)
+        else:
+            self.source = FlowAnchorSource(cams, ref.faces, len(ref.vertices), images=images, masks=masks)
         self.previous: int | None = None  # the frame tracked just before, if good
 
     def anchors(self, t: int, seqt: SequenceTracker) -> tuple[Anchors | None, dict]:
@@ -173,7 +183,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     seqt = SequenceTracker(ref, frames, start=ref_meta["frame"], track=track, sequence=seq, refine=refine,
                            detail=detail, bounds=bounds)
     sil = _SilhouetteFiles(layout) if seqt.needs_silhouettes else None
-    app = _AppearanceFiles(layout, ref) if seqt.tracker.config.appearance_weight > 0 else None
+    app = (_AppearanceFiles(layout, ref, source=seqt.tracker.config.appearance_source, key_frame=ref_meta["frame"])
+           if seqt.tracker.config.appearance_weight > 0 else None)
 
     def save(out, state: SequenceState) -> None:  # frame t's files (the pipeline's worker thread)
         t = out.frame

@@ -314,8 +314,9 @@ class SynthFlowAnchorSource:
     def rows(self, frame: int, previous: int | None, vertices: np.ndarray | None,
              origin: np.ndarray) -> dict | None:
         """The anchor rows of ``frame`` (a dict of ``track.Anchors`` fields), or None (no
-        previous good frame: no predicted mesh to synthesize)."""
-        if previous is None or vertices is None:
+        previous good frame adjacent to ``frame``: no predicted mesh to synthesize; at the
+        turn to a backward pass the held mesh is the far end's)."""
+        if previous is None or vertices is None or abs(frame - previous) != 1:
             return None
         fl = self.flow(list(self._images(frame)), vertices,
                        None if self._masks is None else list(self._masks(frame)))

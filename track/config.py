@@ -10,7 +10,9 @@ from dataclasses import dataclass
 
 from mvtrack.checks import check_positive
 
-__all__ = ["TrackConfig"]
+__all__ = ["APPEARANCE_SOURCES", "TrackConfig"]
+
+APPEARANCE_SOURCES = ("tracks", "synth")
 
 @dataclass(frozen=True)
 class TrackConfig:
@@ -55,6 +57,11 @@ class TrackConfig:
         Weight of the appearance anchors (``track.anchors``: optical flow at the visible
         vertices as a robust reprojection term) against the unit rigidity term; 0 is the
         paper's geometry-only tracker.
+    appearance_source : {"tracks", "synth"}
+        Where the anchors' targets come from when ``appearance_weight > 0``: ``"tracks"``, point
+        tracks between consecutive frames (``recon.flow.FlowAnchorSource``); ``"synth"``, flow
+        from the previous output mesh rendered with the reference frame's texture to frame t
+        (analysis by synthesis, ``recon.synthflow.SynthFlowAnchorSource``).
 
     The variants where the paper and the authors' code differ (uniform priors, a 1/sigma^2 data
     term, Eq. 7 on x_k(v)), candidates without the neighbours' predictions and the ICP-like
@@ -77,6 +84,7 @@ class TrackConfig:
     rigidity_weight: float = 1.0
     damping: float = 1e-3
     appearance_weight: float = 0.0
+    appearance_source: str = "tracks"
 
     def __post_init__(self) -> None:
         for name in ("patch_size", "max_iters", "max_candidates"):
@@ -88,6 +96,9 @@ class TrackConfig:
             check_positive(getattr(self, name), f"TrackConfig.{name}")
         for name in ("bbox_margin", "damping", "requery", "appearance_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}", allow_zero=True)
+        if self.appearance_source not in APPEARANCE_SOURCES:
+            raise ValueError(f"TrackConfig.appearance_source: expected one of {', '.join(APPEARANCE_SOURCES)}, "
+                             f"got {self.appearance_source!r}")
         if not -1.0 <= self.normal_threshold < 1.0:
             raise ValueError(
                 f"TrackConfig.normal_threshold: expected a value in [-1, 1), got "
