@@ -180,12 +180,28 @@ def _box(cam: Camera, uv: np.ndarray, margin: int) -> tuple[int, int, int, int] 
     return u0, v0, u1, v1
 
 
+def _patch_ncc(a: np.ndarray, b: np.ndarray, pa: np.ndarray, pb: np.ndarray, half: int) -> np.ndarray:
+    """(n,) normalised cross-correlation of the (2 half + 1)^2 windows of image ``a`` at the
+    points ``pa`` and of image ``b`` at ``pb`` (bilinear; (n, 2) pixel coordinates)."""
+    g = np.arange(-half, half + 1, dtype=np.float32)
+    du, dv = (x.ravel() for x in np.meshgrid(g, g))
+    out = []
+    for img, p in ((a, pa), (b, pb)):
+        mu = (p[:, 0:1].astype(np.float32) + du).astype(np.float32)
+        mv = (p[:, 1:2].astype(np.float32) + dv).astype(np.float32)
+        w = cv2.remap(np.asarray(img, np.float32), mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        out.append(w - w.mean(axis=1, keepdims=True))
+    wa, wb = out
+    den = np.sqrt(np.sum(wa * wa, axis=1) * np.sum(wb * wb, axis=1))
+    return np.sum(wa * wb, axis=1) / np.maximum(den, 1e-6)
+
+
 def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Sequence[np.ndarray],
                    vertices: np.ndarray, *, masks: Sequence[np.ndarray] | None = None,
                    normals: np.ndarray | None = None, edge_px: float = 4.0, sigma: float = 3.0,
                    fb_tolerance: float = 0.5, max_fb_error: float = 2.0, margin: int = 16,
-                   preset: str = "medium", same_camera: bool = False, debug: dict | None = None
-                   ) -> VertexFlow:
+                   preset: str = "medium", same_camera: bool = False, min_ncc: float = 0.5,
+                   ncc_half: int = 4, debug: dict | None = None) -> VertexFlow:
     """Per camera, flow from the synthesized image of ``vertices`` to the real image.
 
     Parameters
@@ -210,6 +226,13 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
     same_camera : bool
         Texture camera c's synthesized image from c's own frame-0 image where c saw the
         surface then (``FrameTexture.colour``'s ``prefer``), else from the most frontal camera.
+    min_ncc, ncc_half : float, int
+        The synthesized and the real image must agree where the flow maps one onto the
+        other: a row is kept only if the normalised cross-correlation of the (2 ncc_half + 1)^2
+        window of the normalised synthesized image at the vertex and of the normalised real
+        image at its target is at least ``min_ncc`` (-1 keeps every row). Measured on the
+        dancer (docs/tracking.md): the rows below 0.5 are a quarter of them and hold most of the
+        tail (p90 1.8 -> 1.0 px from the material points).
     debug : dict, optional
         Filled with the per-camera normalised images (``synth``, ``real``, ``box``).
 
@@ -263,6 +286,10 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
         d = _sample(fwd, pc)
         fb = np.linalg.norm(d + _sample(bwd, pc + d), axis=1)
         keep = ok & (fb <= max_fb_error) & np.all(np.isfinite(d), axis=1)
+        if min_ncc > -1 and np.any(keep):
+            ncc = np.full(len(pc), -1.0)
+            ncc[keep] = _patch_ncc(s8, r8, pc[keep], pc[keep] + d[keep], ncc_half)
+            keep &= ncc >= min_ncc
         s = seen[keep]
         rows.append((s, np.full(len(s), c), p[keep], d[keep], projection_jacobian(cam, v[s]),
                      np.exp(-(fb[keep] / fb_tolerance) ** 2)))
@@ -290,13 +317,13 @@ class SynthFlowAnchorSource:
         The reference frame (its images texture the mesh).
     key_vertices : (V, 3) float64
         The reference mesh at ``key_frame``.
-    edge_px, sigma, fb_tolerance, max_fb_error, same_camera : see ``synthflow_rows``.
+    edge_px, sigma, fb_tolerance, max_fb_error, same_camera, min_ncc : see ``synthflow_rows``.
     """
 
     def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *, images,
                  masks=None, key_frame: int, key_vertices: np.ndarray, edge_px: float = 4.0,
                  sigma: float = 3.0, fb_tolerance: float = 0.5, max_fb_error: float = 2.0,
-                 same_camera: bool = False) -> None:
+                 same_camera: bool = False, min_ncc: float = 0.5) -> None:
         self.cameras = list(cameras)
         self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
         kv = check_array(key_vertices, "key_vertices", shape=(n_vertices, 3))
@@ -304,7 +331,8 @@ class SynthFlowAnchorSource:
         self.texture = FrameTexture(self.cameras, list(images(key_frame)), kv, self.faces,
                                     masks=None if masks is None else list(masks(key_frame)))
         self.options = dict(edge_px=float(edge_px), sigma=float(sigma), fb_tolerance=float(fb_tolerance),
-                            max_fb_error=float(max_fb_error), same_camera=bool(same_camera))
+                            max_fb_error=float(max_fb_error), same_camera=bool(same_camera),
+                            min_ncc=float(min_ncc))
 
     def flow(self, images: Sequence[np.ndarray], vertices: np.ndarray,
              masks: Sequence[np.ndarray] | None = None) -> VertexFlow:
