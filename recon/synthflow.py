@@ -19,8 +19,10 @@ once, and each frame's targets are measured against that texture, so they carry 
    turns against the light), the background blanked, and OpenCV's DIS flow is taken from the
    synthesized image to the real frame t and back. At a visible vertex's projection p (the
    synthesized image shows its material point there), ``p + flow(p)`` is where its material
-   point is in the real image: the row's target. Forward-backward checked (confidence
-   exp(-(e_fb / fb_tolerance)^2), dropped above ``max_fb_error``).
+   point is in the real image: the row's target. A row is kept only where the two images
+   agree there (normalised cross-correlation of 9x9 windows >= ``min_ncc``); the
+   forward-backward check of the point tracks is optional (``backward``): with the
+   agreement test it changes nothing measurable and costs a quarter of the time.
 
 Every vertex that camera c sees at frame t gets a row if its material point was seen by any
 camera in frame 0, whether or not c saw it then. ``SynthFlowAnchorSource`` has
@@ -97,17 +99,22 @@ class FrameTexture:
     depth_tolerance : float
         Metres: a point is visible in a frame-0 view when the z-buffer there is at most this
         far in front of it.
+    grid : int
+        ``cached_colour``'s samples per face edge.
     """
 
     def __init__(self, cameras: Sequence[Camera], images: Sequence[np.ndarray], vertices: np.ndarray,
                  faces: np.ndarray, *, masks: Sequence[np.ndarray] | None = None, min_cos: float = 0.3,
-                 depth_tolerance: float = 0.01) -> None:
+                 depth_tolerance: float = 0.01, grid: int = 6) -> None:
         self.cameras = list(cameras)
         self.vertices = check_array(vertices, "vertices", shape=(None, 3))
         self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
         if len(images) != len(self.cameras):
             raise ValueError(f"images: expected one per camera ({len(self.cameras)}), got {len(images)}")
         self.depth_tolerance = float(depth_tolerance)
+        self.grid = int(grid)
+        self._grid_values: np.ndarray | None = None
+        self._grid_index: np.ndarray | None = None
         self.gray = []
         self.depth = []
         centroid = self.vertices[self.faces].mean(axis=1)
@@ -140,6 +147,38 @@ class FrameTexture:
         pv = np.where(ok, pix[:, 1], 0).astype(np.int64)
         return ok & (self.depth[c][pv, pu] >= z - self.depth_tolerance)
 
+    def cached_colour(self, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
+        """``colour(face, bary)`` from a per-face grid of samples (taken once: ``grid`` + 1
+        points along each edge, (grid + 1)(grid + 2) / 2 per face), interpolated linearly in
+        the face: the same surface texture without projecting into the texture's cameras
+        every frame. NaN where a corner of the point's grid cell is not textured."""
+        n = self.grid
+        if self._grid_values is None:
+            i, j = (x.ravel() for x in np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij"))
+            inside = i + j <= n
+            i, j = i[inside], j[inside]
+            self._grid_index = np.full((n + 2, n + 2), 0, np.int64)
+            self._grid_index[i, j] = np.arange(len(i))
+            b = np.stack([n - i - j, i, j], axis=1) / n
+            nf = len(self.faces)
+            vals = self.colour(np.repeat(np.arange(nf), len(i)), np.tile(b, (nf, 1)))
+            self._grid_values = vals.reshape(nf, len(i))
+        x = np.clip(bary[:, 1], 0.0, 1.0) * n
+        y = np.clip(bary[:, 2], 0.0, 1.0) * n
+        i = np.minimum(np.floor(x).astype(np.int64), n - 1)
+        j = np.minimum(np.floor(y).astype(np.int64), n - 1)
+        fx, fy = x - i, y - j
+        upper = (fx + fy > 1.0) & (i + j < n - 1)
+        fx = np.where((i + j >= n - 1) & ~upper, np.minimum(fx, 1.0 - fy), fx)  # the edge's last cell
+        g, vals = self._grid_index, self._grid_values
+        c00 = vals[face, g[i, j]]
+        c10 = vals[face, g[np.minimum(i + 1, n), j]]
+        c01 = vals[face, g[i, np.minimum(j + 1, n)]]
+        c11 = vals[face, g[np.minimum(i + 1, n), np.minimum(j + 1, n)]]
+        low = (1.0 - fx - fy) * c00 + fx * c10 + fy * c01
+        high = (fx + fy - 1.0) * c11 + (1.0 - fy) * c10 + (1.0 - fx) * c01
+        return np.where(upper, high, low)
+
     def colour(self, face: np.ndarray, bary: np.ndarray, prefer: int | None = None) -> np.ndarray:
         """(n,) float64 grey value of the surface points (face, bary) (NaN: not textured).
 
@@ -157,9 +196,10 @@ class FrameTexture:
             if len(r) == 0:
                 continue
             uv = self.cameras[s].project(x0[r]).astype(np.float32)
-            val = cv2.remap(self.gray[s], uv[:, 0].reshape(-1, 1), uv[:, 1].reshape(-1, 1), cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)[:, 0]
-            out[r] = val
+            for k in range(0, len(r), 30000):  # cv2.remap: maps shorter than 32767 rows
+                q = slice(k, k + 30000)
+                out[r[q]] = cv2.remap(self.gray[s], uv[q, 0].reshape(-1, 1), uv[q, 1].reshape(-1, 1),
+                                      cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=np.nan)[:, 0]
         return out
 
 
@@ -201,7 +241,8 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
                    normals: np.ndarray | None = None, edge_px: float = 4.0, sigma: float = 3.0,
                    fb_tolerance: float = 0.5, max_fb_error: float = 2.0, margin: int = 16,
                    preset: str = "medium", same_camera: bool = False, min_ncc: float = 0.5,
-                   ncc_half: int = 4, debug: dict | None = None) -> VertexFlow:
+                   ncc_half: int = 4,
+                   backward: bool = False, debug: dict | None = None) -> VertexFlow:
     """Per camera, flow from the synthesized image of ``vertices`` to the real image.
 
     Parameters
@@ -233,6 +274,11 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
         image at its target is at least ``min_ncc`` (-1 keeps every row). Measured on the
         dancer (docs/tracking.md): the rows below 0.5 are a quarter of them and hold most of the
         tail (p90 1.8 -> 1.0 px from the material points).
+    backward : bool
+        Also the flow back from the real to the synthesized image, and the rows'
+        forward-backward error (confidence exp(-(e_fb / fb_tolerance)^2), dropped above
+        ``max_fb_error``). Off: with the NCC test it changes the rows' error by 0.02 px p90
+        (docs/tracking.md) and costs a quarter of the time; every row's confidence is 1.
     debug : dict, optional
         Filled with the per-camera normalised images (``synth``, ``real``, ``box``).
 
@@ -264,7 +310,8 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
             continue
         cov = frags.face >= 0
         synth = np.zeros(frags.face.shape, np.float32)
-        col = texture.colour(frags.face[cov], frags.bary[cov], prefer=c if same_camera else None)
+        col = (texture.colour(frags.face[cov], frags.bary[cov], prefer=c) if same_camera
+               else texture.cached_colour(frags.face[cov], frags.bary[cov]))
         valid = np.zeros_like(cov)
         valid[cov] = np.isfinite(col)
         synth[cov] = np.nan_to_num(col, nan=0.0)
@@ -274,18 +321,21 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
         r8 = normalise(g, m, sigma)
         dis = cv2.DISOpticalFlow_create(_PRESETS[preset])
         fwd = dis.calc(s8, r8, None)
-        bwd = dis.calc(r8, s8, None)
+        bwd = dis.calc(r8, s8, None) if backward else None
         if debug is not None:
             debug.setdefault("synth", []).append(s8)
             debug.setdefault("real", []).append(r8)
             debug.setdefault("box", []).append(box)
+            debug.setdefault("camera", []).append(c)
         p = cam.project(v[seen])
         pc = p - np.array([u0, v0])
         pix = np.clip(np.rint(pc).astype(np.int64), 0, [u1 - u0 - 1, v1 - v0 - 1])
         ok = valid[pix[:, 1], pix[:, 0]]
         d = _sample(fwd, pc)
-        fb = np.linalg.norm(d + _sample(bwd, pc + d), axis=1)
-        keep = ok & (fb <= max_fb_error) & np.all(np.isfinite(d), axis=1)
+        fb = np.linalg.norm(d + _sample(bwd, pc + d), axis=1) if backward else np.zeros(len(pc))
+        keep = ok & np.all(np.isfinite(d), axis=1)
+        if backward:
+            keep &= fb <= max_fb_error
         if min_ncc > -1 and np.any(keep):
             ncc = np.full(len(pc), -1.0)
             ncc[keep] = _patch_ncc(s8, r8, pc[keep], pc[keep] + d[keep], ncc_half)
@@ -317,13 +367,13 @@ class SynthFlowAnchorSource:
         The reference frame (its images texture the mesh).
     key_vertices : (V, 3) float64
         The reference mesh at ``key_frame``.
-    edge_px, sigma, fb_tolerance, max_fb_error, same_camera, min_ncc : see ``synthflow_rows``.
+    edge_px, sigma, fb_tolerance, max_fb_error, same_camera, min_ncc, backward : see ``synthflow_rows``.
     """
 
     def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *, images,
                  masks=None, key_frame: int, key_vertices: np.ndarray, edge_px: float = 4.0,
                  sigma: float = 3.0, fb_tolerance: float = 0.5, max_fb_error: float = 2.0,
-                 same_camera: bool = False, min_ncc: float = 0.5) -> None:
+                 same_camera: bool = False, min_ncc: float = 0.5, backward: bool = False) -> None:
         self.cameras = list(cameras)
         self.faces = check_array(faces, "faces", shape=(None, 3), dtype=np.int64)
         kv = check_array(key_vertices, "key_vertices", shape=(n_vertices, 3))
@@ -332,7 +382,7 @@ class SynthFlowAnchorSource:
                                     masks=None if masks is None else list(masks(key_frame)))
         self.options = dict(edge_px=float(edge_px), sigma=float(sigma), fb_tolerance=float(fb_tolerance),
                             max_fb_error=float(max_fb_error), same_camera=bool(same_camera),
-                            min_ncc=float(min_ncc))
+                            min_ncc=float(min_ncc), backward=bool(backward))
 
     def flow(self, images: Sequence[np.ndarray], vertices: np.ndarray,
              masks: Sequence[np.ndarray] | None = None) -> VertexFlow:

@@ -43,19 +43,21 @@ def spinning_scene(tmp_path_factory):
     return root, truth
 
 
-def _config(weight):
+def _config(weight, source="tracks"):
     cfg = load_config(preset="default")
     return dataclasses.replace(
         cfg, segmentation=dataclasses.replace(cfg.segmentation, method="given"),
         carving=dataclasses.replace(cfg.carving, resolution=64),
-        track=dataclasses.replace(cfg.track, appearance_weight=weight))
+        track=dataclasses.replace(cfg.track, appearance_weight=weight, appearance_source=source))
 
 
-def _run(root, truth, weight):
-    run = root / f"run_w{weight:g}"
+def _run(root, truth, weight, source="tracks"):
+    run = root / f"run_w{weight:g}_{source}"
+    if run.exists():  # the geometry-only control, shared by the tests
+        shutil.rmtree(run)
     shutil.copytree(root / "recon", run)  # the same hulls for both runs
     # force: the copied run.json pins the recon run's track config; only the track stage reruns
-    out = run_pipeline(root / "scene", run, _config(weight), stages=("track",), workers=1, force=True)
+    out = run_pipeline(root / "scene", run, _config(weight, source), stages=("track",), workers=1, force=True)
     lay = RunLayout(run)
     tracked = np.stack([read_mesh(lay.track_mesh(t))[0] for t in range(N_FRAMES)])
     index = cKDTree(truth.vertices[0]).query(tracked[0])[1]  # as eval: nearest at frame 0
@@ -93,3 +95,26 @@ def test_anchors_from_the_frames_carry_a_spin_the_hulls_cannot_show(spinning_sce
     # the tracks are saved with each frame's state (a resumed run continues them)
     st = load_npz(lay.track_dir / "state" / f"{N_FRAMES - 1:06d}.npz")
     assert len(st["appearance_index"]) > 1000 and st["appearance_age"].max() == N_FRAMES - 1
+
+
+def test_synthesized_targets_carry_the_spin_through_the_stage(spinning_scene):
+    """``[track] appearance_source = "synth"``: the stage builds the analysis-by-synthesis
+    anchors (the reference's frame-0 texture rendered at the previous output); the same
+    control and tolerance as the point tracks' test (measured: the error grows 0.35 cm
+    against the control's 5.2 cm)."""
+    root, truth = spinning_scene
+    _, err_geo, _, _ = _run(root, truth, 0.0)
+    out, err_syn, lay, _ = _run(root, truth, 30.0, "synth")
+    recs = out["track"]["frames"]
+    assert all(r["status"] == "ok" for r in recs.values())
+    assert all(recs[f"{t:06d}"]["appearance"]["rows"] > 500 for t in range(1, N_FRAMES))
+    slide = np.linalg.norm(truth.vertices[-1] - truth.vertices[0], axis=1).mean()
+    assert err_geo[-1] > 0.7 * slide
+    assert err_syn[-1] - err_syn[0] < 0.25 * (err_geo[-1] - err_geo[0])
+    st = load_npz(lay.track_dir / "state" / f"{N_FRAMES - 1:06d}.npz")
+    assert "appearance_index" not in st  # nothing to save: the targets depend on the key frame only
+
+
+def test_unknown_appearance_source_is_refused():
+    with pytest.raises(ValueError, match="appearance_source"):
+        dataclasses.replace(load_config(preset="default").track, appearance_source="keyed")

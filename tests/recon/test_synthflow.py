@@ -123,6 +123,47 @@ def test_synthesized_targets_recover_a_slide_along_the_surface(spinning, same_ca
     assert np.all((fl.confidence > 0) & (fl.confidence <= 1))
 
 
+def test_rows_where_the_images_disagree_are_dropped(spinning):
+    """A foreign patch in the real frame (an unmodelled occluder: noise over 50 x 50 px of
+    the sphere in every camera) is not in the synthesized image; the flow there is
+    arbitrary. The agreement test (``min_ncc``) must drop those rows: measured, it keeps 85% of
+    the rows and the targets' p95 from the material points is 0.85 px, against 1.70 px without
+    it (``min_ncc = -1``, the control); p90 0.63 against 1.16 px."""
+    cams, verts, faces, frames, masks = spinning
+    tex = FrameTexture(cams, frames[0], verts, faces, masks=masks)
+    rng = np.random.default_rng(5)
+    real = []
+    for img in frames[FRAMES]:
+        img = img.copy()
+        c0, r0 = W // 2 - 25, H // 2 - 25
+        img[r0:r0 + 50, c0:c0 + 50] = rng.integers(0, 255, size=(50, 50, 1)).repeat(3, axis=2)
+        real.append(img)
+    goal = (verts - CENTER) @ _rot(STEP_DEG * FRAMES).T + CENTER
+    gated = synthflow_rows(tex, cams, real, verts, masks=masks, edge_px=0.0)
+    every = synthflow_rows(tex, cams, real, verts, masks=masks, edge_px=0.0, min_ncc=-1.0)
+    err, err_all = _errors(cams, gated, goal), _errors(cams, every, goal)
+    assert len(gated) > 0.6 * len(every)  # the patch covers about a fifth of the sphere's image
+    assert np.percentile(err_all, 95) > 1.4, np.percentile(err_all, 95)  # the control sees the patch
+    assert np.percentile(err, 95) < 0.6 * np.percentile(err_all, 95), np.percentile(err, 95)
+    assert np.percentile(err, 90) < 0.8 and np.median(err) < 0.35
+
+
+def test_cached_texture_is_the_direct_lookup(spinning):
+    """``cached_colour`` (a per-face grid of samples) against ``colour`` (projecting into the
+    texture's camera): within 1 grey level at the median and 4 at p90 of 255 (the grid is
+    about 1 px apart on this sphere: 4 px faces, 6 samples per edge)."""
+    cams, verts, faces, frames, masks = spinning
+    tex = FrameTexture(cams, frames[0], verts, faces, masks=masks)
+    rng = np.random.default_rng(1)
+    f = rng.integers(0, len(faces), 5000)
+    b = rng.dirichlet([1.0, 1.0, 1.0], 5000)
+    direct, cached = tex.colour(f, b), tex.cached_colour(f, b)
+    ok = np.isfinite(direct) & np.isfinite(cached)
+    assert ok.sum() > 0.9 * np.isfinite(direct).sum()
+    d = np.abs(direct - cached)[ok]
+    assert np.median(d) < 1.0 and np.percentile(d, 90) < 4.0, (np.median(d), np.percentile(d, 90))
+
+
 def test_frame_to_frame_flow_at_the_drifted_mesh_does_not(spinning):
     """The control: flow from frame t-1 to t measured at the unmoved mesh gives one frame's step,
     not the slide since frame 0 (the drift a chained tracker born at the mesh never sees)."""
@@ -151,6 +192,7 @@ def test_anchor_source_rows(spinning):
     src = SynthFlowAnchorSource(cams, faces, len(verts), images=lambda t: frames[t], masks=lambda t: masks,
                                 key_frame=0, key_vertices=verts, edge_px=0.0)
     assert src.rows(FRAMES, None, None, verts) is None
+    assert src.rows(FRAMES, FRAMES - 2, verts, verts) is None  # not adjacent (a backward pass's turn)
     rows = src.rows(FRAMES, FRAMES - 1, verts, verts)
     n = len(rows["vertex"])
     assert n > 500 and rows["jacobian"].shape == (n, 2, 3) and rows["target"].shape == (n, 2)
