@@ -160,6 +160,7 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None):
     if cfg.track.appearance_weight > 0:  # the anchors exactly as the track stage builds them
         from mvtrack.recon.layout import RunLayout
         from mvtrack.track import FrameStatus
+
         from mvtrack.track_stage import _AppearanceFiles
 
         app = _AppearanceFiles(RunLayout(run), ref, source=cfg.track.appearance_source, key_frame=meta["frame"])

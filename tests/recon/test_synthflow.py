@@ -151,7 +151,7 @@ def test_rows_where_the_images_disagree_are_dropped(spinning):
 def test_cached_texture_is_the_direct_lookup(spinning):
     """``cached_colour`` (a per-face grid of samples) against ``colour`` (projecting into the
     texture's camera): within 1 grey level at the median and 4 at p90 of 255 (the grid is
-    about 1 px apart on this sphere: 4 px faces, 6 samples per edge)."""
+    about 1 px apart on this sphere: faces about 6 px across, 7 samples along each edge)."""
     cams, verts, faces, frames, masks = spinning
     tex = FrameTexture(cams, frames[0], verts, faces, masks=masks)
     rng = np.random.default_rng(1)
