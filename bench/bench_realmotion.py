@@ -59,10 +59,14 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # the reference as frame 0's hull, not carved by a first pass ([sequence] reference_carving)
             "no_reference_carving": ("reference_carving",),
             # appearance anchors by analysis by synthesis ([track] appearance_source = "synth"), issue 17
-            "appearance_synth": ()}
+            "appearance_synth": (),
+            # the KD-tree re-queried when a candidate moved 1 meanEdge, not 0.5 ([track] requery):
+            # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
+            "requery_1": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
-TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"}}
+TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
+                 "requery_1": {"requery": 1.0}}
 
 
 def cli(*args: str) -> None:
