@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import subprocess
 import sys
 import time
@@ -60,7 +59,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
 import bench_realmotion as br  # noqa: E402
-from common import headline  # noqa: E402
+from common import headline, write_result  # noqa: E402
 
 
 def main() -> int:
@@ -201,10 +200,7 @@ def main() -> int:
         [row("average", "mean of the two passes (control)"),
          row("forward_projected_reference", "forward from the reference projected onto the truth (control)"),
          row("forward_truth_reference", "forward from the truth's frame-0 mesh (control)")])
-    text = json.dumps(result, indent=1)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
-    print(text)
+    write_result(result, args.out)
     return 0
 
 

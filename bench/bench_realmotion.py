@@ -47,6 +47,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
+from common import write_result  # noqa: E402
 from scipy.spatial import cKDTree
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -445,11 +446,7 @@ def main() -> int:
     result["load_average_1min_at_end"] = round(os.getloadavg()[0], 2)
     if args.out:
         result = accumulate(result, Path(args.out))
-    text = json.dumps(result, indent=1)
-    if args.out:
-        tmp = Path(args.out).with_suffix(".json.tmp")
-        tmp.write_text(text + "\n")
-        os.replace(tmp, args.out)
+    text = write_result(result, args.out, echo=False)
     if args.plot:
         import matplotlib
 

@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
 import bench_realmotion as br  # noqa: E402
-from common import headline  # noqa: E402
+from common import headline, write_result  # noqa: E402
 
 
 def main() -> int:
@@ -133,10 +133,7 @@ def main() -> int:
          row("along sigma 2 + normal sigma 1", "along 2, normals 1, fixed window")],
         [row("none (each frame's own result)", "none (control)"),
          row("all components, sigma 2", "all components 2 frames")])
-    text = json.dumps(result, indent=1)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
-    print(text)
+    write_result(result, args.out)
     return 0
 
 

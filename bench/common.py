@@ -18,6 +18,8 @@ function for its name exists there, else a row saying it has none.
 from __future__ import annotations
 
 import datetime
+import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -55,6 +57,19 @@ def code_version() -> dict:
     dirty = sorted(ln[3:] for ln in status.splitlines() if ln.strip())
     return {"commit": _git("rev-parse", "--short", "HEAD").strip(), "dirty": dirty,
             "measured_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+
+
+def write_result(result: dict, out: str | Path | None, *, echo: bool = True) -> str:
+    """The bench's JSON text; written to ``out`` atomically (a crash never leaves half a JSON
+    where the last run's was) and printed when ``echo``."""
+    text = json.dumps(result, indent=1)
+    if out:
+        tmp = Path(out).with_suffix(".json.tmp")
+        tmp.write_text(text + "\n")
+        os.replace(tmp, out)
+    if echo:
+        print(text)
+    return text
 
 
 def headline(what: str, metric: str, rows: list[dict], controls: list[dict] | None = None) -> dict:

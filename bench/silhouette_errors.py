@@ -16,12 +16,11 @@ Prints one JSON object.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import cv2
 import numpy as np
-from common import code_version
+from common import code_version, write_result
 
 
 def errors(scene: Path, run: Path, frames: list[int]) -> dict:
@@ -51,10 +50,7 @@ def main() -> int:
     for item in args.runs:
         label, _, run = item.partition("=")
         result["runs"][label] = {"run": run, "per_camera": errors(Path(args.scene), Path(run), frames)}
-    text = json.dumps(result, indent=1)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
-    print(text)
+    write_result(result, args.out)
     return 0
 
 
