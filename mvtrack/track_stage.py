@@ -104,22 +104,15 @@ class _AppearanceFiles:
     def __init__(self, layout: RunLayout, ref: Reference, *, source: str = "tracks",
                  key_frame: int | None = None) -> None:
         from mvtrack.eval.io import resolve_scene
-        from mvtrack.recon.flow import FlowAnchorSource
         from mvtrack.recon.scene import Scene
+        from mvtrack.recon.synthflow import anchor_source
 
         scene = Scene.open(resolve_scene(layout.root, None))
         cams = read_calibration(SceneLayout(scene.root).calibration)
-        images = lambda t: [scene.frame(c.name, t) for c in cams]  # noqa: E731
-        masks = lambda t: [read_mask(layout.silhouette(c.name, t), shape=(c.height, c.width)) for c in cams]  # noqa: E731
-        if source == "synth":
-            from mvtrack.recon.synthflow import SynthFlowAnchorSource
-
-            if key_frame is None:
-                raise ValueError("appearance_source 'synth' needs the reference's frame (key_frame)")
-            self.source = SynthFlowAnchorSource(cams, ref.faces, len(ref.vertices), images=images, masks=masks,
-                                                key_frame=key_frame, key_vertices=ref.vertices)
-        else:
-            self.source = FlowAnchorSource(cams, ref.faces, len(ref.vertices), images=images, masks=masks)
+        self.source = anchor_source(
+            source, cams, ref.faces, ref.vertices, key_frame=key_frame,
+            images=lambda t: [scene.frame(c.name, t) for c in cams],
+            masks=lambda t: [read_mask(layout.silhouette(c.name, t), shape=(c.height, c.width)) for c in cams])
         self.previous: int | None = None  # the frame tracked just before, if good
 
     def anchors(self, t: int, seqt: SequenceTracker) -> tuple[Anchors | None, dict]:

@@ -40,6 +40,7 @@ from mvtrack.checks import check_array, check_positive
 from mvtrack.geometry import face_normals, vertex_normals
 from mvtrack.recon.camera import Camera
 from mvtrack.recon.flow import (
+    FlowAnchorSource,
     VertexFlow,
     _gray,
     _no_rows,
@@ -50,7 +51,7 @@ from mvtrack.recon.flow import (
 )
 from mvtrack.recon.raster import rasterize
 
-__all__ = ["FrameTexture", "SynthFlowAnchorSource", "normalise", "synthflow_rows"]
+__all__ = ["FrameTexture", "SynthFlowAnchorSource", "anchor_source", "normalise", "synthflow_rows"]
 
 
 def _crop(camera: Camera, box: tuple[int, int, int, int]) -> Camera:
@@ -406,3 +407,35 @@ class SynthFlowAnchorSource:
 
     def load_arrays(self, arrays) -> None:
         """Nothing to restore."""
+
+
+def anchor_source(name: str, cameras: Sequence[Camera], faces: np.ndarray, reference_vertices: np.ndarray, *,
+                  images, masks=None, key_frame: int | None = None) -> FlowAnchorSource | SynthFlowAnchorSource:
+    """The appearance anchors' source that ``TrackConfig.appearance_source`` names.
+
+    Parameters
+    ----------
+    name : {"tracks", "synth"}
+        ``"tracks"``: point tracks between consecutive frames (``recon.flow.FlowAnchorSource``);
+        ``"synth"``: flow from the reference's texture rendered at the previous output
+        (``SynthFlowAnchorSource``, textured from frame ``key_frame``'s images).
+    cameras : sequence of Camera
+    faces : (F, 3) int64
+        The reference's faces.
+    reference_vertices : (V, 3) float64
+        The reference mesh (metres, world): its vertex count, and for ``"synth"`` the texture's
+        geometry at ``key_frame``.
+    images, masks : callable
+        ``images(t)`` / ``masks(t)``: frame t's colour images / silhouettes, one per camera.
+    key_frame : int, optional
+        The reference's frame; required for ``"synth"``.
+    """
+    n = len(reference_vertices)
+    if name == "tracks":
+        return FlowAnchorSource(cameras, faces, n, images=images, masks=masks)
+    if name != "synth":
+        raise ValueError(f"appearance source: expected 'tracks' or 'synth', got {name!r}")
+    if key_frame is None:
+        raise ValueError("appearance_source 'synth' needs the reference's frame (key_frame)")
+    return SynthFlowAnchorSource(cameras, faces, n, images=images, masks=masks, key_frame=key_frame,
+                                 key_vertices=reference_vertices)

@@ -14,9 +14,9 @@ import dataclasses
 import numpy as np
 import pytest
 from mvtrack.recon.camera import Camera, look_at_rotation
-from mvtrack.recon.flow import anchor_arrays, vertex_flow
+from mvtrack.recon.flow import FlowAnchorSource, anchor_arrays, vertex_flow
 from mvtrack.recon.raster import rasterize, silhouette
-from mvtrack.recon.synthflow import FrameTexture, SynthFlowAnchorSource, normalise, synthflow_rows
+from mvtrack.recon.synthflow import FrameTexture, SynthFlowAnchorSource, anchor_source, normalise, synthflow_rows
 
 from tests.recon.rigs import sphere
 
@@ -202,3 +202,16 @@ def test_anchor_source_rows(spinning):
     lin = np.einsum("nij,nj->ni", jac, goal[rows["vertex"]] - verts[rows["vertex"]])
     assert np.median(np.linalg.norm(rows["target"] - lin, axis=1)) < 0.5
     assert src.to_arrays() == {}
+
+
+def test_anchor_source_by_name(spinning):
+    """``TrackConfig.appearance_source``'s names give the two sources; a synthesized source
+    needs the reference's frame, and an unknown name is refused."""
+    cams, verts, faces, frames, masks = spinning
+    kw = dict(images=lambda t: frames[t], masks=lambda t: masks)
+    assert isinstance(anchor_source("tracks", cams, faces, verts, **kw), FlowAnchorSource)
+    assert isinstance(anchor_source("synth", cams, faces, verts, key_frame=0, **kw), SynthFlowAnchorSource)
+    with pytest.raises(ValueError, match="key_frame"):
+        anchor_source("synth", cams, faces, verts, **kw)
+    with pytest.raises(ValueError, match="'tracks' or 'synth'"):
+        anchor_source("optical", cams, faces, verts, **kw)
