@@ -63,11 +63,18 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "appearance_synth": (),
             # the KD-tree re-queried when a candidate moved 1 meanEdge, not 0.5 ([track] requery):
             # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
-            "requery_1": ()}
+            "requery_1": (),
+            # point-to-plane share of the data term ([track] tangential_weight), session 8-10
+            "tangential_0.1": (),
+            # own-patch positions pulled to the frame's start (the prediction), session 8-10
+            "motion_prior_0.3": (), "motion_prior_3": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
-                 "requery_1": {"requery": 1.0}}
+                 "requery_1": {"requery": 1.0},
+                 "tangential_0.1": {"tangential_weight": 0.1},
+                 "motion_prior_0.3": {"motion_prior_weight": 0.3},
+                 "motion_prior_3": {"motion_prior_weight": 3.0}}
 
 
 def cli(*args: str) -> None:
