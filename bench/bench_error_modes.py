@@ -1,0 +1,217 @@
+"""Where a tracked sequence's error lives: along the surface or off it, and per body part, how
+much of it is the part turning about its own long axis (twist), the motion a visual hull
+cannot show for a near-cylindrical limb.
+
+Reads a ``bench/bench_realmotion.py`` run (same SOURCE / --frames / --degrade /
+--segmentation / --work; the saved ``<run>_<variant>.npz`` of each ``--variants``) and the
+scene's truth. Scored as ``mvtrack eval`` does: each tracked vertex stands for its nearest truth
+vertex at the reference frame.
+
+Per variant:
+
+- the error split in the truth vertex's frame: |normal| and |tangential| parts (mean over
+  vertices and frames, % of the subject's height);
+- ``--parts`` body parts (k-means of the truth trajectories of the tracked vertices, seeded):
+  per part and frame the rigid motions (Kabsch) from the reference frame to the truth and to the
+  tracked vertices; their difference ``R_err = R_track R_truth^T`` as an angle, how well its
+  axis lines up with the part's long axis at that frame (|cos|: 1 = a pure twist), the twist
+  of the truth and of the track about that axis (swing-twist decomposition) and the part's
+  centroid error;
+- ``within_parts``: the error left when each part's tracked vertices are moved rigidly onto
+  its truth (Kabsch): what is not the parts' rigid motion;
+- the counterfactual ``error_without_twist``: each part's tracked vertices turned back by
+  its twist error about its own axis through its centroid (what a tracker would score that
+  erred in nothing but twist), per part, over all vertices and over the limb segments (parts
+  at least ``LIMB_ELONGATION`` times longer than wide).
+
+Usage: ``python bench/bench_twist.py SOURCE --frames N --work DIR [--variants default,...]
+[--parts 12] [--reference-frame 0] --out J --plot P``. Prints JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+from common import code_version, write_result  # noqa: E402
+from scipy.cluster.vq import kmeans2
+from scipy.spatial import cKDTree
+
+ROOT = Path(__file__).resolve().parent.parent
+# a part whose first principal extent is at least this times its second is a limb segment
+LIMB_ELONGATION = 1.7
+sys.path.insert(0, str(ROOT))
+
+from bench_realmotion import load_run, prepare, scene_arguments  # noqa: E402
+
+
+def _quat_w_xyz(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(T,) w and (T, 3) xyz of the unit quaternions of rotations (T, 3, 3), w >= 0."""
+    from mvtrack.geometry import axis_angle_from_rotations
+
+    aa = axis_angle_from_rotations(r)
+    ang = np.linalg.norm(aa, axis=1)
+    axis = aa / np.maximum(ang, 1e-12)[:, None]
+    return np.cos(ang / 2), np.sin(ang / 2)[:, None] * axis
+
+
+def twist_about(r: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """(T,) signed twist angle (radians) of rotations (T, 3, 3) about unit axes (T, 3): the
+    twist of the swing-twist decomposition r = swing * twist."""
+    w, v = _quat_w_xyz(r)
+    return 2 * np.arctan2(np.sum(v * axis, axis=1), w)
+
+
+def rotate_about(points: np.ndarray, centre: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """(n, 3) points turned by ``angle`` about the line through ``centre`` along unit ``axis``."""
+    from mvtrack.geometry import rotations_from_axis_angle
+
+    r = rotations_from_axis_angle((axis * angle)[None])[0]
+    return (points - centre) @ r.T + centre
+
+
+def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarray, k0: int,
+              n_parts: int, height: float) -> dict:
+    """The record above for tracked (T, V, 3) against truth_at (T, V, 3), its vertex normals
+    (T, V, 3), reference frame index k0."""
+    from mvtrack.geometry import axis_angle_from_rotations
+    from mvtrack.track.sequence import _patch_fit
+
+    pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
+    err = tracked - truth_at
+    normal = np.abs(np.sum(err * truth_normals, axis=2))
+    tangential = np.linalg.norm(err - np.sum(err * truth_normals, axis=2)[..., None] * truth_normals, axis=2)
+    n_t, n_v = tracked.shape[:2]
+    feats = truth_at.transpose(1, 0, 2).reshape(n_v, -1)
+    _, labels = kmeans2(feats, n_parts, seed=0, minit="++")
+    untwisted, registered = tracked.copy(), tracked.copy()
+    rows = []
+    for p in range(n_parts):
+        sel = labels == p
+        if sel.sum() < 10:
+            continue
+        a = truth_at[k0, sel]
+        # long axis at the reference frame: the first principal direction of the part
+        _, s, vt = np.linalg.svd(a - a.mean(axis=0), full_matrices=False)
+        r_truth, r_track, c_truth, c_track = [], [], [], []
+        for t in range(n_t):
+            one = SimpleNamespace(labels=np.zeros(int(sel.sum()), dtype=np.int64), n_patches=1)
+            rt, _, ct = _patch_fit(one, a, truth_at[t, sel])
+            rk, _, ck = _patch_fit(one, a, tracked[t, sel])
+            r_truth.append(rt[0]), r_track.append(rk[0]), c_truth.append(ct[0]), c_track.append(ck[0])
+        r_truth, r_track = np.stack(r_truth), np.stack(r_track)
+        axis_t = np.einsum("tij,j->ti", r_truth, vt[0])  # the long axis where the truth has it
+        r_err = r_track @ r_truth.transpose(0, 2, 1)
+        aa = axis_angle_from_rotations(r_err)
+        ang = np.linalg.norm(aa, axis=1)
+        align = np.abs(np.sum(aa / np.maximum(ang, 1e-12)[:, None] * axis_t, axis=1))
+        tw_truth = twist_about(r_truth, np.broadcast_to(vt[0], (n_t, 3)))
+        tw_track = twist_about(r_track, np.broadcast_to(vt[0], (n_t, 3)))
+        tw_err = twist_about(r_err, axis_t)
+        # the counterfactual: the tracked part turned back by its twist error about its own axis
+        for t in range(n_t):
+            rk_t, mt_from, mt_to = _patch_fit(one, tracked[t, sel], truth_at[t, sel])
+            registered[t, sel] = (tracked[t, sel] - mt_from[0]) @ rk_t[0].T + mt_to[0]
+            untwisted[t, sel] = rotate_about(tracked[t, sel], np.asarray(c_track[t]), axis_t[t], -tw_err[t])
+        part_err = np.linalg.norm(err[:, sel], axis=2)
+        w = int(np.argmax(ang))
+        rows.append({
+            "part": p, "vertices": int(sel.sum()), "elongation": round(float(s[0] / max(s[1], 1e-12)), 2),
+            "height_of_centroid_pct": round(100 * float(a[:, 2].mean() - truth_at[k0][:, 2].min()) / height, 1),
+            "error_mean_pct_height": pct(part_err.mean()),
+            "centroid_error_mean_cm": round(100 * float(np.linalg.norm(np.stack(c_track) - np.stack(c_truth),
+                                                                        axis=1).mean()), 2),
+            "rotation_error_mean_deg": round(float(np.degrees(ang).mean()), 1),
+            "rotation_error_max_deg": round(float(np.degrees(ang[w])), 1), "worst_frame_index": w,
+            "axis_alignment_at_worst": round(float(align[w]), 3),
+            "axis_alignment_mean": round(float(np.sum(align * ang) / max(ang.sum(), 1e-12)), 3),
+            "twist_truth_at_worst_deg": round(float(np.degrees(tw_truth[w])), 1),
+            "twist_track_at_worst_deg": round(float(np.degrees(tw_track[w])), 1),
+            "error_without_twist_pct_height": pct(np.linalg.norm(untwisted[:, sel] - truth_at[:, sel], axis=2).mean()),
+            "per_frame_twist_truth_deg": [round(float(x), 1) for x in np.degrees(tw_truth)],
+            "per_frame_twist_track_deg": [round(float(x), 1) for x in np.degrees(tw_track)],
+        })
+    limb = np.isin(labels, [r["part"] for r in rows if r["elongation"] >= LIMB_ELONGATION])
+    e_untwisted = np.linalg.norm(untwisted - truth_at, axis=2)
+    return {
+        "vertex_error_mean_pct_height": pct(np.linalg.norm(err, axis=2).mean()),
+        "normal_error_mean_pct_height": pct(normal.mean()),
+        "tangential_error_mean_pct_height": pct(tangential.mean()),
+        "per_frame_normal_pct_height": [pct(x) for x in normal.mean(axis=1)],
+        "per_frame_tangential_pct_height": [pct(x) for x in tangential.mean(axis=1)],
+        "vertex_error_without_twist_mean_pct_height": pct(e_untwisted.mean()),
+        # each part's tracked vertices moved rigidly onto its truth (Kabsch): the error within the parts
+        "vertex_error_within_parts_mean_pct_height": pct(np.linalg.norm(registered - truth_at, axis=2).mean()),
+        "limb_vertex_fraction": round(float(limb.mean()), 3),
+        "limb_error_mean_pct_height": pct(np.linalg.norm(err[:, limb], axis=2).mean()) if limb.any() else None,
+        "limb_error_without_twist_mean_pct_height": pct(e_untwisted[:, limb].mean()) if limb.any() else None,
+        "per_frame_error_without_twist_pct_height": [pct(x) for x in e_untwisted.mean(axis=1)],
+        "parts": sorted(rows, key=lambda r: -r["error_mean_pct_height"]),
+    }
+
+
+def plot(result: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    variants = result["variants"]
+    fig, axes = plt.subplots(len(variants), 1, figsize=(9, 3.2 * len(variants)), squeeze=False)
+    for ax, (name, rec) in zip(axes[:, 0], variants.items()):
+        for i, part in enumerate(rec["parts"][:3]):
+            c = f"C{i}"
+            ax.plot(part["per_frame_twist_truth_deg"], c, label=f"part {part['part']} truth")
+            ax.plot(part["per_frame_twist_track_deg"], c + "--", label=f"part {part['part']} tracked")
+        ax.set_title(f"{result['sequence']} {name}: twist about the long axis of the three worst parts")
+        ax.set_xlabel("frame index")
+        ax.set_ylabel("twist since the reference, deg")
+        ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+
+
+def main() -> int:
+    from mvtrack.geometry import vertex_normals
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    scene_arguments(ap)
+    ap.add_argument("--variants", default="default")
+    ap.add_argument("--parts", type=int, default=12)
+    ap.add_argument("--reference-frame", type=int, default=0,
+                    help="the run's reference frame (bench_realmotion's reference_frame; 0 on every sequence)")
+    ap.add_argument("--out")
+    ap.add_argument("--plot")
+    args = ap.parse_args()
+    work = Path(args.work)
+    scene, run = prepare(args.source, work, args.frames, args.degrade, args.segmentation)
+    frames, _, _, truth, truth_faces, _ = load_run(scene, run)
+    result = {"bench": "twist", "sequence": scene.name, "segmentation": args.segmentation,
+              "parts": args.parts, "code": code_version(), "variants": {}}
+    for name in args.variants.split(","):
+        path = work / f"{run.name}_{name}.npz"
+        if not path.is_file():
+            raise SystemExit(f"{path}: no saved run of variant {name!r}; run bench/bench_realmotion.py first")
+        saved = np.load(path)
+        tracked = saved["vertices"]
+        if tracked.shape[0] != len(frames):
+            raise SystemExit(f"{path}: {tracked.shape[0]} frames, the run has {len(frames)}")
+        if args.reference_frame not in frames:
+            raise SystemExit(f"--reference-frame {args.reference_frame}: not a frame of {run}")
+        k0 = frames.index(args.reference_frame)
+        _, index = cKDTree(truth[k0]).query(tracked[k0])
+        normals = np.stack([vertex_normals(truth[i], truth_faces)[index] for i in range(len(frames))])
+        height = float(np.ptp(truth[k0][:, 2]))
+        result["variants"][name] = decompose(tracked, truth[:, index], normals, k0, args.parts, height)
+        result["variants"][name]["reference_frame_index"] = k0
+    write_result(result, args.out)
+    if args.plot:
+        plot(result, args.plot)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
