@@ -65,17 +65,13 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
             "requery_1": (),
             # point-to-plane share of the data term ([track] tangential_weight), session 8-10
-            "tangential_0.1": (), "tangential_0.5": (),
-            # own-patch positions pulled to the frame's start (the prediction), session 8-10
-            "motion_prior_0.3": (), "motion_prior_3": ()}
+            "tangential_0.1": (), "tangential_0.5": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
                  "requery_1": {"requery": 1.0},
                  "tangential_0.1": {"tangential_weight": 0.1},
-                 "tangential_0.5": {"tangential_weight": 0.5},
-                 "motion_prior_0.3": {"motion_prior_weight": 0.3},
-                 "motion_prior_3": {"motion_prior_weight": 3.0}}
+                 "tangential_0.5": {"tangential_weight": 0.5}}
 
 
 def cli(*args: str) -> None:

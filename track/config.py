@@ -60,9 +60,6 @@ class TrackConfig:
     tangential_weight : float
         Weight of the data residual's part along the observed surface, its part along the
         normal weighing 1: 1 is the paper's point-to-point term, 0 point-to-plane.
-    motion_prior_weight : float
-        Weight, per reference vertex, of a term pulling each patch's own vertices to where the
-        frame's EM started them (the motion prediction); 0 leaves it out.
     appearance_source : {"tracks", "synth"}
         Where the anchors' targets come from when ``appearance_weight > 0``: ``"tracks"``, point
         tracks between consecutive frames (``recon.flow.FlowAnchorSource``); ``"synth"``, flow
@@ -92,7 +89,6 @@ class TrackConfig:
     appearance_weight: float = 0.0
     appearance_source: str = "tracks"
     tangential_weight: float = 1.0
-    motion_prior_weight: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("patch_size", "max_iters", "max_candidates"):
@@ -102,8 +98,7 @@ class TrackConfig:
         for name in ("blend_width", "sigma0", "sigma_min", "convergence", "search_sigmas",
                      "data_weight", "rigidity_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}")
-        for name in ("bbox_margin", "damping", "requery", "appearance_weight",
-                     "motion_prior_weight"):
+        for name in ("bbox_margin", "damping", "requery", "appearance_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}", allow_zero=True)
         if not 0.0 <= self.tangential_weight <= 1.0:
             raise ValueError(f"TrackConfig.tangential_weight: expected a value in [0, 1], got {self.tangential_weight!r}")

@@ -20,7 +20,7 @@ from mvtrack.track.deform import (
 )
 from mvtrack.track.estep import CandidateSearch, posteriors, squared_distances
 from mvtrack.track.mesh import Reference, mean_edge_length
-from mvtrack.track.mstep import GaussNewton, point_term
+from mvtrack.track.mstep import GaussNewton
 from mvtrack.track.patches import grow_patches
 from scipy.spatial import cKDTree
 
@@ -226,7 +226,7 @@ class Tracker:
             self.n_patches, max_candidates=cfg.max_candidates,
             query_radius=cfg.search_sigmas * sigma0, requery_distance=cfg.requery * me,
             normal_threshold=cfg.normal_threshold)
-        post = pair_points = start_own = None
+        post = pair_points = None
         converged = False
         step = None
         n_iter = 0
@@ -249,23 +249,16 @@ class Tracker:
             post = posteriors(cands, points, match, sigma, log_patch_priors=self._log_priors,
                               outlier_density=outlier_density)
             pair_points = points.take(post.obs, axis=0)
-            eb = eg = None
+            extra = None
             if anchors is not None:
                 extra = anchor_term(anchors, pos[self._own], offset[self._own],
                                     self.patches.labels, self.n_patches,
                                     weight=cfg.appearance_weight)
-                eb, eg = extra.blocks, extra.grad
-            if cfg.motion_prior_weight > 0:
-                if start_own is None:
-                    start_own = pos[self._own].copy()
-                pb, pg = point_term(offset[self._own], motions.centres, start_own, self.patches.labels,
-                                    np.full(len(x0), cfg.motion_prior_weight), self.n_patches)
-                eb = pb if eb is None else eb + pb
-                eg = pg if eg is None else eg + pg
             step = self.solver.step(
                 motions, pair_points, post.patch, post.vertex, post.weight,
                 data_scale=cfg.data_weight, rigidity_scale=cfg.rigidity_weight,
-                extra_blocks=eb, extra_grad=eg,
+                extra_blocks=None if extra is None else extra.blocks,
+                extra_grad=None if extra is None else extra.grad,
                 data_normals=normals.take(post.obs, axis=0) if cfg.tangential_weight < 1 else None,
                 tangential_weight=cfg.tangential_weight)
             motions = step.motions

@@ -102,16 +102,6 @@ def _plane_term(rot, cen, offsets0, patch, vertex, points, normals, weight, p):
     return blocks, to_patch @ (r[:, None] * jac)
 
 
-def point_term(q, centres, target, patch, weight, p):
-    """Blocks (P, 6, 6) and gradient (P, 6) of sum w |q + c_k - target|^2 over rows whose
-    rotated offset is q (n, 3) on patch k: J = [-[q]x, I]."""
-    jac = np.concatenate([-skew(q), np.broadcast_to(np.eye(3), (len(q), 3, 3))], axis=2)  # (n, 3, 6)
-    r = q + centres.take(patch, axis=0) - target
-    to_patch = sp.csr_matrix((weight, (patch, np.arange(len(weight)))), shape=(p, len(weight)))
-    blocks = (to_patch @ np.einsum("nai,naj->nij", jac, jac).reshape(-1, 36)).reshape(p, 6, 6)
-    return blocks, to_patch @ np.einsum("nai,na->ni", jac, r)
-
-
 class GaussNewton:
     """Precomputed structure of the normal equations for one reference mesh.
 
