@@ -96,6 +96,7 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
         a = truth_at[k0, sel]
         # long axis at the reference frame: the first principal direction of the part
         _, s, vt = np.linalg.svd(a - a.mean(axis=0), full_matrices=False)
+        vt[0] *= np.sign(vt[0][np.argmax(np.abs(vt[0]))])  # signed twists: the axis's largest component > 0
         r_truth, r_track, c_truth, c_track = [], [], [], []
         for t in range(n_t):
             one = SimpleNamespace(labels=np.zeros(int(sel.sum()), dtype=np.int64), n_patches=1)
