@@ -65,7 +65,10 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
             "requery_1": (),
             # point-to-plane share of the data term ([track] tangential_weight), session 8-10
-            "tangential_0.1": (), "tangential_0.5": ()}
+            "tangential_0.1": (), "tangential_0.5": (),
+            # an oracle bound: the reference is the truth's frame-0 mesh (decimated as a hull is,
+            # not carved); the frames' hulls and points are the run's as for every variant
+            "truth_reference": ("reference_carving",)}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
@@ -155,12 +158,12 @@ def _configs(ablate, options=None):
         tuple(a for a in ablate if a != "reference_carving")
 
 
-def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None):
+def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None):
     from mvtrack.track import SequenceTracker, build_reference
 
     cfg, seq, ablate = _configs(ablate, options)
     t0 = time.perf_counter()
-    ref, meta = build_reference(seq, frames, hull=lambda t: hulls[t], points=lambda t: obs[t],
+    ref, meta = build_reference(seq, frames, hull=reference_hull or (lambda t: hulls[t]), points=lambda t: obs[t],
                                 track=cfg.track, bounds=bounds)  # carved by a first pass, as the stage does
     st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=seq,
                          refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=ablate)
@@ -253,8 +256,9 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     frames, obs, hulls, truth, truth_faces, bounds = load_run(scene, run)
     c0 = time.process_time()
     fps = scene_fps(scene)
+    truth_mesh = (lambda t: (truth[frames.index(t)], truth_faces)) if name == "truth_reference" else None
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
-                                           options=TRACK_OPTIONS.get(name), run=run)
+                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh)
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
