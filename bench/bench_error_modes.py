@@ -132,10 +132,12 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
             "twist_truth_at_worst_deg": round(float(np.degrees(tw_truth[w])), 1),
             "twist_track_at_worst_deg": round(float(np.degrees(tw_track[w])), 1),
             "error_without_twist_pct_height": pct(np.linalg.norm(untwisted[:, sel] - truth_at[:, sel], axis=2).mean()),
-            "per_frame_twist_truth_deg": [round(float(x), 1) for x in np.degrees(tw_truth)],
-            "per_frame_twist_track_deg": [round(float(x), 1) for x in np.degrees(tw_track)],
+            "limb": bool(s[0] / max(s[1], 1e-12) >= LIMB_ELONGATION),
+            "per_frame_twist_truth_deg": [round(float(x), 1) for x in np.degrees(np.unwrap(tw_truth))],
+            "per_frame_twist_track_deg": [round(float(x), 1) for x in np.degrees(np.unwrap(tw_track))],
+            "per_frame_twist_error_deg": [round(float(x), 1) for x in np.degrees(tw_err)],
         })
-    limb = np.isin(labels, [r["part"] for r in rows if r["elongation"] >= LIMB_ELONGATION])
+    limb = np.isin(labels, [r["part"] for r in rows if r["limb"]])
     e_untwisted = np.linalg.norm(untwisted - truth_at, axis=2)
     return {
         "vertex_error_mean_pct_height": pct(np.linalg.norm(err, axis=2).mean()),
@@ -163,13 +165,14 @@ def plot(result: dict, path: str) -> None:
     variants = result["variants"]
     fig, axes = plt.subplots(len(variants), 1, figsize=(9, 3.2 * len(variants)), squeeze=False)
     for ax, (name, rec) in zip(axes[:, 0], variants.items()):
-        for i, part in enumerate(rec["parts"][:3]):
-            c = f"C{i}"
-            ax.plot(part["per_frame_twist_truth_deg"], c, label=f"part {part['part']} truth")
-            ax.plot(part["per_frame_twist_track_deg"], c + "--", label=f"part {part['part']} tracked")
-        ax.set_title(f"{result['sequence']} {name}: twist about the long axis of the three worst parts")
+        for part in (p for p in rec["parts"] if p["limb"]):
+            ax.plot(part["per_frame_twist_error_deg"],
+                    label=f"part {part['part']} ({part['height_of_centroid_pct']:.0f}% up, "
+                          f"{part['error_mean_pct_height']:.2f}%)")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_title(f"{result['sequence']} {name}: twist error of the limb parts about their long axis")
         ax.set_xlabel("frame index")
-        ax.set_ylabel("twist since the reference, deg")
+        ax.set_ylabel("tracked minus truth, deg")
         ax.legend(fontsize=7, ncol=3)
     fig.tight_layout()
     fig.savefig(path, dpi=90)

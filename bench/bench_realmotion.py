@@ -64,17 +64,13 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # the KD-tree re-queried when a candidate moved 1 meanEdge, not 0.5 ([track] requery):
             # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
             "requery_1": (),
-            # point-to-plane share of the data term ([track] tangential_weight), session 8-10
-            "tangential_0.1": (), "tangential_0.5": (),
             # an oracle bound: the reference is the truth's frame-0 mesh (decimated as a hull is,
             # not carved); the frames' hulls and points are the run's as for every variant
             "truth_reference": ("reference_carving",)}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
-                 "requery_1": {"requery": 1.0},
-                 "tangential_0.1": {"tangential_weight": 0.1},
-                 "tangential_0.5": {"tangential_weight": 0.5}}
+                 "requery_1": {"requery": 1.0}}
 
 
 def cli(*args: str) -> None:

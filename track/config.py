@@ -57,9 +57,6 @@ class TrackConfig:
         Weight of the appearance anchors (``track.anchors``: optical flow at the visible
         vertices as a robust reprojection term) against the unit rigidity term; 0 is the
         paper's geometry-only tracker.
-    tangential_weight : float
-        Weight of the data residual's part along the observed surface, its part along the
-        normal weighing 1: 1 is the paper's point-to-point term, 0 point-to-plane.
     appearance_source : {"tracks", "synth"}
         Where the anchors' targets come from when ``appearance_weight > 0``: ``"tracks"``, point
         tracks between consecutive frames (``recon.flow.FlowAnchorSource``); ``"synth"``, flow
@@ -88,7 +85,6 @@ class TrackConfig:
     damping: float = 1e-3
     appearance_weight: float = 0.0
     appearance_source: str = "tracks"
-    tangential_weight: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("patch_size", "max_iters", "max_candidates"):
@@ -100,8 +96,6 @@ class TrackConfig:
             check_positive(getattr(self, name), f"TrackConfig.{name}")
         for name in ("bbox_margin", "damping", "requery", "appearance_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}", allow_zero=True)
-        if not 0.0 <= self.tangential_weight <= 1.0:
-            raise ValueError(f"TrackConfig.tangential_weight: expected a value in [0, 1], got {self.tangential_weight!r}")
         if self.appearance_source not in APPEARANCE_SOURCES:
             raise ValueError(f"TrackConfig.appearance_source: expected one of {', '.join(APPEARANCE_SOURCES)}, "
                              f"got {self.appearance_source!r}")

@@ -258,9 +258,7 @@ class Tracker:
                 motions, pair_points, post.patch, post.vertex, post.weight,
                 data_scale=cfg.data_weight, rigidity_scale=cfg.rigidity_weight,
                 extra_blocks=None if extra is None else extra.blocks,
-                extra_grad=None if extra is None else extra.grad,
-                data_normals=normals.take(post.obs, axis=0) if cfg.tangential_weight < 1 else None,
-                tangential_weight=cfg.tangential_weight)
+                extra_grad=None if extra is None else extra.grad)
             motions = step.motions
             if step.max_move < cfg.convergence * me:
                 converged = True

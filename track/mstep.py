@@ -91,17 +91,6 @@ def _rot(r: np.ndarray, m: np.ndarray, r2: np.ndarray) -> np.ndarray:
     return r @ m @ r2.transpose(0, 2, 1)
 
 
-def _plane_term(rot, cen, offsets0, patch, vertex, points, normals, weight, p):
-    """Blocks (P, 6, 6) and gradient (P, 6) of sum w (n . (x_k(v) - y))^2: the data residual's
-    component along the observed normal, linearised as r + [q x n; n] . [w_k; t_k]."""
-    q = np.einsum("nij,nj->ni", rot.take(patch, axis=0), offsets0.take(vertex, axis=0))
-    r = np.sum(normals * (q + cen.take(patch, axis=0) - points), axis=1)
-    jac = np.concatenate([np.cross(q, normals), normals], axis=1)
-    to_patch = sp.csr_matrix((weight, (patch, np.arange(len(weight)))), shape=(p, len(weight)))
-    blocks = (to_patch @ (jac[:, :, None] * jac[:, None, :]).reshape(-1, 36)).reshape(p, 6, 6)
-    return blocks, to_patch @ (r[:, None] * jac)
-
-
 class GaussNewton:
     """Precomputed structure of the normal equations for one reference mesh.
 
@@ -184,8 +173,6 @@ class GaussNewton:
         rigidity_scale: float,
         extra_blocks: np.ndarray | None = None,
         extra_grad: np.ndarray | None = None,
-        data_normals: np.ndarray | None = None,
-        tangential_weight: float = 1.0,
     ) -> StepResult:
         """One damped Gauss-Newton step.
 
@@ -204,11 +191,6 @@ class GaussNewton:
         extra_blocks, extra_grad : (P, 6, 6) float64, (P, 6) float64, optional
             A further term's per-patch Gauss-Newton blocks J^T W J and gradient J^T W r in the
             step's unknowns [w_k; t_k], added as given (``track.refine``'s silhouette term).
-        data_normals : (n, 3) float64, optional
-            Unit normal of each pair's observation; with ``tangential_weight`` < 1 the data
-            residual's part along the surface is weighted by ``tangential_weight`` and its part
-            along the normal by 1 (point-to-plane at 0, the paper's point-to-point at 1).
-        tangential_weight : float
         """
         p = self.n_patches
         rot, cen = motions.rotations, motions.centres
@@ -251,12 +233,6 @@ class GaussNewton:
                               + 2 * np.sum(cen * a, axis=1) - 2 * np.trace(n_qy, axis1=1, axis2=2)
                               - 2 * np.sum(cen * dy, axis=1)))
         sd = data_scale
-        plane = data_normals is not None and tangential_weight < 1.0
-        if plane:
-            sd = data_scale * tangential_weight
-            pb, pg = _plane_term(rot, cen, self.offsets0, data_patch, data_vertex, points,
-                                 data_normals, data_weight, p)
-            pscale = data_scale * (1.0 - tangential_weight)
         grad += sd * np.concatenate([np.cross(a, cen) - _cross_of(n_qy),
                                      a + dw[:, None] * cen - dy], axis=1)
         diag_w = diag_mom[:, 0] + sd * dw
@@ -264,9 +240,6 @@ class GaussNewton:
         diag_m = diag_mom[:, 4:13].reshape(-1, 3, 3) + sd * q
         diag = _blocks(diag_w, diag_a, diag_a, diag_m)
         diag[:, np.arange(6), np.arange(6)] += self._damp
-        if plane:
-            diag += pscale * pb
-            grad = grad + pscale * pg
         if extra_blocks is not None:
             diag += extra_blocks
         if extra_grad is not None:
