@@ -66,7 +66,10 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "requery_1": (),
             # an oracle bound: the reference is the truth's frame-0 mesh (decimated as a hull is,
             # not carved); the frames' hulls and points are the run's as for every variant
-            "truth_reference": ("reference_carving",)}
+            "truth_reference": ("reference_carving",),
+            # an experiment on the data: every hull Taubin-smoothed (N iterations) before its
+            # points are sampled and the reference made (the hulls' ridges rounded)
+            "smoothed_hull_10": (), "smoothed_hull_30": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
@@ -245,6 +248,36 @@ def metrics(ref, meta, out, recs, secs, truth, frames) -> dict:
     }
 
 
+def _taubin(v: np.ndarray, f: np.ndarray, iterations: int, lam: float = 0.5, mu: float = -0.53) -> np.ndarray:
+    """Taubin's lambda-mu smoothing of a mesh (umbrella operator): rounds ridges, keeps the volume."""
+    from mvtrack.geometry import vertex_adjacency
+
+    adj = vertex_adjacency(f, len(v))
+    deg = np.maximum(np.asarray(adj.sum(axis=1)).ravel(), 1.0)[:, None]
+    x = v.copy()
+    for _ in range(iterations):
+        for k in (lam, mu):
+            x = x + k * (adj @ x / deg - x)
+    return x
+
+
+def smoothed_hulls(frames, hulls, iterations: int, n_points: int = 10_000, seed: int = 0):
+    """Each frame's hull smoothed and its points re-sampled (``recon.mesh.sample_points``)."""
+    from mvtrack.geometry import vertex_normals
+    from mvtrack.recon.mesh import sample_points
+
+    obs, out = {}, {}
+    for t in frames:
+        if hulls[t] is None:
+            obs[t], out[t] = (None, None), None
+            continue
+        v = _taubin(hulls[t][0], hulls[t][1], iterations)
+        out[t] = (v, hulls[t][1])
+        obs[t] = sample_points(v, hulls[t][1], vertex_normals(v, hulls[t][1]), n_points,
+                               np.random.default_rng([seed, t]))
+    return obs, out
+
+
 def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -> dict:
     """One row: track with the variant's parts off, save the vertices (so a crash in the
     metrics loses nothing), measure."""
@@ -253,6 +286,8 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     c0 = time.process_time()
     fps = scene_fps(scene)
     truth_mesh = (lambda t: (truth[frames.index(t)], truth_faces)) if name == "truth_reference" else None
+    if name.startswith("smoothed_hull_"):
+        obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
                                            options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh)
     cpu = (time.process_time() - c0) / len(frames)
