@@ -22,10 +22,15 @@ Per variant:
 - the counterfactual ``error_without_twist``: each part's tracked vertices turned back by
   its twist error about its own axis through its centroid (what a tracker would score that
   erred in nothing but twist), per part, over all vertices and over the limb segments (parts
-  at least ``LIMB_ELONGATION`` times longer than wide).
+  at least ``LIMB_ELONGATION`` times longer than wide);
+- ``--em-from-truth A-B``: for frames A..B, the default EM of the frame started from the
+  truth's own pose at that frame (the ``default`` run's reference, each patch moved by the
+  rigid fit of its truth vertices): if the EM's optimum on these observations were the truth,
+  it would stay there; the error and the limbs' twist error before and after say how far it
+  moves.
 
 Usage: ``python bench/bench_twist.py SOURCE --frames N --work DIR [--variants default,...]
-[--parts 12] [--reference-frame 0] --out J --plot P``. Prints JSON.
+[--parts 12] [--reference-frame 0] [--em-from-truth A-B] --out J --plot P``. Prints JSON.
 """
 
 from __future__ import annotations
@@ -73,10 +78,17 @@ def rotate_about(points: np.ndarray, centre: np.ndarray, axis: np.ndarray, angle
     return (points - centre) @ r.T + centre
 
 
+def trajectory_parts(truth_at: np.ndarray, n_parts: int) -> np.ndarray:
+    """(V,) int part labels: k-means (seeded) of the vertices' truth trajectories (T, V, 3)."""
+    _, labels = kmeans2(truth_at.transpose(1, 0, 2).reshape(truth_at.shape[1], -1), n_parts, seed=0, minit="++")
+    return labels
+
+
 def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarray, k0: int,
-              n_parts: int, height: float) -> dict:
+              n_parts: int, height: float, labels: np.ndarray | None = None) -> dict:
     """The record above for tracked (T, V, 3) against truth_at (T, V, 3), its vertex normals
-    (T, V, 3), reference frame index k0."""
+    (T, V, 3), reference frame index k0; ``labels`` (V,) the parts (``trajectory_parts`` of
+    ``truth_at`` when None)."""
     from mvtrack.geometry import axis_angle_from_rotations
     from mvtrack.track.sequence import _patch_fit
 
@@ -84,9 +96,9 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
     err = tracked - truth_at
     normal = np.abs(np.sum(err * truth_normals, axis=2))
     tangential = np.linalg.norm(err - np.sum(err * truth_normals, axis=2)[..., None] * truth_normals, axis=2)
-    n_t, n_v = tracked.shape[:2]
-    feats = truth_at.transpose(1, 0, 2).reshape(n_v, -1)
-    _, labels = kmeans2(feats, n_parts, seed=0, minit="++")
+    n_t = len(tracked)
+    if labels is None:
+        labels = trajectory_parts(truth_at, n_parts)
     untwisted, registered = tracked.copy(), tracked.copy()
     rows = []
     for p in range(n_parts):
@@ -156,6 +168,41 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
     }
 
 
+def em_from_truth(reference, obs: dict, frames: list, truth_at: np.ndarray, k0: int, which: list,
+                  labels: np.ndarray, height: float, bounds) -> list[dict]:
+    """Per frame t in ``which``: the default EM of frame t (``Tracker.track_frame``, the
+    preset's [track]) started from the truth's pose at t (each patch moved by the rigid fit of
+    its truth vertices from the reference frame to t); the mean vertex error and the limb parts'
+    twist error at the start and after the EM."""
+    from mvtrack.config import load_config
+    from mvtrack.track.deform import Motions
+    from mvtrack.track.em import Tracker
+    from mvtrack.track.sequence import _patch_fit
+
+    tracker = Tracker(reference, load_config(preset="default").track, bounds=bounds)
+    rest = tracker.rest_motions()
+    starts, ends, iters = [], [], []
+    for t in which:
+        i = frames.index(t)
+        r, m_from, m_to = _patch_fit(tracker.patches, truth_at[k0], truth_at[i])
+        start = Motions(r, np.einsum("pij,pj->pi", r, rest.centres - m_from) + m_to)
+        res = tracker.track_frame(*obs[t], start)
+        starts.append(tracker.vertices_of(start)), ends.append(res.vertices), iters.append(res.iterations)
+    truth_rows = np.stack([truth_at[k0]] + [truth_at[frames.index(t)] for t in which])
+    split = {}
+    for name, rows in (("start", starts), ("after_em", ends)):
+        rec = decompose(np.stack([truth_at[k0]] + rows), truth_rows, np.zeros_like(truth_rows), 0,
+                        int(labels.max()) + 1, height, labels=labels)
+        split[name] = {p["part"]: p["per_frame_twist_error_deg"][1:] for p in rec["parts"] if p["limb"]}
+    pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
+    return [{"frame": t, "iterations": iters[j],
+             "start_error_pct_height": pct(np.linalg.norm(starts[j] - truth_rows[j + 1], axis=1).mean()),
+             "after_em_error_pct_height": pct(np.linalg.norm(ends[j] - truth_rows[j + 1], axis=1).mean()),
+             "limb_twist_error_start_deg": {p: v[j] for p, v in split["start"].items()},
+             "limb_twist_error_after_em_deg": {p: v[j] for p, v in split["after_em"].items()}}
+            for j, t in enumerate(which)]
+
+
 def plot(result: dict, path: str) -> None:
     import matplotlib
 
@@ -187,12 +234,14 @@ def main() -> int:
     ap.add_argument("--parts", type=int, default=12)
     ap.add_argument("--reference-frame", type=int, default=0,
                     help="the run's reference frame (bench_realmotion's reference_frame; 0 on every sequence)")
+    ap.add_argument("--em-from-truth", metavar="A-B",
+                    help="frames A..B: the default EM started from the truth's pose, with the default run's reference")
     ap.add_argument("--out")
     ap.add_argument("--plot")
     args = ap.parse_args()
     work = Path(args.work)
     scene, run = prepare(args.source, work, args.frames, args.degrade, args.segmentation)
-    frames, _, _, truth, truth_faces, _ = load_run(scene, run)
+    frames, obs, _, truth, truth_faces, bounds = load_run(scene, run)
     result = {"bench": "twist", "sequence": scene.name, "segmentation": args.segmentation,
               "parts": args.parts, "code": code_version(), "variants": {}}
     for name in args.variants.split(","):
@@ -209,8 +258,18 @@ def main() -> int:
         _, index = cKDTree(truth[k0]).query(tracked[k0])
         normals = np.stack([vertex_normals(truth[i], truth_faces)[index] for i in range(len(frames))])
         height = float(np.ptp(truth[k0][:, 2]))
-        result["variants"][name] = decompose(tracked, truth[:, index], normals, k0, args.parts, height)
+        labels = trajectory_parts(truth[:, index], args.parts)
+        result["variants"][name] = decompose(tracked, truth[:, index], normals, k0, args.parts, height, labels=labels)
         result["variants"][name]["reference_frame_index"] = k0
+        if args.em_from_truth and name == "default":
+            from mvtrack.track.mesh import Reference
+
+            if "reference_vertices" not in saved:
+                raise SystemExit(f"{path}: no reference_vertices (saved before bench_realmotion kept them); re-run it")
+            a, b = (int(x) for x in args.em_from_truth.split("-"))
+            result["em_from_truth"] = em_from_truth(
+                Reference(saved["reference_vertices"], saved["faces"]), obs, frames, truth[:, index], k0,
+                [t for t in frames if a <= t <= b], labels, height, bounds)
     write_result(result, args.out)
     if args.plot:
         plot(result, args.plot)

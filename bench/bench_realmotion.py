@@ -69,11 +69,16 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "truth_reference": ("reference_carving",),
             # an experiment on the data: every hull Taubin-smoothed (N iterations) before its
             # points are sampled and the reference made (the hulls' ridges rounded)
-            "smoothed_hull_10": (), "smoothed_hull_30": ()}
+            "smoothed_hull_10": (), "smoothed_hull_30": (),
+            # the data term against the rigidity: from the truth's own pose the EM on crane frames
+            # 18-26 ends 1.28-2.32% of height off at the defaults, 1.26-1.93% at data_weight 20
+            "data_weight_20": (), "rigidity_0.3": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
-                 "requery_1": {"requery": 1.0}}
+                 "requery_1": {"requery": 1.0},
+                 "data_weight_20": {"data_weight": 20.0},
+                 "rigidity_0.3": {"rigidity_weight": 0.3}}
 
 
 def cli(*args: str) -> None:
@@ -293,7 +298,7 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
-             raw_vertices=meta.pop("raw_vertices"))
+             raw_vertices=meta.pop("raw_vertices"), reference_vertices=ref.vertices)
     (Path(work) / f"{run.name}_{name}_records.json").write_text(json.dumps(recs, default=str))
     row = metrics(ref, meta, out, recs, secs, truth, frames)
     row["track_cpu_s_per_frame"] = round(cpu, 3)
