@@ -3,7 +3,8 @@ much of it is the part turning about its own long axis (twist), the motion a vis
 cannot show for a near-cylindrical limb.
 
 Reads a ``bench/bench_realmotion.py`` run (same SOURCE / --frames / --degrade /
---segmentation / --work; the saved ``<run>_<variant>.npz`` of each ``--variants``) and the
+--segmentation / --work; the saved ``<run>_<variant>.npz`` of each ``--variants``, tracked by
+``bench_realmotion.run_variant`` first when missing, so this bench runs on its own) and the
 scene's truth. Scored as ``mvtrack eval`` does: each tracked vertex stands for its nearest truth
 vertex at the reference frame.
 
@@ -50,7 +51,7 @@ ROOT = Path(__file__).resolve().parent.parent
 LIMB_ELONGATION = 1.7
 sys.path.insert(0, str(ROOT))
 
-from bench_realmotion import load_run, prepare, scene_arguments  # noqa: E402
+from bench_realmotion import load_run, prepare, run_variant, scene_arguments  # noqa: E402
 
 
 def _quat_w_xyz(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -246,8 +247,11 @@ def main() -> int:
               "parts": args.parts, "code": code_version(), "variants": {}}
     for name in args.variants.split(","):
         path = work / f"{run.name}_{name}.npz"
-        if not path.is_file():
-            raise SystemExit(f"{path}: no saved run of variant {name!r}; run bench/bench_realmotion.py first")
+        if not path.is_file() or (args.em_from_truth and name == "default"
+                                  and "reference_vertices" not in np.load(path)):
+            print(f"no {path.name} (with its reference) in {work}: tracking bench_realmotion's {name!r} variant",
+                  file=sys.stderr)
+            run_variant(name, str(scene), str(run), False, str(work))
         saved = np.load(path)
         tracked = saved["vertices"]
         if tracked.shape[0] != len(frames):
@@ -264,8 +268,6 @@ def main() -> int:
         if args.em_from_truth and name == "default":
             from mvtrack.track.mesh import Reference
 
-            if "reference_vertices" not in saved:
-                raise SystemExit(f"{path}: no reference_vertices (saved before bench_realmotion kept them); re-run it")
             a, b = (int(x) for x in args.em_from_truth.split("-"))
             result["em_from_truth"] = em_from_truth(
                 Reference(saved["reference_vertices"], saved["faces"]), obs, frames, truth[:, index], k0,

@@ -43,12 +43,14 @@ REALDATA_SETS = {"bench_realdata_studio": "uu-sitting-person", "bench_realdata_d
 
 # what `make bench` adds to the scripts' own defaults: bench_realmotion's default row only, and
 # the bench/out JSON (and plot) the docs cite for the built-in dancer, 60 frames (the default
-# scene of bench_realmotion, bench_temporal and bench_both_ways; the last two reuse its --work)
+# scene of bench_realmotion, bench_temporal, bench_both_ways and bench_error_modes; the last three reuse its --work)
 DEFAULT_ARGS = {
     "bench_realmotion": ["--variants", "default", "--out", "bench/out/bench_realmotion_dancer_given.json",
                          "--plot", "bench/out/bench_realmotion_dancer_given.png"],
     "bench_temporal": ["--out", "bench/out/bench_temporal_dancer.json"],
     "bench_both_ways": ["--out", "bench/out/bench_both_ways_dancer.json"],
+    "bench_error_modes": ["--out", "bench/out/bench_error_modes_dancer_given.json",
+                          "--plot", "bench/out/bench_error_modes_dancer_given.png"],
 }
 
 INTRO = """# Benchmarks
