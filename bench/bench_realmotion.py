@@ -72,13 +72,17 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "smoothed_hull_10": (), "smoothed_hull_30": (),
             # the data term against the rigidity: from the truth's own pose the EM on crane frames
             # 18-26 ends 1.28-2.32% of height off at the defaults, 1.26-1.93% at data_weight 20
-            "data_weight_20": (), "rigidity_0.3": ()}
+            "data_weight_20": (), "rigidity_0.3": (),
+            # smaller patches (S hops, default 4): from the truth's pose on its own points the EM
+            # of crane frames 20 / 24 ends 0.92 / 1.25% off with S = 4, 0.60 / 0.77% with S = 2
+            "patch_3": (), "patch_2": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
                  "requery_1": {"requery": 1.0},
                  "data_weight_20": {"data_weight": 20.0},
-                 "rigidity_0.3": {"rigidity_weight": 0.3}}
+                 "rigidity_0.3": {"rigidity_weight": 0.3},
+                 "patch_3": {"patch_size": 3}, "patch_2": {"patch_size": 2}}
 
 
 def cli(*args: str) -> None:
