@@ -28,7 +28,8 @@ Per variant:
   truth's own pose at that frame (the ``default`` run's reference, each patch moved by the
   rigid fit of its truth vertices): if the EM's optimum on these observations were the truth,
   it would stay there; the error and the limbs' twist error before and after say how far it
-  moves.
+  moves. ``em_from_truth_perfect_data``: the same with the truth's own mesh as the reference and
+  points sampled on the truth's meshes as the observations (nothing of the recon).
 
 Usage: ``python bench/bench_twist.py SOURCE --frames N --work DIR [--variants default,...]
 [--parts 12] [--reference-frame 0] [--em-from-truth A-B] --out J --plot P``. Prints JSON.
@@ -204,6 +205,26 @@ def em_from_truth(reference, obs: dict, frames: list, truth_at: np.ndarray, k0: 
             for j, t in enumerate(which)]
 
 
+def perfect_data_probe(truth: np.ndarray, truth_faces: np.ndarray, frames: list, k0: int, which: list,
+                       n_parts: int, height: float, bounds) -> list[dict]:
+    """``em_from_truth`` with nothing of the recon: the truth's reference-frame mesh as the
+    reference (``reference_from_mesh``, the preset's vertex count) and 10k points sampled on the
+    truth's mesh of each frame as the observations."""
+    from mvtrack.config import load_config
+    from mvtrack.geometry import vertex_normals
+    from mvtrack.recon.mesh import sample_points
+    from mvtrack.track.reference import reference_from_mesh
+
+    ref = reference_from_mesh(truth[k0], truth_faces, target_vertices=load_config(preset="default").sequence.reference_vertices)
+    _, index = cKDTree(truth[k0]).query(ref.vertices)
+    obs = {}
+    for t in which:
+        x = truth[frames.index(t)]
+        obs[t] = sample_points(x, truth_faces, vertex_normals(x, truth_faces), 10_000, np.random.default_rng([0, t]))
+    return em_from_truth(ref, obs, frames, truth[:, index], k0, which,
+                         trajectory_parts(truth[:, index], n_parts), height, bounds)
+
+
 def plot(result: dict, path: str) -> None:
     import matplotlib
 
@@ -272,6 +293,8 @@ def main() -> int:
             result["em_from_truth"] = em_from_truth(
                 Reference(saved["reference_vertices"], saved["faces"]), obs, frames, truth[:, index], k0,
                 [t for t in frames if a <= t <= b], labels, height, bounds)
+            result["em_from_truth_perfect_data"] = perfect_data_probe(
+                truth, truth_faces, frames, k0, [t for t in frames if a <= t <= b], args.parts, height, bounds)
     write_result(result, args.out)
     if args.plot:
         plot(result, args.plot)
