@@ -176,10 +176,11 @@ def em_from_truth(reference, obs: dict, frames: list, truth_at: np.ndarray, k0: 
     preset's [track]) started from the truth's pose at t (each patch moved by the rigid fit of
     its truth vertices from the reference frame to t); the mean vertex error and the limb parts'
     twist error at the start and after the EM."""
-    from mvtrack.config import load_config
     from mvtrack.track.deform import Motions
     from mvtrack.track.em import Tracker
     from mvtrack.track.sequence import _patch_fit
+
+    from mvtrack.config import load_config
 
     tracker = Tracker(reference, load_config(preset="default").track, bounds=bounds)
     rest = tracker.rest_motions()
@@ -210,12 +211,14 @@ def perfect_data_probe(truth: np.ndarray, truth_faces: np.ndarray, frames: list,
     """``em_from_truth`` with nothing of the recon: the truth's reference-frame mesh as the
     reference (``reference_from_mesh``, the preset's vertex count) and 10k points sampled on the
     truth's mesh of each frame as the observations."""
-    from mvtrack.config import load_config
     from mvtrack.geometry import vertex_normals
     from mvtrack.recon.mesh import sample_points
     from mvtrack.track.reference import reference_from_mesh
 
-    ref = reference_from_mesh(truth[k0], truth_faces, target_vertices=load_config(preset="default").sequence.reference_vertices)
+    from mvtrack.config import load_config
+
+    n_ref = load_config(preset="default").sequence.reference_vertices
+    ref = reference_from_mesh(truth[k0], truth_faces, target_vertices=n_ref)
     _, index = cKDTree(truth[k0]).query(ref.vertices)
     obs = {}
     for t in which:

@@ -10,7 +10,6 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 
 import bench_error_modes as bem  # noqa: E402
-
 from mvtrack.geometry import rotations_from_axis_angle  # noqa: E402
 
 
@@ -34,13 +33,16 @@ def _sequence(rot_axis, degrees, frames=5):
     return tracked, truth, np.broadcast_to(n, truth.shape)
 
 
+def _rot(degrees):
+    return rotations_from_axis_angle(np.radians([degrees]))
+
+
 def test_twist_about_reads_the_twist_and_ignores_the_swing():
     z = np.array([[0.0, 0.0, 1.0]])
-    assert np.degrees(bem.twist_about(rotations_from_axis_angle(np.radians([[0, 0, 40.0]])), z)) == pytest.approx([40.0])
-    assert np.degrees(bem.twist_about(rotations_from_axis_angle(np.radians([[25.0, 0, 0]])), z)) == pytest.approx([0.0], abs=1e-9)
+    assert np.degrees(bem.twist_about(_rot([0, 0, 40.0]), z)) == pytest.approx([40.0])
+    assert np.degrees(bem.twist_about(_rot([25.0, 0, 0]), z)) == pytest.approx([0.0], abs=1e-9)
     # a swing after a twist: the twist is still read (swing-twist decomposition r = swing * twist)
-    r = rotations_from_axis_angle(np.radians([[30.0, 0, 0]])) @ rotations_from_axis_angle(np.radians([[0, 0, -50.0]]))
-    assert np.degrees(bem.twist_about(r, z)) == pytest.approx([-50.0], abs=1e-6)
+    assert np.degrees(bem.twist_about(_rot([30.0, 0, 0]) @ _rot([0, 0, -50.0]), z)) == pytest.approx([-50.0], abs=1e-6)
 
 
 def test_a_wrong_twist_is_split_out_and_a_wrong_tilt_is_not():
@@ -60,5 +62,6 @@ def test_a_wrong_twist_is_split_out_and_a_wrong_tilt_is_not():
     # 10 degrees of tilt about x: no twist to remove, but the part's rigid fit takes it all
     rec = bem.decompose(*_sequence([1, 0, 0], 10.0), 0, 1, height)
     assert rec["parts"][0]["axis_alignment_at_worst"] < 1e-3
-    assert rec["vertex_error_without_twist_mean_pct_height"] == pytest.approx(rec["vertex_error_mean_pct_height"], rel=1e-3)
+    assert rec["vertex_error_without_twist_mean_pct_height"] == pytest.approx(
+        rec["vertex_error_mean_pct_height"], rel=1e-3)
     assert rec["vertex_error_within_parts_mean_pct_height"] < 1e-2
