@@ -43,7 +43,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
-from common import code_version, write_result  # noqa: E402
+from common import code_version, headline, write_result  # noqa: E402
 from scipy.cluster.vq import kmeans2
 from scipy.spatial import cKDTree
 
@@ -298,6 +298,21 @@ def main() -> int:
                 [t for t in frames if a <= t <= b], labels, height, bounds)
             result["em_from_truth_perfect_data"] = perfect_data_probe(
                 truth, truth_faces, frames, k0, [t for t in frames if a <= t <= b], args.parts, height, bounds)
+    d = result["variants"].get("default")
+    if d is not None:
+        rows = [{"method": "ours (default)", "value": d["vertex_error_mean_pct_height"]},
+                {"method": "ours, the parts' twist removed (counterfactual)",
+                 "value": d["vertex_error_without_twist_mean_pct_height"]},
+                {"method": f"ours, the error within {args.parts} rigid parts",
+                 "value": d["vertex_error_within_parts_mean_pct_height"]}]
+        for key, label in (("em_from_truth", "the run's hulls"), ("em_from_truth_perfect_data", "perfect data")):
+            if key in result:
+                worst = max(result[key], key=lambda r: r["after_em_error_pct_height"])
+                rows.append({"method": f"one EM from the truth's own pose, {label}, worst frame",
+                             "value": worst["after_em_error_pct_height"], "frames": str(worst["frame"])})
+        silhouettes = "exact silhouettes" if args.segmentation == "given" else "from the videos"
+        result["headline"] = headline(f"where the default tracker's error lives, {scene.name}, {silhouettes}",
+                                      "mean vertex error, % of height", rows)
     write_result(result, args.out)
     if args.plot:
         plot(result, args.plot)
