@@ -75,10 +75,15 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "data_weight_20": (), "rigidity_0.3": (),
             # smaller patches (S hops, default 4): from the truth's pose on its own points the EM
             # of crane frames 20 / 24 ends 0.92 / 1.25% off with S = 4, 0.60 / 0.77% with S = 2
-            "patch_3": (), "patch_2": ()}
+            "patch_3": (), "patch_2": (),
+            # an experiment for issue 17: appearance_synth, but a frame whose gated rows fall below
+            # 0.75 of their last ten frames' median is fitted without anchors (pdance's lost
+            # episodes have 0.72 of it, the other frames 1.04: docs/tracking.md)
+            "appearance_synth_rowgate": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
+                 "appearance_synth_rowgate": {"appearance_weight": 30.0, "appearance_source": "synth"},
                  "requery_1": {"requery": 1.0},
                  "data_weight_20": {"data_weight": 20.0},
                  "rigidity_0.3": {"rigidity_weight": 0.3},
@@ -166,7 +171,11 @@ def _configs(ablate, options=None):
         tuple(a for a in ablate if a != "reference_carving")
 
 
-def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None):
+ROW_GATE = 0.75  # appearance_synth_rowgate's share of the recent median
+
+
+def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None,
+          row_gate=None):
     from mvtrack.track import SequenceTracker, build_reference
 
     cfg, seq, ablate = _configs(ablate, options)
@@ -185,11 +194,17 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, 
 
         app = _AppearanceFiles(RunLayout(run), ref, source=cfg.track.appearance_source, key_frame=meta["frame"])
     out, em, recs, secs = {}, {}, {}, {}
+    rows = []
     for t in st.order:
         p, n = obs[t]
         t0 = time.perf_counter()
         has = p is not None and len(p) > 0
         anchors, app_rec = app.anchors(t, st) if app is not None and has else (None, {})
+        if row_gate is not None and anchors is not None:
+            n_rows = app_rec.get("rows", len(anchors))
+            if len(rows) >= 3 and n_rows < row_gate * np.median(rows[-10:]):
+                anchors, app_rec = None, dict(app_rec, gated=True)
+            rows.append(n_rows)
         o = st.step(p, n, frame=t, hull=hulls[t] if has else None, anchors=anchors)
         secs[t] = time.perf_counter() - t0
         if app is not None:
@@ -298,7 +313,8 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     if name.startswith("smoothed_hull_"):
         obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
-                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh)
+                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
+                                           row_gate=ROW_GATE if name == "appearance_synth_rowgate" else None)
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
