@@ -79,11 +79,12 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # an experiment for issue 17: appearance_synth, but a frame whose gated rows fall below
             # 0.75 of their last ten frames' median is fitted without anchors (pdance's lost
             # episodes have 0.72 of it, the other frames 1.04: docs/tracking.md)
-            "appearance_synth_rowgate": ()}
+            "appearance_synth_rowgate": (), "appearance_synth_rowgate_0.9": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
                  "appearance_synth_rowgate": {"appearance_weight": 30.0, "appearance_source": "synth"},
+                 "appearance_synth_rowgate_0.9": {"appearance_weight": 30.0, "appearance_source": "synth"},
                  "requery_1": {"requery": 1.0},
                  "data_weight_20": {"data_weight": 20.0},
                  "rigidity_0.3": {"rigidity_weight": 0.3},
@@ -314,7 +315,8 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
         obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
                                            options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
-                                           row_gate=ROW_GATE if name == "appearance_synth_rowgate" else None)
+                                           row_gate=ROW_GATE if name == "appearance_synth_rowgate"
+                                           else 0.9 if name == "appearance_synth_rowgate_0.9" else None)
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
