@@ -79,7 +79,10 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # an experiment for issue 17: appearance_synth, but a frame whose gated rows fall below
             # 0.75 of their last ten frames' median is fitted without anchors (pdance's lost
             # episodes have 0.72 of it, the other frames 1.04: docs/tracking.md)
-            "appearance_synth_rowgate": (), "appearance_synth_rowgate_0.9": ()}
+            "appearance_synth_rowgate": (), "appearance_synth_rowgate_0.9": (),
+            # fewer EM iterations per frame (default 30): from the truth's pose on perfect data the
+            # EM slides further the longer it runs (crane frame 24: 0.95% after 5, 1.25% converged)
+            "max_iters_15": (), "max_iters_10": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
@@ -88,7 +91,8 @@ TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_sou
                  "requery_1": {"requery": 1.0},
                  "data_weight_20": {"data_weight": 20.0},
                  "rigidity_0.3": {"rigidity_weight": 0.3},
-                 "patch_3": {"patch_size": 3}, "patch_2": {"patch_size": 2}}
+                 "patch_3": {"patch_size": 3}, "patch_2": {"patch_size": 2},
+                 "max_iters_15": {"max_iters": 15}, "max_iters_10": {"max_iters": 10}}
 
 
 def cli(*args: str) -> None:
