@@ -31,7 +31,7 @@ Per variant:
   moves. ``em_from_truth_perfect_data``: the same with the truth's own mesh as the reference and
   points sampled on the truth's meshes as the observations (nothing of the recon).
 
-Usage: ``python bench/bench_twist.py SOURCE --frames N --work DIR [--variants default,...]
+Usage: ``python bench/bench_error_modes.py SOURCE --frames N --work DIR [--variants default,...]
 [--parts 12] [--reference-frame 0] [--em-from-truth A-B] --out J --plot P``. Prints JSON.
 """
 
@@ -102,22 +102,27 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
     if labels is None:
         labels = trajectory_parts(truth_at, n_parts)
     untwisted, registered = tracked.copy(), tracked.copy()
+    kept = [p for p in range(n_parts) if np.count_nonzero(labels == p) >= 10]
+    in_kept = np.isin(labels, kept)
+    groups = SimpleNamespace(labels=np.searchsorted(kept, labels[in_kept]), n_patches=len(kept))
+    # per frame, every kept part's rigid fit at once (Kabsch): reference frame -> truth, -> track,
+    # and track -> truth (the registration of the error within the parts)
+    fits = {key: [_patch_fit(groups, x0, x1) for x0, x1 in pairs] for key, pairs in (
+        ("truth", [(truth_at[k0, in_kept], truth_at[t, in_kept]) for t in range(n_t)]),
+        ("track", [(truth_at[k0, in_kept], tracked[t, in_kept]) for t in range(n_t)]),
+        ("register", [(tracked[t, in_kept], truth_at[t, in_kept]) for t in range(n_t)]))}
     rows = []
-    for p in range(n_parts):
+    for g, p in enumerate(kept):
         sel = labels == p
-        if sel.sum() < 10:
-            continue
         a = truth_at[k0, sel]
         # long axis at the reference frame: the first principal direction of the part
         _, s, vt = np.linalg.svd(a - a.mean(axis=0), full_matrices=False)
         vt[0] *= np.sign(vt[0][np.argmax(np.abs(vt[0]))])  # signed twists: the axis's largest component > 0
-        r_truth, r_track, c_truth, c_track = [], [], [], []
-        for t in range(n_t):
-            one = SimpleNamespace(labels=np.zeros(int(sel.sum()), dtype=np.int64), n_patches=1)
-            rt, _, ct = _patch_fit(one, a, truth_at[t, sel])
-            rk, _, ck = _patch_fit(one, a, tracked[t, sel])
-            r_truth.append(rt[0]), r_track.append(rk[0]), c_truth.append(ct[0]), c_track.append(ck[0])
-        r_truth, r_track = np.stack(r_truth), np.stack(r_track)
+        elongation = float(s[0] / max(s[1], 1e-12))
+        r_truth = np.stack([f[0][g] for f in fits["truth"]])
+        r_track = np.stack([f[0][g] for f in fits["track"]])
+        c_truth = np.stack([f[2][g] for f in fits["truth"]])
+        c_track = np.stack([f[2][g] for f in fits["track"]])
         axis_t = np.einsum("tij,j->ti", r_truth, vt[0])  # the long axis where the truth has it
         r_err = r_track @ r_truth.transpose(0, 2, 1)
         aa = axis_angle_from_rotations(r_err)
@@ -126,19 +131,17 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
         tw_truth = twist_about(r_truth, np.broadcast_to(vt[0], (n_t, 3)))
         tw_track = twist_about(r_track, np.broadcast_to(vt[0], (n_t, 3)))
         tw_err = twist_about(r_err, axis_t)
-        # the counterfactual: the tracked part turned back by its twist error about its own axis
-        for t in range(n_t):
-            rk_t, mt_from, mt_to = _patch_fit(one, tracked[t, sel], truth_at[t, sel])
-            registered[t, sel] = (tracked[t, sel] - mt_from[0]) @ rk_t[0].T + mt_to[0]
-            untwisted[t, sel] = rotate_about(tracked[t, sel], np.asarray(c_track[t]), axis_t[t], -tw_err[t])
+        for t, (r_reg, m_from, m_to) in enumerate(fits["register"]):
+            registered[t, sel] = (tracked[t, sel] - m_from[g]) @ r_reg[g].T + m_to[g]
+            # the counterfactual: the tracked part turned back by its twist error about its own axis
+            untwisted[t, sel] = rotate_about(tracked[t, sel], c_track[t], axis_t[t], -tw_err[t])
         part_err = np.linalg.norm(err[:, sel], axis=2)
         w = int(np.argmax(ang))
         rows.append({
-            "part": p, "vertices": int(sel.sum()), "elongation": round(float(s[0] / max(s[1], 1e-12)), 2),
+            "part": p, "vertices": int(sel.sum()), "elongation": round(elongation, 2),
             "height_of_centroid_pct": round(100 * float(a[:, 2].mean() - truth_at[k0][:, 2].min()) / height, 1),
             "error_mean_pct_height": pct(part_err.mean()),
-            "centroid_error_mean_cm": round(100 * float(np.linalg.norm(np.stack(c_track) - np.stack(c_truth),
-                                                                        axis=1).mean()), 2),
+            "centroid_error_mean_cm": round(100 * float(np.linalg.norm(c_track - c_truth, axis=1).mean()), 2),
             "rotation_error_mean_deg": round(float(np.degrees(ang).mean()), 1),
             "rotation_error_max_deg": round(float(np.degrees(ang[w])), 1), "worst_frame_index": w,
             "axis_alignment_at_worst": round(float(align[w]), 3),
@@ -146,7 +149,7 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
             "twist_truth_at_worst_deg": round(float(np.degrees(tw_truth[w])), 1),
             "twist_track_at_worst_deg": round(float(np.degrees(tw_track[w])), 1),
             "error_without_twist_pct_height": pct(np.linalg.norm(untwisted[:, sel] - truth_at[:, sel], axis=2).mean()),
-            "limb": bool(s[0] / max(s[1], 1e-12) >= LIMB_ELONGATION),
+            "limb": elongation >= LIMB_ELONGATION,
             "per_frame_twist_truth_deg": [round(float(x), 1) for x in np.degrees(np.unwrap(tw_truth))],
             "per_frame_twist_track_deg": [round(float(x), 1) for x in np.degrees(np.unwrap(tw_track))],
             "per_frame_twist_error_deg": [round(float(x), 1) for x in np.degrees(tw_err)],
@@ -267,22 +270,22 @@ def main() -> int:
     work = Path(args.work)
     scene, run = prepare(args.source, work, args.frames, args.degrade, args.segmentation)
     frames, obs, _, truth, truth_faces, bounds = load_run(scene, run)
-    result = {"bench": "twist", "sequence": scene.name, "segmentation": args.segmentation,
+    if args.reference_frame not in frames:
+        raise SystemExit(f"--reference-frame {args.reference_frame}: not a frame of {run}")
+    k0 = frames.index(args.reference_frame)
+    result = {"bench": "error_modes", "sequence": scene.name, "segmentation": args.segmentation,
               "parts": args.parts, "code": code_version(), "variants": {}}
     for name in args.variants.split(","):
         path = work / f"{run.name}_{name}.npz"
-        if not path.is_file() or (args.em_from_truth and name == "default"
-                                  and "reference_vertices" not in np.load(path)):
+        saved = np.load(path) if path.is_file() else None
+        if saved is None or (args.em_from_truth and name == "default" and "reference_vertices" not in saved):
             print(f"no {path.name} (with its reference) in {work}: tracking bench_realmotion's {name!r} variant",
                   file=sys.stderr)
             run_variant(name, str(scene), str(run), False, str(work))
-        saved = np.load(path)
+            saved = np.load(path)
         tracked = saved["vertices"]
         if tracked.shape[0] != len(frames):
             raise SystemExit(f"{path}: {tracked.shape[0]} frames, the run has {len(frames)}")
-        if args.reference_frame not in frames:
-            raise SystemExit(f"--reference-frame {args.reference_frame}: not a frame of {run}")
-        k0 = frames.index(args.reference_frame)
         _, index = cKDTree(truth[k0]).query(tracked[k0])
         normals = np.stack([vertex_normals(truth[i], truth_faces)[index] for i in range(len(frames))])
         height = float(np.ptp(truth[k0][:, 2]))
