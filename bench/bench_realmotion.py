@@ -85,9 +85,8 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "max_iters_15": (), "max_iters_10": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
-TRACK_OPTIONS = {"appearance_synth": {"appearance_weight": 30.0, "appearance_source": "synth"},
-                 "appearance_synth_rowgate": {"appearance_weight": 30.0, "appearance_source": "synth"},
-                 "appearance_synth_rowgate_0.9": {"appearance_weight": 30.0, "appearance_source": "synth"},
+_SYNTH = {"appearance_weight": 30.0, "appearance_source": "synth"}
+TRACK_OPTIONS = {"appearance_synth": _SYNTH, "appearance_synth_rowgate": _SYNTH, "appearance_synth_rowgate_0.9": _SYNTH,
                  "requery_1": {"requery": 1.0},
                  "data_weight_20": {"data_weight": 20.0},
                  "rigidity_0.3": {"rigidity_weight": 0.3},
@@ -176,7 +175,8 @@ def _configs(ablate, options=None):
         tuple(a for a in ablate if a != "reference_carving")
 
 
-ROW_GATE = 0.75  # appearance_synth_rowgate's share of the recent median
+# the row-gate variants' share of the recent median below which a frame goes without anchors
+ROW_GATES = {"appearance_synth_rowgate": 0.75, "appearance_synth_rowgate_0.9": 0.9}
 
 
 def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None,
@@ -319,8 +319,7 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
         obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
                                            options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
-                                           row_gate=ROW_GATE if name == "appearance_synth_rowgate"
-                                           else 0.9 if name == "appearance_synth_rowgate_0.9" else None)
+                                           row_gate=ROW_GATES.get(name))
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
