@@ -204,7 +204,7 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, 
         p, n = obs[t]
         t0 = time.perf_counter()
         has = p is not None and len(p) > 0
-        anchors, app_rec = app.anchors(t, st) if app is not None and has else (None, {})
+        anchors, app_rec = st.anchors(app.source, t, app.previous) if app is not None and has else (None, {})
         if row_gate is not None and anchors is not None:
             n_rows = app_rec.get("rows", len(anchors))
             if len(rows) >= 3 and n_rows < row_gate * np.median(rows[-10:]):

@@ -24,7 +24,6 @@ mesh and silhouettes) for it and writes, atomically:
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -37,7 +36,7 @@ from mvtrack.recon.layout import RunLayout, SceneLayout, frame_name
 from mvtrack.recon.meshio import read_mesh, read_points, write_mesh
 from mvtrack.recon.raster import rasterize
 from mvtrack.recon.sequenceio import write_glb, write_pc2
-from mvtrack.track import Anchors, DetailConfig, FrameStatus, Reference, RefineConfig, Silhouettes, TrackConfig
+from mvtrack.track import DetailConfig, FrameStatus, Reference, RefineConfig, Silhouettes, TrackConfig
 from mvtrack.track.pipeline import FrameInputs, run_frames, split_queries
 from mvtrack.track.sequence import SequenceConfig, SequenceState, SequenceTracker, build_reference, tracking_order
 
@@ -114,14 +113,6 @@ class _AppearanceFiles:
             images=lambda t: [scene.frame(c.name, t) for c in cams],
             masks=lambda t: [read_mask(layout.silhouette(c.name, t), shape=(c.height, c.width)) for c in cams])
         self.previous: int | None = None  # the frame tracked just before, if good
-
-    def anchors(self, t: int, seqt: SequenceTracker) -> tuple[Anchors | None, dict]:
-        t0 = time.perf_counter()
-        rows = self.source.rows(t, self.previous, seqt.state.held,
-                                seqt.tracker.own_predictions(seqt.state.motions))
-        if rows is None:
-            return None, {}
-        return Anchors(**rows), {"rows": len(rows["vertex"]), "seconds": round(time.perf_counter() - t0, 4)}
 
 
 def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfig, *,
@@ -206,7 +197,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     def inputs(t: int) -> FrameInputs:
         points, normals = _load_observations(layout, t)
         has_data = points is not None and len(points) > 0
-        anchors, app_rec = app.anchors(t, seqt) if app is not None and has_data else (None, {})
+        anchors, app_rec = seqt.anchors(app.source, t, app.previous) if app is not None and has_data else (None, {})
         return FrameInputs(points, normals, anchors=anchors, record={"appearance": app_rec} if app_rec else {},
                            hull=_load_hull(layout, t) if seqt.needs_hull and has_data else None,
                            silhouettes=sil.frame(t) if sil is not None and has_data else None)

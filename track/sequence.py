@@ -480,6 +480,31 @@ class SequenceTracker:
         """True when ``step`` wants the frame's ``hull`` mesh (surface detail on)."""
         return self._detail is not None
 
+    def anchors(self, source, frame: int, previous: int | None) -> tuple[Anchors | None, dict]:
+        """The appearance anchors of the next frame, ``frame``, at the current state.
+
+        Parameters
+        ----------
+        source : recon.flow.FlowAnchorSource or recon.synthflow.SynthFlowAnchorSource
+            What ``recon.synthflow.anchor_source`` returns (``rows(frame, previous, vertices,
+            origin)``).
+        frame : int
+        previous : int or None
+            The frame tracked just before, if its result was ``FrameStatus.OK`` (else None).
+
+        Returns
+        -------
+        anchors : Anchors or None
+            For ``step(anchors=)``; None when the source has no rows for the frame.
+        record : dict
+            ``rows`` and ``seconds`` (empty without anchors), for the frame's record.
+        """
+        t0 = time.perf_counter()
+        rows = source.rows(frame, previous, self.state.held, self.tracker.own_predictions(self.state.motions))
+        if rows is None:
+            return None, {}
+        return Anchors(**rows), {"rows": len(rows["vertex"]), "seconds": round(time.perf_counter() - t0, 4)}
+
     def step(self, points: np.ndarray | None, normals: np.ndarray | None, *, frame: int,
              hull: Mesh | None = None, silhouettes: Silhouettes | None = None,
              anchors: Anchors | None = None) -> FrameOutcome:
