@@ -86,3 +86,30 @@ def test_bad_arguments_are_refused():
         st.step(*obs[0], frame=9)
     with pytest.raises(ValueError, match="hull"):  # the detail is on by default: it needs the hull
         st.step(*obs[0], frame=0)
+
+
+def test_anchors_are_read_at_the_trackers_state():
+    """``SequenceTracker.anchors`` hands the source the held mesh and the own-patch predictions
+    of the current state (what the rows' origins refer to) and wraps its rows."""
+    ref, truth, obs = _sliding(3)
+    st = SequenceTracker(ref, range(3), detail=NO_DETAIL)
+    st.step(*obs[0], frame=0)
+    seen = {}
+
+    class Source:
+        def __init__(self, rows):
+            self.out = rows
+
+        def rows(self, frame, previous, vertices, origin):
+            seen.update(frame=frame, previous=previous, vertices=vertices, origin=origin)
+            return self.out
+
+    assert st.anchors(Source(None), 1, None) == (None, {})
+    assert seen["frame"] == 1 and seen["previous"] is None
+    assert np.array_equal(seen["vertices"], st.state.held)
+    assert np.array_equal(seen["origin"], st.tracker.own_predictions(st.state.motions))
+    rows = {"vertex": np.array([0, 5]), "origin": seen["origin"][[0, 5]], "jacobian": np.ones((2, 2, 3)),
+            "target": np.zeros((2, 2)), "weight": np.ones(2)}
+    anchors, record = st.anchors(Source(rows), 1, 0)
+    assert len(anchors) == 2 and np.array_equal(anchors.vertex, [0, 5]) and record["rows"] == 2
+    assert seen["previous"] == 0
