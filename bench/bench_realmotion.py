@@ -76,17 +76,13 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # smaller patches (S hops, default 4): from the truth's pose on its own points the EM
             # of crane frames 20 / 24 ends 0.92 / 1.25% off with S = 4, 0.60 / 0.77% with S = 2
             "patch_3": (), "patch_2": (),
-            # an experiment for issue 17: appearance_synth, but a frame whose gated rows fall below
-            # 0.75 of their last ten frames' median is fitted without anchors (pdance's lost
-            # episodes have 0.72 of it, the other frames 1.04: docs/tracking.md)
-            "appearance_synth_rowgate": (), "appearance_synth_rowgate_0.9": (),
             # fewer EM iterations per frame (default 30): from the truth's pose on perfect data the
             # EM slides further the longer it runs (crane frame 24: 0.95% after 5, 1.25% converged)
             "max_iters_15": (), "max_iters_10": ()}
 
 # variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
 _SYNTH = {"appearance_weight": 30.0, "appearance_source": "synth"}
-TRACK_OPTIONS = {"appearance_synth": _SYNTH, "appearance_synth_rowgate": _SYNTH, "appearance_synth_rowgate_0.9": _SYNTH,
+TRACK_OPTIONS = {"appearance_synth": _SYNTH,
                  "requery_1": {"requery": 1.0},
                  "data_weight_20": {"data_weight": 20.0},
                  "rigidity_0.3": {"rigidity_weight": 0.3},
@@ -175,12 +171,8 @@ def _configs(ablate, options=None):
         tuple(a for a in ablate if a != "reference_carving")
 
 
-# the row-gate variants' share of the recent median below which a frame goes without anchors
-ROW_GATES = {"appearance_synth_rowgate": 0.75, "appearance_synth_rowgate_0.9": 0.9}
 
-
-def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None,
-          row_gate=None):
+def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None):
     from mvtrack.track import SequenceTracker, build_reference
 
     cfg, seq, ablate = _configs(ablate, options)
@@ -199,17 +191,11 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, 
 
         app = _AppearanceFiles(RunLayout(run), ref, source=cfg.track.appearance_source, key_frame=meta["frame"])
     out, em, recs, secs = {}, {}, {}, {}
-    rows = []
     for t in st.order:
         p, n = obs[t]
         t0 = time.perf_counter()
         has = p is not None and len(p) > 0
         anchors, app_rec = st.anchors(app.source, t, app.previous) if app is not None and has else (None, {})
-        if row_gate is not None and anchors is not None:
-            n_rows = app_rec.get("rows", len(anchors))
-            if len(rows) >= 3 and n_rows < row_gate * np.median(rows[-10:]):
-                anchors, app_rec = None, dict(app_rec, gated=True)
-            rows.append(n_rows)
         o = st.step(p, n, frame=t, hull=hulls[t] if has else None, anchors=anchors)
         secs[t] = time.perf_counter() - t0
         if app is not None:
@@ -318,8 +304,7 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     if name.startswith("smoothed_hull_"):
         obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
-                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
-                                           row_gate=ROW_GATES.get(name))
+                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh)
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,

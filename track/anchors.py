@@ -86,6 +86,11 @@ class Anchors:
             raise ValueError(f"anchors.vertex: expected indices < {n_vertices} (the reference's "
                              f"vertex count), got {self.vertex.max()}")
 
+    def subset(self, keep: np.ndarray) -> Anchors:
+        """The rows where the (n,) bool ``keep`` is true."""
+        return Anchors(self.vertex[keep], self.origin[keep], self.jacobian[keep], self.target[keep],
+                       self.weight[keep])
+
     def residuals(self, positions: np.ndarray) -> np.ndarray:
         """(n, 2) float64 residuals r_i in pixels for (V, 3) vertex positions (metres)."""
         dx = positions[self.vertex] - self.origin

@@ -242,6 +242,10 @@ _DETAIL_BLEND = 0.5  # weight of the new frame's surface detail against the carr
 _NORMAL_SMOOTHING = 0.5  # the temporal smoothing's sigma along the normals, in multiples of the
 # tangential one: the silhouettes fix the normal part frame by frame (bench/bench_temporal.py)
 _SMOOTHING_SPEED = 2.0  # m/s: a vertex this fast gets half the window (a galloping leg: a fifth)
+# The appearance anchors refine the geometry-only fit and never overrule the hulls
+# (SequenceTracker._anchored; docs/tracking.md, "The anchors on a leash"):
+_ANCHOR_LEASH = 2.0  # meanEdge: a row whose target the geometry-only pose misses by more is dropped
+_ANCHOR_MARGIN = 0.02  # the anchored fit is kept unless its outlier + unsupported share is this higher
 
 # ablation names for the benchmark (bench/bench_realmotion.py); not product options
 PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")
@@ -523,7 +527,10 @@ class SequenceTracker:
             The frame's cameras and input masks (``needs_silhouettes``).
         anchors : Anchors, optional
             Appearance anchors of this frame (``track.anchors``; used when ``appearance_weight``
-            > 0), their origins at ``tracker.own_predictions(state.motions)``.
+            > 0), their origins at ``tracker.own_predictions(state.motions)``. They refine the
+            frame's geometry-only fit: its rows more than two mean edges from that pose are
+            dropped, and the anchored fit is kept only if it explains the data as well
+            (``record["anchors"]``: rows kept, dropped, ``rejected``).
 
         Returns
         -------
@@ -666,11 +673,11 @@ class SequenceTracker:
         return float(np.mean(far > 0.5))
 
     def _em(self, points, normals, start: Motions, sigma0: float | None = None,
-            anchors: Anchors | None = None, coarse: bool = False) -> FrameResult:
-        """Coarse level first (when on), then the fine EM from the coarse-moved start (the
-        appearance anchors, per fine vertex, join the fine level only). The coarse start is
-        not tested against the data: the recovery keeps its best attempt (when the coarse level
-        ran on every frame, such a test saved the smoke scene's arms; measured redundant since)."""
+            coarse: bool = False) -> FrameResult:
+        """Coarse level first (when on), then the fine EM from the coarse-moved start. The
+        coarse start is not tested against the data: the recovery keeps its best attempt (when
+        the coarse level ran on every frame, such a test saved the smoke scene's arms; measured
+        redundant since)."""
         fine_sigma0 = self.tracker.config.sigma0 if sigma0 is None else sigma0
         if coarse and self.coarse is not None:
             x_start = self.tracker.vertices_of(start)
@@ -680,7 +687,7 @@ class SequenceTracker:
             r, m_from, m_to = _patch_fit(self.tracker.patches, self.coarse.vertices_of(c_start), c_res.vertices)
             moved = Motions(r @ start.rotations, np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
             start = moved
-        return self.tracker.track_frame(points, normals, start, sigma0=sigma0, anchors=anchors)
+        return self.tracker.track_frame(points, normals, start, sigma0=sigma0)
 
     def _coarse_from(self, vertices: np.ndarray) -> Motions:
         """Coarse patch motions that best place each coarse patch's reference vertices onto
@@ -706,8 +713,36 @@ class SequenceTracker:
         return ""
 
     def _fit(self, points, normals, anchors: Anchors | None = None) -> tuple[FrameResult, tuple[float, float], dict]:
+        """The geometry-only fit (start, test, recovery), then the anchors' refinement of it."""
         points = np.asarray(points, dtype=np.float64)
         tree = KDTree(points)
+        res, quality, rec = self._geometry_fit(points, normals, tree)
+        if anchors is not None and self.tracker.config.appearance_weight > 0 and not rec.get("reason"):
+            res, quality, rec["anchors"] = self._anchored(points, normals, tree, res, quality, anchors)
+        return res, quality, rec
+
+    def _anchored(self, points, normals, tree: KDTree, geometry: FrameResult, quality: tuple[float, float],
+                  anchors: Anchors) -> tuple[FrameResult, tuple[float, float], dict]:
+        """The anchored EM, started from the geometry-only fit, with the rows its pose misses
+        by more than ``_ANCHOR_LEASH`` mean edges (in metres at the vertex) dropped; kept unless
+        it explains the data worse than that fit (outlier + unsupported share more than
+        ``_ANCHOR_MARGIN`` higher). Flow fails where the previous output has gone wrong, and its
+        targets then drag a limb off the hulls or hold it in a wrong pose (the crane's arm,
+        frames 69-76; pdance's, 140-155): the hulls say where the surface is, the anchors only
+        where on it a vertex sits."""
+        x = self.tracker.own_predictions(geometry.motions)
+        miss = np.linalg.norm(anchors.residuals(x), axis=1) / np.sqrt(anchors.px2_per_m2)
+        keep = miss <= _ANCHOR_LEASH * self.tracker.mean_edge
+        rec = {"rows": int(keep.sum()), "dropped": int(len(keep) - keep.sum())}
+        if not keep.any():
+            return geometry, quality, rec
+        res = self.tracker.track_frame(points, normals, geometry.motions, anchors=anchors.subset(keep))
+        q = (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
+        if sum(q) > sum(quality) + _ANCHOR_MARGIN:
+            return geometry, quality, dict(rec, rejected=True)
+        return res, q, rec
+
+    def _geometry_fit(self, points: np.ndarray, normals, tree: KDTree) -> tuple[FrameResult, tuple[float, float], dict]:
         good, pred = self.state.motions, self._prediction()
         starts = {"previous": good}
         if pred is not None:
@@ -717,7 +752,7 @@ class SequenceTracker:
         rec: dict = {"start": first}
 
         def attempt(start: Motions, sigma0=None, coarse=False):
-            res = self._em(points, normals, start, sigma0, anchors, coarse)
+            res = self._em(points, normals, start, sigma0, coarse)
             return res, (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
 
         res, quality = attempt(starts[first])
