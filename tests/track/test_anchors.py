@@ -183,3 +183,67 @@ def test_bad_anchors_are_refused(sphere):
         Tracker(Reference(v, f), TrackConfig(appearance_weight=WEIGHT)).track_frame(pts, nrm, anchors=far)
     with pytest.raises(ValueError, match="appearance_weight"):
         TrackConfig(appearance_weight=-1.0)
+
+
+def _spin_sequence(sphere, weight, pull, region):
+    """Frame 0 the sphere, frame 1 spun by 4 degrees; a SequenceTracker past frame 0 and the
+    anchors of frame 1 (origins at the tracker's state), true except on ``region``, whose
+    targets say its vertices moved by ``pull`` metres (as flow that locked onto another limb)."""
+    from mvtrack.track import SequenceTracker
+    from mvtrack.track.detail import DetailConfig
+
+    v, f = sphere
+    c = v.mean(axis=0)
+    spun = (v - c) @ Rotation.from_rotvec([0, 0, np.radians(4.0)]).as_matrix().T + c
+    obs = [sample_points(v, f, 2000, noise=0.001, seed=0), sample_points(spun, f, 2000, noise=0.001, seed=1)]
+    st = SequenceTracker(Reference(v, f), range(2), track=TrackConfig(appearance_weight=weight),
+                         detail=DetailConfig(enabled=False))
+    st.step(*obs[0], frame=0)
+    origin = st.tracker.own_predictions(st.state.motions)
+    moved = spun.copy()
+    moved[region] = origin[region] + pull
+    anchors = flow_anchors(_ring(), origin, moved, trimesh.Trimesh(v, f, process=False).vertex_normals)
+    return st, obs[1], anchors, spun
+
+
+def test_the_sequence_drops_anchors_that_contradict_the_hulls(sphere):
+    """Flow that locked onto the wrong surface (the cap's rows say it moved 20 cm, 3.3 mean
+    edges; the hulls say it spun in place) is dropped by the leash (rows more than 2 mean edges
+    from the geometry-only pose); the true rows still bring the spin the geometry cannot see."""
+    v, _ = sphere
+    cap = (v - v.mean(axis=0))[:, 2] > 0.25
+    st, (pts, nrm), anchors, spun = _spin_sequence(sphere, WEIGHT, [0.2, 0.0, 0.0], cap)
+    start = st.state.motions
+    unleashed = st.tracker.track_frame(pts, nrm, start, anchors=anchors)
+    geometry = st.tracker.track_frame(pts, nrm, start)
+    out = st.step(pts, nrm, frame=1, anchors=anchors)
+
+    def err(x, where=slice(None)):
+        return np.linalg.norm(x[where] - spun[where], axis=1).mean()
+
+    # only cap rows go, and not all of them: the leash is measured in the image plane, where a
+    # camera looking along the pull sees little of it (216 of the cap's 325 rows, measured)
+    cap_rows = np.isin(anchors.vertex, np.flatnonzero(cap)).sum()
+    dropped = out.record["anchors"]["dropped"]
+    assert 0.5 * cap_rows < dropped <= cap_rows and "rejected" not in out.record["anchors"]
+    # controls: without anchors the spin is not followed (2.2 cm mean, 2.8 cm at the equator);
+    # with every row the cap is dragged (measured 17 mm)
+    assert err(geometry.vertices) > 0.015 and err(unleashed.vertices, cap) > 0.012
+    # the leashed fit: the spin within 3 mm (the 2 mm of the single-frame test above, plus
+    # the cap's lost rows), the cap within 8 mm
+    assert err(out.vertices) < 0.003 and err(out.vertices, cap) < 0.008
+
+
+def test_an_anchored_fit_that_leaves_the_data_is_rejected(sphere):
+    """Every row says the sphere moved 11 cm (within the 2-mean-edge leash, 12 cm) and the
+    weight is high enough to follow them: the anchored fit leaves the points (outlier share
+    0.05 against 0.002), so the frame keeps the geometry-only fit."""
+    v, _ = sphere
+    st, (pts, nrm), anchors, spun = _spin_sequence(sphere, 1000.0, [0.11, 0.0, 0.0], np.ones(len(v), bool))
+    geometry = st.tracker.track_frame(pts, nrm, st.state.motions)
+    unleashed = st.tracker.track_frame(pts, nrm, st.state.motions, anchors=anchors)
+    out = st.step(pts, nrm, frame=1, anchors=anchors)
+    assert out.record["anchors"] == {"rows": len(anchors), "dropped": 0, "rejected": True}
+    # control: the anchors alone would move it 11 cm; the frame is the geometry-only fit
+    assert np.linalg.norm(unleashed.vertices - spun, axis=1).mean() > 0.08
+    assert np.array_equal(out.vertices, geometry.vertices)
