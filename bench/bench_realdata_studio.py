@@ -34,7 +34,8 @@ none). Measures:
 ``--every K`` runs the evenly spaced subset of every K-th frame (a scene of those frames decoded
 to PNG, masks and plates linked); K = 1 is all 426 frames.
 
-Usage: ``python bench/bench_realdata_studio.py [DATA] [--every 1] [--work DIR] [--preset default]``
+Usage: ``python bench/bench_realdata_studio.py [DATA] [--every 1] [--work DIR] [--preset default] [--config F.toml]
+[--plot P]``
 (DATA default: ``../shared/realdata/uu-sitting-person`` relative to the repo root). Prints one
 JSON object.
 """
@@ -175,7 +176,7 @@ def errors_of_unmoved_reference(run: Path, scene) -> np.ndarray:
     return err
 
 
-def track_without_detail(run: Path, out: Path, preset: str) -> float:
+def track_without_detail(run: Path, out: Path, preset: str, config: str | None = None) -> float:
     """Track and evaluate again in ``out`` (recon and silhouettes linked from ``run``) with the
     surface detail off; the seconds of that track stage."""
     from mvtrack.recon.fileio import read_json, write_json
@@ -190,7 +191,8 @@ def track_without_detail(run: Path, out: Path, preset: str) -> float:
     meta = read_json(run / "run.json")
     write_json(out / "run.json", {k: v for k, v in meta.items() if k not in ("track", "eval")})
     t0 = time.perf_counter()
-    if cli(["track", str(out), "-q", "--preset", preset, "--no-surface-detail", "--force"]) != 0:
+    extra = ["--config", config] if config else []
+    if cli(["track", str(out), "-q", "--preset", preset, *extra, "--no-surface-detail", "--force"]) != 0:
         raise SystemExit("track --no-surface-detail failed")
     seconds = time.perf_counter() - t0
     if cli(["eval", str(out), "-q", "--no-video"]) != 0:
@@ -303,6 +305,9 @@ def main() -> None:
     ap.add_argument("--every", type=int, default=1, help="run every K-th frame (1: all)")
     ap.add_argument("--work", help="work directory (kept; the import is reused)")
     ap.add_argument("--preset", default="default")
+    ap.add_argument("--config", help="TOML overlaid on the preset, as `mvtrack run --config` (e.g. a [track] "
+                    "option measured against the preset in another run); its stem names the run")
+    ap.add_argument("--plot", default=str(PLOT), help=f"PNG of the per-frame error (default {PLOT})")
     ap.add_argument("--workers", type=int)
     ap.add_argument("--copy", action="store_true",
                     help="import by copying (videos decoded to PNG) instead of linking")
@@ -338,10 +343,11 @@ def main() -> None:
         scene_dir = sub
     else:
         frames_src = list(range(Scene.open(scene_dir).n_frames))
-    run = work / f"run_{args.preset}_every{args.every}"
+    tag = args.preset + (f"_{Path(args.config).stem}" if args.config else "")
+    run = work / f"run_{tag}_every{args.every}"
     if run.exists():
         shutil.rmtree(run)
-    cfg = load_config(preset=args.preset)
+    cfg = load_config(args.config, preset=args.preset)
     # few cameras with strong distortion: the octree's distorted cell bounds cost more than a
     # per-rig table of every voxel's pixel (built once per worker, ~0.5 s; 12 MB)
     cfg = dataclasses.replace(
@@ -385,8 +391,8 @@ def main() -> None:
     unmoved_detail = errors_from_csv(ctl / "eval" / "silhouette_error.csv", n, cams)
     unmoved_detail_ref = errors_vs_reference(ctl, "track", scene)
     t_ctl, c_ctl = time.perf_counter() - t0, _cpu() - c0
-    run_em = work / f"run_{args.preset}_every{args.every}_em_only"
-    t_em = track_without_detail(run, run_em, args.preset)
+    run_em = work / f"run_{tag}_every{args.every}_em_only"
+    t_em = track_without_detail(run, run_em, args.preset, args.config)
     em_ours = errors_from_csv(run_em / "eval" / "silhouette_error.csv", n, cams)
     em_ref = errors_vs_reference(run_em, "track", scene)
     plot(frames_src, {"visual hulls vs our silhouettes": (hull_ours, cams),
@@ -395,7 +401,7 @@ def main() -> None:
                       "reference mesh left unmoved vs our silhouettes": (unmoved, cams),
                       "reference unmoved + surface detail vs our silhouettes": (unmoved_detail, cams),
                       "tracked mesh vs reference masks": (track_ref, cams)},
-         PLOT, f"uu-sitting-person, {n} frames (every {args.every}), preset {args.preset}")
+         Path(args.plot), f"uu-sitting-person, {n} frames (every {args.every}), preset {tag}")
     distortion = distortion_check(scene, frames=sorted({0, n // 2, n - 1}))
     timings = stage_timings(out)
     grid = out["recon"]["grid"]
@@ -408,7 +414,7 @@ def main() -> None:
                for c in cams}
     print(json.dumps({
         "setup": f"uu-sitting-person, 4 cameras 644x486, {n} of 426 frames (every {args.every}th), preset "
-                 f"{args.preset}, segmentation 'plate' from the videos + background plates, floor_z = 0, "
+                 f"{tag}, segmentation 'plate' from the videos + background plates, floor_z = 0, "
                  f"tolerance_px = {out['auto']['carving.tolerance_px']['value']:g} "
                  f"({'pinned' if args.tolerance_px is not None else 'chosen from the data'}), "
                  "volume from the silhouettes",
@@ -452,7 +458,8 @@ def main() -> None:
         "tracked_per_camera_vs_our_silhouettes": per_camera(track_ours, cams),
         "tracked_per_camera_vs_reference_masks": per_camera(track_ref, cams),
         "track_flagged_frames": sum(r.get("status") in ("no_data", "diverged") for r in tracked.values()),
-        "plot": str(PLOT.relative_to(ROOT)),
+        "plot": os.path.relpath(args.plot, ROOT),
+        "config": args.config and Path(args.config).read_text(),
         "work_dir": str(work),
     }, indent=2))
 
