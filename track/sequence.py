@@ -530,7 +530,8 @@ class SequenceTracker:
             > 0), their origins at ``tracker.own_predictions(state.motions)``. They refine the
             frame's geometry-only fit: its rows more than two mean edges from that pose are
             dropped, and the anchored fit is kept only if it explains the data as well
-            (``record["anchors"]``: rows kept, dropped, ``rejected``).
+            (``record["anchors"]``: rows kept, dropped, the anchored fit's ``unsupported``
+            share, ``rejected``; the record's ``unsupported`` is the geometry-only fit's).
 
         Returns
         -------
@@ -713,16 +714,20 @@ class SequenceTracker:
         return ""
 
     def _fit(self, points, normals, anchors: Anchors | None = None) -> tuple[FrameResult, tuple[float, float], dict]:
-        """The geometry-only fit (start, test, recovery), then the anchors' refinement of it."""
+        """The geometry-only fit (start, test, recovery), then the anchors' refinement of it.
+        The quality returned, which the state's window keeps, is the geometry-only fit's: the
+        hard-frame test judges that fit, so its window holds the same kind of fit (with the
+        anchored fits' there, the horse's frames 42-43 were held: 0.060 of the patches
+        unsupported against a level of 0.005 + 0.05 set by anchored frames)."""
         points = np.asarray(points, dtype=np.float64)
         tree = KDTree(points)
         res, quality, rec = self._geometry_fit(points, normals, tree)
         if anchors is not None and self.tracker.config.appearance_weight > 0 and not rec.get("reason"):
-            res, quality, rec["anchors"] = self._anchored(points, normals, tree, res, quality, anchors)
+            res, rec["anchors"] = self._anchored(points, normals, tree, res, quality, anchors)
         return res, quality, rec
 
     def _anchored(self, points, normals, tree: KDTree, geometry: FrameResult, quality: tuple[float, float],
-                  anchors: Anchors) -> tuple[FrameResult, tuple[float, float], dict]:
+                  anchors: Anchors) -> tuple[FrameResult, dict]:
         """The anchored EM, started from the geometry-only fit, with the rows its pose misses
         by more than ``_ANCHOR_LEASH`` mean edges (in metres at the vertex) dropped; kept unless
         it explains the data worse than that fit (outlier + unsupported share more than
@@ -735,12 +740,13 @@ class SequenceTracker:
         keep = miss <= _ANCHOR_LEASH * self.tracker.mean_edge
         rec = {"rows": int(keep.sum()), "dropped": int(len(keep) - keep.sum())}
         if not keep.any():
-            return geometry, quality, rec
+            return geometry, rec
         res = self.tracker.track_frame(points, normals, geometry.motions, anchors=anchors.subset(keep))
-        q = (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
-        if sum(q) > sum(quality) + _ANCHOR_MARGIN:
-            return geometry, quality, dict(rec, rejected=True)
-        return res, q, rec
+        unsupported = self._unsupported(res.vertices, tree)
+        rec["unsupported"] = round(unsupported, 4)
+        if res.outlier_fraction + unsupported > sum(quality) + _ANCHOR_MARGIN:
+            return geometry, dict(rec, rejected=True)
+        return res, rec
 
     def _geometry_fit(self, points: np.ndarray, normals, tree: KDTree) -> tuple[FrameResult, tuple[float, float], dict]:
         good, pred = self.state.motions, self._prediction()

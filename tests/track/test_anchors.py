@@ -243,7 +243,8 @@ def test_an_anchored_fit_that_leaves_the_data_is_rejected(sphere):
     geometry = st.tracker.track_frame(pts, nrm, st.state.motions)
     unleashed = st.tracker.track_frame(pts, nrm, st.state.motions, anchors=anchors)
     out = st.step(pts, nrm, frame=1, anchors=anchors)
-    assert out.record["anchors"] == {"rows": len(anchors), "dropped": 0, "rejected": True}
+    rec = out.record["anchors"]
+    assert (rec["rows"], rec["dropped"], rec["rejected"]) == (len(anchors), 0, True)
     # control: the anchors alone would move it 11 cm; the frame is the geometry-only fit
     assert np.linalg.norm(unleashed.vertices - spun, axis=1).mean() > 0.08
     assert np.array_equal(out.vertices, geometry.vertices)
