@@ -80,7 +80,9 @@ def main() -> int:
     frames, obs, hulls, truth, _, bounds = br.load_run(scene, run)
     if args.first:
         frames, truth = frames[:args.first], truth[:args.first]
-    cfg = load_config(preset="default")
+    # the geometry-only tracker, explicitly: the passes get no appearance anchors (the study
+    # predates them; both passes' fusion is measured on the hulls alone)
+    cfg = load_config(preset="default").replace("track", appearance_weight=0.0)
     detail = dataclasses.replace(cfg.detail, enabled=False)
     # the uncarved hull reference (the carving is measured below, from this forward pass)
     ref, meta = build_reference(dataclasses.replace(cfg.sequence, reference_carving=False), frames,

@@ -185,7 +185,9 @@ def em_from_truth(reference, obs: dict, frames: list, truth_at: np.ndarray, k0: 
 
     from mvtrack.config import load_config
 
-    tracker = Tracker(reference, load_config(preset="default").track, bounds=bounds)
+    # the data term's own optimum: the geometry-only EM (no anchors are given to it)
+    tracker = Tracker(reference, load_config(preset="default").replace("track", appearance_weight=0.0).track,
+                      bounds=bounds)
     rest = tracker.rest_motions()
     starts, ends, iters = [], [], []
     for t in which:

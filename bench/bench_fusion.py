@@ -152,14 +152,18 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
 
 
 def track_hulls(kept: dict, truth: np.ndarray, bounds, fps: float) -> dict:
-    """Vertex error of the default tracker on these hulls, as bench_realmotion's ``default`` row
-    (``track``: reference, SequenceTracker, temporal smoothing; ``metrics``: each tracked vertex
-    against its nearest truth vertex at the reference frame, % of the subject's height)."""
+    """Vertex error of the geometry-only tracker on these hulls, as bench_realmotion's
+    ``geometry_only`` row (``track``: reference, SequenceTracker, temporal smoothing; ``metrics``:
+    each tracked vertex against its nearest truth vertex at the reference frame, % of the
+    subject's height). The hulls are compared without the appearance anchors: these hulls come
+    without a run folder of videos for them, and the anchors choose where on a hull a vertex
+    sits, not which hull is nearer the truth."""
     from bench_realmotion import metrics, track
 
     frames = sorted(kept["hulls"])
     c0 = time.process_time()
-    ref, meta, out, _em, recs, secs = track(frames, kept["obs"], kept["hulls"], bounds, (), fps)
+    ref, meta, out, _em, recs, secs = track(frames, kept["obs"], kept["hulls"], bounds, (), fps,
+                                            options={"appearance_weight": 0.0})
     cpu = (time.process_time() - c0) / len(frames)
     meta.pop("raw_vertices", None)
     row = metrics(ref, meta, out, recs, secs, truth, frames)

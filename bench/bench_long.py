@@ -114,7 +114,7 @@ def retrack(root: Path, n: int, out: str | None) -> None:
     frames, obs, hulls, truth, _, bounds = br.load_run(scene, run)
     frames, truth = frames[:n], truth[:n]
     c0, w0 = time.process_time(), time.perf_counter()
-    ref, meta, final, _, recs, secs = br.track(frames, obs, hulls, bounds, (), br.scene_fps(scene))
+    ref, meta, final, _, recs, secs = br.track(frames, obs, hulls, bounds, (), br.scene_fps(scene), run=run)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     m = br.metrics(ref, meta, final, recs, secs, truth, frames)
     per = m["per_frame_error_pct_height"]

@@ -59,8 +59,9 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "em_only": ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing"),
             # the reference as frame 0's hull, not carved by a first pass ([sequence] reference_carving)
             "no_reference_carving": ("reference_carving",),
-            # appearance anchors by analysis by synthesis ([track] appearance_source = "synth"), issue 17
-            "appearance_synth": (),
+            # the appearance anchors off ([track] appearance_weight = 0): the paper's geometry-only
+            # tracker, the default until session 11 (its rows then: "default")
+            "geometry_only": (),
             # the KD-tree re-queried when a candidate moved 1 meanEdge, not 0.5 ([track] requery):
             # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
             "requery_1": (),
@@ -80,14 +81,17 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # EM slides further the longer it runs (crane frame 24: 0.95% after 5, 1.25% converged)
             "max_iters_15": (), "max_iters_10": ()}
 
-# variants that change [track] options instead of ablating a part (the stage's anchors, as it builds them)
-_SYNTH = {"appearance_weight": 30.0, "appearance_source": "synth"}
-TRACK_OPTIONS = {"appearance_synth": _SYNTH,
+# variants that change [track] options instead of ablating a part
+TRACK_OPTIONS = {"geometry_only": {"appearance_weight": 0.0},
                  "requery_1": {"requery": 1.0},
                  "data_weight_20": {"data_weight": 20.0},
                  "rigidity_0.3": {"rigidity_weight": 0.3},
                  "patch_3": {"patch_size": 3}, "patch_2": {"patch_size": 2},
                  "max_iters_15": {"max_iters": 15}, "max_iters_10": {"max_iters": 10}}
+
+
+# the variants whose silhouette error is measured (rasterising every frame in every camera)
+SILHOUETTES = ("default", "geometry_only")
 
 
 def cli(*args: str) -> None:
@@ -184,6 +188,8 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, 
     ref_s = time.perf_counter() - t0
     app = None
     if cfg.track.appearance_weight > 0:  # the anchors exactly as the track stage builds them
+        if run is None:
+            raise ValueError("track: the appearance anchors are on; they need the run directory (run=)")
         from mvtrack.recon.layout import RunLayout
         from mvtrack.track import FrameStatus
 
@@ -488,7 +494,7 @@ def main() -> int:
         args.variants = ""
     names = [v for v in args.variants.split(",") if v]
     with ProcessPoolExecutor(max_workers=args.jobs, mp_context=get_context("spawn")) as pool:
-        futures = {n: pool.submit(run_variant, n, str(scene), str(run), not args.no_silhouettes and n == "default",
+        futures = {n: pool.submit(run_variant, n, str(scene), str(run), not args.no_silhouettes and n in SILHOUETTES,
                                   str(work)) for n in names}
         for name in names:
             row = futures[name].result()

@@ -3,6 +3,7 @@
 A library user opens a scene (``Scene.open``), segments its frames (``Segmenter``), builds the
 scene's voxel grid (``make_grid``) and reconstructs each frame on arrays
 (``FrameReconstructor``: what ``mvtrack recon`` computes; ``reconstruct``: one carve and mesh);
+``anchor_source`` turns the videos into the tracker's appearance anchors;
 ``read_mesh``/``write_mesh``, the sequence writers (``write_pc2``, ``write_glb``, ``write_usd``)
 and the layouts read and write the files ``mvtrack`` does.
 """
@@ -19,6 +20,7 @@ from mvtrack.recon.raster import rasterize, silhouette
 from mvtrack.recon.scene import Scene
 from mvtrack.recon.segment import Segmenter
 from mvtrack.recon.sequenceio import write_glb, write_pc2, write_usd
+from mvtrack.recon.synthflow import anchor_source
 
 __all__ = [
     "Camera",
@@ -41,6 +43,7 @@ __all__ = [
     "reconstruct",
     "silhouette",
     "rasterize",
+    "anchor_source",
     "read_mesh",
     "write_mesh",
     "read_points",

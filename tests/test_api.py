@@ -17,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mvtrack.recon import RunLayout, read_mesh, read_points
+from mvtrack.recon import RunLayout, anchor_source, read_mesh, read_points
 from mvtrack.track import Reference, SequenceConfig, SequenceTracker, build_reference
 
 from mvtrack.cli import main
+from mvtrack.config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 N_FRAMES = 6
@@ -103,18 +104,24 @@ def test_check_sequence_tracker_equals_mvtrack_run(made):
         h = hulls[t]
         return None if h is None else (h.vertices.astype(np.float32).astype(np.float64), h.faces)
 
-    grid = ns["grid"]
+    grid, scene, track = ns["grid"], ns["scene"], load_config(preset="default").track
     ref, info = build_reference(SequenceConfig(), frames, hull=stored,  # carved by a first pass, as the stage
                                 points=lambda t: (hulls[t].points, hulls[t].point_normals),
                                 bounds=(grid.volume_min, grid.volume_max))
     ref = Reference(ref.vertices.astype(np.float32).astype(np.float64), ref.faces)  # run/track/reference.ply
-    tracker = SequenceTracker(ref, frames, start=info["frame"], bounds=(grid.volume_min, grid.volume_max))
-    statuses, own = {}, {}
+    tracker = SequenceTracker(ref, frames, start=info["frame"], track=track, bounds=(grid.volume_min, grid.volume_max))
+    assert track.appearance_weight > 0  # the default preset's anchors, built as the stage builds them
+    source = anchor_source(track.appearance_source, scene.cameras, ref.faces, ref.vertices, key_frame=info["frame"],
+                           images=lambda t: [scene.frame(c.name, t) for c in scene.cameras],
+                           masks=lambda t: ns["masks"][t])
+    statuses, own, previous = {}, {}, None
     for t in tracker.order:
         h = hulls[t]
+        anchors, _ = tracker.anchors(source, t, previous) if h is not None else (None, {})
         out = tracker.step(None if h is None else h.points, None if h is None else h.point_normals,
-                           frame=t, hull=stored(t))
+                           frame=t, hull=stored(t), anchors=anchors)
         statuses[t], own[t] = out.status.value, out.vertices
+        previous = t if out.status.value == "ok" else None
     # what run/track/NNNNNN.ply holds: the frames' results smoothed in time
     final = tracker.smoothed(np.stack([own[t] for t in frames]), [statuses[t] for t in frames],
                              fps=ns["scene"].fps)

@@ -55,8 +55,9 @@ class TrackConfig:
         Levenberg damping per patch, per vertex of the patch (keeps patches without data still).
     appearance_weight : float
         Weight of the appearance anchors (``track.anchors``: optical flow at the visible
-        vertices as a robust reprojection term) against the unit rigidity term; 0 is the
-        paper's geometry-only tracker.
+        vertices as a robust reprojection term) against the unit rigidity term; 0 (this
+        class's default) is the paper's geometry-only tracker. The ``default`` and ``quality``
+        presets set 30 with ``appearance_source = "synth"`` (docs/tracking.md).
     appearance_source : {"tracks", "synth"}
         Where the anchors' targets come from when ``appearance_weight > 0``: ``"tracks"``, point
         tracks between consecutive frames (``recon.flow.FlowAnchorSource``); ``"synth"``, flow

@@ -8,9 +8,10 @@ tests with ``-p``::
 
 ``MVTRACK_DEAD_TRACKER`` says how the tracker is dead:
 
-- ``em``: every EM fit (the plain one and each recovery attempt) returns the rest pose, the
-  reference's own patch motions; everything after the EM runs as shipped, the per-frame surface
-  detail onto each frame's hull included (what the product outputs when the EM does nothing);
+- ``em``: every EM fit (the plain one, each recovery attempt and the appearance anchors'
+  refinement) returns the rest pose, the reference's own patch motions; everything after the
+  EM runs as shipped, the per-frame surface detail onto each frame's hull included (what the
+  product outputs when the EM does nothing);
 - ``output``: every frame's output mesh is the reference mesh, unmoved (no detail);
 - unset or ``off``: the plugin changes nothing (the tests then pass).
 
@@ -48,13 +49,17 @@ def kill_tracker(mode: str) -> None:
     if mode == "em":
         em = SequenceTracker._em
 
-        def rest_em(self, points, normals, start, sigma0=None, anchors=None, coarse=False):
-            res = em(self, points, normals, start, sigma0, anchors, coarse)  # its quality figures kept
+        def rest_em(self, points, normals, start, sigma0=None, coarse=False):
+            res = em(self, points, normals, start, sigma0, coarse)  # its quality figures kept
             rest = self.tracker.rest_motions()
             v = self.tracker.vertices_of(rest)
             return dataclasses.replace(res, motions=rest, vertices=v, normals=vertex_normals(v, self.reference.faces))
 
+        def no_refinement(self, points, normals, tree, geometry, quality, anchors):
+            return geometry, {}  # the anchors' EM, dead too: the frame keeps the (rest) geometry fit
+
         SequenceTracker._em = rest_em
+        SequenceTracker._anchored = no_refinement
     else:
         finish = SequenceTracker._finish  # the output mesh of a step (threaded or not)
 
