@@ -11,7 +11,9 @@ distance gathers when idle, ``track.pipeline``; 1, all in one thread), its funct
 counters of the calling thread's CPU time (``time.thread_time``) and of wall time:
 (the stage's loop is ``track.run_frames``; the counters wrap what it calls)
 ``SequenceTracker._begin`` and ``_finish`` (the EM with recovery, then the output mesh; the
-detail's share is ``_surface_detail``), ``SequenceTracker.smoothed``, ``build_reference``, the
+detail's share is ``_surface_detail``; the anchored EM's share of ``_begin`` is
+``_anchored``, ``anchored_em_s``), the appearance rows (``SequenceTracker.anchors``,
+``anchors_s``), ``SequenceTracker.smoothed``, ``build_reference``, the
 stage's mesh/point/state reads and its writes (the per-frame state ``.npz`` and mesh ``.ply``,
 then the smoothed meshes, ``sequence.npz``, ``.pc2``, ``.glb``). ``em_s`` is ``_begin`` plus
 ``_finish`` without the detail, plus ``em_in_worker_s``: the worker thread's CPU outside
@@ -116,7 +118,8 @@ def timed_stage(run: Path, threads: int) -> dict:
     real_close = FramePipeline.close
     saved = {(owner, name): getattr(owner, name) for owner, name in
              [(stage, n) for names in PARTS.values() for n in names]
-             + [(SequenceTracker, n) for n in ("_begin", "_finish", "_surface_detail", "smoothed")]
+             + [(SequenceTracker, n) for n in ("_begin", "_finish", "_surface_detail", "smoothed", "anchors",
+                                                "_anchored")]
              + [(stage, "build_reference"), (stages, "run_track_stage"), (FramePipeline, "close")]}
     try:
         for key, names in PARTS.items():
@@ -126,6 +129,8 @@ def timed_stage(run: Path, threads: int) -> dict:
         wrap(SequenceTracker, "_finish", "finish")
         wrap(SequenceTracker, "_surface_detail", "detail")
         wrap(SequenceTracker, "smoothed", "smoothing")
+        wrap(SequenceTracker, "anchors", "anchors")  # the appearance rows (the stage's inputs, before _begin)
+        wrap(SequenceTracker, "_anchored", "anchored_em")  # the anchors' EM, within _begin
         wrap(stage, "build_reference", "reference")
         FramePipeline.close = close
         stages.run_track_stage = functools.partial(stage.run_track_stage, threads=threads)
@@ -158,8 +163,9 @@ def _row(spent: dict, frames: int, threads: int) -> dict:
     def em(d, helper=0.0):  # the EM's CPU is also the halves of its queries the worker answered
         return round((d["begin"] + d.get("finish", 0.0) - d.get("detail", 0.0) + helper) / frames, 4)
 
-    listed = sum(cpu.get(k, 0.0) for k in ("begin", "finish", "smoothing", "reference", "reads", "writes", "helper"))
-    parts = ("detail", "smoothing", "writes", "reads", "reference")
+    listed = sum(cpu.get(k, 0.0) for k in ("begin", "finish", "smoothing", "reference", "reads", "writes", "helper",
+                                             "anchors"))
+    parts = ("detail", "anchors", "anchored_em", "smoothing", "writes", "reads", "reference")
     return {
         "threads": threads,
         "cpu_s_per_frame": {"em_s": em(cpu, cpu["helper"]), "em_in_worker_s": per(cpu, "helper"),
@@ -208,6 +214,8 @@ def main() -> int:
             copy.mkdir(parents=True)
             shutil.copytree(run / "recon", copy / "recon")
             shutil.copy2(run / "run.json", copy / "run.json")
+            if (run / "silhouettes").is_dir():  # the appearance anchors read the run's masks
+                os.symlink(run / "silhouettes", copy / "silhouettes")
             spent = timed_stage(copy, n)
             state = json.loads((copy / "run.json").read_text())["track"]
             frames = len(state["frames"])
