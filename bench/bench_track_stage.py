@@ -30,7 +30,7 @@ With both thread counts run, ``identical_output`` says whether every frame's sav
 vertices, motions, carried state) and ``sequence.npz`` are equal to the bit.
 
 Usage: ``python bench/bench_track_stage.py [SOURCE] [--frames 60] [--degrade shadows=0.5]
-[--segmentation given] [--work DIR] [--threads 1,2] [--keep DIR] [--same-as DIR]``; prints one JSON
+[--segmentation given] [--work DIR] [--threads 1,2] [--keep DIR] [--same-as DIR] [--config F]``; prints one JSON
 object. ``--keep DIR`` keeps the runs' folders there (``DIR/threadsN/RUN``); ``--same-as DIR``
 compares every run's frames, as ``identical_output`` does, with those of a run kept before
 (``DIR/threads1/RUN``, e.g. by the code before an optimisation): ``identical_to_kept`` (``run_all
@@ -72,7 +72,7 @@ def _worker_cpu() -> float:
     return 0.0
 
 
-def timed_stage(run: Path, threads: int) -> dict:
+def timed_stage(run: Path, threads: int, config: str | None = None) -> dict:
     """Run ``mvtrack track run -q`` in this process with ``threads``; seconds of each part (see
     the module doc)."""
     from mvtrack.track.pipeline import FramePipeline
@@ -136,7 +136,7 @@ def timed_stage(run: Path, threads: int) -> dict:
         stages.run_track_stage = functools.partial(stage.run_track_stage, threads=threads)
         load0 = os.getloadavg()[0]
         w0, c0 = time.perf_counter(), time.process_time()
-        if main(["track", str(run), "-q"]) != 0:
+        if main(["track", str(run), "-q", *(["--config", config] if config else [])]) != 0:
             raise SystemExit(f"mvtrack track {run} failed")
         cpu["total"], wall["total"] = time.process_time() - c0, time.perf_counter() - w0
         load1 = os.getloadavg()[0]
@@ -199,6 +199,8 @@ def main() -> int:
                     help="comma-separated thread counts of the track stage, each a separate run (1 or 2)")
     ap.add_argument("--keep", metavar="DIR", help="keep the runs' folders in DIR/threadsN/")
     ap.add_argument("--same-as", metavar="DIR", help="compare the frames with DIR/threads1/ (a --keep of before)")
+    ap.add_argument("--config", help="a TOML over the default preset, as `mvtrack track --config` (e.g. "
+                    "bench/configs/geometry_only.toml: the stage without the appearance anchors)")
     args = ap.parse_args()
     counts = [int(x) for x in args.threads.split(",")]
     if not counts or any(n not in (1, 2) for n in counts):
@@ -216,7 +218,7 @@ def main() -> int:
             shutil.copy2(run / "run.json", copy / "run.json")
             if (run / "silhouettes").is_dir():  # the appearance anchors read the run's masks
                 os.symlink(run / "silhouettes", copy / "silhouettes")
-            spent = timed_stage(copy, n)
+            spent = timed_stage(copy, n, args.config)
             state = json.loads((copy / "run.json").read_text())["track"]
             frames = len(state["frames"])
             rows[f"threads_{n}"] = _row(spent, frames, n)
@@ -243,7 +245,7 @@ def main() -> int:
     last = rows[f"threads_{counts[-1]}"]
     result = {
         "source": args.source, "frames": args.frames, "degrade": args.degrade, "segmentation": args.segmentation,
-        "scene": str(scene), "run": str(run), "code": version,
+        "scene": str(scene), "run": str(run), "code": version, "config": args.config and Path(args.config).read_text(),
         "reference_vertices": state["reference"]["vertices"], "patches": state["reference"]["patches"],
         "threads": counts[-1], "blas_threads": 1, "kdtree_openmp_threads": 1,
         "cpu_s_per_frame": last["cpu_s_per_frame"], "wall_s_per_frame": last["wall_s_per_frame"],
