@@ -5,7 +5,7 @@ test rejects, so some become false floor geometry), filmed by 8 cameras at 640x4
 as videos with clean plates; the pipeline segments those videos itself (the given masks are not
 used), so the demo exercises every stage a user's footage would. 80 frames (3.2 s) cover the
 dance's hard part: the arms swing in, cross in front of the chest (frames 40-60) and uncross.
-The default preset, as ``mvtrack run`` uses it. About 3 minutes on 2 cores (README).
+The default preset, as ``mvtrack run`` uses it. About 5 minutes on 2 cores with the install (README).
 """
 
 from __future__ import annotations
