@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 from common import code_version, headline, write_result  # noqa: E402
@@ -91,8 +90,7 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
     """The record above for tracked (T, V, 3) against truth_at (T, V, 3), its vertex normals
     (T, V, 3), reference frame index k0; ``labels`` (V,) the parts (``trajectory_parts`` of
     ``truth_at`` when None)."""
-    from mvtrack.geometry import axis_angle_from_rotations
-    from mvtrack.track.sequence import _patch_fit
+    from mvtrack.geometry import axis_angle_from_rotations, rigid_fits
 
     pct = lambda x: round(100 * float(x) / height, 3)  # noqa: E731
     err = tracked - truth_at
@@ -104,10 +102,10 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
     untwisted, registered = tracked.copy(), tracked.copy()
     kept = [p for p in range(n_parts) if np.count_nonzero(labels == p) >= 10]
     in_kept = np.isin(labels, kept)
-    groups = SimpleNamespace(labels=np.searchsorted(kept, labels[in_kept]), n_patches=len(kept))
+    groups = np.searchsorted(kept, labels[in_kept])
     # per frame, every kept part's rigid fit at once (Kabsch): reference frame -> truth, -> track,
     # and track -> truth (the registration of the error within the parts)
-    fits = {key: [_patch_fit(groups, x0, x1) for x0, x1 in pairs] for key, pairs in (
+    fits = {key: [rigid_fits(groups, len(kept), x0, x1) for x0, x1 in pairs] for key, pairs in (
         ("truth", [(truth_at[k0, in_kept], truth_at[t, in_kept]) for t in range(n_t)]),
         ("track", [(truth_at[k0, in_kept], tracked[t, in_kept]) for t in range(n_t)]),
         ("register", [(tracked[t, in_kept], truth_at[t, in_kept]) for t in range(n_t)]))}
@@ -179,9 +177,9 @@ def em_from_truth(reference, obs: dict, frames: list, truth_at: np.ndarray, k0: 
     preset's [track]) started from the truth's pose at t (each patch moved by the rigid fit of
     its truth vertices from the reference frame to t); the mean vertex error and the limb parts'
     twist error at the start and after the EM."""
+    from mvtrack.geometry import rigid_fits
     from mvtrack.track.deform import Motions
     from mvtrack.track.em import Tracker
-    from mvtrack.track.sequence import _patch_fit
 
     from mvtrack.config import load_config
 
@@ -192,7 +190,7 @@ def em_from_truth(reference, obs: dict, frames: list, truth_at: np.ndarray, k0: 
     starts, ends, iters = [], [], []
     for t in which:
         i = frames.index(t)
-        r, m_from, m_to = _patch_fit(tracker.patches, truth_at[k0], truth_at[i])
+        r, m_from, m_to = rigid_fits(tracker.patches.labels, tracker.patches.n_patches, truth_at[k0], truth_at[i])
         start = Motions(r, np.einsum("pij,pj->pi", r, rest.centres - m_from) + m_to)
         res = tracker.track_frame(*obs[t], start)
         starts.append(tracker.vertices_of(start)), ends.append(res.vertices), iters.append(res.iterations)

@@ -19,6 +19,7 @@ from mvtrack.geometry.rigid import (
     axis_angle_from_rotations,
     nearest_rotation,
     rigid_damping,
+    rigid_fits,
     rotations_from_axis_angle,
     skew,
 )
@@ -36,5 +37,6 @@ __all__ = [
     "rotations_from_axis_angle",
     "axis_angle_from_rotations",
     "nearest_rotation",
+    "rigid_fits",
     "rigid_damping",
 ]

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["skew", "rotations_from_axis_angle", "axis_angle_from_rotations", "nearest_rotation", "rigid_damping"]
+__all__ = ["skew", "rotations_from_axis_angle", "axis_angle_from_rotations", "nearest_rotation", "rigid_fits",
+           "rigid_damping"]
 
 
 def skew(w: np.ndarray) -> np.ndarray:
@@ -92,6 +93,40 @@ def nearest_rotation(r: np.ndarray) -> np.ndarray:
         u = u.copy()
         u[fix, :, -1] *= -1
     return u @ vt
+
+
+def rigid_fits(labels: np.ndarray, n_groups: int, x_from: np.ndarray,
+               x_to: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per group, the rigid motion (Kabsch) that best takes its points ``x_from`` to ``x_to``.
+
+    Point v of group k maps to ``R_k (x_from[v] - m_from[k]) + m_to[k]``: least squares over the
+    group's points, R_k the proper rotation nearest to their cross-covariance.
+
+    Parameters
+    ----------
+    labels : (V,) int64
+        Group of each point, in [0, n_groups); every group needs a point.
+    n_groups : int
+        G, the number of groups.
+    x_from, x_to : (V, 3) float64
+        The points before and after.
+
+    Returns
+    -------
+    rotations : (G, 3, 3) float64
+    m_from, m_to : (G, 3) float64
+        Each group's mean before and after.
+    """
+    n = np.bincount(labels, minlength=n_groups).astype(np.float64)[:, None]
+
+    def mean(x):
+        return np.stack([np.bincount(labels, weights=x[:, a], minlength=n_groups) for a in range(3)], axis=1) / n
+
+    mf, mt = mean(x_from), mean(x_to)
+    a, b = x_from - mf[labels], x_to - mt[labels]
+    h = np.stack([np.bincount(labels, weights=b[:, i] * a[:, j], minlength=n_groups)
+                  for i in range(3) for j in range(3)], axis=1).reshape(n_groups, 3, 3)
+    return nearest_rotation(h), mf, mt
 
 
 def rigid_damping(offsets: np.ndarray, labels: np.ndarray, n_groups: int, *, scale: float = 1.0) -> np.ndarray:

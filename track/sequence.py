@@ -27,7 +27,12 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 from mvtrack.checks import EmptyResultError, InputError, check_positive
-from mvtrack.geometry import axis_angle_from_rotations, nearest_rotation, rotations_from_axis_angle, vertex_normals
+from mvtrack.geometry import (
+    axis_angle_from_rotations,
+    rigid_fits,
+    rotations_from_axis_angle,
+    vertex_normals,
+)
 from mvtrack.track._kdtree import KDTree
 from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
@@ -374,22 +379,6 @@ def _stats(errors: np.ndarray) -> dict:
     return {"median": float(np.nanmedian(errors)), "max": float(np.nanmax(errors))}
 
 
-def _patch_fit(patches, x_from: np.ndarray, x_to: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per patch, the rigid motion (Kabsch) taking its vertices ``x_from`` to ``x_to``:
-    (P, 3, 3) rotations and the (P, 3) means of both point sets."""
-    lab, p = patches.labels, patches.n_patches
-    n = np.bincount(lab, minlength=p).astype(np.float64)[:, None]
-
-    def mean(x):
-        return np.stack([np.bincount(lab, weights=x[:, a], minlength=p) for a in range(3)], axis=1) / n
-
-    mf, mt = mean(x_from), mean(x_to)
-    a, b = x_from - mf[lab], x_to - mt[lab]
-    h = np.stack([np.bincount(lab, weights=b[:, i] * a[:, j], minlength=p)
-                  for i in range(3) for j in range(3)], axis=1).reshape(p, 3, 3)
-    return nearest_rotation(h), mf, mt  # Kabsch: the proper rotation nearest to the covariance
-
-
 class SequenceTracker:
     """Tracks one reference through a sequence, frame by frame, in ``order``.
 
@@ -685,7 +674,8 @@ class SequenceTracker:
             c_start = self._coarse_from(x_start)
             c_res = self.coarse.track_frame(points, normals, c_start, sigma0=_COARSE_SIGMA0 * fine_sigma0)
             # each fine patch moves as its vertices do under the coarse step
-            r, m_from, m_to = _patch_fit(self.tracker.patches, self.coarse.vertices_of(c_start), c_res.vertices)
+            p = self.tracker.patches
+            r, m_from, m_to = rigid_fits(p.labels, p.n_patches, self.coarse.vertices_of(c_start), c_res.vertices)
             moved = Motions(r @ start.rotations, np.einsum("pij,pj->pi", r, start.centres - m_from) + m_to)
             start = moved
         return self.tracker.track_frame(points, normals, start, sigma0=sigma0)
@@ -693,7 +683,8 @@ class SequenceTracker:
     def _coarse_from(self, vertices: np.ndarray) -> Motions:
         """Coarse patch motions that best place each coarse patch's reference vertices onto
         ``vertices`` (Kabsch per coarse patch)."""
-        r, _, m_to = _patch_fit(self.coarse.patches, self.reference.vertices, vertices)
+        r, _, m_to = rigid_fits(self.coarse.patches.labels, self.coarse.patches.n_patches, self.reference.vertices,
+                                vertices)
         return Motions(r, m_to)
 
     def _hard(self, quality: tuple[float, float]) -> str:

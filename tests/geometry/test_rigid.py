@@ -3,7 +3,14 @@ a drifted matrix and of a reflection, and the damping diagonal of a known point 
 
 import numpy as np
 import pytest
-from mvtrack.geometry import axis_angle_from_rotations, nearest_rotation, rigid_damping, rotations_from_axis_angle, skew
+from mvtrack.geometry import (
+    axis_angle_from_rotations,
+    nearest_rotation,
+    rigid_damping,
+    rigid_fits,
+    rotations_from_axis_angle,
+    skew,
+)
 from scipy.spatial.transform import Rotation
 
 
@@ -56,3 +63,22 @@ def test_axis_angle_from_rotations_inverts_rodrigues_below_a_half_turn():
     r = Rotation.from_rotvec(w).as_matrix()
     assert np.allclose(axis_angle_from_rotations(r), w, atol=1e-6)  # radians: arccos near pi loses digits
     assert np.allclose(axis_angle_from_rotations(rotations_from_axis_angle(w[:197])), w[:197], atol=1e-9)
+
+
+def test_rigid_fits_recover_each_groups_motion():
+    """Three groups, each turned and moved its own way (one by a half turn: the covariance's
+    sign ambiguity), plus 0.1 mm noise on 40 points 0.1 m about their mean: each group's rotation
+    within 0.05 degrees (the noise alone turns it by about 1e-4 / (0.1 * sqrt(40)) rad = 0.01
+    degrees; measured 0.012-0.018), its points mapped back within 0.5 mm (5 x the noise)."""
+    rng = np.random.default_rng(7)
+    labels = np.repeat(np.arange(3), 40)
+    x = rng.normal(scale=0.1, size=(120, 3)) + np.repeat([[0, 0, 0], [1.0, 0, 0], [0, 2.0, 0]], 40, axis=0)
+    rot = Rotation.from_rotvec([[0.1, 0.2, -0.3], [0.0, 0.0, np.pi], [1.0, -0.5, 0.2]]).as_matrix()
+    move = np.array([[0.01, 0.0, 0.0], [0.0, -0.3, 0.1], [2.0, 1.0, -1.0]])
+    y = np.einsum("vij,vj->vi", rot[labels], x) + move[labels] + rng.normal(scale=1e-4, size=x.shape)
+    r, m_from, m_to = rigid_fits(labels, 3, x, y)
+    angle = np.linalg.norm(Rotation.from_matrix(r @ rot.transpose(0, 2, 1)).as_rotvec(), axis=1)
+    assert np.degrees(angle).max() < 0.05
+    back = np.einsum("vij,vj->vi", r[labels], x - m_from[labels]) + m_to[labels]
+    assert np.linalg.norm(back - y, axis=1).max() < 5e-4
+    assert np.allclose(np.linalg.det(r), 1.0)
