@@ -3,14 +3,8 @@ a drifted matrix and of a reflection, and the damping diagonal of a known point 
 
 import numpy as np
 import pytest
-from mvtrack.geometry import (
-    axis_angle_from_rotations,
-    nearest_rotation,
-    rigid_damping,
-    rigid_fits,
-    rotations_from_axis_angle,
-    skew,
-)
+from mvtrack.geometry import axis_angle_from_rotations, nearest_rotation, rigid_damping, rotations_from_axis_angle, skew
+from mvtrack.geometry.rigid import rigid_fits
 from scipy.spatial.transform import Rotation
 
 
