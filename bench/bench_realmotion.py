@@ -79,11 +79,7 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "patch_3": (), "patch_2": (),
             # fewer EM iterations per frame (default 30): from the truth's pose on perfect data the
             # EM slides further the longer it runs (crane frame 24: 0.95% after 5, 1.25% converged)
-            "max_iters_15": (), "max_iters_10": (),
-            # the anchors' EM (the default's second EM per frame, docs/tracking.md "The anchors on
-            # a leash") started at twice the geometry-only fit's final sigma instead of sigma0:
-            # a cost experiment (it takes 10 iterations from sigma0 on the crane)
-            "anchors_from_final_sigma": ()}
+            "max_iters_15": (), "max_iters_10": ()}
 
 # variants that change [track] options instead of ablating a part
 TRACK_OPTIONS = {"geometry_only": {"appearance_weight": 0.0},
@@ -180,27 +176,7 @@ def _configs(ablate, options=None):
 
 
 
-def _anchors_from_sigma(st, factor: float) -> None:
-    """The experiment ``anchors_from_final_sigma``: ``SequenceTracker._anchored`` as shipped,
-    but its EM starts at ``factor`` x the geometry-only fit's final sigma (in meanEdge, at
-    least twice sigma_min) instead of sigma0."""
-    tracker = st.tracker
-    anchored = st._anchored
-
-    def from_sigma(points, normals, tree, geometry, quality, anchors):
-        track_frame = tracker.track_frame
-        s0 = max(factor * geometry.sigma / tracker.mean_edge, 2 * tracker.config.sigma_min)
-        tracker.track_frame = lambda *a, **k: track_frame(*a, **{**k, "sigma0": s0})
-        try:
-            return anchored(points, normals, tree, geometry, quality, anchors)
-        finally:
-            del tracker.track_frame
-
-    st._anchored = from_sigma
-
-
-def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None,
-          anchors_sigma=None):
+def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None):
     from mvtrack.track import SequenceTracker, build_reference
 
     cfg, seq, ablate = _configs(ablate, options)
@@ -210,8 +186,6 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, 
     st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=seq,
                          refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=ablate)
     ref_s = time.perf_counter() - t0
-    if anchors_sigma is not None:
-        _anchors_from_sigma(st, anchors_sigma)
     app = None
     if cfg.track.appearance_weight > 0:  # the anchors exactly as the track stage builds them
         if run is None:
@@ -336,8 +310,7 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     if name.startswith("smoothed_hull_"):
         obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
-                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
-                                           anchors_sigma=2.0 if name == "anchors_from_final_sigma" else None)
+                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh)
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
