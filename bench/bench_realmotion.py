@@ -79,11 +79,7 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "patch_3": (), "patch_2": (),
             # fewer EM iterations per frame (default 30): from the truth's pose on perfect data the
             # EM slides further the longer it runs (crane frame 24: 0.95% after 5, 1.25% converged)
-            "max_iters_15": (), "max_iters_10": (),
-            # the anchors' EM (the default's second EM per frame, started at the geometry-only
-            # optimum) capped at 5 iterations instead of max_iters: a cost experiment (it takes
-            # 9-16 on average, by the convergence test)
-            "anchors_max_iters_5": ()}
+            "max_iters_15": (), "max_iters_10": ()}
 
 # variants that change [track] options instead of ablating a part
 TRACK_OPTIONS = {"geometry_only": {"appearance_weight": 0.0},
@@ -180,24 +176,7 @@ def _configs(ablate, options=None):
 
 
 
-def _anchors_capped(st, max_iters: int) -> None:
-    """The experiment ``anchors_max_iters_5``: ``SequenceTracker._anchored`` as shipped, with
-    the tracker's ``max_iters`` set to ``max_iters`` during its EM only."""
-    tracker, anchored = st.tracker, st._anchored
-
-    def capped(*args):
-        config = tracker.config
-        tracker.config = dataclasses.replace(config, max_iters=max_iters)
-        try:
-            return anchored(*args)
-        finally:
-            tracker.config = config
-
-    st._anchored = capped
-
-
-def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None,
-          anchors_max_iters=None):
+def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None):
     from mvtrack.track import SequenceTracker, build_reference
 
     cfg, seq, ablate = _configs(ablate, options)
@@ -207,8 +186,6 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, 
     st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=seq,
                          refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=ablate)
     ref_s = time.perf_counter() - t0
-    if anchors_max_iters is not None:
-        _anchors_capped(st, anchors_max_iters)
     app = None
     if cfg.track.appearance_weight > 0:  # the anchors exactly as the track stage builds them
         if run is None:
@@ -333,8 +310,7 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     if name.startswith("smoothed_hull_"):
         obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
-                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
-                                           anchors_max_iters=5 if name == "anchors_max_iters_5" else None)
+                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh)
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
