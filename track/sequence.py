@@ -403,6 +403,9 @@ class SequenceTracker:
        fine), until one passes; that attempt is kept. When none passes the frame holds the
        last good pose (``DIVERGED``). Every hard frame runs the recovery, so no frame starts
        from a held pose without one.
+    5. **Appearance anchors**, when ``step`` is handed them (``appearance_weight`` > 0): an
+       anchored EM refines the accepted geometry-only fit, without the rows that fit misses by
+       more than 2 meanEdge, and is kept unless it explains the data worse (``_anchored``).
 
     Once every frame is tracked, ``smoothed`` gives the sequence's output: the frames' vertices
     smoothed in time (``SequenceConfig.temporal_smoothing``; the track stage writes these).
