@@ -657,6 +657,11 @@ class SequenceTracker:
         d_p, _ = KDTree(v).query(points, distance_upper_bound=cap, workers=-1)
         return float(np.minimum(d_v, cap).mean() + np.minimum(d_p, cap).mean())
 
+    def _quality(self, res: FrameResult, tree: KDTree) -> tuple[float, float]:
+        """What the hard-frame test and the anchors' fallback judge a fit by: its outlier share
+        and its share of patches without data."""
+        return float(res.outlier_fraction), self._unsupported(res.vertices, tree)
+
     def _unsupported(self, vertices: np.ndarray, tree: KDTree) -> float:
         """Share of patches most of whose vertices have no observation within reach."""
         reach = _SUPPORT_REACH * self.tracker.mean_edge
@@ -736,9 +741,9 @@ class SequenceTracker:
         if not keep.any():
             return geometry, rec
         res = self.tracker.track_frame(points, normals, geometry.motions, anchors=anchors.subset(keep))
-        unsupported = self._unsupported(res.vertices, tree)
-        rec["unsupported"] = round(unsupported, 4)
-        if res.outlier_fraction + unsupported > sum(quality) + _ANCHOR_MARGIN:
+        q = self._quality(res, tree)
+        rec["unsupported"] = round(q[1], 4)
+        if sum(q) > sum(quality) + _ANCHOR_MARGIN:
             return geometry, dict(rec, rejected=True)
         return res, rec
 
@@ -753,7 +758,7 @@ class SequenceTracker:
 
         def attempt(start: Motions, sigma0=None, coarse=False):
             res = self._em(points, normals, start, sigma0, coarse)
-            return res, (float(res.outlier_fraction), self._unsupported(res.vertices, tree))
+            return res, self._quality(res, tree)
 
         res, quality = attempt(starts[first])
         reason = self._hard(quality)
