@@ -72,6 +72,12 @@ def sphere():
     return np.asarray(m.vertices, float) + [0.0, 0.0, 1.0], np.asarray(m.faces, np.int64)
 
 
+def _spun(v, degrees=4.0):
+    """The vertices turned by ``degrees`` about the vertical axis through their centroid."""
+    c = v.mean(axis=0)
+    return (v - c) @ Rotation.from_rotvec([0, 0, np.radians(degrees)]).as_matrix().T + c
+
+
 def _ring(n=6, radius=3.0, height=1.0):
     return [Pinhole([radius * np.cos(a), radius * np.sin(a), height + 0.5 * (i % 2)], [0, 0, 1.0])
             for i, a in enumerate(np.linspace(0, 2 * np.pi, n, endpoint=False))]
@@ -82,8 +88,7 @@ def test_sphere_spin_is_undone_by_the_anchors(sphere):
     geometry term; anchors from 6 cameras whose flow shows the spin bring the mesh along."""
     v, f = sphere
     ref = Reference(v, f)
-    c = v.mean(axis=0)
-    spun = (v - c) @ Rotation.from_rotvec([0, 0, np.radians(4.0)]).as_matrix().T + c
+    spun = _spun(v)
     pts, nrm = sample_points(spun, f, 2000, noise=0.001, seed=1)
     tracker = Tracker(ref, TrackConfig(appearance_weight=WEIGHT))
     normals = trimesh.Trimesh(v, f, process=False).vertex_normals
@@ -101,8 +106,7 @@ def test_sphere_spin_is_undone_by_the_anchors(sphere):
 
 def test_huber_keeps_gross_flow_errors_from_dragging_the_mesh(sphere):
     v, f = sphere
-    c = v.mean(axis=0)
-    spun = (v - c) @ Rotation.from_rotvec([0, 0, np.radians(4.0)]).as_matrix().T + c
+    spun = _spun(v)
     pts, nrm = sample_points(spun, f, 2000, noise=0.001, seed=1)
     normals = trimesh.Trimesh(v, f, process=False).vertex_normals
     good = flow_anchors(_ring(), v, spun, normals)
@@ -135,8 +139,7 @@ def test_gradient_matches_finite_differences(sphere):
     v, f = sphere
     tracker = Tracker(Reference(v, f), TrackConfig())
     normals = trimesh.Trimesh(v, f, process=False).vertex_normals
-    c = v.mean(axis=0)
-    spun = (v - c) @ Rotation.from_rotvec([0, 0, np.radians(0.2)]).as_matrix().T + c
+    spun = _spun(v, 0.2)
     anchors = flow_anchors(_ring(), v, spun, normals)
     rng = np.random.default_rng(0)
     motions = Motions(rotations_from_axis_angle(rng.normal(0, 1e-3, (tracker.n_patches, 3))),
@@ -193,8 +196,7 @@ def _spin_sequence(sphere, weight, pull, region):
     from mvtrack.track.detail import DetailConfig
 
     v, f = sphere
-    c = v.mean(axis=0)
-    spun = (v - c) @ Rotation.from_rotvec([0, 0, np.radians(4.0)]).as_matrix().T + c
+    spun = _spun(v)
     obs = [sample_points(v, f, 2000, noise=0.001, seed=0), sample_points(spun, f, 2000, noise=0.001, seed=1)]
     st = SequenceTracker(Reference(v, f), range(2), track=TrackConfig(appearance_weight=weight),
                          detail=DetailConfig(enabled=False))
