@@ -24,7 +24,7 @@ Per variant:
   its twist error about its own axis through its centroid (what a tracker would score that
   erred in nothing but twist), per part, over all vertices and over the limb segments (parts
   at least ``LIMB_ELONGATION`` times longer than wide);
-- ``--em-from-truth A-B``: for frames A..B, the default EM of the frame started from the
+- ``--em-from-truth A-B``: for frames A..B, the geometry-only EM of the frame started from the
   truth's own pose at that frame (the ``default`` run's reference, each patch moved by the
   rigid fit of its truth vertices): if the EM's optimum on these observations were the truth,
   it would stay there; the error and the limbs' twist error before and after say how far it
@@ -173,8 +173,8 @@ def decompose(tracked: np.ndarray, truth_at: np.ndarray, truth_normals: np.ndarr
 
 def em_from_truth(reference, obs: dict, frames: list, truth_at: np.ndarray, k0: int, which: list,
                   labels: np.ndarray, height: float, bounds) -> list[dict]:
-    """Per frame t in ``which``: the default EM of frame t (``Tracker.track_frame``, the
-    preset's [track]) started from the truth's pose at t (each patch moved by the rigid fit of
+    """Per frame t in ``which``: the geometry-only EM of frame t (``Tracker.track_frame``, the
+    preset's [track] without the anchors) started from the truth's pose at t (each patch moved by the rigid fit of
     its truth vertices from the reference frame to t); the mean vertex error and the limb parts'
     twist error at the start and after the EM."""
     from mvtrack.geometry import rigid_fits
@@ -263,7 +263,8 @@ def main() -> int:
     ap.add_argument("--reference-frame", type=int, default=0,
                     help="the run's reference frame (bench_realmotion's reference_frame; 0 on every sequence)")
     ap.add_argument("--em-from-truth", metavar="A-B",
-                    help="frames A..B: the default EM started from the truth's pose, with the default run's reference")
+                    help="frames A..B: the geometry-only EM started from the truth's pose, with the default run's "
+                         "reference")
     ap.add_argument("--out")
     ap.add_argument("--plot")
     args = ap.parse_args()
