@@ -201,12 +201,11 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, 
         p, n = obs[t]
         t0 = time.perf_counter()
         has = p is not None and len(p) > 0
-        anchors, app_rec = st.anchors(app.source, t, app.previous) if app is not None and has else (None, {})
+        anchors = st.anchors(app.source, t, app.previous) if app is not None and has else None
         o = st.step(p, n, frame=t, hull=hulls[t] if has else None, anchors=anchors)
         secs[t] = time.perf_counter() - t0
         if app is not None:
             app.previous = t if o.status is FrameStatus.OK else None
-            o.record["appearance"] = app_rec
         out[t], em[t], recs[t] = o.vertices, st.tracker.vertices_of(o.motions), dict(o.record, status=o.status.value)
     t0 = time.perf_counter()
     raw = np.stack([out[t] for t in frames])

@@ -98,7 +98,7 @@ class _SilhouetteFiles:
 class _AppearanceFiles:
     """The scene's colour frames and the run's silhouettes, for the appearance anchors
     (``TrackConfig.appearance_source``: point tracks, or flow from the reference's texture
-    rendered at the previous output, keyed to the reference's frame ``key_frame``)."""
+    rendered at the frame's geometry-only fit, keyed to the reference's frame ``key_frame``)."""
 
     def __init__(self, layout: RunLayout, ref: Reference, *, source: str = "tracks",
                  key_frame: int | None = None) -> None:
@@ -139,7 +139,8 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         Silhouette refinement (off by default), per-frame surface detail (on), when ``enabled``.
     threads : int
         ``track.pipeline.run_frames``'s (2: frame t's detail and writes overlap frame t+1's EM;
-        the same output to the bit); 1 with the appearance anchors on (they read frame t's output).
+        the same output to the bit); 1 with point-track anchors (``appearance_source =
+        "tracks"``: they are born at frame t's output).
 
     Returns
     -------
@@ -172,7 +173,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
 
     def save(out, state: SequenceState) -> None:  # frame t's files (the pipeline's worker thread)
         t = out.frame
-        if app is not None:
+        if app is not None:  # read by the next frame's inputs only when they run one thread (tracks)
             app.previous = t if out.status is FrameStatus.OK else None
         extra = dict(app.source.to_arrays()) if app is not None else {}
         if sil is not None:  # the EM mesh is kept beside the refined one, for the evaluation
@@ -197,14 +198,14 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     def inputs(t: int) -> FrameInputs:
         points, normals = _load_observations(layout, t)
         has_data = points is not None and len(points) > 0
-        anchors, app_rec = seqt.anchors(app.source, t, app.previous) if app is not None and has_data else (None, {})
-        return FrameInputs(points, normals, anchors=anchors, record={"appearance": app_rec} if app_rec else {},
+        anchors = seqt.anchors(app.source, t, app.previous) if app is not None and has_data else None
+        return FrameInputs(points, normals, anchors=anchors,
                            hull=_load_hull(layout, t) if seqt.needs_hull and has_data else None,
                            silhouettes=sil.frame(t) if sil is not None and has_data else None)
 
-    # the appearance anchors read the previous frame's output: no overlap then (track.pipeline)
-    done = run_frames(seqt, inputs, save, resume=resume, threads=1 if app is not None else threads,
-                      progress=progress)
+    # point tracks read the previous frame's output: no overlap then (track.pipeline)
+    one = app is not None and not app.source.at_fit
+    done = run_frames(seqt, inputs, save, resume=resume, threads=1 if one else threads, progress=progress)
     records = {f"{t:06d}": rec for t, rec in done.items()}
     fps = fps or _scene_fps(layout)
     outputs = _write_sequence(layout, seqt, frames, ref, fps=fps)

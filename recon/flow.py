@@ -664,7 +664,15 @@ class FlowAnchorSource:
         (``PointTracks.set_keys``; the keys survive the tracks' restarts).
     key_vertices : (V, 3) float64, optional
         The reference mesh at ``key_frame``, metres.
+
+    Attributes
+    ----------
+    at_fit : bool
+        False: the tracks are born at the previous output (``track.SequenceTracker.anchors``
+        measures them at the tracker's state, so the track stage runs one thread).
     """
+
+    at_fit = False
 
     def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *,
                  images, masks=None, max_age: int = 8, edge_px: float = 4.0,

@@ -9,11 +9,13 @@ once, and each frame's targets are measured against that texture, so they carry 
    frontally (its centroid on that camera's frame-0 z-buffer, cosine to the ray >=
    ``min_cos``); a surface point's colour is that camera's frame-0 grey value where the
    point projects (checked again per pixel on the z-buffer).
-2. **Synthesis** (frame t, camera c): the tracker's predicted mesh (the previous frame's
-   output) is rasterised into c (``recon.raster.rasterize``: face and perspective-correct
-   barycentrics per pixel); each covered pixel's (face, bary) is a material point, placed on
-   the frame-0 mesh and coloured from the texture. The synthesized image shows where each
-   material point would appear if the predicted mesh had not slid.
+2. **Synthesis** (frame t, camera c): the mesh at the frame's geometry-only fit (the
+   tracker's EM mesh of frame t, before the anchors) is rasterised into c
+   (``recon.raster.rasterize``: face and perspective-correct barycentrics per pixel); each
+   covered pixel's (face, bary) is a material point, placed on the frame-0 mesh and coloured
+   from the texture. The synthesized image shows where each material point would appear if
+   that fit had not slid, so the flow below is the slide alone, a few pixels, not the frame's
+   motion.
 3. **Flow**: both images are normalised locally (mean and contrast over a Gaussian window of
    ``sigma`` px, inside their masks: the renders are lit, and shading changes as the surface
    turns against the light), the background blanked, and OpenCV's DIS flow is taken from the
@@ -352,8 +354,8 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
 
 class SynthFlowAnchorSource:
     """Anchor rows of a sequence by analysis by synthesis (``recon.flow.FlowAnchorSource``'s
-    interface): each frame's targets come from the flow between the previous output mesh,
-    textured from the key frame, and the frame's real images.
+    interface): each frame's targets come from the flow between the frame's geometry-only
+    fit, textured from the key frame, and the frame's real images.
 
     Parameters
     ----------
@@ -369,7 +371,16 @@ class SynthFlowAnchorSource:
     key_vertices : (V, 3) float64
         The reference mesh at ``key_frame``.
     edge_px, sigma, fb_tolerance, max_fb_error, same_camera, min_ncc, backward : see ``synthflow_rows``.
+
+    Attributes
+    ----------
+    at_fit : bool
+        True: ``track.SequenceTracker.anchors`` measures the rows at the frame's own
+        geometry-only fit, so the flow only has to find how far the material points slid on
+        the surface (not the frame's whole motion) and the rows need no previous output.
     """
+
+    at_fit = True
 
     def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *, images,
                  masks=None, key_frame: int, key_vertices: np.ndarray, edge_px: float = 4.0,
@@ -392,10 +403,10 @@ class SynthFlowAnchorSource:
 
     def rows(self, frame: int, previous: int | None, vertices: np.ndarray | None,
              origin: np.ndarray) -> dict | None:
-        """The anchor rows of ``frame`` (a dict of ``track.Anchors`` fields), or None (no
-        previous good frame adjacent to ``frame``: no predicted mesh to synthesize; at the
-        turn to a backward pass the held mesh is the far end's)."""
-        if previous is None or vertices is None or abs(frame - previous) != 1:
+        """The anchor rows of ``frame`` (a dict of ``track.Anchors`` fields) with the mesh at
+        ``vertices`` (the frame's own geometry-only fit, ``at_fit``), or None without a mesh.
+        ``previous`` is not used: the targets depend on the key frame only."""
+        if vertices is None:
             return None
         fl = self.flow(list(self._images(frame)), vertices,
                        None if self._masks is None else list(self._masks(frame)))

@@ -117,7 +117,7 @@ def test_check_sequence_tracker_equals_mvtrack_run(made):
     statuses, own, previous = {}, {}, None
     for t in tracker.order:
         h = hulls[t]
-        anchors, _ = tracker.anchors(source, t, previous) if h is not None else (None, {})
+        anchors = tracker.anchors(source, t, previous) if h is not None else None
         out = tracker.step(None if h is None else h.points, None if h is None else h.point_normals,
                            frame=t, hull=stored(t), anchors=anchors)
         statuses[t], own[t] = out.status.value, out.vertices

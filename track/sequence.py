@@ -256,6 +256,14 @@ _ANCHOR_MARGIN = 0.02  # the anchored fit is kept unless its outlier + unsupport
 PARTS = ("prediction", "coarse_to_fine", "recovery", "smooth_detail", "temporal_smoothing")
 
 
+# ``SequenceTracker.anchors``' result: the frame's rows asked at its geometry-only fit
+AnchorRows = Callable[[np.ndarray, np.ndarray], "Anchors | None"]
+
+
+def _anchors_of(rows: dict | None) -> Anchors | None:
+    return None if rows is None else Anchors(**rows)
+
+
 def _opt(a: np.ndarray | None, shape: tuple) -> np.ndarray:
     return np.zeros((0,) + shape[1:]) if a is None else a
 
@@ -476,8 +484,16 @@ class SequenceTracker:
         """True when ``step`` wants the frame's ``hull`` mesh (surface detail on)."""
         return self._detail is not None
 
-    def anchors(self, source, frame: int, previous: int | None) -> tuple[Anchors | None, dict]:
-        """The appearance anchors of the next frame, ``frame``, at the current state.
+    def anchors(self, source, frame: int, previous: int | None) -> AnchorRows:
+        """The appearance anchors of the next frame, ``frame``, measured when ``step`` asks.
+
+        A source that synthesizes the frame at its own pose (``source.at_fit``: the flow from
+        the key frame's texture, ``recon.synthflow``) is measured at the frame's geometry-only
+        fit: ``step`` hands it that fit's EM mesh, so the flow only has to find how far the
+        material points slid, and the rows do not wait for the previous frame's output (its
+        surface detail overlaps this frame's fit). Any other source (the point tracks, born at
+        the previous output) is measured at the tracker's state when this is called: call it
+        after the previous frame's ``step`` has returned.
 
         Parameters
         ----------
@@ -490,20 +506,20 @@ class SequenceTracker:
 
         Returns
         -------
-        anchors : Anchors or None
-            For ``step(anchors=)``; None when the source has no rows for the frame.
-        record : dict
-            ``rows`` and ``seconds`` (empty without anchors), for the frame's record.
+        callable
+            For ``step(anchors=)``: ``rows(vertices, origin) -> Anchors or None``, given the
+            frame's geometry-only fit (its (V, 3) mesh and own-patch predictions).
         """
-        t0 = time.perf_counter()
-        rows = source.rows(frame, previous, self.state.held, self.tracker.own_predictions(self.state.motions))
-        if rows is None:
-            return None, {}
-        return Anchors(**rows), {"rows": len(rows["vertex"]), "seconds": round(time.perf_counter() - t0, 4)}
+        if getattr(source, "at_fit", False):
+            def rows(vertices: np.ndarray, origin: np.ndarray) -> Anchors | None:
+                return _anchors_of(source.rows(frame, previous, vertices, origin))
+            return rows
+        held, origin0 = self.state.held, self.tracker.own_predictions(self.state.motions)
+        return lambda vertices, origin: _anchors_of(source.rows(frame, previous, held, origin0))
 
     def step(self, points: np.ndarray | None, normals: np.ndarray | None, *, frame: int,
              hull: Mesh | None = None, silhouettes: Silhouettes | None = None,
-             anchors: Anchors | None = None) -> FrameOutcome:
+             anchors: Anchors | AnchorRows | None = None) -> FrameOutcome:
         """Track the next frame of ``order``.
 
         Parameters
@@ -517,13 +533,16 @@ class SequenceTracker:
             The frame's visual hull mesh, target of the surface detail (``needs_hull``).
         silhouettes : Silhouettes, optional
             The frame's cameras and input masks (``needs_silhouettes``).
-        anchors : Anchors, optional
+        anchors : Anchors or callable, optional
             Appearance anchors of this frame (``track.anchors``; used when ``appearance_weight``
-            > 0), their origins at ``tracker.own_predictions(state.motions)``. They refine the
-            frame's geometry-only fit: its rows more than two mean edges from that pose are
-            dropped, and the anchored fit is kept only if it explains the data as well
-            (``record["anchors"]``: rows kept, dropped, the anchored fit's ``unsupported``
-            share, ``rejected``; the record's ``unsupported`` is the geometry-only fit's).
+            > 0): rows with their origins at ``tracker.own_predictions(state.motions)``, or
+            ``anchors(source, frame, previous)``'s callable, asked for the rows once the
+            geometry-only fit is done (``record["appearance"]``: rows and seconds; not asked
+            on a hard frame). They refine the frame's geometry-only fit: its rows more than
+            two mean edges from that pose are dropped, and the anchored fit is kept only if it
+            explains the data as well (``record["anchors"]``: rows kept, dropped, the anchored
+            fit's ``unsupported`` share, ``rejected``; the record's ``unsupported`` is the
+            geometry-only fit's).
 
         Returns
         -------
@@ -543,7 +562,7 @@ class SequenceTracker:
     # and calls ``wait`` (joining it) before frame t+1 commits its state.
 
     def _begin(self, points, normals, frame: int, hull: Mesh | None, silhouettes: Silhouettes | None,
-               anchors: Anchors | None, wait: Callable[[], None] | None = None) -> _Begun:
+               anchors: Anchors | AnchorRows | None, wait: Callable[[], None] | None = None) -> _Begun:
         if frame == self._backward_from:  # the backward pass starts from the reference frame's pose
             self.state = dataclasses.replace(self.state.start, start=self.state.start)
         st = self.state
@@ -712,7 +731,8 @@ class SequenceTracker:
                 return f"patches without data {unsupported:.2f} > recent level {lvl_u:.2f} + {_SUPPORT_RISE}"
         return ""
 
-    def _fit(self, points, normals, anchors: Anchors | None = None) -> tuple[FrameResult, tuple[float, float], dict]:
+    def _fit(self, points, normals,
+             anchors: Anchors | AnchorRows | None = None) -> tuple[FrameResult, tuple[float, float], dict]:
         """The geometry-only fit (start, test, recovery), then the anchors' refinement of it.
         The quality returned, which the state's window keeps, is the geometry-only fit's: the
         hard-frame test judges that fit, so its window holds the same kind of fit (with the
@@ -722,8 +742,18 @@ class SequenceTracker:
         tree = KDTree(points)
         res, quality, rec = self._geometry_fit(points, normals, tree)
         if anchors is not None and self.tracker.config.appearance_weight > 0 and not rec.get("reason"):
-            res, rec["anchors"] = self._anchored(points, normals, tree, res, quality, anchors)
+            if not isinstance(anchors, Anchors):
+                anchors, rec["appearance"] = self._anchor_rows(anchors, res)
+            if anchors is not None:
+                res, rec["anchors"] = self._anchored(points, normals, tree, res, quality, anchors)
         return res, quality, rec
+
+    def _anchor_rows(self, rows: AnchorRows, fit: FrameResult) -> tuple[Anchors | None, dict]:
+        """``rows`` asked at the geometry-only fit; their count and seconds for the record."""
+        t0 = time.perf_counter()
+        anchors = rows(self.tracker.vertices_of(fit.motions), self.tracker.own_predictions(fit.motions))
+        n = 0 if anchors is None else len(anchors)
+        return anchors, {"rows": n, "seconds": round(time.perf_counter() - t0, 4)}
 
     def _anchored(self, points, normals, tree: KDTree, geometry: FrameResult, quality: tuple[float, float],
                   anchors: Anchors) -> tuple[FrameResult, dict]:

@@ -82,7 +82,7 @@ def test_anchors_from_the_frames_carry_a_spin_the_hulls_cannot_show(spinning_sce
     recs = out["track"]["frames"]
     assert all(r["status"] == "ok" for r in recs.values())
     # the stage measured the flow: rows in every frame after the first
-    assert "appearance" not in recs["000000"]
+    assert recs["000000"].get("appearance", {}).get("rows", 0) == 0  # no track before the first frame
     assert all(recs[f"{t:06d}"]["appearance"]["rows"] > 1000 for t in range(1, N_FRAMES))
     # control: geometry alone misses most of the spin at the last frame
     assert err_geo[-1] > 0.7 * slide
@@ -99,7 +99,7 @@ def test_anchors_from_the_frames_carry_a_spin_the_hulls_cannot_show(spinning_sce
 
 def test_synthesized_targets_carry_the_spin_through_the_stage(spinning_scene):
     """``[track] appearance_source = "synth"``: the stage builds the analysis-by-synthesis
-    anchors (the reference's frame-0 texture rendered at the previous output); the same
+    anchors (the reference's frame-0 texture rendered at each frame's geometry-only fit); the same
     control and tolerance as the point tracks' test (measured: the error grows 0.35 cm
     against the control's 5.2 cm)."""
     root, truth = spinning_scene

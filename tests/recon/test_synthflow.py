@@ -191,9 +191,9 @@ def test_anchor_source_rows(spinning):
     cams, verts, faces, frames, masks = spinning
     src = SynthFlowAnchorSource(cams, faces, len(verts), images=lambda t: frames[t], masks=lambda t: masks,
                                 key_frame=0, key_vertices=verts, edge_px=0.0)
+    assert src.at_fit  # measured at the frame's own fit: no previous frame needed
     assert src.rows(FRAMES, None, None, verts) is None
-    assert src.rows(FRAMES, FRAMES - 2, verts, verts) is None  # not adjacent (a backward pass's turn)
-    rows = src.rows(FRAMES, FRAMES - 1, verts, verts)
+    rows = src.rows(FRAMES, None, verts, verts)
     n = len(rows["vertex"])
     assert n > 500 and rows["jacobian"].shape == (n, 2, 3) and rows["target"].shape == (n, 2)
     goal = (verts - CENTER) @ _rot(STEP_DEG * FRAMES).T + CENTER
