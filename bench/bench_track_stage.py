@@ -12,11 +12,11 @@ counters of the calling thread's CPU time (``time.thread_time``) and of wall tim
 (the stage's loop is ``track.run_frames``; the counters wrap what it calls)
 ``SequenceTracker._begin`` and ``_finish`` (the EM with recovery, then the output mesh; the
 detail's share is ``_surface_detail``; the anchored EM's share of ``_begin`` is
-``_anchored``, ``anchored_em_s``), the appearance rows (``SequenceTracker.anchors``,
-``anchors_s``), ``SequenceTracker.smoothed``, ``build_reference``, the
+``_anchored``, ``anchored_em_s``, and the appearance rows', ``_anchor_rows``, ``anchors_s``),
+``SequenceTracker.smoothed``, ``build_reference`` (what it calls counted there only), the
 stage's mesh/point/state reads and its writes (the per-frame state ``.npz`` and mesh ``.ply``,
 then the smoothed meshes, ``sequence.npz``, ``.pc2``, ``.glb``). ``em_s`` is ``_begin`` plus
-``_finish`` without the detail, plus ``em_in_worker_s``: the worker thread's CPU outside
+``_finish`` without the detail and the rows, plus ``em_in_worker_s``: the worker thread's CPU outside
 ``_finish`` and the writes (the EM's halves it answered). ``total_s`` is the process's CPU
 (every thread); everything of it not in a part (configs, run.json, logging, imports) is
 ``other_s``. Wall seconds per part are those of the thread that ran it (the parts overlap).
@@ -89,15 +89,21 @@ def timed_stage(run: Path, threads: int, config: str | None = None) -> dict:
     loads: list[float] = []
     worker_total = [0.0]
 
+    in_reference = [False]  # the reference's first pass steps a tracker too: counted once, there
+
     def wrap(owner, name: str, key: str) -> None:
         f = getattr(owner, name)
 
         @functools.wraps(f)
         def counted(*args, **kwargs):
+            if in_reference[0]:
+                return f(*args, **kwargs)
             c0, w0 = time.thread_time(), time.perf_counter()
+            in_reference[0] = key == "reference"
             try:
                 return f(*args, **kwargs)
             finally:
+                in_reference[0] = False
                 c, w = time.thread_time() - c0, time.perf_counter() - w0
                 with lock:
                     cpu[key] = cpu.get(key, 0.0) + c
@@ -118,7 +124,7 @@ def timed_stage(run: Path, threads: int, config: str | None = None) -> dict:
     real_close = FramePipeline.close
     saved = {(owner, name): getattr(owner, name) for owner, name in
              [(stage, n) for names in PARTS.values() for n in names]
-             + [(SequenceTracker, n) for n in ("_begin", "_finish", "_surface_detail", "smoothed", "anchors",
+             + [(SequenceTracker, n) for n in ("_begin", "_finish", "_surface_detail", "smoothed", "_anchor_rows",
                                                 "_anchored")]
              + [(stage, "build_reference"), (stages, "run_track_stage"), (FramePipeline, "close")]}
     try:
@@ -129,7 +135,7 @@ def timed_stage(run: Path, threads: int, config: str | None = None) -> dict:
         wrap(SequenceTracker, "_finish", "finish")
         wrap(SequenceTracker, "_surface_detail", "detail")
         wrap(SequenceTracker, "smoothed", "smoothing")
-        wrap(SequenceTracker, "anchors", "anchors")  # the appearance rows (the stage's inputs, before _begin)
+        wrap(SequenceTracker, "_anchor_rows", "anchors")  # the appearance rows, within _begin
         wrap(SequenceTracker, "_anchored", "anchored_em")  # the anchors' EM, within _begin
         wrap(stage, "build_reference", "reference")
         FramePipeline.close = close
@@ -161,10 +167,10 @@ def _row(spent: dict, frames: int, threads: int) -> dict:
         return round(d.get(key, 0.0) / frames, 4)
 
     def em(d, helper=0.0):  # the EM's CPU is also the halves of its queries the worker answered
-        return round((d["begin"] + d.get("finish", 0.0) - d.get("detail", 0.0) + helper) / frames, 4)
+        fits = d["begin"] + d.get("finish", 0.0) - d.get("detail", 0.0) - d.get("anchors", 0.0)
+        return round((fits + helper) / frames, 4)
 
-    listed = sum(cpu.get(k, 0.0) for k in ("begin", "finish", "smoothing", "reference", "reads", "writes", "helper",
-                                             "anchors"))
+    listed = sum(cpu.get(k, 0.0) for k in ("begin", "finish", "smoothing", "reference", "reads", "writes", "helper"))
     parts = ("detail", "anchors", "anchored_em", "smoothing", "writes", "reads", "reference")
     return {
         "threads": threads,
