@@ -62,8 +62,8 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # the appearance anchors off ([track] appearance_weight = 0): the paper's geometry-only
             # tracker, the default until session 11 (its rows then: "default")
             "geometry_only": (),
-            # the anchors' weight ([track] appearance_weight, the presets' 30) at a third and 3.3x
-            "appearance_10": (), "appearance_100": (),
+            # the anchors' weight ([track] appearance_weight, the presets' 30) at a third, 3.3x, 10x
+            "appearance_10": (), "appearance_100": (), "appearance_300": (),
             # the KD-tree re-queried when a candidate moved 1 meanEdge, not 0.5 ([track] requery):
             # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
             "requery_1": (),
@@ -86,6 +86,7 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
 # variants that change [track] options instead of ablating a part
 TRACK_OPTIONS = {"geometry_only": {"appearance_weight": 0.0},
                  "appearance_10": {"appearance_weight": 10.0}, "appearance_100": {"appearance_weight": 100.0},
+                 "appearance_300": {"appearance_weight": 300.0},
                  "requery_1": {"requery": 1.0},
                  "data_weight_20": {"data_weight": 20.0},
                  "rigidity_0.3": {"rigidity_weight": 0.3},
