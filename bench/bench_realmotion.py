@@ -64,6 +64,9 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             "geometry_only": (),
             # the anchors' weight ([track] appearance_weight, the presets' 30) at a third, 3.3x, 10x
             "appearance_10": (), "appearance_100": (), "appearance_300": (),
+            # an oracle bound on the anchors: the default's rows (the same vertices, cameras and
+            # weights), each target moved to where the vertex's truth vertex projects at frame t
+            "appearance_oracle": (),
             # the KD-tree re-queried when a candidate moved 1 meanEdge, not 0.5 ([track] requery):
             # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
             "requery_1": (),
@@ -86,7 +89,7 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
 # variants that change [track] options instead of ablating a part
 TRACK_OPTIONS = {"geometry_only": {"appearance_weight": 0.0},
                  "appearance_10": {"appearance_weight": 10.0}, "appearance_100": {"appearance_weight": 100.0},
-                 "appearance_300": {"appearance_weight": 300.0},
+                 "appearance_300": {"appearance_weight": 300.0}, "appearance_oracle": {},
                  "requery_1": {"requery": 1.0},
                  "data_weight_20": {"data_weight": 20.0},
                  "rigidity_0.3": {"rigidity_weight": 0.3},
@@ -180,7 +183,28 @@ def _configs(ablate, options=None):
 
 
 
-def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None):
+def _oracle_rows(source, truth: dict):
+    """``source.rows`` with every row's target replaced by the projection of the vertex's truth
+    vertex (``truth[t]``: (V, 3), the reference's vertices' nearest truth vertices at frame t)."""
+    from mvtrack.recon.flow import anchor_rows
+
+    def rows(frame, previous, vertices, origin):
+        if vertices is None:
+            return None
+        fl = source.flow(list(source._images(frame)), vertices,
+                         None if source._masks is None else list(source._masks(frame)))
+        goal = np.empty_like(fl.pixel)
+        for c, cam in enumerate(source.cameras):
+            at = fl.camera == c
+            goal[at] = cam.project(truth[frame][fl.vertex[at]])
+        fl = dataclasses.replace(fl, flow=goal - fl.pixel)
+        return anchor_rows(fl, source.cameras, origin, len(vertices))
+
+    return rows
+
+
+def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, reference_hull=None,
+          oracle=None):
     from mvtrack.track import SequenceTracker, build_reference
 
     cfg, seq, ablate = _configs(ablate, options)
@@ -200,6 +224,9 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, 
         from mvtrack.track_stage import _AppearanceFiles
 
         app = _AppearanceFiles(RunLayout(run), ref, source=cfg.track.appearance_source, key_frame=meta["frame"])
+        if oracle is not None:  # (T, V, 3) truth: the targets where each vertex's truth vertex projects
+            _, index = cKDTree(oracle[frames.index(meta["frame"])]).query(ref.vertices)
+            app.source.rows = _oracle_rows(app.source, {t: oracle[i][index] for i, t in enumerate(frames)})
     out, em, recs, secs = {}, {}, {}, {}
     for t in st.order:
         p, n = obs[t]
@@ -313,7 +340,8 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     if name.startswith("smoothed_hull_"):
         obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
     ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
-                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh)
+                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
+                                           oracle=truth if name == "appearance_oracle" else None)
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
