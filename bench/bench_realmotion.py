@@ -67,6 +67,9 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # an oracle bound on the anchors: the default's rows (the same vertices, cameras and
             # weights), each target moved to where the vertex's truth vertex projects at frame t
             "appearance_oracle": (),
+            # the anchors' leash (track.sequence._ANCHOR_LEASH, 2 meanEdge: rows whose target the
+            # geometry-only fit misses by more are dropped) at 4 meanEdge
+            "leash_4": (),
             # the KD-tree re-queried when a candidate moved 1 meanEdge, not 0.5 ([track] requery):
             # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
             "requery_1": (),
@@ -337,11 +340,19 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     c0 = time.process_time()
     fps = scene_fps(scene)
     truth_mesh = (lambda t: (truth[frames.index(t)], truth_faces)) if name == "truth_reference" else None
+    import mvtrack.track.sequence as sequence
+
+    leash = sequence._ANCHOR_LEASH
+    if name == "leash_4":
+        sequence._ANCHOR_LEASH = 4.0
     if name.startswith("smoothed_hull_"):
         obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
-    ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
-                                           options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
-                                           oracle=truth if name == "appearance_oracle" else None)
+    try:
+        ref, meta, out, em, recs, secs = track(frames, obs, hulls, bounds, VARIANTS[name], fps,
+                                               options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
+                                               oracle=truth if name == "appearance_oracle" else None)
+    finally:
+        sequence._ANCHOR_LEASH = leash
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
