@@ -34,7 +34,6 @@ keeps no state between frames (nothing to save or resume).
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Sequence
 
 import cv2
@@ -55,19 +54,6 @@ from mvtrack.recon.flow import (
 from mvtrack.recon.raster import rasterize
 
 __all__ = ["FrameTexture", "SynthFlowAnchorSource", "anchor_source", "normalise", "synthflow_rows"]
-
-
-@contextlib.contextmanager
-def _one_cv2_thread():
-    """OpenCV's own thread pool off in the block (process-wide, restored after). On these crops
-    it saves no wall time and costs CPU the track stage's worker needs for the surface detail:
-    crane frames 40-59 (scratch), 0.176 wall s per frame either way, 0.227 CPU s against 0.176."""
-    n = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        yield
-    finally:
-        cv2.setNumThreads(n)
 
 
 def _crop(camera: Camera, box: tuple[int, int, int, int]) -> Camera:
@@ -412,9 +398,8 @@ class SynthFlowAnchorSource:
 
     def flow(self, images: Sequence[np.ndarray], vertices: np.ndarray,
              masks: Sequence[np.ndarray] | None = None) -> VertexFlow:
-        """The rows for frame t's ``images`` (and ``masks``) with the mesh at ``vertices``."""
-        with _one_cv2_thread():
-            return synthflow_rows(self.texture, self.cameras, images, vertices, masks=masks, **self.options)
+        """The rows for frame t's ``images`` (and ``masks``) with the mesh predicted at ``vertices``."""
+        return synthflow_rows(self.texture, self.cameras, images, vertices, masks=masks, **self.options)
 
     def rows(self, frame: int, previous: int | None, vertices: np.ndarray | None,
              origin: np.ndarray) -> dict | None:
