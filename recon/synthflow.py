@@ -428,8 +428,8 @@ def anchor_source(name: str, cameras: Sequence[Camera], faces: np.ndarray, refer
     ----------
     name : {"tracks", "synth"}
         ``"tracks"``: point tracks between consecutive frames (``recon.flow.FlowAnchorSource``);
-        ``"synth"``: flow from the reference's texture rendered at the previous output
-        (``SynthFlowAnchorSource``, textured from frame ``key_frame``'s images).
+        ``"synth"``: flow from the reference's texture rendered at each frame's geometry-only
+        fit (``SynthFlowAnchorSource``, textured from frame ``key_frame``'s images).
     cameras : sequence of Camera
     faces : (F, 3) int64
         The reference's faces.

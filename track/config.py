@@ -12,7 +12,7 @@ from mvtrack.checks import check_positive
 
 __all__ = ["APPEARANCE_SOURCES", "TrackConfig"]
 
-APPEARANCE_SOURCES = ("tracks", "synth")
+APPEARANCE_SOURCES = ("synth", "tracks")
 
 @dataclass(frozen=True)
 class TrackConfig:
@@ -57,12 +57,13 @@ class TrackConfig:
         Weight of the appearance anchors (``track.anchors``: optical flow at the visible
         vertices as a robust reprojection term) against the unit rigidity term; 0 (this
         class's default) is the paper's geometry-only tracker. The ``default`` and ``quality``
-        presets set 30 with ``appearance_source = "synth"`` (docs/tracking.md).
-    appearance_source : {"tracks", "synth"}
-        Where the anchors' targets come from when ``appearance_weight > 0``: ``"tracks"``, point
-        tracks between consecutive frames (``recon.flow.FlowAnchorSource``); ``"synth"``, flow
-        from the previous output mesh rendered with the reference frame's texture to frame t
-        (analysis by synthesis, ``recon.synthflow.SynthFlowAnchorSource``).
+        presets set 100 (docs/tracking.md, "Rows at the frame's own fit").
+    appearance_source : {"synth", "tracks"}
+        Where the anchors' targets come from when ``appearance_weight > 0``: ``"synth"`` (the
+        default), flow from the frame's geometry-only fit rendered with the reference frame's
+        texture to frame t (analysis by synthesis, ``recon.synthflow.SynthFlowAnchorSource``);
+        ``"tracks"``, point tracks between consecutive frames (``recon.flow.FlowAnchorSource``;
+        measured weaker, docs/tracking.md, and the track stage then runs one thread).
 
     The variants where the paper and the authors' code differ (uniform priors, a 1/sigma^2 data
     term, Eq. 7 on x_k(v)), candidates without the neighbours' predictions and the ICP-like
@@ -85,7 +86,7 @@ class TrackConfig:
     rigidity_weight: float = 1.0
     damping: float = 1e-3
     appearance_weight: float = 0.0
-    appearance_source: str = "tracks"
+    appearance_source: str = "synth"
 
     def __post_init__(self) -> None:
         for name in ("patch_size", "max_iters", "max_candidates"):
