@@ -70,6 +70,10 @@ VARIANTS = {"default": (), "no_prediction": ("prediction",), "no_coarse_to_fine"
             # the anchors' leash (track.sequence._ANCHOR_LEASH, 2 meanEdge: rows whose target the
             # geometry-only fit misses by more are dropped) at 4 meanEdge
             "leash_4": (),
+            # the surface detail's displacement kept along each EM vertex's normal only (its part
+            # along the surface dropped): the detail adds 0.05-0.08 point along the surface to
+            # every anchored run (session 12)
+            "detail_normal_only": (),
             # the KD-tree re-queried when a candidate moved 1 meanEdge, not 0.5 ([track] requery):
             # a quarter less EM CPU on the horse for +0.04 point (session 7, docs/tracking.md)
             "requery_1": (),
@@ -101,7 +105,7 @@ TRACK_OPTIONS = {"geometry_only": {"appearance_weight": 0.0},
 
 
 # the variants whose silhouette error is measured (rasterising every frame in every camera)
-SILHOUETTES = ("default", "geometry_only")
+SILHOUETTES = ("default", "geometry_only", "detail_normal_only")
 
 
 def cli(*args: str) -> None:
@@ -342,9 +346,16 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
     truth_mesh = (lambda t: (truth[frames.index(t)], truth_faces)) if name == "truth_reference" else None
     import mvtrack.track.sequence as sequence
 
-    leash = sequence._ANCHOR_LEASH
+    leash, detail = sequence._ANCHOR_LEASH, sequence.SequenceTracker._surface_detail
     if name == "leash_4":
         sequence._ANCHOR_LEASH = 4.0
+    if name == "detail_normal_only":
+        def normal_only(self, vertices, hull):
+            out, rec = detail(self, vertices, hull)
+            n = sequence.vertex_normals(vertices, self.reference.faces)
+            return vertices + np.sum((out - vertices) * n, axis=1, keepdims=True) * n, rec
+
+        sequence.SequenceTracker._surface_detail = normal_only
     if name.startswith("smoothed_hull_"):
         obs, hulls = smoothed_hulls(frames, hulls, int(name.rsplit("_", 1)[1]))
     try:
@@ -352,7 +363,7 @@ def run_variant(name: str, scene: str, run: str, silhouettes: bool, work: str) -
                                                options=TRACK_OPTIONS.get(name), run=run, reference_hull=truth_mesh,
                                                oracle=truth if name == "appearance_oracle" else None)
     finally:
-        sequence._ANCHOR_LEASH = leash
+        sequence._ANCHOR_LEASH, sequence.SequenceTracker._surface_detail = leash, detail
     cpu = (time.process_time() - c0) / len(frames)
     # raw_vertices: each frame's own result before the temporal smoothing (re-smoothing needs no re-tracking)
     np.savez(Path(work) / f"{run.name}_{name}.npz", vertices=out, em_vertices=em, faces=ref.faces,
