@@ -118,3 +118,37 @@ def test_synthesized_targets_carry_the_spin_through_the_stage(spinning_scene):
 def test_unknown_appearance_source_is_refused():
     with pytest.raises(ValueError, match="appearance_source"):
         dataclasses.replace(load_config(preset="default").track, appearance_source="keyed")
+
+
+def test_synthesized_anchors_keep_the_stage_threaded_and_bit_identical(spinning_scene, monkeypatch):
+    """With the rows measured at each frame's own fit, the stage overlaps frame t's surface
+    detail with frame t+1's fit (``run_track_stage(threads=2)`` reaches ``run_frames`` with two
+    threads); the frames' states and the sequence equal the one-thread run's to the bit, and the
+    anchors did act (rows every frame)."""
+    import mvtrack.track_stage as stage
+
+    used = []
+    run_frames = stage.run_frames
+
+    def counted(*args, threads, **kwargs):
+        used.append(threads)
+        return run_frames(*args, threads=threads, **kwargs)
+
+    monkeypatch.setattr(stage, "run_frames", counted)
+    run_track_stage = stage.run_track_stage
+    root, _ = spinning_scene
+    cfg = _config(30.0, "synth")
+    runs = {}
+    for threads in (1, 2):
+        run = root / f"run_synth_threads{threads}"
+        if run.exists():
+            shutil.rmtree(run)
+        shutil.copytree(root / "recon", run)
+        out = run_track_stage(run, cfg.track, cfg.sequence, detail=cfg.detail, threads=threads, fps=25.0)
+        assert all(r["status"] == "ok" and r["appearance"]["rows"] > 500 for r in out["frames"].values())
+        runs[threads] = RunLayout(run)
+    for t in range(N_FRAMES):
+        a, b = load_npz(runs[1].track_state(t)), load_npz(runs[2].track_state(t))
+        assert sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in a), t
+    assert np.array_equal(load_npz(runs[1].sequence_npz)["vertices"], load_npz(runs[2].sequence_npz)["vertices"])
+    assert used == [1, 2]  # the point tracks would force one thread (the other test's source)
