@@ -626,7 +626,7 @@ def anchor_rows(flow: VertexFlow, cameras: Sequence[Camera], origin: np.ndarray,
     flow : VertexFlow
     cameras : sequence of C Camera
     origin : (V, 3) float64
-        The tracker's own-patch predictions at the previous frame, for every vertex.
+        The tracker's own-patch predictions where the flow was measured, for every vertex.
     n_vertices : int
         V, the tracked mesh's vertex count (``origin`` is checked against it).
     """

@@ -2,9 +2,10 @@
 
 Visual hulls constrain where the surface is, not where on it a vertex sits; the cameras' texture
 does. An anchor row says: vertex v, seen by some camera, must move from ``origin`` so that its
-projection moves by ``target`` pixels (the optical flow measured there between the previous
-frame and this one). The projection is linearised at the origin through its Jacobian J (2x3,
-pixels per metre), handed over as an array: ``track`` knows no camera model. The residual of
+projection moves by ``target`` pixels (the optical flow measured there: from the key frame's
+texture rendered at this frame's geometry-only fit, or a point track from the previous frame).
+The projection is linearised at the origin through its Jacobian J (2x3, pixels per metre),
+handed over as an array: ``track`` knows no camera model. The residual of
 row i, in pixels, is
 
     r_i = J_i (x_k(v_i) - origin_i) - target_i,
@@ -39,8 +40,9 @@ class Anchors:
     vertex : (n,) int64
         The anchored vertex of each row.
     origin : (n, 3) float64
-        Where the vertex's own-patch prediction was when the flow was measured (the previous
-        frame's), world frame, metres; the projection is linearised there.
+        Where the vertex's own-patch prediction was when the flow was measured (at the frame's
+        geometry-only fit, or the previous frame's for point tracks), world frame, metres; the
+        projection is linearised there.
     jacobian : (n, 2, 3) float64
         d(u, v) / d(x) of the camera's projection at ``origin``, pixels per metre.
     target : (n, 2) float64

@@ -751,7 +751,7 @@ class SequenceTracker:
     def _anchor_rows(self, rows: AnchorRows, fit: FrameResult) -> tuple[Anchors | None, dict]:
         """``rows`` asked at the geometry-only fit; their count and seconds for the record."""
         t0 = time.perf_counter()
-        anchors = rows(self.tracker.vertices_of(fit.motions), self.tracker.own_predictions(fit.motions))
+        anchors = rows(fit.vertices, self.tracker.own_predictions(fit.motions))  # fit.vertices: its blended mesh
         n = 0 if anchors is None else len(anchors)
         return anchors, {"rows": n, "seconds": round(time.perf_counter() - t0, 4)}
 
@@ -760,10 +760,10 @@ class SequenceTracker:
         """The anchored EM, started from the geometry-only fit, with the rows its pose misses
         by more than ``_ANCHOR_LEASH`` mean edges (in metres at the vertex) dropped; kept unless
         it explains the data worse than that fit (outlier + unsupported share more than
-        ``_ANCHOR_MARGIN`` higher). Flow fails where the previous output has gone wrong, and its
-        targets then drag a limb off the hulls or hold it in a wrong pose (the crane's arm,
-        frames 69-76; pdance's, 140-155): the hulls say where the surface is, the anchors only
-        where on it a vertex sits."""
+        ``_ANCHOR_MARGIN`` higher). Flow fails where the pose it was synthesized at has gone
+        wrong, and its targets then drag a limb off the hulls or hold it in a wrong pose (session
+        11, rows at the previous output: the crane's arm, frames 69-76; pdance's, 140-155): the
+        hulls say where the surface is, the anchors only where on it a vertex sits."""
         x = self.tracker.own_predictions(geometry.motions)
         miss = np.linalg.norm(anchors.residuals(x), axis=1) / np.sqrt(anchors.px2_per_m2)
         keep = miss <= _ANCHOR_LEASH * self.tracker.mean_edge
