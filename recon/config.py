@@ -182,10 +182,12 @@ class CarvingConfig:
     false_positive : float or None
         The probability that an empty voxel's pixel reads as foreground (near the subject
         usually because another voxel on the ray is occupied, so foreground votes weigh
-        little), in (0, 1) with ``false_negative < 1 - false_positive``. None (default): per rig,
-        so that certain foreground in all the other C - 1 views weighs ``7 log 2`` (what 8
-        views give at 0.5): ``(1 - false_negative) exp(-7 log 2 / (C - 1))``; a view is then
-        outvoted at the same ambiguity on 4 cameras as on 16 (``recon.fusion.rig_false_positive``).
+        little), in (0, 1) with ``false_negative < 1 - false_positive``. None (default): 0.5 (one
+        view's certain foreground at most doubles a voxel's odds, ``log 2``) on rigs up to 8
+        views, raised on larger ones so that all the other C - 1 views' certain foreground weighs
+        at most ``7 log 2`` and a certain background pixel vetoes on any rig:
+        ``(1 - false_negative) exp(-min(log 2, 7 log 2 / (C - 1)))`` (0.72 on 16 views;
+        ``recon.fusion.rig_false_positive``).
     plate_check : bool
         With ``probabilistic``: fuse a view's probabilities only when its plate model passes the
         check on this frame (``recon.foreground.plate_check``: the background pixels 3-10 px off

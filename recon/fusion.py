@@ -14,6 +14,13 @@ and the voxel is occupied when it is > 0 (posterior 0.5). A camera whose pixel i
 background (``p_c`` below ``veto_level``) carves whatever the others say; an ambiguous pixel
 (a camouflaged patch: the plate and the subject's colours both explain it) is outvoted.
 
+**The priors per view** (``rig_false_positive``): ``fp`` = 0.5 (a foreground pixel at most
+doubles a voxel's odds) on rigs up to 8 views, raised on larger rigs so that all the other views'
+certain foreground weighs at most ``7 log 2`` (a certain background pixel vetoes on any rig).
+A view's weight does not grow as the rig shrinks: on 4 views the 1-of-n hull (three cones) is
+loose, and a weight raised to make three views outvote what seven do on 8 (fp = 0.20) kept the
+real studio's backdrop near the outline (pixels of ``p`` 0.6-6%).
+
 **One view's miss, not two.** A voxel outside the binary masks of two or more cameras is carved
 whatever the probabilities say: the fusion repairs a miss of one view that all the others
 contradict (the 1-of-n hull of the binary masks bounds the posterior's support). Without that
@@ -61,15 +68,23 @@ from mvtrack.recon.grid import VoxelGrid
 
 __all__ = ["log_likelihood_ratio", "veto_level", "rig_false_positive", "occupancy_log_odds", "repaired_masks"]
 
-FOREGROUND_WEIGHT = 7 * np.log(2.0)  # nats of certain foreground in all other views (8 views at fp = 0.5)
+VIEW_WEIGHT = np.log(2.0)  # nats of one view's certain foreground at most (fp = 0.5: it doubles the odds)
+FOREGROUND_WEIGHT = 7 * np.log(2.0)  # nats of certain foreground in all other views at most (8 views at fp = 0.5)
 
 
 def rig_false_positive(n_cameras: int, *, false_negative: float) -> float:
-    """The false-positive prior at which certain foreground in the other ``n_cameras - 1``
-    views weighs ``FOREGROUND_WEIGHT`` together (0.5 for 8 views; 0.72 for 16, 0.20 for 4):
-    a view is outvoted at the same ambiguity whatever the rig's size."""
+    """The default false-positive prior: one view's certain foreground weighs at most
+    ``VIEW_WEIGHT`` (``log 2``, fp = 0.5: a sensor prior, the same on any rig up to 8 views) and
+    the other ``n_cameras - 1`` views' together at most ``FOREGROUND_WEIGHT`` (``7 log 2``, so a
+    view's certain background vetoes on any rig: 0.72 for 16 views, 0.86 for 32).
+
+    The foreground weight of a view is ``log((1 - fn) / fp)``; on rigs of 8 views or fewer
+    fp = ``(1 - fn) / 2`` and a pixel below ``2^-C`` vetoes (1/16 on 4 views). The former rule
+    (the total ``7 log 2`` on every rig, fp = 0.20 on 4 views) let three loose cones outvote
+    pixels of ``p`` 0.6-6%, which on the real 4-camera studio are mostly the backdrop near the
+    outline (hull IoU 0.806 against the exact hull's 0.828; now 0.834; docs/recon.md)."""
     n = max(int(n_cameras) - 1, 1)
-    return float((1 - false_negative) * np.exp(-FOREGROUND_WEIGHT / n))
+    return float((1 - false_negative) * np.exp(-min(VIEW_WEIGHT, FOREGROUND_WEIGHT / n)))
 
 
 def log_likelihood_ratio(p: np.ndarray, *, false_negative: float, false_positive: float) -> np.ndarray:

@@ -9,7 +9,8 @@ sphere; confident background (0.0) -> it carves in both methods (the fusion is n
 import numpy as np
 import pytest
 from mvtrack.recon.config import CarvingConfig, MeshingConfig
-from mvtrack.recon.fusion import FOREGROUND_WEIGHT, log_likelihood_ratio, rig_false_positive, veto_level
+from mvtrack.recon.fusion import (FOREGROUND_WEIGHT, VIEW_WEIGHT, log_likelihood_ratio, rig_false_positive,
+                                  veto_level)
 from mvtrack.recon.grid import VoxelGrid
 from mvtrack.recon.hull import FrameReconstructor
 
@@ -106,11 +107,15 @@ def test_veto_level_is_where_one_view_outweighs_all_others():
     # at 0.5 for every rig, from 14 views on not even a certain background pixel outweighs all
     # the others; with the per-rig prior (the default) a view of certain background vetoes on any rig
     assert veto_level(14, false_negative=1e-4, false_positive=0.5) == 0.0
-    for n in (4, 8, 16, 32):
+    # the default prior: one view's certain foreground weighs at most log 2 (fp = 0.5) and all
+    # the others' together at most 7 log 2, so on 4 views a pixel below 1/16 vetoes, on 16 below 0.2%
+    for n in (2, 3, 4, 6, 8, 9, 16, 32):
         fp = rig_false_positive(n, false_negative=1e-4)
-        assert (n - 1) * log_likelihood_ratio(1.0, false_negative=1e-4, false_positive=fp) == pytest.approx(
-            FOREGROUND_WEIGHT)
-        assert 0.001 < veto_level(n, false_negative=1e-4, false_positive=fp) < 0.007  # 0.6% to 0.1%
+        one = log_likelihood_ratio(1.0, false_negative=1e-4, false_positive=fp)
+        assert one <= VIEW_WEIGHT + 1e-9 and (n - 1) * one <= FOREGROUND_WEIGHT + 1e-9
+        assert one == pytest.approx(VIEW_WEIGHT) or (n - 1) * one == pytest.approx(FOREGROUND_WEIGHT)
+        level = veto_level(n, false_negative=1e-4, false_positive=fp)
+        assert level == pytest.approx(2.0**-n - 1e-4, rel=0.01) if n <= 8 else 0.001 < level < 0.004
     assert rig_false_positive(8, false_negative=1e-4) == pytest.approx(0.5, abs=1e-4)
 
 
@@ -197,3 +202,51 @@ def test_one_views_miss_is_repaired_and_the_same_miss_in_two_views_is_not(setup)
         kept[label] = occupied[tuple(ijk[in_both].T)].mean()
     assert kept["one"] >= 0.9
     assert kept["two"] == 0.0
+
+
+@pytest.fixture(scope="module")
+def four_views():
+    cams = ring(4, 320, 240)
+    v, f = sphere(center=tuple(CENTRE), radius=RADIUS)
+    return cams, masks_of(cams, v, f), VoxelGrid.from_volume(CENTRE - 0.5, CENTRE + 0.5, 48)
+
+
+def test_on_four_views_weak_ambiguity_around_the_outline_is_not_kept_and_a_camouflaged_miss_is(four_views):
+    """Four views, the real studio's failure: every view reads p = 0.03 (the backdrop near the
+    outline, ambiguous but mostly plate) in a 6 px band outside its mask. A view's certain
+    foreground weighs at most log 2 whatever the rig's size (``rig_false_positive``), so three
+    views (3 log 2) cannot outvote a pixel below 1/16: the fused silhouette exceeds the exact
+    hull's by at most 0.5% of the area in every view (measured 0). The control, the former prior
+    (fp = 0.20 on 4 views: the three others weigh 7 log 2, a pixel above 0.6% is outvoted), takes
+    15% of extra area in every view (the band is 32%; asserted > 10%). An ambiguous miss (p = 0.3, a camouflaged patch: a
+    disk of 12 px on the sphere's side in cam00) is still repaired: the fused hull reaches within
+    one voxel of the true hull there, the exact hull of the broken masks is cut back by more."""
+    from mvtrack.recon.raster import silhouette
+
+    cams, masks, grid = four_views
+    bands = [_ring_outside(m, 6.0) for m in masks]
+    probs = [np.where(m, 1.0, np.where(b, 0.03, 0.0)).astype(np.float32) for m, b in zip(masks, bands, strict=True)]
+    exact = _run(cams, masks, probs, grid, "exact")
+    fused = _run(cams, masks, probs, grid, "probabilistic")
+    former = _run(cams, masks, probs, grid, "probabilistic", false_positive=0.2)
+    excess, excess_former = [], []
+    for cam, m in zip(cams, masks, strict=True):
+        r_exact = silhouette(cam, exact.vertices, exact.faces)
+        excess.append((silhouette(cam, fused.vertices, fused.faces) & ~r_exact).sum() / m.sum())
+        excess_former.append((silhouette(cam, former.vertices, former.faces) & ~r_exact).sum() / m.sum())
+    assert max(excess) <= 0.005
+    assert min(excess_former) > 0.10
+
+    side = CENTRE + np.array([0.0, 0.25, 0.0])
+    (u, vv), = cams[0].project(side[None])
+    yy, xx = np.mgrid[0:240, 0:320]
+    hole = ((xx - u) ** 2 + (yy - vv) ** 2 <= 12**2) & masks[0]
+    broken = [m.copy() for m in masks]
+    broken[0] &= ~hole
+    probs = [b.astype(np.float32) for b in broken]
+    probs[0][hole] = 0.3
+    truth = _run(cams, masks, None, grid, "exact")
+    cut = _run(cams, broken, probs, grid, "exact")
+    fused = _run(cams, broken, probs, grid, "probabilistic")
+    assert _depth_of_side(cut, side) < _depth_of_side(truth, side) - grid.spacing
+    assert abs(_depth_of_side(fused, side) - _depth_of_side(truth, side)) < grid.spacing
