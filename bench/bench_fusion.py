@@ -1,7 +1,7 @@
 """Occupancy fusion vs the exact hull on camouflaged subjects (issue 16).
 
-Synthesises the dancer (8 cameras on a ring, 640x480, png frames or ``--format mp4`` videos, frames
-from the first) clean
+Synthesises the dancer (8 cameras on a ring, or ``--cameras C``, 640x480, png frames or ``--format mp4``
+videos, frames from the first) clean
 (plain plate, no degradation: the pipeline bench's dancer) and over a cluttered, multi-coloured
 plate with floor shadows at camouflage 0, 0.3 and 0.6 (``data_synth``: ``clutter=1``,
 ``shadows=0.6``, ``camouflage=S``). Each frame is segmented from the videos and plates
@@ -23,8 +23,11 @@ scores what the carving variants do with a confident miss. Variants (``VARIANTS`
 (``max_outside = 1``: the k-of-n tolerance, a voxel outside one camera's silhouette is kept),
 ``probabilistic`` (the fusion with the plate check: a view whose plate model fails it near its mask
 fuses its binary mask; per view the % of frames it was trusted) and ``probabilistic_unchecked``
-(every view's probabilities, the fusion before the check). Given masks carry no probabilities:
-the fusion is the exact hull on them.
+(every view's probabilities, the fusion before the check); not run by default,
+``probabilistic_former_prior`` (the fusion with the false-positive prior of the rule before
+c7e5262: all the other C - 1 views' certain foreground weighs ``7 log 2`` on every rig, fp = 0.20
+on 4 views; the same as ``probabilistic`` on 8). Given masks carry no probabilities: the fusion is
+the exact hull on them.
 
 ``--track METHOD ...`` also tracks those variants' hulls with the default configs, as
 ``bench_realmotion.py``'s ``default`` row (the tracked vertex error against the true mesh, % of
@@ -32,7 +35,8 @@ the subject's height). ``--from-meshes SEQ.npz --up y`` renders a mesh sequence 
 ``../shared/realdata/vlasic-crane/crane.npz``), ``--frames`` evenly spaced frames of the whole sequence.
 
 Usage: ``python bench/bench_fusion.py [--frames 12] [--format png] [--camouflage 0 0.3 0.6] [--view-miss 1]
-[--from-meshes SEQ.npz --up y] [--methods exact probabilistic] [--track exact probabilistic] [--work DIR] [--out J]``.
+[--from-meshes SEQ.npz --up y] [--cameras 8] [--methods exact probabilistic] [--track exact probabilistic]
+[--work DIR] [--out J]``.
 Prints one JSON object.
 """
 
@@ -54,7 +58,22 @@ from bench_recon import iou, voxelize
 # the occupancy fusion with the plate check (a view whose plate model fails it near its mask fuses its
 # binary mask: the default of ``method = "probabilistic"``) and without it (every view's probabilities)
 VARIANTS = {"exact": {}, "exact_k1": {"max_outside": 1}, "probabilistic": {"method": "probabilistic"},
-            "probabilistic_unchecked": {"method": "probabilistic", "plate_check": False}}
+            "probabilistic_unchecked": {"method": "probabilistic", "plate_check": False},
+            "probabilistic_former_prior": {"method": "probabilistic", "false_positive": "former"}}
+DEFAULT_VARIANTS = ["exact", "exact_k1", "probabilistic", "probabilistic_unchecked"]
+
+
+def former_false_positive(n_cameras: int, false_negative: float = 1e-4) -> float:
+    """The default false-positive prior before c7e5262: certain foreground in all the other C - 1
+    views weighs ``7 log 2`` on every rig (0.20 on 4 views, 0.5 on 8, 0.72 on 16)."""
+    return float((1 - false_negative) * np.exp(-7 * np.log(2.0) / max(n_cameras - 1, 1)))
+
+
+def carving_kwargs(method: str, n_cameras: int) -> dict:
+    kw = dict(VARIANTS[method])
+    if kw.get("false_positive") == "former":
+        kw["false_positive"] = former_false_positive(n_cameras)
+    return kw
 
 
 def score_scene(root: Path, methods, frames: int, resolution: int, *, given: bool = False,
@@ -72,7 +91,8 @@ def score_scene(root: Path, methods, frames: int, resolution: int, *, given: boo
     grid = make_grid(scene, CarvingConfig(resolution=resolution), segmentation=seg)
     segmenter = Segmenter(scene, seg)
     recs = {m: FrameReconstructor(scene.cameras, grid, segmentation=seg,
-                                  carving=CarvingConfig(resolution=resolution, **VARIANTS[m]), meshing=MeshingConfig())
+                                  carving=CarvingConfig(resolution=resolution, **carving_kwargs(m, len(scene.cameras))),
+                                  meshing=MeshingConfig())
             for m in methods}
     n_cam = len(scene.cameras)
     seg_fn, seg_fp = np.zeros((frames, n_cam)), np.zeros((frames, n_cam))
@@ -171,7 +191,7 @@ def track_hulls(kept: dict, truth: np.ndarray, bounds, fps: float) -> dict:
     return row
 
 
-def fusion_headline(results: dict, subject: str, fmt: str) -> dict | None:
+def fusion_headline(results: dict, subject: str, fmt: str, cameras: int = 8) -> dict | None:
     """The headline record: hull silhouette error against gt/masks of each variant on the
     camouflage-0.3 scene (the issue's target: <= 3%); None without that scene."""
     from common import headline
@@ -183,7 +203,8 @@ def fusion_headline(results: dict, subject: str, fmt: str) -> dict | None:
     rows = [{"method": f"ours, {m}", "value": r[m]["hull_sil_error_pct_mean"],
              "s_per_frame": r[m]["recon_cpu_s_per_frame"], "frames": f"0-{r['frames'] - 1}"}
             for m in VARIANTS if m in r]
-    return headline(f"{subject}, {name}: hull vs gt ({fmt} frames)",
+    rig = "" if cameras == 8 else f", {cameras} cameras"
+    return headline(f"{subject}, {name}: hull vs gt ({fmt} frames{rig})",
                     "hull silhouette error vs gt/masks, % of the true area (CPU s/frame)", rows)
 
 
@@ -203,8 +224,9 @@ def main() -> None:
                     help="a mesh sequence instead of the dancer (e.g. the crane: vertices (T, V, 3), faces (F, 3)); "
                          "--frames evenly spaced frames spanning the whole sequence, from its first")
     ap.add_argument("--up", choices=["z", "y"], default="z", help="up axis of --from-meshes")
-    ap.add_argument("--methods", nargs="+", choices=list(VARIANTS), default=list(VARIANTS),
-                    help="carving variants to run (default: all)")
+    ap.add_argument("--methods", nargs="+", choices=list(VARIANTS), default=DEFAULT_VARIANTS,
+                    help=f"carving variants to run (default: {' '.join(DEFAULT_VARIANTS)})")
+    ap.add_argument("--cameras", type=int, default=8, help="cameras on the ring (default 8)")
     ap.add_argument("--track", nargs="*", choices=list(VARIANTS), default=[], metavar="METHOD",
                     help="also track these variants' hulls with the default configs (bench_realmotion's default "
                          "row) and score the vertex error against the true mesh")
@@ -231,7 +253,7 @@ def main() -> None:
     else:
         subject, picked = "dancer", np.arange(args.frames)
         truth = make_scene("dancer", n_frames=args.frames, seed=0)
-    cams = ring_rig(8, width=640, height=480, volume=truth.volume)
+    cams = ring_rig(args.cameras, width=640, height=480, volume=truth.volume)
     scenes = ({f"{subject}_clean": ""} if args.clean else {}) | {
         f"{subject}_clutter_shadows_camouflage{s:g}": f"shadows=0.6,clutter=1,camouflage={s:g}"
         for s in args.camouflage}
@@ -255,13 +277,14 @@ def main() -> None:
                                        track_methods=track_methods)}
     setup = (f"{subject}, {args.frames} frames from the first"
              + (f" (source frames {picked.tolist()})" if args.from_meshes else "")
-             + f", 8 cameras 640x480 ring, {args.format} frames, plate segmentation (given masks for view_miss), "
+             + f", {args.cameras} cameras 640x480 ring, {args.format} frames, "
+             "plate segmentation (given masks for view_miss), "
              f"FrameReconstructor at {args.resolution} voxels, " + " / ".join(methods)
              + (f"; tracked with the default configs: {' / '.join(track_methods)}" if track_methods else ""))
     from common import code_version
 
     text = json.dumps({
-        "setup": setup, "git": code_version(), "headline": fusion_headline(results, subject, args.format),
+        "setup": setup, "git": code_version(), "headline": fusion_headline(results, subject, args.format, args.cameras),
         "load_average_at_start": load, "work_dir": str(work) if args.work else None, "results": results,
     }, indent=2)
     if args.out:

@@ -4,7 +4,7 @@ Imports the set as ``bench/bench_realdata_studio.py`` does (``mvtrack import ope
 --link``, the reference masks beside), takes every ``--every``-th frame (its ``subset_scene``),
 and runs ``mvtrack recon`` with that bench's settings (default preset, ``--segmentation plate``
 from the videos and plates, ``--floor-z 0``, ``--lookup-table``) once per carving method
-(``[carving] method = "exact"`` and ``"probabilistic"``). Per method, against the set's
+(``[carving] method = "exact"`` and ``"probabilistic"``, ``METHODS``). Per method, against the set's
 reference masks (per camera: mean and worst frame):
 
 - IoU of our silhouettes (``run/silhouettes/``: the thresholded segmentation after the
@@ -32,9 +32,13 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 # carving variants: [carving] keys written to the run's config file (probabilistic: with the plate
-# check, a view whose plate model fails it fuses its binary mask; unchecked: every view's probabilities)
+# check, a view whose plate model fails it fuses its binary mask; unchecked: every view's probabilities;
+# former_prior: the default false-positive prior before c7e5262 on these 4 views, 0.20: the other three
+# views' certain foreground weighs 7 log 2 together; the default now gives each at most log 2, fp = 0.5)
+FORMER_FALSE_POSITIVE = round(float((1 - 1e-4) * np.exp(-7 * np.log(2.0) / 3)), 6)
 METHODS = {"exact": {"method": "exact"}, "probabilistic": {"method": "probabilistic"},
-           "probabilistic_unchecked": {"method": "probabilistic", "plate_check": False}}
+           "probabilistic_unchecked": {"method": "probabilistic", "plate_check": False},
+           "probabilistic_former_prior": {"method": "probabilistic", "false_positive": FORMER_FALSE_POSITIVE}}
 
 
 def _children_cpu() -> float:
@@ -133,7 +137,8 @@ def main() -> None:
     print(json.dumps({
         "setup": (f"uu-sitting-person, 4 cameras 644x486, {len(frames_src)} of 426 frames (every {args.every}th), "
                   "mvtrack recon: preset default, segmentation plate from the videos + plates, floor_z = 0, "
-                  "lookup table; carving exact / probabilistic (plate check) / probabilistic_unchecked; "
+                  "lookup table; carving exact / probabilistic (plate check) / probabilistic_unchecked / "
+                  f"probabilistic_former_prior (false_positive {FORMER_FALSE_POSITIVE}); "
                   "against the reference masks"),
         "git": code_version(), "load_average_at_start": load, "source_frames": frames_src, "results": results,
     }, indent=2))

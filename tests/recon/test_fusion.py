@@ -9,8 +9,7 @@ sphere; confident background (0.0) -> it carves in both methods (the fusion is n
 import numpy as np
 import pytest
 from mvtrack.recon.config import CarvingConfig, MeshingConfig
-from mvtrack.recon.fusion import (FOREGROUND_WEIGHT, VIEW_WEIGHT, log_likelihood_ratio, rig_false_positive,
-                                  veto_level)
+from mvtrack.recon.fusion import FOREGROUND_WEIGHT, VIEW_WEIGHT, log_likelihood_ratio, rig_false_positive, veto_level
 from mvtrack.recon.grid import VoxelGrid
 from mvtrack.recon.hull import FrameReconstructor
 
@@ -218,9 +217,10 @@ def test_on_four_views_weak_ambiguity_around_the_outline_is_not_kept_and_a_camou
     views (3 log 2) cannot outvote a pixel below 1/16: the fused silhouette exceeds the exact
     hull's by at most 0.5% of the area in every view (measured 0). The control, the former prior
     (fp = 0.20 on 4 views: the three others weigh 7 log 2, a pixel above 0.6% is outvoted), takes
-    15% of extra area in every view (the band is 32%; asserted > 10%). An ambiguous miss (p = 0.3, a camouflaged patch: a
-    disk of 12 px on the sphere's side in cam00) is still repaired: the fused hull reaches within
-    one voxel of the true hull there, the exact hull of the broken masks is cut back by more."""
+    15% of extra area in every view (the band is 32%; asserted > 10%). An ambiguous miss (p = 0.3,
+    a camouflaged patch: a disk of 12 px on the sphere's side in cam00) is still repaired: the
+    fused hull reaches within one voxel of the true hull there, the exact hull of the broken masks
+    is cut back by more."""
     from mvtrack.recon.raster import silhouette
 
     cams, masks, grid = four_views
