@@ -195,11 +195,8 @@ def _oracle_rows(source, truth: dict):
     vertex (``truth[t]``: (V, 3), the reference's vertices' nearest truth vertices at frame t)."""
     from mvtrack.recon.flow import anchor_rows
 
-    def rows(frame, previous, vertices, origin):
-        if vertices is None:
-            return None
-        fl = source.flow(list(source._images(frame)), vertices,
-                         None if source._masks is None else list(source._masks(frame)))
+    def rows(frame, vertices, origin):
+        fl = source.frame_flow(frame, vertices)
         goal = np.empty_like(fl.pixel)
         for c, cam in enumerate(source.cameras):
             at = fl.camera == c
@@ -221,29 +218,27 @@ def track(frames, obs, hulls, bounds, ablate, fps=25.0, options=None, run=None, 
     st = SequenceTracker(ref, frames, start=meta["frame"], track=cfg.track, sequence=seq,
                          refine=cfg.refine, detail=cfg.detail, bounds=bounds, ablate=ablate)
     ref_s = time.perf_counter() - t0
-    app = None
+    source = None
     if cfg.track.appearance_weight > 0:  # the anchors exactly as the track stage builds them
         if run is None:
             raise ValueError("track: the appearance anchors are on; they need the run directory (run=)")
-        from mvtrack.recon.layout import RunLayout
-        from mvtrack.track import FrameStatus
+        from mvtrack.eval.io import resolve_scene
+        from mvtrack.recon.scene import Scene
+        from mvtrack.recon.synthflow import anchor_source
 
-        from mvtrack.track_stage import _AppearanceFiles
-
-        app = _AppearanceFiles(RunLayout(run), ref, source=cfg.track.appearance_source, key_frame=meta["frame"])
+        source = anchor_source(Scene.open(resolve_scene(run, None)), ref.vertices, ref.faces,
+                               key_frame=meta["frame"], masks=run)
         if oracle is not None:  # (T, V, 3) truth: the targets where each vertex's truth vertex projects
             _, index = cKDTree(oracle[frames.index(meta["frame"])]).query(ref.vertices)
-            app.source.rows = _oracle_rows(app.source, {t: oracle[i][index] for i, t in enumerate(frames)})
+            source.rows = _oracle_rows(source, {t: oracle[i][index] for i, t in enumerate(frames)})
     out, em, recs, secs = {}, {}, {}, {}
     for t in st.order:
         p, n = obs[t]
         t0 = time.perf_counter()
         has = p is not None and len(p) > 0
-        anchors = st.anchors(app.source, t, app.previous) if app is not None and has else None
+        anchors = st.anchors(source, t) if source is not None and has else None
         o = st.step(p, n, frame=t, hull=hulls[t] if has else None, anchors=anchors)
         secs[t] = time.perf_counter() - t0
-        if app is not None:
-            app.previous = t if o.status is FrameStatus.OK else None
         out[t], em[t], recs[t] = o.vertices, st.tracker.vertices_of(o.motions), dict(o.record, status=o.status.value)
     t0 = time.perf_counter()
     raw = np.stack([out[t] for t in frames])

@@ -36,7 +36,7 @@ from mvtrack.recon.layout import RunLayout, SceneLayout, frame_name
 from mvtrack.recon.meshio import read_mesh, read_points, write_mesh
 from mvtrack.recon.raster import rasterize
 from mvtrack.recon.sequenceio import write_glb, write_pc2
-from mvtrack.track import DetailConfig, FrameStatus, Reference, RefineConfig, Silhouettes, TrackConfig
+from mvtrack.track import DetailConfig, Reference, RefineConfig, Silhouettes, TrackConfig
 from mvtrack.track.pipeline import FrameInputs, run_frames, split_queries
 from mvtrack.track.sequence import SequenceConfig, SequenceState, SequenceTracker, build_reference, tracking_order
 
@@ -95,26 +95,6 @@ class _SilhouetteFiles:
         return Silhouettes(self.cameras, masks, lambda c, v, f: rasterize(c, v, f).face)
 
 
-class _AppearanceFiles:
-    """The scene's colour frames and the run's silhouettes, for the appearance anchors
-    (``TrackConfig.appearance_source``: point tracks, or flow from the reference's texture
-    rendered at the frame's geometry-only fit, keyed to the reference's frame ``key_frame``)."""
-
-    def __init__(self, layout: RunLayout, ref: Reference, *, source: str = "tracks",
-                 key_frame: int | None = None) -> None:
-        from mvtrack.eval.io import resolve_scene
-        from mvtrack.recon.scene import Scene
-        from mvtrack.recon.synthflow import anchor_source
-
-        scene = Scene.open(resolve_scene(layout.root, None))
-        cams = read_calibration(SceneLayout(scene.root).calibration)
-        self.source = anchor_source(
-            source, cams, ref.faces, ref.vertices, key_frame=key_frame,
-            images=lambda t: [scene.frame(c.name, t) for c in cams],
-            masks=lambda t: [read_mask(layout.silhouette(c.name, t), shape=(c.height, c.width)) for c in cams])
-        self.previous: int | None = None  # the frame tracked just before, if good
-
-
 def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfig, *,
                     progress: Callable | None = None, fps: float | None = None,
                     refine: RefineConfig | None = None, detail: DetailConfig | None = None,
@@ -139,8 +119,7 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         Silhouette refinement (off by default), per-frame surface detail (on), when ``enabled``.
     threads : int
         ``track.pipeline.run_frames``'s (2: frame t's detail and writes overlap frame t+1's EM;
-        the same output to the bit); 1 with point-track anchors (``appearance_source =
-        "tracks"``: they are born at frame t's output).
+        the same output to the bit).
 
     Returns
     -------
@@ -168,14 +147,18 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
     seqt = SequenceTracker(ref, frames, start=ref_meta["frame"], track=track, sequence=seq, refine=refine,
                            detail=detail, bounds=bounds)
     sil = _SilhouetteFiles(layout) if seqt.needs_silhouettes else None
-    app = (_AppearanceFiles(layout, ref, source=seqt.tracker.config.appearance_source, key_frame=ref_meta["frame"])
-           if seqt.tracker.config.appearance_weight > 0 else None)
+    source = None
+    if seqt.tracker.config.appearance_weight > 0:  # the scene's colour frames, the run's silhouettes
+        from mvtrack.eval.io import resolve_scene
+        from mvtrack.recon.scene import Scene
+        from mvtrack.recon.synthflow import anchor_source
+
+        source = anchor_source(Scene.open(resolve_scene(layout.root, None)), ref.vertices, ref.faces,
+                               key_frame=ref_meta["frame"], masks=layout)
 
     def save(out, state: SequenceState) -> None:  # frame t's files (the pipeline's worker thread)
         t = out.frame
-        if app is not None:  # read by the next frame's inputs only when they run one thread (tracks)
-            app.previous = t if out.status is FrameStatus.OK else None
-        extra = dict(app.source.to_arrays()) if app is not None else {}
+        extra = {}
         if sil is not None:  # the EM mesh is kept beside the refined one, for the evaluation
             write_mesh(layout.track_em_mesh(t), seqt.tracker.vertices_of(out.em_motions), ref.faces)
             extra = {"em_rotations": out.em_motions.rotations, "em_centres": out.em_motions.centres}
@@ -190,22 +173,17 @@ def run_track_stage(run_root: str | Path, track: TrackConfig, seq: SequenceConfi
         st = load_npz(layout.track_state(t))
         if "state_rotations" not in st:  # not a complete frame's
             return None
-        if app is not None:
-            app.source.load_arrays(st)
-            app.previous = t if st["status"].item() == FrameStatus.OK.value else None
         return st
 
     def inputs(t: int) -> FrameInputs:
         points, normals = _load_observations(layout, t)
         has_data = points is not None and len(points) > 0
-        anchors = seqt.anchors(app.source, t, app.previous) if app is not None and has_data else None
+        anchors = seqt.anchors(source, t) if source is not None and has_data else None
         return FrameInputs(points, normals, anchors=anchors,
                            hull=_load_hull(layout, t) if seqt.needs_hull and has_data else None,
                            silhouettes=sil.frame(t) if sil is not None and has_data else None)
 
-    # point tracks read the previous frame's output: no overlap then (track.pipeline)
-    one = app is not None and not app.source.at_fit
-    done = run_frames(seqt, inputs, save, resume=resume, threads=1 if one else threads, progress=progress)
+    done = run_frames(seqt, inputs, save, resume=resume, threads=threads, progress=progress)
     records = {f"{t:06d}": rec for t, rec in done.items()}
     fps = fps or _scene_fps(layout)
     outputs = _write_sequence(layout, seqt, frames, ref, fps=fps)

@@ -1,7 +1,8 @@
 """Appearance targets by analysis by synthesis: flow from a frame-0-textured render to frame t.
 
-Point tracks (``recon.flow.PointTracks``) are born at the tracked mesh's projection, which has
-already slid, and keyed tracks exist only where the same camera saw the vertex in frame 0.
+Point tracks between consecutive frames (``bench/point_tracks.py``, measured and left out) are
+born at the tracked mesh's projection, which has already slid, and keyed tracks exist only where
+the same camera saw the vertex in frame 0.
 Here the reference's frame-0 pose and frame-0 images define every vertex's material point
 once, and each frame's targets are measured against that texture, so they carry no drift:
 
@@ -27,22 +28,22 @@ once, and each frame's targets are measured against that texture, so they carry 
    agreement test it changes nothing measurable and costs a quarter of the time.
 
 Every vertex that camera c sees at frame t gets a row if its material point was seen by any
-camera in frame 0, whether or not c saw it then. ``SynthFlowAnchorSource`` has
-``recon.flow.FlowAnchorSource``'s interface (``rows``, ``to_arrays``, ``load_arrays``); it
-keeps no state between frames (nothing to save or resume).
+camera in frame 0, whether or not c saw it then. ``SynthFlowAnchorSource`` keeps no state
+between frames (nothing to save or resume); ``anchor_source`` builds it from a scene.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import cv2
 import numpy as np
 from mvtrack.checks import check_array, check_positive
 from mvtrack.geometry import face_normals, vertex_normals
 from mvtrack.recon.camera import Camera
+from mvtrack.recon.fileio import read_mask
 from mvtrack.recon.flow import (
-    FlowAnchorSource,
     VertexFlow,
     _gray,
     _no_rows,
@@ -51,6 +52,7 @@ from mvtrack.recon.flow import (
     projection_jacobian,
     visible_vertices,
 )
+from mvtrack.recon.layout import RunLayout
 from mvtrack.recon.raster import rasterize
 
 __all__ = ["FrameTexture", "SynthFlowAnchorSource", "anchor_source", "normalise", "synthflow_rows"]
@@ -353,9 +355,9 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
 
 
 class SynthFlowAnchorSource:
-    """Anchor rows of a sequence by analysis by synthesis (``recon.flow.FlowAnchorSource``'s
-    interface): each frame's targets come from the flow between the frame's geometry-only
-    fit, textured from the key frame, and the frame's real images.
+    """Anchor rows of a sequence by analysis by synthesis: each frame's targets come from the
+    flow between the frame's geometry-only fit, textured from the key frame, and the frame's
+    real images (``track.SequenceTracker.anchors`` asks for them at that fit).
 
     Parameters
     ----------
@@ -371,16 +373,7 @@ class SynthFlowAnchorSource:
     key_vertices : (V, 3) float64
         The reference mesh at ``key_frame``.
     edge_px, sigma, fb_tolerance, max_fb_error, same_camera, min_ncc, backward : see ``synthflow_rows``.
-
-    Attributes
-    ----------
-    at_fit : bool
-        True: ``track.SequenceTracker.anchors`` measures the rows at the frame's own
-        geometry-only fit, so the flow only has to find how far the material points slid on
-        the surface (not the frame's whole motion) and the rows need no previous output.
     """
-
-    at_fit = True
 
     def __init__(self, cameras: Sequence[Camera], faces: np.ndarray, n_vertices: int, *, images,
                  masks=None, key_frame: int, key_vertices: np.ndarray, edge_px: float = 4.0,
@@ -401,52 +394,47 @@ class SynthFlowAnchorSource:
         """The rows for frame t's ``images`` (and ``masks``) with the mesh predicted at ``vertices``."""
         return synthflow_rows(self.texture, self.cameras, images, vertices, masks=masks, **self.options)
 
-    def rows(self, frame: int, previous: int | None, vertices: np.ndarray | None,
-             origin: np.ndarray) -> dict | None:
+    def frame_flow(self, frame: int, vertices: np.ndarray) -> VertexFlow:
+        """``flow`` of frame ``frame``'s images (and masks) with the mesh at ``vertices``."""
+        return self.flow(list(self._images(frame)), vertices,
+                         None if self._masks is None else list(self._masks(frame)))
+
+    def rows(self, frame: int, vertices: np.ndarray, origin: np.ndarray) -> dict:
         """The anchor rows of ``frame`` (a dict of ``track.Anchors`` fields) with the mesh at
-        ``vertices`` (the frame's own geometry-only fit, ``at_fit``), or None without a mesh.
-        ``previous`` is not used: the targets depend on the key frame only."""
-        if vertices is None:
-            return None
-        fl = self.flow(list(self._images(frame)), vertices,
-                       None if self._masks is None else list(self._masks(frame)))
-        return anchor_rows(fl, self.cameras, origin, len(self.texture.vertices))
-
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        """Nothing: the targets depend on the key frame only."""
-        return {}
-
-    def load_arrays(self, arrays) -> None:
-        """Nothing to restore."""
+        ``vertices`` (V, 3) (the frame's own geometry-only fit) and ``origin`` (V, 3) (its
+        own-patch predictions, ``Anchors.origin``)."""
+        return anchor_rows(self.frame_flow(frame, vertices), self.cameras, origin, len(self.texture.vertices))
 
 
-def anchor_source(name: str, cameras: Sequence[Camera], faces: np.ndarray, reference_vertices: np.ndarray, *,
-                  images, masks=None, key_frame: int | None = None) -> FlowAnchorSource | SynthFlowAnchorSource:
-    """The appearance anchors' source that ``TrackConfig.appearance_source`` names.
+def anchor_source(scene, vertices: np.ndarray, faces: np.ndarray, *, key_frame: int,
+                  masks: Callable[[int], Sequence[np.ndarray]] | str | Path | RunLayout | None = None
+                  ) -> SynthFlowAnchorSource:
+    """The appearance anchors' source of a scene, as ``mvtrack track`` builds it.
 
     Parameters
     ----------
-    name : {"tracks", "synth"}
-        ``"tracks"``: point tracks between consecutive frames (``recon.flow.FlowAnchorSource``);
-        ``"synth"``: flow from the reference's texture rendered at each frame's geometry-only
-        fit (``SynthFlowAnchorSource``, textured from frame ``key_frame``'s images).
-    cameras : sequence of Camera
+    scene : recon.Scene
+        Its cameras and colour frames (``scene.frame``).
+    vertices : (V, 3) float64
+        The reference mesh at ``key_frame`` (metres, world): the texture's geometry.
     faces : (F, 3) int64
         The reference's faces.
-    reference_vertices : (V, 3) float64
-        The reference mesh (metres, world): its vertex count, and for ``"synth"`` the texture's
-        geometry at ``key_frame``.
-    images, masks : callable
-        ``images(t)`` / ``masks(t)``: frame t's colour images / silhouettes, one per camera.
-    key_frame : int, optional
-        The reference's frame; required for ``"synth"``.
+    key_frame : int
+        The reference's frame (``track.build_reference``'s ``meta["frame"]``).
+    masks : callable or run directory, optional
+        ``masks(t)`` -> frame t's C silhouettes (H, W) bool, one per camera of ``scene.cameras``,
+        or a run directory (path or ``RunLayout``): its ``silhouettes/``, as ``mvtrack track``
+        uses. The background is blanked before the flow; None: not blanked.
+
+    Returns
+    -------
+    SynthFlowAnchorSource
+        For ``track.SequenceTracker.anchors``.
     """
-    n = len(reference_vertices)
-    if name == "tracks":
-        return FlowAnchorSource(cameras, faces, n, images=images, masks=masks)
-    if name != "synth":
-        raise ValueError(f"appearance source: expected 'tracks' or 'synth', got {name!r}")
-    if key_frame is None:
-        raise ValueError("appearance_source 'synth' needs the reference's frame (key_frame)")
-    return SynthFlowAnchorSource(cameras, faces, n, images=images, masks=masks, key_frame=key_frame,
-                                 key_vertices=reference_vertices)
+    cams = list(scene.cameras)
+    if isinstance(masks, (str, Path, RunLayout)):
+        layout = masks if isinstance(masks, RunLayout) else RunLayout(masks)
+        masks = lambda t: [read_mask(layout.silhouette(c.name, t), shape=(c.height, c.width))  # noqa: E731
+                           for c in cams]
+    return SynthFlowAnchorSource(cams, faces, len(vertices), key_frame=key_frame, key_vertices=vertices,
+                                 images=lambda t: [scene.frame(c.name, t) for c in cams], masks=masks)

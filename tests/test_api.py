@@ -111,17 +111,14 @@ def test_check_sequence_tracker_equals_mvtrack_run(made):
     ref = Reference(ref.vertices.astype(np.float32).astype(np.float64), ref.faces)  # run/track/reference.ply
     tracker = SequenceTracker(ref, frames, start=info["frame"], track=track, bounds=(grid.volume_min, grid.volume_max))
     assert track.appearance_weight > 0  # the default preset's anchors, built as the stage builds them
-    source = anchor_source(track.appearance_source, scene.cameras, ref.faces, ref.vertices, key_frame=info["frame"],
-                           images=lambda t: [scene.frame(c.name, t) for c in scene.cameras],
-                           masks=lambda t: ns["masks"][t])
-    statuses, own, previous = {}, {}, None
+    source = anchor_source(scene, ref.vertices, ref.faces, key_frame=info["frame"], masks=lambda t: ns["masks"][t])
+    statuses, own = {}, {}
     for t in tracker.order:
         h = hulls[t]
-        anchors = tracker.anchors(source, t, previous) if h is not None else None
+        anchors = tracker.anchors(source, t) if h is not None else None
         out = tracker.step(None if h is None else h.points, None if h is None else h.point_normals,
                            frame=t, hull=stored(t), anchors=anchors)
         statuses[t], own[t] = out.status.value, out.vertices
-        previous = t if out.status.value == "ok" else None
     # what run/track/NNNNNN.ply holds: the frames' results smoothed in time
     final = tracker.smoothed(np.stack([own[t] for t in frames]), [statuses[t] for t in frames],
                              fps=ns["scene"].fps)

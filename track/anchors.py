@@ -3,7 +3,7 @@
 Visual hulls constrain where the surface is, not where on it a vertex sits; the cameras' texture
 does. An anchor row says: vertex v, seen by some camera, must move from ``origin`` so that its
 projection moves by ``target`` pixels (the optical flow measured there: from the key frame's
-texture rendered at this frame's geometry-only fit, or a point track from the previous frame).
+texture rendered at this frame's geometry-only fit, ``recon.synthflow``).
 The projection is linearised at the origin through its Jacobian J (2x3, pixels per metre),
 handed over as an array: ``track`` knows no camera model. The residual of
 row i, in pixels, is
@@ -41,7 +41,7 @@ class Anchors:
         The anchored vertex of each row.
     origin : (n, 3) float64
         Where the vertex's own-patch prediction was when the flow was measured (at the frame's
-        geometry-only fit, or the previous frame's for point tracks), world frame, metres; the
+        geometry-only fit), world frame, metres; the
         projection is linearised there.
     jacobian : (n, 2, 3) float64
         d(u, v) / d(x) of the camera's projection at ``origin``, pixels per metre.

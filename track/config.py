@@ -10,9 +10,7 @@ from dataclasses import dataclass
 
 from mvtrack.checks import check_positive
 
-__all__ = ["APPEARANCE_SOURCES", "TrackConfig"]
-
-APPEARANCE_SOURCES = ("synth", "tracks")
+__all__ = ["TrackConfig"]
 
 @dataclass(frozen=True)
 class TrackConfig:
@@ -54,16 +52,13 @@ class TrackConfig:
     damping : float
         Levenberg damping per patch, per vertex of the patch (keeps patches without data still).
     appearance_weight : float
-        Weight of the appearance anchors (``track.anchors``: optical flow at the visible
-        vertices as a robust reprojection term) against the unit rigidity term; 0 (this
-        class's default) is the paper's geometry-only tracker. The ``default`` and ``quality``
-        presets set 100 (docs/tracking.md, "Rows at the frame's own fit").
-    appearance_source : {"synth", "tracks"}
-        Where the anchors' targets come from when ``appearance_weight > 0``: ``"synth"`` (the
-        default), flow from the frame's geometry-only fit rendered with the reference frame's
-        texture to frame t (analysis by synthesis, ``recon.synthflow.SynthFlowAnchorSource``);
-        ``"tracks"``, point tracks between consecutive frames (``recon.flow.FlowAnchorSource``;
-        measured weaker, docs/tracking.md, and the track stage then runs one thread).
+        Weight of the appearance anchors (``track.anchors``: the flow from the frame's
+        geometry-only fit, rendered with the reference frame's texture, to the frame's images,
+        ``recon.synthflow``, as a robust reprojection term) against the unit rigidity term; 0
+        (this class's default) is the paper's geometry-only tracker. The ``default`` and
+        ``quality`` presets set 100 (docs/tracking.md, "Rows at the frame's own fit"). Point
+        tracks between consecutive frames as the targets' source were measured weaker and
+        left out (``bench/point_tracks.py``).
 
     The variants where the paper and the authors' code differ (uniform priors, a 1/sigma^2 data
     term, Eq. 7 on x_k(v)), candidates without the neighbours' predictions and the ICP-like
@@ -86,7 +81,6 @@ class TrackConfig:
     rigidity_weight: float = 1.0
     damping: float = 1e-3
     appearance_weight: float = 0.0
-    appearance_source: str = "synth"
 
     def __post_init__(self) -> None:
         for name in ("patch_size", "max_iters", "max_candidates"):
@@ -98,9 +92,6 @@ class TrackConfig:
             check_positive(getattr(self, name), f"TrackConfig.{name}")
         for name in ("bbox_margin", "damping", "requery", "appearance_weight"):
             check_positive(getattr(self, name), f"TrackConfig.{name}", allow_zero=True)
-        if self.appearance_source not in APPEARANCE_SOURCES:
-            raise ValueError(f"TrackConfig.appearance_source: expected one of {', '.join(APPEARANCE_SOURCES)}, "
-                             f"got {self.appearance_source!r}")
         if not -1.0 <= self.normal_threshold < 1.0:
             raise ValueError(
                 f"TrackConfig.normal_threshold: expected a value in [-1, 1), got "

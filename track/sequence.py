@@ -484,38 +484,28 @@ class SequenceTracker:
         """True when ``step`` wants the frame's ``hull`` mesh (surface detail on)."""
         return self._detail is not None
 
-    def anchors(self, source, frame: int, previous: int | None) -> AnchorRows:
-        """The appearance anchors of the next frame, ``frame``, measured when ``step`` asks.
-
-        A source that synthesizes the frame at its own pose (``source.at_fit``: the flow from
-        the key frame's texture, ``recon.synthflow``) is measured at the frame's geometry-only
-        fit: ``step`` hands it that fit's EM mesh, so the flow only has to find how far the
-        material points slid, and the rows do not wait for the previous frame's output (its
-        surface detail overlaps this frame's fit). Any other source (the point tracks, born at
-        the previous output) is measured at the tracker's state when this is called: call it
-        after the previous frame's ``step`` has returned.
+    def anchors(self, source, frame: int) -> AnchorRows:
+        """The appearance anchors of ``frame``, measured at its geometry-only fit when ``step``
+        asks: ``step`` hands ``source`` that fit's mesh, so the flow only has to find how far
+        the material points slid along the surface, and the rows do not wait for the previous
+        frame's output (its surface detail overlaps this frame's fit, ``track.pipeline``).
 
         Parameters
         ----------
-        source : recon.flow.FlowAnchorSource or recon.synthflow.SynthFlowAnchorSource
-            What ``recon.synthflow.anchor_source`` returns (``rows(frame, previous, vertices,
-            origin)``).
+        source : recon.synthflow.SynthFlowAnchorSource
+            What ``recon.synthflow.anchor_source`` returns, or any object with ``rows(frame,
+            vertices, origin) -> dict`` of ``Anchors`` fields.
         frame : int
-        previous : int or None
-            The frame tracked just before, if its result was ``FrameStatus.OK`` (else None).
 
         Returns
         -------
         callable
-            For ``step(anchors=)``: ``rows(vertices, origin) -> Anchors or None``, given the
-            frame's geometry-only fit (its (V, 3) mesh and own-patch predictions).
+            For ``step(anchors=)``: ``rows(vertices, origin) -> Anchors``, given the frame's
+            geometry-only fit (its (V, 3) mesh and own-patch predictions).
         """
-        if getattr(source, "at_fit", False):
-            def rows(vertices: np.ndarray, origin: np.ndarray) -> Anchors | None:
-                return _anchors_of(source.rows(frame, previous, vertices, origin))
-            return rows
-        held, origin0 = self.state.held, self.tracker.own_predictions(self.state.motions)
-        return lambda vertices, origin: _anchors_of(source.rows(frame, previous, held, origin0))
+        def rows(vertices: np.ndarray, origin: np.ndarray) -> Anchors | None:
+            return _anchors_of(source.rows(frame, vertices, origin))
+        return rows
 
     def step(self, points: np.ndarray | None, normals: np.ndarray | None, *, frame: int,
              hull: Mesh | None = None, silhouettes: Silhouettes | None = None,
@@ -536,7 +526,7 @@ class SequenceTracker:
         anchors : Anchors or callable, optional
             Appearance anchors of this frame (``track.anchors``; used when ``appearance_weight``
             > 0): rows with their origins at ``tracker.own_predictions(state.motions)``, or
-            ``anchors(source, frame, previous)``'s callable, asked for the rows once the
+            ``anchors(source, frame)``'s callable, asked for the rows once the
             geometry-only fit is done (``record["appearance"]``: rows and seconds; not asked
             on a hard frame). They refine the frame's geometry-only fit: its rows more than
             two mean edges from that pose are dropped, and the anchored fit is kept only if it

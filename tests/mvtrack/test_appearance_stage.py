@@ -43,21 +43,21 @@ def spinning_scene(tmp_path_factory):
     return root, truth
 
 
-def _config(weight, source="tracks"):
+def _config(weight):
     cfg = load_config(preset="default")
     return dataclasses.replace(
         cfg, segmentation=dataclasses.replace(cfg.segmentation, method="given"),
         carving=dataclasses.replace(cfg.carving, resolution=64),
-        track=dataclasses.replace(cfg.track, appearance_weight=weight, appearance_source=source))
+        track=dataclasses.replace(cfg.track, appearance_weight=weight))
 
 
-def _run(root, truth, weight, source="tracks"):
-    run = root / f"run_w{weight:g}_{source}"
+def _run(root, truth, weight):
+    run = root / f"run_w{weight:g}"
     if run.exists():  # the geometry-only control, shared by the tests
         shutil.rmtree(run)
     shutil.copytree(root / "recon", run)  # the same hulls for both runs
     # force: the copied run.json pins the recon run's track config; only the track stage reruns
-    out = run_pipeline(root / "scene", run, _config(weight, source), stages=("track",), workers=1, force=True)
+    out = run_pipeline(root / "scene", run, _config(weight), stages=("track",), workers=1, force=True)
     lay = RunLayout(run)
     tracked = np.stack([read_mesh(lay.track_mesh(t))[0] for t in range(N_FRAMES)])
     index = cKDTree(truth.vertices[0]).query(tracked[0])[1]  # as eval: nearest at frame 0
@@ -74,50 +74,35 @@ def _tangential(tracked, truth):
     return float(np.linalg.norm(e - np.sum(e * n, axis=1, keepdims=True) * n, axis=1).mean())
 
 
-def test_anchors_from_the_frames_carry_a_spin_the_hulls_cannot_show(spinning_scene):
+def test_synthesized_targets_carry_the_spin_through_the_stage(spinning_scene):
+    """The stage builds the anchors (the reference's frame-0 texture rendered at each frame's
+    geometry-only fit, flow to the frame's images): the mesh follows the spin. Control: geometry
+    alone misses most of it. Tolerance: the error grows by at most a quarter of the control's
+    growth over the sequence (measured: 0.35 cm against the control's 5.2 cm; frame 0's error,
+    1.8 cm, is the 4-camera hull's and the nearest-vertex correspondence's, the same for both)."""
     root, truth = spinning_scene
     _, err_geo, _, tan_geo = _run(root, truth, 0.0)
-    out, err_anc, lay, tan_anc = _run(root, truth, 30.0)
-    slide = np.linalg.norm(truth.vertices[-1] - truth.vertices[0], axis=1).mean()
-    recs = out["track"]["frames"]
-    assert all(r["status"] == "ok" for r in recs.values())
-    # the stage measured the flow: rows in every frame after the first
-    assert recs["000000"].get("appearance", {}).get("rows", 0) == 0  # no track before the first frame
-    assert all(recs[f"{t:06d}"]["appearance"]["rows"] > 1000 for t in range(1, N_FRAMES))
-    # control: geometry alone misses most of the spin at the last frame
-    assert err_geo[-1] > 0.7 * slide
-    # anchors: the error grows by at most a quarter of the control's growth over the sequence
-    # (measured 0.9 against 5.2 cm; frame 0's error, 1.8 cm, is the 4-camera hull's and the
-    # nearest-vertex correspondence's, the same for both)
-    assert err_anc[0] == pytest.approx(err_geo[0], abs=1e-5)  # no anchors at frame 0: rounding only
-    assert err_anc[-1] - err_anc[0] < 0.25 * (err_geo[-1] - err_geo[0])
-    print(f"tangential error at the last frame: geometry {tan_geo:.4f} m, anchors {tan_anc:.4f} m")
-    # the tracks are saved with each frame's state (a resumed run continues them)
-    st = load_npz(lay.track_dir / "state" / f"{N_FRAMES - 1:06d}.npz")
-    assert len(st["appearance_index"]) > 1000 and st["appearance_age"].max() == N_FRAMES - 1
-
-
-def test_synthesized_targets_carry_the_spin_through_the_stage(spinning_scene):
-    """``[track] appearance_source = "synth"``: the stage builds the analysis-by-synthesis
-    anchors (the reference's frame-0 texture rendered at each frame's geometry-only fit); the same
-    control and tolerance as the point tracks' test (measured: the error grows 0.35 cm
-    against the control's 5.2 cm)."""
-    root, truth = spinning_scene
-    _, err_geo, _, _ = _run(root, truth, 0.0)
-    out, err_syn, lay, _ = _run(root, truth, 30.0, "synth")
+    out, err_syn, lay, tan_syn = _run(root, truth, 30.0)
     recs = out["track"]["frames"]
     assert all(r["status"] == "ok" for r in recs.values())
     assert all(recs[f"{t:06d}"]["appearance"]["rows"] > 500 for t in range(1, N_FRAMES))
     slide = np.linalg.norm(truth.vertices[-1] - truth.vertices[0], axis=1).mean()
     assert err_geo[-1] > 0.7 * slide
     assert err_syn[-1] - err_syn[0] < 0.25 * (err_geo[-1] - err_geo[0])
+    print(f"tangential error at the last frame: geometry {tan_geo:.4f} m, anchors {tan_syn:.4f} m")
     st = load_npz(lay.track_dir / "state" / f"{N_FRAMES - 1:06d}.npz")
     assert "appearance_index" not in st  # nothing to save: the targets depend on the key frame only
 
 
-def test_unknown_appearance_source_is_refused():
-    with pytest.raises(ValueError, match="appearance_source"):
-        dataclasses.replace(load_config(preset="default").track, appearance_source="keyed")
+def test_retired_appearance_source_is_refused(tmp_path):
+    """``[track] appearance_source`` (point tracks or synthesized targets) is gone, one source
+    left: a config file that still sets it is refused with its file and option named."""
+    from mvtrack.checks import InputError
+
+    cfg = tmp_path / "old.toml"
+    cfg.write_text('[track]\nappearance_source = "tracks"\n')
+    with pytest.raises(InputError, match=r"old\.toml\.track: unknown option.*appearance_source"):
+        load_config(cfg)
 
 
 def test_synthesized_anchors_keep_the_stage_threaded_and_bit_identical(spinning_scene, monkeypatch):
@@ -137,7 +122,7 @@ def test_synthesized_anchors_keep_the_stage_threaded_and_bit_identical(spinning_
     monkeypatch.setattr(stage, "run_frames", counted)
     run_track_stage = stage.run_track_stage
     root, _ = spinning_scene
-    cfg = _config(30.0, "synth")
+    cfg = _config(30.0)
     runs = {}
     for threads in (1, 2):
         run = root / f"run_synth_threads{threads}"
@@ -151,4 +136,4 @@ def test_synthesized_anchors_keep_the_stage_threaded_and_bit_identical(spinning_
         a, b = load_npz(runs[1].track_state(t)), load_npz(runs[2].track_state(t))
         assert sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k]) for k in a), t
     assert np.array_equal(load_npz(runs[1].sequence_npz)["vertices"], load_npz(runs[2].sequence_npz)["vertices"])
-    assert used == [1, 2]  # the point tracks would force one thread (the other test's source)
+    assert used == [1, 2]

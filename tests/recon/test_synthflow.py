@@ -14,7 +14,7 @@ import dataclasses
 import numpy as np
 import pytest
 from mvtrack.recon.camera import Camera, look_at_rotation
-from mvtrack.recon.flow import FlowAnchorSource, anchor_arrays, vertex_flow
+from mvtrack.recon.flow import anchor_arrays
 from mvtrack.recon.raster import rasterize, silhouette
 from mvtrack.recon.synthflow import FrameTexture, SynthFlowAnchorSource, anchor_source, normalise, synthflow_rows
 
@@ -167,6 +167,8 @@ def test_cached_texture_is_the_direct_lookup(spinning):
 def test_frame_to_frame_flow_at_the_drifted_mesh_does_not(spinning):
     """The control: flow from frame t-1 to t measured at the unmoved mesh gives one frame's step,
     not the slide since frame 0 (the drift a chained tracker born at the mesh never sees)."""
+    from bench.point_tracks import vertex_flow
+
     cams, verts, faces, frames, masks = spinning
     fl = vertex_flow(cams, frames[FRAMES - 1], frames[FRAMES], verts, faces, masks0=masks, masks1=masks,
                      method="lk")
@@ -191,9 +193,7 @@ def test_anchor_source_rows(spinning):
     cams, verts, faces, frames, masks = spinning
     src = SynthFlowAnchorSource(cams, faces, len(verts), images=lambda t: frames[t], masks=lambda t: masks,
                                 key_frame=0, key_vertices=verts, edge_px=0.0)
-    assert src.at_fit  # measured at the frame's own fit: no previous frame needed
-    assert src.rows(FRAMES, None, None, verts) is None
-    rows = src.rows(FRAMES, None, verts, verts)
+    rows = src.rows(FRAMES, verts, verts)
     n = len(rows["vertex"])
     assert n > 500 and rows["jacobian"].shape == (n, 2, 3) and rows["target"].shape == (n, 2)
     goal = (verts - CENTER) @ _rot(STEP_DEG * FRAMES).T + CENTER
@@ -201,17 +201,29 @@ def test_anchor_source_rows(spinning):
     jac, _ = anchor_arrays(src.flow(frames[FRAMES], verts, masks), cams, verts[rows["vertex"]])
     lin = np.einsum("nij,nj->ni", jac, goal[rows["vertex"]] - verts[rows["vertex"]])
     assert np.median(np.linalg.norm(rows["target"] - lin, axis=1)) < 0.5
-    assert src.to_arrays() == {}
 
 
-def test_anchor_source_by_name(spinning):
-    """``TrackConfig.appearance_source``'s names give the two sources; a synthesized source
-    needs the reference's frame, and an unknown name is refused."""
+def test_anchor_source_of_a_scene_blanks_with_the_runs_silhouettes(spinning, tmp_path):
+    """``anchor_source`` reads the scene's frames; given a run directory it blanks with the
+    run's silhouettes, as ``mvtrack track`` does: the rows equal those of a source handed the
+    same images and masks directly."""
+    from mvtrack.recon.fileio import write_png
+    from mvtrack.recon.layout import RunLayout
+
     cams, verts, faces, frames, masks = spinning
-    kw = dict(images=lambda t: frames[t], masks=lambda t: masks)
-    assert isinstance(anchor_source("tracks", cams, faces, verts, **kw), FlowAnchorSource)
-    assert isinstance(anchor_source("synth", cams, faces, verts, key_frame=0, **kw), SynthFlowAnchorSource)
-    with pytest.raises(ValueError, match="key_frame"):
-        anchor_source("synth", cams, faces, verts, **kw)
-    with pytest.raises(ValueError, match="'tracks' or 'synth'"):
-        anchor_source("optical", cams, faces, verts, **kw)
+
+    class _Scene:  # the part of recon.Scene the source reads
+        cameras = cams
+
+        def frame(self, name, t):
+            return frames[t][[c.name for c in cams].index(name)]
+
+    run = RunLayout(tmp_path)
+    for t in (0, FRAMES):
+        for c, m in zip(cams, masks, strict=True):
+            write_png(run.silhouette(c.name, t), m)
+    src = anchor_source(_Scene(), verts, faces, key_frame=0, masks=tmp_path)
+    direct = SynthFlowAnchorSource(cams, faces, len(verts), images=lambda t: frames[t], masks=lambda t: masks,
+                                   key_frame=0, key_vertices=verts)
+    a, b = src.rows(FRAMES, verts, verts), direct.rows(FRAMES, verts, verts)
+    assert len(a["vertex"]) > 500 and all(np.array_equal(a[k], b[k]) for k in a)

@@ -44,13 +44,8 @@ TRACK_CHANGES = {
 }
 
 
-# read by the track stage, not the tracker: which source builds the anchors; that it changes the
-# output is tests/mvtrack/test_appearance_stage.py's (point tracks and synthesized targets there)
-STAGE_OPTIONS = {"appearance_source"}
-
-
 def test_every_track_option_is_listed():
-    assert sorted(TRACK_CHANGES) == sorted(set(_all_fields(TrackConfig)) - STAGE_OPTIONS)
+    assert sorted(TRACK_CHANGES) == sorted(_all_fields(TrackConfig))
 
 
 @pytest.fixture(scope="module")

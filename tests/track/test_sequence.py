@@ -91,46 +91,27 @@ def test_bad_arguments_are_refused():
 class _Source:
     """An anchor source that records what it is asked with and returns ``out``."""
 
-    def __init__(self, out, at_fit):
-        self.out, self.at_fit, self.seen = out, at_fit, {}
+    def __init__(self, out):
+        self.out, self.seen = out, {}
 
-    def rows(self, frame, previous, vertices, origin):
-        self.seen.update(frame=frame, previous=previous, vertices=vertices, origin=origin)
+    def rows(self, frame, vertices, origin):
+        self.seen.update(frame=frame, vertices=vertices, origin=origin)
         return self.out
 
 
-def test_point_track_anchors_are_read_at_the_state_they_were_asked_at():
-    """A source born at the previous output (``at_fit`` false, the point tracks) gets the held
-    mesh and the own-patch predictions of the state when ``anchors`` was called (what the rows'
-    origins refer to), whatever fit the step later hands the callable; its rows are wrapped."""
-    ref, truth, obs = _sliding(3)
-    st = SequenceTracker(ref, range(3), detail=NO_DETAIL)
-    st.step(*obs[0], frame=0)
-    held, origin = st.state.held.copy(), st.tracker.own_predictions(st.state.motions)
-    src = _Source(None, at_fit=False)
-    rows = st.anchors(src, 1, None)
-    assert rows(np.zeros_like(held), np.zeros_like(held)) is None
-    assert src.seen["frame"] == 1 and src.seen["previous"] is None
-    assert np.array_equal(src.seen["vertices"], held) and np.array_equal(src.seen["origin"], origin)
-    src.out = {"vertex": np.array([0, 5]), "origin": origin[[0, 5]], "jacobian": np.ones((2, 2, 3)),
-               "target": np.zeros((2, 2)), "weight": np.ones(2)}
-    anchors = st.anchors(src, 1, 0)(held, origin)
-    assert len(anchors) == 2 and np.array_equal(anchors.vertex, [0, 5]) and src.seen["previous"] == 0
-
-
 def test_synthesized_anchors_are_measured_at_the_frames_geometry_only_fit():
-    """A source that synthesizes the frame at its own pose (``at_fit``) is asked by ``step``
-    once the geometry-only fit is done, with that fit's mesh: the twin without anchors gives
-    the fit to compare to the bit (no rows: the anchored EM does not run). The frame moved
-    2 cm (``_sliding``): the mesh before the step is no stand-in."""
+    """The source is asked by ``step`` once the geometry-only fit is done, with that fit's mesh:
+    the twin without anchors gives the fit to compare to the bit (no rows: the anchored EM does
+    not run). The frame moved 2 cm (``_sliding``): the mesh before the step is no stand-in. Its
+    rows (``Anchors`` fields) are wrapped."""
     ref, truth, obs = _sliding(3)
     track = TrackConfig(appearance_weight=30.0)
     st, twin = (SequenceTracker(ref, range(3), detail=NO_DETAIL, track=tc) for tc in (track, TrackConfig()))
     for s in (st, twin):
         s.step(*obs[0], frame=0)
-    src = _Source(None, at_fit=True)
+    src = _Source(None)
     before = st.state.held.copy()
-    out = st.step(*obs[1], frame=1, anchors=st.anchors(src, 1, 0))
+    out = st.step(*obs[1], frame=1, anchors=st.anchors(src, 1))
     fit = twin.step(*obs[1], frame=1)
     assert np.array_equal(src.seen["vertices"], twin.tracker.vertices_of(fit.motions))
     assert np.array_equal(src.seen["origin"], twin.tracker.own_predictions(fit.motions))
@@ -138,3 +119,8 @@ def test_synthesized_anchors_are_measured_at_the_frames_geometry_only_fit():
     assert abs(shift[0] - 0.02) < 0.005  # metres: the fit followed the 2 cm step (5 mm: its lag)
     assert out.record["appearance"]["rows"] == 0 and "anchors" not in out.record
     assert np.array_equal(out.vertices, fit.vertices)
+    held, origin = st.state.held, st.tracker.own_predictions(st.state.motions)
+    src.out = {"vertex": np.array([0, 5]), "origin": origin[[0, 5]], "jacobian": np.ones((2, 2, 3)),
+               "target": np.zeros((2, 2)), "weight": np.ones(2)}
+    anchors = st.anchors(src, 2)(held, origin)
+    assert len(anchors) == 2 and np.array_equal(anchors.vertex, [0, 5]) and src.seen["frame"] == 2
