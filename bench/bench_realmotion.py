@@ -195,8 +195,8 @@ def _oracle_rows(source, truth: dict):
     vertex (``truth[t]``: (V, 3), the reference's vertices' nearest truth vertices at frame t)."""
     from mvtrack.recon.flow import anchor_rows
 
-    def rows(frame, vertices, origin):
-        fl = source.frame_flow(frame, vertices)
+    def rows(frame, vertices, origin, cameras=None):
+        fl = source.frame_flow(frame, vertices, cameras=cameras)
         goal = np.empty_like(fl.pixel)
         for c, cam in enumerate(source.cameras):
             at = fl.camera == c

@@ -34,6 +34,7 @@ between frames (nothing to save or resume); ``anchor_source`` builds it from a s
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -246,8 +247,8 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
                    normals: np.ndarray | None = None, edge_px: float = 4.0, sigma: float = 3.0,
                    fb_tolerance: float = 0.5, max_fb_error: float = 2.0, margin: int = 16,
                    preset: str = "medium", same_camera: bool = False, min_ncc: float = 0.5,
-                   ncc_half: int = 4,
-                   backward: bool = False, debug: dict | None = None) -> VertexFlow:
+                   ncc_half: int = 4, backward: bool = False, only: Sequence[int] | None = None,
+                   debug: dict | None = None) -> VertexFlow:
     """Per camera, flow from the synthesized image of ``vertices`` to the real image.
 
     Parameters
@@ -284,6 +285,10 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
         forward-backward error (confidence exp(-(e_fb / fb_tolerance)^2), dropped above
         ``max_fb_error``). Off: with the NCC test it changes the rows' error by 0.02 px p90
         (docs/tracking.md) and costs a quarter of the time; every row's confidence is 1.
+    only : sequence of int, optional
+        Measure the rows of these cameras only (indices into ``cameras``, increasing; the
+        rows' ``camera`` stays the index into ``cameras``): the rows of a camera do not
+        depend on the others', so the rows of two halves, concatenated, are those of all.
     debug : dict, optional
         Filled with the per-camera normalised images (``synth``, ``real``, ``box``).
 
@@ -301,7 +306,8 @@ def synthflow_rows(texture: FrameTexture, cameras: Sequence[Camera], images: Seq
     if normals is None:
         normals = vertex_normals(v, faces)
     rows = []
-    for c, cam in enumerate(cameras):
+    for c in range(len(cameras)) if only is None else only:
+        cam = cameras[c]
         box = _box(cam, cam.project(v), margin)
         if box is None:
             continue
@@ -388,22 +394,43 @@ class SynthFlowAnchorSource:
         self.options = dict(edge_px=float(edge_px), sigma=float(sigma), fb_tolerance=float(fb_tolerance),
                             max_fb_error=float(max_fb_error), same_camera=bool(same_camera),
                             min_ncc=float(min_ncc), backward=bool(backward))
+        if not same_camera:  # the texture's per-face samples, before two threads may ask for them
+            self.texture.cached_colour(np.zeros(0, np.int64), np.zeros((0, 3)))
+        self._lock = threading.Lock()
+        self._inputs: tuple[int, list, list | None] | None = None  # the last frame's images, masks
+
+    @property
+    def n_cameras(self) -> int:
+        """C: ``rows(cameras=)`` takes a range of camera indices."""
+        return len(self.cameras)
 
     def flow(self, images: Sequence[np.ndarray], vertices: np.ndarray,
-             masks: Sequence[np.ndarray] | None = None) -> VertexFlow:
+             masks: Sequence[np.ndarray] | None = None, *, only: Sequence[int] | None = None) -> VertexFlow:
         """The rows for frame t's ``images`` (and ``masks``) with the mesh predicted at ``vertices``."""
-        return synthflow_rows(self.texture, self.cameras, images, vertices, masks=masks, **self.options)
+        return synthflow_rows(self.texture, self.cameras, images, vertices, masks=masks, only=only, **self.options)
 
-    def frame_flow(self, frame: int, vertices: np.ndarray) -> VertexFlow:
-        """``flow`` of frame ``frame``'s images (and masks) with the mesh at ``vertices``."""
-        return self.flow(list(self._images(frame)), vertices,
-                         None if self._masks is None else list(self._masks(frame)))
+    def _frame(self, frame: int) -> tuple[list, list | None]:
+        # one read of a frame's files when two threads ask for halves of its cameras
+        with self._lock:
+            if self._inputs is None or self._inputs[0] != frame:
+                self._inputs = (frame, list(self._images(frame)),
+                                None if self._masks is None else list(self._masks(frame)))
+            return self._inputs[1], self._inputs[2]
 
-    def rows(self, frame: int, vertices: np.ndarray, origin: np.ndarray) -> dict:
+    def frame_flow(self, frame: int, vertices: np.ndarray, *, cameras: Sequence[int] | None = None) -> VertexFlow:
+        """``flow`` of frame ``frame``'s images (and masks) with the mesh at ``vertices``
+        (``cameras``: those cameras' rows only)."""
+        images, masks = self._frame(frame)
+        return self.flow(images, vertices, masks, only=cameras)
+
+    def rows(self, frame: int, vertices: np.ndarray, origin: np.ndarray, *,
+             cameras: Sequence[int] | None = None) -> dict:
         """The anchor rows of ``frame`` (a dict of ``track.Anchors`` fields) with the mesh at
         ``vertices`` (V, 3) (the frame's own geometry-only fit) and ``origin`` (V, 3) (its
-        own-patch predictions, ``Anchors.origin``)."""
-        return anchor_rows(self.frame_flow(frame, vertices), self.cameras, origin, len(self.texture.vertices))
+        own-patch predictions, ``Anchors.origin``); ``cameras``: of these camera indices only
+        (increasing; ``track.SequenceTracker.anchors`` asks for two halves side by side)."""
+        fl = self.frame_flow(frame, vertices, cameras=cameras)
+        return anchor_rows(fl, self.cameras, origin, len(self.texture.vertices))
 
 
 def anchor_source(scene, vertices: np.ndarray, faces: np.ndarray, *, key_frame: int,

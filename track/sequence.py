@@ -33,7 +33,7 @@ from mvtrack.geometry import (
     rotations_from_axis_angle,
     vertex_normals,
 )
-from mvtrack.track._kdtree import KDTree
+from mvtrack.track._kdtree import KDTree, in_halves
 from mvtrack.track.anchors import Anchors
 from mvtrack.track.config import TrackConfig
 from mvtrack.track.deform import Motions
@@ -494,7 +494,9 @@ class SequenceTracker:
         ----------
         source : recon.synthflow.SynthFlowAnchorSource
             What ``recon.synthflow.anchor_source`` returns, or any object with ``rows(frame,
-            vertices, origin) -> dict`` of ``Anchors`` fields.
+            vertices, origin) -> dict`` of ``Anchors`` fields. With ``n_cameras`` (C) it must
+            also take ``cameras=range(i, j)`` (those cameras' rows, in camera order): within
+            the track stage's pipeline the two halves are measured side by side.
         frame : int
 
         Returns
@@ -503,8 +505,17 @@ class SequenceTracker:
             For ``step(anchors=)``: ``rows(vertices, origin) -> Anchors``, given the frame's
             geometry-only fit (its (V, 3) mesh and own-patch predictions).
         """
+        n = getattr(source, "n_cameras", 0)
+
         def rows(vertices: np.ndarray, origin: np.ndarray) -> Anchors | None:
-            return _anchors_of(source.rows(frame, vertices, origin))
+            if n < 2:
+                return _anchors_of(source.rows(frame, vertices, origin))
+            # a camera's rows do not depend on the others': the second half of the cameras to
+            # the pipeline's helper thread when it is idle (the same rows, track._kdtree)
+            parts = in_halves(lambda i, j: source.rows(frame, vertices, origin, cameras=range(i, j)), n, min_n=2)
+            if len(parts) == 1:
+                return _anchors_of(parts[0])
+            return _anchors_of({k: np.concatenate([p[k] for p in parts]) for k in parts[0]})
         return rows
 
     def step(self, points: np.ndarray | None, normals: np.ndarray | None, *, frame: int,

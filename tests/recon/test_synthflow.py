@@ -227,3 +227,18 @@ def test_anchor_source_of_a_scene_blanks_with_the_runs_silhouettes(spinning, tmp
                                    key_frame=0, key_vertices=verts)
     a, b = src.rows(FRAMES, verts, verts), direct.rows(FRAMES, verts, verts)
     assert len(a["vertex"]) > 500 and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+def test_rows_of_two_halves_of_the_cameras_are_the_rows_of_all(spinning):
+    """``rows(cameras=)``: a camera's rows do not depend on the others', so the track stage's
+    two threads may measure two halves side by side; concatenated they equal one call's rows
+    to the bit (and every half has rows: the split is not vacuous)."""
+    cams, verts, faces, frames, masks = spinning
+    src = SynthFlowAnchorSource(cams, faces, len(verts), images=lambda t: frames[t], masks=lambda t: masks,
+                                key_frame=0, key_vertices=verts)
+    whole = src.rows(FRAMES, verts, verts)
+    h = src.n_cameras // 2
+    halves = [src.rows(FRAMES, verts, verts, cameras=range(i, j)) for i, j in ((0, h), (h, src.n_cameras))]
+    assert all(len(p["vertex"]) > 100 for p in halves)
+    for k in whole:
+        assert np.array_equal(whole[k], np.concatenate([p[k] for p in halves])), k
