@@ -171,11 +171,11 @@ class CarvingConfig:
         hull. The probabilities come from the plate model (``segmentation.method = "plate"``);
         given and MOG2 masks have none, and their hull is the exact one. With ``plate_check`` a
         view whose plate model fails on the frame (mp4 videos: the codec's smear of the moving
-        outline) votes with its mask, and the mp4 dancer's fused hull is the exact one. Not the
-        default: where the plate passes the check but the colours still leave the backdrop near
-        the outline ambiguous (the uu studio, 4 views), the fused hull grows into it (hull IoU
-        0.806 against the exact hull's 0.828; docs/recon.md, ``bench/bench_fusion.py``,
-        ``bench/bench_fusion_studio.py``, ``bench/bench_realdata_dino.py``).
+        outline) votes with its mask, and the mp4 dancer's fused hull is the exact one. On the
+        uu studio (4 views) the fused hull's IoU is 0.834 against the exact hull's 0.828; on a
+        4-camera render the repair of a camouflaged subject is smaller than on 8 (error 3.65%
+        against exact 5.17% at camouflage 0.3; docs/recon.md, "The prior on small rigs",
+        ``bench/bench_fusion.py``, ``bench/bench_fusion_studio.py``, ``bench/bench_realdata_dino.py``).
     false_negative : float
         Sensor prior of the probabilistic fusion, the same for every view: the probability
         that the subject's pixel reads as background, in (0, 1).
