@@ -19,7 +19,9 @@ doubles a voxel's odds) on rigs up to 8 views, raised on larger rigs so that all
 certain foreground weighs at most ``7 log 2`` (a certain background pixel vetoes on any rig).
 A view's weight does not grow as the rig shrinks: on 4 views the 1-of-n hull (three cones) is
 loose, and a weight raised to make three views outvote what seven do on 8 (fp = 0.20) kept the
-real studio's backdrop near the outline (pixels of ``p`` 0.6-6%).
+real studio's backdrop near the outline (pixels of ``p`` 0.6-6%). The cost: on a 4-camera render
+a camouflaged subject's misses read the same ``p`` and are repaired less (hull error 3.65%
+against 1.66% with fp = 0.20 and the exact hull's 5.17%; docs/recon.md, "The prior on small rigs").
 
 **One view's miss, not two.** A voxel outside the binary masks of two or more cameras is carved
 whatever the probabilities say: the fusion repairs a miss of one view that all the others
