@@ -8,6 +8,17 @@ a cast **shadow**, not foreground, when it is the background colour dimmed: its 
 ``|I - r B| / |B|`` is at most ``shadow_chroma``. Then: opening and closing, filling holes
 smaller than ``max_hole_area``, removing blobs smaller than ``min_blob_area``.
 
+**Outline by luma** (plate model, always): lossy video stores chroma at half resolution (4:2:0)
+and rings at edges, so the subject's colour bleeds onto the background pixels next to its
+outline and the colour test takes them for foreground: a band about one pixel wide, 3.7-5.3% of
+the silhouette's area on the crane and pdance renders read from their mp4 videos (docs/recon.md,
+"Outline by luma"). Luma is stored at full resolution. Each mask pixel on the outline (a
+background 8-neighbour) is read as a mix ``Y = a Y_s + (1 - a) Y_b`` of the subject's luma
+``Y_s`` (the mean over mask pixels ``_OUTLINE_INNER_PX`` inside, within a
+``_OUTLINE_WINDOW``-pixel window) and the plate's ``Y_b``; below half coverage (``a < 0.5``: its
+centre is likely outside the subject) it leaves the mask. Where the two lumas differ by less
+than ``color_threshold`` deviations of the plate's luma, luma cannot tell and the pixel stays.
+
 Optional refinement (``refine="grabcut"``, plate model only): a threshold lets through dim
 background that differs from the plate (a lit fold of a dark backdrop cloth) and, when that
 region touches the subject, no component filter can separate them. OpenCV GrabCut, initialised
@@ -53,6 +64,7 @@ __all__ = [
     "PlateModel",
     "plate_foreground",
     "clean_mask",
+    "trim_outline",
     "plate_distance",
     "grabcut_refine",
     "Mog2Model",
@@ -216,6 +228,49 @@ def clean_mask(mask: np.ndarray, config: SegmentationConfig) -> np.ndarray:
         if small.size:
             m[np.isin(lab, small)] = 0
     return m > 0
+
+
+_LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # Rec. 601, the weights of the codecs' Y
+_OUTLINE_INNER_PX = 2  # the subject's luma is read this far inside the outline (past the bleed)
+_OUTLINE_WINDOW = 5  # pixels: the window the subject's luma is averaged over
+
+
+def trim_outline(image: np.ndarray, mask: np.ndarray, model: PlateModel, config: SegmentationConfig) -> np.ndarray:
+    """The mask without the outline pixels whose luma says they are mostly background.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8
+        RGB frame.
+    mask : (H, W) bool
+        Its plate mask (``plate_foreground`` then ``clean_mask``).
+    model : PlateModel
+    config : SegmentationConfig
+        ``color_threshold``: the lumas of subject and plate must differ by this many
+        deviations of the plate's luma for an outline pixel to be judged.
+
+    Returns
+    -------
+    (H, W) bool
+        ``mask`` less the outline pixels below half coverage (module doc, "Outline by luma").
+    """
+    img = check_array(image, "image", shape=model.mean.shape, dtype=np.uint8)
+    m = check_array(mask, "mask", shape=model.mean.shape[:2], dtype=bool)
+    m8 = m.astype(np.uint8)
+    outline = m & ~(cv2.erode(m8, np.ones((3, 3), np.uint8), borderValue=1) > 0)
+    if not outline.any():
+        return m.copy()
+    y = img.astype(np.float32) @ _LUMA
+    y_b = model.mean @ _LUMA
+    sigma_b = np.sqrt((model.std * model.std) @ (_LUMA * _LUMA))  # the plate's luma deviation
+    core = cv2.erode(m8, _disk(_OUTLINE_INNER_PX)).astype(np.float32)
+    win = (_OUTLINE_WINDOW, _OUTLINE_WINDOW)
+    count = cv2.boxFilter(core, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    y_s = cv2.boxFilter(y * core, -1, win, normalize=False, borderType=cv2.BORDER_CONSTANT) / np.maximum(count, 1.0)
+    contrast = y_s - y_b
+    judged = outline & (count > 0) & (np.abs(contrast) >= np.float32(config.color_threshold) * sigma_b)
+    coverage = (y - y_b) / np.where(judged, contrast, np.float32(1.0))
+    return m & ~(judged & (coverage < 0.5))
 
 
 _CORE_ERODE_PX = 3  # outline pixels mix subject and background: never sure foreground
@@ -457,7 +512,8 @@ class Segmenter:
         model = self._model(camera)
         if self.method != "plate":
             return clean_mask(model.foreground(image), self.config)
-        mask = clean_mask(plate_foreground(image, model, self.config)[0], self.config)
+        mask = trim_outline(image, clean_mask(plate_foreground(image, model, self.config)[0], self.config),
+                            model, self.config)
         cut = np.zeros_like(mask)
         if self.config.refine == "grabcut":
             core = plate_distance(image, model) > self.config.refine_core_factor * self.config.color_threshold
