@@ -14,10 +14,13 @@ outline and the colour test takes them for foreground: a band about one pixel wi
 the silhouette's area on the crane and pdance renders read from their mp4 videos (docs/recon.md,
 "Outline by luma"). Luma is stored at full resolution. Each mask pixel on the outline (a
 background 8-neighbour) is read as a mix ``Y = a Y_s + (1 - a) Y_b`` of the subject's luma
-``Y_s`` (the mean over mask pixels ``_OUTLINE_INNER_PX`` inside, within a
-``_OUTLINE_WINDOW``-pixel window) and the plate's ``Y_b``; below half coverage (``a < 0.5``: its
-centre is likely outside the subject) it leaves the mask. Where the two lumas differ by less
-than ``color_threshold`` deviations of the plate's luma, luma cannot tell and the pixel stays.
+``Y_s`` (the mean over the mask pixels ``_OUTLINE_INNER_PX`` inside, within a
+``_OUTLINE_WINDOW``-pixel window) and the plate's ``Y_b``; below ``_OUTLINE_COVERAGE`` it leaves
+the mask. Not at half coverage: the subject's own outline reads darker or lighter than the pixels
+just inside it (shading at grazing angles, texture), and at 0.5 a lossless render and the studio's
+real video lose true outline pixels (0.5: png dancer error 0.38 -> 0.45% of the area, studio IoU
+0.838 -> 0.837; 0.3: 0.37%, 0.840; docs/recon.md). Where the two lumas differ by less than
+``color_threshold`` deviations of the plate's luma, luma cannot tell and the pixel stays.
 
 Optional refinement (``refine="grabcut"``, plate model only): a threshold lets through dim
 background that differs from the plate (a lit fold of a dark backdrop cloth) and, when that
@@ -231,8 +234,9 @@ def clean_mask(mask: np.ndarray, config: SegmentationConfig) -> np.ndarray:
 
 
 _LUMA = np.array([0.299, 0.587, 0.114], np.float32)  # Rec. 601, the weights of the codecs' Y
-_OUTLINE_INNER_PX = 2  # the subject's luma is read this far inside the outline (past the bleed)
+_OUTLINE_INNER_PX = 1  # the subject's luma is read this far inside the outline (luma does not bleed)
 _OUTLINE_WINDOW = 5  # pixels: the window the subject's luma is averaged over
+_OUTLINE_COVERAGE = 0.3  # below this luma coverage an outline pixel is background (module doc)
 
 
 def trim_outline(image: np.ndarray, mask: np.ndarray, model: PlateModel, config: SegmentationConfig) -> np.ndarray:
@@ -252,7 +256,7 @@ def trim_outline(image: np.ndarray, mask: np.ndarray, model: PlateModel, config:
     Returns
     -------
     (H, W) bool
-        ``mask`` less the outline pixels below half coverage (module doc, "Outline by luma").
+        ``mask`` less the outline pixels below ``_OUTLINE_COVERAGE`` (module doc, "Outline by luma").
     """
     img = check_array(image, "image", shape=model.mean.shape, dtype=np.uint8)
     m = check_array(mask, "mask", shape=model.mean.shape[:2], dtype=bool)
@@ -270,7 +274,7 @@ def trim_outline(image: np.ndarray, mask: np.ndarray, model: PlateModel, config:
     contrast = y_s - y_b
     judged = outline & (count > 0) & (np.abs(contrast) >= np.float32(config.color_threshold) * sigma_b)
     coverage = (y - y_b) / np.where(judged, contrast, np.float32(1.0))
-    return m & ~(judged & (coverage < 0.5))
+    return m & ~(judged & (coverage < _OUTLINE_COVERAGE))
 
 
 _CORE_ERODE_PX = 3  # outline pixels mix subject and background: never sure foreground
