@@ -57,7 +57,8 @@ from bench_recon import iou, voxelize
 # a voxel outside one camera's silhouette is kept), the occupancy fusion
 # the occupancy fusion with the plate check (a view whose plate model fails it near its mask fuses its
 # binary mask: the default of ``method = "probabilistic"``) and without it (every view's probabilities)
-VARIANTS = {"exact": {}, "exact_k1": {"max_outside": 1}, "probabilistic": {"method": "probabilistic"},
+VARIANTS = {"exact": {"method": "exact"}, "exact_k1": {"method": "exact", "max_outside": 1},
+            "probabilistic": {"method": "probabilistic"},
             "probabilistic_unchecked": {"method": "probabilistic", "plate_check": False},
             "probabilistic_former_prior": {"method": "probabilistic", "false_positive": "former"}}
 DEFAULT_VARIANTS = ["exact", "exact_k1", "probabilistic", "probabilistic_unchecked"]
