@@ -161,10 +161,9 @@ class CarvingConfig:
     ----------
     resolution : int
         Voxels along the longest side of the volume of interest (cubic voxels).
-    method : {"probabilistic", "exact"}
-        ``probabilistic`` (default since session 13, issue 16: it meets every target the exact
-        hull meets and the camouflage ones it misses; docs/recon.md, "Switching the default"):
-        occupancy fusion of per-pixel foreground
+    method : {"exact", "probabilistic"}
+        ``exact`` (default): the visual hull of the binary silhouettes (with the ``max_outside``
+        tolerance). ``probabilistic``: occupancy fusion of per-pixel foreground
         probabilities (``recon.fusion``, Franco & Boyer 2005): a view whose pixels are
         ambiguous (camouflage) is outvoted instead of carving the subject away for every view;
         a voxel outside two or more views' binary masks is carved (one view's miss is repaired,
@@ -177,9 +176,10 @@ class CarvingConfig:
         4-camera render the repair of a camouflaged subject is smaller than on 8 (error 3.65%
         against exact 5.17% at camouflage 0.3; docs/recon.md, "The prior on small rigs",
         ``bench/bench_fusion.py``, ``bench/bench_fusion_studio.py``, ``bench/bench_realdata_dino.py``).
-        ``exact``: the visual hull of the binary silhouettes (with the ``max_outside``
-        tolerance); the segmentation then computes no probabilities (0.15-0.18 CPU s per
-        frame less on 8 x 640x480).
+        Not the default: it meets every hull target of issue 16, but on the plain-plate mp4
+        renders the plate check trusts every view and the fusion keeps the codec's outline
+        smear, and the crane tracked from its videos goes from 1.93% to 2.50% of height (docs/recon.md,
+        "Switching the default"). It costs 0.15-0.18 CPU s per frame of segmentation (8 x 640x480).
     false_negative : float
         Sensor prior of the probabilistic fusion, the same for every view: the probability
         that the subject's pixel reads as background, in (0, 1).
@@ -226,7 +226,7 @@ class CarvingConfig:
     """
 
     resolution: int = 128
-    method: str = "probabilistic"
+    method: str = "exact"
     false_negative: float = 0.0001
     false_positive: float | None = None
     plate_check: bool = True
