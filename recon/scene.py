@@ -175,6 +175,12 @@ class Scene:
     def has_frames(self) -> bool:
         return bool(self._sources)
 
+    def is_video(self, camera: str) -> bool:
+        """True when ``camera``'s colour frames are read from a video file (``videos/``: a lossy
+        codec, chroma at half resolution), False for ``images/``."""
+        self.camera(camera)
+        return camera in self._sources and self._sources[camera][0] == "video"
+
     @property
     def has_background(self) -> bool:
         return bool(self._backgrounds)

@@ -8,7 +8,7 @@ a cast **shadow**, not foreground, when it is the background colour dimmed: its 
 ``|I - r B| / |B|`` is at most ``shadow_chroma``. Then: opening and closing, filling holes
 smaller than ``max_hole_area``, removing blobs smaller than ``min_blob_area``.
 
-**Outline by luma** (plate model, always): lossy video stores chroma at half resolution (4:2:0)
+**Outline by luma** (plate model, frames read from a video): lossy video stores chroma at half resolution (4:2:0)
 and rings at edges, so the subject's colour bleeds onto the background pixels next to its
 outline and the colour test takes them for foreground: a band about one pixel wide, 3.7-5.3% of
 the silhouette's area on the crane and pdance renders read from their mp4 videos (docs/recon.md,
@@ -21,9 +21,11 @@ just inside it (shading at grazing angles, texture), and at 0.5 a lossless rende
 real video lose true outline pixels (0.5: png dancer error 0.38 -> 0.45% of the area, studio IoU
 0.838 -> 0.837; 0.3: 0.37%, 0.840; docs/recon.md). Where the two lumas differ by less than
 ``color_threshold`` deviations of the plate's luma, luma cannot tell and the pixel stays. Frames
-decoded from a video to png keep the bleed, so the rule does not ask where the frames come from;
-on the Middlebury dino's stills (a real camera's blurred outline over a black plate, reference
-silhouettes that keep it) it costs the worst view 0.1% of coverage (docs/recon.md).
+read from images are left alone (``Scene.is_video``): there is no bleed to undo there, and the
+rule cost the lossless renders and the dino's stills what it gains on video (camouflaged
+dancer's exact hull 7.94 -> 8.91% error, the dino's worst view 99.36 -> 99.26% coverage;
+docs/recon.md). Frames decoded from a video into ``images/`` keep the bleed but are not
+trimmed: import the videos as videos.
 
 Optional refinement (``refine="grabcut"``, plate model only): a threshold lets through dim
 background that differs from the plate (a lit fold of a dark backdrop cloth) and, when that
@@ -519,8 +521,9 @@ class Segmenter:
         model = self._model(camera)
         if self.method != "plate":
             return clean_mask(model.foreground(image), self.config)
-        mask = trim_outline(image, clean_mask(plate_foreground(image, model, self.config)[0], self.config),
-                            model, self.config)
+        mask = clean_mask(plate_foreground(image, model, self.config)[0], self.config)
+        if self.scene.is_video(camera):  # the codec's chroma bleed at the outline (module doc)
+            mask = trim_outline(image, mask, model, self.config)
         cut = np.zeros_like(mask)
         if self.config.refine == "grabcut":
             core = plate_distance(image, model) > self.config.refine_core_factor * self.config.color_threshold

@@ -45,6 +45,7 @@ def test_image_sequence_scene_reads_rgb_frames_and_metadata(tmp_path, cams):
     assert scene.fps == 25.0 and np.allclose(scene.volume[0], [-1, -1, 0])
     assert np.array_equal(scene.frame("cam01", 2), colour[2][1])  # RGB order, lossless png
     assert scene.given_mask("cam00", 1).dtype == bool
+    assert not scene.is_video("cam00")  # png frames: no codec (recon.segment's outline trim is off)
     with pytest.raises(InputError, match="frame 3 out of range"):
         scene.frame("cam00", 3)
 
@@ -54,7 +55,9 @@ def test_video_scene_seeks_and_reads_sequentially_alike(tmp_path, cams):
     colour = [[np.roll(plate, 3 * t, axis=1) for _ in cams] for t in range(6)]
     root = write_scene(tmp_path / "s", cams, _masks(cams, 6), colour=colour, videos=True)
     scene = Scene.open(root)
-    assert scene.n_frames == 6
+    assert scene.n_frames == 6 and scene.is_video("cam00")
+    with pytest.raises(InputError, match="no camera named 'cam09'"):
+        scene.is_video("cam09")
     sequential = [scene.frame("cam00", t) for t in range(6)]
     again = Scene.open(root)
     for t in (4, 1, 5, 0):

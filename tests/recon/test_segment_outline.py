@@ -62,3 +62,25 @@ def test_outline_is_kept_where_luma_cannot_tell():
     raw = clean_mask(plate_foreground(frame, model, cfg)[0], cfg)
     assert raw.sum() > 0.9 * disk.sum()
     assert np.array_equal(trim_outline(frame, raw, model, cfg), raw)
+
+
+def test_the_segmenter_trims_frames_read_from_a_video_only():
+    """``Segmenter``: a camera whose frames come from a video gets the trimmed mask, one read
+    from images the colour test's (no bleed to undo; docs/recon.md, "Outline by luma")."""
+    from types import SimpleNamespace
+
+    from mvtrack.recon.segment import Segmenter
+
+    cfg = SegmentationConfig(method="plate")
+    model, disk, frame = _scene((200, 120, 60))
+    rng = np.random.default_rng(0)  # the plate frames _scene's model was made from
+    plates = np.clip(np.array((70, 90, 160)) + rng.normal(0, 2.0, (5, H, W, 3)), 0, 255).astype(np.uint8)
+    masks = {}
+    for video in (True, False):
+        scene = SimpleNamespace(root="scene_dir", has_masks=False, has_background=True, has_frames=True,
+                                n_frames=1, background=lambda cam: plates, frame=lambda cam, t: frame,
+                                is_video=lambda cam, v=video: v)
+        masks[video] = Segmenter(scene, cfg).mask("cam00", 0)
+    raw = clean_mask(plate_foreground(frame, model, cfg)[0], cfg)
+    assert np.array_equal(masks[False], raw)
+    assert np.array_equal(masks[True], trim_outline(frame, raw, model, cfg)) and masks[True].sum() < raw.sum()

@@ -84,6 +84,7 @@ def test_segmenter_applies_the_refinement_to_plate_masks():
     scene = SimpleNamespace(
         root="scene_dir", has_masks=False, has_background=True, has_frames=True, n_frames=1,
         background=lambda cam: np.zeros((1, H, W, 3), np.uint8), frame=lambda cam, t: img,
+        is_video=lambda cam: False,
     )
     plain = Segmenter(scene, SegmentationConfig(method="plate")).mask("cam00", 0)
     refined = Segmenter(scene, SegmentationConfig(method="plate", refine="grabcut")).mask("cam00", 0)
@@ -100,6 +101,7 @@ def test_the_fold_the_cut_removed_has_zero_foreground_probability():
     scene = SimpleNamespace(
         root="scene_dir", has_masks=False, has_background=True, has_frames=True, n_frames=1,
         background=lambda cam: np.zeros((1, H, W, 3), np.uint8), frame=lambda cam, t: img,
+        is_video=lambda cam: False,
     )
     seg = Segmenter(scene, SegmentationConfig(method="plate", refine="grabcut"))
     mask, p = seg.mask_and_probability("cam00", 0)
