@@ -8,8 +8,8 @@ a cast **shadow**, not foreground, when it is the background colour dimmed: its 
 ``|I - r B| / |B|`` is at most ``shadow_chroma``. Then: opening and closing, filling holes
 smaller than ``max_hole_area``, removing blobs smaller than ``min_blob_area``.
 
-**Outline by luma** (plate model, frames read from a video): lossy video stores chroma at half resolution (4:2:0)
-and rings at edges, so the subject's colour bleeds onto the background pixels next to its
+**Outline by luma** (plate model, frames read from a video): lossy video stores chroma at half
+resolution (4:2:0) and rings at edges, so the subject's colour bleeds onto the background pixels next to its
 outline and the colour test takes them for foreground: a band about one pixel wide, 3.7-5.3% of
 the silhouette's area on the crane and pdance renders read from their mp4 videos (docs/recon.md,
 "Outline by luma"). Luma is stored at full resolution. Each mask pixel on the outline (a
