@@ -405,9 +405,9 @@ class SynthFlowAnchorSource:
         return len(self.cameras)
 
     def flow(self, images: Sequence[np.ndarray], vertices: np.ndarray,
-             masks: Sequence[np.ndarray] | None = None, *, only: Sequence[int] | None = None) -> VertexFlow:
+             masks: Sequence[np.ndarray] | None = None) -> VertexFlow:
         """The rows for frame t's ``images`` (and ``masks``) with the mesh predicted at ``vertices``."""
-        return synthflow_rows(self.texture, self.cameras, images, vertices, masks=masks, only=only, **self.options)
+        return synthflow_rows(self.texture, self.cameras, images, vertices, masks=masks, **self.options)
 
     def _frame(self, frame: int) -> tuple[list, list | None]:
         # one read of a frame's files when two threads ask for halves of its cameras
@@ -421,7 +421,7 @@ class SynthFlowAnchorSource:
         """``flow`` of frame ``frame``'s images (and masks) with the mesh at ``vertices``
         (``cameras``: those cameras' rows only)."""
         images, masks = self._frame(frame)
-        return self.flow(images, vertices, masks, only=cameras)
+        return synthflow_rows(self.texture, self.cameras, images, vertices, masks=masks, only=cameras, **self.options)
 
     def rows(self, frame: int, vertices: np.ndarray, origin: np.ndarray, *,
              cameras: Sequence[int] | None = None) -> dict:
