@@ -29,13 +29,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_fusion import former_false_positive
 
 ROOT = Path(__file__).resolve().parent.parent
 # carving variants: [carving] keys written to the run's config file (probabilistic: with the plate
 # check, a view whose plate model fails it fuses its binary mask; unchecked: every view's probabilities;
 # former_prior: the default false-positive prior before c7e5262 on these 4 views, 0.20: the other three
 # views' certain foreground weighs 7 log 2 together; the default now gives each at most log 2, fp = 0.5)
-FORMER_FALSE_POSITIVE = round(float((1 - 1e-4) * np.exp(-7 * np.log(2.0) / 3)), 6)
+FORMER_FALSE_POSITIVE = round(former_false_positive(4), 6)
 METHODS = {"exact": {"method": "exact"}, "probabilistic": {"method": "probabilistic"},
            "probabilistic_unchecked": {"method": "probabilistic", "plate_check": False},
            "probabilistic_former_prior": {"method": "probabilistic", "false_positive": FORMER_FALSE_POSITIVE}}
